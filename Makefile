@@ -1,0 +1,46 @@
+# The two commands of the README, plus the ones developers use.
+#   make demo   installs what is missing, builds, runs the main job on the simulated backend
+#   make test   installs what is missing, builds, runs every test and the format check
+#   make bench  builds and runs the benchmarks
+JOBS ?= $(shell nproc)
+BUILD ?= build
+CMAKE_FLAGS ?=
+
+.PHONY: all deps configure build test demo bench format format-check tidy asan clean
+
+all: build
+
+deps:
+	@bash scripts/install-deps
+
+configure: deps
+	@cmake -S . -B $(BUILD) --log-level=WARNING -DCMAKE_BUILD_TYPE=RelWithDebInfo $(CMAKE_FLAGS) >/dev/null
+
+build: configure
+	@cmake --build $(BUILD) -j $(JOBS) -- --no-print-directory
+
+test: build format-check
+	@cd $(BUILD) && ctest --output-on-failure -j $(JOBS) --timeout 600
+
+demo: build
+	@bash scripts/demo $(BUILD)
+
+bench: build
+	@$(BUILD)/bench/guidelock-bench --benchmark_min_time=0.2
+
+SOURCES = $(shell git ls-files '*.cpp' '*.hpp' '*.h' 2>/dev/null)
+
+format:
+	@clang-format -i $(SOURCES)
+
+format-check: deps
+	@clang-format --dry-run --Werror $(SOURCES) && echo "format-check: $(words $(SOURCES)) files clean"
+
+tidy: configure
+	@run-clang-tidy -quiet -p $(BUILD) $(addprefix $(CURDIR)/,$(filter %.cpp,$(SOURCES)))
+
+asan: deps
+	@cmake --preset asan >/dev/null && cmake --build --preset asan -j $(JOBS) && ctest --preset asan
+
+clean:
+	@rm -rf build build-asan build-tsan

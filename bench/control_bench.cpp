@@ -1,0 +1,114 @@
+// Per-sample cost of the control core in each busy state (BM_ControlStep*).
+//
+// A real acquisition on the kinematic test cavity is run to the state of interest; there the
+// controller is snapshotted and the next kBatch input samples recorded. Each benchmark batch
+// restores the snapshot (untimed) and replays the recorded inputs through update() (timed),
+// so every timed sample is genuinely processed in that state. Goal: median <= 100 ns per
+// sample, i.e. <= 2 % of the 5 us budget of a 200 kHz DSP.
+#include <benchmark/benchmark.h>
+
+#include <memory>
+#include <vector>
+
+#include "lock/controller.hpp"
+#include "sim/kinematic_cavity.hpp"
+
+namespace {
+
+using namespace gl;
+using lock::State;
+
+constexpr int kBatch = 2000;
+
+struct Scenario {
+  std::unique_ptr<lock::Controller> snapshot;
+  std::vector<double> pdh, trans;
+};
+
+sim::KinematicCavityOptions cavity_options(double v, double a0) {
+  sim::KinematicCavityOptions c;
+  const double t = 2e-3;
+  c.v0_m_s = v - a0 * t;
+  c.x0_m = -(c.v0_m_s * t + 0.5 * a0 * t * t);
+  c.a0_m_s2 = a0;
+  return c;
+}
+
+// Runs the acquisition until `target`, then snapshots and records kBatch inputs.
+Scenario record(State target, lock::Strategy strategy, double v) {
+  const auto c = cavity_options(v, 30e-6);
+  lock::ControllerOptions o;
+  o.pdh_gain_V_per_m = c.pdh_gain_V_per_m;
+  o.trans_max_V = c.trans_max_V;
+  // A short slope span: the steady-state optics of the kinematic cavity would otherwise bias
+  // the estimate at 5 um/s enough that the cavity never comes back (see controller_test).
+  o.slope_span_samples = 2;
+  o.peak_window_s = 50e-6;
+  sim::KinematicCavity cav(c);
+  lock::Controller ctl(lock::prepare(o, lock::ServoOptions{}));
+  ctl.arm(strategy, 0.1, lock::Mode::kLock);
+  Scenario s;
+  for (int i = 0; i < 2'000'000 && ctl.state() != target; ++i) {
+    const auto obs = cav.observe();
+    cav.advance(ctl.update(obs.pdh_V, obs.trans_V));
+  }
+  if (ctl.state() != target) return s;
+  s.snapshot = std::make_unique<lock::Controller>(ctl);
+  for (int i = 0; i < kBatch; ++i) {
+    const auto obs = cav.observe();
+    s.pdh.push_back(obs.pdh_V);
+    s.trans.push_back(obs.trans_V);
+    cav.advance(ctl.update(obs.pdh_V, obs.trans_V));
+  }
+  return s;
+}
+
+void run(benchmark::State& st, State target, lock::Strategy strategy, double v) {
+  const Scenario s = record(target, strategy, v);
+  if (!s.snapshot) {
+    st.SkipWithError("the acquisition did not reach the state");
+    return;
+  }
+  lock::Controller ctl = *s.snapshot;
+  for (auto _ : st) {
+    st.PauseTiming();
+    ctl = *s.snapshot;
+    st.ResumeTiming();
+    double sum = 0.0;
+    for (int i = 0; i < kBatch; ++i) sum += ctl.update(s.pdh[i], s.trans[i]);
+    benchmark::DoNotOptimize(sum);
+  }
+  st.SetItemsProcessed(st.iterations() * kBatch);
+  // Seconds per sample (printed with an SI prefix, e.g. 40n).
+  st.counters["per_sample"] =
+      benchmark::Counter(static_cast<double>(st.iterations() * kBatch),
+                         benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
+}
+
+void BM_ControlStepArmed(benchmark::State& st) {
+  run(st, State::kArmed, lock::Strategy::kGuided2, 5e-6);
+}
+void BM_ControlStepReturning(benchmark::State& st) {
+  run(st, State::kReturning, lock::Strategy::kGuided2, 5e-6);
+}
+void BM_ControlStepPulse1(benchmark::State& st) {
+  run(st, State::kPulse1, lock::Strategy::kGuided2, 5e-6);
+}
+void BM_ControlStepPulse2(benchmark::State& st) {
+  run(st, State::kPulse2, lock::Strategy::kGuided2, 5e-6);
+}
+void BM_ControlStepCatching(benchmark::State& st) {
+  run(st, State::kCatching, lock::Strategy::kGuided2, 5e-6);
+}
+void BM_ControlStepLocked(benchmark::State& st) {
+  run(st, State::kLocked, lock::Strategy::kGuided2, 5e-6);
+}
+
+BENCHMARK(BM_ControlStepArmed)->Repetitions(5)->ReportAggregatesOnly(true);
+BENCHMARK(BM_ControlStepReturning)->Repetitions(5)->ReportAggregatesOnly(true);
+BENCHMARK(BM_ControlStepPulse1)->Repetitions(5)->ReportAggregatesOnly(true);
+BENCHMARK(BM_ControlStepPulse2)->Repetitions(5)->ReportAggregatesOnly(true);
+BENCHMARK(BM_ControlStepCatching)->Repetitions(5)->ReportAggregatesOnly(true);
+BENCHMARK(BM_ControlStepLocked)->Repetitions(5)->ReportAggregatesOnly(true);
+
+}  // namespace

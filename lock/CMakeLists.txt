@@ -1,0 +1,24 @@
+# lock/: the guided-lock algorithm. Pure: no threads, clocks, I/O or logging.
+add_library(gl_lock
+  controller.cpp
+  options.cpp
+  passage_detector.cpp
+  servo.cpp
+  types.cpp
+)
+target_include_directories(gl_lock PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(gl_lock PUBLIC Eigen3::Eigen fmt::fmt)
+gl_add_test(NAME servo_tests SOURCES ${PROJECT_SOURCE_DIR}/tests/unit/servo_test.cpp LIBS gl_lock gl_sim)
+
+gl_add_test(NAME lock_tests
+  SOURCES
+    ${PROJECT_SOURCE_DIR}/tests/unit/planner_test.cpp
+    ${PROJECT_SOURCE_DIR}/tests/unit/passage_detector_test.cpp
+    ${PROJECT_SOURCE_DIR}/tests/unit/controller_test.cpp
+    ${PROJECT_SOURCE_DIR}/tests/unit/options_test.cpp
+  LIBS gl_lock gl_sim)
+
+# Its own binary: it replaces the global operator new.
+gl_add_test(NAME lock_alloc_tests
+  SOURCES ${PROJECT_SOURCE_DIR}/tests/unit/controller_alloc_test.cpp
+  LIBS gl_lock gl_sim)

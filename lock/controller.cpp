@@ -1,0 +1,500 @@
+#include "lock/controller.hpp"
+
+#include <cmath>
+#include <stdexcept>
+
+#include "lock/planner.hpp"
+
+namespace gl::lock {
+namespace {
+
+constexpr double kForever = 1e300;  // end of an open-ended force segment [sample]
+
+PassageDetectorOptions detector_options(const ControllerOptions& o) {
+  PassageDetectorOptions d;
+  d.threshold_V = o.passage_threshold * o.trans_max_V;
+  d.exit_V = o.passage_exit * o.trans_max_V;
+  d.slope_span = o.slope_span_samples;
+  d.peak_window = static_cast<int>(std::lround(o.peak_window_s * o.sample_rate_hz));
+  d.holdoff = static_cast<int>(std::lround(o.crossing_holdoff_s * o.sample_rate_hz));
+  d.pdh_sign = o.pdh_gain_V_per_m >= 0.0 ? 1 : -1;
+  d.sample_rate_hz = o.sample_rate_hz;
+  return d;
+}
+
+ServoPlant servo_plant(const ControllerOptions& o) {
+  ServoPlant p;
+  p.sample_rate_hz = o.sample_rate_hz;
+  p.pdh_gain_V_per_m = o.pdh_gain_V_per_m;
+  p.actuator_gain_m_s2_per_V = o.actuator_gain_m_s2_per_V;
+  p.latency_samples = o.output_latency_samples;
+  return p;
+}
+
+std::int64_t samples(double seconds, double rate_hz) {
+  return static_cast<std::int64_t>(std::ceil(seconds * rate_hz));
+}
+
+}  // namespace
+
+ConfigErrors validate_all(const ControllerOptions& options, const ServoOptions& servo) {
+  ConfigErrors all;
+  for (auto& e : validate(options)) all.push_back({"lock." + e.key, e.message});
+  for (auto& e : validate(servo)) all.push_back({"servo." + e.key, e.message});
+  if (servo.output_limit_V > options.output_limit_V) {
+    all.push_back({"servo.output_limit_V",
+                   fmt::format("{:g} V exceeds the DAC range lock.output_limit = {:g} V",
+                               servo.output_limit_V, options.output_limit_V)});
+  }
+  return all;
+}
+
+ControllerConfig prepare(const ControllerOptions& options, const ServoOptions& servo,
+                         std::uint32_t revision) {
+  const ConfigErrors errors = validate_all(options, servo);
+  if (!errors.empty()) throw std::invalid_argument(join_errors(errors));
+  ControllerConfig c;
+  c.options = options;
+  c.servo = design_servo(servo, servo_plant(options));
+  c.revision = revision;
+  return c;
+}
+
+Controller::Controller(const ControllerConfig& config)
+    : config_(config), dt_(1.0 / config.options.sample_rate_hz) {
+  const ConfigErrors errors = validate(config.options);
+  if (!errors.empty()) throw std::invalid_argument(join_errors(errors));
+  detector_.configure(detector_options(config_.options));
+  servo_.load(config_.servo);
+  ratio_ = config_.options.ratio;
+}
+
+// --- per sample ---------------------------------------------------------------------------
+
+double Controller::update(double pdh_V, double trans_V) noexcept {
+  if (!std::isfinite(pdh_V) || !std::isfinite(trans_V)) {
+    if (state_ != State::kFault) fault(FaultCode::kInputNotFinite);
+    ++n_;
+    last_output_V_ = 0.0;
+    return 0.0;
+  }
+
+  switch (detector_.update(n_, pdh_V, trans_V)) {
+    case PassageDetector::Event::kCrossing:
+      on_crossing(detector_.passage());
+      break;
+    case PassageDetector::Event::kMeasured:
+      on_measured(detector_.passage());
+      break;
+    case PassageDetector::Event::kNone:
+      break;
+  }
+  step_timers(trans_V);
+
+  double out = 0.0;
+  if (servo_.engaged()) {
+    out = servo_.update(pdh_V);
+  } else if (n_segments_ > 0) {
+    const double limit = config_.options.output_limit_V;
+    out = std::fmax(-limit,
+                    std::fmin(limit, scheduled_accel() / config_.options.actuator_gain_m_s2_per_V));
+  }
+  last_output_V_ = out;
+  ++n_;
+  return out;
+}
+
+// The command of sample n acts on the mirror over [n + L, n + L + 1); a segment boundary
+// inside that interval contributes its fraction, so the impulse of every pulse is exact.
+double Controller::scheduled_accel() const noexcept {
+  const double t0 = static_cast<double>(n_ + config_.options.output_latency_samples);
+  const double t1 = t0 + 1.0;
+  double a = 0.0;
+  for (int i = 0; i < n_segments_; ++i) {
+    const Segment& s = segments_[i];
+    const double overlap = std::fmin(t1, s.end) - std::fmax(t0, s.start);
+    if (overlap > 0.0) a += overlap * s.accel_m_s2;
+  }
+  return a;
+}
+
+double Controller::estimate_velocity(const Passage& p) const noexcept {
+  const ControllerOptions& o = config_.options;
+  const VelocityCalibration cal{o.pdh_gain_V_per_m, o.trans_max_V, o.gamma, o.velocity_scale};
+  return cal.estimate(p.slope_V_per_s, p.t_peak_V);
+}
+
+void Controller::on_crossing(const Passage& p) noexcept {
+  const ControllerOptions& o = config_.options;
+  const double now_act = static_cast<double>(n_ + o.output_latency_samples);
+  switch (state_) {
+    case State::kArmed:
+      if (strategy_ == Strategy::kNone) return;  // engages on the threshold instead
+      start_attempt();
+      t1_ = p.t_cross;
+      sign1_ = p.direction;
+      record_.t_start_s = t1_ * dt_;
+      // tau1: constant force back towards the resonance, from the next actuator sample.
+      force_start1_ = now_act;
+      segments_[0] = {now_act, kForever, -sign1_ * o.a_act_m_s2};
+      n_segments_ = 1;
+      passage_pending_ = true;
+      enter(State::kFirstPassage);
+      deadline_ = n_ + o.slope_span_samples + samples(o.peak_window_s, o.sample_rate_hz) + 2;
+      break;
+    case State::kReturning: {
+      if (p.direction == static_cast<int>(sign1_)) {
+        abort_attempt(AbortReason::kUnexpectedPassage);  // not the way back
+        return;
+      }
+      t2_ = p.t_cross;
+      record_.t_second_s = t2_ * dt_;
+      record_.tau1_s = (t2_ - t1_) * dt_;
+      // Pulse 1: force towards the resonance just left (opposite to the tau1 force). Its end
+      // is set when the velocity measurement completes.
+      flip_ = now_act;
+      segments_[0].end = flip_;
+      segments_[1] = {flip_, kForever, -p.direction * o.a_act_m_s2};
+      n_segments_ = 2;
+      passage_pending_ = true;
+      enter(State::kPulse1);
+      deadline_ = n_ + o.slope_span_samples + samples(o.peak_window_s, o.sample_rate_hz) + 2;
+      break;
+    }
+    case State::kPulse1:
+      abort_attempt(AbortReason::kUnexpectedPassage);
+      break;
+    case State::kPulse2:
+    case State::kCoasting:
+      // The final passage comes back against the departure from the second one; a crossing
+      // the other way is a neighbouring resonance (the cavity was pushed a whole FSR away).
+      if (p.direction == dir2_) {
+        abort_attempt(AbortReason::kUnexpectedPassage);
+        return;
+      }
+      // In the deceleration test the force stops here and the velocity of this passage is the
+      // result; in lock mode the servo takes over (if not already on).
+      passage_pending_ = true;
+      if (mode_ == Mode::kDecel) {
+        clear_force();
+        enter(State::kCoasting);
+        deadline_ = n_ + o.slope_span_samples + samples(o.peak_window_s, o.sample_rate_hz) + 2;
+      } else {
+        engage_servo();
+      }
+      break;
+    case State::kCatching:
+      passage_pending_ = true;  // its velocity is recorded as the terminal velocity
+      break;
+    default:
+      break;
+  }
+}
+
+void Controller::on_measured(const Passage& p) noexcept {
+  if (!passage_pending_) return;
+  passage_pending_ = false;
+  const ControllerOptions& o = config_.options;
+  const double v = estimate_velocity(p);
+  const bool valid = std::isfinite(v) && p.t_peak_V > 0.0 && (v > 0.0 ? 1 : -1) == p.direction;
+  switch (state_) {
+    case State::kFirstPassage: {
+      record_.v1_m_s = v;
+      record_.t_peak_ratio1 = p.t_peak_V / o.trans_max_V;
+      if (!valid) return abort_attempt(AbortReason::kMeasurementInvalid);
+      if (std::fabs(v) > o.max_speed_m_s) return abort_attempt(AbortReason::kSpeedTooHigh);
+      v1_ = v;
+      enter(State::kReturning);
+      const double expected_s = 2.0 * std::fabs(v) / o.a_act_m_s2;
+      deadline_ = static_cast<std::int64_t>(t1_) +
+                  samples(o.return_timeout_factor * expected_s, o.sample_rate_hz);
+      break;
+    }
+    case State::kPulse1:
+      record_.v2_m_s = v;
+      record_.t_peak_ratio2 = p.t_peak_V / o.trans_max_V;
+      if (!valid) return abort_attempt(AbortReason::kMeasurementInvalid);
+      if (std::fabs(v) > o.max_speed_m_s) return abort_attempt(AbortReason::kSpeedTooHigh);
+      v2_ = v;
+      plan_pulses(p);
+      break;
+    case State::kCoasting:
+    case State::kCatching:
+    case State::kLocked:
+      if (std::isnan(record_.vd_m_s) && valid) record_.vd_m_s = v;
+      if (state_ == State::kCoasting && mode_ == Mode::kDecel) {
+        if (!valid) return abort_attempt(AbortReason::kMeasurementInvalid);
+        ++counters_.decel_trials;
+        finish(Outcome::kDecelMeasured, AbortReason::kNone);
+        rearm_after(State::kResting, o.rest_s);
+      }
+      break;
+    default:
+      break;
+  }
+}
+
+void Controller::plan_pulses(const Passage& p) noexcept {
+  const ControllerOptions& o = config_.options;
+  const double fs = o.sample_rate_hz;
+  const double tau1 = (t2_ - t1_) * dt_;
+  double a0 = 0.0;
+  if (strategy_ == Strategy::kGuided2) {
+    const double delay1 = (force_start1_ - t1_) * dt_;
+    a0 = own_acceleration_from_return(std::fabs(v1_), tau1, o.a_act_m_s2, delay1);
+  }
+  record_.a0_m_s2 = a0;
+  if (!std::isfinite(a0)) return abort_attempt(AbortReason::kPlanNotFinite);
+  if (std::fabs(a0) >= o.a_act_m_s2) return abort_attempt(AbortReason::kAccelOutOfRange);
+
+  // State at the moment the flipped force reaches the mirror, in the frame of the departure
+  // from the second passage: until then the tau1 force (+a_act) and a0 both act along it.
+  const double speed = std::fabs(v2_);
+  const double d2 = (flip_ - p.t_cross) * dt_;
+  const double a_before = o.a_act_m_s2 + a0;
+  const double y_s = speed * d2 + 0.5 * a_before * d2 * d2;
+  const double v_s = speed + a_before * d2;
+  const PulsePlan plan = plan_pulses_from(y_s, v_s, ratio_ * speed, a0, o.a_act_m_s2);
+  record_.tau2_s = plan.tau2_s;
+  record_.tau3_s = plan.tau3_s;
+  if (!plan.feasible) return abort_attempt(AbortReason::kPlanNotFinite);
+  if (tau1 + plan.tau2_s + plan.tau3_s > o.max_sequence_s) {
+    return abort_attempt(AbortReason::kSequenceTooLong);
+  }
+  const double end1 = flip_ + plan.tau2_s * fs;
+  const double end2 = end1 + plan.tau3_s * fs;
+  if (end1 < static_cast<double>(n_ + o.output_latency_samples)) {
+    return abort_attempt(AbortReason::kPlanTooLate);
+  }
+  dir2_ = p.direction;  // departure direction after the second passage
+  segments_[1].end = end1;
+  segments_[2] = {end1, end2, dir2_ * o.a_act_m_s2};
+  n_segments_ = 3;
+  deadline_ = 0;  // pulse ends are driven by the plan
+}
+
+void Controller::step_timers(double trans_V) noexcept {
+  const ControllerOptions& o = config_.options;
+  const double fs = o.sample_rate_hz;
+  const double t_max = o.trans_max_V;
+  const double now = static_cast<double>(n_);
+  switch (state_) {
+    case State::kArmed:
+      if (strategy_ == Strategy::kNone && trans_V > o.engage_threshold * t_max) {
+        start_attempt();
+        record_.t_start_s = now * dt_;
+        engage_servo();
+      }
+      break;
+    case State::kFirstPassage:
+    case State::kReturning:
+      if (n_ > deadline_) {
+        abort_attempt(state_ == State::kReturning ? AbortReason::kNoReturn
+                                                  : AbortReason::kMeasurementInvalid);
+      }
+      break;
+    case State::kPulse1:
+      if (n_segments_ == 3) {
+        if (now >= segments_[2].start) enter(State::kPulse2);
+      } else if (n_ > deadline_) {
+        abort_attempt(AbortReason::kMeasurementInvalid);
+      }
+      break;
+    case State::kPulse2:
+      if (now >= segments_[2].end) {
+        enter(State::kCoasting);
+        deadline_ = n_ + samples(o.terminal_timeout_s, fs);
+      }
+      if (mode_ == Mode::kLock && trans_V > o.engage_threshold * t_max) engage_servo();
+      break;
+    case State::kCoasting:
+      if (mode_ == Mode::kLock && trans_V > o.engage_threshold * t_max) {
+        engage_servo();
+      } else if (n_ > deadline_) {
+        abort_attempt(passage_pending_ ? AbortReason::kMeasurementInvalid
+                                       : AbortReason::kNoTerminalPassage);
+      }
+      break;
+    case State::kCatching:
+      if (trans_V >= o.success_threshold * t_max) {
+        if (good_since_ < 0) good_since_ = n_;
+        if (static_cast<double>(n_ - good_since_ + 1) >= o.success_time_s * fs) {
+          finish(Outcome::kLocked, AbortReason::kNone);
+          ++counters_.locks;
+          enter(State::kLocked);
+          low_since_ = -1;
+          break;
+        }
+      } else {
+        good_since_ = -1;
+      }
+      if (trans_V < o.lock_loss_threshold * t_max) {
+        if (low_since_ < 0) low_since_ = n_;
+      } else {
+        low_since_ = -1;
+      }
+      if (n_ > deadline_ || (low_since_ >= 0 &&
+                             static_cast<double>(n_ - low_since_ + 1) >= o.lock_loss_time_s * fs)) {
+        abort_attempt(AbortReason::kCatchFailed);
+      }
+      break;
+    case State::kLocked:
+      if (trans_V < o.lock_loss_threshold * t_max) {
+        if (low_since_ < 0) low_since_ = n_;
+        if (static_cast<double>(n_ - low_since_ + 1) >= o.lock_loss_time_s * fs) {
+          ++counters_.lock_losses;
+          servo_.disengage();
+          clear_force();
+          rearm_after(State::kLost, o.lost_hold_s);
+        }
+      } else {
+        low_since_ = -1;
+      }
+      break;
+    case State::kLost:
+    case State::kResting:
+      if (n_ >= deadline_) {
+        detector_.reset();
+        enter(armed_ ? State::kArmed : State::kIdle);
+      }
+      break;
+    case State::kIdle:
+    case State::kFault:
+      break;
+  }
+}
+
+// --- transitions --------------------------------------------------------------------------
+
+void Controller::enter(State s) noexcept {
+  state_ = s;
+  state_since_ = n_;
+}
+
+void Controller::start_attempt() noexcept {
+  ++counters_.attempts;
+  record_ = AttemptRecord{};
+  record_.attempt = static_cast<std::uint32_t>(counters_.attempts);
+  record_.strategy = strategy_;
+  record_.mode = mode_;
+  record_.ratio = ratio_;
+  passage_pending_ = false;
+}
+
+void Controller::finish(Outcome outcome, AbortReason reason) noexcept {
+  record_.outcome = outcome;
+  record_.reason = reason;
+  record_.t_end_s = time_s();
+  if (!records_.push(record_)) ++counters_.records_dropped;
+}
+
+void Controller::abort_attempt(AbortReason reason) noexcept {
+  ++counters_.aborts[static_cast<std::size_t>(reason)];
+  finish(Outcome::kAborted, reason);
+  servo_.disengage();
+  clear_force();
+  passage_pending_ = false;
+  detector_.reset();
+  if (reason == AbortReason::kCatchFailed) {
+    rearm_after(State::kLost, config_.options.lost_hold_s);
+  } else if (reason == AbortReason::kCommand || reason == AbortReason::kFault) {
+    // The caller decides the next state.
+  } else {
+    enter(armed_ ? State::kArmed : State::kIdle);
+  }
+}
+
+void Controller::rearm_after(State s, double hold_s) noexcept {
+  enter(s);
+  deadline_ = n_ + samples(hold_s, config_.options.sample_rate_hz);
+}
+
+void Controller::clear_force() noexcept { n_segments_ = 0; }
+
+void Controller::engage_servo() noexcept {
+  clear_force();
+  servo_.engage();
+  record_.t_engage_s = time_s();
+  good_since_ = -1;
+  low_since_ = -1;
+  enter(State::kCatching);
+  deadline_ = n_ + samples(config_.options.catch_timeout_s, config_.options.sample_rate_hz);
+}
+
+// --- commands -----------------------------------------------------------------------------
+
+CommandStatus Controller::arm(Strategy strategy, double ratio, Mode mode) noexcept {
+  if (state_ == State::kFault) return CommandStatus::kRejectedInFault;
+  if (!(ratio >= 0.0 && ratio <= 1.0)) return CommandStatus::kInvalidArgument;
+  if (strategy == Strategy::kNone && mode == Mode::kDecel) return CommandStatus::kInvalidArgument;
+  if (in_attempt(state_) || state_ == State::kLocked) return CommandStatus::kNotApplicable;
+  strategy_ = strategy;
+  ratio_ = ratio;
+  mode_ = mode;
+  armed_ = true;
+  detector_.reset();
+  enter(State::kArmed);
+  return CommandStatus::kOk;
+}
+
+CommandStatus Controller::disarm() noexcept {
+  if (state_ == State::kFault) return CommandStatus::kRejectedInFault;
+  if (in_attempt(state_)) abort_attempt(AbortReason::kCommand);
+  armed_ = false;
+  servo_.disengage();
+  clear_force();
+  enter(State::kIdle);
+  return CommandStatus::kOk;
+}
+
+CommandStatus Controller::abort() noexcept {
+  if (state_ == State::kFault) return CommandStatus::kRejectedInFault;
+  if (!in_attempt(state_)) return CommandStatus::kNotApplicable;
+  abort_attempt(AbortReason::kCommand);
+  enter(armed_ ? State::kArmed : State::kIdle);
+  return CommandStatus::kOk;
+}
+
+CommandStatus Controller::release() noexcept {
+  if (state_ == State::kFault) return CommandStatus::kRejectedInFault;
+  if (state_ != State::kLocked) return CommandStatus::kNotApplicable;
+  servo_.disengage();
+  clear_force();
+  rearm_after(State::kResting, config_.options.rest_s);
+  return CommandStatus::kOk;
+}
+
+CommandStatus Controller::reset_fault() noexcept {
+  if (state_ != State::kFault) return CommandStatus::kNotApplicable;
+  fault_code_ = FaultCode::kNone;
+  detector_.reset();
+  enter(State::kIdle);
+  return CommandStatus::kOk;
+}
+
+void Controller::fault(FaultCode code) noexcept {
+  if (in_attempt(state_)) abort_attempt(AbortReason::kFault);
+  servo_.disengage();
+  clear_force();
+  armed_ = false;
+  fault_code_ = code;
+  ++counters_.faults;
+  last_output_V_ = 0.0;
+  enter(State::kFault);
+}
+
+void Controller::apply(const ControllerConfig& config) noexcept {
+  // A plan made with the old parameters is not continued with the new ones.
+  if (in_attempt(state_)) {
+    abort_attempt(AbortReason::kCommand);
+    enter(armed_ ? State::kArmed : State::kIdle);
+  }
+  const bool was_locked = state_ == State::kLocked;
+  config_ = config;
+  dt_ = 1.0 / config_.options.sample_rate_hz;
+  detector_.configure(detector_options(config_.options));
+  servo_.load(config_.servo);  // load() resets the servo; a held lock re-engages with it
+  if (was_locked) servo_.engage();
+}
+
+}  // namespace gl::lock

@@ -1,0 +1,136 @@
+// The guided-lock controller: per-sample update(pdh, trans) -> actuator command, driving the
+// state machine of guided-lock.md (passage detection, velocity estimate, tau1 return, the two
+// pulses, hand-over to the servo, success and loss detection).
+//
+// Real-time contract: every member function except the constructor and prepare() is noexcept,
+// allocates nothing and takes no locks; commands are plain calls made between samples by the
+// thread that runs update(). Configuration is prepared (validated, servo designed) off the RT
+// path and applied between samples with apply().
+#pragma once
+
+#include <cstdint>
+
+#include "lock/options.hpp"
+#include "lock/passage_detector.hpp"
+#include "lock/record_sink.hpp"
+#include "lock/servo.hpp"
+#include "lock/types.hpp"
+
+namespace gl::lock {
+
+// A validated, ready-to-apply parameter set: the controller options and the servo designed for
+// them. Produced off the RT path; trivially copyable, so apply() is a copy.
+struct ControllerConfig {
+  ControllerOptions options;
+  ServoDesign servo;
+  std::uint32_t revision = 0;  // caller's parameter revision, reported back in status
+};
+
+// Validates both option sets and designs the servo for the controller's calibration and
+// latency. Throws std::invalid_argument listing every error (key: message) when invalid.
+ControllerConfig prepare(const ControllerOptions& options, const ServoOptions& servo,
+                         std::uint32_t revision = 0);
+
+// Errors of both option sets without throwing (keys prefixed "lock." and "servo.").
+ConfigErrors validate_all(const ControllerOptions& options, const ServoOptions& servo);
+
+class Controller {
+ public:
+  explicit Controller(const ControllerConfig& config);
+
+  // One sample: the ADC readings (volts) in, the actuator command (volts, applied
+  // output_latency_samples later) out. Never throws; a non-finite input drives the fault state.
+  double update(double pdh_V, double trans_V) noexcept;
+
+  // --- commands (between samples) --------------------------------------------------------
+  CommandStatus arm(Strategy strategy, double ratio, Mode mode) noexcept;
+  CommandStatus disarm() noexcept;       // any state but fault -> idle, output zero
+  CommandStatus abort() noexcept;        // ends an attempt in progress and re-arms
+  CommandStatus release() noexcept;      // locked -> resting (force released), re-armed after rest
+  CommandStatus reset_fault() noexcept;  // fault -> idle
+  void fault(FaultCode code) noexcept;   // external fault: output zero, state fault
+  void apply(const ControllerConfig& config) noexcept;  // new parameters, atomically
+
+  // --- observation -----------------------------------------------------------------------
+  State state() const noexcept { return state_; }
+  Strategy strategy() const noexcept { return strategy_; }
+  Mode mode() const noexcept { return mode_; }
+  double ratio() const noexcept { return ratio_; }
+  bool armed() const noexcept { return armed_; }
+  FaultCode fault_code() const noexcept { return fault_code_; }
+  const Counters& counters() const noexcept { return counters_; }
+  const ControllerConfig& config() const noexcept { return config_; }
+  std::int64_t sample_index() const noexcept { return n_; }
+  double time_s() const noexcept { return static_cast<double>(n_) * dt_; }
+  double last_output_V() const noexcept { return last_output_V_; }
+  const Servo& servo() const noexcept { return servo_; }
+  // The record of the attempt in progress (valid while in_attempt(state())).
+  const AttemptRecord& current_record() const noexcept { return record_; }
+
+  // Finished attempt records, oldest first; false when none is waiting.
+  bool pop_record(AttemptRecord& out) noexcept { return records_.pop(out); }
+
+ private:
+  // A constant acceleration over an interval of actuator time (samples, fractional).
+  struct Segment {
+    double start = 0.0;
+    double end = 0.0;
+    double accel_m_s2 = 0.0;
+  };
+
+  void enter(State s) noexcept;
+  void start_attempt() noexcept;
+  void finish(Outcome outcome, AbortReason reason) noexcept;
+  void abort_attempt(AbortReason reason) noexcept;
+  void rearm_after(State s, double hold_s) noexcept;
+  void clear_force() noexcept;
+  double scheduled_accel() const noexcept;
+  double estimate_velocity(const Passage& p) const noexcept;
+
+  void on_crossing(const Passage& p) noexcept;
+  void on_measured(const Passage& p) noexcept;
+  void plan_pulses(const Passage& p) noexcept;
+  void engage_servo() noexcept;
+  void step_timers(double trans_V) noexcept;
+
+  ControllerConfig config_;
+  double dt_;
+  PassageDetector detector_;
+  Servo servo_;
+  RecordSink records_;
+  Counters counters_;
+  AttemptRecord record_;
+
+  State state_ = State::kIdle;
+  Strategy strategy_ = Strategy::kGuided2;
+  Mode mode_ = Mode::kLock;
+  double ratio_ = 0.1;
+  bool armed_ = false;
+  FaultCode fault_code_ = FaultCode::kNone;
+
+  std::int64_t n_ = 0;            // index of the sample being processed
+  std::int64_t state_since_ = 0;  // sample at which the state was entered
+  std::int64_t deadline_ = 0;     // timeout of the current waiting state [sample]
+  std::int64_t good_since_ = -1;  // first sample of the current run of T above threshold
+  std::int64_t low_since_ = -1;   // first sample of the current run of T below threshold
+
+  // The force plan, in actuator time (samples at which the force acts).
+  Segment segments_[3];
+  int n_segments_ = 0;
+
+  // Kinematics of the attempt.
+  double v1_ = 0.0;               // first passage velocity (signed) [m/s]
+  double t1_ = 0.0;               // first crossing [sample, fractional]
+  double force_start1_ = 0.0;     // actuator time at which the tau1 force began [sample]
+  double sign1_ = 0.0;            // direction of the first departure (+1/-1)
+  double v2_ = 0.0;               // second passage velocity (signed) [m/s]
+  double t2_ = 0.0;               // second crossing [sample]
+  double flip_ = 0.0;             // actuator time at which pulse 1 began [sample]
+  int dir2_ = 0;                  // departure direction after the second passage (+1/-1)
+  double a0_ = 0.0;               // own acceleration for the plan [m/s^2]
+  bool passage_pending_ = false;  // a crossing whose measurement is not complete yet
+
+  double last_output_V_ = 0.0;
+};
+
+}  // namespace gl::lock

@@ -1,0 +1,121 @@
+#include "lock/options.hpp"
+
+#include <array>
+#include <cmath>
+
+#include <fmt/format.h>
+
+namespace gl::lock {
+namespace {
+
+using P = Param<ControllerOptions>;
+using O = ControllerOptions;
+
+const std::array kParams = {
+    P{"sample_rate_hz", "Hz", "ADC/DAC sample rate", &O::sample_rate_hz, 1e3, 1e7},
+    P{"output_latency_samples", "samples", "command-to-actuator delay (block + converter)",
+      &O::output_latency_samples, 0, 4096},
+    P{"pdh_gain", "V/m", "PDH optical gain H on resonance (signed)", &O::pdh_gain_V_per_m, -1e15,
+      1e15},
+    P{"trans_max", "V", "transmitted power with the cavity held on resonance", &O::trans_max_V,
+      1e-3, 20.0},
+    P{"gamma", "1", "exponent of the (T_pk/T_max)^-gamma velocity correction", &O::gamma, 0.0, 5.0},
+    P{"velocity_scale", "1", "overall scale of the velocity estimate", &O::velocity_scale, 0.1,
+      10.0},
+    P{"actuator_gain", "m/s^2/V", "length acceleration per DAC volt (signed)",
+      &O::actuator_gain_m_s2_per_V, -1.0, 1.0},
+    P{"output_limit", "V", "DAC full range", &O::output_limit_V, 0.1, 10.0},
+    P{"a_act", "m/s^2", "guided-lock pulse acceleration magnitude", &O::a_act_m_s2, 1e-6, 1e-2},
+    P{"ratio", "1", "default requested terminal speed ratio D", &O::ratio, 0.0, 1.0},
+    P{"max_speed", "m/s", "passages faster than this abort the attempt", &O::max_speed_m_s, 1e-8,
+      1e-3},
+    P{"max_sequence", "s", "limit on tau1 + tau2 + tau3", &O::max_sequence_s, 1e-3, 10.0},
+    P{"passage_threshold", "1", "passage window opens at T above this fraction of T_max",
+      &O::passage_threshold, 1e-4, 0.9},
+    P{"passage_exit", "1", "passage window closes at T below this fraction of T_max",
+      &O::passage_exit, 1e-4, 0.9},
+    P{"slope_span_samples", "samples", "distance of the two PDH slope samples (even)",
+      &O::slope_span_samples, 2, 200},
+    P{"peak_window", "s", "T_pk is searched until this long after the crossing", &O::peak_window_s,
+      0.0, 5e-3},
+    P{"crossing_holdoff", "s", "minimum time between two accepted crossings",
+      &O::crossing_holdoff_s, 0.0, 0.1},
+    P{"return_timeout_factor", "1", "return timeout as a multiple of 2|v0|/a_act",
+      &O::return_timeout_factor, 1.1, 100.0},
+    P{"terminal_timeout", "s", "wait for the final passage after tau3", &O::terminal_timeout_s,
+      1e-3, 10.0},
+    P{"engage_threshold", "1", "servo switched on at T above this fraction of T_max",
+      &O::engage_threshold, 1e-3, 1.0},
+    P{"success_threshold", "1", "success: T above this fraction of T_max", &O::success_threshold,
+      1e-3, 1.0},
+    P{"success_time", "s", "success: T above success_threshold for this long", &O::success_time_s,
+      1e-4, 10.0},
+    P{"catch_timeout", "s", "no success this long after engaging: attempt failed",
+      &O::catch_timeout_s, 1e-3, 60.0},
+    P{"lock_loss_threshold", "1", "lock lost when T stays below this fraction of T_max",
+      &O::lock_loss_threshold, 1e-3, 1.0},
+    P{"lock_loss_time", "s", "lock lost when T stays low this long", &O::lock_loss_time_s, 1e-5,
+      1.0},
+    P{"lost_hold", "s", "output zero after a loss before re-arming", &O::lost_hold_s, 0.0, 10.0},
+    P{"rest", "s", "rest after release or a deceleration trial before re-arming", &O::rest_s, 0.0,
+      3600.0},
+};
+
+}  // namespace
+
+std::span<const Param<ControllerOptions>> controller_params() { return kParams; }
+
+ConfigErrors validate(const ControllerOptions& o) {
+  ConfigErrors errors;
+  check_ranges(o, controller_params(), errors);
+  if (!errors.empty()) return errors;  // relations are meaningless on out-of-range values
+
+  if (std::fabs(o.pdh_gain_V_per_m) < 1e3) {
+    errors.push_back({"pdh_gain", fmt::format("{:g} V/m is too small; |pdh_gain| must be at "
+                                              "least 1e3 V/m (its sign is the PDH sign)",
+                                              o.pdh_gain_V_per_m)});
+  }
+  if (std::fabs(o.actuator_gain_m_s2_per_V) < 1e-9) {
+    errors.push_back({"actuator_gain", fmt::format("{:g} m/s^2/V is too small; |actuator_gain| "
+                                                   "must be at least 1e-9 m/s^2/V",
+                                                   o.actuator_gain_m_s2_per_V)});
+  }
+  const double full_range = std::fabs(o.actuator_gain_m_s2_per_V) * o.output_limit_V;
+  if (o.a_act_m_s2 > full_range) {
+    errors.push_back({"a_act", fmt::format("{:g} m/s^2 exceeds the actuator's full range {:g} "
+                                           "m/s^2 (actuator_gain x output_limit)",
+                                           o.a_act_m_s2, full_range)});
+  }
+  if (o.slope_span_samples % 2 != 0) {
+    errors.push_back({"slope_span_samples",
+                      fmt::format("{} is odd; it must be even so the two samples are centred "
+                                  "on the crossing",
+                                  o.slope_span_samples)});
+  }
+  if (o.passage_exit > o.passage_threshold) {
+    errors.push_back({"passage_exit", fmt::format("{:g} is above passage_threshold {:g}; the "
+                                                  "window must close below where it opens",
+                                                  o.passage_exit, o.passage_threshold)});
+  }
+  const double dt = 1.0 / o.sample_rate_hz;
+  if (o.peak_window_s < o.slope_span_samples / 2 * dt) {
+    errors.push_back({"peak_window", fmt::format("{:g} s is shorter than half the slope span "
+                                                 "({:g} s); the peak must be searched at least "
+                                                 "as long as the slope is measured",
+                                                 o.peak_window_s, o.slope_span_samples / 2 * dt)});
+  }
+  if (o.lock_loss_threshold > o.success_threshold) {
+    errors.push_back({"lock_loss_threshold",
+                      fmt::format("{:g} is above success_threshold {:g}; a lock could be lost "
+                                  "while meeting the success criterion",
+                                  o.lock_loss_threshold, o.success_threshold)});
+  }
+  if (o.success_time_s >= o.catch_timeout_s) {
+    errors.push_back({"catch_timeout", fmt::format("{:g} s is not longer than success_time {:g} "
+                                                   "s; success could never be reached",
+                                                   o.catch_timeout_s, o.success_time_s)});
+  }
+  return errors;
+}
+
+}  // namespace gl::lock

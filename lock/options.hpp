@@ -1,0 +1,57 @@
+// Options of the guided-lock control core: calibration, actuator, passage detection, timing.
+// Defaults are the TAMA300 values of the method (guided-lock.md) for the simulated default
+// cavity (cavity-model.md). Every field is in controller_params() with unit and valid range.
+#pragma once
+
+#include <span>
+
+#include "lock/param_table.hpp"
+#include "lock/types.hpp"
+
+namespace gl::lock {
+
+struct ControllerOptions {
+  // --- the loop -------------------------------------------------------------------------
+  double sample_rate_hz = 200e3;    // ADC/DAC sample rate [Hz]; range [1e3, 1e7]
+  int output_latency_samples = 21;  // command-to-actuator delay [samples] (block 20 + DAC 1)
+
+  // --- calibration, measured beforehand (Section 3) -------------------------------------
+  double pdh_gain_V_per_m = 1.0e10;  // H: PDH slope on resonance [V/m], signed, |H| >= 1e3
+  double trans_max_V = 8.0;          // T_max: transmitted power held on resonance [V]
+  double gamma = 1.4;                // exponent of the (T_pk/T_max)^-gamma correction [1]
+  double velocity_scale = 1.0;       // overall scale of the velocity estimate [1]
+
+  // --- actuator and the guided-lock sequence (Sections 4, 5) ----------------------------
+  double actuator_gain_m_s2_per_V = 180e-6;  // length acceleration per DAC volt [m/s^2/V], signed
+  double output_limit_V = 10.0;              // DAC full range [V]
+  double a_act_m_s2 = 360e-6;                // pulse acceleration magnitude [m/s^2]
+  double ratio = 0.1;                        // default D, terminal/initial speed ratio [1]
+  double max_speed_m_s = 15e-6;              // faster passages abort the attempt [m/s]
+  double max_sequence_s = 0.15;              // tau1 + tau2 + tau3 limit (extrapolation) [s]
+
+  // --- passage detection (Section 3) ----------------------------------------------------
+  double passage_threshold = 0.03;     // window opens at T > this x T_max [1]
+  double passage_exit = 0.02;          // window closes at T < this x T_max [1]
+  int slope_span_samples = 20;         // samples between the two slope points (even) [samples]
+  double peak_window_s = 0.3e-3;       // T_pk searched until this long after the crossing [s]
+  double crossing_holdoff_s = 1.5e-3;  // no new crossing accepted within this time [s]
+
+  // --- timeouts and success (Section 6) -------------------------------------------------
+  double return_timeout_factor = 4.0;  // tau1 limit as a multiple of 2|v0|/a_act [1]
+  double terminal_timeout_s = 0.3;     // wait for the final passage after tau3 [s]
+  double engage_threshold = 0.1;       // servo switched on at T > this x T_max [1]
+  double success_threshold = 0.2;      // success: T above this x T_max ... [1]
+  double success_time_s = 0.1;         // ... continuously for this long [s]
+  double catch_timeout_s = 0.5;        // no success within this after engaging: failed [s]
+  double lock_loss_threshold = 0.1;    // lock lost: T below this x T_max ... [1]
+  double lock_loss_time_s = 2e-3;      // ... for this long [s]
+  double lost_hold_s = 20e-3;          // output zero after a loss before re-arming [s]
+  double rest_s = 30.0;                // rest after release or a deceleration trial [s]
+};
+
+std::span<const Param<ControllerOptions>> controller_params();
+
+// Every error in `o`: ranges of each field and the relations between fields.
+ConfigErrors validate(const ControllerOptions& o);
+
+}  // namespace gl::lock

@@ -1,0 +1,132 @@
+// Vocabulary of the control core: strategies, modes, states, outcomes and the attempt record.
+// Plain enums and PODs, so they can cross lock-free rings and be copied on the RT path.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <limits>
+#include <optional>
+#include <string_view>
+
+namespace gl::lock {
+
+// Section 10 of the method: how an attempt brings the cavity back to the resonance.
+enum class Strategy : std::uint8_t {
+  kNone,     // plain acquisition: the servo is switched on at a passage
+  kGuided1,  // constant-velocity guided lock (Camp 1995): pulses planned with a0 = 0
+  kGuided2,  // this method: a0 measured from the return time tau1, pulses planned with it
+};
+
+enum class Mode : std::uint8_t {
+  kLock,   // hand over to the servo when the cavity is back at the resonance
+  kDecel,  // deceleration test: no servo; the velocity at the next passage is recorded
+};
+
+enum class State : std::uint8_t {
+  kIdle,          // output zero, not armed
+  kArmed,         // waiting for a passage
+  kFirstPassage,  // crossed the resonance; tau1 force on, velocity measurement completing
+  kReturning,     // tau1: constant force towards the resonance, waiting for the return
+  kPulse1,        // tau2: force towards the resonance the cavity just left
+  kPulse2,        // tau3: force of the opposite sign, arriving at the resonance at -D |v0|
+  kCoasting,      // after tau3 with no force, waiting for the cavity to come back
+  kCatching,      // servo on, waiting for the success criterion
+  kLocked,        // servo holding the cavity on resonance
+  kLost,          // lock or catch lost; output zero for a moment, then re-armed
+  kResting,       // force released after a lock or a deceleration trial; re-arms when done
+  kFault,         // output zero until reset
+};
+
+enum class Outcome : std::uint8_t {
+  kLocked,         // success criterion met
+  kDecelMeasured,  // deceleration test: terminal velocity measured
+  kAborted,        // see AbortReason
+};
+
+enum class AbortReason : std::uint8_t {
+  kNone,
+  kMeasurementInvalid,  // passage measurement unusable (no peak, inconsistent slope)
+  kSpeedTooHigh,        // estimated speed above max_speed_m_s
+  kAccelOutOfRange,     // |a0| >= a_act: the pulses cannot be planned
+  kPlanNotFinite,       // NaN or infinity in the plan
+  kPlanTooLate,         // the first pulse would already be over when the plan is known
+  kSequenceTooLong,     // tau1 + tau2 + tau3 beyond max_sequence_s
+  kNoReturn,            // the cavity did not come back within the return timeout
+  kUnexpectedPassage,   // a passage where none is possible under the plan
+  kNoTerminalPassage,   // the cavity did not arrive at the end of the sequence
+  kCatchFailed,         // the servo did not meet the success criterion in time
+  kCommand,             // disarm or abort command during the attempt
+  kFault,               // an external fault (backend, overrun, invalid input)
+  kCount,
+};
+
+enum class FaultCode : std::uint8_t {
+  kNone,
+  kInputNotFinite,  // an ADC sample was NaN or infinite
+  kBackend,         // the device backend reported a fault
+  kOverrun,         // the real-time loop missed too many blocks
+  kCommanded,       // a test or operator forced the safe state
+};
+
+enum class CommandStatus : std::uint8_t {
+  kOk,
+  kRejectedInFault,  // commands other than reset are refused while in fault
+  kInvalidArgument,  // a value outside its valid range
+  kNotApplicable,    // e.g. release while not locked
+};
+
+inline constexpr std::size_t kAbortReasonCount = static_cast<std::size_t>(AbortReason::kCount);
+
+std::string_view to_string(Strategy s) noexcept;
+std::string_view to_string(Mode m) noexcept;
+std::string_view to_string(State s) noexcept;
+std::string_view to_string(Outcome o) noexcept;
+std::string_view to_string(AbortReason r) noexcept;
+std::string_view to_string(FaultCode f) noexcept;
+std::string_view to_string(CommandStatus c) noexcept;
+std::optional<Strategy> parse_strategy(std::string_view s) noexcept;
+std::optional<Mode> parse_mode(std::string_view s) noexcept;
+
+// Whether the state belongs to an attempt in progress (force may be applied by the plan).
+constexpr bool in_attempt(State s) noexcept {
+  return s == State::kFirstPassage || s == State::kReturning || s == State::kPulse1 ||
+         s == State::kPulse2 || s == State::kCoasting || s == State::kCatching;
+}
+
+// Everything the control core records about one attempt. Times are controller time [s] since
+// the controller started (sample index / sample rate); NaN where a quantity was not reached.
+struct AttemptRecord {
+  static constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+  std::uint32_t attempt = 0;  // 1-based attempt number since start
+  Strategy strategy = Strategy::kGuided2;
+  Mode mode = Mode::kLock;
+  Outcome outcome = Outcome::kAborted;
+  AbortReason reason = AbortReason::kNone;
+  double ratio = kNaN;          // requested D
+  double v1_m_s = kNaN;         // velocity at the first passage (signed)
+  double v2_m_s = kNaN;         // velocity at the second passage (signed), |v0| of the plan
+  double t_peak_ratio1 = kNaN;  // T_pk / T_max at the first passage
+  double t_peak_ratio2 = kNaN;  // T_pk / T_max at the second passage
+  double a0_m_s2 = kNaN;        // own acceleration used by the plan (0 for guided1)
+  double tau1_s = kNaN;         // return time, first to second passage
+  double tau2_s = kNaN;         // first pulse duration as planned
+  double tau3_s = kNaN;         // second pulse duration as planned
+  double vd_m_s = kNaN;         // terminal velocity at the final passage (signed), if measured
+  double t_start_s = kNaN;      // first passage (zero crossing) time
+  double t_second_s = kNaN;     // second passage time
+  double t_engage_s = kNaN;     // servo switched on
+  double t_end_s = kNaN;        // outcome decided
+};
+
+// Counters since start; monotonic.
+struct Counters {
+  std::uint64_t attempts = 0;
+  std::uint64_t locks = 0;
+  std::uint64_t decel_trials = 0;
+  std::uint64_t lock_losses = 0;
+  std::uint64_t faults = 0;
+  std::uint64_t records_dropped = 0;  // attempt records lost because the sink was full
+  std::array<std::uint64_t, kAbortReasonCount> aborts{};
+};
+
+}  // namespace gl::lock

@@ -1,0 +1,369 @@
+// The guided-lock state machine on the kinematic test cavity (constant own acceleration plus
+// the actuator, steady-state Airy/PDH optics, the loop's 21-sample output latency).
+//
+// Covers the success path of every strategy and mode, each failure path (no return,
+// infeasible plan, too fast, sequence too long, no terminal passage, catch failure, lock
+// loss), the commands and the safe state. Quantitative expectations are the method's closed
+// forms, which assume exact estimates: for those the cavity's finesse is lowered to 50 and the
+// slope span to 2 samples, so that the steady-state PDH curvature biases the velocity by
+// ~1e-5 (at finesse 500 it is ~0.3 % at 5 um/s, which Section 7 turns into percent-level ratio
+// errors, and into no return at all when a large a0 pushes away during the final coast).
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <memory>
+#include <utility>
+
+#include "lock/planner.hpp"
+#include "support/kinematic_loop.hpp"
+
+namespace gl::lock {
+namespace {
+
+using gl::testing::KinematicLoop;
+using gl::testing::options_for;
+using gl::testing::passing_cavity;
+
+constexpr double kAct = 360e-6;  // default a_act [m/s^2]
+
+ControllerOptions exact_options(const sim::KinematicCavityOptions& c) {
+  ControllerOptions o = options_for(c);
+  o.slope_span_samples = 2;
+  o.peak_window_s = 50e-6;
+  o.rest_s = 0.05;
+  return o;
+}
+
+// A passing cavity whose passages the estimator measures exactly (see the top of the file).
+sim::KinematicCavityOptions exact_cavity(double v_m_s, double a0_m_s2) {
+  auto c = passing_cavity(v_m_s, a0_m_s2);
+  c.finesse = 50.0;
+  return c;
+}
+
+// Runs one attempt in the given strategy and mode and returns its record.
+AttemptRecord one_attempt(const sim::KinematicCavityOptions& c, const ControllerOptions& o,
+                          Strategy s, Mode m, double ratio, KinematicLoop** keep = nullptr,
+                          const ServoOptions& servo = {}) {
+  static thread_local std::unique_ptr<KinematicLoop> loop;
+  loop = std::make_unique<KinematicLoop>(c, o, servo);
+  EXPECT_EQ(loop->controller.arm(s, ratio, m), CommandStatus::kOk);
+  AttemptRecord r;
+  EXPECT_TRUE(loop->next_record(r, 2.0)) << "no attempt record within 2 s";
+  if (keep) *keep = loop.get();
+  return r;
+}
+
+TEST(Controller, StartsIdleWithZeroOutput) {
+  const auto c = passing_cavity(3e-6, 0.0);
+  KinematicLoop loop(c, exact_options(c));
+  EXPECT_EQ(loop.controller.state(), State::kIdle);
+  loop.run_for(0.02);  // passes the resonance unarmed
+  EXPECT_EQ(loop.controller.last_output_V(), 0.0);
+  EXPECT_EQ(loop.controller.counters().attempts, 0u);
+}
+
+// The exact return of a cavity leaving at speed v with own acceleration a0 (method sign) when
+// the actuator's -a_act starts `delay` after the crossing: returns (tau1, speed at return).
+std::pair<double, double> exact_return(double v, double a0, double delay) {
+  const double x_d = v * delay - 0.5 * a0 * delay * delay;
+  const double v_d = v - a0 * delay;
+  const double a = a0 + kAct;
+  const double t = (v_d + std::sqrt(v_d * v_d + 2 * a * x_d)) / a;
+  return {delay + t, a * t - v_d};
+}
+
+TEST(Controller, Guided2MeasuresOwnAccelerationFromTheReturnTime) {
+  for (double v : {2e-6, 5e-6, -8e-6}) {
+    for (double a_phys : {-60e-6, 0.0, 90e-6}) {
+      const auto c = exact_cavity(v, a_phys);
+      const AttemptRecord r =
+          one_attempt(c, exact_options(c), Strategy::kGuided2, Mode::kDecel, 0.1);
+      // Method convention: a0 > 0 points back towards the resonance after the first passage.
+      const double a0_method = -std::copysign(1.0, v) * a_phys;
+      EXPECT_NEAR(r.a0_m_s2, a0_method, 1e-3 * kAct) << "v=" << v << " a=" << a_phys;
+      EXPECT_NEAR(r.v1_m_s, v, 1e-3 * std::fabs(v));
+      // The force starts on the sample after the crossing plus the output latency.
+      const double t_cross = r.t_start_s * 200e3;
+      const double delay = (std::floor(t_cross) + 1 + c.latency_samples - t_cross) / 200e3;
+      const auto [tau1, speed2] = exact_return(std::fabs(v), a0_method, delay);
+      EXPECT_NEAR(r.tau1_s, tau1, 0.05 / 200e3) << "v=" << v << " a=" << a_phys;
+      EXPECT_NEAR(r.v2_m_s, -std::copysign(speed2, v), 1e-3 * std::fabs(v));
+    }
+  }
+}
+
+TEST(Controller, Guided2DeceleratesToTheRequestedRatio) {
+  for (double d : {0.1, 0.3}) {
+    for (double a_phys : {-100e-6, 0.0, 100e-6}) {
+      const auto c = exact_cavity(5e-6, a_phys);
+      const AttemptRecord r = one_attempt(c, exact_options(c), Strategy::kGuided2, Mode::kDecel, d);
+      ASSERT_EQ(r.outcome, Outcome::kDecelMeasured) << to_string(r.reason);
+      EXPECT_NEAR(r.vd_m_s / r.v2_m_s, -d, 0.005) << "D=" << d << " a=" << a_phys;
+    }
+  }
+}
+
+TEST(Controller, CompensatesTheOutputLatency) {
+  for (int latency : {0, 21, 41}) {
+    auto c = exact_cavity(6e-6, 50e-6);
+    c.latency_samples = latency;
+    ServoOptions servo;
+    servo.ugf_hz = 250.0;  // the servo's margins need a lower bandwidth at 41 samples
+    const AttemptRecord r =
+        one_attempt(c, exact_options(c), Strategy::kGuided2, Mode::kDecel, 0.1, nullptr, servo);
+    ASSERT_EQ(r.outcome, Outcome::kDecelMeasured) << "latency " << latency;
+    EXPECT_NEAR(r.vd_m_s / r.v2_m_s, -0.1, 0.005) << "latency " << latency;
+    if (latency == 0) {
+      // Without latency the pulses start within a sample of the crossing: the method's own
+      // tau2 and tau3, to the few microseconds that sample shifts them.
+      const PulsePlan p = plan_pulses(std::fabs(r.v2_m_s), r.a0_m_s2, kAct, 0.1);
+      EXPECT_NEAR(r.tau2_s, p.tau2_s, 15e-6);
+      EXPECT_NEAR(r.tau3_s, p.tau3_s, 15e-6);
+    }
+  }
+}
+
+TEST(Controller, Guided1MissesTheRatioWhenOwnAccelerationIsLarge) {
+  const double a_phys = -0.3 * kAct;  // points back after a positive first passage
+  const auto c = exact_cavity(5e-6, a_phys);
+  const AttemptRecord g1 = one_attempt(c, exact_options(c), Strategy::kGuided1, Mode::kDecel, 0.1);
+  const AttemptRecord g2 = one_attempt(c, exact_options(c), Strategy::kGuided2, Mode::kDecel, 0.1);
+  EXPECT_EQ(g1.a0_m_s2, 0.0);
+  ASSERT_EQ(g2.outcome, Outcome::kDecelMeasured);
+  EXPECT_NEAR(g2.vd_m_s / g2.v2_m_s, -0.1, 0.01);
+  // Planned with a0 = 0 while a0 = +0.3 a_act acts: pulse 1 is too short for the weaker net
+  // deceleration, and the cavity arrives far from -D, or not at all.
+  if (g1.outcome == Outcome::kDecelMeasured) {
+    EXPECT_GT(std::fabs(g1.vd_m_s / g1.v2_m_s + 0.1), 0.1);
+  } else {
+    // It did not come back: a timeout, or it reached the neighbouring resonance instead.
+    EXPECT_TRUE(g1.reason == AbortReason::kNoTerminalPassage ||
+                g1.reason == AbortReason::kUnexpectedPassage)
+        << to_string(g1.reason);
+  }
+}
+
+TEST(Controller, Guided2LockModeHandsOverToTheServoAndLocks) {
+  for (double a_phys : {-50e-6, 0.0, 50e-6}) {
+    const auto c = passing_cavity(5e-6, a_phys);
+    KinematicLoop* loop = nullptr;
+    const AttemptRecord r =
+        one_attempt(c, exact_options(c), Strategy::kGuided2, Mode::kLock, 0.1, &loop);
+    ASSERT_EQ(r.outcome, Outcome::kLocked) << to_string(r.reason) << " a=" << a_phys;
+    EXPECT_EQ(loop->controller.state(), State::kLocked);
+    EXPECT_GT(r.t_engage_s, r.t_second_s);
+    loop->run_for(0.5);
+    EXPECT_EQ(loop->controller.state(), State::kLocked);
+    EXPECT_LT(std::fabs(loop->cavity.x_m()), 0.1e-9) << "held within a tenth of a line width";
+    EXPECT_EQ(loop->controller.counters().locks, 1u);
+  }
+}
+
+TEST(Controller, NoneStrategyCatchesSlowPassagesOnly) {
+  {
+    const auto c = passing_cavity(0.3e-6, 0.0);
+    const AttemptRecord r = one_attempt(c, exact_options(c), Strategy::kNone, Mode::kLock, 0.1);
+    EXPECT_EQ(r.outcome, Outcome::kLocked) << to_string(r.reason);
+  }
+  {
+    const auto c = passing_cavity(8e-6, 0.0);
+    KinematicLoop* loop = nullptr;
+    const AttemptRecord r =
+        one_attempt(c, exact_options(c), Strategy::kNone, Mode::kLock, 0.1, &loop);
+    EXPECT_EQ(r.outcome, Outcome::kAborted);
+    EXPECT_EQ(r.reason, AbortReason::kCatchFailed);
+    EXPECT_EQ(loop->controller.state(), State::kLost);
+    loop->run_for(0.05);
+    EXPECT_EQ(loop->controller.state(), State::kArmed) << "re-armed after the loss hold";
+  }
+}
+
+TEST(Controller, AbortsWhenTheCavityDoesNotReturn) {
+  // Own acceleration pushing away at 0.9 a_act: the return takes ten times the nominal time.
+  const auto c = passing_cavity(2e-6, 0.9 * kAct);
+  KinematicLoop* loop = nullptr;
+  const AttemptRecord r =
+      one_attempt(c, exact_options(c), Strategy::kGuided2, Mode::kLock, 0.1, &loop);
+  EXPECT_EQ(r.reason, AbortReason::kNoReturn);
+  EXPECT_NEAR(r.t_end_s - r.t_start_s, 4.0 * 2 * 2e-6 / kAct, 1e-3);
+  EXPECT_EQ(loop->controller.state(), State::kArmed);
+  EXPECT_EQ(loop->controller.counters().aborts[static_cast<int>(AbortReason::kNoReturn)], 1u);
+}
+
+TEST(Controller, AbortsAnInfeasiblePlanWithoutDrivingTheActuator) {
+  // Own acceleration towards the resonance beyond a_act: no pulse pair can stop it.
+  const auto c = passing_cavity(4e-6, -1.3 * kAct);
+  KinematicLoop* loop = nullptr;
+  const AttemptRecord r =
+      one_attempt(c, exact_options(c), Strategy::kGuided2, Mode::kLock, 0.1, &loop);
+  EXPECT_EQ(r.reason, AbortReason::kAccelOutOfRange);
+  EXPECT_GT(r.a0_m_s2, kAct);
+  EXPECT_EQ(loop->controller.last_output_V(), 0.0);
+  EXPECT_EQ(loop->controller.state(), State::kArmed);
+}
+
+TEST(Controller, AbortsPassagesFasterThanTheLimit) {
+  const auto c = passing_cavity(20e-6, 0.0);
+  KinematicLoop* loop = nullptr;
+  const AttemptRecord r =
+      one_attempt(c, exact_options(c), Strategy::kGuided2, Mode::kLock, 0.1, &loop);
+  EXPECT_EQ(r.reason, AbortReason::kSpeedTooHigh);
+  EXPECT_EQ(loop->controller.last_output_V(), 0.0);
+}
+
+TEST(Controller, AbortsASequenceLongerThanTheExtrapolationHolds) {
+  const auto c = passing_cavity(5e-6, 0.0);
+  ControllerOptions o = exact_options(c);
+  o.max_sequence_s = 0.04;  // the sequence needs about 4 |v0| / a_act = 56 ms
+  const AttemptRecord r = one_attempt(c, o, Strategy::kGuided2, Mode::kLock, 0.1);
+  EXPECT_EQ(r.reason, AbortReason::kSequenceTooLong);
+}
+
+// A 50 % velocity underestimate with a0 = 0 assumed (guided1): pulse 1 ends before the cavity
+// turns and pulse 2 pushes it further away (Section 7: the underestimate is beyond -D/(1+D)).
+AttemptRecord stopped_short(double terminal_timeout_s) {
+  const auto c = exact_cavity(5e-6, 0.0);
+  ControllerOptions o = exact_options(c);
+  o.velocity_scale = 0.5;
+  o.terminal_timeout_s = terminal_timeout_s;
+  return one_attempt(c, o, Strategy::kGuided1, Mode::kDecel, 0.1);
+}
+
+TEST(Controller, TimesOutWhenTheCavityStopsShortOfTheResonance) {
+  EXPECT_EQ(stopped_short(0.01).reason, AbortReason::kNoTerminalPassage);
+}
+
+TEST(Controller, DoesNotTakeTheNeighbouringResonanceForTheFinalPassage) {
+  // Given time, the cavity pushed away reaches the next resonance, lambda/2 further on,
+  // crossing it in the direction of its departure.
+  EXPECT_EQ(stopped_short(1.0).reason, AbortReason::kUnexpectedPassage);
+}
+
+TEST(Controller, FailsTheCatchWhenTheCavityArrivesTooFast) {
+  const auto c = passing_cavity(10e-6, 0.0);
+  const AttemptRecord r = one_attempt(c, exact_options(c), Strategy::kGuided2, Mode::kLock, 1.0);
+  EXPECT_EQ(r.outcome, Outcome::kAborted);
+  EXPECT_EQ(r.reason, AbortReason::kCatchFailed);
+}
+
+TEST(Controller, DetectsLockLossAndReArms) {
+  const auto c = passing_cavity(0.3e-6, 0.0);
+  KinematicLoop* loop = nullptr;
+  const AttemptRecord r =
+      one_attempt(c, exact_options(c), Strategy::kNone, Mode::kLock, 0.1, &loop);
+  ASSERT_EQ(r.outcome, Outcome::kLocked);
+  loop->cavity.set_own_acceleration(3e-3);  // beyond the actuator's 1.8e-3 m/s^2
+  ASSERT_TRUE(loop->run_until([&] { return loop->controller.state() == State::kLost; }, 0.1));
+  EXPECT_EQ(loop->controller.counters().lock_losses, 1u);
+  EXPECT_EQ(loop->controller.last_output_V(), 0.0);
+  loop->cavity.set_own_acceleration(0.0);
+  loop->run_for(0.03);
+  EXPECT_EQ(loop->controller.state(), State::kArmed);
+}
+
+TEST(Controller, ReleaseRestsThenReArms) {
+  const auto c = passing_cavity(0.3e-6, 0.0);
+  KinematicLoop* loop = nullptr;
+  one_attempt(c, exact_options(c), Strategy::kNone, Mode::kLock, 0.1, &loop);
+  ASSERT_EQ(loop->controller.state(), State::kLocked);
+  EXPECT_EQ(loop->controller.release(), CommandStatus::kOk);
+  EXPECT_EQ(loop->controller.state(), State::kResting);
+  // No force at all for the whole rest, then the next attempt (the cavity still sits on the
+  // resonance, so plain acquisition engages again at once).
+  const bool forced =
+      loop->run_until([&] { return loop->controller.last_output_V() != 0.0; }, 0.049);
+  EXPECT_FALSE(forced);
+  EXPECT_EQ(loop->controller.state(), State::kResting);
+  EXPECT_EQ(loop->controller.release(), CommandStatus::kNotApplicable);
+  loop->run_for(0.002);
+  EXPECT_NE(loop->controller.state(), State::kResting);
+  EXPECT_EQ(loop->controller.counters().attempts, 2u);
+}
+
+TEST(Controller, DisarmDuringAnAttemptRecordsItAndZeroesTheOutput) {
+  const auto c = passing_cavity(5e-6, 0.0);
+  KinematicLoop loop(c, exact_options(c));
+  ASSERT_EQ(loop.controller.arm(Strategy::kGuided2, 0.1, Mode::kLock), CommandStatus::kOk);
+  ASSERT_TRUE(loop.run_until([&] { return loop.controller.state() == State::kReturning; }, 0.1));
+  EXPECT_NE(loop.controller.last_output_V(), 0.0);
+  EXPECT_EQ(loop.controller.disarm(), CommandStatus::kOk);
+  loop.step();
+  EXPECT_EQ(loop.controller.last_output_V(), 0.0);
+  EXPECT_EQ(loop.controller.state(), State::kIdle);
+  AttemptRecord r;
+  ASSERT_TRUE(loop.controller.pop_record(r));
+  EXPECT_EQ(r.reason, AbortReason::kCommand);
+}
+
+TEST(Controller, FaultDrivesTheSafeStateUntilReset) {
+  const auto c = passing_cavity(5e-6, 0.0);
+  KinematicLoop loop(c, exact_options(c));
+  loop.controller.arm(Strategy::kGuided2, 0.1, Mode::kLock);
+  ASSERT_TRUE(loop.run_until([&] { return loop.controller.state() == State::kReturning; }, 0.1));
+  loop.controller.fault(FaultCode::kBackend);
+  loop.step();
+  EXPECT_EQ(loop.controller.state(), State::kFault);
+  EXPECT_EQ(loop.controller.last_output_V(), 0.0);
+  EXPECT_EQ(loop.controller.arm(Strategy::kGuided2, 0.1, Mode::kLock),
+            CommandStatus::kRejectedInFault);
+  loop.run_for(0.1);
+  EXPECT_EQ(loop.controller.last_output_V(), 0.0);
+  EXPECT_EQ(loop.controller.reset_fault(), CommandStatus::kOk);
+  EXPECT_EQ(loop.controller.state(), State::kIdle);
+  AttemptRecord r;
+  ASSERT_TRUE(loop.controller.pop_record(r));
+  EXPECT_EQ(r.reason, AbortReason::kFault);
+}
+
+TEST(Controller, NonFiniteInputIsAFault) {
+  const auto c = passing_cavity(5e-6, 0.0);
+  KinematicLoop loop(c, exact_options(c));
+  loop.controller.arm(Strategy::kGuided2, 0.1, Mode::kLock);
+  EXPECT_EQ(loop.controller.update(NAN, 1.0), 0.0);
+  EXPECT_EQ(loop.controller.state(), State::kFault);
+  EXPECT_EQ(loop.controller.fault_code(), FaultCode::kInputNotFinite);
+}
+
+TEST(Controller, RejectsInvalidArmArguments) {
+  const auto c = passing_cavity(5e-6, 0.0);
+  KinematicLoop loop(c, exact_options(c));
+  EXPECT_EQ(loop.controller.arm(Strategy::kGuided2, 1.5, Mode::kLock),
+            CommandStatus::kInvalidArgument);
+  EXPECT_EQ(loop.controller.arm(Strategy::kGuided2, NAN, Mode::kLock),
+            CommandStatus::kInvalidArgument);
+  EXPECT_EQ(loop.controller.arm(Strategy::kNone, 0.1, Mode::kDecel),
+            CommandStatus::kInvalidArgument);
+  EXPECT_EQ(loop.controller.state(), State::kIdle);
+}
+
+TEST(Controller, NewParametersAbortAPlanMadeWithTheOldOnes) {
+  const auto c = passing_cavity(5e-6, 0.0);
+  const ControllerOptions o = exact_options(c);
+  KinematicLoop loop(c, o);
+  loop.controller.arm(Strategy::kGuided2, 0.1, Mode::kLock);
+  ASSERT_TRUE(loop.run_until([&] { return loop.controller.state() == State::kReturning; }, 0.1));
+  ControllerOptions changed = o;
+  changed.a_act_m_s2 = 300e-6;
+  loop.controller.apply(prepare(changed, ServoOptions{}, 7));
+  EXPECT_EQ(loop.controller.state(), State::kArmed);
+  EXPECT_EQ(loop.controller.config().revision, 7u);
+  EXPECT_EQ(loop.controller.config().options.a_act_m_s2, 300e-6);
+  loop.step();
+  EXPECT_EQ(loop.controller.last_output_V(), 0.0);
+}
+
+TEST(Controller, DecelModeRestsAndRunsTheNextTrial) {
+  const auto c = passing_cavity(5e-6, 0.0);
+  KinematicLoop* loop = nullptr;
+  const AttemptRecord r =
+      one_attempt(c, exact_options(c), Strategy::kGuided2, Mode::kDecel, 0.3, &loop);
+  ASSERT_EQ(r.outcome, Outcome::kDecelMeasured);
+  EXPECT_EQ(loop->controller.state(), State::kResting);
+  EXPECT_EQ(loop->controller.counters().decel_trials, 1u);
+  loop->run_for(0.06);
+  EXPECT_EQ(loop->controller.state(), State::kArmed);
+}
+
+}  // namespace
+}  // namespace gl::lock
