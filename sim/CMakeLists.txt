@@ -1,4 +1,21 @@
 # sim/: the simulated cavity. Pure: no threads, clocks, I/O or logging.
-add_library(gl_sim INTERFACE)
-target_include_directories(gl_sim INTERFACE ${PROJECT_SOURCE_DIR})
-target_link_libraries(gl_sim INTERFACE Eigen3::Eigen fmt::fmt)
+add_library(gl_sim STATIC
+  cavity.cpp
+  cavity_options.cpp
+  optics_constants.cpp
+  residual_study.cpp
+  rng.cpp
+  seismic.cpp
+  spectrum.cpp
+  state_space.cpp
+)
+target_include_directories(gl_sim PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(gl_sim PUBLIC Eigen3::Eigen fmt::fmt)
+
+gl_add_test(NAME sim_tests
+  SOURCES
+    ${PROJECT_SOURCE_DIR}/tests/unit/sim_optics_test.cpp
+    ${PROJECT_SOURCE_DIR}/tests/unit/sim_seismic_test.cpp
+    ${PROJECT_SOURCE_DIR}/tests/unit/sim_mechanics_test.cpp
+    ${PROJECT_SOURCE_DIR}/tests/unit/sim_options_test.cpp
+  LIBS gl_sim)

@@ -1,0 +1,52 @@
+// Cost of the simulated cavity per 200 kHz ADC sample. Goal: <= 50 ns per sample (>= 100x
+// faster than real time on one core) for the full model.
+#include <cstdint>
+
+#include <benchmark/benchmark.h>
+
+#include "sim/cavity.hpp"
+#include "sim/seismic.hpp"
+
+namespace {
+
+// Full model: seismic motion, suspension and coil driver, time-domain optics with sidebands,
+// detector noise and bandwidths, converters. Items = ADC samples.
+void BM_SimulatorStepFull(benchmark::State& state) {
+  gl::sim::Cavity cav(gl::sim::CavityOptions{}, 1);
+  std::int16_t code = 0;
+  for (auto _ : state) {
+    const gl::sim::AdcFrame f = cav.step(code);
+    code = static_cast<std::int16_t>(f.pdh >> 4);  // a data dependency, as a servo would add
+    benchmark::DoNotOptimize(f);
+  }
+  state.SetItemsProcessed(state.iterations());
+}
+BENCHMARK(BM_SimulatorStepFull);
+
+// Optics and detection alone: seismic off, detector noise off (no normal deviates).
+void BM_SimulatorStepOptics(benchmark::State& state) {
+  gl::sim::CavityOptions o;
+  o.seismic_enabled = false;
+  o.shot_noise = false;
+  o.trans_noise_V_rtHz = 0.0;
+  o.pdh_noise_V_rtHz = 0.0;
+  gl::sim::Cavity cav(o, 1);
+  cav.set_imposed_motion(gl::sim::ImposedMotion{0.0, 5e-6, 0.0});
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(cav.step(0));
+  }
+  state.SetItemsProcessed(state.iterations());
+}
+BENCHMARK(BM_SimulatorStepOptics);
+
+// The seismic shaping filter alone.
+void BM_SimulatorStepSeismic(benchmark::State& state) {
+  gl::sim::SeismicModel m(gl::sim::SeismicParams{}, 200e3, 1);
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(m.next());
+  }
+  state.SetItemsProcessed(state.iterations());
+}
+BENCHMARK(BM_SimulatorStepSeismic);
+
+}  // namespace

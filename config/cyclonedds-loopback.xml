@@ -1,0 +1,23 @@
+<?xml version="1.0" encoding="UTF-8"?>
+<!-- guidelock's default Cyclone DDS configuration: loopback only. Every guidelock program uses it
+     unless CYCLONEDDS_URI is set (the daemon and the clients embed this very file at build time).
+     No multicast, unicast discovery to 127.0.0.1 only, participant indices chosen automatically;
+     Cyclone 0.10.2 starts only MaxAutoParticipantIndex processes per host, so keep it well above
+     what runs at once (every guidelockctl call counts while it runs). -->
+<CycloneDDS xmlns="https://cdds.io/config">
+  <Domain Id="any">
+    <General>
+      <Interfaces>
+        <NetworkInterface name="lo" multicast="false"/>
+      </Interfaces>
+      <AllowMulticast>false</AllowMulticast>
+    </General>
+    <Discovery>
+      <ParticipantIndex>auto</ParticipantIndex>
+      <MaxAutoParticipantIndex>60</MaxAutoParticipantIndex>
+      <Peers>
+        <Peer Address="127.0.0.1"/>
+      </Peers>
+    </Discovery>
+  </Domain>
+</CycloneDDS>

@@ -1,0 +1,88 @@
+// Parsing and message helpers of the configuration loader; see toml_config.hpp.
+#include "config/toml_config.hpp"
+
+#include <fstream>
+#include <sstream>
+#include <stdexcept>
+
+namespace gl::config {
+
+namespace {
+
+[[noreturn]] void throw_parse_error(std::string_view source, const toml::parse_error& e) {
+  const auto& b = e.source().begin;
+  throw std::runtime_error(fmt::format("{}:{}:{}: {}", source, b.line, b.column, e.description()));
+}
+
+}  // namespace
+
+toml::table parse_file(const std::string& path) {
+  // Opened here rather than by toml::parse_file so that a missing file gives an errno-style
+  // message instead of a parse error at 0:0.
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw std::runtime_error(fmt::format("{}: cannot open configuration file", path));
+  std::ostringstream text;
+  text << in.rdbuf();
+  if (in.bad()) throw std::runtime_error(fmt::format("{}: read error", path));
+  return parse_string(text.str(), path);
+}
+
+toml::table parse_string(std::string_view text, std::string_view source_name) {
+  try {
+    return toml::parse(text, source_name);
+  } catch (const toml::parse_error& e) {
+    throw_parse_error(source_name, e);
+  }
+}
+
+namespace detail {
+
+std::string where(const toml::node& node) {
+  const auto& b = node.source().begin;
+  if (b.line == 0) return {};
+  return fmt::format("at line {}", b.line);
+}
+
+std::string at(const toml::node& node) {
+  const std::string w = where(node);
+  return w.empty() ? w : " (" + w + ")";
+}
+
+std::string_view type_name(const toml::node& node) {
+  switch (node.type()) {
+    case toml::node_type::table:
+      return "table";
+    case toml::node_type::array:
+      return "array";
+    case toml::node_type::string:
+      return "string";
+    case toml::node_type::integer:
+      return "integer";
+    case toml::node_type::floating_point:
+      return "float";
+    case toml::node_type::boolean:
+      return "boolean";
+    case toml::node_type::date:
+      return "date";
+    case toml::node_type::time:
+      return "time";
+    case toml::node_type::date_time:
+      return "date-time";
+    case toml::node_type::none:
+      break;
+  }
+  return "value";
+}
+
+std::string valid_keys(std::span<const std::string_view> keys) {
+  std::string out;
+  for (auto k : keys) {
+    if (!out.empty()) out += ", ";
+    out += k;
+  }
+  return out;
+}
+
+}  // namespace detail
+
+}  // namespace gl::config

@@ -1,0 +1,183 @@
+// The simulated suspended Fabry-Perot cavity: free seismic motion, the suspended mirror under the
+// actuator, time-domain optics exact for a moving mirror, PDH and transmission detection, and the
+// 16-bit converters at 200 kHz. It is the plant of the simulated backend and of the studies.
+//
+// ## Signal chain of one step (one ADC/DAC sample, dt = 1/sample_rate_hz)
+//
+// 1. DAC: the code given at the previous step becomes volts (dac_range_V / 32768 per code; the
+//    int16 range is the saturation at full scale). One sample of converter latency: the code
+//    given at step n drives the force from step n+1 on.
+// 2. Coil driver: one real pole at coil_driver_pole_hz, exact for the held DAC output; its
+//    average over the sample is the applied acceleration a_act = actuator_N_per_V / mass * V
+//    (180e-6 m/s^2 per V static by default: full range 10 V <-> 1800e-6 m/s^2).
+// 3. Suspension: the actuated length x_p obeys x_p'' = a_act - (w0/Q) x_p' - w0^2 x_p, discretised
+//    exactly for a_act held over the sample. The free motion (SeismicModel, or an imposed
+//    trajectory) adds on top: x_total = length_offset + x_free + x_p.
+// 4. Optics, the round-trip recursion at 2L/c, not at the sample rate:
+//        E_k = t1 E_in + r1 r2 e^{i phi(t_k)} E_{k-1},   phi = 4 pi x_total / lambda,
+//    with t_k on the round-trip grid (2.5 round trips per sample by default). This is the
+//    spec's e^{-2ikx} recursion written in airy.hpp's e^{+i phi} convention (time dependence
+//    e^{-i w t}); build-up, storage time, Doppler ringing and successive resonances (x_total
+//    spans many FSRs) emerge from it. The transmitted power is T2 |E|^2, the reflected carrier
+//    field (t1 E - E_in) / r1, both at the exact sample instant t_s: E(t_s) = t1 E_in +
+//    r1 r2 e^{i phi(t_s)} E(t_s - 2L/c), with E(t_s - 2L/c) interpolated linearly between the
+//    two round-trip events around it (error <= theta^2/8 of the stored field when its phase
+//    advances theta per round trip: 1e-3 at 10 um/s one storage time after a passage). Holding
+//    the last event instead would jitter the sampling instant by up to 2L/c = 2 us.
+//    Error bound: x_total is interpolated linearly inside a sample, so phi is exact to
+//    (4 pi / lambda) |a| dt^2 / 8 (4e-8 rad at 1e-3 m/s^2). e^{i phi} is advanced by phasor
+//    rotation, not by sincos per round trip: the per-sample and per-round-trip rotations use
+//    8th-order Taylor sincos for |dphi| <= 0.05 rad (error < 1e-15 per rotation; speeds below
+//    0.85 mm/s) and libm beyond; the phasor is renormalised each sample. Round-off random-walks
+//    the phase by ~1e-16 rad per sample (1e-12 rad after 10^8 samples).
+// 5. Sidebands (documented approximation): the +-f_mod sidebands are treated adiabatically,
+//    with the static reflection F(phi +- theta) at the instant's phase (theta = 2 pi f_mod 2L/c).
+//    Exact while the sidebands are far from their own resonances (10 line widths at defaults)
+//    or pass them slowly; their own Doppler ringing is not modelled. The demodulated signal is
+//        eps = 2 Im{ [E_c E_+^* - E_c^* E_-] e^{-i psi} }    [W]
+//    (Black 2001 eq. 4.3 with the dynamic carrier field E_c), and the static sideband
+//    transmission is added to the transmitted power. psi = demod_phase_rad + the phase of
+//    maximum static slope (which is ~0.1 rad, not 0, at the defaults since the sidebands are
+//    not fully reflected), so the option 0 is always the optimum.
+// 6. Detection: pdh_V = sign * pdh_gain * eps, trans_V = trans_gain * P_t, each with white
+//    electronic noise (ASD given) and shot noise sqrt(2 h nu P) of the detected power (for PDH
+//    the DC reflected power, ignoring the demodulation factor of order 1), then a one-pole
+//    low-pass (detector / demodulator bandwidth) at the sample rate. `sign` makes the static
+//    PDH slope positive: S_PDH = +H x near every carrier resonance.
+// 7. ADC: 16 bits over +-adc_range_V, rounding to nearest, clipping at the int16 limits.
+//
+// Defaults (TAMA300-like): T_max = analytic_trans_max_V() = 7.99 V; H =
+// analytic_pdh_gain_V_per_m() = 1.88e10 V/m; static PDH peak 5.0 V; storage time 2LF/(pi c) =
+// 0.318 ms (amplitude), line width lambda/(2F) = 1.06 nm.
+//
+// Real-time safety: the constructor allocates and throws; step() and all const accessors are
+// noexcept, allocation-free and run on preallocated state.
+#pragma once
+
+#include <complex>
+#include <cstdint>
+
+#include "sim/cavity_options.hpp"
+#include "sim/optics_constants.hpp"
+#include "sim/rng.hpp"
+#include "sim/seismic.hpp"
+
+namespace gl::sim {
+
+// ADC codes of one sample.
+struct AdcFrame {
+  std::int16_t pdh;
+  std::int16_t trans;
+};
+
+// The true state after the latest step (the instant the returned AdcFrame samples).
+struct Truth {
+  double t_s = 0.0;         // time since construction [s]
+  double x_m = 0.0;         // length deviation from the nearest carrier resonance [m]
+  double v_m_s = 0.0;       // length velocity [m/s]
+  double a_own_m_s2 = 0.0;  // seismic + suspension acceleration, actuator excluded [m/s^2]
+  double a_act_m_s2 = 0.0;  // actuator acceleration applied over the latest sample [m/s^2]
+  double x_total_m = 0.0;   // length deviation from the resonance at x = 0 [m]
+};
+
+// A kinematic trajectory that replaces the seismic free motion (passage studies, tests):
+// x_free(t) = x0 + v t + a t^2 / 2, t from the call of set_imposed_motion(). The actuator and
+// suspension still act on top.
+struct ImposedMotion {
+  double x0_m = 0.0;
+  double v_m_s = 0.0;
+  double a_m_s2 = 0.0;
+};
+
+// The optical and analog signals of the latest step, before the ADC (tests, studies).
+struct OpticalSignals {
+  double trans_power_W = 0.0;  // transmitted power, carrier + sidebands [W]
+  double pdh_error_W = 0.0;    // demodulated eps before detector gain and sign [W]
+  double trans_V = 0.0;        // transmission detector output after its bandwidth [V]
+  double pdh_V = 0.0;          // PDH output after the demodulator low-pass [V]
+};
+
+class Cavity {
+ public:
+  // Throws std::invalid_argument naming the key (validate()) if the options are invalid.
+  Cavity(const CavityOptions& o, std::uint64_t seed);
+
+  // One sample: `dac_code` is the host's output for this sample (applied from the next one).
+  // Returns the ADC codes at the end of the sample. Real-time safe.
+  AdcFrame step(std::int16_t dac_code) noexcept;
+
+  const Truth& truth() const noexcept { return truth_; }
+  const OpticalSignals& signals() const noexcept { return sig_; }
+  const CavityOptions& options() const noexcept { return o_; }
+
+  double adc_volts_per_code() const noexcept { return adc_V_per_code_; }
+  double dac_codes_per_volt() const noexcept { return 1.0 / dac_V_per_code_; }
+  // Static PDH slope at resonance as the ADC sees it [V/m], > 0 by construction.
+  double analytic_pdh_gain_V_per_m() const { return pdh_gain_V_per_m_; }
+  // Transmission signal with the cavity held on resonance, at the ADC [V].
+  double analytic_trans_max_V() const { return k_.trans_max_V; }
+  // Amplitude storage time -2L / (c ln(r1 r2)) [s]; the power decays twice as fast.
+  double storage_time_s() const { return storage_time_s_; }
+  double round_trip_s() const { return k_.round_trip_s; }
+  const OpticsConstants& optics() const noexcept { return k_; }
+
+  // Laser on/off (ring-down): off removes carrier and sidebands at the input mirror.
+  void set_input_enabled(bool on) noexcept;
+  // Replaces the seismic free motion by a trajectory starting now (see ImposedMotion); the
+  // seismic filter pauses and resumes from its state after clear_imposed_motion(). The length
+  // jumps to x0 + the actuated part: call settle_optics() if the field should not see the jump.
+  void set_imposed_motion(const ImposedMotion& m) noexcept;
+  void clear_imposed_motion() noexcept;
+  // Sets the intracavity field and the detector states to their steady state at the current
+  // length (as if the cavity had been held there for many storage times).
+  void settle_optics() noexcept;
+
+ private:
+  void compute_outputs(double& trans_V, double& pdh_V) noexcept;
+
+  CavityOptions o_;
+  OpticsConstants k_;
+  SeismicModel seismic_;
+  Xoshiro256ss noise_rng_;
+
+  // constants
+  double dt_;
+  double k_phase_;  // 4 pi / lambda [rad/m]
+  double half_wavelength_;
+  double adc_V_per_code_, dac_V_per_code_, adc_code_per_V_;
+  double a_per_V_;               // actuator acceleration per volt [m/s^2/V]
+  double coil_beta_, coil_avg_;  // one-pole decay per sample, average factor
+  double pend_phi_[4]{}, pend_gamma_[2]{};
+  double pend_w0sq_, pend_damp_;
+  double t1_, r1_, inv_r1_, r2_, g_, t2sq_;
+  std::complex<double> sb_rot_;     // e^{i theta}
+  std::complex<double> demod_rot_;  // e^{-i psi}
+  double pdh_scale_;                // sign * pdh gain
+  double pdh_gain_V_per_m_;
+  double storage_time_s_;
+  double alpha_t_, alpha_p_;                          // detector one-pole coefficients
+  double sigma_t_e2_, sigma_p_e2_, shot_t_, shot_p_;  // noise variances per sample
+  double sigma_t_e_, sigma_p_e_;                      // electronic noise std per sample
+  double ein_on_, es_on_;                             // sqrt of carrier and sideband powers
+
+  // state
+  double ein_ = 0.0, es_ = 0.0;
+  double refl_power_W_ = 0.0;                // DC reflected power, for shot noise [W]
+  std::complex<double> e_{0.0, 0.0};         // intracavity field at the last round trip [sqrt(W)]
+  std::complex<double> e_prev_{0.0, 0.0};    // ... and at the one before
+  std::complex<double> e_sample_{0.0, 0.0};  // ... interpolated to the sample instant
+  std::complex<double> p_{1.0, 0.0};         // e^{i phi} at the sample instant
+  double t_event_ = 0.0;  // offset of the next round trip into the next sample [s]
+  double x_prev_ = 0.0;
+  std::int16_t dac_latched_ = 0;
+  double coil_V_ = 0.0;
+  double xp_ = 0.0, vp_ = 0.0;  // actuated part of the length
+  bool imposed_ = false;
+  ImposedMotion imposed_motion_{};
+  double imposed_t_ = 0.0;
+  double y_t_ = 0.0, y_p_ = 0.0;  // detector filter states [V]
+  Truth truth_{};
+  OpticalSignals sig_{};
+};
+
+}  // namespace gl::sim

@@ -1,0 +1,163 @@
+// Configuration loader (config/toml_config.hpp): a TOML section is applied to an Options struct
+// through its Param table, all or nothing, and every problem (unknown key, wrong type, out of
+// range, not whole) comes back as one error keyed "section.key" whose message names the valid
+// range. Also the parser's error text (file:line:col) and the handling of absent sections.
+#include "config/toml_config.hpp"
+
+#include <array>
+#include <cstdio>
+#include <fstream>
+#include <stdexcept>
+#include <string>
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+namespace {
+
+using ::testing::HasSubstr;
+
+struct DemoOptions {
+  double gain_V_per_m = 1.0e10;
+  int count = 3;
+  bool enabled = false;
+};
+
+constexpr std::array<gl::Param<DemoOptions>, 3> kDemoParams{{
+    {"gain_V_per_m", "V/m", "optical gain", &DemoOptions::gain_V_per_m, 1.0, 1.0e12},
+    {"count", "1", "how many", &DemoOptions::count, 1, 100},
+    {"enabled", "", "switch", &DemoOptions::enabled, 0, 1},
+}};
+
+std::span<const gl::Param<DemoOptions>> demo_params() { return kDemoParams; }
+
+DemoOptions load(std::string_view text, gl::ConfigErrors& errors) {
+  DemoOptions o;
+  const toml::table root = gl::config::parse_string(text);
+  gl::config::load_section(root, "demo", o, demo_params(), errors);
+  return o;
+}
+
+}  // namespace
+
+TEST(ConfigLoader, AppliesEveryTypedKeyOfTheSection) {
+  gl::ConfigErrors errors;
+  const DemoOptions o = load("[demo]\ngain_V_per_m = 2.5e9\ncount = 7\nenabled = true\n", errors);
+  EXPECT_TRUE(errors.empty()) << gl::join_errors(errors);
+  EXPECT_DOUBLE_EQ(o.gain_V_per_m, 2.5e9);
+  EXPECT_EQ(o.count, 7);
+  EXPECT_TRUE(o.enabled);
+}
+
+TEST(ConfigLoader, AcceptsAnIntegerLiteralForADoubleField) {
+  gl::ConfigErrors errors;
+  const DemoOptions o = load("[demo]\ngain_V_per_m = 2000\n", errors);
+  EXPECT_TRUE(errors.empty()) << gl::join_errors(errors);
+  EXPECT_DOUBLE_EQ(o.gain_V_per_m, 2000.0);
+}
+
+TEST(ConfigLoader, LeavesDefaultsWhenTheSectionIsAbsent) {
+  gl::ConfigErrors errors;
+  const DemoOptions o = load("[other]\nx = 1\n", errors);
+  EXPECT_TRUE(errors.empty());
+  EXPECT_DOUBLE_EQ(o.gain_V_per_m, DemoOptions{}.gain_V_per_m);
+  EXPECT_EQ(o.count, DemoOptions{}.count);
+}
+
+TEST(ConfigLoader, ReportsAnUnknownKeyWithSectionPrefixAndTheValidKeys) {
+  gl::ConfigErrors errors;
+  load("[demo]\ngian = 3.0\n", errors);
+  ASSERT_EQ(errors.size(), 1u);
+  EXPECT_EQ(errors[0].key, "demo.gian");
+  EXPECT_THAT(errors[0].message, HasSubstr("unknown key"));
+  EXPECT_THAT(errors[0].message, HasSubstr("gain_V_per_m"));
+  EXPECT_THAT(errors[0].message, HasSubstr("line 2"));
+}
+
+TEST(ConfigLoader, ReportsAnOutOfRangeValueNamingTheRangeAndUnit) {
+  gl::ConfigErrors errors;
+  load("[demo]\ngain_V_per_m = 1e13\n", errors);
+  ASSERT_EQ(errors.size(), 1u);
+  EXPECT_EQ(errors[0].key, "demo.gain_V_per_m");
+  EXPECT_THAT(errors[0].message, HasSubstr("[1, 1e+12] V/m"));
+}
+
+TEST(ConfigLoader, ReportsWrongTypesForEachKindOfField) {
+  gl::ConfigErrors errors;
+  load("[demo]\ngain_V_per_m = \"big\"\ncount = 2.5\nenabled = 1\n", errors);
+  ASSERT_EQ(errors.size(), 3u) << gl::join_errors(errors);
+  EXPECT_EQ(errors[0].key, "demo.gain_V_per_m");
+  EXPECT_THAT(errors[0].message, HasSubstr("expected a number, got a string"));
+  EXPECT_EQ(errors[1].key, "demo.count");
+  EXPECT_THAT(errors[1].message, HasSubstr("expected an integer"));
+  EXPECT_THAT(errors[1].message, HasSubstr("[1, 100]"));
+  EXPECT_EQ(errors[2].key, "demo.enabled");
+  EXPECT_THAT(errors[2].message, HasSubstr("boolean"));
+}
+
+TEST(ConfigLoader, AppliesNothingWhenAnyKeyOfTheSectionIsBad) {
+  gl::ConfigErrors errors;
+  const DemoOptions o = load("[demo]\ngain_V_per_m = 5.0\ncount = 1000\n", errors);
+  ASSERT_EQ(errors.size(), 1u);
+  EXPECT_DOUBLE_EQ(o.gain_V_per_m, DemoOptions{}.gain_V_per_m);
+  EXPECT_EQ(o.count, DemoOptions{}.count);
+}
+
+TEST(ConfigLoader, ReportsASectionThatIsNotATable) {
+  gl::ConfigErrors errors;
+  load("demo = 3\n", errors);
+  ASSERT_EQ(errors.size(), 1u);
+  EXPECT_EQ(errors[0].key, "demo");
+  EXPECT_THAT(errors[0].message, HasSubstr("must be a table"));
+}
+
+TEST(ConfigLoader, ErrorsOfOtherSectionsDoNotBlockThisOne) {
+  gl::ConfigErrors errors{{"lock.x", "earlier problem"}};
+  const DemoOptions o = load("[demo]\ncount = 9\n", errors);
+  EXPECT_EQ(errors.size(), 1u);
+  EXPECT_EQ(o.count, 9);
+}
+
+TEST(ConfigParser, ThrowsWithFileLineAndColumnOnASyntaxError) {
+  const std::string path = ::testing::TempDir() + "/config_test_bad.toml";
+  {
+    std::ofstream f(path);
+    f << "[demo]\ncount = = 3\n";
+  }
+  try {
+    gl::config::parse_file(path);
+    FAIL() << "no exception";
+  } catch (const std::runtime_error& e) {
+    EXPECT_THAT(e.what(), HasSubstr(path + ":2:"));
+  }
+  std::remove(path.c_str());
+}
+
+TEST(ConfigParser, ThrowsNamingTheFileWhenItCannotBeOpened) {
+  const std::string path = ::testing::TempDir() + "/does_not_exist_guidelock.toml";
+  EXPECT_THROW(
+      {
+        try {
+          gl::config::parse_file(path);
+        } catch (const std::runtime_error& e) {
+          EXPECT_THAT(e.what(), HasSubstr(path));
+          throw;
+        }
+      },
+      std::runtime_error);
+}
+
+TEST(ConfigParser, ReadsAFileWithSeveralModuleSections) {
+  const std::string path = ::testing::TempDir() + "/config_test_good.toml";
+  {
+    std::ofstream f(path);
+    f << "[daemon]\nname = \"x\"\n\n[demo]\ncount = 4\n";
+  }
+  const toml::table root = gl::config::parse_file(path);
+  gl::ConfigErrors errors;
+  DemoOptions o;
+  gl::config::load_section(root, "demo", o, demo_params(), errors);
+  EXPECT_TRUE(errors.empty()) << gl::join_errors(errors);
+  EXPECT_EQ(o.count, 4);
+  std::remove(path.c_str());
+}

@@ -1,0 +1,2 @@
+# tools/: offline programs, thin executables over the libraries.
+add_subdirectory(guidelock-sim)

@@ -1,0 +1,23 @@
+// The subcommands of guidelock-sim. Each add_*_command() creates its CLI11 subcommand on `app`
+// and returns the function that runs it after parsing (exit status).
+#pragma once
+
+#include <functional>
+
+#include <CLI/CLI.hpp>
+
+namespace gl::tools {
+
+struct Command {
+  CLI::App* app;
+  std::function<int()> run;
+};
+
+// Options every subcommand shares (set on the top-level app).
+struct CommonOptions {
+  std::string config_path;  // TOML file with a [sim] section; empty: defaults
+};
+
+Command add_residual_command(CLI::App& app, const CommonOptions& common);
+
+}  // namespace gl::tools

@@ -1,0 +1,36 @@
+// See common.hpp.
+#include "tools/guidelock-sim/common.hpp"
+
+#include <cstdio>
+#include <stdexcept>
+
+#include "config/toml_config.hpp"
+
+namespace gl::tools {
+
+gl::sim::CavityOptions load_sim_options(const std::string& config_path) {
+  gl::sim::CavityOptions o;
+  if (config_path.empty()) return o;
+  const toml::table root = gl::config::parse_file(config_path);
+  gl::ConfigErrors errors;
+  gl::config::load_section(root, "sim", o, gl::sim::cavity_params(), errors);
+  if (errors.empty()) {
+    for (auto& e : gl::sim::validate(o)) {
+      e.key = "sim." + e.key;
+      errors.push_back(std::move(e));
+    }
+  }
+  if (!errors.empty()) throw std::runtime_error(config_path + ": " + gl::join_errors(errors));
+  return o;
+}
+
+void run_gnuplot(const std::string& script) {
+  FILE* p = popen("gnuplot", "w");
+  if (p == nullptr) throw std::runtime_error("cannot start gnuplot");
+  std::fwrite(script.data(), 1, script.size(), p);
+  const int status = pclose(p);
+  if (status != 0)
+    throw std::runtime_error("gnuplot failed (status " + std::to_string(status) + ")");
+}
+
+}  // namespace gl::tools

@@ -1,0 +1,18 @@
+// Helpers shared by the guidelock-sim subcommands.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "sim/cavity_options.hpp"
+
+namespace gl::tools {
+
+// Defaults, overridden by the [sim] section of `config_path` when it is not empty. Throws
+// std::runtime_error listing every configuration error.
+gl::sim::CavityOptions load_sim_options(const std::string& config_path);
+
+// Runs gnuplot on `script` (data inline). Throws std::runtime_error if gnuplot fails.
+void run_gnuplot(const std::string& script);
+
+}  // namespace gl::tools

@@ -1,0 +1,31 @@
+// guidelock-sim: offline studies on the simulated cavity (residual study, and later the
+// velocity-estimator sweeps). Each subcommand lives in its own file (commands.hpp).
+#include <exception>
+#include <iostream>
+#include <vector>
+
+#include <CLI/CLI.hpp>
+
+#include "tools/guidelock-sim/commands.hpp"
+
+int main(int argc, char** argv) {
+  CLI::App app{"guidelock-sim: studies on the simulated suspended cavity"};
+  gl::tools::CommonOptions common;
+  app.add_option("--config", common.config_path, "TOML configuration file ([sim] section)")
+      ->check(CLI::ExistingFile);
+  app.require_subcommand(1);
+
+  std::vector<gl::tools::Command> commands;
+  commands.push_back(gl::tools::add_residual_command(app, common));
+
+  CLI11_PARSE(app, argc, argv);
+  try {
+    for (const auto& c : commands) {
+      if (c.app->parsed()) return c.run();
+    }
+  } catch (const std::exception& e) {
+    std::cerr << "guidelock-sim: " << e.what() << "\n";
+    return 1;
+  }
+  return 2;
+}
