@@ -1,0 +1,149 @@
+#include "clients/client.hpp"
+
+#include <unistd.h>
+
+#include <fmt/format.h>
+
+#include <charconv>
+#include <cmath>
+#include <random>
+#include <thread>
+
+namespace gl::client {
+namespace {
+
+std::string default_client_id() {
+  char host[64] = {0};
+  gethostname(host, sizeof host - 1);
+  std::random_device rd;
+  return fmt::format("{}-{}-{:04x}", host, getpid(), rd() & 0xffff);
+}
+
+Ack to_ack(const gl_msg_CommandAck& a) {
+  return Ack{a.status, a.reason, a.state, a.param_revision};
+}
+
+}  // namespace
+
+Client::Client(std::string cavity, std::string client_id)
+    : cavity_(std::move(cavity)),
+      id_(client_id.empty() ? default_client_id() : std::move(client_id)),
+      participant_(0),
+      commands_(participant_, cavity_, dds::Profile::kCommand),
+      acks_(participant_, cavity_, dds::Profile::kCommandAck),
+      waitset_(participant_) {
+  waitset_.attach_reader(acks_.get());
+  std::random_device rd;
+  next_correlation_ = (static_cast<std::uint64_t>(rd()) << 32) ^ rd();
+}
+
+bool Client::wait_for_daemon(std::chrono::milliseconds timeout) {
+  const auto deadline = std::chrono::steady_clock::now() + timeout;
+  while (commands_.matched_readers() < 1 || acks_.matched_writers() < 1) {
+    if (std::chrono::steady_clock::now() >= deadline) return false;
+    std::this_thread::sleep_for(std::chrono::milliseconds(2));
+  }
+  return true;
+}
+
+std::optional<Ack> Client::wait_ack(std::uint64_t correlation, bool want_final,
+                                    std::chrono::steady_clock::time_point deadline) {
+  const auto matches = [&](const Ack& a) {
+    return want_final ? a.status != gl_msg_ACCEPTED : a.status == gl_msg_ACCEPTED;
+  };
+  for (auto it = early_.begin(); it != early_.end(); ++it) {
+    if (it->first == correlation && matches(it->second)) {
+      Ack a = it->second;
+      early_.erase(it);
+      return a;
+    }
+  }
+  while (std::chrono::steady_clock::now() < deadline) {
+    std::optional<Ack> found;
+    acks_.take_each([&](const gl_msg_CommandAck& a, const dds_sample_info_t&) {
+      if (id_ != a.client) return;
+      const Ack ack = to_ack(a);
+      if (!found && a.correlation == correlation && matches(ack)) {
+        found = ack;
+      } else if (a.correlation == correlation || !found) {
+        early_.emplace_back(a.correlation, ack);
+      }
+    });
+    if (found) return found;
+    const auto left = deadline - std::chrono::steady_clock::now();
+    if (left <= std::chrono::nanoseconds::zero()) break;
+    waitset_.wait(std::min<std::chrono::nanoseconds>(left, std::chrono::milliseconds(50)));
+  }
+  return std::nullopt;
+}
+
+CommandOutcome Client::send(const CommandSpec& spec, std::chrono::milliseconds timeout,
+                            std::optional<std::uint64_t> correlation) {
+  CommandOutcome out;
+  const auto t0 = std::chrono::steady_clock::now();
+  const auto deadline = t0 + timeout;
+  if (!wait_for_daemon(timeout)) {
+    out.exit = kNoDaemon;
+    out.message = fmt::format("no guidelockd for cavity '{}' answered within {:.1f} s ({})",
+                              cavity_, std::chrono::duration<double>(timeout).count(),
+                              dds::effective_config_source());
+    return out;
+  }
+  gl_msg_Command c{};
+  dds::set_string(c.cavity, cavity_);
+  dds::set_string(c.client, id_);
+  c.correlation = correlation ? *correlation : next_correlation_++;
+  c.kind = spec.kind;
+  dds::set_string(c.strategy, spec.strategy);
+  dds::set_string(c.mode, spec.mode);
+  c.ratio = spec.ratio;
+  std::vector<gl_msg_Setting> settings(spec.settings.size());
+  for (std::size_t i = 0; i < spec.settings.size(); ++i) {
+    dds::set_string(settings[i].name, spec.settings[i].first);
+    settings[i].value = spec.settings[i].second;
+  }
+  const auto n = static_cast<std::uint32_t>(settings.size());
+  c.settings = {n, n, settings.data(), false};
+
+  const auto sent = std::chrono::steady_clock::now();
+  const dds_return_t rc = commands_.write(c);
+  if (rc < 0) {
+    out.exit = rc == DDS_RETCODE_TIMEOUT ? kTimeout : kDdsError;
+    out.message = fmt::format("sending the command failed: {}", dds_strretcode(rc));
+    return out;
+  }
+  out.accepted = wait_ack(c.correlation, false, deadline);
+  if (out.accepted) out.to_accepted = std::chrono::steady_clock::now() - sent;
+  out.final = wait_ack(c.correlation, true, deadline);
+  if (out.final) out.to_final = std::chrono::steady_clock::now() - sent;
+  if (!out.final) {
+    out.exit = kTimeout;
+    out.message = fmt::format("no answer from cavity '{}' within {:.1f} s{}", cavity_,
+                              std::chrono::duration<double>(timeout).count(),
+                              out.accepted ? " (the command was accepted, not completed)" : "");
+  } else if (out.final->status == gl_msg_REJECTED) {
+    out.exit = kRejected;
+    out.message = "rejected: " + out.final->reason;
+  }
+  return out;
+}
+
+std::optional<std::pair<std::string, double>> parse_setting(const std::string& text,
+                                                            std::string& error) {
+  const auto eq = text.find('=');
+  if (eq == std::string::npos || eq == 0 || eq + 1 == text.size()) {
+    error = "'" + text + "' is not KEY=VALUE";
+    return std::nullopt;
+  }
+  const std::string key = text.substr(0, eq);
+  const std::string value = text.substr(eq + 1);
+  double v = 0.0;
+  const auto [ptr, ec] = std::from_chars(value.data(), value.data() + value.size(), v);
+  if (ec != std::errc() || ptr != value.data() + value.size() || !std::isfinite(v)) {
+    error = "'" + value + "' (for " + key + ") is not a finite number";
+    return std::nullopt;
+  }
+  return std::make_pair(key, v);
+}
+
+}  // namespace gl::client

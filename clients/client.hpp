@@ -1,0 +1,87 @@
+// A DDS client of one cavity's guidelockd: sends commands and waits for their acknowledgement,
+// reads Status, Parameters, LockEvents and Telemetry. Used by guidelockctl and the benchmarks.
+// Not real-time code.
+#pragma once
+
+#include <chrono>
+#include <cmath>
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "idl/dds.hpp"
+
+namespace gl::client {
+
+// guidelockctl's exit codes (documented in its --help and the README).
+enum Exit : int {
+  kOk = 0,
+  kUsage = 2,        // the command line was wrong (nothing was sent)
+  kRejected = 3,     // the daemon rejected the command (reason printed)
+  kTimeout = 4,      // the daemon is there but did not answer in time
+  kNoDaemon = 5,     // no daemon for that cavity answered within the timeout
+  kDdsError = 6,     // DDS could not be set up
+  kNotPermitted = 7, // DDS Security refused this participant the topic
+};
+
+struct Ack {
+  gl_msg_AckStatus status = gl_msg_REJECTED;
+  std::string reason;
+  std::string state;
+  std::uint32_t param_revision = 0;
+};
+
+struct CommandSpec {
+  gl_msg_CommandKind kind = gl_msg_DISARM;
+  std::string strategy;  // ARM
+  std::string mode;      // ARM
+  double ratio = NAN;    // ARM; NaN: the daemon's default
+  std::vector<std::pair<std::string, double>> settings;  // SET_PARAMETERS
+};
+
+struct CommandOutcome {
+  int exit = kOk;
+  std::optional<Ack> accepted;  // the ACCEPTED ack, if one came
+  std::optional<Ack> final;     // COMPLETED or REJECTED
+  std::chrono::nanoseconds to_accepted{0};
+  std::chrono::nanoseconds to_final{0};
+  std::string message;  // for the user when exit != kOk
+};
+
+class Client {
+ public:
+  // `client_id` empty: host name, process id and a random suffix.
+  Client(std::string cavity, std::string client_id = {});
+
+  const std::string& cavity() const noexcept { return cavity_; }
+  const std::string& id() const noexcept { return id_; }
+  dds::Participant& participant() noexcept { return participant_; }
+
+  // Waits until the daemon's Command reader is matched; false on timeout.
+  bool wait_for_daemon(std::chrono::milliseconds timeout);
+
+  // Sends one command (a fresh correlation id unless given) and waits for its final ack.
+  CommandOutcome send(const CommandSpec& spec, std::chrono::milliseconds timeout,
+                      std::optional<std::uint64_t> correlation = std::nullopt);
+
+ private:
+  std::optional<Ack> wait_ack(std::uint64_t correlation, bool want_final,
+                              std::chrono::steady_clock::time_point deadline);
+
+  std::string cavity_;
+  std::string id_;
+  dds::Participant participant_;
+  dds::Writer<gl_msg_Command> commands_;
+  dds::Reader<gl_msg_CommandAck> acks_;
+  dds::WaitSet waitset_;
+  std::uint64_t next_correlation_;
+  std::vector<std::pair<std::uint64_t, Ack>> early_;  // acks taken while waiting for another
+};
+
+// Parses "key=value" (value a number, SI units); nullopt with `error` set otherwise.
+std::optional<std::pair<std::string, double>> parse_setting(const std::string& text,
+                                                            std::string& error);
+
+}  // namespace gl::client

@@ -1,0 +1,409 @@
+// guidelockctl: the command client of guidelockd, over DDS.
+//
+//   guidelockctl [--cavity NAME] [--timeout S] COMMAND ...
+//
+// Exit codes: 0 success, 2 usage error, 3 rejected by the daemon, 4 timeout (daemon found, no
+// answer in time), 5 no daemon for the cavity, 6 DDS error, 7 not permitted by DDS Security.
+#include <CLI/CLI.hpp>
+#include <fmt/format.h>
+#include <nlohmann/json.hpp>
+
+#include <chrono>
+#include <cmath>
+#include <csignal>
+#include <cstdio>
+#include <fstream>
+#include <iostream>
+#include <thread>
+
+#include "clients/client.hpp"
+
+namespace {
+
+using gl::client::Exit;
+using Clock = std::chrono::steady_clock;
+using json = nlohmann::json;
+
+volatile std::sig_atomic_t g_interrupted = 0;
+void on_signal(int) { g_interrupted = 1; }
+
+std::chrono::milliseconds to_ms(double s) {
+  return std::chrono::milliseconds(static_cast<long>(std::llround(s * 1000.0)));
+}
+
+json number(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
+
+json status_json(const gl_msg_Status& s) {
+  json aborts = json::object();
+  for (std::uint32_t i = 0; i < s.aborts._length; ++i) {
+    aborts[s.aborts._buffer[i].reason] = s.aborts._buffer[i].count;
+  }
+  return json{
+      {"cavity", s.cavity},
+      {"state", s.state},
+      {"strategy", s.strategy},
+      {"mode", s.mode},
+      {"armed", s.armed},
+      {"locked", s.locked},
+      {"safe_state", s.safe_state},
+      {"fault", s.fault},
+      {"ratio", number(s.ratio)},
+      {"param_revision", s.param_revision},
+      {"attempts", s.attempts},
+      {"locks", s.locks},
+      {"decel_trials", s.decel_trials},
+      {"lock_losses", s.lock_losses},
+      {"faults", s.faults},
+      {"aborts", aborts},
+      {"loop",
+       {{"wake_latency_p50_us", s.loop.wake_latency_p50_us},
+        {"wake_latency_p99_us", s.loop.wake_latency_p99_us},
+        {"wake_latency_p999_us", s.loop.wake_latency_p999_us},
+        {"wake_latency_max_us", s.loop.wake_latency_max_us},
+        {"exec_time_p99_us", s.loop.exec_time_p99_us},
+        {"exec_time_max_us", s.loop.exec_time_max_us},
+        {"cycles", s.loop.cycles},
+        {"overruns", s.loop.overruns},
+        {"missed_blocks", s.loop.missed_blocks},
+        {"rt_page_faults", s.loop.rt_page_faults},
+        {"telemetry_dropped", s.loop.telemetry_dropped}}},
+      {"backend", {{"name", s.backend}, {"ok", s.backend_ok}, {"health", s.backend_health}}},
+      {"controller_time_s", s.controller_time_s},
+      {"uptime_s", s.uptime_s},
+  };
+}
+
+std::string status_line(const gl_msg_Status& s) {
+  return fmt::format(
+      "{}: {}{} strategy {} D={:g} mode {} | attempts {} locks {} losses {} | loop p99 {:.1f} "
+      "us max {:.1f} us, overruns {}, missed {} | backend {} ({}) | rev {}",
+      s.cavity, s.state, s.safe_state ? " (safe state, fault " + std::string(s.fault) + ")" : "",
+      s.strategy, s.ratio, s.mode, s.attempts, s.locks, s.lock_losses,
+      s.loop.wake_latency_p99_us, s.loop.wake_latency_max_us, s.loop.overruns,
+      s.loop.missed_blocks, s.backend, s.backend_health, s.param_revision);
+}
+
+json event_json(const gl_msg_LockEvent& e) {
+  return json{{"cavity", e.cavity},         {"attempt", e.attempt},
+              {"strategy", e.strategy},     {"mode", e.mode},
+              {"outcome", e.outcome},       {"reason", e.reason},
+              {"ratio", number(e.ratio)},   {"v1_m_s", number(e.v1_m_s)},
+              {"v2_m_s", number(e.v2_m_s)}, {"t_peak_ratio1", number(e.t_peak_ratio1)},
+              {"t_peak_ratio2", number(e.t_peak_ratio2)},
+              {"a0_m_s2", number(e.a0_m_s2)}, {"tau1_s", number(e.tau1_s)},
+              {"tau2_s", number(e.tau2_s)}, {"tau3_s", number(e.tau3_s)},
+              {"vd_m_s", number(e.vd_m_s)}, {"t_start_s", number(e.t_start_s)},
+              {"t_second_s", number(e.t_second_s)}, {"t_engage_s", number(e.t_engage_s)},
+              {"t_end_s", number(e.t_end_s)}};
+}
+
+std::string event_line(const gl_msg_LockEvent& e) {
+  std::string s = fmt::format("{} attempt {} ({} {}, D={:g}): {}", e.cavity, e.attempt,
+                              e.strategy, e.mode, e.ratio, e.outcome);
+  if (std::string(e.outcome) == "aborted") s += fmt::format(" ({})", e.reason);
+  s += fmt::format(" | v1 {:+.2f} um/s v2 {:+.2f} um/s a0 {:+.1f} um/s^2 | tau1 {:.1f} ms tau2 "
+                   "{:.1f} ms tau3 {:.1f} ms | vd {:+.3f} um/s",
+                   e.v1_m_s * 1e6, e.v2_m_s * 1e6, e.a0_m_s2 * 1e6, e.tau1_s * 1e3,
+                   e.tau2_s * 1e3, e.tau3_s * 1e3, e.vd_m_s * 1e6);
+  return s;
+}
+
+int run_command(const std::string& cavity, double timeout_s, const gl::client::CommandSpec& spec,
+                const char* what) {
+  gl::client::Client client(cavity);
+  const auto out = client.send(spec, to_ms(timeout_s));
+  if (out.exit != Exit::kOk) {
+    std::fprintf(stderr, "guidelockctl %s: %s\n", what, out.message.c_str());
+    return out.exit;
+  }
+  std::printf("%s: %s (state %s, parameters revision %u) in %.1f ms\n", cavity.c_str(), what,
+              out.final->state.c_str(), out.final->param_revision,
+              std::chrono::duration<double, std::milli>(out.to_final).count());
+  return Exit::kOk;
+}
+
+// Waits for the daemon's writer of a topic to match (it exists) and for its transient-local
+// history to arrive; false if no writer matched within the timeout.
+template <class T>
+bool wait_for_writer(gl::dds::Reader<T>& r, double timeout_s) {
+  const auto deadline = Clock::now() + to_ms(timeout_s);
+  while (r.matched_writers() < 1) {
+    if (Clock::now() >= deadline || g_interrupted) return false;
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  return true;
+}
+
+int cmd_status(const std::string& cavity, double timeout_s, bool as_json, bool watch,
+               double duration_s) {
+  gl::dds::Participant p(0);
+  gl::dds::Reader<gl_msg_Status> r(p, cavity, gl::dds::Profile::kStatus);
+  if (!wait_for_writer(r, timeout_s)) {
+    std::fprintf(stderr, "guidelockctl status: no guidelockd for cavity '%s' within %.1f s\n",
+                 cavity.c_str(), timeout_s);
+    return Exit::kNoDaemon;
+  }
+  const auto start = Clock::now();
+  const auto deadline = start + to_ms(watch ? duration_s : timeout_s);
+  bool got = false;
+  bool alive = true;
+  const auto stamp = [&] { return std::chrono::duration<double>(Clock::now() - start).count(); };
+  while (Clock::now() < deadline && !g_interrupted) {
+    r.take_each([&](const gl_msg_Status& s, const dds_sample_info_t&) {
+      got = true;
+      if (as_json) {
+        json j = status_json(s);
+        if (watch) j["t_s"] = stamp();
+        std::cout << j.dump() << std::endl;
+      } else {
+        std::cout << status_line(s) << std::endl;
+      }
+    });
+    if (got && !watch) return Exit::kOk;
+    if (watch) {
+      dds_liveliness_changed_status_t lc{};
+      gl::dds::check(dds_get_liveliness_changed_status(r.get(), &lc),
+                     "dds_get_liveliness_changed_status");
+      const bool now_alive = lc.alive_count > 0;
+      if (now_alive != alive) {
+        alive = now_alive;
+        if (as_json) {
+          std::cout << json{{"event", alive ? "back" : "gone"}, {"cavity", cavity},
+                            {"t_s", stamp()}}
+                           .dump()
+                    << std::endl;
+        } else {
+          std::cout << cavity << (alive ? ": daemon back" : ": daemon gone (liveliness lost)")
+                    << std::endl;
+        }
+      }
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  if (!got) {
+    std::fprintf(stderr, "guidelockctl status: cavity '%s' sent no status within %.1f s\n",
+                 cavity.c_str(), timeout_s);
+    return Exit::kTimeout;
+  }
+  return Exit::kOk;
+}
+
+int cmd_params(const std::string& cavity, double timeout_s, bool as_json) {
+  gl::dds::Participant p(0);
+  gl::dds::Reader<gl_msg_Parameters> r(p, cavity, gl::dds::Profile::kParameters);
+  if (!wait_for_writer(r, timeout_s)) {
+    std::fprintf(stderr, "guidelockctl params: no guidelockd for cavity '%s' within %.1f s\n",
+                 cavity.c_str(), timeout_s);
+    return Exit::kNoDaemon;
+  }
+  const auto deadline = Clock::now() + to_ms(timeout_s);
+  while (Clock::now() < deadline) {
+    bool got = false;
+    r.take_each([&](const gl_msg_Parameters& m, const dds_sample_info_t&) {
+      got = true;
+      if (as_json) {
+        json items = json::object();
+        for (std::uint32_t i = 0; i < m.items._length; ++i) {
+          const auto& it = m.items._buffer[i];
+          items[it.name] = {{"value", it.value}, {"unit", it.unit}, {"min", it.min},
+                            {"max", it.max}};
+        }
+        std::cout << json{{"cavity", m.cavity}, {"revision", m.revision}, {"parameters", items}}
+                         .dump(2)
+                  << std::endl;
+      } else {
+        std::printf("%s parameters, revision %u\n", m.cavity, m.revision);
+        for (std::uint32_t i = 0; i < m.items._length; ++i) {
+          const auto& it = m.items._buffer[i];
+          std::printf("  %-24s %-14g %-10s [%g, %g]\n", it.name, it.value, it.unit, it.min,
+                      it.max);
+        }
+      }
+    });
+    if (got) return Exit::kOk;
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  std::fprintf(stderr, "guidelockctl params: no parameters from '%s' within %.1f s\n",
+               cavity.c_str(), timeout_s);
+  return Exit::kTimeout;
+}
+
+int cmd_events(const std::string& cavity, double timeout_s, bool as_json, bool follow) {
+  gl::dds::Participant p(0);
+  gl::dds::Reader<gl_msg_LockEvent> r(p, cavity, gl::dds::Profile::kLockEvent);
+  if (!wait_for_writer(r, timeout_s)) {
+    std::fprintf(stderr, "guidelockctl events: no guidelockd for cavity '%s' within %.1f s\n",
+                 cavity.c_str(), timeout_s);
+    return Exit::kNoDaemon;
+  }
+  // Historical samples arrive right after matching; give them a moment when not following.
+  const auto settle = Clock::now() + std::chrono::milliseconds(300);
+  while (!g_interrupted && (follow || Clock::now() < settle)) {
+    r.take_each([&](const gl_msg_LockEvent& e, const dds_sample_info_t&) {
+      std::cout << (as_json ? event_json(e).dump() : event_line(e)) << std::endl;
+    });
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  return Exit::kOk;
+}
+
+int cmd_telemetry(const std::string& cavity, double timeout_s, double duration_s,
+                  const std::string& csv_path, bool reliable) {
+  gl::dds::Participant p(0);
+  gl::dds::Reader<gl_msg_Telemetry> r(
+      p, cavity, reliable ? gl::dds::Profile::kTelemetryReliable : gl::dds::Profile::kTelemetry);
+  if (!wait_for_writer(r, timeout_s)) {
+    std::fprintf(stderr, "guidelockctl telemetry: no guidelockd for cavity '%s' within %.1f s\n",
+                 cavity.c_str(), timeout_s);
+    return Exit::kNoDaemon;
+  }
+  std::ofstream csv;
+  if (!csv_path.empty()) {
+    csv.open(csv_path);
+    if (!csv) {
+      std::fprintf(stderr, "guidelockctl telemetry: cannot write %s\n", csv_path.c_str());
+      return Exit::kUsage;
+    }
+    csv << "t_s,pdh_V,trans_V,out_V,state\n";
+  }
+  std::uint64_t batches = 0, samples = 0, gaps = 0;
+  std::int64_t last_seq = -1;
+  double trans_max = 0.0, t_first = NAN, t_last = NAN;
+  const auto deadline = Clock::now() + to_ms(duration_s);
+  while (Clock::now() < deadline && !g_interrupted) {
+    r.take_each(
+        [&](const gl_msg_Telemetry& t, const dds_sample_info_t&) {
+          ++batches;
+          if (last_seq >= 0 && static_cast<std::int64_t>(t.seq) != last_seq + 1) ++gaps;
+          last_seq = static_cast<std::int64_t>(t.seq);
+          if (std::isnan(t_first)) t_first = t.t0_s;
+          for (std::uint32_t i = 0; i < t.pdh_V._length; ++i) {
+            const double ti = t.t0_s + i * t.dt_s;
+            trans_max = std::max(trans_max, static_cast<double>(t.trans_V._buffer[i]));
+            if (csv) {
+              csv << fmt::format("{:.6f},{:.5g},{:.5g},{:.5g},{}\n", ti, t.pdh_V._buffer[i],
+                                 t.trans_V._buffer[i], t.out_V._buffer[i],
+                                 static_cast<int>(t.state._buffer[i]));
+            }
+            t_last = ti;
+          }
+          samples += t.pdh_V._length;
+        },
+        256);
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  const double span = std::isfinite(t_first) ? t_last - t_first : 0.0;
+  std::printf("%s telemetry: %llu batches, %llu samples over %.3f s of controller time (%.0f "
+              "samples/s), %llu gaps in the batch sequence, max transmission %.3f V%s%s\n",
+              cavity.c_str(), static_cast<unsigned long long>(batches),
+              static_cast<unsigned long long>(samples), span, span > 0 ? static_cast<double>(samples) / span : 0.0,
+              static_cast<unsigned long long>(gaps), trans_max, csv ? ", written to " : "",
+              csv ? csv_path.c_str() : "");
+  return batches > 0 ? Exit::kOk : Exit::kTimeout;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  std::signal(SIGINT, on_signal);
+  std::signal(SIGTERM, on_signal);
+
+  CLI::App app{"guidelockctl: command and observe guidelockd over DDS.\n"
+               "Exit codes: 0 ok, 2 usage, 3 rejected, 4 timeout, 5 no daemon, 6 DDS error, "
+               "7 not permitted."};
+  std::string cavity = "arm1";
+  double timeout_s = 5.0;
+  app.add_option("--cavity", cavity, "cavity name (the daemon's --cavity)")->capture_default_str();
+  app.add_option("--timeout", timeout_s, "seconds to wait for the daemon's answer")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  app.require_subcommand(1);
+
+  gl::client::CommandSpec arm_spec;
+  arm_spec.kind = gl_msg_ARM;
+  std::string strategy = "guided2", mode = "lock";
+  auto* arm = app.add_subcommand("arm", "arm the guided lock");
+  arm->add_option("--strategy", strategy, "guided2 | guided1 | none")
+      ->check(CLI::IsMember({"guided2", "guided1", "none"}))
+      ->capture_default_str();
+  arm->add_option("--ratio", arm_spec.ratio, "requested terminal speed ratio D (default: the "
+                                             "daemon's 'ratio' parameter)");
+  arm->add_option("--mode", mode, "lock | decel")
+      ->check(CLI::IsMember({"lock", "decel"}))
+      ->capture_default_str();
+  auto* disarm = app.add_subcommand("disarm", "stop trying; output zero");
+  auto* abort = app.add_subcommand("abort", "end the attempt in progress and re-arm");
+  auto* release = app.add_subcommand("release", "release a held lock; re-arm after the rest");
+  auto* reset = app.add_subcommand("reset", "leave the fault state");
+  std::vector<std::string> assignments;
+  auto* set = app.add_subcommand("set", "change parameters, all or none (KEY=VALUE, SI units)");
+  set->add_option("assignments", assignments, "KEY=VALUE ...")->required();
+  bool as_json = false, watch = false, follow = false, reliable = false;
+  double duration_s = 1.0;
+  auto* params = app.add_subcommand("params", "print the current parameter set");
+  params->add_flag("--json", as_json, "JSON output");
+  auto* status = app.add_subcommand("status", "print the daemon's status");
+  status->add_flag("--json", as_json, "JSON output (one object per line with --watch)");
+  status->add_flag("--watch", watch, "keep printing; report a daemon that goes away");
+  status->add_option("--duration", duration_s, "with --watch: stop after this many seconds")
+      ->default_val(1e9);
+  auto* events = app.add_subcommand("events", "print the attempt records");
+  events->add_flag("--json", as_json, "JSON lines, one per attempt");
+  events->add_flag("--follow", follow, "keep printing new attempts");
+  std::string csv_path;
+  double tele_s = 1.0;
+  auto* telemetry = app.add_subcommand("telemetry", "capture telemetry");
+  telemetry->add_option("--duration", tele_s, "seconds to capture")->capture_default_str();
+  telemetry->add_option("--csv", csv_path, "write the samples to this CSV file");
+  telemetry->add_flag("--reliable", reliable, "reliable reader (sees every batch)");
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    const int rc = app.exit(e);
+    return rc == 0 ? Exit::kOk : Exit::kUsage;
+  }
+
+  try {
+    if (arm->parsed()) {
+      arm_spec.strategy = strategy;
+      arm_spec.mode = mode;
+      return run_command(cavity, timeout_s, arm_spec, "arm");
+    }
+    const auto simple = [&](gl_msg_CommandKind k, const char* what) {
+      gl::client::CommandSpec s;
+      s.kind = k;
+      return run_command(cavity, timeout_s, s, what);
+    };
+    if (disarm->parsed()) return simple(gl_msg_DISARM, "disarm");
+    if (abort->parsed()) return simple(gl_msg_ABORT, "abort");
+    if (release->parsed()) return simple(gl_msg_RELEASE, "release");
+    if (reset->parsed()) return simple(gl_msg_RESET_FAULT, "reset");
+    if (set->parsed()) {
+      gl::client::CommandSpec s;
+      s.kind = gl_msg_SET_PARAMETERS;
+      for (const auto& a : assignments) {
+        std::string error;
+        const auto kv = gl::client::parse_setting(a, error);
+        if (!kv) {
+          std::fprintf(stderr, "guidelockctl set: %s\n", error.c_str());
+          return Exit::kUsage;
+        }
+        s.settings.push_back(*kv);
+      }
+      return run_command(cavity, timeout_s, s, "set");
+    }
+    if (params->parsed()) return cmd_params(cavity, timeout_s, as_json);
+    if (status->parsed()) return cmd_status(cavity, timeout_s, as_json, watch, duration_s);
+    if (events->parsed()) return cmd_events(cavity, timeout_s, as_json, follow);
+    if (telemetry->parsed()) return cmd_telemetry(cavity, timeout_s, tele_s, csv_path, reliable);
+  } catch (const gl::dds::Error& e) {
+    std::fprintf(stderr, "guidelockctl: DDS: %s\n", e.what());
+    return e.code() == DDS_RETCODE_NOT_ALLOWED_BY_SECURITY ? Exit::kNotPermitted
+                                                           : Exit::kDdsError;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "guidelockctl: %s\n", e.what());
+    return Exit::kDdsError;
+  }
+  return Exit::kUsage;
+}

@@ -1,0 +1,140 @@
+#include "idl/dds.hpp"
+
+#include <cstdlib>
+
+#include "idl/embedded_config.hpp"
+
+namespace gl::dds {
+
+dds_return_t check(dds_return_t rc, std::string_view what) {
+  if (rc < 0) {
+    throw Error(std::string(what) + ": " + dds_strretcode(rc), rc);
+  }
+  return rc;
+}
+
+const char* embedded_loopback_config() noexcept { return kEmbeddedLoopbackConfig; }
+
+std::string effective_config_source() {
+  const char* uri = std::getenv("CYCLONEDDS_URI");
+  if (uri != nullptr && *uri != '\0') return std::string("CYCLONEDDS_URI=") + uri;
+  return "built-in loopback-only configuration (config/cyclonedds-loopback.xml)";
+}
+
+void apply_profile(dds_qos_t* q, Profile p, bool writer) {
+  const auto seconds = [](double s) { return static_cast<dds_duration_t>(s * 1e9); };
+  switch (p) {
+    case Profile::kTelemetry:
+    case Profile::kTelemetryReliable:
+      // The writer offers reliable so a reliable reader can ask for it; a best-effort reader
+      // matches too. Keep-last writers never block the publishing thread.
+      if (writer || p == Profile::kTelemetryReliable) {
+        dds_qset_reliability(q, DDS_RELIABILITY_RELIABLE, seconds(0.01));
+      } else {
+        dds_qset_reliability(q, DDS_RELIABILITY_BEST_EFFORT, 0);
+      }
+      dds_qset_history(q, DDS_HISTORY_KEEP_LAST, writer ? 16 : 256);
+      dds_qset_durability(q, DDS_DURABILITY_VOLATILE);
+      break;
+    case Profile::kLockEvent:
+      dds_qset_reliability(q, DDS_RELIABILITY_RELIABLE, seconds(0.1));
+      dds_qset_durability(q, DDS_DURABILITY_TRANSIENT_LOCAL);
+      dds_qset_history(q, DDS_HISTORY_KEEP_LAST, kLockEventHistory);
+      if (writer) {
+        dds_qset_durability_service(q, 0, DDS_HISTORY_KEEP_LAST, kLockEventHistory,
+                                    DDS_LENGTH_UNLIMITED, DDS_LENGTH_UNLIMITED,
+                                    DDS_LENGTH_UNLIMITED);
+      }
+      break;
+    case Profile::kStatus:
+      dds_qset_reliability(q, DDS_RELIABILITY_RELIABLE, seconds(0.1));
+      dds_qset_durability(q, DDS_DURABILITY_TRANSIENT_LOCAL);
+      dds_qset_history(q, DDS_HISTORY_KEEP_LAST, 1);
+      dds_qset_deadline(q, seconds(kStatusDeadlineS));
+      dds_qset_liveliness(q, DDS_LIVELINESS_AUTOMATIC, seconds(kLivelinessLeaseS));
+      break;
+    case Profile::kParameters:
+      dds_qset_reliability(q, DDS_RELIABILITY_RELIABLE, seconds(0.1));
+      dds_qset_durability(q, DDS_DURABILITY_TRANSIENT_LOCAL);
+      dds_qset_history(q, DDS_HISTORY_KEEP_LAST, 1);
+      break;
+    case Profile::kCommand:
+      // Bounded blocking: a client whose daemon does not take commands gets TIMEOUT, never a
+      // hang; the daemon's reader keeps everything until it takes it.
+      dds_qset_reliability(q, DDS_RELIABILITY_RELIABLE, seconds(0.5));
+      dds_qset_history(q, DDS_HISTORY_KEEP_ALL, 0);
+      dds_qset_durability(q, DDS_DURABILITY_VOLATILE);
+      break;
+    case Profile::kCommandAck:
+      dds_qset_reliability(q, DDS_RELIABILITY_RELIABLE, seconds(0.1));
+      dds_qset_durability(q, DDS_DURABILITY_TRANSIENT_LOCAL);
+      dds_qset_history(q, DDS_HISTORY_KEEP_LAST, kAckHistory);
+      if (writer) {
+        dds_qset_durability_service(q, 0, DDS_HISTORY_KEEP_LAST, kAckHistory,
+                                    DDS_LENGTH_UNLIMITED, DDS_LENGTH_UNLIMITED,
+                                    DDS_LENGTH_UNLIMITED);
+      }
+      break;
+  }
+}
+
+Participant::Participant(dds_domainid_t domain) : domain_(domain) {
+  const char* uri = std::getenv("CYCLONEDDS_URI");
+  if (uri == nullptr || *uri == '\0') {
+    // Never let Cyclone pick an interface by itself: without an explicit configuration the
+    // domain is created from the embedded loopback-only one.
+    const dds_entity_t d = dds_create_domain(domain, embedded_loopback_config());
+    // PRECONDITION_NOT_MET: the domain already exists in this process (created the same way).
+    if (d < 0 && d != DDS_RETCODE_PRECONDITION_NOT_MET) check(d, "dds_create_domain");
+    if (d > 0) domain_entity_ = Entity(d);
+  }
+  const dds_entity_t p = dds_create_participant(domain, nullptr, nullptr);
+  check(p, "dds_create_participant (" + effective_config_source() + ")");
+  participant_ = Entity(p);
+}
+
+namespace {
+dds_qos_t* partition_qos(const std::string& partition) {
+  dds_qos_t* q = dds_create_qos();
+  if (!partition.empty()) dds_qset_partition1(q, partition.c_str());
+  return q;
+}
+}  // namespace
+
+dds_entity_t Participant::publisher(const std::string& partition) {
+  dds_qos_t* q = partition_qos(partition);
+  const dds_entity_t pub = dds_create_publisher(participant_.get(), q, nullptr);
+  dds_delete_qos(q);
+  return check(pub, "dds_create_publisher(partition " + partition + ")");
+}
+
+dds_entity_t Participant::subscriber(const std::string& partition) {
+  dds_qos_t* q = partition_qos(partition);
+  const dds_entity_t sub = dds_create_subscriber(participant_.get(), q, nullptr);
+  dds_delete_qos(q);
+  return check(sub, "dds_create_subscriber(partition " + partition + ")");
+}
+
+WaitSet::WaitSet(Participant& p) {
+  ws_ = Entity(check(dds_create_waitset(p.get()), "dds_create_waitset"));
+  guard_ = Entity(check(dds_create_guardcondition(p.get()), "dds_create_guardcondition"));
+  check(dds_waitset_attach(ws_.get(), guard_.get(), 0), "dds_waitset_attach(guard)");
+}
+
+void WaitSet::attach_reader(dds_entity_t reader) {
+  const dds_entity_t rc = check(dds_create_readcondition(reader, DDS_ANY_STATE),
+                                "dds_create_readcondition");
+  check(dds_waitset_attach(ws_.get(), rc, reader), "dds_waitset_attach(reader)");
+  conditions_.emplace_back(rc);
+}
+
+void WaitSet::wake() noexcept { dds_set_guardcondition(guard_.get(), true); }
+
+int WaitSet::wait(std::chrono::nanoseconds timeout) {
+  const dds_return_t n = dds_waitset_wait(ws_.get(), nullptr, 0, timeout.count());
+  check(n, "dds_waitset_wait");
+  dds_set_guardcondition(guard_.get(), false);
+  return n;
+}
+
+}  // namespace gl::dds

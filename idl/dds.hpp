@@ -1,0 +1,230 @@
+// Thin RAII over Cyclone DDS's C API, and the project's QoS choices per topic.
+//
+// Every dds_* return code is checked: setup calls throw gl::dds::Error naming the call and
+// dds_strretcode(); calls on running paths (write, take) return the code for the caller to count.
+// None of this is real-time code: the RT thread never touches DDS.
+#pragma once
+
+#include <dds/dds.h>
+
+#include <chrono>
+#include <stdexcept>
+#include <string>
+#include <string_view>
+#include <utility>
+#include <vector>
+
+#include "idl/guidelock.h"
+
+namespace gl::dds {
+
+class Error : public std::runtime_error {
+ public:
+  Error(std::string what, dds_return_t code) : std::runtime_error(std::move(what)), code_(code) {}
+  dds_return_t code() const noexcept { return code_; }
+
+ private:
+  dds_return_t code_;
+};
+
+// Throws Error("<what>: <dds_strretcode>") when rc < 0; returns rc otherwise.
+dds_return_t check(dds_return_t rc, std::string_view what);
+
+// The configuration a participant gets: $CYCLONEDDS_URI when set, else the project's embedded
+// loopback-only configuration (config/cyclonedds-loopback.xml).
+std::string effective_config_source();
+const char* embedded_loopback_config() noexcept;
+
+// An owned DDS entity, deleted (with its children) on destruction.
+class Entity {
+ public:
+  Entity() = default;
+  explicit Entity(dds_entity_t h) : h_(h) {}
+  Entity(Entity&& o) noexcept : h_(std::exchange(o.h_, 0)) {}
+  Entity& operator=(Entity&& o) noexcept {
+    if (this != &o) {
+      reset();
+      h_ = std::exchange(o.h_, 0);
+    }
+    return *this;
+  }
+  Entity(const Entity&) = delete;
+  Entity& operator=(const Entity&) = delete;
+  ~Entity() { reset(); }
+
+  dds_entity_t get() const noexcept { return h_; }
+  explicit operator bool() const noexcept { return h_ > 0; }
+  void reset() noexcept {
+    if (h_ > 0) dds_delete(h_);
+    h_ = 0;
+  }
+
+ private:
+  dds_entity_t h_ = 0;
+};
+
+// An owned QoS object.
+class Qos {
+ public:
+  Qos() : q_(dds_create_qos()) {}
+  Qos(const Qos&) = delete;
+  Qos& operator=(const Qos&) = delete;
+  ~Qos() { dds_delete_qos(q_); }
+  dds_qos_t* get() const noexcept { return q_; }
+
+ private:
+  dds_qos_t* q_;
+};
+
+// The topics, by the type that travels on them.
+template <class T>
+struct TopicTraits;
+#define GL_DDS_TOPIC(T, NAME)                                                  \
+  template <>                                                                  \
+  struct TopicTraits<T> {                                                      \
+    static constexpr const char* name = NAME;                                  \
+    static const dds_topic_descriptor_t* descriptor() { return &T##_desc; }    \
+  };
+GL_DDS_TOPIC(gl_msg_Telemetry, "guidelock_Telemetry")
+GL_DDS_TOPIC(gl_msg_LockEvent, "guidelock_LockEvent")
+GL_DDS_TOPIC(gl_msg_Status, "guidelock_Status")
+GL_DDS_TOPIC(gl_msg_Parameters, "guidelock_Parameters")
+GL_DDS_TOPIC(gl_msg_Command, "guidelock_Command")
+GL_DDS_TOPIC(gl_msg_CommandAck, "guidelock_CommandAck")
+#undef GL_DDS_TOPIC
+
+// QoS of each topic (writer and reader sides match these).
+enum class Profile {
+  kTelemetry,   // best-effort readers by default; the writer offers reliable, keep-last
+  kTelemetryReliable,  // a reader that must see every batch
+  kLockEvent,   // reliable, transient-local, keep-last kLockEventHistory
+  kStatus,      // reliable, transient-local, keep-last 1, deadline + liveliness
+  kParameters,  // reliable, transient-local, keep-last 1
+  kCommand,     // reliable, keep-all (bounded blocking on the client)
+  kCommandAck,  // reliable, transient-local, keep-last kAckHistory per (cavity, client)
+};
+
+inline constexpr int kLockEventHistory = 100;
+inline constexpr int kAckHistory = 32;
+inline constexpr double kStatusDeadlineS = 1.0;   // published at >= 2 Hz
+inline constexpr double kLivelinessLeaseS = 1.0;  // automatic liveliness
+
+void apply_profile(dds_qos_t* q, Profile p, bool writer);
+
+class Participant {
+ public:
+  // Domain from the effective configuration (see effective_config_source()).
+  explicit Participant(dds_domainid_t domain = 0);
+  dds_entity_t get() const noexcept { return participant_.get(); }
+  dds_domainid_t domain() const noexcept { return domain_; }
+
+  // A publisher and subscriber in `partition` ("" = default partition, "*" = all: readers only).
+  dds_entity_t publisher(const std::string& partition);
+  dds_entity_t subscriber(const std::string& partition);
+
+  template <class T>
+  dds_entity_t topic() {
+    const dds_entity_t t = dds_create_topic(participant_.get(), TopicTraits<T>::descriptor(),
+                                            TopicTraits<T>::name, nullptr, nullptr);
+    check(t, std::string("dds_create_topic(") + TopicTraits<T>::name + ")");
+    return t;
+  }
+
+ private:
+  Entity domain_entity_;
+  Entity participant_;
+  dds_domainid_t domain_;
+};
+
+template <class T>
+class Writer {
+ public:
+  Writer(Participant& p, const std::string& partition, Profile profile) {
+    Qos q;
+    apply_profile(q.get(), profile, true);
+    const dds_entity_t w =
+        dds_create_writer(p.publisher(partition), p.topic<T>(), q.get(), nullptr);
+    check(w, std::string("dds_create_writer(") + TopicTraits<T>::name + ")");
+    w_ = Entity(w);
+  }
+  // Returns the DDS code (DDS_RETCODE_OK, or e.g. TIMEOUT when reliable readers lag).
+  dds_return_t write(const T& sample) noexcept { return dds_write(w_.get(), &sample); }
+  dds_entity_t get() const noexcept { return w_.get(); }
+  int matched_readers() const {
+    dds_publication_matched_status_t st{};
+    check(dds_get_publication_matched_status(w_.get(), &st), "dds_get_publication_matched_status");
+    return static_cast<int>(st.current_count);
+  }
+
+ private:
+  Entity w_;
+};
+
+template <class T>
+class Reader {
+ public:
+  Reader(Participant& p, const std::string& partition, Profile profile) {
+    Qos q;
+    apply_profile(q.get(), profile, false);
+    const dds_entity_t r =
+        dds_create_reader(p.subscriber(partition), p.topic<T>(), q.get(), nullptr);
+    check(r, std::string("dds_create_reader(") + TopicTraits<T>::name + ")");
+    r_ = Entity(r);
+  }
+
+  // Takes up to `max` valid samples (dispose/unregister notifications are skipped) into `out`
+  // (appended, copied out of the loan). Returns the number taken, or a negative DDS code.
+  template <class Fn>
+  int take_each(Fn&& fn, int max = 64) {
+    std::vector<void*> ptrs(static_cast<std::size_t>(max), nullptr);
+    std::vector<dds_sample_info_t> infos(static_cast<std::size_t>(max));
+    const dds_return_t n = dds_take(r_.get(), ptrs.data(), infos.data(),
+                                    static_cast<std::size_t>(max), static_cast<uint32_t>(max));
+    if (n < 0) return n;
+    int valid = 0;
+    for (int i = 0; i < n; ++i) {
+      if (!infos[static_cast<std::size_t>(i)].valid_data) continue;
+      fn(*static_cast<const T*>(ptrs[static_cast<std::size_t>(i)]),
+         infos[static_cast<std::size_t>(i)]);
+      ++valid;
+    }
+    dds_return_loan(r_.get(), ptrs.data(), n);
+    return valid;
+  }
+
+  dds_entity_t get() const noexcept { return r_.get(); }
+  int matched_writers() const {
+    dds_subscription_matched_status_t st{};
+    check(dds_get_subscription_matched_status(r_.get(), &st),
+          "dds_get_subscription_matched_status");
+    return static_cast<int>(st.current_count);
+  }
+
+ private:
+  Entity r_;
+};
+
+// Waits on a set of entities' read conditions (and a guard to wake it); not real-time code.
+class WaitSet {
+ public:
+  explicit WaitSet(Participant& p);
+  void attach_reader(dds_entity_t reader);   // triggers when data is available
+  void wake() noexcept;                      // from any thread
+  // Returns the number of triggered conditions (0 on timeout).
+  int wait(std::chrono::nanoseconds timeout);
+
+ private:
+  Entity ws_;
+  Entity guard_;
+  std::vector<Entity> conditions_;
+};
+
+// Copies a string into a bounded IDL string member (char[N]), truncating.
+template <std::size_t N>
+void set_string(char (&dst)[N], std::string_view src) noexcept {
+  const std::size_t n = src.size() < N - 1 ? src.size() : N - 1;
+  for (std::size_t i = 0; i < n; ++i) dst[i] = src[i];
+  dst[n] = '\0';
+}
+
+}  // namespace gl::dds
