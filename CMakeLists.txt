@@ -31,6 +31,7 @@ find_package(tomlplusplus REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(Threads REQUIRED)
+find_package(CycloneDDS 0.10 REQUIRED)
 
 if(GUIDELOCK_BUILD_TESTS)
   enable_testing()
@@ -55,7 +56,7 @@ endfunction()
 
 # Libraries, one per folder; each declares its own tests next to it. A subset can be built
 # with -DGUIDELOCK_COMPONENTS="lock;sim" (dependencies first).
-set(GUIDELOCK_COMPONENTS "lock;sim;config;rt;daemon;tools;bench" CACHE STRING "Folders to build")
+set(GUIDELOCK_COMPONENTS "lock;sim;config;idl;rt;daemon;clients;tools;bench" CACHE STRING "Folders to build")
 foreach(dir ${GUIDELOCK_COMPONENTS})
   if(EXISTS ${PROJECT_SOURCE_DIR}/${dir}/CMakeLists.txt)
     add_subdirectory(${dir})

@@ -1,5 +1,15 @@
 # bench/: Google Benchmark programs. Figures come from here, never from timed unit tests.
 # One executable, guidelock-bench; add sources to GUIDELOCK_BENCH_SOURCES.
+# rt-latency SECONDS: the RT loop against cyclictest (a script; needs guidelockd, not Google
+# Benchmark, so it is generated before the early return).
+if(TARGET guidelockd)
+  file(READ ${CMAKE_CURRENT_SOURCE_DIR}/rt_latency.sh.in GL_RT_LATENCY_SCRIPT)
+  string(REPLACE "@GUIDELOCKD@" "$<TARGET_FILE:guidelockd>" GL_RT_LATENCY_SCRIPT
+         "${GL_RT_LATENCY_SCRIPT}")
+  file(GENERATE OUTPUT ${CMAKE_CURRENT_BINARY_DIR}/rt-latency CONTENT "${GL_RT_LATENCY_SCRIPT}"
+       FILE_PERMISSIONS OWNER_READ OWNER_WRITE OWNER_EXECUTE GROUP_READ GROUP_EXECUTE WORLD_READ
+                        WORLD_EXECUTE)
+endif()
 if(NOT GUIDELOCK_BUILD_BENCH)
   return()
 endif()

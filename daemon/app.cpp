@@ -1,0 +1,266 @@
+#include "daemon/app.hpp"
+
+#include <signal.h>
+
+#include <chrono>
+#include <csignal>
+#include <thread>
+
+#include <fmt/format.h>
+#include <spdlog/spdlog.h>
+#include <nlohmann/json.hpp>
+
+#include "daemon/notify.hpp"
+#include "daemon/supervisor.hpp"
+#include "rt/factory.hpp"
+#include "rt/thread_setup.hpp"
+
+namespace gl::daemon {
+namespace {
+
+volatile std::sig_atomic_t g_stop = 0;
+
+void on_stop_signal(int) { g_stop = 1; }
+
+std::string describe(const ConfigErrors& errors) {
+  return fmt::format("configuration has {} error(s): {}", errors.size(), join_errors(errors));
+}
+
+SupervisorOptions supervisor_options(const DaemonConfig& c, const CliOptions& cli) {
+  SupervisorOptions s;
+  s.cavity = c.daemon.cavity;
+  s.ready_cycles = c.daemon.ready_cycles;
+  s.heartbeat_timeout_s = c.daemon.heartbeat_timeout_s;
+  s.status_interval_s = c.daemon.status_interval_s;
+  s.test_stall_after_s = cli.test_stall_after_s;
+  return s;
+}
+
+rt::Command arm_command(const DaemonConfig& c) {
+  rt::Command cmd;
+  cmd.id = 1;
+  cmd.kind = rt::CommandKind::kArm;
+  cmd.strategy = c.daemon.strategy;
+  cmd.mode = c.daemon.mode;
+  cmd.ratio = c.lock.ratio;
+  return cmd;
+}
+
+void log_grant(std::string_view what, const rt::Grant& g) {
+  if (!g.requested) {
+    spdlog::info("rt: {}: not requested ({})", what, g.detail);
+  } else if (g.granted) {
+    spdlog::info("rt: {}: {}", what, g.detail);
+  } else {
+    spdlog::warn("rt: {}: NOT GRANTED: {}", what, g.detail);
+  }
+}
+
+}  // namespace
+
+ConfigException::ConfigException(ConfigErrors errors)
+    : std::runtime_error(describe(errors)), errors_(std::move(errors)) {}
+
+DaemonConfig load_daemon_config(const CliOptions& cli) {
+  DaemonConfig c;
+  ConfigErrors errors;
+  if (!cli.config_path.empty()) errors = load_config_file(cli.config_path, c);
+  if (cli.backend) {
+    const auto& s = daemon_string_params()[1];
+    if (!s.set(c.daemon, *cli.backend)) {
+      errors.push_back({"--backend", fmt::format("\"{}\" is not valid; valid values: {}",
+                                                 *cli.backend, s.valid)});
+    }
+  }
+  if (cli.cavity && !daemon_string_params()[0].set(c.daemon, *cli.cavity)) {
+    errors.push_back({"--cavity", fmt::format("\"{}\" is not valid; valid values: {}", *cli.cavity,
+                                              daemon_string_params()[0].valid)});
+  }
+  if (cli.arm) c.daemon.arm_on_start = true;
+  if (!errors.empty()) throw ConfigException(std::move(errors));
+  return c;
+}
+
+Runtime build_runtime(DaemonConfig config) {
+  Runtime r;
+  r.config = std::move(config);
+  rt::BackendOptions bo;
+  bo.sim = r.config.sim;
+  bo.seed = static_cast<std::uint64_t>(r.config.daemon.seed);
+  r.backend = rt::make_backend(r.config.daemon.backend, bo);
+  r.backend->configure(r.config.loop.block_size);
+  derive_from_backend(r.config, *r.backend);
+  ConfigErrors errors = validate_config(r.config, r.backend->info());
+  if (!errors.empty()) throw ConfigException(std::move(errors));
+  r.loop = std::make_unique<rt::Loop>(r.config.loop, prepare_controller(r.config), *r.backend);
+  return r;
+}
+
+void start_rt_thread(Runtime& r) {
+  r.thread = std::make_unique<rt::RtThread>(*r.loop);
+  const rt::RtSetupReport& rep = r.thread->start();
+  log_grant("memory lock", rep.memory_lock);
+  log_grant("heap prefault", rep.heap_prefault);
+  log_grant("cpu_dma_latency", rep.dma_latency);
+  log_grant("priority", rep.priority);
+  log_grant("affinity", rep.affinity);
+  log_grant("stack prefault", rep.stack_prefault);
+  if (!rep.all_granted()) {
+    spdlog::warn("*****************************************************************");
+    spdlog::warn("* RUNNING WITHOUT REAL-TIME GUARANTEES: some RT steps were refused *");
+    spdlog::warn("* (run as root, or under guidelockd.service with LimitRTPRIO and    *");
+    spdlog::warn("*  LimitMEMLOCK); expect late and missed blocks                     *");
+    spdlog::warn("*****************************************************************");
+  }
+}
+
+int check_config(const std::string& path) {
+  DaemonConfig c;
+  ConfigErrors errors = load_config_file(path, c);
+  if (errors.empty()) {
+    try {
+      rt::BackendOptions bo;
+      bo.sim = c.sim;
+      bo.seed = static_cast<std::uint64_t>(c.daemon.seed);
+      auto backend = rt::make_backend(c.daemon.backend, bo);
+      backend->configure(c.loop.block_size);
+      derive_from_backend(c, *backend);
+      errors = validate_config(c, backend->info());
+    } catch (const std::exception& e) {
+      errors.push_back({"daemon.backend", e.what()});
+    }
+  }
+  if (errors.empty()) {
+    fmt::print("{}: ok\n", path);
+    return 0;
+  }
+  fmt::print("{}: {} error(s)\n", path, errors.size());
+  for (const auto& e : errors) fmt::print("  {}: {}\n", e.key, e.message);
+  return 2;
+}
+
+void install_stop_signals() {
+  struct sigaction sa {};
+  sa.sa_handler = on_stop_signal;
+  sigemptyset(&sa.sa_mask);
+  sigaction(SIGTERM, &sa, nullptr);
+  sigaction(SIGINT, &sa, nullptr);
+}
+
+bool stop_requested() noexcept { return g_stop != 0; }
+
+int run_daemon(const CliOptions& cli) {
+  // Configuration and backend, then the loop.
+  Runtime r = build_runtime(load_daemon_config(cli));
+  const DaemonConfig& c = r.config;
+  spdlog::info(
+      "[{}] backend {}, {} samples per block at {:g} Hz, output latency {} samples, "
+      "pdh_gain {:g} V/m, trans_max {:g} V",
+      c.daemon.cavity, c.daemon.backend, c.loop.block_size, c.lock.sample_rate_hz,
+      c.lock.output_latency_samples, c.lock.pdh_gain_V_per_m, c.lock.trans_max_V);
+  if (c.daemon.arm_on_start) {
+    r.loop->rings().commands.push_to_rt(arm_command(c));
+    spdlog::info("[{}] arming on start: strategy {}, mode {}, D = {:g}", c.daemon.cavity,
+                 lock::to_string(c.daemon.strategy), lock::to_string(c.daemon.mode), c.lock.ratio);
+  }
+  install_stop_signals();
+  // RT thread, then the non-RT side.
+  start_rt_thread(r);
+  Notifier notifier = Notifier::from_environment();
+  if (notifier.enabled()) {
+    spdlog::info("[{}] systemd notification on {}{}", c.daemon.cavity, notifier.socket_path(),
+                 notifier.watchdog_timeout()
+                     ? fmt::format(", watchdog {} ms", notifier.watchdog_timeout()->count() / 1000)
+                     : std::string());
+  }
+  Supervisor supervisor(*r.loop, notifier, supervisor_options(c, cli));
+  supervisor.run(*r.thread, [] { return stop_requested(); });
+
+  // Tear-down in reverse.
+  notifier.send("STOPPING=1");
+  spdlog::info("[{}] stopping: ramping the output to zero", c.daemon.cavity);
+  r.thread->request_stop();
+  r.thread->join();
+  supervisor.poll(Supervisor::Clock::now());
+  supervisor.log_summary();  // also flushes pending missed-block reports
+  return 0;
+}
+
+int run_latency_test(const CliOptions& cli, double seconds, bool json) {
+  DaemonConfig config = load_daemon_config(cli);
+  config.loop.pacing = rt::Pacing::kRealTime;
+  config.daemon.arm_on_start = true;  // the full per-sample path, attempts included
+  Runtime r = build_runtime(std::move(config));
+  const DaemonConfig& c = r.config;
+  r.loop->rings().commands.push_to_rt(arm_command(c));
+  install_stop_signals();
+  start_rt_thread(r);
+  Notifier notifier;  // no systemd here
+  SupervisorOptions so = supervisor_options(c, cli);
+  so.status_interval_s = 0.0;
+  Supervisor supervisor(*r.loop, notifier, so);
+
+  using Clock = Supervisor::Clock;
+  const auto poll_until = [&](auto done) {
+    while (!done() && !stop_requested() && r.thread->running()) {
+      supervisor.poll(Clock::now());
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    }
+  };
+  poll_until([&] { return supervisor.ready(); });
+  // Measure from READY on: statistics restart at the next block, faults counted from here.
+  r.loop->request_stats_reset();
+  const std::uint64_t hb = r.loop->heartbeat();
+  poll_until([&] { return r.loop->heartbeat() > hb + 1; });
+  const rt::ThreadCounters before = rt::read_thread_counters(r.thread->tid());
+  const auto t_end = Clock::now() + std::chrono::duration_cast<Clock::duration>(
+                                        std::chrono::duration<double>(seconds));
+  poll_until([&] { return Clock::now() >= t_end; });
+  const rt::ThreadCounters after = rt::read_thread_counters(r.thread->tid());
+  const rt::Percentiles wake = r.loop->wake_latency().percentiles();
+  const rt::Percentiles exec = r.loop->exec_time().percentiles();
+  const rt::LoopStatus s = r.loop->status();
+  const rt::RtSetupReport rep = r.thread->report();
+  r.thread->request_stop();
+  r.thread->join();
+  supervisor.poll(Clock::now());
+
+  const auto pct = [](const rt::Percentiles& p) {
+    return nlohmann::json{{"p50", p.p50_us},
+                          {"p99", p.p99_us},
+                          {"p999", p.p999_us},
+                          {"max", p.max_us},
+                          {"count", p.count}};
+  };
+  nlohmann::json j = {
+      {"cavity", c.daemon.cavity},
+      {"backend", c.daemon.backend},
+      {"seconds", seconds},
+      {"block_size", c.loop.block_size},
+      {"period_us", 1e6 * c.loop.block_size / c.lock.sample_rate_hz},
+      {"rt_priority", c.loop.rt_priority},
+      {"cpu", c.loop.cpu},
+      {"cycles", wake.count},
+      {"wake_latency_us", pct(wake)},
+      {"exec_time_us", pct(exec)},
+      {"missed_blocks", s.missed_blocks},
+      {"overruns", s.overruns},
+      {"safe_state", s.safe_state},
+      {"rt_page_faults",
+       (after.minor_faults + after.major_faults) - (before.minor_faults + before.major_faults)},
+      {"rt_involuntary_switches", after.involuntary_switches - before.involuntary_switches},
+      {"rt_setup",
+       {{"memory_lock", rep.memory_lock.granted},
+        {"sched_fifo", rep.priority.granted},
+        {"affinity", rep.affinity.granted},
+        {"dma_latency", rep.dma_latency.granted}}},
+  };
+  if (json) {
+    fmt::print("{}\n", j.dump());
+  } else {
+    fmt::print("{}\n", j.dump(2));
+  }
+  return 0;
+}
+
+}  // namespace gl::daemon

@@ -1,0 +1,72 @@
+// guidelockd's programs: the daemon itself, the configuration check and the latency test. main()
+// parses the command line into CliOptions, calls one of these, and catches setup errors once.
+//
+// Start-up order (chrony-style, torn down in reverse): logging (main), configuration, backend,
+// RT loop and thread, then the non-RT side (supervisor, systemd notification).
+#pragma once
+
+#include <memory>
+#include <optional>
+#include <stdexcept>
+#include <string>
+
+#include "daemon/config.hpp"
+#include "rt/backend.hpp"
+#include "rt/loop.hpp"
+#include "rt/rt_thread.hpp"
+
+namespace gl::daemon {
+
+struct CliOptions {
+  std::string config_path;             // empty: built-in defaults
+  std::optional<std::string> backend;  // overrides daemon.backend
+  std::optional<std::string> cavity;   // overrides daemon.cavity
+  bool arm = false;                    // arm on start (overrides daemon.arm_on_start = false)
+  double test_stall_after_s = -1.0;    // test hook, hidden
+};
+
+// Thrown when the configuration has errors; carries every one of them.
+class ConfigException : public std::runtime_error {
+ public:
+  explicit ConfigException(ConfigErrors errors);
+  const ConfigErrors& errors() const noexcept { return errors_; }
+
+ private:
+  ConfigErrors errors_;
+};
+
+// The configuration from the file (or defaults) with the command line's overrides applied.
+// Throws ConfigException.
+DaemonConfig load_daemon_config(const CliOptions& cli);
+
+// What start-up builds; members are declared in start-up order, so destruction is the reverse.
+struct Runtime {
+  DaemonConfig config;
+  std::unique_ptr<rt::Backend> backend;
+  std::unique_ptr<rt::Loop> loop;
+  std::unique_ptr<rt::RtThread> thread;
+};
+
+// Configuration, backend and loop (not yet running). Throws ConfigException or
+// std::invalid_argument / std::runtime_error naming the setting.
+Runtime build_runtime(DaemonConfig config);
+
+// Starts the RT thread and logs each real-time step (loudly when one was refused).
+void start_rt_thread(Runtime& rt);
+
+// guidelockd --check-config FILE: prints "FILE: ok" or every error ("key: message") to stdout.
+// Returns 0 when clean, 2 otherwise.
+int check_config(const std::string& path);
+
+// The daemon: runs until SIGTERM or SIGINT, then ramps the output to zero and stops.
+int run_daemon(const CliOptions& cli);
+
+// guidelockd --latency-test SECONDS [--json]: the RT loop on the configured (default: sim)
+// backend in real time, timing measured from READY on; prints the result to stdout.
+int run_latency_test(const CliOptions& cli, double seconds, bool json);
+
+// SIGTERM/SIGINT handlers that only set a flag; stop_requested() reads it.
+void install_stop_signals();
+bool stop_requested() noexcept;
+
+}  // namespace gl::daemon

@@ -1,0 +1,151 @@
+#include "daemon/config.hpp"
+
+#include <array>
+#include <stdexcept>
+
+#include <fmt/format.h>
+
+#include "config/toml_config.hpp"
+#include "rt/loop.hpp"
+#include "rt/sim/sim_backend.hpp"
+
+namespace gl::daemon {
+namespace {
+
+constexpr std::array<std::string_view, 5> kSections = {"daemon", "loop", "lock", "servo", "sim"};
+
+// A section with both numeric keys (the generic loader) and string keys (StringParam rows).
+// Unknown keys are reported here, listing both kinds; the rest goes to config::load_section.
+template <class O>
+void load_mixed_section(const toml::table& root, std::string_view section, O& o,
+                        std::span<const Param<O>> numeric, std::span<const StringParam<O>> strings,
+                        ConfigErrors& errors) {
+  const toml::table* tbl = root.get_as<toml::table>(section);
+  if (tbl == nullptr) {
+    config::load_section(root, section, o, numeric, errors);  // absent, or not a table
+    return;
+  }
+  toml::table numeric_only;
+  O candidate = o;
+  bool clean = true;
+  for (auto&& [k, v] : *tbl) {
+    const std::string key = fmt::format("{}.{}", section, k.str());
+    if (find_param(numeric, k.str()) != nullptr) {
+      numeric_only.insert(k, v);
+      continue;
+    }
+    const StringParam<O>* sp = nullptr;
+    for (const auto& s : strings) {
+      if (s.key == k.str()) sp = &s;
+    }
+    if (sp == nullptr) {
+      std::string valid;
+      for (const auto& p : numeric) valid += fmt::format("{}{}", valid.empty() ? "" : ", ", p.key);
+      for (const auto& s : strings) valid += fmt::format(", {}", s.key);
+      errors.push_back({key, fmt::format("unknown key{}; valid keys of [{}]: {}",
+                                         config::detail::at(v), section, valid)});
+      clean = false;
+      continue;
+    }
+    const auto* str = v.as_string();
+    if (str == nullptr) {
+      errors.push_back(
+          {key, fmt::format("wrong type{}: expected a string, got a {}; valid values: "
+                            "{}",
+                            config::detail::at(v), config::detail::type_name(v), sp->valid)});
+      clean = false;
+      continue;
+    }
+    if (!sp->set(candidate, str->get())) {
+      errors.push_back({key, fmt::format("\"{}\" is not valid{}; valid values: {}", str->get(),
+                                         config::detail::at(v), sp->valid)});
+      clean = false;
+    }
+  }
+  toml::table wrapper;
+  wrapper.insert(section, std::move(numeric_only));
+  const std::size_t before = errors.size();
+  config::load_section(wrapper, section, candidate, numeric, errors);
+  if (clean && errors.size() == before) o = candidate;
+}
+
+void prefix_errors(ConfigErrors from, std::string_view prefix, ConfigErrors& to) {
+  for (auto& e : from) to.push_back({fmt::format("{}{}", prefix, e.key), std::move(e.message)});
+}
+
+}  // namespace
+
+void load_config(const toml::table& root, DaemonConfig& c, ConfigErrors& errors) {
+  for (auto&& [k, v] : root) {
+    if (std::find(kSections.begin(), kSections.end(), k.str()) == kSections.end()) {
+      errors.push_back({std::string(k.str()),
+                        fmt::format("unknown section{}; valid sections: [daemon], [loop], [lock], "
+                                    "[servo], [sim]",
+                                    config::detail::at(v))});
+    }
+  }
+  load_mixed_section(root, "daemon", c.daemon, daemon_params(), daemon_string_params(), errors);
+  load_mixed_section(root, "loop", c.loop, rt::loop_params(), loop_string_params(), errors);
+  config::load_section(root, "lock", c.lock, lock::controller_params(), errors);
+  config::load_section(root, "servo", c.servo, lock::servo_params(), errors);
+  config::load_section(root, "sim", c.sim, sim::cavity_params(), errors);
+  c.lock_keys_given.clear();
+  if (const toml::table* t = root.get_as<toml::table>("lock")) {
+    for (auto&& [k, v] : *t) c.lock_keys_given.emplace_back(k.str());
+  }
+}
+
+ConfigErrors load_config_file(const std::string& path, DaemonConfig& c) {
+  ConfigErrors errors;
+  toml::table root;
+  try {
+    root = config::parse_file(path);
+  } catch (const std::exception& e) {
+    errors.push_back({path, e.what()});
+    return errors;
+  }
+  load_config(root, c, errors);
+  return errors;
+}
+
+void derive_from_backend(DaemonConfig& c, const rt::Backend& backend) {
+  const rt::BackendInfo info = backend.info();
+  if (!c.lock_key_given("sample_rate_hz")) c.lock.sample_rate_hz = info.sample_rate_hz;
+  if (!c.lock_key_given("output_latency_samples")) {
+    c.lock.output_latency_samples = rt::required_output_latency(c.loop, info);
+  }
+  // The simulated cavity knows its own calibration exactly; on hardware it is measured and
+  // written into [lock]. This is the one place the daemon looks behind the interface.
+  if (const auto* simb = dynamic_cast<const rt::SimBackend*>(&backend)) {
+    if (!c.lock_key_given("pdh_gain"))
+      c.lock.pdh_gain_V_per_m = simb->cavity().analytic_pdh_gain_V_per_m();
+    if (!c.lock_key_given("trans_max")) c.lock.trans_max_V = simb->cavity().analytic_trans_max_V();
+    if (!c.lock_key_given("actuator_gain")) {
+      c.lock.actuator_gain_m_s2_per_V = c.sim.actuator_N_per_V / c.sim.mirror_mass_kg;
+    }
+  }
+}
+
+ConfigErrors validate_config(const DaemonConfig& c, const rt::BackendInfo& info) {
+  ConfigErrors errors;
+  prefix_errors(validate(c.daemon), "daemon.", errors);
+  prefix_errors(rt::validate(c.loop), "loop.", errors);
+  prefix_errors(sim::validate(c.sim), "sim.", errors);
+  // validate_all() prefixes "lock." and "servo." itself.
+  for (auto& e : lock::validate_all(c.lock, c.servo)) errors.push_back(std::move(e));
+  for (auto& e : rt::check_consistency(c.loop, info, c.lock)) errors.push_back(std::move(e));
+  if (errors.empty()) {
+    try {
+      (void)lock::prepare(c.lock, c.servo);  // the servo design can still fail (margins)
+    } catch (const std::invalid_argument& e) {
+      errors.push_back({"servo", e.what()});
+    }
+  }
+  return errors;
+}
+
+lock::ControllerConfig prepare_controller(const DaemonConfig& c) {
+  return lock::prepare(c.lock, c.servo);
+}
+
+}  // namespace gl::daemon

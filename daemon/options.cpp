@@ -1,0 +1,105 @@
+#include "daemon/options.hpp"
+
+#include <algorithm>
+#include <array>
+
+#include <fmt/format.h>
+
+#include "rt/factory.hpp"
+
+namespace gl::daemon {
+namespace {
+
+using P = Param<DaemonOptions>;
+using O = DaemonOptions;
+using S = StringParam<DaemonOptions>;
+using LS = StringParam<rt::LoopOptions>;
+
+const std::array kParams = {
+    P{"arm_on_start", "", "arm as soon as the loop runs", &O::arm_on_start, 0, 1},
+    P{"seed", "1", "seed of the simulated backend's random processes", &O::seed, 0, 2147483647},
+    P{"ready_cycles", "blocks", "good blocks before READY=1 is sent to systemd", &O::ready_cycles,
+      1, 1e7},
+    P{"heartbeat_timeout", "s", "watchdog pings stop when the RT heartbeat stalls this long",
+      &O::heartbeat_timeout_s, 0.001, 60.0},
+    P{"status_interval", "s", "a status line in the log this often, 0 = never",
+      &O::status_interval_s, 0.0, 86400.0},
+};
+
+const std::array kStrings = {
+    S{"cavity", "short name keying everything the daemon publishes",
+      "1 to 32 characters of a-z, 0-9, _ and -",
+      [](O& o, std::string_view v) {
+        if (!valid_cavity_name(v)) return false;
+        o.cavity = std::string(v);
+        return true;
+      },
+      [](const O& o) { return o.cavity; }},
+    S{"backend", "device backend", "sim",
+      [](O& o, std::string_view v) {
+        const auto names = rt::backend_names();
+        if (std::find(names.begin(), names.end(), v) == names.end()) return false;
+        o.backend = std::string(v);
+        return true;
+      },
+      [](const O& o) { return o.backend; }},
+    S{"strategy", "strategy armed on start", "none, guided1 or guided2",
+      [](O& o, std::string_view v) {
+        const auto s = lock::parse_strategy(v);
+        if (!s) return false;
+        o.strategy = *s;
+        return true;
+      },
+      [](const O& o) { return std::string(lock::to_string(o.strategy)); }},
+    S{"mode", "mode armed on start", "lock or decel",
+      [](O& o, std::string_view v) {
+        const auto m = lock::parse_mode(v);
+        if (!m) return false;
+        o.mode = *m;
+        return true;
+      },
+      [](const O& o) { return std::string(lock::to_string(o.mode)); }},
+};
+
+const std::array kLoopStrings = {
+    LS{"pacing", "real time on an absolute grid, or free run", "realtime or freerun",
+       [](rt::LoopOptions& o, std::string_view v) {
+         const auto p = rt::parse_pacing(v);
+         if (!p) return false;
+         o.pacing = *p;
+         return true;
+       },
+       [](const rt::LoopOptions& o) { return std::string(rt::to_string(o.pacing)); }},
+};
+
+}  // namespace
+
+std::span<const Param<DaemonOptions>> daemon_params() { return kParams; }
+std::span<const StringParam<DaemonOptions>> daemon_string_params() { return kStrings; }
+std::span<const StringParam<rt::LoopOptions>> loop_string_params() { return kLoopStrings; }
+
+bool valid_cavity_name(std::string_view name) noexcept {
+  if (name.empty() || name.size() > 32) return false;
+  return std::all_of(name.begin(), name.end(), [](char c) {
+    return (c >= 'a' && c <= 'z') || (c >= '0' && c <= '9') || c == '_' || c == '-';
+  });
+}
+
+ConfigErrors validate(const DaemonOptions& o) {
+  ConfigErrors errors;
+  check_ranges(o, daemon_params(), errors);
+  for (const auto& s : daemon_string_params()) {
+    O copy = o;
+    if (!s.set(copy, s.get(o))) {
+      errors.push_back({std::string(s.key),
+                        fmt::format("\"{}\" is not valid; valid values: {}", s.get(o), s.valid)});
+    }
+  }
+  return errors;
+}
+
+bool DaemonConfig::lock_key_given(std::string_view key) const {
+  return std::find(lock_keys_given.begin(), lock_keys_given.end(), key) != lock_keys_given.end();
+}
+
+}  // namespace gl::daemon

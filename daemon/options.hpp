@@ -1,0 +1,71 @@
+// Options of guidelockd itself ([daemon] in the configuration file), and the full configuration
+// the daemon runs with: one Options struct per module, each loaded from its own section.
+#pragma once
+
+#include <optional>
+#include <span>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "lock/options.hpp"
+#include "lock/param_table.hpp"
+#include "lock/servo.hpp"
+#include "rt/options.hpp"
+#include "sim/cavity_options.hpp"
+
+namespace gl::daemon {
+
+struct DaemonOptions {
+  std::string cavity = "arm1";  // short name keying everything the daemon publishes;
+                                // [a-z0-9_-], 1..32 characters
+  std::string backend = "sim";  // device backend (rt::backend_names())
+  bool arm_on_start = false;    // arm as soon as the loop runs (until the DDS commands land)
+  lock::Strategy strategy = lock::Strategy::kGuided2;  // strategy armed on start
+  lock::Mode mode = lock::Mode::kLock;                 // mode armed on start
+  int seed = 1;                       // seed of the simulated backend [1]; [0, 2147483647]
+  int ready_cycles = 2000;            // on-time blocks before READY=1 [blocks]; [1, 1e7]
+  double heartbeat_timeout_s = 0.25;  // watchdog pings stop when the RT heartbeat stalls this
+                                      // long [s]; [0.001, 60]
+  double status_interval_s = 10.0;    // a status line in the log this often, 0 = never [s];
+                                      // [0, 86400]
+};
+
+// Numeric and boolean keys of [daemon] (through the generic loader).
+std::span<const Param<DaemonOptions>> daemon_params();
+
+// String-valued keys: the generic Param table maps numbers only, so the few string settings
+// have their own small table of the same shape (key, doc, valid values, accessor).
+template <class O>
+struct StringParam {
+  std::string_view key;
+  std::string_view doc;
+  std::string_view valid;  // the valid values, for messages ("realtime or freerun")
+  bool (*set)(O& o, std::string_view value);  // false (o untouched) when not valid
+  std::string (*get)(const O& o);
+};
+
+std::span<const StringParam<DaemonOptions>> daemon_string_params();
+std::span<const StringParam<rt::LoopOptions>> loop_string_params();
+
+ConfigErrors validate(const DaemonOptions& o);
+
+// Whether `name` is a valid cavity name ([a-z0-9_-], 1..32 characters).
+bool valid_cavity_name(std::string_view name) noexcept;
+
+// Everything guidelockd runs with.
+struct DaemonConfig {
+  DaemonOptions daemon;
+  rt::LoopOptions loop;
+  lock::ControllerOptions lock;
+  lock::ServoOptions servo;
+  sim::CavityOptions sim;
+  // Keys of [lock] the file set explicitly: the others that the backend determines
+  // (sample_rate_hz, output_latency_samples; pdh_gain and trans_max for the sim backend) are
+  // derived from it instead of taking the built-in defaults.
+  std::vector<std::string> lock_keys_given;
+
+  bool lock_key_given(std::string_view key) const;
+};
+
+}  // namespace gl::daemon

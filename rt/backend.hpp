@@ -1,0 +1,79 @@
+// The device backend: where ADC frames come from and DAC values go, behind one interface
+// (the shape of ros2_control's SystemInterface: configure, start, read, write, stop, health).
+//
+// One folder per backend (rt/sim/, later rt/serial/), one factory that picks by name
+// (rt/factory.hpp), no plugin machinery.
+//
+// Threading: configure() runs at setup on a normal thread and may throw. start(), read_block(),
+// write_block() and stop() run on the real-time thread: noexcept, no allocation, no locks, and
+// no system calls other than the device's own I/O. health() may be called from any thread.
+#pragma once
+
+#include <cstdint>
+#include <span>
+#include <string_view>
+
+namespace gl::rt {
+
+// One sample of the two ADC channels, in converter codes.
+struct AdcFrame {
+  std::int16_t pdh = 0;
+  std::int16_t trans = 0;
+};
+
+enum class BackendStatus : std::uint8_t {
+  kOk,
+  kNotConfigured,  // read/write before configure() or after stop()
+  kWrongSize,      // a block of another size than configured
+  kDeviceError,    // the device reported an error (details in health())
+  kTimeout,        // a self-pacing device delivered no block in time
+};
+
+std::string_view to_string(BackendStatus s) noexcept;
+
+// What the loop needs to know about a configured backend.
+struct BackendInfo {
+  std::string_view name;            // factory name, e.g. "sim"
+  double sample_rate_hz = 0.0;      // ADC/DAC sample rate [Hz]
+  double adc_volts_per_code = 0.0;  // ADC scale, both channels [V/code]
+  double dac_codes_per_volt = 0.0;  // DAC scale [code/V]
+  // Delay from a block's write to the first sample it affects, beyond the one block the loop
+  // itself adds (converter latency) [samples]. The controller's output latency must equal
+  // block_size + converter_latency_samples.
+  int converter_latency_samples = 0;
+  // True when read_block() blocks until the device delivers a block (the device's clock paces
+  // the loop; the loop must not sleep). False: the loop's own clock paces it.
+  bool paces_loop = false;
+};
+
+// Cumulative device health; any thread may read it (fields are written by the RT thread only
+// and read as a snapshot, so each value is individually consistent).
+struct BackendHealth {
+  std::uint64_t blocks_read = 0;
+  std::uint64_t blocks_written = 0;
+  std::uint64_t errors = 0;  // reads or writes that returned other than kOk
+  BackendStatus last_error = BackendStatus::kOk;
+};
+
+class Backend {
+ public:
+  virtual ~Backend() = default;
+
+  // Setup: prepares for blocks of `block_size` samples. Throws std::invalid_argument naming the
+  // setting and its valid range when the backend cannot run that way.
+  virtual void configure(int block_size) = 0;
+  virtual BackendInfo info() const noexcept = 0;
+
+  // RT thread. Real-time safe.
+  virtual BackendStatus start() noexcept = 0;
+  // Fills exactly block_size frames: the next block of samples.
+  virtual BackendStatus read_block(std::span<AdcFrame> frames) noexcept = 0;
+  // Exactly block_size DAC codes, applied from the next block on (plus the converter latency).
+  virtual BackendStatus write_block(std::span<const std::int16_t> dac) noexcept = 0;
+  virtual BackendStatus stop() noexcept = 0;
+
+  // Any thread.
+  virtual BackendHealth health() const noexcept = 0;
+};
+
+}  // namespace gl::rt

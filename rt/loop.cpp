@@ -1,0 +1,376 @@
+#include "rt/loop.hpp"
+
+#include <time.h>
+
+#include <algorithm>
+#include <cmath>
+#include <stdexcept>
+
+#include <fmt/format.h>
+
+namespace gl::rt {
+namespace {
+
+constexpr std::int64_t kNsPerS = 1'000'000'000;
+
+std::int64_t now_ns() noexcept {
+  timespec ts{};
+  clock_gettime(CLOCK_MONOTONIC, &ts);  // vDSO: no system call
+  return static_cast<std::int64_t>(ts.tv_sec) * kNsPerS + ts.tv_nsec;
+}
+
+void sleep_until_ns(std::int64_t t_ns) noexcept {
+  timespec ts{};
+  ts.tv_sec = static_cast<time_t>(t_ns / kNsPerS);
+  ts.tv_nsec = static_cast<long>(t_ns % kNsPerS);
+  // EINTR only: the RT thread blocks signals, and a spurious early wake is measured and rerun.
+  while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, nullptr) != 0) {
+  }
+}
+
+std::int16_t to_code(double volts, double codes_per_volt) noexcept {
+  const double c = std::nearbyint(volts * codes_per_volt);
+  if (!(c > -32768.0)) return -32768;  // also NaN: the safe state follows from the controller
+  if (c > 32767.0) return 32767;
+  return static_cast<std::int16_t>(c);
+}
+
+const LoopOptions& checked(const LoopOptions& o) {
+  const ConfigErrors errors = validate(o);
+  if (!errors.empty()) {
+    std::string text;
+    for (const auto& e : errors)
+      text += (text.empty() ? "loop." : "; loop.") + e.key + ": " + e.message;
+    throw std::invalid_argument(text);
+  }
+  return o;
+}
+
+}  // namespace
+
+int required_output_latency(const LoopOptions& options, const BackendInfo& info) noexcept {
+  return options.block_size + info.converter_latency_samples;
+}
+
+ConfigErrors check_consistency(const LoopOptions& options, const BackendInfo& info,
+                               const lock::ControllerOptions& controller) {
+  ConfigErrors errors;
+  if (controller.sample_rate_hz != info.sample_rate_hz) {
+    errors.push_back({"lock.sample_rate_hz",
+                      fmt::format("{:g} Hz differs from the {} backend's sample rate; it must be "
+                                  "{:g} Hz",
+                                  controller.sample_rate_hz, info.name, info.sample_rate_hz)});
+  }
+  const int need = required_output_latency(options, info);
+  if (controller.output_latency_samples != need) {
+    errors.push_back(
+        {"lock.output_latency_samples",
+         fmt::format("{} samples does not match the loop; it must be {} (loop.block_size {} + "
+                     "the {} backend's converter latency {})",
+                     controller.output_latency_samples, need, options.block_size, info.name,
+                     info.converter_latency_samples)});
+  }
+  return errors;
+}
+
+Loop::Loop(const LoopOptions& options, const lock::ControllerConfig& config, Backend& backend)
+    : options_(checked(options)),
+      backend_(backend),
+      info_((backend.configure(options_.block_size), backend.info())),
+      controller_(config),
+      adc_(static_cast<std::size_t>(options_.block_size)),
+      dac_(static_cast<std::size_t>(options_.block_size), 0),
+      volts_per_code_(info_.adc_volts_per_code),
+      codes_per_volt_(info_.dac_codes_per_volt) {
+  const ConfigErrors errors = check_consistency(options_, info_, config.options);
+  if (!errors.empty()) throw std::invalid_argument(join_errors(errors));
+  if (!(volts_per_code_ > 0.0) || !(codes_per_volt_ > 0.0)) {
+    throw std::invalid_argument(fmt::format(
+        "daemon.backend: the {} backend reports converter scales {:g} V/code and {:g} code/V; "
+        "both must be positive",
+        info_.name, volts_per_code_, codes_per_volt_));
+  }
+  last_state_ = controller_.state();
+  publish();
+}
+
+bool Loop::ensure_started() noexcept {
+  if (started_) return true;
+  const BackendStatus s = backend_.start();
+  if (s != BackendStatus::kOk) {
+    ++backend_errors_;
+    log(LogCode::kBackendError, static_cast<std::int64_t>(s));
+    enter_safe_state(lock::FaultCode::kBackend);
+    publish();
+    return false;
+  }
+  started_ = true;
+  return true;
+}
+
+std::int64_t Loop::run_blocks(std::int64_t n) noexcept {
+  if (!ensure_started()) return 0;
+  for (std::int64_t i = 0; i < n; ++i) {
+    const std::int64_t t0 = now_ns();
+    cycle();
+    last_exec_ns_ = now_ns() - t0;
+    exec_hist_.record(last_exec_ns_);
+    publish();
+  }
+  return n;
+}
+
+void Loop::ramp_down_and_stop() noexcept {
+  if (!started_) return;
+  ramping_ = true;
+  const double samples = options_.ramp_down_s * info_.sample_rate_hz;
+  ramp_step_ = samples >= 1.0 ? 1.0 / samples : 1.0;
+  while (output_scale_ > 0.0) run_blocks(1);
+  finish_stop();
+}
+
+void Loop::finish_stop() noexcept {
+  controller_.disarm();
+  // One block of zeros, so the device holds zero whatever it does after stop().
+  std::fill(dac_.begin(), dac_.end(), std::int16_t{0});
+  backend_.write_block(dac_);
+  backend_.stop();
+  started_ = false;
+  log(LogCode::kRampDone);
+  log(LogCode::kStopped);
+  publish();
+}
+
+void Loop::account(const Schedule::Step& step) noexcept {
+  if (step.late_blocks == 0) return;
+  ++overruns_;
+  if (step.missed == 0) {
+    log(LogCode::kLateBlocks, step.late_blocks);
+    return;
+  }
+  missed_ += static_cast<std::uint64_t>(step.missed);
+  ++reanchors_;
+  log(LogCode::kMissedBlocks, step.missed, static_cast<std::int64_t>(missed_));
+  if (step.missed > options_.missed_block_limit) enter_safe_state(lock::FaultCode::kOverrun);
+}
+
+void Loop::run(const std::atomic<bool>& stop) noexcept {
+  if (!ensure_started()) {
+    // Nothing can be read or written; wait for the stop like a faulted loop would.
+    while (!stop.load(std::memory_order_acquire)) sleep_until_ns(now_ns() + 10'000'000);
+    return;
+  }
+  Clocking clocking = Clocking::kRealTime;
+  if (info_.paces_loop) {
+    clocking = Clocking::kBackend;
+  } else if (options_.pacing == Pacing::kFreeRun) {
+    clocking = Clocking::kFreeRun;
+  }
+  log(LogCode::kStarted, options_.block_size, static_cast<std::int64_t>(clocking));
+
+  const auto period_ns = static_cast<std::int64_t>(
+      std::llround(static_cast<double>(options_.block_size) * 1e9 / info_.sample_rate_hz));
+  Schedule schedule(period_ns, options_.max_late_blocks);
+  schedule.anchor(now_ns());
+
+  for (;;) {
+    if (!ramping_ && stop.load(std::memory_order_acquire)) {
+      ramping_ = true;
+      const double samples = options_.ramp_down_s * info_.sample_rate_hz;
+      ramp_step_ = samples >= 1.0 ? 1.0 / samples : 1.0;
+    }
+    if (ramping_ && output_scale_ <= 0.0) break;
+    if (stall_.load(std::memory_order_relaxed)) {
+      // Test hook: behave like a hung cycle (no blocks, no heartbeat) until stopped.
+      while (!stop.load(std::memory_order_acquire)) sleep_until_ns(now_ns() + 10'000'000);
+      break;
+    }
+    if (stats_reset_.load(std::memory_order_relaxed) &&
+        stats_reset_.exchange(false, std::memory_order_acq_rel)) {
+      wake_hist_.clear();
+      exec_hist_.clear();
+      overruns_ = missed_ = reanchors_ = 0;
+    }
+
+    std::int64_t wake = 0;
+    if (clocking == Clocking::kRealTime) {
+      sleep_until_ns(schedule.deadline_ns());
+      wake = now_ns();
+      last_wake_ns_ = wake - schedule.deadline_ns();
+      wake_hist_.record(last_wake_ns_);
+    } else {
+      wake = now_ns();
+    }
+    cycle();
+    const std::int64_t end = now_ns();
+    last_exec_ns_ = end - wake;
+    exec_hist_.record(last_exec_ns_);
+    if (clocking == Clocking::kRealTime) account(schedule.after_block(end));
+    publish();
+  }
+  finish_stop();
+}
+
+void Loop::cycle() noexcept {
+  apply_commands();
+
+  const BackendStatus rs = backend_.read_block(adc_);
+  if (rs != BackendStatus::kOk) {
+    ++backend_errors_;
+    log(LogCode::kBackendError, static_cast<std::int64_t>(rs));
+    enter_safe_state(lock::FaultCode::kBackend);
+    std::fill(adc_.begin(), adc_.end(), AdcFrame{});
+  }
+
+  const int decimation = options_.telemetry_decimation;
+  for (std::size_t i = 0; i < adc_.size(); ++i) {
+    const double pdh_V = adc_[i].pdh * volts_per_code_;
+    const double trans_V = adc_[i].trans * volts_per_code_;
+    double out_V = controller_.update(pdh_V, trans_V);
+    if (safe_) out_V = 0.0;
+    if (ramping_) {
+      output_scale_ = std::max(0.0, output_scale_ - ramp_step_);
+      out_V *= output_scale_;
+    }
+    dac_[i] = to_code(out_V, codes_per_volt_);
+
+    if (decimation > 0 || sample_hook_) {
+      const TelemetryFrame f{controller_.sample_index(), pdh_V, trans_V, out_V,
+                             controller_.state()};
+      if (decimation > 0 && ++decimation_phase_ >= decimation) {
+        decimation_phase_ = 0;
+        rings_.telemetry.push_from_rt(f);
+      }
+      if (sample_hook_) sample_hook_(f);
+    }
+    const lock::State s = controller_.state();
+    if (s != last_state_) {
+      log(LogCode::kStateChanged, static_cast<std::int64_t>(last_state_),
+          static_cast<std::int64_t>(s));
+      last_state_ = s;
+    }
+  }
+
+  const BackendStatus ws = backend_.write_block(dac_);
+  if (ws != BackendStatus::kOk) {
+    ++backend_errors_;
+    log(LogCode::kBackendError, static_cast<std::int64_t>(ws));
+    enter_safe_state(lock::FaultCode::kBackend);
+  }
+
+  lock::AttemptRecord r;
+  while (controller_.pop_record(r)) rings_.records.push_from_rt(r);
+  heartbeat_.store(heartbeat_.load(std::memory_order_relaxed) + 1, std::memory_order_release);
+}
+
+void Loop::apply_commands() noexcept {
+  Command c;
+  while (rings_.commands.pop_in_rt(c)) {
+    const CommandResult r = execute(c);
+    rings_.results.push_from_rt(r);
+  }
+}
+
+CommandResult Loop::execute(const Command& c) noexcept {
+  using lock::CommandStatus;
+  CommandStatus st = CommandStatus::kOk;
+  switch (c.kind) {
+    case CommandKind::kArm:
+      st = safe_ ? CommandStatus::kRejectedInFault : controller_.arm(c.strategy, c.ratio, c.mode);
+      break;
+    case CommandKind::kDisarm:
+      st = controller_.disarm();
+      break;
+    case CommandKind::kAbort:
+      st = controller_.abort();
+      break;
+    case CommandKind::kRelease:
+      st = controller_.release();
+      break;
+    case CommandKind::kResetFault:
+      st = controller_.reset_fault();
+      if (st == CommandStatus::kOk) safe_ = false;
+      break;
+    case CommandKind::kApplyConfig: {
+      const lock::ControllerOptions& o = c.config.options;
+      // The same rule check_consistency() enforces at setup, without its strings.
+      if (o.sample_rate_hz != info_.sample_rate_hz ||
+          o.output_latency_samples != required_output_latency(options_, info_)) {
+        st = CommandStatus::kInvalidArgument;
+      } else {
+        controller_.apply(c.config);
+      }
+      break;
+    }
+    case CommandKind::kFault:
+      enter_safe_state(lock::FaultCode::kCommanded);
+      break;
+  }
+  CommandResult r;
+  r.id = c.id;
+  r.kind = c.kind;
+  r.status = st;
+  r.state = controller_.state();
+  r.sample = controller_.sample_index();
+  r.config_revision = controller_.config().revision;
+  return r;
+}
+
+void Loop::enter_safe_state(lock::FaultCode code) noexcept {
+  if (!safe_) log(LogCode::kSafeState, static_cast<std::int64_t>(code));
+  safe_ = true;
+  controller_.fault(code);
+}
+
+void Loop::log(LogCode code, std::int64_t a, std::int64_t b, double value) noexcept {
+  rings_.log.push_from_rt(LogEvent{code, controller_.sample_index(), a, b, value});
+}
+
+void Loop::publish() noexcept {
+  LoopStatus s;
+  s.cycles = heartbeat_.load(std::memory_order_relaxed);
+  s.sample = controller_.sample_index();
+  s.time_s = controller_.time_s();
+  s.state = controller_.state();
+  s.fault = controller_.fault_code();
+  s.strategy = controller_.strategy();
+  s.mode = controller_.mode();
+  s.armed = controller_.armed();
+  s.safe_state = safe_;
+  s.ratio = controller_.ratio();
+  s.config_revision = controller_.config().revision;
+  s.counters = controller_.counters();
+  s.overruns = overruns_;
+  s.missed_blocks = missed_;
+  s.reanchors = reanchors_;
+  s.wake_latency_ns = last_wake_ns_;
+  s.exec_time_ns = last_exec_ns_;
+  s.backend_errors = backend_errors_;
+  s.telemetry_dropped = rings_.telemetry.dropped();
+  s.records_dropped = rings_.records.dropped();
+  s.log_dropped = rings_.log.dropped();
+  s.results_dropped = rings_.results.dropped();
+  status_.store(s);
+}
+
+std::string_view to_string(CommandKind k) noexcept {
+  switch (k) {
+    case CommandKind::kArm:
+      return "arm";
+    case CommandKind::kDisarm:
+      return "disarm";
+    case CommandKind::kAbort:
+      return "abort";
+    case CommandKind::kRelease:
+      return "release";
+    case CommandKind::kResetFault:
+      return "reset_fault";
+    case CommandKind::kApplyConfig:
+      return "apply_config";
+    case CommandKind::kFault:
+      return "fault";
+  }
+  return "unknown";
+}
+
+}  // namespace gl::rt

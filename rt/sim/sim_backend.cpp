@@ -1,0 +1,110 @@
+#include "rt/sim/sim_backend.hpp"
+
+#include <algorithm>
+#include <stdexcept>
+
+#include <fmt/format.h>
+
+namespace gl::rt {
+namespace {
+
+const sim::CavityOptions& checked(const sim::CavityOptions& o) {
+  const ConfigErrors errors = sim::validate(o);
+  if (!errors.empty()) {
+    std::string text;
+    for (const auto& e : errors)
+      text += fmt::format("{}sim.{}: {}", text.empty() ? "" : "; ", e.key, e.message);
+    throw std::invalid_argument(text);
+  }
+  return o;
+}
+
+// Relaxed single-writer increment: a load and a store, no locked instruction.
+void bump(std::atomic<std::uint64_t>& c) noexcept {
+  c.store(c.load(std::memory_order_relaxed) + 1, std::memory_order_relaxed);
+}
+
+}  // namespace
+
+SimBackend::SimBackend(const sim::CavityOptions& options, std::uint64_t seed)
+    : options_(checked(options)), cavity_(options_, seed) {}
+
+void SimBackend::configure(int block_size) {
+  if (block_size < 1 || block_size > 65536) {
+    throw std::invalid_argument(fmt::format(
+        "loop.block_size: {} is out of range for the sim backend; valid range [1, 65536]",
+        block_size));
+  }
+  block_size_ = block_size;
+  pending_.assign(static_cast<std::size_t>(block_size), 0);
+}
+
+BackendInfo SimBackend::info() const noexcept {
+  BackendInfo i;
+  i.name = kName;
+  i.sample_rate_hz = options_.sample_rate_hz;
+  i.adc_volts_per_code = cavity_.adc_volts_per_code();
+  i.dac_codes_per_volt = cavity_.dac_codes_per_volt();
+  i.converter_latency_samples = 1;  // the cavity's DAC sample (cavity-model.md, detection)
+  i.paces_loop = false;
+  return i;
+}
+
+BackendStatus SimBackend::start() noexcept {
+  if (block_size_ == 0) return BackendStatus::kNotConfigured;
+  running_ = true;
+  return BackendStatus::kOk;
+}
+
+BackendStatus SimBackend::read_block(std::span<AdcFrame> frames) noexcept {
+  BackendStatus s = BackendStatus::kOk;
+  if (!running_)
+    s = BackendStatus::kNotConfigured;
+  else if (frames.size() != pending_.size())
+    s = BackendStatus::kWrongSize;
+  if (s != BackendStatus::kOk) {
+    bump(errors_);
+    last_error_.store(s, std::memory_order_relaxed);
+    return s;
+  }
+  for (std::size_t i = 0; i < frames.size(); ++i) {
+    const sim::AdcFrame f = cavity_.step(pending_[i]);
+    frames[i] = AdcFrame{f.pdh, f.trans};
+    if (observer_) observer_(cavity_.truth(), frames[i], pending_[i]);
+  }
+  bump(blocks_read_);
+  return s;
+}
+
+BackendStatus SimBackend::write_block(std::span<const std::int16_t> dac) noexcept {
+  BackendStatus s = BackendStatus::kOk;
+  if (!running_)
+    s = BackendStatus::kNotConfigured;
+  else if (dac.size() != pending_.size())
+    s = BackendStatus::kWrongSize;
+  if (s != BackendStatus::kOk) {
+    bump(errors_);
+    last_error_.store(s, std::memory_order_relaxed);
+    return s;
+  }
+  std::copy(dac.begin(), dac.end(), pending_.begin());
+  bump(blocks_written_);
+  return s;
+}
+
+BackendStatus SimBackend::stop() noexcept {
+  running_ = false;
+  std::fill(pending_.begin(), pending_.end(), std::int16_t{0});
+  return BackendStatus::kOk;
+}
+
+BackendHealth SimBackend::health() const noexcept {
+  BackendHealth h;
+  h.blocks_read = blocks_read_.load(std::memory_order_relaxed);
+  h.blocks_written = blocks_written_.load(std::memory_order_relaxed);
+  h.errors = errors_.load(std::memory_order_relaxed);
+  h.last_error = last_error_.load(std::memory_order_relaxed);
+  return h;
+}
+
+}  // namespace gl::rt

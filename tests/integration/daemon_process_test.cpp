@@ -1,0 +1,217 @@
+// guidelockd as a process, with this test playing systemd: its own NOTIFY_SOCKET (a unix
+// datagram socket in a temporary directory) and WATCHDOG_USEC. Covers READY=1 after start-up,
+// WATCHDOG=1 pings while the RT loop runs and their end when the loop is stalled through the
+// hidden test hook (--test-stall-after), STOPPING=1 and a clean exit on SIGTERM after the output
+// ramp, and --check-config's report and exit status.
+#include <fcntl.h>
+#include <poll.h>
+#include <signal.h>
+#include <spawn.h>
+#include <sys/socket.h>
+#include <sys/un.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <gtest/gtest.h>
+
+#include <chrono>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <vector>
+
+extern char** environ;
+
+namespace {
+
+namespace fs = std::filesystem;
+using Clock = std::chrono::steady_clock;
+
+constexpr const char* kDaemon = GUIDELOCKD_PATH;
+constexpr const char* kShippedConfig = GL_SOURCE_DIR "/systemd/guidelock.toml";
+
+std::string slurp(const fs::path& p) {
+  std::ifstream in(p);
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+// A temporary directory, removed at the end.
+struct TempDir {
+  fs::path path;
+  TempDir() {
+    std::string t = (fs::temp_directory_path() / "gl_daemon_XXXXXX").string();
+    path = mkdtemp(t.data());
+  }
+  ~TempDir() { fs::remove_all(path); }
+};
+
+struct Message {
+  double t_s;  // since spawn
+  std::string text;
+};
+
+// systemd's side of sd_notify.
+class NotifySocket {
+ public:
+  explicit NotifySocket(const fs::path& path) : path_(path.string()) {
+    fd_ = ::socket(AF_UNIX, SOCK_DGRAM, 0);
+    sockaddr_un a{};
+    a.sun_family = AF_UNIX;
+    std::snprintf(a.sun_path, sizeof(a.sun_path), "%s", path_.c_str());
+    EXPECT_EQ(::bind(fd_, reinterpret_cast<sockaddr*>(&a), sizeof(a)), 0);
+  }
+  ~NotifySocket() { ::close(fd_); }
+  const std::string& path() const { return path_; }
+
+  // Every message until `until`, stamped relative to `t0`.
+  void collect(Clock::time_point t0, Clock::time_point until, std::vector<Message>& out) {
+    char buf[1024];
+    for (;;) {
+      const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(until - Clock::now());
+      if (left.count() <= 0) return;
+      pollfd p{fd_, POLLIN, 0};
+      if (::poll(&p, 1, static_cast<int>(left.count())) <= 0) continue;
+      const ssize_t n = ::recv(fd_, buf, sizeof(buf), 0);
+      if (n <= 0) continue;
+      out.push_back({std::chrono::duration<double>(Clock::now() - t0).count(),
+                     std::string(buf, static_cast<std::size_t>(n))});
+    }
+  }
+
+ private:
+  std::string path_;
+  int fd_ = -1;
+};
+
+// guidelockd with extra environment, stdout and stderr to files.
+struct Daemon {
+  pid_t pid = -1;
+  fs::path out, err;
+  Clock::time_point started;
+
+  Daemon(const std::vector<std::string>& args, const std::vector<std::string>& env,
+         const fs::path& dir) {
+    out = dir / "stdout.txt";
+    err = dir / "stderr.txt";
+    std::vector<std::string> envs(env);
+    for (char** e = environ; *e != nullptr; ++e) {
+      const std::string s(*e);
+      if (s.rfind("NOTIFY_SOCKET=", 0) != 0 && s.rfind("WATCHDOG_", 0) != 0) envs.push_back(s);
+    }
+    std::vector<char*> argv{const_cast<char*>(kDaemon)};
+    for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
+    argv.push_back(nullptr);
+    std::vector<char*> envp;
+    for (auto& e : envs) envp.push_back(e.data());
+    envp.push_back(nullptr);
+    posix_spawn_file_actions_t fa;
+    posix_spawn_file_actions_init(&fa);
+    posix_spawn_file_actions_addopen(&fa, 1, out.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    posix_spawn_file_actions_addopen(&fa, 2, err.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    started = Clock::now();
+    EXPECT_EQ(posix_spawn(&pid, kDaemon, &fa, nullptr, argv.data(), envp.data()), 0);
+    posix_spawn_file_actions_destroy(&fa);
+  }
+  // Exit status, or -1 when killed by a signal.
+  int wait() {
+    int status = 0;
+    ::waitpid(pid, &status, 0);
+    pid = -1;
+    return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  }
+  ~Daemon() {
+    if (pid > 0) {
+      ::kill(pid, SIGKILL);
+      ::waitpid(pid, nullptr, 0);
+    }
+  }
+};
+
+int count(const std::vector<Message>& m, std::string_view prefix, double from_s, double to_s) {
+  int n = 0;
+  for (const auto& x : m) {
+    if (x.text.find(prefix) != std::string::npos && x.t_s >= from_s && x.t_s < to_s) ++n;
+  }
+  return n;
+}
+
+double first(const std::vector<Message>& m, std::string_view prefix) {
+  for (const auto& x : m) {
+    if (x.text.find(prefix) != std::string::npos) return x.t_s;
+  }
+  return -1.0;
+}
+
+TEST(Guidelockd, PlaysSystemdReadyThenWatchdogPingsThatStopWhenTheRtLoopStalls) {
+  TempDir dir;
+  NotifySocket sock(dir.path / "notify.sock");
+  constexpr double kStallAfter = 2.0;  // [s] after the supervisor starts
+  Daemon d({"--test-stall-after", std::to_string(kStallAfter)},
+           {"NOTIFY_SOCKET=" + sock.path(), "WATCHDOG_USEC=200000"}, dir.path);
+  std::vector<Message> msgs;
+  sock.collect(d.started, d.started + std::chrono::milliseconds(4500), msgs);
+  ::kill(d.pid, SIGTERM);
+  sock.collect(d.started, Clock::now() + std::chrono::milliseconds(800), msgs);
+  const int status = d.wait();
+  const std::string log = slurp(d.err);
+
+  const double ready = first(msgs, "READY=1");
+  ASSERT_GE(ready, 0.0) << "no READY=1; daemon log:\n" << log;
+  ASSERT_LT(ready, kStallAfter) << log;
+  // Pings every 100 ms (half of WATCHDOG_USEC) while the loop runs ...
+  EXPECT_GE(count(msgs, "WATCHDOG=1", ready, kStallAfter), 5) << log;
+  // ... and none once the heartbeat has been still for heartbeat_timeout (0.25 s), until stop.
+  EXPECT_EQ(count(msgs, "WATCHDOG=1", kStallAfter + 0.6, 1e9), 0) << log;
+  EXPECT_GE(first(msgs, "STOPPING=1"), 4.5) << log;
+  EXPECT_EQ(status, 0) << log;
+  EXPECT_NE(log.find("withholding watchdog pings"), std::string::npos) << log;
+}
+
+TEST(Guidelockd, StopsCleanlyOnSigtermWithTheOutputRampedToZero) {
+  TempDir dir;
+  NotifySocket sock(dir.path / "notify.sock");
+  Daemon d({"--arm"}, {"NOTIFY_SOCKET=" + sock.path()}, dir.path);
+  std::vector<Message> msgs;
+  sock.collect(d.started, d.started + std::chrono::milliseconds(1500), msgs);
+  ASSERT_GE(first(msgs, "READY=1"), 0.0) << slurp(d.err);
+  ::kill(d.pid, SIGTERM);
+  EXPECT_EQ(d.wait(), 0);
+  const std::string log = slurp(d.err);
+  EXPECT_NE(log.find("command arm (id 1): ok"), std::string::npos) << log;
+  EXPECT_NE(log.find("output ramped to zero"), std::string::npos) << log;
+  EXPECT_NE(log.find("RT loop stopped"), std::string::npos) << log;
+}
+
+TEST(Guidelockd, CheckConfigPrintsEveryErrorWithKeyAndRangeAndExitsTwo) {
+  TempDir dir;
+  const fs::path bad = dir.path / "bad.toml";
+  std::ofstream(bad) << "[loop]\nblock_size = 0\npacing = \"fast\"\n[lock]\nratio = 3\n";
+  Daemon d({"--check-config", bad.string()}, {}, dir.path);
+  EXPECT_EQ(d.wait(), 2);
+  const std::string out = slurp(d.out);
+  EXPECT_NE(out.find("loop.block_size: 0 is out of range; valid range [1, 4096]"),
+            std::string::npos)
+      << out;
+  EXPECT_NE(out.find("loop.pacing"), std::string::npos) << out;
+  EXPECT_NE(out.find("lock.ratio"), std::string::npos) << out;
+  EXPECT_NE(out.find("3 error(s)"), std::string::npos) << out;
+}
+
+TEST(Guidelockd, CheckConfigAcceptsTheShippedConfiguration) {
+  TempDir dir;
+  Daemon d({"--check-config", kShippedConfig}, {}, dir.path);
+  EXPECT_EQ(d.wait(), 0) << slurp(d.out);
+}
+
+TEST(Guidelockd, RefusesAnUnknownBackendAtStartUpWithANonZeroExit) {
+  TempDir dir;
+  Daemon d({"--backend", "nidaq"}, {}, dir.path);
+  EXPECT_EQ(d.wait(), 1);
+  EXPECT_NE(slurp(d.err).find("valid values: sim"), std::string::npos) << slurp(d.err);
+}
+
+}  // namespace

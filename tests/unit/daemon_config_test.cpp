@@ -1,0 +1,172 @@
+// guidelockd's configuration (daemon/config.hpp): the built-in defaults and the shipped
+// systemd/guidelock.toml are valid for the sim backend; every error of a bad file is reported,
+// keyed "section.key" with its valid range or values (unknown sections and keys, wrong types,
+// string keys); the settings the backend determines are derived unless given, and an explicit
+// inconsistent latency is rejected with the value it must have; --check-config's exit status.
+#include "daemon/config.hpp"
+
+#include <gtest/gtest.h>
+
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <string>
+
+#include "config/toml_config.hpp"
+#include "daemon/app.hpp"
+#include "rt/factory.hpp"
+
+namespace gl::daemon {
+namespace {
+
+const ConfigError* find(const ConfigErrors& errors, std::string_view key) {
+  for (const auto& e : errors) {
+    if (e.key == key) return &e;
+  }
+  return nullptr;
+}
+
+std::string all(const ConfigErrors& errors) { return join_errors(errors); }
+
+// Loads, builds the backend, derives and validates: what --check-config does.
+ConfigErrors check(DaemonConfig& c) {
+  rt::BackendOptions bo;
+  bo.sim = c.sim;
+  auto backend = rt::make_backend(c.daemon.backend, bo);
+  backend->configure(c.loop.block_size);
+  derive_from_backend(c, *backend);
+  return validate_config(c, backend->info());
+}
+
+ConfigErrors load(std::string_view text, DaemonConfig& c) {
+  ConfigErrors errors;
+  load_config(config::parse_string(text), c, errors);
+  return errors;
+}
+
+std::string write_temp(std::string_view name, std::string_view text) {
+  const auto path = std::filesystem::temp_directory_path() / name;
+  std::ofstream(path) << text;
+  return path.string();
+}
+
+TEST(DaemonConfig, BuiltInDefaultsAreValidForTheSimBackend) {
+  DaemonConfig c;
+  const ConfigErrors errors = check(c);
+  EXPECT_TRUE(errors.empty()) << all(errors);
+  EXPECT_EQ(c.lock.output_latency_samples, 21);
+}
+
+TEST(DaemonConfig, TheShippedConfigurationIsValid) {
+  DaemonConfig c;
+  ConfigErrors errors = load_config_file(GL_SOURCE_DIR "/systemd/guidelock.toml", c);
+  ASSERT_TRUE(errors.empty()) << all(errors);
+  errors = check(c);
+  EXPECT_TRUE(errors.empty()) << all(errors);
+  EXPECT_EQ(c.daemon.backend, "sim");
+}
+
+TEST(DaemonConfig, ReportsEveryErrorKeyedBySectionAndKeyWithItsValidRange) {
+  DaemonConfig c;
+  const ConfigErrors errors = load(R"(
+[daemon]
+cavity = "ARM 1"
+backend = 3
+[loop]
+block_size = 0
+pacing = "fast"
+colour = "blue"
+[lock]
+ratio = 2.0
+[servo]
+ugf_hz = "high"
+[bogus]
+x = 1
+)",
+                                   c);
+  for (const char* key : {"daemon.cavity", "daemon.backend", "loop.block_size", "loop.pacing",
+                          "loop.colour", "lock.ratio", "servo.ugf_hz", "bogus"}) {
+    EXPECT_NE(find(errors, key), nullptr) << key << " missing in: " << all(errors);
+  }
+  ASSERT_NE(find(errors, "loop.block_size"), nullptr);
+  EXPECT_NE(find(errors, "loop.block_size")->message.find("valid range [1, 4096]"),
+            std::string::npos);
+  ASSERT_NE(find(errors, "loop.pacing"), nullptr);
+  EXPECT_NE(find(errors, "loop.pacing")->message.find("realtime or freerun"), std::string::npos);
+  ASSERT_NE(find(errors, "loop.colour"), nullptr);
+  EXPECT_NE(find(errors, "loop.colour")->message.find("pacing"), std::string::npos)
+      << "the valid keys listed include the string keys";
+}
+
+TEST(DaemonConfig, AcceptsStringKeysAndAppliesThem) {
+  DaemonConfig c;
+  const ConfigErrors errors = load(R"(
+[daemon]
+cavity = "arm2"
+strategy = "guided1"
+arm_on_start = true
+[loop]
+pacing = "freerun"
+block_size = 40
+)",
+                                   c);
+  ASSERT_TRUE(errors.empty()) << all(errors);
+  EXPECT_EQ(c.daemon.cavity, "arm2");
+  EXPECT_EQ(c.daemon.strategy, lock::Strategy::kGuided1);
+  EXPECT_TRUE(c.daemon.arm_on_start);
+  EXPECT_EQ(c.loop.pacing, rt::Pacing::kFreeRun);
+  EXPECT_EQ(c.loop.block_size, 40);
+}
+
+TEST(DaemonConfig, DerivesTheOutputLatencyFromTheBlockSizeUnlessGiven) {
+  DaemonConfig c;
+  ASSERT_TRUE(load("[loop]\nblock_size = 10\n", c).empty());
+  const ConfigErrors errors = check(c);
+  EXPECT_TRUE(errors.empty()) << all(errors);
+  EXPECT_EQ(c.lock.output_latency_samples, 11);
+}
+
+TEST(DaemonConfig, RejectsAnExplicitLatencyThatDoesNotMatchTheLoopNamingTheRequiredValue) {
+  DaemonConfig c;
+  ASSERT_TRUE(load("[loop]\nblock_size = 40\n[lock]\noutput_latency_samples = 21\n", c).empty());
+  const ConfigErrors errors = check(c);
+  const ConfigError* e = find(errors, "lock.output_latency_samples");
+  ASSERT_NE(e, nullptr) << all(errors);
+  EXPECT_NE(e->message.find("must be 41"), std::string::npos) << e->message;
+}
+
+TEST(DaemonConfig, TakesTheSimulatedCavitysCalibrationUnlessGiven) {
+  DaemonConfig c;
+  ASSERT_TRUE(load("[lock]\ntrans_max = 5.0\n", c).empty());
+  ASSERT_TRUE(check(c).empty());
+  EXPECT_DOUBLE_EQ(c.lock.trans_max_V, 5.0);
+  EXPECT_GT(c.lock.pdh_gain_V_per_m, 1e10);  // the cavity's analytic H, not the 1e10 default
+}
+
+TEST(CheckConfig, ExitsZeroForAValidFileAndTwoListingErrors) {
+  EXPECT_EQ(check_config(write_temp("gl_ok.toml", "[loop]\nblock_size = 10\n")), 0);
+  EXPECT_EQ(check_config(write_temp("gl_bad.toml", "[loop]\nblock_size = -3\n")), 2);
+  EXPECT_EQ(check_config(write_temp("gl_syntax.toml", "[loop\n")), 2);
+  EXPECT_EQ(check_config("/nonexistent/guidelock.toml"), 2);
+}
+
+TEST(DaemonCli, OverridesBackendAndCavityAndRejectsInvalidNames) {
+  CliOptions cli;
+  cli.cavity = "arm7";
+  EXPECT_EQ(load_daemon_config(cli).daemon.cavity, "arm7");
+  cli.cavity = "Arm 7";
+  EXPECT_THROW(load_daemon_config(cli), ConfigException);
+  cli.cavity.reset();
+  cli.backend = "nidaq";
+  try {
+    load_daemon_config(cli);
+    FAIL() << "expected a configuration error";
+  } catch (const ConfigException& e) {
+    ASSERT_EQ(e.errors().size(), 1U);
+    EXPECT_EQ(e.errors()[0].key, "--backend");
+    EXPECT_NE(e.errors()[0].message.find("sim"), std::string::npos);
+  }
+}
+
+}  // namespace
+}  // namespace gl::daemon

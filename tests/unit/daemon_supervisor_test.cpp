@@ -1,0 +1,170 @@
+// The non-RT side (daemon/supervisor.hpp, daemon/notify.hpp), playing systemd in-process: the
+// notification datagrams reach $NOTIFY_SOCKET; READY=1 is sent only after the configured number
+// of good blocks; WATCHDOG=1 pings are sent at half the watchdog timeout while the RT heartbeat
+// advances and withheld once it stalls (time injected, no sleeping); attempt records are drained
+// and formatted.
+#include "daemon/supervisor.hpp"
+
+#include <sys/socket.h>
+#include <sys/un.h>
+#include <unistd.h>
+
+#include <gtest/gtest.h>
+
+#include <cstdlib>
+#include <filesystem>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "tests/unit/rt_test_backends.hpp"
+
+namespace gl::daemon {
+namespace {
+
+using namespace std::chrono_literals;
+
+// A unix datagram socket standing in for systemd's notification socket.
+class FakeSystemd {
+ public:
+  explicit FakeSystemd(const std::string& watchdog_usec) {
+    path_ = (std::filesystem::temp_directory_path() /
+             ("gl_notify_" + std::to_string(::getpid()) + ".sock"))
+                .string();
+    ::unlink(path_.c_str());
+    fd_ = ::socket(AF_UNIX, SOCK_DGRAM | SOCK_NONBLOCK, 0);
+    sockaddr_un a{};
+    a.sun_family = AF_UNIX;
+    std::snprintf(a.sun_path, sizeof(a.sun_path), "%s", path_.c_str());
+    EXPECT_EQ(::bind(fd_, reinterpret_cast<sockaddr*>(&a), sizeof(a)), 0);
+    ::setenv("NOTIFY_SOCKET", path_.c_str(), 1);
+    ::setenv("WATCHDOG_USEC", watchdog_usec.c_str(), 1);
+    ::unsetenv("WATCHDOG_PID");
+  }
+  ~FakeSystemd() {
+    ::unsetenv("NOTIFY_SOCKET");
+    ::unsetenv("WATCHDOG_USEC");
+    ::close(fd_);
+    ::unlink(path_.c_str());
+  }
+  std::vector<std::string> received() {
+    std::vector<std::string> out;
+    char buf[512];
+    for (;;) {
+      const ssize_t n = ::recv(fd_, buf, sizeof(buf), 0);
+      if (n <= 0) break;
+      out.emplace_back(buf, static_cast<std::size_t>(n));
+    }
+    return out;
+  }
+
+ private:
+  std::string path_;
+  int fd_ = -1;
+};
+
+int count_prefix(const std::vector<std::string>& msgs, std::string_view prefix) {
+  int n = 0;
+  for (const auto& m : msgs) n += m.rfind(prefix, 0) == 0 ? 1 : 0;
+  return n;
+}
+
+struct Rig {
+  rt::testing::ScriptedBackend backend;
+  std::unique_ptr<rt::Loop> loop;
+  Rig() {
+    backend.record_writes = false;
+    rt::LoopOptions o;
+    o.telemetry_decimation = 0;
+    loop = std::make_unique<rt::Loop>(o, lock::prepare({}, {}), backend);
+  }
+};
+
+TEST(Notifier, SendsDatagramsToTheNotifySocketAndReadsTheWatchdogTimeout) {
+  FakeSystemd systemd("200000");
+  const Notifier n = Notifier::from_environment();
+  ASSERT_TRUE(n.enabled());
+  ASSERT_TRUE(n.watchdog_timeout().has_value());
+  EXPECT_EQ(n.watchdog_timeout()->count(), 200000);
+  EXPECT_TRUE(n.send("READY=1"));
+  const auto msgs = systemd.received();
+  ASSERT_EQ(msgs.size(), 1U);
+  EXPECT_EQ(msgs[0], "READY=1");
+}
+
+TEST(Notifier, IsANoOpWithoutNotifySocket) {
+  ::unsetenv("NOTIFY_SOCKET");
+  const Notifier n = Notifier::from_environment();
+  EXPECT_FALSE(n.enabled());
+  EXPECT_TRUE(n.send("READY=1"));
+}
+
+TEST(Supervisor, SendsReadyOnlyAfterTheConfiguredNumberOfGoodBlocks) {
+  FakeSystemd systemd("1000000");
+  const Notifier n = Notifier::from_environment();
+  Rig rig;
+  SupervisorOptions so;
+  so.ready_cycles = 50;
+  so.status_interval_s = 0.0;
+  Supervisor sup(*rig.loop, n, so);
+  rig.loop->run_blocks(49);
+  sup.poll(Supervisor::Clock::now());
+  EXPECT_FALSE(sup.ready());
+  EXPECT_EQ(count_prefix(systemd.received(), "READY=1"), 0);
+  rig.loop->run_blocks(1);
+  sup.poll(Supervisor::Clock::now());
+  EXPECT_TRUE(sup.ready());
+  EXPECT_EQ(count_prefix(systemd.received(), "READY=1"), 1);
+}
+
+TEST(Supervisor, PingsTheWatchdogOnlyWhileTheHeartbeatAdvances) {
+  FakeSystemd systemd("100000");  // 100 ms: a ping every 50 ms
+  const Notifier n = Notifier::from_environment();
+  Rig rig;
+  SupervisorOptions so;
+  so.heartbeat_timeout_s = 0.2;
+  so.status_interval_s = 0.0;
+  Supervisor sup(*rig.loop, n, so);
+  auto t = Supervisor::Clock::now();
+  // 500 ms with the heartbeat advancing every 10 ms: about 10 pings.
+  for (int i = 0; i < 50; ++i) {
+    rig.loop->run_blocks(1);
+    sup.poll(t);
+    t += 10ms;
+  }
+  const int alive_pings = count_prefix(systemd.received(), "WATCHDOG=1");
+  EXPECT_GE(alive_pings, 9);
+  EXPECT_LE(alive_pings, 11);
+  // The heartbeat stops: pings continue only until the heartbeat timeout, then stop.
+  for (int i = 0; i < 100; ++i) {
+    sup.poll(t);
+    t += 10ms;
+  }
+  const int stalled_pings = count_prefix(systemd.received(), "WATCHDOG=1");
+  EXPECT_LE(stalled_pings, 4);  // within the first 200 ms of the stall
+  // And resume when it advances again.
+  for (int i = 0; i < 20; ++i) {
+    rig.loop->run_blocks(1);
+    sup.poll(t);
+    t += 10ms;
+  }
+  EXPECT_GE(count_prefix(systemd.received(), "WATCHDOG=1"), 3);
+}
+
+TEST(Supervisor, DrainsAttemptRecordsAndFormatsThemWithOutcomeAndReason) {
+  lock::AttemptRecord r;
+  r.attempt = 3;
+  r.outcome = lock::Outcome::kAborted;
+  r.reason = lock::AbortReason::kSpeedTooHigh;
+  r.v1_m_s = 12.5e-6;
+  const std::string line = format_record("arm1", r);
+  EXPECT_NE(line.find("[arm1] attempt 3"), std::string::npos) << line;
+  EXPECT_NE(line.find(std::string(lock::to_string(lock::AbortReason::kSpeedTooHigh))),
+            std::string::npos)
+      << line;
+  EXPECT_NE(line.find("v1=12.500 um/s"), std::string::npos) << line;
+  EXPECT_NE(line.find("tau1=- ms"), std::string::npos) << line;
+}
+
+}  // namespace
+}  // namespace gl::daemon

@@ -1,0 +1,134 @@
+// No allocation on the real-time path: every allocation entry point of the process (malloc and
+// its relatives, which Eigen and operator new both end in) is interposed with a counting
+// version, and the loop runs 10^5 blocks on the simulated backend with the controller armed
+// (guided2), after a warm-up that stands for READY. Counted twice: the synchronous free run the
+// studies use, and the RT thread itself (free-run pacing, so the test does not take 10 s).
+// While counting, the test's main thread only sleeps.
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <chrono>
+#include <cstdint>
+#include <cstdlib>
+#include <memory>
+#include <new>
+#include <thread>
+
+#include "rt/loop.hpp"
+#include "rt/rt_thread.hpp"
+#include "rt/sim/sim_backend.hpp"
+
+namespace {
+
+std::atomic<bool> g_counting{false};
+std::atomic<std::uint64_t> g_allocations{0};
+
+void count() noexcept {
+  if (g_counting.load(std::memory_order_relaxed)) {
+    g_allocations.fetch_add(1, std::memory_order_relaxed);
+  }
+}
+
+}  // namespace
+
+extern "C" {
+void* __libc_malloc(std::size_t);
+void* __libc_calloc(std::size_t, std::size_t);
+void* __libc_realloc(void*, std::size_t);
+void* __libc_memalign(std::size_t, std::size_t);
+
+void* malloc(std::size_t n) {
+  count();
+  return __libc_malloc(n);
+}
+void* calloc(std::size_t n, std::size_t s) {
+  count();
+  return __libc_calloc(n, s);
+}
+void* realloc(void* p, std::size_t n) {
+  count();
+  return __libc_realloc(p, n);
+}
+void* memalign(std::size_t a, std::size_t n) {
+  count();
+  return __libc_memalign(a, n);
+}
+void* aligned_alloc(std::size_t a, std::size_t n) {
+  count();
+  return __libc_memalign(a, n);
+}
+int posix_memalign(void** out, std::size_t a, std::size_t n) {
+  count();
+  *out = __libc_memalign(a, n);
+  return *out == nullptr ? ENOMEM : 0;
+}
+}
+
+namespace gl::rt {
+namespace {
+
+constexpr std::int64_t kWarmupBlocks = 2000;
+constexpr std::int64_t kCountedBlocks = 100000;
+constexpr std::uint64_t kSeed = 3;
+
+struct Rig {
+  std::unique_ptr<SimBackend> backend;
+  std::unique_ptr<Loop> loop;
+};
+
+Rig make_rig(Pacing pacing) {
+  Rig r;
+  r.backend = std::make_unique<SimBackend>(sim::CavityOptions{}, kSeed);
+  LoopOptions lo;
+  lo.pacing = pacing;
+  lo.rt_priority = 0;
+  lo.lock_memory = false;
+  lo.hold_dma_latency = false;
+  lo.prefault_heap_kib = 0;
+  lock::ControllerOptions co;
+  co.pdh_gain_V_per_m = r.backend->cavity().analytic_pdh_gain_V_per_m();
+  co.trans_max_V = r.backend->cavity().analytic_trans_max_V();
+  r.loop = std::make_unique<Loop>(lo, lock::prepare(co, lock::ServoOptions{}), *r.backend);
+  r.loop->controller().arm(lock::Strategy::kGuided2, 0.1, lock::Mode::kLock);
+  return r;
+}
+
+TEST(RealTimePath, SynchronousFreeRunAllocatesNothingOverAHundredThousandBlocks) {
+  Rig r = make_rig(Pacing::kFreeRun);
+  r.loop->run_blocks(kWarmupBlocks);
+  g_allocations = 0;
+  g_counting = true;
+  r.loop->run_blocks(kCountedBlocks);
+  g_counting = false;
+  EXPECT_EQ(g_allocations.load(), 0U) << "seed " << kSeed;
+  EXPECT_GT(r.loop->status().counters.attempts, 0U) << "the controller path was not exercised";
+}
+
+TEST(RealTimePath, TheRtThreadAllocatesNothingAfterReady) {
+  Rig r = make_rig(Pacing::kFreeRun);
+  RtThread thread(*r.loop);
+  thread.start();
+  while (r.loop->heartbeat() < static_cast<std::uint64_t>(kWarmupBlocks)) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  }
+  g_allocations = 0;
+  g_counting = true;
+  const std::uint64_t target = r.loop->heartbeat() + kCountedBlocks;
+  while (r.loop->heartbeat() < target) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  g_counting = false;
+  thread.request_stop();
+  thread.join();
+  EXPECT_EQ(g_allocations.load(), 0U) << "seed " << kSeed;
+}
+
+TEST(RealTimePath, TheCounterSeesAnAllocation) {
+  g_allocations = 0;
+  g_counting = true;
+  auto* p = new int(3);
+  g_counting = false;
+  delete p;
+  EXPECT_GE(g_allocations.load(), 1U);
+}
+
+}  // namespace
+}  // namespace gl::rt

@@ -1,0 +1,211 @@
+// The real-time loop (rt/loop.hpp) on fake backends: configuration consistency with the
+// controller (latency = block + converter, sample rate), the block cycle (heartbeat, status
+// snapshot, telemetry decimation), commands applied between blocks and acknowledged with their
+// correlation id, the safe state (forced, on overrun, cleared by reset), the stop that leaves
+// zero on the DAC, and real-time pacing on the absolute grid through the RT thread without
+// privileges.
+#include "rt/loop.hpp"
+
+#include <gtest/gtest.h>
+
+#include <chrono>
+#include <memory>
+#include <stdexcept>
+#include <string>
+#include <thread>
+
+#include "rt/rt_thread.hpp"
+#include "tests/unit/rt_test_backends.hpp"
+
+namespace gl::rt {
+namespace {
+
+using testing::ScriptedBackend;
+
+lock::ControllerConfig default_config(int latency = 21) {
+  lock::ControllerOptions o;
+  o.output_latency_samples = latency;
+  return lock::prepare(o, lock::ServoOptions{});
+}
+
+LoopOptions unprivileged() {
+  LoopOptions o;
+  o.rt_priority = 0;
+  o.lock_memory = false;
+  o.hold_dma_latency = false;
+  o.prefault_heap_kib = 0;
+  return o;
+}
+
+TEST(Loop, RejectsAControllerLatencyOtherThanBlockPlusConverter) {
+  ScriptedBackend backend;
+  LoopOptions o = unprivileged();
+  o.block_size = 40;
+  try {
+    Loop loop(o, default_config(21), backend);
+    FAIL() << "expected a configuration error";
+  } catch (const std::invalid_argument& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find("lock.output_latency_samples"), std::string::npos) << what;
+    EXPECT_NE(what.find("must be 41"), std::string::npos) << what;
+  }
+  o.block_size = 20;
+  EXPECT_NO_THROW(Loop(o, default_config(21), backend));
+}
+
+TEST(Loop, RejectsAControllerSampleRateOtherThanTheBackends) {
+  ScriptedBackend backend;
+  lock::ControllerOptions c;
+  c.sample_rate_hz = 100e3;
+  EXPECT_THROW(Loop(unprivileged(), lock::prepare(c, lock::ServoOptions{}), backend),
+               std::invalid_argument);
+}
+
+TEST(Loop, AdvancesTheHeartbeatAndTheSnapshotOncePerBlock) {
+  ScriptedBackend backend;
+  auto loop = std::make_unique<Loop>(unprivileged(), default_config(), backend);
+  EXPECT_EQ(loop->run_blocks(7), 7);
+  EXPECT_EQ(loop->heartbeat(), 7U);
+  const LoopStatus s = loop->status();
+  EXPECT_EQ(s.cycles, 7U);
+  EXPECT_EQ(s.sample, 7 * 20);
+  EXPECT_EQ(backend.written.size(), 7U);
+  EXPECT_EQ(backend.written.back().size(), 20U);
+}
+
+TEST(Loop, PublishesOneTelemetryFrameEveryDecimationSamplesInVolts) {
+  ScriptedBackend backend;
+  backend.frame = {1000, 3277};
+  LoopOptions o = unprivileged();
+  o.telemetry_decimation = 5;
+  auto loop = std::make_unique<Loop>(o, default_config(), backend);
+  loop->run_blocks(3);
+  EXPECT_EQ(loop->rings().telemetry.size(), 12U);
+  TelemetryFrame f;
+  ASSERT_TRUE(loop->rings().telemetry.pop_outside_rt(f));
+  EXPECT_NEAR(f.pdh_V, 1000 * testing::kVoltsPerCode, 1e-12);
+  EXPECT_NEAR(f.trans_V, 3277 * testing::kVoltsPerCode, 1e-12);
+  EXPECT_EQ(f.state, lock::State::kIdle);
+}
+
+TEST(Loop, AppliesCommandsBetweenBlocksAndAcknowledgesThemWithTheirId) {
+  ScriptedBackend backend;
+  auto loop = std::make_unique<Loop>(unprivileged(), default_config(), backend);
+  Command arm;
+  arm.id = 42;
+  arm.kind = CommandKind::kArm;
+  arm.strategy = lock::Strategy::kGuided2;
+  arm.ratio = 0.1;
+  ASSERT_TRUE(loop->rings().commands.push_to_rt(arm));
+  loop->run_blocks(1);
+  CommandResult r;
+  ASSERT_TRUE(loop->rings().results.pop_outside_rt(r));
+  EXPECT_EQ(r.id, 42U);
+  EXPECT_EQ(r.kind, CommandKind::kArm);
+  EXPECT_EQ(r.status, lock::CommandStatus::kOk);
+  EXPECT_EQ(r.sample, 0);  // applied before the block's first sample
+  EXPECT_TRUE(loop->controller().armed());
+  EXPECT_TRUE(loop->status().armed);
+}
+
+TEST(Loop, RejectsAParameterSetWhoseLatencyDoesNotFitTheLoop) {
+  ScriptedBackend backend;
+  auto loop = std::make_unique<Loop>(unprivileged(), default_config(), backend);
+  Command apply;
+  apply.id = 7;
+  apply.kind = CommandKind::kApplyConfig;
+  apply.config = default_config(24);
+  apply.config.revision = 5;
+  loop->rings().commands.push_to_rt(apply);
+  apply.id = 8;
+  apply.config = default_config(21);
+  apply.config.revision = 6;
+  loop->rings().commands.push_to_rt(apply);
+  loop->run_blocks(1);
+  CommandResult r;
+  ASSERT_TRUE(loop->rings().results.pop_outside_rt(r));
+  EXPECT_EQ(r.status, lock::CommandStatus::kInvalidArgument);
+  ASSERT_TRUE(loop->rings().results.pop_outside_rt(r));
+  EXPECT_EQ(r.status, lock::CommandStatus::kOk);
+  EXPECT_EQ(r.config_revision, 6U);
+}
+
+TEST(Loop, ForcedFaultHoldsZeroOutputUntilReset) {
+  ScriptedBackend backend;
+  auto loop = std::make_unique<Loop>(unprivileged(), default_config(), backend);
+  Command c;
+  c.kind = CommandKind::kFault;
+  loop->rings().commands.push_to_rt(c);
+  loop->run_blocks(2);
+  EXPECT_TRUE(loop->status().safe_state);
+  EXPECT_EQ(loop->status().state, lock::State::kFault);
+  for (auto code : backend.written.back()) EXPECT_EQ(code, 0);
+
+  c.kind = CommandKind::kArm;
+  loop->rings().commands.push_to_rt(c);
+  c.kind = CommandKind::kResetFault;
+  loop->rings().commands.push_to_rt(c);
+  loop->run_blocks(1);
+  CommandResult r;
+  ASSERT_TRUE(loop->rings().results.pop_outside_rt(r));  // the fault command itself
+  ASSERT_TRUE(loop->rings().results.pop_outside_rt(r));
+  EXPECT_EQ(r.status, lock::CommandStatus::kRejectedInFault);
+  ASSERT_TRUE(loop->rings().results.pop_outside_rt(r));
+  EXPECT_EQ(r.status, lock::CommandStatus::kOk);
+  EXPECT_FALSE(loop->status().safe_state);
+  EXPECT_EQ(loop->status().state, lock::State::kIdle);
+}
+
+TEST(Loop, StopLeavesZeroOnTheDacAndTheControllerDisarmed) {
+  ScriptedBackend backend;
+  auto loop = std::make_unique<Loop>(unprivileged(), default_config(), backend);
+  loop->controller().arm(lock::Strategy::kGuided2, 0.1, lock::Mode::kLock);
+  loop->run_blocks(3);
+  loop->ramp_down_and_stop();
+  EXPECT_FALSE(backend.started);
+  EXPECT_FALSE(loop->controller().armed());
+  for (auto code : backend.written.back()) EXPECT_EQ(code, 0);
+}
+
+TEST(RtThread, PacesBlocksOnTheAbsoluteGridWithoutPrivileges) {
+  ScriptedBackend backend;
+  backend.record_writes = false;
+  auto loop = std::make_unique<Loop>(unprivileged(), default_config(), backend);
+  RtThread thread(*loop);
+  thread.start();
+  std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  thread.request_stop();
+  thread.join();
+  const LoopStatus s = loop->status();
+  // 100 ms at 100 us per block is 1000 blocks; allow for a loaded, shared machine.
+  EXPECT_GT(s.cycles + s.missed_blocks, 700U);
+  EXPECT_LT(s.cycles, 1300U);
+  EXPECT_GT(loop->wake_latency().count(), 0U);
+  EXPECT_NE(thread.tid(), 0);
+}
+
+TEST(RtThread, AStallBeyondTheMissedBlockLimitEntersTheSafeState) {
+  ScriptedBackend backend;
+  backend.record_writes = false;
+  backend.stall_block = 20;
+  backend.stall_ns = 5'000'000;  // 5 ms: 50 blocks
+  LoopOptions o = unprivileged();
+  o.missed_block_limit = 10;
+  auto loop = std::make_unique<Loop>(o, default_config(), backend);
+  RtThread thread(*loop);
+  thread.start();
+  std::this_thread::sleep_for(std::chrono::milliseconds(30));
+  thread.request_stop();
+  thread.join();
+  const LoopStatus s = loop->status();
+  EXPECT_TRUE(s.safe_state);
+  EXPECT_EQ(s.fault, lock::FaultCode::kOverrun);
+  EXPECT_GE(s.missed_blocks, 40U);
+  bool saw_missed = false;
+  LogEvent e;
+  while (loop->rings().log.pop_outside_rt(e)) saw_missed |= e.code == LogCode::kMissedBlocks;
+  EXPECT_TRUE(saw_missed);
+}
+
+}  // namespace
+}  // namespace gl::rt
