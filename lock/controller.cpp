@@ -10,18 +10,6 @@ namespace {
 
 constexpr double kForever = 1e300;  // end of an open-ended force segment [sample]
 
-PassageDetectorOptions detector_options(const ControllerOptions& o) {
-  PassageDetectorOptions d;
-  d.threshold_V = o.passage_threshold * o.trans_max_V;
-  d.exit_V = o.passage_exit * o.trans_max_V;
-  d.slope_span = o.slope_span_samples;
-  d.peak_window = static_cast<int>(std::lround(o.peak_window_s * o.sample_rate_hz));
-  d.holdoff = static_cast<int>(std::lround(o.crossing_holdoff_s * o.sample_rate_hz));
-  d.pdh_sign = o.pdh_gain_V_per_m >= 0.0 ? 1 : -1;
-  d.sample_rate_hz = o.sample_rate_hz;
-  return d;
-}
-
 ServoPlant servo_plant(const ControllerOptions& o) {
   ServoPlant p;
   p.sample_rate_hz = o.sample_rate_hz;
@@ -36,6 +24,18 @@ std::int64_t samples(double seconds, double rate_hz) {
 }
 
 }  // namespace
+
+PassageDetectorOptions detector_options(const ControllerOptions& o) {
+  PassageDetectorOptions d;
+  d.threshold_V = o.passage_threshold * o.trans_max_V;
+  d.exit_V = o.passage_exit * o.trans_max_V;
+  d.slope_span = o.slope_span_samples;
+  d.peak_window = static_cast<int>(std::lround(o.peak_window_s * o.sample_rate_hz));
+  d.holdoff = static_cast<int>(std::lround(o.crossing_holdoff_s * o.sample_rate_hz));
+  d.pdh_sign = o.pdh_gain_V_per_m >= 0.0 ? 1 : -1;
+  d.sample_rate_hz = o.sample_rate_hz;
+  return d;
+}
 
 ConfigErrors validate_all(const ControllerOptions& options, const ServoOptions& servo) {
   ConfigErrors all;

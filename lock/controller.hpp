@@ -31,6 +31,10 @@ struct ControllerConfig {
 ControllerConfig prepare(const ControllerOptions& options, const ServoOptions& servo,
                          std::uint32_t revision = 0);
 
+// The passage detector's settings that the controller derives from its options (shared with
+// the offline velocity studies, so they measure passages exactly as the controller does).
+PassageDetectorOptions detector_options(const ControllerOptions& o);
+
 // Errors of both option sets without throwing (keys prefixed "lock." and "servo.").
 ConfigErrors validate_all(const ControllerOptions& options, const ServoOptions& servo);
 

@@ -8,9 +8,11 @@ add_library(gl_sim STATIC
   seismic.cpp
   spectrum.cpp
   state_space.cpp
+  velocity_study.cpp
 )
 target_include_directories(gl_sim PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(gl_sim PUBLIC Eigen3::Eigen fmt::fmt)
+# gl_lock: the velocity study measures passages with the control core's own detector.
+target_link_libraries(gl_sim PUBLIC gl_lock Eigen3::Eigen fmt::fmt)
 
 gl_add_test(NAME sim_tests
   SOURCES
@@ -18,4 +20,5 @@ gl_add_test(NAME sim_tests
     ${PROJECT_SOURCE_DIR}/tests/unit/sim_seismic_test.cpp
     ${PROJECT_SOURCE_DIR}/tests/unit/sim_mechanics_test.cpp
     ${PROJECT_SOURCE_DIR}/tests/unit/sim_options_test.cpp
+    ${PROJECT_SOURCE_DIR}/tests/unit/sim_velocity_test.cpp
   LIBS gl_sim)

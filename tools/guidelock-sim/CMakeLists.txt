@@ -1,9 +1,18 @@
 # guidelock-sim: offline studies on the simulated cavity, one subcommand per file.
 # To add a subcommand: write <name>.cpp defining add_<name>_command(), declare it in
-# commands.hpp, list it here and register it in main.cpp.
-add_executable(guidelock-sim
-  main.cpp
+# commands.hpp, list it in gl_studies and register it in main.cpp.
+#
+# gl_studies holds the study code (and the subcommands), so tests call the same functions the
+# tool runs; the executable is main.cpp alone.
+add_library(gl_studies
   common.cpp
   residual.cpp
+  velocity_cmd.cpp
 )
-target_link_libraries(guidelock-sim PRIVATE gl_sim gl_config CLI11::CLI11 nlohmann_json::nlohmann_json)
+target_include_directories(gl_studies PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(gl_studies PUBLIC gl_sim gl_lock gl_rt gl_config CLI11::CLI11
+                                        nlohmann_json::nlohmann_json fmt::fmt Threads::Threads)
+
+add_executable(guidelock-sim main.cpp)
+target_link_libraries(guidelock-sim PRIVATE gl_studies)
+install(TARGETS guidelock-sim RUNTIME DESTINATION bin)

@@ -19,5 +19,7 @@ struct CommonOptions {
 };
 
 Command add_residual_command(CLI::App& app, const CommonOptions& common);
+Command add_velocity_sweep_command(CLI::App& app, const CommonOptions& common);
+Command add_calibrate_velocity_command(CLI::App& app, const CommonOptions& common);
 
 }  // namespace gl::tools

@@ -24,6 +24,22 @@ gl::sim::CavityOptions load_sim_options(const std::string& config_path) {
   return o;
 }
 
+gl::lock::ControllerOptions load_lock_options(const std::string& config_path) {
+  gl::lock::ControllerOptions o;
+  if (config_path.empty()) return o;
+  const toml::table root = gl::config::parse_file(config_path);
+  gl::ConfigErrors errors;
+  gl::config::load_section(root, "lock", o, gl::lock::controller_params(), errors);
+  if (errors.empty()) {
+    for (auto& e : gl::lock::validate(o)) {
+      e.key = "lock." + e.key;
+      errors.push_back(std::move(e));
+    }
+  }
+  if (!errors.empty()) throw std::runtime_error(config_path + ": " + gl::join_errors(errors));
+  return o;
+}
+
 void run_gnuplot(const std::string& script) {
   FILE* p = popen("gnuplot", "w");
   if (p == nullptr) throw std::runtime_error("cannot start gnuplot");

@@ -4,6 +4,7 @@
 #include <string>
 #include <vector>
 
+#include "lock/options.hpp"
 #include "sim/cavity_options.hpp"
 
 namespace gl::tools {
@@ -11,6 +12,10 @@ namespace gl::tools {
 // Defaults, overridden by the [sim] section of `config_path` when it is not empty. Throws
 // std::runtime_error listing every configuration error.
 gl::sim::CavityOptions load_sim_options(const std::string& config_path);
+
+// The control core's options (estimator calibration, detector settings), overridden by the
+// [lock] section of `config_path` when it is not empty. Throws like load_sim_options().
+gl::lock::ControllerOptions load_lock_options(const std::string& config_path);
 
 // Runs gnuplot on `script` (data inline). Throws std::runtime_error if gnuplot fails.
 void run_gnuplot(const std::string& script);

@@ -17,6 +17,8 @@ int main(int argc, char** argv) {
 
   std::vector<gl::tools::Command> commands;
   commands.push_back(gl::tools::add_residual_command(app, common));
+  commands.push_back(gl::tools::add_velocity_sweep_command(app, common));
+  commands.push_back(gl::tools::add_calibrate_velocity_command(app, common));
 
   CLI11_PARSE(app, argc, argv);
   try {

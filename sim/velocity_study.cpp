@@ -1,0 +1,154 @@
+#include "sim/velocity_study.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <stdexcept>
+
+#include "lock/controller.hpp"
+#include "lock/passage_detector.hpp"
+#include "lock/planner.hpp"
+#include "sim/cavity.hpp"
+
+namespace gl::sim {
+namespace {
+
+struct Measured {
+  double slope_V_per_s = 0.0;
+  double t_peak_V = 0.0;
+  bool ok = false;
+};
+
+// One passage at constant speed v through the resonance at x = 0.
+Measured one_passage(const CavityOptions& co, const lock::ControllerOptions& cal, double v,
+                     std::uint64_t seed) {
+  Cavity cav(co, seed);
+  const double linewidth = co.wavelength_m / (2.0 * co.finesse);
+  const double x0 = -30.0 * linewidth;
+  cav.set_imposed_motion({x0, v, 0.0});
+  cav.settle_optics();
+  lock::PassageDetector det(lock::detector_options(cal));
+  const double fs = co.sample_rate_hz;
+  const double t_cross = -x0 / v;
+  const auto n_max = static_cast<std::int64_t>((2.0 * t_cross + 0.01) * fs);
+  const double volts = cav.adc_volts_per_code();
+  for (std::int64_t n = 0; n < n_max; ++n) {
+    const AdcFrame f = cav.step(0);
+    const auto e = det.update(n, f.pdh * volts, f.trans * volts);
+    if (e == lock::PassageDetector::Event::kMeasured) {
+      return {det.passage().slope_V_per_s, det.passage().t_peak_V, true};
+    }
+  }
+  return {};
+}
+
+}  // namespace
+
+std::vector<double> log_space(double a, double b, int n) {
+  std::vector<double> out;
+  for (int i = 0; i < n; ++i) {
+    const double f = n == 1 ? 0.0 : static_cast<double>(i) / (n - 1);
+    out.push_back(a * std::pow(b / a, f));
+  }
+  return out;
+}
+
+std::vector<VelocityRow> velocity_sweep(const CavityOptions& cavity,
+                                        const lock::ControllerOptions& calibration,
+                                        const std::vector<double>& speeds_m_s, std::uint64_t seed,
+                                        int repeats, bool use_analytic) {
+  lock::ControllerOptions cal = calibration;
+  if (use_analytic) {
+    const Cavity probe(cavity, seed);
+    cal.pdh_gain_V_per_m = probe.analytic_pdh_gain_V_per_m();
+    cal.trans_max_V = probe.analytic_trans_max_V();
+  }
+  const lock::VelocityCalibration raw{cal.pdh_gain_V_per_m, cal.trans_max_V, 0.0, 1.0};
+  const lock::VelocityCalibration corrected{cal.pdh_gain_V_per_m, cal.trans_max_V, cal.gamma,
+                                            cal.velocity_scale};
+  std::vector<VelocityRow> rows;
+  for (std::size_t i = 0; i < speeds_m_s.size(); ++i) {
+    const double v = speeds_m_s[i];
+    VelocityRow row;
+    row.v_true_m_s = v;
+    int good = 0;
+    for (int k = 0; k < repeats; ++k) {
+      const Measured m = one_passage(cavity, cal, v, seed + 1000 * i + static_cast<unsigned>(k));
+      if (!m.ok) continue;
+      row.v_slope_m_s += raw.estimate(m.slope_V_per_s, m.t_peak_V);
+      row.v_corrected_m_s += corrected.estimate(m.slope_V_per_s, m.t_peak_V);
+      row.t_peak_ratio += m.t_peak_V / cal.trans_max_V;
+      ++good;
+    }
+    if (good == 0) {
+      throw std::runtime_error("velocity sweep: no passage measured at " + std::to_string(v * 1e6) +
+                               " um/s");
+    }
+    row.v_slope_m_s /= good;
+    row.v_corrected_m_s /= good;
+    row.t_peak_ratio /= good;
+    rows.push_back(row);
+  }
+  return rows;
+}
+
+std::pair<double, double> fit_gamma_scale(const std::vector<VelocityRow>& raw) {
+  // log(v_true / v_slope) = log(scale) - gamma log(r): ordinary least squares in (c, gamma).
+  double sx = 0, sy = 0, sxx = 0, sxy = 0;
+  for (const auto& r : raw) {
+    const double x = std::log(r.t_peak_ratio);
+    const double y = std::log(r.v_true_m_s / r.v_slope_m_s);
+    sx += x;
+    sy += y;
+    sxx += x * x;
+    sxy += x * y;
+  }
+  const double n = static_cast<double>(raw.size());
+  const double det = n * sxx - sx * sx;
+  // No spread in T_pk/T_max (all passages slow): only the scale is determined.
+  if (std::fabs(det) < 1e-12 * n * n) return {0.0, std::exp(sy / n)};
+  const double slope = (n * sxy - sx * sy) / det;
+  return {-slope, std::exp((sy - slope * sx) / n)};
+}
+
+VelocityFit calibrate_velocity(const CavityOptions& cavity, const lock::ControllerOptions& base,
+                               double v_min_m_s, double v_max_m_s, int n_speeds,
+                               std::uint64_t seed) {
+  if (!(v_min_m_s > 0.0 && v_max_m_s > v_min_m_s && n_speeds >= 3)) {
+    throw std::invalid_argument("calibrate-velocity: need 0 < v_min < v_max and >= 3 speeds");
+  }
+  const auto speeds = log_space(v_min_m_s, v_max_m_s, n_speeds);
+  const auto raw = velocity_sweep(cavity, base, speeds, seed);
+  VelocityFit fit;
+  const auto [gamma, scale] = fit_gamma_scale(raw);
+  fit.gamma = gamma;
+  fit.scale = scale;
+  lock::ControllerOptions fitted = base;
+  fitted.gamma = fit.gamma;
+  fitted.velocity_scale = fit.scale;
+  fit.rows = velocity_sweep(cavity, fitted, speeds, seed);
+  double ss = 0;
+  for (const auto& r : fit.rows) {
+    const double e = r.v_corrected_m_s / r.v_true_m_s - 1.0;
+    ss += e * e;
+    fit.max_abs_error = std::max(fit.max_abs_error, std::fabs(e));
+  }
+  fit.rms_error = std::sqrt(ss / static_cast<double>(fit.rows.size()));
+  return fit;
+}
+
+double systematic_error(const std::vector<VelocityRow>& rows, double speed_m_s) {
+  if (rows.empty()) return 0.0;
+  const auto err = [](const VelocityRow& r) { return r.v_corrected_m_s / r.v_true_m_s - 1.0; };
+  if (speed_m_s <= rows.front().v_true_m_s) return err(rows.front());
+  if (speed_m_s >= rows.back().v_true_m_s) return err(rows.back());
+  for (std::size_t i = 1; i < rows.size(); ++i) {
+    if (speed_m_s <= rows[i].v_true_m_s) {
+      const double a = std::log(rows[i - 1].v_true_m_s), b = std::log(rows[i].v_true_m_s);
+      const double f = (std::log(speed_m_s) - a) / (b - a);
+      return err(rows[i - 1]) + f * (err(rows[i]) - err(rows[i - 1]));
+    }
+  }
+  return err(rows.back());
+}
+
+}  // namespace gl::sim

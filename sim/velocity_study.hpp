@@ -1,0 +1,61 @@
+// Velocity-estimator studies on the simulated cavity (guided-lock.md Section 3): constant-speed
+// passages measured by the control core's own passage detector and estimator, and the fit of
+// the estimator's gamma and overall scale for best linearity over a speed range.
+//
+// Pure (no threads, clocks or I/O) but not real-time code: it allocates. The per-sample parts
+// are the real Cavity and lock::PassageDetector, so the study measures exactly what the
+// daemon would. The daemon also uses calibrate_velocity() to calibrate itself on the simulated
+// backend when the configuration gives no gamma and velocity_scale.
+#pragma once
+
+#include <cstdint>
+#include <utility>
+#include <vector>
+
+#include "lock/options.hpp"
+#include "sim/cavity_options.hpp"
+
+namespace gl::sim {
+
+struct VelocityRow {
+  double v_true_m_s = 0.0;       // imposed constant speed [m/s]
+  double v_slope_m_s = 0.0;      // raw PDH slope / H (gamma = 0, scale = 1) [m/s]
+  double v_corrected_m_s = 0.0;  // the estimator with the given calibration [m/s]
+  double t_peak_ratio = 0.0;     // T_pk / T_max of the passage [1]
+};
+
+// Constant-speed passages through the simulated cavity at each speed (positive direction,
+// starting 30 line widths away with the optics settled), each the mean of `repeats` passages
+// with independent noise. `calibration` supplies H, T_max, gamma, scale and the detector
+// settings; H and T_max are taken from the cavity's analytic responses when `use_analytic`.
+std::vector<VelocityRow> velocity_sweep(const CavityOptions& cavity,
+                                        const lock::ControllerOptions& calibration,
+                                        const std::vector<double>& speeds_m_s, std::uint64_t seed,
+                                        int repeats = 3, bool use_analytic = true);
+
+struct VelocityFit {
+  double gamma = 0.0;
+  double scale = 1.0;
+  double rms_error = 0.0;         // rms of v_corrected / v_true - 1 over the fitted range [1]
+  double max_abs_error = 0.0;     // largest |v_corrected / v_true - 1| there [1]
+  std::vector<VelocityRow> rows;  // the sweep with the fitted constants
+};
+
+// The least-squares gamma and scale for rows measured with gamma = 0, scale = 1 (only
+// v_true, v_slope and t_peak_ratio are used): returns {gamma, scale}.
+std::pair<double, double> fit_gamma_scale(const std::vector<VelocityRow>& raw);
+
+// Fits gamma and scale by linear least squares of log(v_true / v_slope) = log(scale) -
+// gamma log(T_pk/T_max) over n_speeds log-spaced speeds in [v_min, v_max].
+VelocityFit calibrate_velocity(const CavityOptions& cavity, const lock::ControllerOptions& base,
+                               double v_min_m_s, double v_max_m_s, int n_speeds,
+                               std::uint64_t seed);
+
+// Fractional systematic error v_corrected / v_true - 1 at `speed_m_s`, interpolated in log
+// speed between the rows (clamped to the end rows).
+double systematic_error(const std::vector<VelocityRow>& rows, double speed_m_s);
+
+// n log-spaced values from a to b inclusive.
+std::vector<double> log_space(double a, double b, int n);
+
+}  // namespace gl::sim

@@ -1,0 +1,167 @@
+// `guidelock-sim velocity-sweep` and `guidelock-sim calibrate-velocity`: the velocity
+// estimator of guided-lock.md Section 3 on constant-speed passages through the simulated cavity.
+#include <cmath>
+#include <ctime>
+#include <fstream>
+#include <iostream>
+#include <memory>
+#include <sstream>
+
+#include <fmt/format.h>
+#include <nlohmann/json.hpp>
+
+#include "tools/guidelock-sim/commands.hpp"
+#include "tools/guidelock-sim/common.hpp"
+#include "tools/guidelock-sim/velocity.hpp"
+
+namespace gl::tools {
+namespace {
+
+nlohmann::json rows_json(const std::vector<studies::VelocityRow>& rows) {
+  nlohmann::json out = nlohmann::json::array();
+  for (const auto& r : rows) {
+    out.push_back({{"v_true_m_s", r.v_true_m_s},
+                   {"v_slope_m_s", r.v_slope_m_s},
+                   {"v_corrected_m_s", r.v_corrected_m_s},
+                   {"t_peak_ratio", r.t_peak_ratio}});
+  }
+  return out;
+}
+
+void print_table(const std::vector<studies::VelocityRow>& rows, std::ostream& os) {
+  os << "  v_true [um/s]  slope/H [um/s]  corrected [um/s]  T_pk/T_max  error of corrected\n";
+  for (const auto& r : rows) {
+    os << fmt::format("  {:13.3f}  {:14.3f}  {:16.3f}  {:10.3f}  {:+17.2f} %\n", r.v_true_m_s * 1e6,
+                      r.v_slope_m_s * 1e6, r.v_corrected_m_s * 1e6, r.t_peak_ratio,
+                      100.0 * (r.v_corrected_m_s / r.v_true_m_s - 1.0));
+  }
+}
+
+std::string sweep_plot(const std::vector<studies::VelocityRow>& rows, const std::string& path,
+                       double gamma, double scale) {
+  std::ostringstream s;
+  s << "set terminal pngcairo size 900,600 enhanced\n"
+    << "set output '" << path << "'\n"
+    << "set grid\nset key top left\n"
+    << "set xlabel 'true passage speed |v| [{/Symbol m}m/s]'\n"
+    << "set ylabel 'estimated speed [{/Symbol m}m/s]'\n"
+    << "set title 'Velocity estimate on constant-speed passages (simulated cavity; {/Symbol g} = "
+    << fmt::format("{:.3f}", gamma) << ", scale " << fmt::format("{:.3f}", scale) << ")'\n"
+    << "plot x with lines dt 2 lc 'black' title 'ideal', "
+       "'-' using 1:2 with linespoints pt 7 title 'raw slope / H', "
+       "'-' using 1:2 with linespoints pt 5 title 'corrected (T_{pk}/T_{max})^{-{/Symbol g}}'\n";
+  for (const auto& r : rows) s << r.v_true_m_s * 1e6 << ' ' << r.v_slope_m_s * 1e6 << '\n';
+  s << "e\n";
+  for (const auto& r : rows) s << r.v_true_m_s * 1e6 << ' ' << r.v_corrected_m_s * 1e6 << '\n';
+  s << "e\n";
+  return s.str();
+}
+
+struct SweepArgs {
+  double v_min = 0.2e-6, v_max = 12e-6;
+  int speeds = 20;
+  std::uint64_t seed = 1;
+  bool json = false;
+  std::string plot_path;
+};
+
+struct CalibrateArgs {
+  double v_min = 0.5e-6, v_max = 10e-6;
+  int speeds = 16;
+  std::uint64_t seed = 1;
+  bool json = false;
+  std::string output;
+};
+
+}  // namespace
+
+Command add_velocity_sweep_command(CLI::App& app, const CommonOptions& common) {
+  auto a = std::make_shared<SweepArgs>();
+  CLI::App* sub = app.add_subcommand(
+      "velocity-sweep", "raw and corrected velocity estimates of constant-speed passages");
+  sub->add_option("--v-min", a->v_min, "slowest speed [m/s]")->capture_default_str();
+  sub->add_option("--v-max", a->v_max, "fastest speed [m/s]")->capture_default_str();
+  sub->add_option("--speeds", a->speeds, "number of speeds (log-spaced)")
+      ->check(CLI::Range(2, 200))
+      ->capture_default_str();
+  sub->add_option("--seed", a->seed, "random seed (sensing noise)")->capture_default_str();
+  sub->add_flag("--json", a->json, "JSON output");
+  sub->add_option("--plot", a->plot_path, "write a PNG plot (gnuplot)");
+  auto run = [a, &common]() {
+    const auto cavity = load_sim_options(common.config_path);
+    const auto lock = load_lock_options(common.config_path);
+    const auto rows = studies::velocity_sweep(
+        cavity, lock, studies::log_space(a->v_min, a->v_max, a->speeds), a->seed);
+    if (a->json) {
+      std::cout << nlohmann::json{{"seed", a->seed},
+                                  {"gamma", lock.gamma},
+                                  {"velocity_scale", lock.velocity_scale},
+                                  {"rows", rows_json(rows)}}
+                       .dump(2)
+                << "\n";
+    } else {
+      std::cout << fmt::format("velocity sweep, gamma = {:g}, scale = {:g}, seed {}\n", lock.gamma,
+                               lock.velocity_scale, a->seed);
+      print_table(rows, std::cout);
+    }
+    if (!a->plot_path.empty()) {
+      run_gnuplot(sweep_plot(rows, a->plot_path, lock.gamma, lock.velocity_scale));
+    }
+    return 0;
+  };
+  return Command{sub, run};
+}
+
+Command add_calibrate_velocity_command(CLI::App& app, const CommonOptions& common) {
+  auto a = std::make_shared<CalibrateArgs>();
+  CLI::App* sub = app.add_subcommand(
+      "calibrate-velocity",
+      "fit gamma and the scale of the velocity estimator over a speed range; write a [lock] "
+      "snippet");
+  sub->add_option("--v-min", a->v_min, "slowest speed of the fit [m/s]")->capture_default_str();
+  sub->add_option("--v-max", a->v_max, "fastest speed of the fit [m/s]")->capture_default_str();
+  sub->add_option("--speeds", a->speeds, "number of speeds (log-spaced)")
+      ->check(CLI::Range(3, 200))
+      ->capture_default_str();
+  sub->add_option("--seed", a->seed, "random seed (sensing noise)")->capture_default_str();
+  sub->add_flag("--json", a->json, "JSON output instead of the table");
+  sub->add_option("--output", a->output,
+                  "write the [lock] configuration snippet to this file (default: stdout)");
+  auto run = [a, &common]() {
+    const auto cavity = load_sim_options(common.config_path);
+    const auto lock = load_lock_options(common.config_path);
+    const auto fit =
+        studies::calibrate_velocity(cavity, lock, a->v_min, a->v_max, a->speeds, a->seed);
+    const std::string snippet = fmt::format(
+        "# Velocity estimator calibration (guidelock-sim calibrate-velocity --v-min {:g} "
+        "--v-max {:g} --speeds {} --seed {})\n# rms error {:.2f} %, largest {:.2f} % over the "
+        "fitted range\n[lock]\ngamma = {:.4f}\nvelocity_scale = {:.4f}\n",
+        a->v_min, a->v_max, a->speeds, a->seed, 100 * fit.rms_error, 100 * fit.max_abs_error,
+        fit.gamma, fit.scale);
+    if (a->json) {
+      std::cout << nlohmann::json{{"gamma", fit.gamma},
+                                  {"velocity_scale", fit.scale},
+                                  {"rms_error", fit.rms_error},
+                                  {"max_abs_error", fit.max_abs_error},
+                                  {"rows", rows_json(fit.rows)}}
+                       .dump(2)
+                << "\n";
+    } else {
+      std::cout << fmt::format("fitted gamma = {:.4f}, scale = {:.4f}; residual error per speed:\n",
+                               fit.gamma, fit.scale);
+      print_table(fit.rows, std::cout);
+    }
+    if (a->output.empty()) {
+      if (!a->json) std::cout << "\n" << snippet;
+    } else {
+      std::ofstream out(a->output);
+      out << snippet;
+      if (!out) throw std::runtime_error("cannot write " + a->output);
+      std::cerr << "wrote " << a->output << "\n";
+    }
+    return 0;
+  };
+  return Command{sub, run};
+}
+
+}  // namespace gl::tools
