@@ -43,6 +43,8 @@ Scenario record(State target, lock::Strategy strategy, double v) {
   // A short slope span: the steady-state optics of the kinematic cavity would otherwise bias
   // the estimate at 5 um/s enough that the cavity never comes back (see controller_test).
   o.slope_span_samples = 2;
+  o.cavity_pole_hz = 0.0;  // steady-state optics
+
   o.peak_window_s = 50e-6;
   sim::KinematicCavity cav(c);
   lock::Controller ctl(lock::prepare(o, lock::ServoOptions{}));

@@ -1,6 +1,9 @@
 #include "daemon/config.hpp"
 
+#include "sim/velocity_study.hpp"
+
 #include <array>
+#include <numbers>
 #include <stdexcept>
 
 #include <fmt/format.h>
@@ -10,6 +13,13 @@
 #include "rt/sim/sim_backend.hpp"
 
 namespace gl::daemon {
+namespace {
+// The speed range of the estimator calibration on the simulated backend.
+constexpr double kCalibrationMin_m_s = 0.5e-6;
+constexpr double kCalibrationMax_m_s = 10e-6;
+constexpr int kCalibrationSpeeds = 16;
+}  // namespace
+
 namespace {
 
 constexpr std::array<std::string_view, 5> kSections = {"daemon", "loop", "lock", "servo", "sim"};
@@ -122,6 +132,26 @@ void derive_from_backend(DaemonConfig& c, const rt::Backend& backend) {
     if (!c.lock_key_given("trans_max")) c.lock.trans_max_V = simb->cavity().analytic_trans_max_V();
     if (!c.lock_key_given("actuator_gain")) {
       c.lock.actuator_gain_m_s2_per_V = c.sim.actuator_N_per_V / c.sim.mirror_mass_kg;
+    }
+    // The servo's plant model: the cavity pole from the amplitude storage time, the coil driver.
+    if (!c.lock_key_given("cavity_pole")) {
+      c.lock.cavity_pole_hz = 1.0 / (2.0 * std::numbers::pi * simb->cavity().storage_time_s());
+    }
+    if (!c.lock_key_given("actuator_pole")) c.lock.actuator_pole_hz = c.sim.coil_driver_pole_hz;
+    // The velocity estimator's gamma and scale, as `guidelock-sim calibrate-velocity` would
+    // fit them for this cavity (constant-speed passages, 0.5-10 um/s), unless [lock] sets them.
+    if (!c.lock_key_given("gamma") && !c.lock_key_given("velocity_scale")) {
+      const sim::VelocityFit fit = sim::calibrate_velocity(
+          c.sim, c.lock, kCalibrationMin_m_s, kCalibrationMax_m_s, kCalibrationSpeeds,
+          static_cast<std::uint64_t>(c.daemon.seed) + 1);
+      c.lock.gamma = fit.gamma;
+      c.lock.velocity_scale = fit.scale;
+      if (!c.lock_key_given("crossing_lag") && !c.lock_key_given("crossing_lag_slope")) {
+        c.lock.crossing_lag_s = fit.crossing_lag_s;
+        c.lock.crossing_lag_slope_s = fit.crossing_lag_slope_s;
+      }
+      c.velocity_calibrated = true;
+      c.velocity_calibration_rms = fit.rms_error;
     }
   }
 }

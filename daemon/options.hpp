@@ -29,6 +29,9 @@ struct DaemonOptions {
                                       // long [s]; [0.001, 60]
   double status_interval_s = 10.0;    // a status line in the log this often, 0 = never [s];
                                       // [0, 86400]
+  double status_rate_hz = 5.0;        // DDS Status published this often, besides on every
+                                      // change [Hz]; [2, 100] (readers' deadline is 1 s)
+  int telemetry_batch = 100;          // telemetry frames per DDS Telemetry sample; [1, 1000]
 };
 
 // Numeric and boolean keys of [daemon] (through the generic loader).
@@ -66,6 +69,10 @@ struct DaemonConfig {
   std::vector<std::string> lock_keys_given;
 
   bool lock_key_given(std::string_view key) const;
+
+  // Set by derive_from_backend() when it fitted gamma and velocity_scale on the simulated cavity.
+  bool velocity_calibrated = false;
+  double velocity_calibration_rms = 0.0;  // rms fractional error of that fit [1]
 };
 
 }  // namespace gl::daemon

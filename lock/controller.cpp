@@ -1,5 +1,6 @@
 #include "lock/controller.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <stdexcept>
 
@@ -16,6 +17,8 @@ ServoPlant servo_plant(const ControllerOptions& o) {
   p.pdh_gain_V_per_m = o.pdh_gain_V_per_m;
   p.actuator_gain_m_s2_per_V = o.actuator_gain_m_s2_per_V;
   p.latency_samples = o.output_latency_samples;
+  p.cavity_pole_hz = o.cavity_pole_hz;
+  p.actuator_pole_hz = o.actuator_pole_hz;
   return p;
 }
 
@@ -118,6 +121,15 @@ double Controller::scheduled_accel() const noexcept {
   return a;
 }
 
+// The true crossing came earlier than the PDH zero shows it: the intracavity field lags the
+// length (by the cavity's storage time for slow passages, less for fast ones).
+double Controller::crossing_lag_samples(double v_m_s) const noexcept {
+  const ControllerOptions& o = config_.options;
+  const double decades = std::log10(std::fmax(std::fabs(v_m_s), 1e-9) / 1e-6);
+  const double lag = std::clamp(o.crossing_lag_s + o.crossing_lag_slope_s * decades, 0.0, 5e-3);
+  return lag * o.sample_rate_hz;
+}
+
 double Controller::estimate_velocity(const Passage& p) const noexcept {
   const ControllerOptions& o = config_.options;
   const VelocityCalibration cal{o.pdh_gain_V_per_m, o.trans_max_V, o.gamma, o.velocity_scale};
@@ -131,7 +143,7 @@ void Controller::on_crossing(const Passage& p) noexcept {
     case State::kArmed:
       if (strategy_ == Strategy::kNone) return;  // engages on the threshold instead
       start_attempt();
-      t1_ = p.t_cross;
+      t1_ = p.t_cross;  // moved back by the crossing lag once the speed is known
       sign1_ = p.direction;
       record_.t_start_s = t1_ * dt_;
       // tau1: constant force back towards the resonance, from the next actuator sample.
@@ -147,9 +159,7 @@ void Controller::on_crossing(const Passage& p) noexcept {
         abort_attempt(AbortReason::kUnexpectedPassage);  // not the way back
         return;
       }
-      t2_ = p.t_cross;
-      record_.t_second_s = t2_ * dt_;
-      record_.tau1_s = (t2_ - t1_) * dt_;
+      t2_ = p.t_cross;  // moved back by the crossing lag once the speed is known
       // Pulse 1: force towards the resonance just left (opposite to the tau1 force). Its end
       // is set when the velocity measurement completes.
       flip_ = now_act;
@@ -204,6 +214,8 @@ void Controller::on_measured(const Passage& p) noexcept {
       if (!valid) return abort_attempt(AbortReason::kMeasurementInvalid);
       if (std::fabs(v) > o.max_speed_m_s) return abort_attempt(AbortReason::kSpeedTooHigh);
       v1_ = v;
+      t1_ -= crossing_lag_samples(v);
+      record_.t_start_s = t1_ * dt_;
       enter(State::kReturning);
       const double expected_s = 2.0 * std::fabs(v) / o.a_act_m_s2;
       deadline_ = static_cast<std::int64_t>(t1_) +
@@ -216,6 +228,9 @@ void Controller::on_measured(const Passage& p) noexcept {
       if (!valid) return abort_attempt(AbortReason::kMeasurementInvalid);
       if (std::fabs(v) > o.max_speed_m_s) return abort_attempt(AbortReason::kSpeedTooHigh);
       v2_ = v;
+      t2_ -= crossing_lag_samples(v);
+      record_.t_second_s = t2_ * dt_;
+      record_.tau1_s = (t2_ - t1_) * dt_;
       plan_pulses(p);
       break;
     case State::kCoasting:
@@ -250,7 +265,7 @@ void Controller::plan_pulses(const Passage& p) noexcept {
   // State at the moment the flipped force reaches the mirror, in the frame of the departure
   // from the second passage: until then the tau1 force (+a_act) and a0 both act along it.
   const double speed = std::fabs(v2_);
-  const double d2 = (flip_ - p.t_cross) * dt_;
+  const double d2 = (flip_ - t2_) * dt_;
   const double a_before = o.a_act_m_s2 + a0;
   const double y_s = speed * d2 + 0.5 * a_before * d2 * d2;
   const double v_s = speed + a_before * d2;

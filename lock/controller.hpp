@@ -90,6 +90,7 @@ class Controller {
   void clear_force() noexcept;
   double scheduled_accel() const noexcept;
   double estimate_velocity(const Passage& p) const noexcept;
+  double crossing_lag_samples(double v_m_s) const noexcept;
 
   void on_crossing(const Passage& p) noexcept;
   void on_measured(const Passage& p) noexcept;

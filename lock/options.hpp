@@ -20,6 +20,13 @@ struct ControllerOptions {
   double trans_max_V = 8.0;          // T_max: transmitted power held on resonance [V]
   double gamma = 1.4;                // exponent of the (T_pk/T_max)^-gamma correction [1]
   double velocity_scale = 1.0;       // overall scale of the velocity estimate [1]
+  double cavity_pole_hz = 500.0;     // PDH response to length falls off above c/(4 L F) [Hz]
+  double actuator_pole_hz = 0.0;     // coil driver corner, 0 = flat (measured) [Hz]
+  // How late the PDH zero crossing is seen after the true resonance (the field's build-up),
+  // as a function of the passage speed: lag = crossing_lag + crossing_lag_slope log10(|v| /
+  // 1 um/s), clamped to [0, 5 ms]; measured (calibrate-velocity) [s], [s per decade].
+  double crossing_lag_s = 0.0;
+  double crossing_lag_slope_s = 0.0;
 
   // --- actuator and the guided-lock sequence (Sections 4, 5) ----------------------------
   double actuator_gain_m_s2_per_V = 180e-6;  // length acceleration per DAC volt [m/s^2/V], signed

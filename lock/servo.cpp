@@ -29,7 +29,7 @@ constexpr int kMaxLeadStages = 2;
 // term, L + 1/2 samples) moves far less than pi between neighbours at Nyquist for L <= 256.
 constexpr int kScanPoints = 20000;
 
-constexpr std::array<gl::Param<ServoOptions>, 10> kParams{{
+constexpr std::array<gl::Param<ServoOptions>, 11> kParams{{
     {"ugf_hz", "Hz", "target unity gain frequency of the servo loop", &ServoOptions::ugf_hz, 10.0,
      5000.0},
     {"phase_margin_deg", "deg", "target phase margin at the unity gain frequency",
@@ -49,6 +49,9 @@ constexpr std::array<gl::Param<ServoOptions>, 10> kParams{{
      &ServoOptions::boost_delay_s, 0.0, 10.0},
     {"anti_windup", "", "hold the boost integrator while the output is clamped",
      &ServoOptions::anti_windup, 0.0, 1.0},
+    {"cavity_pole_zero_hz", "Hz",
+     "pole of the cavity-pole compensation (0: none); the plant's cavity pole is its zero",
+     &ServoOptions::cavity_pole_zero_hz, 0.0, 40e3},
 }};
 
 [[noreturn]] void throw_config(const ConfigErrors& errors) {
@@ -74,12 +77,44 @@ ConfigErrors validate_plant(const ServoPlant& p) {
         {"actuator_gain_m_s2_per_V",
          fmt::format("{:g} m/s^2/V must be finite and non-zero", p.actuator_gain_m_s2_per_V)});
   }
+  for (const auto& [key, f] : {std::pair<const char*, double>{"cavity_pole_hz", p.cavity_pole_hz},
+                               {"actuator_pole_hz", p.actuator_pole_hz}}) {
+    if (!std::isfinite(f) || f < 0.0 || f >= 0.45 * p.sample_rate_hz) {
+      errors.push_back({key, fmt::format("{:g} Hz must be 0 (absent) or in (0, 0.45 "
+                                         "sample_rate_hz)",
+                                         f)});
+    }
+  }
   if (p.latency_samples < 0 || p.latency_samples > ServoPlant::kMaxLatencySamples) {
     errors.push_back(
         {"latency_samples", fmt::format("{} is out of range; valid range [0, {}]",
                                         p.latency_samples, ServoPlant::kMaxLatencySamples)});
   }
   return errors;
+}
+
+// The plant's own first-order low-passes as discrete sections (bilinear, prewarped at their
+// corner), in the order the loop meets them; returns how many (0..2).
+int plant_sections(const ServoPlant& p, std::array<BiquadCoeffs, 2>& out) {
+  int n = 0;
+  for (double f : {p.cavity_pole_hz, p.actuator_pole_hz}) {
+    if (f > 0.0) {
+      const double w = 2.0 * kPi * f;
+      out[static_cast<std::size_t>(n++)] =
+          tustin_first_order(0.0, 1.0, 1.0 / w, 1.0, f, p.sample_rate_hz);
+    }
+  }
+  return n;
+}
+
+std::complex<double> plant_extra_response(const ServoPlant& p, double f_hz) {
+  std::array<BiquadCoeffs, 2> extra{};
+  const int n = plant_sections(p, extra);
+  std::complex<double> h = 1.0;
+  for (int i = 0; i < n; ++i) {
+    h *= frequency_response(extra[static_cast<std::size_t>(i)], f_hz, p.sample_rate_hz);
+  }
+  return h;
 }
 
 // The sections' product at f_hz, the boost left out when it is off.
@@ -95,13 +130,17 @@ std::complex<double> sections_response(const ServoDesign& d, double f_hz, bool b
 // The plant from servo output to x divided by K_act, P0 = z^-L T^2/2 (z+1)/(z-1)^2, as magnitude
 // and continuous phase: (z+1)/(z-1)^2 = -cos(wT/2) / (2 sin^2(wT/2)) e^{-j wT/2} on the unit
 // circle, so arg P0 = -pi - wT (L + 1/2) for 0 < f < fs/2.
+// The plant's own low-passes multiply in; each first-order lag lies in (-90, 0) deg, so the
+// principal argument of their product is the continuous one.
 double plant_magnitude(const ServoPlant& p, double f_hz) {
   const double T = 1.0 / p.sample_rate_hz;
   const double half = kPi * f_hz * T;
-  return T * T * std::cos(half) / (4.0 * std::sin(half) * std::sin(half));
+  return T * T * std::cos(half) / (4.0 * std::sin(half) * std::sin(half)) *
+         std::abs(plant_extra_response(p, f_hz));
 }
 double plant_phase_rad(const ServoPlant& p, double f_hz) {
-  return -kPi - 2.0 * kPi * f_hz / p.sample_rate_hz * (p.latency_samples + 0.5);
+  return -kPi - 2.0 * kPi * f_hz / p.sample_rate_hz * (p.latency_samples + 0.5) +
+         std::arg(plant_extra_response(p, f_hz));
 }
 
 // |G| and a continuous arg G at f_hz; `reference_rad` picks the branch of the sections' phase.
@@ -237,11 +276,25 @@ ServoDesign design_servo(const ServoOptions& o, const ServoPlant& plant) {
     d.boost_section = d.n_sections;
     add(boost_section(o.boost_corner_hz, fs));
   }
+  if (plant.cavity_pole_hz > 0.0 && o.cavity_pole_zero_hz > 0.0) {
+    if (o.cavity_pole_zero_hz <= o.ugf_hz || o.cavity_pole_zero_hz > 0.2 * fs) {
+      throw_field("cavity_pole_zero_hz",
+                  fmt::format("{:g} Hz must be above ugf_hz = {:g} Hz and at most 0.2 "
+                              "sample_rate_hz = {:g} Hz",
+                              o.cavity_pole_zero_hz, o.ugf_hz, 0.2 * fs));
+    }
+    // (1 + s/w_cav) / (1 + s/w_comp): the cavity pole's lag is given back below w_comp.
+    const double wc = 2.0 * kPi * plant.cavity_pole_hz;
+    const double wp = 2.0 * kPi * o.cavity_pole_zero_hz;
+    add(tustin_first_order(1.0 / wc, 1.0, 1.0 / wp, 1.0, o.ugf_hz, fs));
+  }
   std::complex<double> others = 1.0;  // everything but the leads, at the UGF
   if (o.rolloff_hz > 0.0) {
     others *= frequency_response(lowpass_section(o.rolloff_hz, o.rolloff_q, fs), o.ugf_hz, fs);
   }
-  if (d.boost_section >= 0) others *= frequency_response(d.sections[0], o.ugf_hz, fs);
+  for (int i = 0; i < d.n_sections; ++i) {
+    others *= frequency_response(d.sections[i], o.ugf_hz, fs);  // boost, compensation
+  }
 
   // Phase lead the target needs: PM = 180 deg + arg G(ugf). The boost's and the roll-off's phases
   // lie in (-90, 0) and (-180, 0) deg, so their principal arguments are the continuous ones.
@@ -310,7 +363,7 @@ std::complex<double> open_loop_gain(const ServoDesign& d, double f_hz, bool boos
   const std::complex<double> plant0 =
       0.5 * T * T * (z + 1.0) / ((z - 1.0) * (z - 1.0)) * std::pow(z, -p.latency_samples);
   return -d.gain * p.pdh_gain_V_per_m * p.actuator_gain_m_s2_per_V *
-         sections_response(d, f_hz, boost_on) * plant0;
+         sections_response(d, f_hz, boost_on) * plant0 * plant_extra_response(p, f_hz);
 }
 
 double closed_loop_radius(const ServoDesign& d, const ServoPlant& plant, bool boost_on) {
@@ -318,16 +371,26 @@ double closed_loop_radius(const ServoDesign& d, const ServoPlant& plant, bool bo
   // signal is a row over the state, so the cascade is written as it runs. Position and velocity
   // are carried as the PDH volts they produce: in metres the matrix would mix entries of 1e10
   // and 1e-15 and the (unbalanced) eigenvalue solver would lose all accuracy.
+  // The plant's own low-passes are linear and in the same loop, so for the closed loop's
+  // eigenvalues they can run first in the cascade, before the servo's sections.
+  std::array<BiquadCoeffs, 2> extra{};
+  const int n_extra = plant_sections(plant, extra);
+  std::vector<const BiquadCoeffs*> chain;
+  for (int i = 0; i < n_extra; ++i) chain.push_back(&extra[static_cast<std::size_t>(i)]);
+  for (int i = 0; i < d.n_sections; ++i) {
+    if (i == d.boost_section && !boost_on) continue;  // bypassed
+    chain.push_back(&d.sections[static_cast<std::size_t>(i)]);
+  }
   const int L = plant.latency_samples;
-  const int n = 2 + L + 2 * d.n_sections;
+  const int n_chain = static_cast<int>(chain.size());
+  const int n = 2 + L + 2 * n_chain;
   const double T = 1.0 / plant.sample_rate_hz;
   const double hkt2 = plant.pdh_gain_V_per_m * plant.actuator_gain_m_s2_per_V * T * T;
   Eigen::MatrixXd A = Eigen::MatrixXd::Zero(n, n);
   Eigen::RowVectorXd signal = Eigen::RowVectorXd::Zero(n);
   signal(0) = d.gain;  // the section input: gain H x
-  for (int i = 0; i < d.n_sections; ++i) {
-    if (i == d.boost_section && !boost_on) continue;  // bypassed; its states stay zero
-    const BiquadCoeffs& c = d.sections[i];
+  for (int i = 0; i < n_chain; ++i) {
+    const BiquadCoeffs& c = *chain[static_cast<std::size_t>(i)];
     const int s1 = 2 + L + 2 * i;
     Eigen::RowVectorXd y = c.b0 * signal;
     y(s1) += 1.0;

@@ -17,8 +17,11 @@
 // frequency that supply exactly the phase the target margin needs once the delay, the ZOH, the
 // boost and the roll-off have taken theirs; an optional second-order roll-off that keeps sensing
 // noise at high frequency off the DAC. With the default 21-sample latency (105 us + half a
-// sample of ZOH) the delay alone costs 19 deg at 500 Hz and 39 deg at 1 kHz, which is why the
-// default unity gain frequency is 500 Hz rather than the 1 kHz of the DSP design.
+// sample of ZOH) the delay alone costs 19 deg at 500 Hz and 39 deg at 1 kHz; the cavity pole
+// (500 Hz, compensated up to cavity_pole_zero_hz) and the coil driver (2 kHz in the simulated
+// cavity) take more, and with 40 deg of phase margin the upper gain margin falls below 6 dB
+// above about 300 Hz. Hence the default unity gain frequency of 300 Hz rather than the 1 kHz of
+// the DSP design: our loop's latency, not the DSP's, decides.
 //
 // design_servo() runs at setup and may throw; Servo::update() is the real-time per-sample code:
 // noexcept, no allocation, preallocated state.
@@ -42,28 +45,36 @@ struct ServoPlant {
                                              // signed, != 0
   int latency_samples = 21;                  // output latency: one 20-sample block plus one
                                              // converter sample [samples], 0..kMaxLatencySamples
+  // The plant's own low-passes, part of the loop model (0 = absent): the PDH response to length
+  // falls off above the cavity pole c / (4 L F) (about 500 Hz for the TAMA300 arm), and the
+  // coil driver's current above its corner. First-order each [Hz].
+  double cavity_pole_hz = 0.0;
+  double actuator_pole_hz = 0.0;
   static constexpr int kMaxLatencySamples = 256;
 };
 
 // The servo's tunables. Valid ranges are in servo_params(); validate() also checks the
 // cross-field rules written next to the fields.
 struct ServoOptions {
-  double ugf_hz = 500.0;            // target unity gain frequency [Hz], 10..5000
-  double phase_margin_deg = 40.0;   // target phase margin at ugf_hz [deg], 10..80
-  double boost_corner_hz = 50.0;    // integrator boost corner [Hz], 0 (no boost)..2000,
-                                    // at most ugf_hz / 4
-  double rolloff_hz = 10e3;         // second-order roll-off corner [Hz], 0 (none)..90e3,
-                                    // at least 4 ugf_hz and below 0.45 sample_rate_hz
-  double rolloff_q = 0.7;           // roll-off quality factor [1], 0.3..2
-  double min_gain_margin_db = 6.0;  // designs with less (upper) gain margin are rejected
-                                    // [dB], 0..20
-  double output_limit_V = 10.0;     // output clamp, symmetric [V], 0.01..10 (DAC full range)
-  double engage_ramp_s = 1e-3;      // gain ramp from 0 to 1 after engage() [s], 0..1;
-                                    // 0 engages at full gain
-  double boost_delay_s = 10e-3;     // the boost integrates from this long after engage()
-                                    // [s], 0..10
-  bool anti_windup = true;          // hold the boost integrator while the output is clamped
-                                    // and the error pushes further into the clamp
+  double ugf_hz = 300.0;                // target unity gain frequency [Hz], 10..5000
+  double phase_margin_deg = 40.0;       // target phase margin at ugf_hz [deg], 10..80
+  double boost_corner_hz = 50.0;        // integrator boost corner [Hz], 0 (no boost)..2000,
+                                        // at most ugf_hz / 4
+  double rolloff_hz = 10e3;             // second-order roll-off corner [Hz], 0 (none)..90e3,
+                                        // at least 4 ugf_hz and below 0.45 sample_rate_hz
+  double rolloff_q = 0.7;               // roll-off quality factor [1], 0.3..2
+  double min_gain_margin_db = 6.0;      // designs with less (upper) gain margin are rejected
+                                        // [dB], 0..20
+  double output_limit_V = 10.0;         // output clamp, symmetric [V], 0.01..10 (DAC full range)
+  double engage_ramp_s = 1e-3;          // gain ramp from 0 to 1 after engage() [s], 0..1;
+                                        // 0 engages at full gain
+  double boost_delay_s = 10e-3;         // the boost integrates from this long after engage()
+                                        // [s], 0..10
+  bool anti_windup = true;              // hold the boost integrator while the output is clamped
+                                        // and the error pushes further into the clamp
+  double cavity_pole_zero_hz = 5000.0;  // the compensation (1 + s/w_cav) / (1 + s/w_this)
+                                        // cancels the plant's cavity pole; its own pole sits
+                                        // here [Hz], 0 = no compensation; > ugf_hz, <= 0.2 fs
 };
 
 // The table behind configuration files, `set KEY=VALUE` and validate().

@@ -24,6 +24,8 @@ struct KinematicCavityOptions {
   double actuator_gain_m_s2_per_V = 180e-6;  // length acceleration per DAC volt [m/s^2/V]
   double dac_limit_V = 10.0;                 // actuator saturation [V]
   int latency_samples = 21;                  // command-to-force delay [samples], < 64
+  int sensing_delay_samples = 0;             // signals seen this late (a crude stand-in for the
+                                             // cavity's build-up lag) [samples], < 64
   double x0_m = 0.0;                         // initial length deviation [m]
   double v0_m_s = 0.0;                       // initial velocity [m/s]
   double a0_m_s2 = 0.0;                      // own constant acceleration [m/s^2]
@@ -45,10 +47,20 @@ class KinematicCavity {
         x_(o.x0_m),
         v_(o.v0_m_s) {}
 
-  // The optical signals at the current state (before this sample's motion).
-  Sample observe() const noexcept {
+  // The optical signals at the current state (before this sample's motion), or as they were
+  // sensing_delay_samples ago.
+  Sample observe() noexcept {
     const double phi = round_trip_phase(x_, o_.wavelength_m);
-    return {pdh_norm_ * pdh_shape(phi, mirrors_), o_.trans_max_V * airy_normalised(phi, mirrors_)};
+    const Sample now{pdh_norm_ * pdh_shape(phi, mirrors_),
+                     o_.trans_max_V * airy_normalised(phi, mirrors_)};
+    if (o_.sensing_delay_samples == 0) return now;
+    if (!seen_filled_) {
+      seen_.fill(now);
+      seen_filled_ = true;
+    }
+    seen_[seen_head_] = now;
+    seen_head_ = (seen_head_ + 1) % kDelay;
+    return seen_[(seen_head_ + kDelay - 1 - o_.sensing_delay_samples) % kDelay];
   }
 
   // Gives the actuator command for this sample and advances the state by one sample, exactly
@@ -84,6 +96,9 @@ class KinematicCavity {
   double last_applied_V_ = 0.0;
   std::array<double, kDelay> delay_{};
   int head_ = 0;
+  std::array<Sample, kDelay> seen_{};
+  int seen_head_ = 0;
+  bool seen_filled_ = false;
 };
 
 }  // namespace gl::sim

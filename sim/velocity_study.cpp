@@ -15,6 +15,7 @@ namespace {
 struct Measured {
   double slope_V_per_s = 0.0;
   double t_peak_V = 0.0;
+  double lag_s = 0.0;  // detected crossing - true crossing
   bool ok = false;
 };
 
@@ -31,11 +32,20 @@ Measured one_passage(const CavityOptions& co, const lock::ControllerOptions& cal
   const double t_cross = -x0 / v;
   const auto n_max = static_cast<std::int64_t>((2.0 * t_cross + 0.01) * fs);
   const double volts = cav.adc_volts_per_code();
+  double x_prev = cav.truth().x_total_m;
+  double t_true = -1.0;  // true crossing [frame index, fractional]
   for (std::int64_t n = 0; n < n_max; ++n) {
     const AdcFrame f = cav.step(0);
+    // Frame n shows the cavity as it is after step n (truth() at the same moment).
+    const double x = cav.truth().x_total_m;
+    if (t_true < 0.0 && x_prev < 0.0 && x >= 0.0) {
+      t_true = static_cast<double>(n - 1) + x_prev / (x_prev - x);
+    }
+    x_prev = x;
     const auto e = det.update(n, f.pdh * volts, f.trans * volts);
-    if (e == lock::PassageDetector::Event::kMeasured) {
-      return {det.passage().slope_V_per_s, det.passage().t_peak_V, true};
+    if (e == lock::PassageDetector::Event::kMeasured && t_true >= 0.0) {
+      return {det.passage().slope_V_per_s, det.passage().t_peak_V,
+              (det.passage().t_cross - t_true) / fs, true};
     }
   }
   return {};
@@ -77,6 +87,7 @@ std::vector<VelocityRow> velocity_sweep(const CavityOptions& cavity,
       row.v_slope_m_s += raw.estimate(m.slope_V_per_s, m.t_peak_V);
       row.v_corrected_m_s += corrected.estimate(m.slope_V_per_s, m.t_peak_V);
       row.t_peak_ratio += m.t_peak_V / cal.trans_max_V;
+      row.lag_s += m.lag_s;
       ++good;
     }
     if (good == 0) {
@@ -86,6 +97,7 @@ std::vector<VelocityRow> velocity_sweep(const CavityOptions& cavity,
     row.v_slope_m_s /= good;
     row.v_corrected_m_s /= good;
     row.t_peak_ratio /= good;
+    row.lag_s /= good;
     rows.push_back(row);
   }
   return rows;
@@ -126,6 +138,19 @@ VelocityFit calibrate_velocity(const CavityOptions& cavity, const lock::Controll
   fitted.gamma = fit.gamma;
   fitted.velocity_scale = fit.scale;
   fit.rows = velocity_sweep(cavity, fitted, speeds, seed);
+  // lag = l0 + l1 log10(v / 1 um/s): ordinary least squares.
+  double lx = 0, ly = 0, lxx = 0, lxy = 0;
+  for (const auto& r : fit.rows) {
+    const double x = std::log10(r.v_true_m_s / 1e-6);
+    lx += x;
+    ly += r.lag_s;
+    lxx += x * x;
+    lxy += x * r.lag_s;
+  }
+  const double m = static_cast<double>(fit.rows.size());
+  const double ldet = m * lxx - lx * lx;
+  fit.crossing_lag_slope_s = std::fabs(ldet) > 1e-12 ? (m * lxy - lx * ly) / ldet : 0.0;
+  fit.crossing_lag_s = (ly - fit.crossing_lag_slope_s * lx) / m;
   double ss = 0;
   for (const auto& r : fit.rows) {
     const double e = r.v_corrected_m_s / r.v_true_m_s - 1.0;

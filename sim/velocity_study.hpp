@@ -22,6 +22,7 @@ struct VelocityRow {
   double v_slope_m_s = 0.0;      // raw PDH slope / H (gamma = 0, scale = 1) [m/s]
   double v_corrected_m_s = 0.0;  // the estimator with the given calibration [m/s]
   double t_peak_ratio = 0.0;     // T_pk / T_max of the passage [1]
+  double lag_s = 0.0;            // detected minus true crossing time (field build-up) [s]
 };
 
 // Constant-speed passages through the simulated cavity at each speed (positive direction,
@@ -36,8 +37,12 @@ std::vector<VelocityRow> velocity_sweep(const CavityOptions& cavity,
 struct VelocityFit {
   double gamma = 0.0;
   double scale = 1.0;
-  double rms_error = 0.0;         // rms of v_corrected / v_true - 1 over the fitted range [1]
-  double max_abs_error = 0.0;     // largest |v_corrected / v_true - 1| there [1]
+  double rms_error = 0.0;      // rms of v_corrected / v_true - 1 over the fitted range [1]
+  double max_abs_error = 0.0;  // largest |v_corrected / v_true - 1| there [1]
+  // The detected crossing's lag behind the true one, fitted as
+  // lag = crossing_lag_s + crossing_lag_slope_s log10(v / 1 um/s) [s], [s per decade].
+  double crossing_lag_s = 0.0;
+  double crossing_lag_slope_s = 0.0;
   std::vector<VelocityRow> rows;  // the sweep with the fitted constants
 };
 

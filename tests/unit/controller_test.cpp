@@ -124,6 +124,30 @@ TEST(Controller, CompensatesTheOutputLatency) {
   }
 }
 
+TEST(Controller, CompensatesTheCrossingLag) {
+  // The signals arrive 40 samples (200 us) late, as the cavity's build-up delays the PDH zero.
+  constexpr int kLag = 40;
+  auto c = exact_cavity(5e-6, 0.0);
+  c.sensing_delay_samples = kLag;
+  ControllerOptions o = exact_options(c);
+  // Uncompensated, the tau1 force seems to start 200 us later than it did, which biases a0 by
+  // -2 a_act lag / tau1 (from own_acceleration_from_return's delay term).
+  const AttemptRecord raw = one_attempt(c, o, Strategy::kGuided2, Mode::kDecel, 0.1);
+  const double lag_s = kLag / 200e3;
+  EXPECT_NEAR(raw.a0_m_s2, -2 * kAct * lag_s / raw.tau1_s, 0.1 * 2 * kAct * lag_s / raw.tau1_s);
+  // Compensated, the crossing times move back by the lag: a0 and the ratio are right again.
+  o.crossing_lag_s = lag_s;
+  const AttemptRecord r = one_attempt(c, o, Strategy::kGuided2, Mode::kDecel, 0.1);
+  ASSERT_EQ(r.outcome, Outcome::kDecelMeasured) << to_string(r.reason);
+  EXPECT_NEAR(r.a0_m_s2, 0.0, 1e-3 * kAct);
+  EXPECT_NEAR(r.vd_m_s / r.v2_m_s, -0.1, 0.005);
+  // Its dependence on speed: lag(v) = crossing_lag + slope log10(v / 1 um/s).
+  o.crossing_lag_s = lag_s - 1e-4 * std::log10(5.0);
+  o.crossing_lag_slope_s = 1e-4;
+  const AttemptRecord s2 = one_attempt(c, o, Strategy::kGuided2, Mode::kDecel, 0.1);
+  EXPECT_NEAR(s2.a0_m_s2, 0.0, 0.01 * kAct);
+}
+
 TEST(Controller, Guided1MissesTheRatioWhenOwnAccelerationIsLarge) {
   const double a_phys = -0.3 * kAct;  // points back after a positive first passage
   const auto c = exact_cavity(5e-6, a_phys);

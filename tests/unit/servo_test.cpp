@@ -502,7 +502,7 @@ TEST(ServoOptions, DefaultsAreValidAndEveryParamIsDocumented) {
     EXPECT_GE(v, p.min) << p.key;
     EXPECT_LE(v, p.max) << p.key;
   }
-  EXPECT_EQ(keys.size(), 10u);
+  EXPECT_EQ(keys.size(), servo_params().size());
 }
 
 TEST(ServoOptions, ValidateNamesTheFieldAndItsRange) {

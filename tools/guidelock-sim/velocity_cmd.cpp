@@ -23,17 +23,20 @@ nlohmann::json rows_json(const std::vector<studies::VelocityRow>& rows) {
     out.push_back({{"v_true_m_s", r.v_true_m_s},
                    {"v_slope_m_s", r.v_slope_m_s},
                    {"v_corrected_m_s", r.v_corrected_m_s},
-                   {"t_peak_ratio", r.t_peak_ratio}});
+                   {"t_peak_ratio", r.t_peak_ratio},
+                   {"lag_s", r.lag_s}});
   }
   return out;
 }
 
 void print_table(const std::vector<studies::VelocityRow>& rows, std::ostream& os) {
-  os << "  v_true [um/s]  slope/H [um/s]  corrected [um/s]  T_pk/T_max  error of corrected\n";
+  os << "  v_true [um/s]  slope/H [um/s]  corrected [um/s]  T_pk/T_max  error of corrected  "
+        "crossing lag [us]\n";
   for (const auto& r : rows) {
-    os << fmt::format("  {:13.3f}  {:14.3f}  {:16.3f}  {:10.3f}  {:+17.2f} %\n", r.v_true_m_s * 1e6,
-                      r.v_slope_m_s * 1e6, r.v_corrected_m_s * 1e6, r.t_peak_ratio,
-                      100.0 * (r.v_corrected_m_s / r.v_true_m_s - 1.0));
+    os << fmt::format("  {:13.3f}  {:14.3f}  {:16.3f}  {:10.3f}  {:+17.2f} %  {:17.1f}\n",
+                      r.v_true_m_s * 1e6, r.v_slope_m_s * 1e6, r.v_corrected_m_s * 1e6,
+                      r.t_peak_ratio, 100.0 * (r.v_corrected_m_s / r.v_true_m_s - 1.0),
+                      r.lag_s * 1e6);
   }
 }
 
@@ -135,14 +138,17 @@ Command add_calibrate_velocity_command(CLI::App& app, const CommonOptions& commo
     const std::string snippet = fmt::format(
         "# Velocity estimator calibration (guidelock-sim calibrate-velocity --v-min {:g} "
         "--v-max {:g} --speeds {} --seed {})\n# rms error {:.2f} %, largest {:.2f} % over the "
-        "fitted range\n[lock]\ngamma = {:.4f}\nvelocity_scale = {:.4f}\n",
+        "fitted range\n[lock]\ngamma = {:.4f}\nvelocity_scale = {:.4f}\ncrossing_lag = "
+        "{:.4g}\ncrossing_lag_slope = {:.4g}\n",
         a->v_min, a->v_max, a->speeds, a->seed, 100 * fit.rms_error, 100 * fit.max_abs_error,
-        fit.gamma, fit.scale);
+        fit.gamma, fit.scale, fit.crossing_lag_s, fit.crossing_lag_slope_s);
     if (a->json) {
       std::cout << nlohmann::json{{"gamma", fit.gamma},
                                   {"velocity_scale", fit.scale},
                                   {"rms_error", fit.rms_error},
                                   {"max_abs_error", fit.max_abs_error},
+                                  {"crossing_lag_s", fit.crossing_lag_s},
+                                  {"crossing_lag_slope_s", fit.crossing_lag_slope_s},
                                   {"rows", rows_json(fit.rows)}}
                        .dump(2)
                 << "\n";

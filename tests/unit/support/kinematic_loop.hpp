@@ -19,6 +19,8 @@ inline lock::ControllerOptions options_for(const sim::KinematicCavityOptions& c)
   o.trans_max_V = c.trans_max_V;
   o.actuator_gain_m_s2_per_V = c.actuator_gain_m_s2_per_V;
   o.output_limit_V = c.dac_limit_V;
+  o.cavity_pole_hz = 0.0;  // steady-state optics: no cavity pole, no coil driver
+  o.actuator_pole_hz = 0.0;
   return o;
 }
 
