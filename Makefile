@@ -1,12 +1,13 @@
 # The two commands of the README, plus the ones developers use.
 #   make demo   installs what is missing, builds, runs the main job on the simulated backend
 #   make test   installs what is missing, builds, runs every test and the format check
-#   make bench  builds and runs the benchmarks
+#   make bench  builds and runs the benchmarks (bench/rt-latency and bench/dds-roundtrip too)
+#   make figures regenerates docs/figures/ and docs/results.md from the studies
 JOBS ?= $(shell nproc)
 BUILD ?= build
 CMAKE_FLAGS ?=
 
-.PHONY: all deps configure build test demo bench format format-check tidy asan clean
+.PHONY: all deps configure build test demo bench figures format format-check tidy asan clean
 
 all: build
 
@@ -27,6 +28,9 @@ demo: build
 
 bench: build
 	@$(BUILD)/bench/guidelock-bench --benchmark_min_time=0.2
+
+figures: build
+	@bash scripts/figures $(BUILD)
 
 SOURCES = $(shell git ls-files '*.cpp' '*.hpp' '*.h' 2>/dev/null)
 

@@ -14,13 +14,18 @@ if(NOT GUIDELOCK_BUILD_BENCH)
   return()
 endif()
 set(GUIDELOCK_BENCH_SOURCES
+  control_bench.cpp
   sim_bench.cpp
 )
-set(GUIDELOCK_BENCH_LIBS gl_sim)
-if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/control_bench.cpp AND TARGET gl_lock)
-  list(APPEND GUIDELOCK_BENCH_SOURCES control_bench.cpp)
-  list(APPEND GUIDELOCK_BENCH_LIBS gl_lock)
-endif()
+set(GUIDELOCK_BENCH_LIBS gl_lock gl_sim)
 add_executable(guidelock-bench ${GUIDELOCK_BENCH_SOURCES})
 target_link_libraries(guidelock-bench PRIVATE ${GUIDELOCK_BENCH_LIBS} benchmark::benchmark
                       benchmark::benchmark_main)
+
+# dds-roundtrip: command round trip next to ddsperf, and the loop's latency with telemetry on/off.
+add_executable(dds-roundtrip dds_roundtrip.cpp)
+target_link_libraries(dds-roundtrip PRIVATE gl_client nlohmann_json::nlohmann_json)
+target_compile_definitions(dds-roundtrip PRIVATE
+  GL_GUIDELOCKD="$<TARGET_FILE:guidelockd>"
+  GL_LOOPBACK_XML="${PROJECT_SOURCE_DIR}/config/cyclonedds-loopback.xml")
+add_dependencies(dds-roundtrip guidelockd)

@@ -46,30 +46,28 @@ bool Client::wait_for_daemon(std::chrono::milliseconds timeout) {
   return true;
 }
 
-std::optional<Ack> Client::wait_ack(std::uint64_t correlation, bool want_final,
+std::optional<Ack> Client::wait_ack(std::uint64_t correlation,
                                     std::chrono::steady_clock::time_point deadline) {
-  const auto matches = [&](const Ack& a) {
-    return want_final ? a.status != gl_msg_ACCEPTED : a.status == gl_msg_ACCEPTED;
-  };
   for (auto it = early_.begin(); it != early_.end(); ++it) {
-    if (it->first == correlation && matches(it->second)) {
+    if (it->first == correlation) {
       Ack a = it->second;
       early_.erase(it);
       return a;
     }
   }
   while (std::chrono::steady_clock::now() < deadline) {
-    std::optional<Ack> found;
     acks_.take_each([&](const gl_msg_CommandAck& a, const dds_sample_info_t&) {
-      if (id_ != a.client) return;
-      const Ack ack = to_ack(a);
-      if (!found && a.correlation == correlation && matches(ack)) {
-        found = ack;
-      } else if (a.correlation == correlation || !found) {
-        early_.emplace_back(a.correlation, ack);
-      }
+      if (id_ == a.client) early_.emplace_back(a.correlation, to_ack(a));
     });
-    if (found) return found;
+    for (auto it = early_.begin(); it != early_.end(); ++it) {
+      if (it->first == correlation) {
+        Ack a = it->second;
+        early_.erase(it);
+        return a;
+      }
+    }
+    // Answers to earlier correlations (e.g. replayed history) are of no further use.
+    early_.clear();
     const auto left = deadline - std::chrono::steady_clock::now();
     if (left <= std::chrono::nanoseconds::zero()) break;
     waitset_.wait(std::min<std::chrono::nanoseconds>(left, std::chrono::milliseconds(50)));
@@ -84,9 +82,9 @@ CommandOutcome Client::send(const CommandSpec& spec, std::chrono::milliseconds t
   const auto deadline = t0 + timeout;
   if (!wait_for_daemon(timeout)) {
     out.exit = kNoDaemon;
-    out.message = fmt::format("no guidelockd for cavity '{}' answered within {:.1f} s ({})",
-                              cavity_, std::chrono::duration<double>(timeout).count(),
-                              dds::effective_config_source());
+    out.message =
+        fmt::format("no guidelockd for cavity '{}' answered within {:.1f} s ({})", cavity_,
+                    std::chrono::duration<double>(timeout).count(), dds::effective_config_source());
     return out;
   }
   gl_msg_Command c{};
@@ -112,10 +110,22 @@ CommandOutcome Client::send(const CommandSpec& spec, std::chrono::milliseconds t
     out.message = fmt::format("sending the command failed: {}", dds_strretcode(rc));
     return out;
   }
-  out.accepted = wait_ack(c.correlation, false, deadline);
-  if (out.accepted) out.to_accepted = std::chrono::steady_clock::now() - sent;
-  out.final = wait_ack(c.correlation, true, deadline);
-  if (out.final) out.to_final = std::chrono::steady_clock::now() - sent;
+  // ACCEPTED comes first when the daemon queued the command; a rejection at validation comes
+  // alone. Either way the final answer ends the wait.
+  while (!out.final) {
+    std::optional<Ack> a = wait_ack(c.correlation, deadline);
+    if (!a) break;
+    const auto elapsed = std::chrono::steady_clock::now() - sent;
+    if (a->status == gl_msg_ACCEPTED) {
+      if (!out.accepted) {
+        out.accepted = a;
+        out.to_accepted = elapsed;
+      }
+    } else {
+      out.final = a;
+      out.to_final = elapsed;
+    }
+  }
   if (!out.final) {
     out.exit = kTimeout;
     out.message = fmt::format("no answer from cavity '{}' within {:.1f} s{}", cavity_,

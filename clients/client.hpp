@@ -18,12 +18,12 @@ namespace gl::client {
 // guidelockctl's exit codes (documented in its --help and the README).
 enum Exit : int {
   kOk = 0,
-  kUsage = 2,        // the command line was wrong (nothing was sent)
-  kRejected = 3,     // the daemon rejected the command (reason printed)
-  kTimeout = 4,      // the daemon is there but did not answer in time
-  kNoDaemon = 5,     // no daemon for that cavity answered within the timeout
-  kDdsError = 6,     // DDS could not be set up
-  kNotPermitted = 7, // DDS Security refused this participant the topic
+  kUsage = 2,         // the command line was wrong (nothing was sent)
+  kRejected = 3,      // the daemon rejected the command (reason printed)
+  kTimeout = 4,       // the daemon is there but did not answer in time
+  kNoDaemon = 5,      // no daemon for that cavity answered within the timeout
+  kDdsError = 6,      // DDS could not be set up
+  kNotPermitted = 7,  // DDS Security refused this participant the topic
 };
 
 struct Ack {
@@ -35,9 +35,9 @@ struct Ack {
 
 struct CommandSpec {
   gl_msg_CommandKind kind = gl_msg_DISARM;
-  std::string strategy;  // ARM
-  std::string mode;      // ARM
-  double ratio = NAN;    // ARM; NaN: the daemon's default
+  std::string strategy;                                  // ARM
+  std::string mode;                                      // ARM
+  double ratio = NAN;                                    // ARM; NaN: the daemon's default
   std::vector<std::pair<std::string, double>> settings;  // SET_PARAMETERS
 };
 
@@ -67,7 +67,8 @@ class Client {
                       std::optional<std::uint64_t> correlation = std::nullopt);
 
  private:
-  std::optional<Ack> wait_ack(std::uint64_t correlation, bool want_final,
+  // The next ack for `correlation` (in arrival order), or nullopt at the deadline.
+  std::optional<Ack> wait_ack(std::uint64_t correlation,
                               std::chrono::steady_clock::time_point deadline);
 
   std::string cavity_;
@@ -77,7 +78,7 @@ class Client {
   dds::Reader<gl_msg_CommandAck> acks_;
   dds::WaitSet waitset_;
   std::uint64_t next_correlation_;
-  std::vector<std::pair<std::uint64_t, Ack>> early_;  // acks taken while waiting for another
+  std::vector<std::pair<std::uint64_t, Ack>> early_;  // acks taken, not yet consumed
 };
 
 // Parses "key=value" (value a number, SI units); nullopt with `error` set otherwise.

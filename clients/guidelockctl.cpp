@@ -4,8 +4,8 @@
 //
 // Exit codes: 0 success, 2 usage error, 3 rejected by the daemon, 4 timeout (daemon found, no
 // answer in time), 5 no daemon for the cavity, 6 DDS error, 7 not permitted by DDS Security.
-#include <CLI/CLI.hpp>
 #include <fmt/format.h>
+#include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
 #include <chrono>
@@ -78,33 +78,43 @@ std::string status_line(const gl_msg_Status& s) {
       "{}: {}{} strategy {} D={:g} mode {} | attempts {} locks {} losses {} | loop p99 {:.1f} "
       "us max {:.1f} us, overruns {}, missed {} | backend {} ({}) | rev {}",
       s.cavity, s.state, s.safe_state ? " (safe state, fault " + std::string(s.fault) + ")" : "",
-      s.strategy, s.ratio, s.mode, s.attempts, s.locks, s.lock_losses,
-      s.loop.wake_latency_p99_us, s.loop.wake_latency_max_us, s.loop.overruns,
-      s.loop.missed_blocks, s.backend, s.backend_health, s.param_revision);
+      s.strategy, s.ratio, s.mode, s.attempts, s.locks, s.lock_losses, s.loop.wake_latency_p99_us,
+      s.loop.wake_latency_max_us, s.loop.overruns, s.loop.missed_blocks, s.backend,
+      s.backend_health, s.param_revision);
 }
 
 json event_json(const gl_msg_LockEvent& e) {
-  return json{{"cavity", e.cavity},         {"attempt", e.attempt},
-              {"strategy", e.strategy},     {"mode", e.mode},
-              {"outcome", e.outcome},       {"reason", e.reason},
-              {"ratio", number(e.ratio)},   {"v1_m_s", number(e.v1_m_s)},
-              {"v2_m_s", number(e.v2_m_s)}, {"t_peak_ratio1", number(e.t_peak_ratio1)},
+  return json{{"cavity", e.cavity},
+              {"attempt", e.attempt},
+              {"strategy", e.strategy},
+              {"mode", e.mode},
+              {"outcome", e.outcome},
+              {"reason", e.reason},
+              {"ratio", number(e.ratio)},
+              {"v1_m_s", number(e.v1_m_s)},
+              {"v2_m_s", number(e.v2_m_s)},
+              {"t_peak_ratio1", number(e.t_peak_ratio1)},
               {"t_peak_ratio2", number(e.t_peak_ratio2)},
-              {"a0_m_s2", number(e.a0_m_s2)}, {"tau1_s", number(e.tau1_s)},
-              {"tau2_s", number(e.tau2_s)}, {"tau3_s", number(e.tau3_s)},
-              {"vd_m_s", number(e.vd_m_s)}, {"t_start_s", number(e.t_start_s)},
-              {"t_second_s", number(e.t_second_s)}, {"t_engage_s", number(e.t_engage_s)},
+              {"a0_m_s2", number(e.a0_m_s2)},
+              {"tau1_s", number(e.tau1_s)},
+              {"tau2_s", number(e.tau2_s)},
+              {"tau3_s", number(e.tau3_s)},
+              {"vd_m_s", number(e.vd_m_s)},
+              {"t_start_s", number(e.t_start_s)},
+              {"t_second_s", number(e.t_second_s)},
+              {"t_engage_s", number(e.t_engage_s)},
               {"t_end_s", number(e.t_end_s)}};
 }
 
 std::string event_line(const gl_msg_LockEvent& e) {
-  std::string s = fmt::format("{} attempt {} ({} {}, D={:g}): {}", e.cavity, e.attempt,
-                              e.strategy, e.mode, e.ratio, e.outcome);
+  std::string s = fmt::format("{} attempt {} ({} {}, D={:g}): {}", e.cavity, e.attempt, e.strategy,
+                              e.mode, e.ratio, e.outcome);
   if (std::string(e.outcome) == "aborted") s += fmt::format(" ({})", e.reason);
-  s += fmt::format(" | v1 {:+.2f} um/s v2 {:+.2f} um/s a0 {:+.1f} um/s^2 | tau1 {:.1f} ms tau2 "
-                   "{:.1f} ms tau3 {:.1f} ms | vd {:+.3f} um/s",
-                   e.v1_m_s * 1e6, e.v2_m_s * 1e6, e.a0_m_s2 * 1e6, e.tau1_s * 1e3,
-                   e.tau2_s * 1e3, e.tau3_s * 1e3, e.vd_m_s * 1e6);
+  s += fmt::format(
+      " | v1 {:+.2f} um/s v2 {:+.2f} um/s a0 {:+.1f} um/s^2 | tau1 {:.1f} ms tau2 "
+      "{:.1f} ms tau3 {:.1f} ms | vd {:+.3f} um/s",
+      e.v1_m_s * 1e6, e.v2_m_s * 1e6, e.a0_m_s2 * 1e6, e.tau1_s * 1e3, e.tau2_s * 1e3,
+      e.tau3_s * 1e3, e.vd_m_s * 1e6);
   return s;
 }
 
@@ -168,7 +178,8 @@ int cmd_status(const std::string& cavity, double timeout_s, bool as_json, bool w
       if (now_alive != alive) {
         alive = now_alive;
         if (as_json) {
-          std::cout << json{{"event", alive ? "back" : "gone"}, {"cavity", cavity},
+          std::cout << json{{"event", alive ? "back" : "gone"},
+                            {"cavity", cavity},
                             {"t_s", stamp()}}
                            .dump()
                     << std::endl;
@@ -205,18 +216,17 @@ int cmd_params(const std::string& cavity, double timeout_s, bool as_json) {
         json items = json::object();
         for (std::uint32_t i = 0; i < m.items._length; ++i) {
           const auto& it = m.items._buffer[i];
-          items[it.name] = {{"value", it.value}, {"unit", it.unit}, {"min", it.min},
-                            {"max", it.max}};
+          items[it.name] = {
+              {"value", it.value}, {"unit", it.unit}, {"min", it.min}, {"max", it.max}};
         }
-        std::cout << json{{"cavity", m.cavity}, {"revision", m.revision}, {"parameters", items}}
-                         .dump(2)
-                  << std::endl;
+        std::cout
+            << json{{"cavity", m.cavity}, {"revision", m.revision}, {"parameters", items}}.dump(2)
+            << std::endl;
       } else {
         std::printf("%s parameters, revision %u\n", m.cavity, m.revision);
         for (std::uint32_t i = 0; i < m.items._length; ++i) {
           const auto& it = m.items._buffer[i];
-          std::printf("  %-24s %-14g %-10s [%g, %g]\n", it.name, it.value, it.unit, it.min,
-                      it.max);
+          std::printf("  %-24s %-14g %-10s [%g, %g]\n", it.name, it.value, it.unit, it.min, it.max);
         }
       }
     });
@@ -293,12 +303,13 @@ int cmd_telemetry(const std::string& cavity, double timeout_s, double duration_s
     std::this_thread::sleep_for(std::chrono::milliseconds(5));
   }
   const double span = std::isfinite(t_first) ? t_last - t_first : 0.0;
-  std::printf("%s telemetry: %llu batches, %llu samples over %.3f s of controller time (%.0f "
-              "samples/s), %llu gaps in the batch sequence, max transmission %.3f V%s%s\n",
-              cavity.c_str(), static_cast<unsigned long long>(batches),
-              static_cast<unsigned long long>(samples), span, span > 0 ? static_cast<double>(samples) / span : 0.0,
-              static_cast<unsigned long long>(gaps), trans_max, csv ? ", written to " : "",
-              csv ? csv_path.c_str() : "");
+  std::printf(
+      "%s telemetry: %llu batches, %llu samples over %.3f s of controller time (%.0f "
+      "samples/s), %llu gaps in the batch sequence, max transmission %.3f V%s%s\n",
+      cavity.c_str(), static_cast<unsigned long long>(batches),
+      static_cast<unsigned long long>(samples), span,
+      span > 0 ? static_cast<double>(samples) / span : 0.0, static_cast<unsigned long long>(gaps),
+      trans_max, csv ? ", written to " : "", csv ? csv_path.c_str() : "");
   return batches > 0 ? Exit::kOk : Exit::kTimeout;
 }
 
@@ -308,9 +319,10 @@ int main(int argc, char** argv) {
   std::signal(SIGINT, on_signal);
   std::signal(SIGTERM, on_signal);
 
-  CLI::App app{"guidelockctl: command and observe guidelockd over DDS.\n"
-               "Exit codes: 0 ok, 2 usage, 3 rejected, 4 timeout, 5 no daemon, 6 DDS error, "
-               "7 not permitted."};
+  CLI::App app{
+      "guidelockctl: command and observe guidelockd over DDS.\n"
+      "Exit codes: 0 ok, 2 usage, 3 rejected, 4 timeout, 5 no daemon, 6 DDS error, "
+      "7 not permitted."};
   std::string cavity = "arm1";
   double timeout_s = 5.0;
   app.add_option("--cavity", cavity, "cavity name (the daemon's --cavity)")->capture_default_str();
@@ -326,8 +338,9 @@ int main(int argc, char** argv) {
   arm->add_option("--strategy", strategy, "guided2 | guided1 | none")
       ->check(CLI::IsMember({"guided2", "guided1", "none"}))
       ->capture_default_str();
-  arm->add_option("--ratio", arm_spec.ratio, "requested terminal speed ratio D (default: the "
-                                             "daemon's 'ratio' parameter)");
+  arm->add_option("--ratio", arm_spec.ratio,
+                  "requested terminal speed ratio D (default: the "
+                  "daemon's 'ratio' parameter)");
   arm->add_option("--mode", mode, "lock | decel")
       ->check(CLI::IsMember({"lock", "decel"}))
       ->capture_default_str();
@@ -399,8 +412,7 @@ int main(int argc, char** argv) {
     if (telemetry->parsed()) return cmd_telemetry(cavity, timeout_s, tele_s, csv_path, reliable);
   } catch (const gl::dds::Error& e) {
     std::fprintf(stderr, "guidelockctl: DDS: %s\n", e.what());
-    return e.code() == DDS_RETCODE_NOT_ALLOWED_BY_SECURITY ? Exit::kNotPermitted
-                                                           : Exit::kDdsError;
+    return e.code() == DDS_RETCODE_NOT_ALLOWED_BY_SECURITY ? Exit::kNotPermitted : Exit::kDdsError;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "guidelockctl: %s\n", e.what());
     return Exit::kDdsError;

@@ -10,6 +10,7 @@
 #include <spdlog/spdlog.h>
 #include <nlohmann/json.hpp>
 
+#include "daemon/dds_bridge.hpp"
 #include "daemon/notify.hpp"
 #include "daemon/supervisor.hpp"
 #include "rt/factory.hpp"
@@ -77,6 +78,12 @@ DaemonConfig load_daemon_config(const CliOptions& cli) {
                                               daemon_string_params()[0].valid)});
   }
   if (cli.arm) c.daemon.arm_on_start = true;
+  if (cli.seed) {
+    const auto* p = find_param(daemon_params(), "seed");
+    if (auto e = set_param(c.daemon, *p, static_cast<double>(*cli.seed))) {
+      errors.push_back({"--seed", e->message});
+    }
+  }
   if (!errors.empty()) throw ConfigException(std::move(errors));
   return c;
 }
@@ -158,6 +165,14 @@ int run_daemon(const CliOptions& cli) {
       "pdh_gain {:g} V/m, trans_max {:g} V",
       c.daemon.cavity, c.daemon.backend, c.loop.block_size, c.lock.sample_rate_hz,
       c.lock.output_latency_samples, c.lock.pdh_gain_V_per_m, c.lock.trans_max_V);
+  if (c.velocity_calibrated) {
+    spdlog::info(
+        "[{}] velocity estimator calibrated on the simulated cavity: gamma {:.3f}, "
+        "scale {:.3f} (rms error {:.1f} % over 0.5-10 um/s); crossing lag {:.0f} us at 1 um/s, "
+        "{:+.0f} us per decade of speed",
+        c.daemon.cavity, c.lock.gamma, c.lock.velocity_scale, 100 * c.velocity_calibration_rms,
+        1e6 * c.lock.crossing_lag_s, 1e6 * c.lock.crossing_lag_slope_s);
+  }
   if (c.daemon.arm_on_start) {
     r.loop->rings().commands.push_to_rt(arm_command(c));
     spdlog::info("[{}] arming on start: strategy {}, mode {}, D = {:g}", c.daemon.cavity,
@@ -173,10 +188,24 @@ int run_daemon(const CliOptions& cli) {
                      ? fmt::format(", watchdog {} ms", notifier.watchdog_timeout()->count() / 1000)
                      : std::string());
   }
-  Supervisor supervisor(*r.loop, notifier, supervisor_options(c, cli));
+  // The DDS side: created on this (normal-priority) thread, after the RT thread is running.
+  DdsBridgeOptions bo;
+  bo.cavity = c.daemon.cavity;
+  bo.status_rate_hz = c.daemon.status_rate_hz;
+  bo.telemetry_batch = c.daemon.telemetry_batch;
+  DdsBridge bridge(*r.loop, c, r.loop->controller().config(), bo);
+  SupervisorOptions so = supervisor_options(c, cli);
+  so.drain_results = false;  // the bridge's command thread answers the commands' results
+  Supervisor::Hooks hooks;
+  hooks.on_record = [&](const lock::AttemptRecord& rec) { bridge.on_record(rec); };
+  hooks.on_telemetry = [&](const rt::TelemetryFrame& f) { bridge.on_telemetry(f); };
+  hooks.on_poll = [&](Supervisor::Clock::time_point now) { bridge.poll(now); };
+  Supervisor supervisor(*r.loop, notifier, so, hooks);
+  bridge.start();
   supervisor.run(*r.thread, [] { return stop_requested(); });
 
   // Tear-down in reverse.
+  bridge.stop();
   notifier.send("STOPPING=1");
   spdlog::info("[{}] stopping: ramping the output to zero", c.daemon.cavity);
   r.thread->request_stop();

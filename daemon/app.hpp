@@ -22,6 +22,7 @@ struct CliOptions {
   std::optional<std::string> backend;  // overrides daemon.backend
   std::optional<std::string> cavity;   // overrides daemon.cavity
   bool arm = false;                    // arm on start (overrides daemon.arm_on_start = false)
+  std::optional<int> seed;             // overrides daemon.seed (simulated backend)
   double test_stall_after_s = -1.0;    // test hook, hidden
 };
 

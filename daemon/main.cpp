@@ -43,6 +43,9 @@ int main(int argc, char** argv) {
   app.add_option("--backend", backend, "device backend (overrides daemon.backend): sim");
   app.add_option("--cavity", cavity,
                  "short cavity name keying everything published (overrides daemon.cavity)");
+  int seed = -1;
+  app.add_option("--seed", seed, "seed of the simulated backend (overrides daemon.seed)")
+      ->check(CLI::Range(0, 2147483647));
   app.add_flag("--arm", cli.arm, "arm on start (guided lock with the [daemon] strategy)");
   app.add_option("--check-config", check_path,
                  "check FILE, print every error with its key and valid range; exit 2 on errors");
@@ -55,6 +58,7 @@ int main(int argc, char** argv) {
   CLI11_PARSE(app, argc, argv);
   if (!backend.empty()) cli.backend = backend;
   if (!cavity.empty()) cli.cavity = cavity;
+  if (seed >= 0) cli.seed = seed;
 
   try {
     if (!check_path.empty()) return gl::daemon::check_config(check_path);

@@ -24,6 +24,10 @@ const std::array kParams = {
       &O::heartbeat_timeout_s, 0.001, 60.0},
     P{"status_interval", "s", "a status line in the log this often, 0 = never",
       &O::status_interval_s, 0.0, 86400.0},
+    P{"status_rate", "Hz", "DDS Status published this often, besides on every change",
+      &O::status_rate_hz, 2.0, 100.0},
+    P{"telemetry_batch", "frames", "telemetry frames per DDS Telemetry sample", &O::telemetry_batch,
+      1, 1000},
 };
 
 const std::array kStrings = {

@@ -64,6 +64,7 @@ void Supervisor::poll(Clock::time_point now) {
     next_status_ =
         now + duration_cast<Clock::duration>(duration<double>(options_.status_interval_s));
   }
+  if (hooks_.on_poll) hooks_.on_poll(now);
 }
 
 void Supervisor::run(const rt::RtThread& thread, const std::function<bool()>& stop,
@@ -81,7 +82,7 @@ void Supervisor::drain() {
   rt::LogEvent e;
   while (rings.log.pop_outside_rt(e)) log_event(e);
   rt::CommandResult r;
-  while (rings.results.pop_outside_rt(r)) {
+  while (options_.drain_results && rings.results.pop_outside_rt(r)) {
     const auto level =
         r.status == lock::CommandStatus::kOk ? spdlog::level::info : spdlog::level::warn;
     spdlog::log(level, "[{}] command {} (id {}): {}, state {}", options_.cavity,

@@ -25,6 +25,8 @@ struct SupervisorOptions {
   double heartbeat_timeout_s = 0.25;  // heartbeat older than this: the RT loop counts as stalled
   double status_interval_s = 10.0;    // 0 = no periodic status line
   double test_stall_after_s = -1.0;   // test hook: stall the RT loop after this long, < 0 = never
+  // false: another thread (the DDS bridge) is the only consumer of the command-results ring.
+  bool drain_results = true;
 };
 
 class Supervisor {
@@ -36,6 +38,7 @@ class Supervisor {
     std::function<void(const rt::CommandResult&)> on_result;
     std::function<void(const rt::TelemetryFrame&)> on_telemetry;
     std::function<void()> on_ready;
+    std::function<void(Clock::time_point)> on_poll;  // after each pass (status publishing)
   };
 
   Supervisor(rt::Loop& loop, const Notifier& notifier, SupervisorOptions options, Hooks hooks = {});

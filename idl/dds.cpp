@@ -70,9 +70,8 @@ void apply_profile(dds_qos_t* q, Profile p, bool writer) {
       dds_qset_durability(q, DDS_DURABILITY_TRANSIENT_LOCAL);
       dds_qset_history(q, DDS_HISTORY_KEEP_LAST, kAckHistory);
       if (writer) {
-        dds_qset_durability_service(q, 0, DDS_HISTORY_KEEP_LAST, kAckHistory,
-                                    DDS_LENGTH_UNLIMITED, DDS_LENGTH_UNLIMITED,
-                                    DDS_LENGTH_UNLIMITED);
+        dds_qset_durability_service(q, 0, DDS_HISTORY_KEEP_LAST, kAckHistory, DDS_LENGTH_UNLIMITED,
+                                    DDS_LENGTH_UNLIMITED, DDS_LENGTH_UNLIMITED);
       }
       break;
   }
@@ -122,8 +121,8 @@ WaitSet::WaitSet(Participant& p) {
 }
 
 void WaitSet::attach_reader(dds_entity_t reader) {
-  const dds_entity_t rc = check(dds_create_readcondition(reader, DDS_ANY_STATE),
-                                "dds_create_readcondition");
+  const dds_entity_t rc =
+      check(dds_create_readcondition(reader, DDS_ANY_STATE), "dds_create_readcondition");
   check(dds_waitset_attach(ws_.get(), rc, reader), "dds_waitset_attach(reader)");
   conditions_.emplace_back(rc);
 }

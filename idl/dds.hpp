@@ -79,11 +79,11 @@ class Qos {
 // The topics, by the type that travels on them.
 template <class T>
 struct TopicTraits;
-#define GL_DDS_TOPIC(T, NAME)                                                  \
-  template <>                                                                  \
-  struct TopicTraits<T> {                                                      \
-    static constexpr const char* name = NAME;                                  \
-    static const dds_topic_descriptor_t* descriptor() { return &T##_desc; }    \
+#define GL_DDS_TOPIC(T, NAME)                                               \
+  template <>                                                               \
+  struct TopicTraits<T> {                                                   \
+    static constexpr const char* name = NAME;                               \
+    static const dds_topic_descriptor_t* descriptor() { return &T##_desc; } \
   };
 GL_DDS_TOPIC(gl_msg_Telemetry, "guidelock_Telemetry")
 GL_DDS_TOPIC(gl_msg_LockEvent, "guidelock_LockEvent")
@@ -95,13 +95,13 @@ GL_DDS_TOPIC(gl_msg_CommandAck, "guidelock_CommandAck")
 
 // QoS of each topic (writer and reader sides match these).
 enum class Profile {
-  kTelemetry,   // best-effort readers by default; the writer offers reliable, keep-last
+  kTelemetry,          // best-effort readers by default; the writer offers reliable, keep-last
   kTelemetryReliable,  // a reader that must see every batch
-  kLockEvent,   // reliable, transient-local, keep-last kLockEventHistory
-  kStatus,      // reliable, transient-local, keep-last 1, deadline + liveliness
-  kParameters,  // reliable, transient-local, keep-last 1
-  kCommand,     // reliable, keep-all (bounded blocking on the client)
-  kCommandAck,  // reliable, transient-local, keep-last kAckHistory per (cavity, client)
+  kLockEvent,          // reliable, transient-local, keep-last kLockEventHistory
+  kStatus,             // reliable, transient-local, keep-last 1, deadline + liveliness
+  kParameters,         // reliable, transient-local, keep-last 1
+  kCommand,            // reliable, keep-all (bounded blocking on the client)
+  kCommandAck,         // reliable, transient-local, keep-last kAckHistory per (cavity, client)
 };
 
 inline constexpr int kLockEventHistory = 100;
@@ -208,8 +208,8 @@ class Reader {
 class WaitSet {
  public:
   explicit WaitSet(Participant& p);
-  void attach_reader(dds_entity_t reader);   // triggers when data is available
-  void wake() noexcept;                      // from any thread
+  void attach_reader(dds_entity_t reader);  // triggers when data is available
+  void wake() noexcept;                     // from any thread
   // Returns the number of triggered conditions (0 on timeout).
   int wait(std::chrono::nanoseconds timeout);
 

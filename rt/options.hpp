@@ -24,7 +24,8 @@ struct LoopOptions {
   Pacing pacing = Pacing::kRealTime;  // ignored when the backend paces the loop itself
   int max_late_blocks = 3;  // K: late blocks caught up before re-anchoring [blocks]; [0, 1000]
   int missed_block_limit = 1000;  // one stall missing more blocks -> safe state [blocks]; [0, 1e9]
-  int telemetry_decimation = 1;   // one telemetry frame every this many samples, 0 = none; [0, 1e6]
+  int telemetry_decimation = 20;  // one telemetry frame every this many samples (20: 10 kHz at
+                                  // 200 kHz), 0 = none; [0, 1e6]
   double ramp_down_s = 20e-3;     // output ramped to zero over this on stop [s]; [0, 10]
 
   // --- the real-time thread ---------------------------------------------------------------

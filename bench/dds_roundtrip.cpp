@@ -1,0 +1,175 @@
+// bench/dds-roundtrip: command-to-ack round trip through guidelockd next to ddsperf's ping on
+// the same machine in the same run, and the RT loop's wake latency with telemetry on and off.
+// Prints one JSON object:
+//   command_roundtrip_us {p50, p99}     write of a Command to its COMPLETED ack (>= 1000 disarms)
+//   command_accepted_us {p50, p99}      write to the ACCEPTED ack (validated and queued)
+//   ddsperf_ping_us {p50, p99}          ddsperf ping/pong round trip (medians of its 1 s lines)
+//   loop_p99_us {telemetry_on, telemetry_off}   the daemon's wake latency p99 (Status), 8 s each
+// Every participant uses the project's loopback-only configuration (CYCLONEDDS_URI is set to it
+// here unless the caller set one).
+#include <signal.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <fstream>
+#include <iostream>
+#include <regex>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "clients/client.hpp"
+#include "tests/integration/support/process.hpp"
+
+namespace {
+
+using namespace std::chrono_literals;
+using gl::testing::Process;
+using json = nlohmann::json;
+
+double percentile(std::vector<double> v, double p) {
+  if (v.empty()) return NAN;
+  std::sort(v.begin(), v.end());
+  const auto i = static_cast<std::size_t>(p * static_cast<double>(v.size() - 1) + 0.5);
+  return v[std::min(i, v.size() - 1)];
+}
+
+// ddsperf's per-second lines: "... size 12 mean 14.2us min 10.9us 50% 12.0us 90% ... 99% 42us".
+json ddsperf_baseline(double seconds) {
+  Process pong("/usr/bin/ddsperf", {"-D", std::to_string(static_cast<int>(seconds) + 2), "pong"});
+  std::this_thread::sleep_for(500ms);
+  Process ping("/usr/bin/ddsperf", {"-D", std::to_string(static_cast<int>(seconds)), "ping"});
+  ping.wait_exit(std::chrono::seconds(static_cast<int>(seconds) + 10));
+  pong.wait_exit(5s);
+  const std::regex line(R"(50% ([0-9.]+)us 90% [0-9.]+us 99% ([0-9.]+)us)");
+  std::vector<double> p50, p99;
+  const std::string out = ping.out();
+  for (auto it = std::sregex_iterator(out.begin(), out.end(), line); it != std::sregex_iterator();
+       ++it) {
+    p50.push_back(std::stod((*it)[1]));
+    p99.push_back(std::stod((*it)[2]));
+  }
+  return {{"p50", percentile(p50, 0.5)}, {"p99", percentile(p99, 0.5)}, {"lines", p50.size()}};
+}
+
+std::string write_config(const std::string& path, int telemetry_decimation) {
+  std::ofstream f(path);
+  f << "[loop]\ntelemetry_decimation = " << telemetry_decimation << "\n";
+  return path;
+}
+
+// Waits for a Status sample and returns it as the client sees it.
+bool read_status(gl::dds::Reader<gl_msg_Status>& r, gl_msg_Status& out, double timeout_s) {
+  const auto deadline = std::chrono::steady_clock::now() +
+                        std::chrono::milliseconds(static_cast<long>(timeout_s * 1000));
+  bool got = false;
+  while (!got && std::chrono::steady_clock::now() < deadline) {
+    r.take_each([&](const gl_msg_Status& s, const dds_sample_info_t&) {
+      out = s;
+      got = true;
+    });
+    if (!got) std::this_thread::sleep_for(20ms);
+  }
+  return got;
+}
+
+struct DaemonRun {
+  double loop_p99_us = NAN;
+  std::vector<double> roundtrip_us, accepted_us;
+  std::uint64_t telemetry_batches = 0;
+};
+
+DaemonRun run_daemon(const std::string& daemon, const std::string& cavity,
+                     const std::string& config, double seconds, int commands, bool read_telemetry) {
+  DaemonRun result;
+  Process d(daemon, {"--cavity", cavity, "--config", config});
+  gl::dds::Participant p(0);
+  gl::dds::Reader<gl_msg_Status> status(p, cavity, gl::dds::Profile::kStatus);
+  gl_msg_Status s{};
+  if (!read_status(status, s, 20.0))
+    throw std::runtime_error("the daemon did not start:\n" + d.err());
+  const auto start = std::chrono::steady_clock::now();
+
+  std::atomic<bool> stop{false};
+  std::thread tele;
+  if (read_telemetry) {
+    tele = std::thread([&] {
+      gl::dds::Participant tp(0);
+      gl::dds::Reader<gl_msg_Telemetry> r(tp, cavity, gl::dds::Profile::kTelemetryReliable);
+      while (!stop) {
+        r.take_each(
+            [&](const gl_msg_Telemetry&, const dds_sample_info_t&) { ++result.telemetry_batches; });
+        std::this_thread::sleep_for(2ms);
+      }
+    });
+  }
+  if (commands > 0) {
+    gl::client::Client client(cavity, "bench-roundtrip");
+    gl::client::CommandSpec disarm;
+    disarm.kind = gl_msg_DISARM;
+    for (int i = 0; i < commands; ++i) {
+      const auto out = client.send(disarm, 5s);
+      if (out.exit != 0) throw std::runtime_error("command failed: " + out.message);
+      result.roundtrip_us.push_back(
+          std::chrono::duration<double, std::micro>(out.to_final).count());
+      result.accepted_us.push_back(
+          std::chrono::duration<double, std::micro>(out.to_accepted).count());
+    }
+  }
+  const auto elapsed = std::chrono::steady_clock::now() - start;
+  const auto left = std::chrono::duration<double>(seconds) - elapsed;
+  if (left > 0s) std::this_thread::sleep_for(left);
+  // The latest Status (published a few times a second) carries the loop's p99 since READY.
+  std::this_thread::sleep_for(300ms);
+  while (status.take_each([&](const gl_msg_Status& st, const dds_sample_info_t&) { s = st; }) > 0) {
+  }
+  result.loop_p99_us = s.loop.wake_latency_p99_us;
+  stop = true;
+  if (tele.joinable()) tele.join();
+  d.signal(SIGTERM);
+  d.wait_exit(10s);
+  return result;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  const std::string daemon = argc > 1 ? argv[1] : GL_GUIDELOCKD;
+  if (std::getenv("CYCLONEDDS_URI") == nullptr) {
+    setenv("CYCLONEDDS_URI", "file://" GL_LOOPBACK_XML, 1);
+  }
+  try {
+    const std::string cavity = "bench" + std::to_string(getpid());
+    const json ping = ddsperf_baseline(5.0);
+    const std::string dir = "/tmp/gl-bench-" + std::to_string(getpid());
+    std::system(("mkdir -p " + dir).c_str());
+    const DaemonRun on =
+        run_daemon(daemon, cavity, write_config(dir + "/on.toml", 20), 10.0, 1000, true);
+    const DaemonRun off =
+        run_daemon(daemon, cavity + "x", write_config(dir + "/off.toml", 0), 10.0, 0, false);
+    std::system(("rm -rf " + dir).c_str());
+    const json out = {
+        {"command_roundtrip_us",
+         {{"p50", percentile(on.roundtrip_us, 0.5)},
+          {"p99", percentile(on.roundtrip_us, 0.99)},
+          {"n", on.roundtrip_us.size()}}},
+        {"command_accepted_us",
+         {{"p50", percentile(on.accepted_us, 0.5)}, {"p99", percentile(on.accepted_us, 0.99)}}},
+        {"ddsperf_ping_us", ping},
+        {"loop_p99_us", {{"telemetry_on", on.loop_p99_us}, {"telemetry_off", off.loop_p99_us}}},
+        {"telemetry_batches_read", on.telemetry_batches},
+    };
+    std::cout << out.dump() << std::endl;
+    return 0;
+  } catch (const std::exception& e) {
+    std::cerr << "dds-roundtrip: " << e.what() << "\n";
+    return 1;
+  }
+}

@@ -1,0 +1,503 @@
+#include "daemon/dds_bridge.hpp"
+
+#include <spdlog/spdlog.h>
+
+#include <cmath>
+#include <cstring>
+
+namespace gl::daemon {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+std::string_view strip_prefix(std::string_view name, std::string_view prefix) {
+  if (name.substr(0, prefix.size()) == prefix) name.remove_prefix(prefix.size());
+  return name;
+}
+
+std::string valid_names() {
+  std::string out;
+  for (const auto& p : lock::controller_params())
+    out += std::string(out.empty() ? "" : ", ") + std::string(p.key);
+  for (const auto& p : lock::servo_params()) out += ", " + std::string(p.key);
+  return out;
+}
+
+const char* kind_name(gl_msg_CommandKind k) {
+  switch (k) {
+    case gl_msg_ARM:
+      return "arm";
+    case gl_msg_DISARM:
+      return "disarm";
+    case gl_msg_ABORT:
+      return "abort";
+    case gl_msg_SET_PARAMETERS:
+      return "set";
+    case gl_msg_RESET_FAULT:
+      return "reset";
+    case gl_msg_RELEASE:
+      return "release";
+  }
+  return "unknown";
+}
+
+// Why the RT loop refused a command, in words for the operator.
+std::string refusal(gl_msg_CommandKind kind, const rt::CommandResult& r, lock::FaultCode fault) {
+  const std::string state(lock::to_string(r.state));
+  switch (r.status) {
+    case lock::CommandStatus::kOk:
+      return "";
+    case lock::CommandStatus::kRejectedInFault:
+      return fmt::format("{}: the daemon is in fault ({}); send reset first", kind_name(kind),
+                         lock::to_string(fault));
+    case lock::CommandStatus::kInvalidArgument:
+      return fmt::format("{}: refused by the control loop as invalid", kind_name(kind));
+    case lock::CommandStatus::kNotApplicable:
+      switch (kind) {
+        case gl_msg_ARM:
+          return fmt::format(
+              "arm: not applicable in state {} (valid when idle, armed, lost or "
+              "resting; disarm or release first)",
+              state);
+        case gl_msg_ABORT:
+          return fmt::format("abort: no attempt in progress (state {})", state);
+        case gl_msg_RELEASE:
+          return fmt::format("release: not locked (state {}); valid only when locked", state);
+        case gl_msg_RESET_FAULT:
+          return fmt::format("reset: not in fault (state {})", state);
+        default:
+          return fmt::format("{}: not applicable in state {}", kind_name(kind), state);
+      }
+  }
+  return "refused";
+}
+
+}  // namespace
+
+ConfigErrors apply_settings(const std::vector<std::pair<std::string, double>>& settings,
+                            lock::ControllerOptions& lock_options,
+                            lock::ServoOptions& servo_options) {
+  ConfigErrors errors;
+  lock::ControllerOptions l = lock_options;
+  lock::ServoOptions s = servo_options;
+  for (const auto& [name, value] : settings) {
+    const std::string_view bare = strip_prefix(strip_prefix(name, "lock."), "servo.");
+    const bool want_servo = name.rfind("servo.", 0) == 0;
+    const bool want_lock = name.rfind("lock.", 0) == 0;
+    const auto* lp = want_servo ? nullptr : find_param(lock::controller_params(), bare);
+    const auto* sp = want_lock ? nullptr : find_param(lock::servo_params(), bare);
+    if (lp != nullptr) {
+      if (auto e = set_param(l, *lp, value)) errors.push_back(*e);
+    } else if (sp != nullptr) {
+      if (auto e = set_param(s, *sp, value)) errors.push_back(*e);
+    } else {
+      errors.push_back({name, "unknown parameter; valid names: " + valid_names()});
+    }
+  }
+  if (!errors.empty()) return errors;
+  for (auto& e : validate(l)) errors.push_back(e);
+  for (auto& e : validate(s)) errors.push_back(e);
+  if (!errors.empty()) return errors;
+  lock_options = l;
+  servo_options = s;
+  return errors;
+}
+
+DdsBridge::DdsBridge(rt::Loop& loop, const DaemonConfig& config,
+                     const lock::ControllerConfig& running, DdsBridgeOptions options)
+    : loop_(loop),
+      options_(std::move(options)),
+      loop_options_(config.loop),
+      backend_name_(config.daemon.backend),
+      participant_(0),
+      telemetry_(participant_, options_.cavity, dds::Profile::kTelemetry),
+      events_(participant_, options_.cavity, dds::Profile::kLockEvent),
+      status_(participant_, options_.cavity, dds::Profile::kStatus),
+      parameters_(participant_, options_.cavity, dds::Profile::kParameters),
+      acks_(participant_, options_.cavity, dds::Profile::kCommandAck),
+      commands_reader_(participant_, options_.cavity, dds::Profile::kCommand),
+      waitset_(participant_),
+      lock_options_(running.options),
+      servo_options_(running.servo.options),
+      revision_(running.revision) {
+  waitset_.attach_reader(commands_reader_.get());
+  const auto batch = static_cast<std::size_t>(options_.telemetry_batch);
+  pdh_.reserve(batch);
+  trans_.reserve(batch);
+  out_.reserve(batch);
+  state_.reserve(batch);
+  const int decimation = std::max(1, config.loop.telemetry_decimation);
+  frame_dt_s_ = decimation / running.options.sample_rate_hz;
+  started_ = Clock::now();
+  spdlog::info("dds: cavity {} on domain 0, partition {}, {}", options_.cavity, options_.cavity,
+               dds::effective_config_source());
+}
+
+DdsBridge::~DdsBridge() { stop(); }
+
+void DdsBridge::start() {
+  publish_parameters();
+  publish_status(loop_.status());
+  thread_ = std::thread([this] { command_thread(); });
+}
+
+void DdsBridge::stop() {
+  stop_.store(true);
+  waitset_.wake();
+  if (thread_.joinable()) thread_.join();
+}
+
+void DdsBridge::count(dds_return_t rc) {
+  if (rc < 0) {
+    if (write_errors_.fetch_add(1) == 0) {
+      spdlog::warn("dds: write failed: {} (further failures are only counted)", dds_strretcode(rc));
+    }
+  }
+}
+
+// --- commands (command thread) --------------------------------------------------------------
+
+void DdsBridge::command_thread() {
+  while (!stop_.load()) {
+    try {
+      waitset_.wait(std::chrono::milliseconds(1));
+      commands_reader_.take_each(
+          [this](const gl_msg_Command& c, const dds_sample_info_t&) { handle(c); });
+    } catch (const std::exception& e) {
+      spdlog::error("dds: command handling: {}", e.what());
+    }
+    rt::CommandResult r;
+    while (loop_.rings().results.pop_outside_rt(r)) handle_result(r);
+  }
+}
+
+bool DdsBridge::duplicate(const std::string& client, std::uint64_t correlation) {
+  auto& seen = answered_[client];
+  for (const auto& a : seen) {
+    if (a.correlation == correlation) {
+      const rt::LoopStatus s = loop_.status();
+      ack(client, correlation, a.status, a.reason, s.state, s.config_revision);
+      return true;
+    }
+  }
+  return false;
+}
+
+void DdsBridge::ack(const std::string& client, std::uint64_t correlation, gl_msg_AckStatus status,
+                    const std::string& reason, lock::State state, std::uint32_t revision) {
+  gl_msg_CommandAck a{};
+  dds::set_string(a.cavity, options_.cavity);
+  dds::set_string(a.client, client);
+  a.correlation = correlation;
+  a.status = status;
+  dds::set_string(a.reason, reason);
+  dds::set_string(a.state, lock::to_string(state));
+  a.param_revision = revision;
+  count(acks_.write(a));
+  // Remember the final answer (or ACCEPTED until the final one replaces it).
+  auto& seen = answered_[client];
+  for (auto& s : seen) {
+    if (s.correlation == correlation) {
+      s.status = status;
+      s.reason = reason;
+      return;
+    }
+  }
+  seen.push_back({correlation, status, reason});
+  if (seen.size() > 64) seen.pop_front();
+}
+
+void DdsBridge::handle(const gl_msg_Command& c) {
+  ++commands_;
+  if (options_.cavity != c.cavity) return;  // another cavity's (the partition keeps them apart)
+  const std::string client = c.client;
+  if (duplicate(client, c.correlation)) return;
+
+  const rt::LoopStatus status = loop_.status();
+  const auto reject = [&](const std::string& why) {
+    spdlog::warn("dds: {} from {} rejected: {}", kind_name(c.kind), client, why);
+    ack(client, c.correlation, gl_msg_REJECTED, why, status.state, status.config_revision);
+  };
+
+  rt::Command cmd;
+  cmd.id = next_id_++;
+  Pending p;
+  p.client = client;
+  p.correlation = c.correlation;
+  p.kind = c.kind;
+
+  switch (c.kind) {
+    case gl_msg_ARM: {
+      cmd.kind = rt::CommandKind::kArm;
+      const std::string strategy = c.strategy[0] ? c.strategy : "guided2";
+      const std::string mode = c.mode[0] ? c.mode : "lock";
+      const auto s = lock::parse_strategy(strategy);
+      const auto m = lock::parse_mode(mode);
+      if (!s)
+        return reject("strategy '" + strategy + "' is not valid; valid: none, guided1, guided2");
+      if (!m) return reject("mode '" + mode + "' is not valid; valid: lock, decel");
+      std::lock_guard<std::mutex> g(mutex_);
+      const double ratio = std::isnan(c.ratio) ? lock_options_.ratio : c.ratio;
+      if (!(ratio >= 0.0 && ratio <= 1.0)) {
+        return reject(fmt::format("ratio: {:g} is out of range; valid range [0, 1]", ratio));
+      }
+      if (*s == lock::Strategy::kNone && *m == lock::Mode::kDecel) {
+        return reject("mode decel needs a guided strategy (guided1 or guided2), not none");
+      }
+      cmd.strategy = *s;
+      cmd.mode = *m;
+      cmd.ratio = ratio;
+      break;
+    }
+    case gl_msg_DISARM:
+      cmd.kind = rt::CommandKind::kDisarm;
+      break;
+    case gl_msg_ABORT:
+      cmd.kind = rt::CommandKind::kAbort;
+      break;
+    case gl_msg_RESET_FAULT:
+      cmd.kind = rt::CommandKind::kResetFault;
+      break;
+    case gl_msg_RELEASE:
+      cmd.kind = rt::CommandKind::kRelease;
+      break;
+    case gl_msg_SET_PARAMETERS: {
+      std::vector<std::pair<std::string, double>> settings;
+      for (std::uint32_t i = 0; i < c.settings._length; ++i) {
+        settings.emplace_back(c.settings._buffer[i].name, c.settings._buffer[i].value);
+      }
+      if (settings.empty()) return reject("set: no parameters given");
+      lock::ControllerOptions l;
+      lock::ServoOptions s;
+      std::uint32_t revision;
+      {
+        std::lock_guard<std::mutex> g(mutex_);
+        l = lock_options_;
+        s = servo_options_;
+        revision = revision_;
+      }
+      ConfigErrors errors = apply_settings(settings, l, s);
+      if (errors.empty()) {
+        for (auto& e : rt::check_consistency(loop_options_, loop_.backend_info(), l)) {
+          errors.push_back(e);
+        }
+      }
+      if (errors.empty()) {
+        try {
+          cmd.config = lock::prepare(l, s, revision + 1);
+        } catch (const std::exception& e) {
+          errors.push_back({"servo", e.what()});
+        }
+      }
+      if (!errors.empty()) return reject(join_errors(errors) + " (nothing was changed)");
+      cmd.kind = rt::CommandKind::kApplyConfig;
+      p.has_config = true;
+      p.lock_options = l;
+      p.servo_options = s;
+      break;
+    }
+    default:
+      return reject(
+          fmt::format("unknown command kind {}; valid: ARM, DISARM, ABORT, "
+                      "SET_PARAMETERS, RESET_FAULT, RELEASE",
+                      static_cast<int>(c.kind)));
+  }
+
+  if (!loop_.rings().commands.push_to_rt(cmd)) {
+    return reject("the control loop's command queue is full; try again");
+  }
+  pending_[cmd.id] = std::move(p);
+  ack(client, c.correlation, gl_msg_ACCEPTED, "", status.state, status.config_revision);
+}
+
+void DdsBridge::handle_result(const rt::CommandResult& r) {
+  const auto it = pending_.find(r.id);
+  if (it == pending_.end()) {  // not from DDS (e.g. --arm at start): log it as the supervisor would
+    spdlog::log(r.status == lock::CommandStatus::kOk ? spdlog::level::info : spdlog::level::warn,
+                "[{}] command {} (id {}): {}, state {}", options_.cavity, rt::to_string(r.kind),
+                r.id, lock::to_string(r.status), lock::to_string(r.state));
+    return;
+  }
+  const Pending p = std::move(it->second);
+  pending_.erase(it);
+  if (r.status == lock::CommandStatus::kOk) {
+    if (p.has_config) {
+      std::lock_guard<std::mutex> g(mutex_);
+      lock_options_ = p.lock_options;
+      servo_options_ = p.servo_options;
+      revision_ = r.config_revision;
+      parameters_dirty_ = true;
+    }
+    spdlog::info("dds: {} from {} completed (state {})", kind_name(p.kind), p.client,
+                 lock::to_string(r.state));
+    ack(p.client, p.correlation, gl_msg_COMPLETED, "", r.state, r.config_revision);
+  } else {
+    const std::string why = refusal(p.kind, r, loop_.status().fault);
+    spdlog::warn("dds: {} from {} refused: {}", kind_name(p.kind), p.client, why);
+    ack(p.client, p.correlation, gl_msg_REJECTED, why, r.state, r.config_revision);
+  }
+}
+
+// --- publishing (supervisor thread) ---------------------------------------------------------
+
+void DdsBridge::on_record(const lock::AttemptRecord& r) {
+  gl_msg_LockEvent e{};
+  dds::set_string(e.cavity, options_.cavity);
+  e.attempt = r.attempt;
+  dds::set_string(e.strategy, lock::to_string(r.strategy));
+  dds::set_string(e.mode, lock::to_string(r.mode));
+  dds::set_string(e.outcome, lock::to_string(r.outcome));
+  dds::set_string(e.reason, lock::to_string(r.reason));
+  e.ratio = r.ratio;
+  e.v1_m_s = r.v1_m_s;
+  e.v2_m_s = r.v2_m_s;
+  e.t_peak_ratio1 = r.t_peak_ratio1;
+  e.t_peak_ratio2 = r.t_peak_ratio2;
+  e.a0_m_s2 = r.a0_m_s2;
+  e.tau1_s = r.tau1_s;
+  e.tau2_s = r.tau2_s;
+  e.tau3_s = r.tau3_s;
+  e.vd_m_s = r.vd_m_s;
+  e.t_start_s = r.t_start_s;
+  e.t_second_s = r.t_second_s;
+  e.t_engage_s = r.t_engage_s;
+  e.t_end_s = r.t_end_s;
+  count(events_.write(e));
+}
+
+void DdsBridge::on_telemetry(const rt::TelemetryFrame& f) {
+  // A gap in the frames (ring overflow) ends the batch: batches hold consecutive frames only.
+  const bool contiguous =
+      pdh_.empty() ||
+      f.sample == last_frame_sample_ + static_cast<std::int64_t>(std::lround(
+                                           frame_dt_s_ * loop_.backend_info().sample_rate_hz));
+  if (!contiguous || static_cast<int>(pdh_.size()) >= options_.telemetry_batch) {
+    gl_msg_Telemetry t{};
+    dds::set_string(t.cavity, options_.cavity);
+    t.seq = telemetry_seq_++;
+    t.first_sample = batch_first_;
+    t.t0_s = static_cast<double>(batch_first_) / loop_.backend_info().sample_rate_hz;
+    t.dt_s = frame_dt_s_;
+    const auto n = static_cast<std::uint32_t>(pdh_.size());
+    t.pdh_V = {n, n, pdh_.data(), false};
+    t.trans_V = {n, n, trans_.data(), false};
+    t.out_V = {n, n, out_.data(), false};
+    t.state = {n, n, state_.data(), false};
+    if (n > 0) count(telemetry_.write(t));
+    pdh_.clear();
+    trans_.clear();
+    out_.clear();
+    state_.clear();
+  }
+  if (pdh_.empty()) batch_first_ = f.sample;
+  pdh_.push_back(static_cast<float>(f.pdh_V));
+  trans_.push_back(static_cast<float>(f.trans_V));
+  out_.push_back(static_cast<float>(f.out_V));
+  state_.push_back(static_cast<std::uint8_t>(f.state));
+  last_frame_sample_ = f.sample;
+}
+
+void DdsBridge::poll(Clock::time_point now) {
+  const rt::LoopStatus s = loop_.status();
+  const bool changed = !status_sent_ || s.state != last_status_.state ||
+                       s.armed != last_status_.armed || s.safe_state != last_status_.safe_state ||
+                       s.config_revision != last_status_.config_revision ||
+                       s.counters.attempts != last_status_.counters.attempts;
+  if (changed || now >= next_status_) {
+    publish_status(s);
+    next_status_ =
+        now + std::chrono::microseconds(static_cast<std::int64_t>(1e6 / options_.status_rate_hz));
+  }
+  bool dirty;
+  {
+    std::lock_guard<std::mutex> g(mutex_);
+    dirty = parameters_dirty_;
+  }
+  if (dirty) publish_parameters();
+}
+
+void DdsBridge::publish_status(const rt::LoopStatus& s) {
+  gl_msg_Status st{};
+  dds::set_string(st.cavity, options_.cavity);
+  dds::set_string(st.state, lock::to_string(s.state));
+  dds::set_string(st.strategy, lock::to_string(s.strategy));
+  dds::set_string(st.mode, lock::to_string(s.mode));
+  st.armed = s.armed;
+  st.locked = s.state == lock::State::kLocked;
+  st.safe_state = s.safe_state;
+  dds::set_string(st.fault, lock::to_string(s.fault));
+  st.ratio = s.ratio;
+  st.param_revision = s.config_revision;
+  st.attempts = s.counters.attempts;
+  st.locks = s.counters.locks;
+  st.decel_trials = s.counters.decel_trials;
+  st.lock_losses = s.counters.lock_losses;
+  st.faults = s.counters.faults;
+  gl_msg_ReasonCount reasons[16]{};
+  std::uint32_t n = 0;
+  for (std::size_t i = 1; i < lock::kAbortReasonCount && n < 16; ++i) {
+    dds::set_string(reasons[n].reason, lock::to_string(static_cast<lock::AbortReason>(i)));
+    reasons[n].count = s.counters.aborts[i];
+    ++n;
+  }
+  st.aborts = {n, n, reasons, false};
+  const auto wake = loop_.wake_latency().percentiles();
+  const auto exec = loop_.exec_time().percentiles();
+  st.loop.wake_latency_p50_us = wake.p50_us;
+  st.loop.wake_latency_p99_us = wake.p99_us;
+  st.loop.wake_latency_p999_us = wake.p999_us;
+  st.loop.wake_latency_max_us = wake.max_us;
+  st.loop.exec_time_p99_us = exec.p99_us;
+  st.loop.exec_time_max_us = exec.max_us;
+  st.loop.cycles = s.cycles;
+  st.loop.overruns = s.overruns;
+  st.loop.missed_blocks = s.missed_blocks;
+  st.loop.rt_page_faults = 0;
+  st.loop.telemetry_dropped = s.telemetry_dropped;
+  dds::set_string(st.backend, backend_name_);
+  const rt::BackendHealth h = loop_.backend().health();
+  st.backend_ok = h.errors == 0 || h.last_error == rt::BackendStatus::kOk;
+  dds::set_string(st.backend_health,
+                  fmt::format("{} blocks read, {} errors", h.blocks_read, h.errors));
+  st.controller_time_s = s.time_s;
+  st.uptime_s = std::chrono::duration<double>(Clock::now() - started_).count();
+  count(status_.write(st));
+  last_status_ = s;
+  status_sent_ = true;
+}
+
+void DdsBridge::publish_parameters() {
+  std::vector<gl_msg_Parameter> items;
+  std::uint32_t revision;
+  {
+    std::lock_guard<std::mutex> g(mutex_);
+    for (const auto& p : lock::controller_params()) {
+      gl_msg_Parameter it{};
+      dds::set_string(it.name, p.key);
+      it.value = get_param(lock_options_, p);
+      dds::set_string(it.unit, p.unit);
+      it.min = p.min;
+      it.max = p.max;
+      items.push_back(it);
+    }
+    for (const auto& p : lock::servo_params()) {
+      gl_msg_Parameter it{};
+      dds::set_string(it.name, p.key);
+      it.value = get_param(servo_options_, p);
+      dds::set_string(it.unit, p.unit);
+      it.min = p.min;
+      it.max = p.max;
+      items.push_back(it);
+    }
+    revision = revision_;
+    parameters_dirty_ = false;
+  }
+  gl_msg_Parameters msg{};
+  dds::set_string(msg.cavity, options_.cavity);
+  msg.revision = revision;
+  const auto n = static_cast<std::uint32_t>(items.size());
+  msg.items = {n, n, items.data(), false};
+  count(parameters_.write(msg));
+}
+
+}  // namespace gl::daemon

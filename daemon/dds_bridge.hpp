@@ -1,0 +1,134 @@
+// The DDS side of guidelockd: publishes Telemetry, LockEvent, Status and Parameters, takes
+// Commands and answers each with CommandAck. Everything here runs on normal-priority threads;
+// the RT loop is reached only through its rings and its status snapshot.
+//
+// Threads: a command thread of its own waits on the Command reader (and the loop's results
+// every millisecond), validates each command as a whole, queues it for the RT loop (it is the
+// only producer of the command ring) and writes ACCEPTED/REJECTED, then COMPLETED or REJECTED
+// when the loop reports the result (it is the only consumer of the results ring). The
+// supervisor's thread calls on_record(), on_telemetry() and poll() for the rest.
+#pragma once
+
+#include <atomic>
+#include <chrono>
+#include <cstdint>
+#include <deque>
+#include <map>
+#include <mutex>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "daemon/options.hpp"
+#include "idl/dds.hpp"
+#include "rt/loop.hpp"
+
+namespace gl::daemon {
+
+struct DdsBridgeOptions {
+  std::string cavity = "arm1";
+  double status_rate_hz = 5.0;  // periodic Status, besides every change [Hz]
+  int telemetry_batch = 100;    // frames per Telemetry sample [1, 1000]
+};
+
+// Applies `settings` (name = value) to copies of the option sets and checks the result as a
+// whole; on success the copies replace the originals. Names are the keys of
+// lock::controller_params() and lock::servo_params(), optionally prefixed "lock." / "servo.".
+// Returns every error (nothing applied when any).
+ConfigErrors apply_settings(const std::vector<std::pair<std::string, double>>& settings,
+                            lock::ControllerOptions& lock_options,
+                            lock::ServoOptions& servo_options);
+
+class DdsBridge {
+ public:
+  // `config` is the configuration the loop runs with (its lock and servo sections are the
+  // current parameter set, revision config.revision). Creates the participant and all
+  // entities; throws gl::dds::Error naming the failed call.
+  DdsBridge(rt::Loop& loop, const DaemonConfig& config, const lock::ControllerConfig& running,
+            DdsBridgeOptions options);
+  ~DdsBridge();  // stops the command thread
+
+  void start();  // the command thread; publishes the initial Parameters and Status
+  void stop();
+
+  // Supervisor thread.
+  void on_record(const lock::AttemptRecord& r);
+  void on_telemetry(const rt::TelemetryFrame& f);
+  void poll(std::chrono::steady_clock::time_point now);
+
+  // Counters for the summary and tests.
+  std::uint64_t commands_received() const noexcept { return commands_; }
+  std::uint64_t write_errors() const noexcept { return write_errors_; }
+
+ private:
+  struct Pending {
+    std::string client;
+    std::uint64_t correlation = 0;
+    gl_msg_CommandKind kind = gl_msg_DISARM;
+    bool has_config = false;
+    lock::ControllerOptions lock_options;
+    lock::ServoOptions servo_options;
+  };
+
+  void command_thread();
+  void handle(const gl_msg_Command& c);
+  void handle_result(const rt::CommandResult& r);
+  void ack(const std::string& client, std::uint64_t correlation, gl_msg_AckStatus status,
+           const std::string& reason, lock::State state, std::uint32_t revision);
+  bool duplicate(const std::string& client, std::uint64_t correlation);
+  void publish_status(const rt::LoopStatus& s);
+  void publish_parameters();
+  void count(dds_return_t rc);
+
+  rt::Loop& loop_;
+  DdsBridgeOptions options_;
+  rt::LoopOptions loop_options_;
+  std::string backend_name_;
+
+  dds::Participant participant_;
+  dds::Writer<gl_msg_Telemetry> telemetry_;
+  dds::Writer<gl_msg_LockEvent> events_;
+  dds::Writer<gl_msg_Status> status_;
+  dds::Writer<gl_msg_Parameters> parameters_;
+  dds::Writer<gl_msg_CommandAck> acks_;
+  dds::Reader<gl_msg_Command> commands_reader_;
+  dds::WaitSet waitset_;
+
+  // The parameter set in force and the id of the next command (command thread; read by the
+  // supervisor thread for Parameters and Status under mutex_).
+  std::mutex mutex_;
+  lock::ControllerOptions lock_options_;
+  lock::ServoOptions servo_options_;
+  std::uint32_t revision_ = 0;
+  bool parameters_dirty_ = true;
+
+  std::uint32_t next_id_ = 1;
+  std::map<std::uint32_t, Pending> pending_;  // by rt::Command id
+  // Recent (client, correlation) pairs and the last ack sent, to answer duplicates.
+  struct Answered {
+    std::uint64_t correlation;
+    gl_msg_AckStatus status;
+    std::string reason;
+  };
+  std::map<std::string, std::deque<Answered>> answered_;
+
+  // Telemetry batch being filled (supervisor thread).
+  std::vector<float> pdh_, trans_, out_;
+  std::vector<std::uint8_t> state_;
+  std::int64_t batch_first_ = 0;
+  std::int64_t last_frame_sample_ = -1;
+  std::uint64_t telemetry_seq_ = 0;
+  double frame_dt_s_ = 0.0;
+
+  std::chrono::steady_clock::time_point started_;
+  std::chrono::steady_clock::time_point next_status_{};
+  rt::LoopStatus last_status_{};
+  bool status_sent_ = false;
+
+  std::atomic<bool> stop_{false};
+  std::thread thread_;
+  std::atomic<std::uint64_t> commands_{0};
+  std::atomic<std::uint64_t> write_errors_{0};
+};
+
+}  // namespace gl::daemon

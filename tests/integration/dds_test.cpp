@@ -1,0 +1,262 @@
+// guidelockd and guidelockctl over real Cyclone DDS on loopback (no mocks): each test starts the
+// daemons it needs on the simulated backend in real time, with cavity names unique to the test
+// process so parallel test runs on one host do not meet, and drives them with guidelockctl.
+//
+// Covers: arm -> a successful LockEvent and a locked Status; bad commands rejected with the
+// reason and nothing changed; late joiners get Status and Parameters; a killed daemon reported
+// gone within 2 s and found again when restarted; two cavities on one domain keep their
+// commands apart; a reliable telemetry reader sees consecutive batches at the nominal rate
+// while the RT thread's own execution time stays small;
+// a repeated correlation id is acknowledged but not executed twice.
+#include <gtest/gtest.h>
+#include <unistd.h>
+#include <nlohmann/json.hpp>
+
+#include <chrono>
+#include <memory>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "clients/client.hpp"
+#include "support/process.hpp"
+
+namespace {
+
+using gl::testing::Process;
+using gl::testing::run;
+using json = nlohmann::json;
+using namespace std::chrono_literals;
+
+const std::string kDaemon = GL_GUIDELOCKD;
+const std::string kCtl = GL_GUIDELOCKCTL;
+
+std::string cavity_name(const std::string& tag) {
+  return "t" + std::to_string(getpid()) + "-" + tag;
+}
+
+// A daemon on the simulated backend, stopped with SIGTERM (or killed) at the end.
+struct Daemon {
+  std::string cavity;
+  std::unique_ptr<Process> p;
+  explicit Daemon(std::string name, int seed = 1) : cavity(std::move(name)) { start(seed); }
+  void start(int seed = 1) {
+    p = std::make_unique<Process>(
+        kDaemon, std::vector<std::string>{"--cavity", cavity, "--seed", std::to_string(seed)});
+  }
+  ~Daemon() {
+    if (p && p->running()) {
+      p->signal(SIGTERM);
+      p->wait_exit(10s);
+    }
+  }
+};
+
+gl::testing::Result ctl(const std::string& cavity, std::vector<std::string> args,
+                        double timeout_s = 10.0) {
+  std::vector<std::string> all = {"--cavity", cavity, "--timeout", std::to_string(timeout_s)};
+  all.insert(all.end(), args.begin(), args.end());
+  return run(kCtl, all, std::chrono::milliseconds(static_cast<long>(timeout_s * 1000) + 20000));
+}
+
+json status_of(const std::string& cavity) {
+  const auto r = ctl(cavity, {"status", "--json"});
+  EXPECT_EQ(r.code, 0) << r.err;
+  return r.code == 0 ? json::parse(r.out) : json();
+}
+
+json params_of(const std::string& cavity) {
+  const auto r = ctl(cavity, {"params", "--json"});
+  EXPECT_EQ(r.code, 0) << r.err;
+  return r.code == 0 ? json::parse(r.out) : json();
+}
+
+std::vector<json> json_lines(const std::string& text) {
+  std::vector<json> out;
+  std::istringstream in(text);
+  for (std::string line; std::getline(in, line);) {
+    if (!line.empty()) out.push_back(json::parse(line));
+  }
+  return out;
+}
+
+TEST(Dds, ArmLeadsToALockEventAndALockedStatus) {
+  Daemon d(cavity_name("arm"));
+  const auto arm = ctl(d.cavity, {"arm", "--strategy", "guided2", "--ratio", "0.1"});
+  ASSERT_EQ(arm.code, 0) << arm.out << arm.err;
+  // Follow the attempt records until a lock (bounded: 90 s of the real-time simulation).
+  Process follow(kCtl, {"--cavity", d.cavity, "events", "--follow", "--json"});
+  bool locked = false;
+  const auto deadline = std::chrono::steady_clock::now() + 90s;
+  while (!locked && std::chrono::steady_clock::now() < deadline) {
+    std::this_thread::sleep_for(200ms);
+    for (const auto& e : json_lines(follow.out())) {
+      if (e["outcome"] == "locked") locked = true;
+    }
+  }
+  follow.signal(SIGTERM);
+  ASSERT_TRUE(locked) << "no successful attempt within 90 s:\n" << follow.out();
+  const json s = status_of(d.cavity);
+  EXPECT_EQ(s["cavity"], d.cavity);
+  EXPECT_GE(s["locks"].get<int>(), 1);
+  EXPECT_GE(s["attempts"].get<int>(), 1);
+  // Locked, unless a lock loss has already happened (then it is re-armed or trying again).
+  EXPECT_TRUE(s["locked"].get<bool>() || s["lock_losses"].get<int>() > 0) << s.dump();
+}
+
+TEST(Dds, RejectsBadCommandsWithTheReasonAndChangesNothing) {
+  Daemon d(cavity_name("bad"));
+  const json before = params_of(d.cavity);
+  ASSERT_TRUE(before.contains("revision"));
+
+  auto r = ctl(d.cavity, {"set", "no_such_key=1"});
+  EXPECT_EQ(r.code, 3) << r.out << r.err;
+  EXPECT_NE(r.err.find("unknown parameter"), std::string::npos) << r.err;
+
+  r = ctl(d.cavity, {"set", "ratio=2"});
+  EXPECT_EQ(r.code, 3);
+  EXPECT_NE(r.err.find("ratio"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("[0, 1]"), std::string::npos) << r.err;
+
+  // One bad value in a set: nothing is applied, not even the good one.
+  r = ctl(d.cavity, {"set", "ratio=0.3", "a_act=5"});
+  EXPECT_EQ(r.code, 3);
+  EXPECT_NE(r.err.find("a_act"), std::string::npos) << r.err;
+
+  r = ctl(d.cavity, {"arm", "--ratio", "1.5"});
+  EXPECT_EQ(r.code, 3);
+  EXPECT_NE(r.err.find("ratio: 1.5 is out of range"), std::string::npos) << r.err;
+
+  r = ctl(d.cavity, {"release"});  // not locked
+  EXPECT_EQ(r.code, 3);
+  EXPECT_NE(r.err.find("not locked"), std::string::npos) << r.err;
+
+  r = ctl(d.cavity, {"set", "ratio"});  // malformed: refused locally, nothing sent
+  EXPECT_EQ(r.code, 2);
+
+  const json after = params_of(d.cavity);
+  EXPECT_EQ(after["revision"], before["revision"]);
+  EXPECT_EQ(after["parameters"]["ratio"]["value"], before["parameters"]["ratio"]["value"]);
+  EXPECT_EQ(after["parameters"]["a_act"]["value"], before["parameters"]["a_act"]["value"]);
+  EXPECT_EQ(status_of(d.cavity)["state"], "idle");
+
+  // And a good set is applied whole, with a new revision.
+  r = ctl(d.cavity, {"set", "ratio=0.3", "a_act=300e-6"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  const json changed = params_of(d.cavity);
+  EXPECT_EQ(changed["revision"].get<int>(), before["revision"].get<int>() + 1);
+  EXPECT_DOUBLE_EQ(changed["parameters"]["ratio"]["value"].get<double>(), 0.3);
+  EXPECT_DOUBLE_EQ(changed["parameters"]["a_act"]["value"].get<double>(), 300e-6);
+}
+
+TEST(Dds, LateJoinersGetStatusAndParameters) {
+  Daemon d(cavity_name("late"));
+  ASSERT_EQ(ctl(d.cavity, {"set", "ratio=0.25"}).code, 0);
+  std::this_thread::sleep_for(1s);
+  // Fresh participants, long after the daemon published: the transient-local samples arrive.
+  const auto t0 = std::chrono::steady_clock::now();
+  const json s = status_of(d.cavity);
+  const json p = params_of(d.cavity);
+  EXPECT_LT(std::chrono::steady_clock::now() - t0, 5s);
+  EXPECT_EQ(s["state"], "idle");
+  EXPECT_EQ(p["revision"], s["param_revision"]);
+  EXPECT_DOUBLE_EQ(p["parameters"]["ratio"]["value"].get<double>(), 0.25);
+}
+
+TEST(Dds, ReportsAKilledDaemonGoneWithinTwoSecondsAndFindsItAgain) {
+  Daemon d(cavity_name("kill"));
+  ASSERT_EQ(status_of(d.cavity)["cavity"], d.cavity);
+  Process watch(kCtl, {"--cavity", d.cavity, "status", "--watch", "--json", "--duration", "30"});
+  std::this_thread::sleep_for(1500ms);
+  const auto killed = std::chrono::steady_clock::now();
+  d.p->signal(SIGKILL);
+  d.p->wait_exit(5s);
+  double gone_after = -1;
+  while (std::chrono::steady_clock::now() - killed < 5s && gone_after < 0) {
+    std::this_thread::sleep_for(50ms);
+    for (const auto& e : json_lines(watch.out())) {
+      if (e.value("event", "") == "gone") {
+        gone_after =
+            std::chrono::duration<double>(std::chrono::steady_clock::now() - killed).count();
+      }
+    }
+  }
+  ASSERT_GE(gone_after, 0.0) << "no 'gone' within 5 s:\n" << watch.out();
+  EXPECT_LE(gone_after, 2.0);
+
+  d.start();
+  bool back = false;
+  const auto restarted = std::chrono::steady_clock::now();
+  while (!back && std::chrono::steady_clock::now() - restarted < 15s) {
+    std::this_thread::sleep_for(100ms);
+    for (const auto& e : json_lines(watch.out())) {
+      if (e.value("event", "") == "back") back = true;
+    }
+  }
+  watch.signal(SIGTERM);
+  EXPECT_TRUE(back) << watch.out();
+}
+
+TEST(Dds, TwoCavitiesOnOneDomainKeepTheirCommandsApart) {
+  Daemon a(cavity_name("a"));
+  Daemon b(cavity_name("b"), 2);
+  ASSERT_EQ(ctl(a.cavity, {"arm", "--ratio", "0.2"}).code, 0);
+  ASSERT_EQ(ctl(b.cavity, {"set", "ratio=0.4"}).code, 0);
+  const json sa = status_of(a.cavity);
+  const json sb = status_of(b.cavity);
+  EXPECT_TRUE(sa["armed"].get<bool>());
+  EXPECT_FALSE(sb["armed"].get<bool>());
+  EXPECT_EQ(sb["state"], "idle");
+  EXPECT_EQ(params_of(a.cavity)["revision"], 0);
+  EXPECT_EQ(params_of(b.cavity)["revision"], 1);
+}
+
+TEST(Dds, AReliableTelemetryReaderSeesEveryBatchAtTheNominalRate) {
+  Daemon d(cavity_name("tele"));
+  ASSERT_EQ(status_of(d.cavity)["cavity"], d.cavity);
+  const json before = status_of(d.cavity);
+  const auto r = ctl(d.cavity, {"telemetry", "--reliable", "--duration", "3"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  // "... N batches, M samples over T s of controller time (R samples/s), G gaps ..."
+  unsigned long long batches = 0, samples = 0, gaps = 0;
+  double span = 0, rate = 0;
+  ASSERT_EQ(std::sscanf(r.out.c_str() + r.out.find(": ") + 2,
+                        "%llu batches, %llu samples over %lf s of controller time (%lf "
+                        "samples/s), %llu gaps",
+                        &batches, &samples, &span, &rate, &gaps),
+            5)
+      << r.out;
+  EXPECT_EQ(gaps, 0u) << r.out;
+  EXPECT_GT(batches, 200u) << r.out;  // 100 batches/s for ~3 s
+  EXPECT_NEAR(rate, 10000.0, 100.0) << r.out;
+  // Telemetry leaves the RT thread through a ring; formatting and DDS writes happen elsewhere,
+  // so the RT thread's own work per 100 us block stays a few microseconds. (Overruns are
+  // reported, not asserted: on a shared VM the host's stalls, which cyclictest sees too, cause
+  // them whatever the loop does; bench/rt-latency and bench/dds-roundtrip measure that side.)
+  const json after = status_of(d.cavity);
+  EXPECT_LT(after["loop"]["exec_time_p99_us"].get<double>(), 25.0) << after.dump();
+  std::printf("overruns during the capture: %d (wake latency p99 %.1f us)\n",
+              after["loop"]["overruns"].get<int>() - before["loop"]["overruns"].get<int>(),
+              after["loop"]["wake_latency_p99_us"].get<double>());
+}
+
+TEST(Dds, ARepeatedCorrelationIdIsAcknowledgedButNotExecutedTwice) {
+  Daemon d(cavity_name("dup"));
+  gl::client::Client client(d.cavity, "dup-client");
+  gl::client::CommandSpec set;
+  set.kind = gl_msg_SET_PARAMETERS;
+  set.settings = {{"ratio", 0.2}};
+  const auto first = client.send(set, 10s, 4242);
+  ASSERT_EQ(first.exit, 0) << first.message;
+  EXPECT_EQ(first.final->param_revision, 1u);
+  set.settings = {{"ratio", 0.5}};
+  const auto again = client.send(set, 10s, 4242);
+  ASSERT_TRUE(again.final.has_value()) << again.message;
+  EXPECT_EQ(again.final->status, gl_msg_COMPLETED);
+  const json p = params_of(d.cavity);
+  EXPECT_EQ(p["revision"], 1);
+  EXPECT_DOUBLE_EQ(p["parameters"]["ratio"]["value"].get<double>(), 0.2);
+}
+
+}  // namespace
