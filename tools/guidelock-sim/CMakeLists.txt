@@ -8,11 +8,23 @@ add_library(gl_studies
   common.cpp
   residual.cpp
   velocity_cmd.cpp
+  campaign.cpp
+  decel.cpp
+  lock_campaign.cpp
+  mc_study.cpp
+  montecarlo.cpp
+  output.cpp
 )
 target_include_directories(gl_studies PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(gl_studies PUBLIC gl_sim gl_lock gl_rt gl_config CLI11::CLI11
+# gl_daemon: the campaigns configure the controller as guidelockd does (derive_from_backend).
+target_link_libraries(gl_studies PUBLIC gl_sim gl_lock gl_rt gl_config gl_daemon CLI11::CLI11
                                         nlohmann_json::nlohmann_json fmt::fmt Threads::Threads)
 
 add_executable(guidelock-sim main.cpp)
 target_link_libraries(guidelock-sim PRIVATE gl_studies)
 install(TARGETS guidelock-sim RUNTIME DESTINATION bin)
+
+gl_add_test(NAME studies_tests
+  SOURCES ${PROJECT_SOURCE_DIR}/tests/unit/studies_montecarlo_test.cpp
+          ${PROJECT_SOURCE_DIR}/tests/unit/studies_campaign_test.cpp
+  LIBS gl_studies)

@@ -21,5 +21,8 @@ struct CommonOptions {
 Command add_residual_command(CLI::App& app, const CommonOptions& common);
 Command add_velocity_sweep_command(CLI::App& app, const CommonOptions& common);
 Command add_calibrate_velocity_command(CLI::App& app, const CommonOptions& common);
+Command add_decel_command(CLI::App& app, const CommonOptions& common);
+Command add_lock_command(CLI::App& app, const CommonOptions& common);
+Command add_montecarlo_command(CLI::App& app, const CommonOptions& common);
 
 }  // namespace gl::tools

@@ -19,6 +19,9 @@ int main(int argc, char** argv) {
   commands.push_back(gl::tools::add_residual_command(app, common));
   commands.push_back(gl::tools::add_velocity_sweep_command(app, common));
   commands.push_back(gl::tools::add_calibrate_velocity_command(app, common));
+  commands.push_back(gl::tools::add_decel_command(app, common));
+  commands.push_back(gl::tools::add_lock_command(app, common));
+  commands.push_back(gl::tools::add_montecarlo_command(app, common));
 
   CLI11_PARSE(app, argc, argv);
   try {

@@ -1,0 +1,334 @@
+#include "tools/guidelock-sim/campaign.hpp"
+
+#include <unistd.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <stdexcept>
+
+#include <fmt/format.h>
+
+#include "daemon/config.hpp"
+#include "rt/loop.hpp"
+#include "rt/sim/sim_backend.hpp"
+#include "sim/rng.hpp"
+
+namespace gl::studies {
+namespace {
+
+constexpr std::int64_t kChunkBlocks = 50;  // blocks run between record checks (5 ms at defaults)
+
+// The simulator's true resonance crossings, recorded by the backend's step observer.
+//
+// Timing: SimBackend::read_block() steps the cavity once per frame and the frame it returns
+// samples the cavity at the instant of that step's truth (sim::Cavity::step: the ADC has no
+// delay, the DAC one sample). The loop hands frame k of the run to the controller as its sample
+// k, so truth step k (0-based) is controller sample k, and a crossing between truth steps k-1
+// and k at fraction f is at controller time (k - 1 + f) / fs, the clock of AttemptRecord.
+class TruthCrossings {
+ public:
+  struct Crossing {
+    double t_sample = 0.0;     // controller sample index, fractional
+    double v_m_s = 0.0;        // length velocity at the crossing (linear interpolation)
+    double own_impulse = 0.0;  // integral of the own acceleration since the start [m/s]
+  };
+
+  explicit TruthCrossings(double wrap_guard_m, double dt_s) : guard_(wrap_guard_m), dt_(dt_s) {}
+
+  void observe(const sim::Truth& t) {
+    const double own = impulse_ + t.a_own_m_s2 * dt_;
+    if (k_ > 0 && (x_prev_ < 0.0) != (t.x_m < 0.0) && std::fabs(t.x_m - x_prev_) < guard_) {
+      // A sign change of x_m away from its wrap at +-lambda/4: a resonance crossing.
+      const double f = x_prev_ / (x_prev_ - t.x_m);
+      crossings_.push_back({static_cast<double>(k_ - 1) + f, v_prev_ + f * (t.v_m_s - v_prev_),
+                            impulse_ + f * (own - impulse_)});
+    }
+    x_prev_ = t.x_m;
+    v_prev_ = t.v_m_s;
+    impulse_ = own;
+    ++k_;
+  }
+
+  // The crossing in direction `dir` (+1/-1) nearest to `t_sample`, within `max_dist` samples.
+  const Crossing* nearest(double t_sample, int dir, double max_dist) const {
+    const Crossing* best = nullptr;
+    for (const auto& c : crossings_) {
+      if ((c.v_m_s > 0.0 ? 1 : -1) != dir) continue;
+      const double d = std::fabs(c.t_sample - t_sample);
+      if (d <= max_dist && (best == nullptr || d < std::fabs(best->t_sample - t_sample))) best = &c;
+    }
+    return best;
+  }
+
+  // The last crossing in direction `dir` at or before `t_sample`.
+  const Crossing* last_before(double t_sample, int dir) const {
+    for (auto it = crossings_.rbegin(); it != crossings_.rend(); ++it) {
+      if (it->t_sample <= t_sample && (it->v_m_s > 0.0 ? 1 : -1) == dir) return &*it;
+    }
+    return nullptr;
+  }
+
+ private:
+  double guard_;
+  double dt_;
+  std::int64_t k_ = 0;
+  double x_prev_ = 0.0, v_prev_ = 0.0, impulse_ = 0.0;
+  std::vector<Crossing> crossings_;
+};
+
+int sign_of(double v) { return v > 0.0 ? 1 : -1; }
+
+double median(std::vector<double> v) {
+  if (v.empty()) return std::nan("");
+  std::sort(v.begin(), v.end());
+  const std::size_t n = v.size();
+  return n % 2 == 1 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
+void mean_std(const std::vector<double>& v, double& mean, double& sd) {
+  mean = sd = std::nan("");
+  if (v.empty()) return;
+  double s = 0.0;
+  for (double x : v) s += x;
+  mean = s / static_cast<double>(v.size());
+  if (v.size() < 2) return;
+  double ss = 0.0;
+  for (double x : v) ss += (x - mean) * (x - mean);
+  sd = std::sqrt(ss / static_cast<double>(v.size() - 1));
+}
+
+// Arms the controller of a fresh loop; throws if the controller refuses.
+void arm(rt::Loop& loop, lock::Strategy strategy, double ratio, lock::Mode mode) {
+  const lock::CommandStatus s = loop.controller().arm(strategy, ratio, mode);
+  if (s != lock::CommandStatus::kOk) {
+    throw std::invalid_argument(fmt::format("arm {} {} D={:g}: {}", lock::to_string(strategy),
+                                            lock::to_string(mode), ratio, lock::to_string(s)));
+  }
+}
+
+std::int64_t max_blocks(const StudySetup& s, double max_time_s) {
+  return static_cast<std::int64_t>(
+      std::ceil(max_time_s * s.controller.options.sample_rate_hz / s.loop.block_size));
+}
+
+}  // namespace
+
+StudySetup make_setup(const sim::CavityOptions& cavity, const SetupOptions& options) {
+  daemon::DaemonConfig c;
+  c.sim = cavity;
+  return make_setup(c, options);
+}
+
+StudySetup make_setup(const daemon::DaemonConfig& base, const SetupOptions& options) {
+  daemon::DaemonConfig c = base;
+  const sim::CavityOptions& cavity = c.sim;
+  c.loop.pacing = rt::Pacing::kFreeRun;
+  c.loop.telemetry_decimation = 0;  // nobody reads the telemetry ring offline
+  if (options.calibration == Calibration::kNominal) {
+    // As a [lock] section giving both would: the daemon then keeps them instead of fitting.
+    c.lock.gamma = lock::ControllerOptions{}.gamma;
+    c.lock.velocity_scale = lock::ControllerOptions{}.velocity_scale;
+    c.lock_keys_given.push_back("gamma");
+    c.lock_keys_given.push_back("velocity_scale");
+  }
+  rt::SimBackend probe(cavity, options.fit_seed);
+  probe.configure(c.loop.block_size);
+  daemon::derive_from_backend(c, probe);  // kFit: the daemon's own calibrate_velocity() fit
+  const ConfigErrors errors = daemon::validate_config(c, probe.info());
+  if (!errors.empty()) throw std::invalid_argument(join_errors(errors));
+
+  StudySetup s;
+  s.cavity = cavity;
+  s.calibration = options.calibration;
+  s.loop = c.loop;
+  s.controller = daemon::prepare_controller(c);
+  // The estimator's errors with the constants the controller runs with.
+  s.fit.gamma = c.lock.gamma;
+  s.fit.scale = c.lock.velocity_scale;
+  s.fit.rows = velocity_sweep(
+      cavity, c.lock, log_space(options.fit_v_min_m_s, options.fit_v_max_m_s, options.fit_speeds),
+      options.fit_seed);
+  double ss = 0.0;
+  for (const auto& r : s.fit.rows) {
+    const double e = r.v_corrected_m_s / r.v_true_m_s - 1.0;
+    ss += e * e;
+    s.fit.max_abs_error = std::max(s.fit.max_abs_error, std::fabs(e));
+  }
+  s.fit.rms_error = std::sqrt(ss / static_cast<double>(s.fit.rows.size()));
+  return s;
+}
+
+std::uint64_t trial_seed(std::uint64_t base, std::uint64_t index) noexcept {
+  std::uint64_t s = base;
+  const std::uint64_t a = sim::splitmix64(s);
+  std::uint64_t t = a ^ (index * 0xD1B54A32D192ED03ULL);
+  return sim::splitmix64(t);
+}
+
+// --- decel -----------------------------------------------------------------------------------
+
+DecelTrial run_decel_trial(const StudySetup& setup, const DecelOptions& options,
+                           std::uint64_t seed) {
+  if (options.strategy == lock::Strategy::kNone) {
+    throw std::invalid_argument("decel: strategy none has no deceleration; use guided1 or guided2");
+  }
+  DecelTrial out;
+  out.seed = seed;
+  rt::SimBackend backend(setup.cavity, seed);
+  const double fs = setup.controller.options.sample_rate_hz;
+  TruthCrossings truth(setup.cavity.wavelength_m / 8.0, 1.0 / fs);
+  backend.set_step_observer(
+      [&truth](const sim::Truth& t, const rt::AdcFrame&, std::int16_t) { truth.observe(t); });
+  rt::Loop loop(setup.loop, setup.controller, backend);
+  arm(loop, options.strategy, options.ratio, lock::Mode::kDecel);
+
+  const std::int64_t limit = max_blocks(setup, options.max_time_s);
+  std::int64_t blocks = 0;
+  lock::AttemptRecord r;
+  while (!out.measured && blocks < limit) {
+    blocks += loop.run_blocks(std::min(kChunkBlocks, limit - blocks));
+    while (!out.measured && loop.rings().records.pop_outside_rt(r)) {
+      ++out.attempts;
+      if (r.outcome == lock::Outcome::kDecelMeasured) {
+        out.measured = true;
+        out.record = r;
+      } else {
+        ++out.aborts[static_cast<std::size_t>(r.reason)];
+      }
+    }
+  }
+  out.sim_time_s = static_cast<double>(blocks * setup.loop.block_size) / fs;
+  if (!out.measured) return out;
+
+  // Truth at the measured attempt's passages (see TruthCrossings for the clock).
+  const lock::AttemptRecord& m = out.record;
+  const int dir1 = sign_of(m.v1_m_s);
+  const int dir2 = sign_of(m.v2_m_s);
+  const double window = setup.controller.options.crossing_holdoff_s * fs;
+  const auto* c1 = truth.nearest(m.t_start_s * fs, dir1, window);
+  const auto* c2 = truth.nearest(m.t_second_s * fs, dir2, window);
+  const auto* cd = truth.last_before(m.t_end_s * fs, -dir2);
+  if (c1 != nullptr) out.lag1_s = (m.t_start_s * fs - c1->t_sample) / fs;
+  if (c2 != nullptr) {
+    out.v0_true_m_s = c2->v_m_s;
+    out.lag2_s = (m.t_second_s * fs - c2->t_sample) / fs;
+  }
+  if (cd != nullptr && cd->t_sample > m.t_second_s * fs) out.vd_true_m_s = cd->v_m_s;
+  if (c1 != nullptr && c2 != nullptr && c2->t_sample > c1->t_sample) {
+    const double mean_own =
+        (c2->own_impulse - c1->own_impulse) * fs / (c2->t_sample - c1->t_sample);
+    out.a0_true_m_s2 = mean_own * dir2;  // positive along the departure from the 2nd passage
+  }
+  return out;
+}
+
+DecelSummary summarize(const std::vector<DecelTrial>& trials) {
+  DecelSummary s;
+  std::vector<double> ratio, ratio_true, abs_ratio, abs_ratio_true;
+  double sum_v0 = 0.0;
+  for (const auto& t : trials) {
+    s.attempts += t.attempts;
+    for (std::size_t i = 0; i < s.aborts.size(); ++i) s.aborts[i] += t.aborts[i];
+    if (!t.measured) {
+      ++s.n_timeout;
+      continue;
+    }
+    ++s.n;
+    sum_v0 += std::fabs(t.record.v2_m_s);
+    ratio.push_back(t.ratio());
+    abs_ratio.push_back(std::fabs(t.ratio()));
+    if (t.ratio() < 0.0) ++s.n_reversed;
+    if (std::fabs(t.record.vd_m_s) < 1e-6) ++s.n_below_1um_s;
+    if (std::fabs(t.record.vd_m_s) < 2e-6) ++s.n_below_2um_s;
+    if (std::isfinite(t.ratio_true())) {
+      ratio_true.push_back(t.ratio_true());
+      abs_ratio_true.push_back(std::fabs(t.ratio_true()));
+    }
+  }
+  s.mean_abs_v0_m_s = s.n > 0 ? sum_v0 / static_cast<double>(s.n) : std::nan("");
+  mean_std(ratio, s.mean_ratio, s.std_ratio);
+  mean_std(ratio_true, s.mean_ratio_true, s.std_ratio_true);
+  s.median_abs_ratio = median(abs_ratio);
+  s.median_abs_ratio_true = median(abs_ratio_true);
+  return s;
+}
+
+// --- lock ------------------------------------------------------------------------------------
+
+LockTrial run_lock_trial(const StudySetup& setup, const LockOptions& options, std::uint64_t seed) {
+  LockTrial out;
+  out.seed = seed;
+  rt::SimBackend backend(setup.cavity, seed);
+  rt::Loop loop(setup.loop, setup.controller, backend);
+  arm(loop, options.strategy, options.ratio, lock::Mode::kLock);
+  const double fs = setup.controller.options.sample_rate_hz;
+  const std::int64_t limit = max_blocks(setup, options.max_time_s);
+  std::int64_t blocks = 0;
+  lock::AttemptRecord r;
+  while (!out.locked && blocks < limit) {
+    blocks += loop.run_blocks(std::min(kChunkBlocks, limit - blocks));
+    while (!out.locked && loop.rings().records.pop_outside_rt(r)) {
+      ++out.attempts;
+      if (r.outcome == lock::Outcome::kLocked) {
+        out.locked = true;
+        out.record = r;
+        out.time_to_lock_s = r.t_end_s;
+      } else {
+        ++out.aborts[static_cast<std::size_t>(r.reason)];
+      }
+    }
+  }
+  out.sim_time_s = static_cast<double>(blocks * setup.loop.block_size) / fs;
+  return out;
+}
+
+LockSummary summarize(const std::vector<LockTrial>& trials) {
+  LockSummary s;
+  std::vector<double> times, attempts;
+  double sum_attempts = 0.0;
+  std::size_t first = 0;
+  for (const auto& t : trials) {
+    s.attempts += t.attempts;
+    for (std::size_t i = 0; i < s.aborts.size(); ++i) s.aborts[i] += t.aborts[i];
+    if (!t.locked) {
+      ++s.n_timeout;
+      continue;
+    }
+    ++s.locks;
+    sum_attempts += t.attempts;
+    if (t.attempts == 1) ++first;
+    times.push_back(t.time_to_lock_s);
+    attempts.push_back(t.attempts);
+  }
+  const double n = static_cast<double>(s.locks);
+  s.mean_attempts = s.locks > 0 ? sum_attempts / n : std::nan("");
+  s.first_attempt_fraction = s.locks > 0 ? static_cast<double>(first) / n : std::nan("");
+  s.median_time_to_lock_s = median(times);
+  s.median_attempts = median(attempts);
+  return s;
+}
+
+// --- running ---------------------------------------------------------------------------------
+
+bool stderr_is_terminal() noexcept { return isatty(STDERR_FILENO) == 1; }
+
+int worker_count(int requested, std::size_t trials) noexcept {
+  int w = requested > 0 ? requested : static_cast<int>(std::thread::hardware_concurrency());
+  w = std::max(w, 1);
+  return static_cast<int>(
+      std::min<std::size_t>(static_cast<std::size_t>(w), std::max<std::size_t>(trials, 1)));
+}
+
+void show_progress(const std::string& label, std::size_t done, std::size_t total, bool final) {
+  constexpr int kWidth = 40;
+  const double f = total > 0 ? static_cast<double>(done) / static_cast<double>(total) : 1.0;
+  const int fill = static_cast<int>(f * kWidth);
+  std::string bar(static_cast<std::size_t>(fill), '#');
+  bar.resize(kWidth, '.');
+  std::fprintf(stderr, "\r%s [%s] %zu/%zu", label.c_str(), bar.c_str(), done, total);
+  if (final) std::fputc('\n', stderr);
+  std::fflush(stderr);
+}
+
+}  // namespace gl::studies

@@ -1,0 +1,125 @@
+#include "tools/guidelock-sim/output.hpp"
+
+#include <cmath>
+#include <sstream>
+#include <stdexcept>
+
+#include "daemon/config.hpp"
+#include "tools/guidelock-sim/common.hpp"
+
+namespace gl::tools {
+
+void add_campaign_options(CLI::App* sub, CampaignArgs& args) {
+  sub->add_option("--seed", args.seed, "campaign seed (trial i runs with trial_seed(seed, i))")
+      ->capture_default_str();
+  sub->add_flag("--json", args.json, "print the full result as JSON (else a short summary)");
+  sub->add_option("--plot", args.plot_path, "also write a PNG figure (gnuplot)");
+  sub->add_option("--threads", args.threads,
+                  "worker threads, 0 = all cores (results do not "
+                  "depend on it)")
+      ->check(CLI::Range(0, 1024))
+      ->capture_default_str();
+  sub->add_option("--calibration", args.calibration,
+                  "velocity estimator: fit (gamma and scale fitted on this cavity) or nominal "
+                  "(gamma 1.4, scale 1)")
+      ->check(CLI::IsMember({"fit", "nominal"}))
+      ->capture_default_str();
+  sub->add_flag("--no-progress", args.no_progress, "no progress bar on stderr");
+}
+
+studies::StudySetup campaign_setup(const std::string& config_path, const CampaignArgs& args) {
+  studies::SetupOptions o;
+  o.calibration = parse_calibration(args.calibration);
+  // The whole guidelockd configuration: the study runs what the daemon would run with it.
+  daemon::DaemonConfig c;
+  if (!config_path.empty()) {
+    const ConfigErrors errors = daemon::load_config_file(config_path, c);
+    if (!errors.empty()) throw std::runtime_error(config_path + ": " + join_errors(errors));
+  }
+  return studies::make_setup(c, o);
+}
+
+nlohmann::json num(double v) {
+  return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr);
+}
+
+nlohmann::json setup_json(const studies::StudySetup& s) {
+  const lock::ControllerOptions& c = s.controller.options;
+  const sim::CavityOptions& k = s.cavity;
+  nlohmann::json j;
+  j["calibration"] = {
+      {"mode", s.calibration == studies::Calibration::kFit ? "fit" : "nominal"},
+      {"gamma", num(c.gamma)},
+      {"velocity_scale", num(c.velocity_scale)},
+      {"rms_error", num(s.fit.rms_error)},
+      {"max_abs_error", num(s.fit.max_abs_error)},
+      {"v_min_m_s", s.fit.rows.empty() ? num(NAN) : num(s.fit.rows.front().v_true_m_s)},
+      {"v_max_m_s", s.fit.rows.empty() ? num(NAN) : num(s.fit.rows.back().v_true_m_s)}};
+  j["controller"] = {{"sample_rate_hz", c.sample_rate_hz},
+                     {"output_latency_samples", c.output_latency_samples},
+                     {"pdh_gain_V_per_m", c.pdh_gain_V_per_m},
+                     {"trans_max_V", c.trans_max_V},
+                     {"actuator_gain_m_s2_per_V", c.actuator_gain_m_s2_per_V},
+                     {"a_act_m_s2", c.a_act_m_s2},
+                     {"max_speed_m_s", c.max_speed_m_s},
+                     {"max_sequence_s", c.max_sequence_s},
+                     {"engage_threshold", c.engage_threshold},
+                     {"success_threshold", c.success_threshold},
+                     {"success_time_s", c.success_time_s},
+                     {"catch_timeout_s", c.catch_timeout_s}};
+  j["servo"] = {{"ugf_hz", s.controller.servo.options.ugf_hz},
+                {"phase_margin_deg", s.controller.servo.options.phase_margin_deg},
+                {"output_limit_V", s.controller.servo.options.output_limit_V},
+                {"designed_ugf_hz", num(s.controller.servo.ugf_hz)},
+                {"designed_phase_margin_deg", num(s.controller.servo.phase_margin_deg)}};
+  j["cavity"] = {{"length_m", k.length_m},
+                 {"finesse", k.finesse},
+                 {"wavelength_m", k.wavelength_m},
+                 {"seismic_velocity_rms_m_s", k.seismic_velocity_rms_m_s},
+                 {"coil_driver_pole_hz", k.coil_driver_pole_hz}};
+  j["loop"] = {{"block_size", s.loop.block_size}};
+  return j;
+}
+
+nlohmann::json aborts_json(const studies::AbortCounts& a) {
+  nlohmann::json j = nlohmann::json::object();
+  for (std::size_t i = 0; i < a.size(); ++i) {
+    if (a[i] > 0) j[std::string(lock::to_string(static_cast<lock::AbortReason>(i)))] = a[i];
+  }
+  return j;
+}
+
+std::vector<lock::Strategy> parse_strategies(const std::string& list) {
+  std::vector<lock::Strategy> out;
+  std::stringstream ss(list);
+  std::string item;
+  while (std::getline(ss, item, ',')) {
+    const auto s = lock::parse_strategy(item);
+    if (!s) {
+      throw std::invalid_argument("--strategy: \"" + item +
+                                  "\" is not a strategy; valid: none, guided1, guided2");
+    }
+    out.push_back(*s);
+  }
+  if (out.empty()) throw std::invalid_argument("--strategy: empty list");
+  return out;
+}
+
+studies::Calibration parse_calibration(const std::string& name) {
+  if (name == "fit") return studies::Calibration::kFit;
+  if (name == "nominal") return studies::Calibration::kNominal;
+  throw std::invalid_argument("--calibration: \"" + name + "\" is not valid; valid: fit, nominal");
+}
+
+std::string png_preamble(const std::string& path, int width, int height) {
+  std::ostringstream s;
+  s << "set terminal pngcairo size " << width << "," << height
+    << " enhanced font 'Sans,11'\nset output '" << path << "'\nset grid\n";
+  return s.str();
+}
+
+double seconds_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+}  // namespace gl::tools

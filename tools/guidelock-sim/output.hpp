@@ -1,0 +1,54 @@
+// JSON and plotting helpers shared by the campaign subcommands (decel, lock, montecarlo).
+#pragma once
+
+#include <chrono>
+#include <string>
+#include <vector>
+
+#include <CLI/CLI.hpp>
+#include <nlohmann/json.hpp>
+
+#include "lock/types.hpp"
+#include "tools/guidelock-sim/campaign.hpp"
+
+namespace gl::tools {
+
+// Options the campaign subcommands share.
+struct CampaignArgs {
+  std::uint64_t seed = 1;
+  bool json = false;
+  std::string plot_path;
+  int threads = 0;
+  std::string calibration = "fit";
+  bool no_progress = false;
+};
+
+// --seed, --json, --plot, --threads, --calibration, --no-progress on `sub`.
+void add_campaign_options(CLI::App* sub, CampaignArgs& args);
+
+// The setup for `args` from the guidelockd configuration file `config_path` (all sections;
+// empty: defaults), see studies::make_setup.
+studies::StudySetup campaign_setup(const std::string& config_path, const CampaignArgs& args);
+
+// NaN and infinity are not JSON: null instead.
+nlohmann::json num(double v);
+
+// The setup a campaign ran with: the calibration and the controller and plant settings that
+// decide its statistics.
+nlohmann::json setup_json(const studies::StudySetup& s);
+
+// Aborted attempts by reason, only the reasons that occurred.
+nlohmann::json aborts_json(const studies::AbortCounts& a);
+
+// Comma-separated strategies ("none,guided2") -> list; throws std::invalid_argument.
+std::vector<lock::Strategy> parse_strategies(const std::string& list);
+
+studies::Calibration parse_calibration(const std::string& name);
+
+// gnuplot's PNG preamble (pngcairo, enhanced text) for `path`.
+std::string png_preamble(const std::string& path, int width = 900, int height = 600);
+
+// The seconds elapsed since `t0` (steady clock).
+double seconds_since(std::chrono::steady_clock::time_point t0);
+
+}  // namespace gl::tools
