@@ -11,7 +11,9 @@
 int main(int argc, char** argv) {
   CLI::App app{"guidelock-sim: studies on the simulated suspended cavity"};
   gl::tools::CommonOptions common;
-  app.add_option("--config", common.config_path, "TOML configuration file ([sim] section)")
+  app.add_option("--config", common.config_path,
+                 "guidelockd configuration file (TOML); the studies read its [sim], [lock], "
+                 "[servo] and [loop] sections")
       ->check(CLI::ExistingFile);
   app.require_subcommand(1);
 
