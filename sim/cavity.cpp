@@ -15,16 +15,23 @@ namespace {
 
 constexpr double kTwoPi = 2.0 * std::numbers::pi;
 
-// e^{i th}: 8th-order Taylor for |th| <= 0.05 rad (truncation < 0.05^9/9! = 5e-18), libm beyond.
-inline void rotation(double th, double& c, double& s) noexcept {
+// Two doubles (GCC/Clang vector extension; element-wise IEEE arithmetic, SSE2 on x86-64).
+using Lanes = double __attribute__((vector_size(16)));
+
+// {cos th, sin th}: 8th-order Taylor for |th| <= 0.05 rad (truncation < 0.05^9/9! = 5e-18), libm
+// beyond. The two series run in one Horner recursion, cos in lane 0 and sin / th in lane 1 (its
+// leading 0 coefficient contributes an exact 0), so each lane is bit for bit the scalar series.
+[[gnu::always_inline]] inline Lanes rotation(double th) noexcept {
   if (std::fabs(th) <= 0.05) {
     const double t2 = th * th;
-    c = 1.0 - t2 * (1.0 / 2 - t2 * (1.0 / 24 - t2 * (1.0 / 720 - t2 * (1.0 / 40320))));
-    s = th * (1.0 - t2 * (1.0 / 6 - t2 * (1.0 / 120 - t2 * (1.0 / 5040))));
-  } else {
-    c = std::cos(th);
-    s = std::sin(th);
+    const Lanes t = {t2, t2};
+    Lanes h = Lanes{1.0 / 720, 1.0 / 5040} - t * Lanes{1.0 / 40320, 0.0};
+    h = Lanes{1.0 / 24, 1.0 / 120} - t * h;
+    h = Lanes{1.0 / 2, 1.0 / 6} - t * h;
+    h = 1.0 - t * h;
+    return h * Lanes{1.0, th};
   }
+  return Lanes{std::cos(th), std::sin(th)};
 }
 
 const CavityOptions& checked(const CavityOptions& o) {
@@ -51,6 +58,7 @@ Cavity::Cavity(const CavityOptions& o, std::uint64_t seed)
   dt_ = 1.0 / o_.sample_rate_hz;
   k_phase_ = 2.0 * kTwoPi / o_.wavelength_m;
   half_wavelength_ = 0.5 * o_.wavelength_m;
+  inv_half_wavelength_ = 1.0 / half_wavelength_;
   adc_V_per_code_ = o_.adc_range_V / 32768.0;
   adc_code_per_V_ = 1.0 / adc_V_per_code_;
   dac_V_per_code_ = o_.dac_range_V / 32768.0;
@@ -81,7 +89,11 @@ Cavity::Cavity(const CavityOptions& o, std::uint64_t seed)
   g_ = k_.round_trip_gain;
   t1_ = k_.t1;
   t2sq_ = o_.end_mirror_transmission;
-  sb_rot_ = std::polar(1.0, k_.theta_mod_rad);
+  g_sb_rot_ = g_ * std::polar(1.0, k_.theta_mod_rad);
+  f_off_ = -r2_ / g_;
+  f_res_ = r2_ / g_ - r1_;
+  t1_over_r1_ = t1_ * inv_r1_;
+  inv_round_trip_ = 1.0 / k_.round_trip_s;
   demod_rot_ = std::polar(1.0, -k_.demod_phase_rad);
   const double sign = k_.pdh_slope_V_per_rad >= 0.0 ? 1.0 : -1.0;
   pdh_scale_ = sign * o_.pdh_gain_V_per_W;
@@ -102,6 +114,9 @@ Cavity::Cavity(const CavityOptions& o, std::uint64_t seed)
   shot_p_ =
       o_.shot_noise ? o_.pdh_gain_V_per_W * o_.pdh_gain_V_per_W * h_nu * o_.sample_rate_hz : 0.0;
 
+  // All detector noise off: the added noise would be 0 * n exactly, so no deviates are drawn.
+  noisy_ = sigma_t_e2_ > 0.0 || sigma_p_e2_ > 0.0 || shot_t_ > 0.0 || shot_p_ > 0.0;
+
   ein_on_ = std::sqrt(k_.carrier_power_W);
   es_on_ = std::sqrt(k_.sideband_power_W);
   ein_ = ein_on_;
@@ -118,37 +133,39 @@ Cavity::Cavity(const CavityOptions& o, std::uint64_t seed)
   settle_optics();
 }
 
-inline void Cavity::compute_outputs(double& trans_V, double& pdh_V) noexcept {
+[[gnu::always_inline]] inline void Cavity::compute_outputs(double& trans_V,
+                                                           double& pdh_V) noexcept {
   const double pr = p_.real();
   const double pi = p_.imag();
-  const double sr = sb_rot_.real();
-  const double si = sb_rot_.imag();
-  // Sideband phasors u+ = p e^{i theta}, u- = p e^{-i theta}.
-  const double upr = pr * sr - pi * si, upi = pr * si + pi * sr;
-  const double umr = pr * sr + pi * si, umi = pi * sr - pr * si;
-  // F(u) = (-r1 + r2 u) / (1 - g u).
-  const double dpr = 1.0 - g_ * upr, dpi = -g_ * upi;
-  const double dmr = 1.0 - g_ * umr, dmi = -g_ * umi;
+  // Sideband denominators d+- = 1 - g u+- with u+- = p e^{+-i theta}: four products shared.
+  const double gsr = g_sb_rot_.real();
+  const double gsi = g_sb_rot_.imag();
+  const double a = pr * gsr, b = pi * gsi, c = pr * gsi, d = pi * gsr;
+  const double dpr = 1.0 - (a - b), dpi = -(c + d);
+  const double dmr = 1.0 - (a + b), dmi = c - d;
   // One division for both: 1/a = b/(ab), 1/b = a/(ab).
   const double mag_p = dpr * dpr + dpi * dpi;
   const double mag_m = dmr * dmr + dmi * dmi;
   const double inv_pm = 1.0 / (mag_p * mag_m);
   const double inv_dp = mag_m * inv_pm;
   const double inv_dm = mag_p * inv_pm;
-  const double npr = -r1_ + r2_ * upr, npi = r2_ * upi;
-  const double nmr = -r1_ + r2_ * umr, nmi = r2_ * umi;
-  // E+ = es F(u+), E- = es F(u-): n conj(d) / |d|^2.
-  const double fpr = (npr * dpr + npi * dpi) * inv_dp * es_;
-  const double fpi = (npi * dpr - npr * dpi) * inv_dp * es_;
-  const double fmr = (nmr * dmr + nmi * dmi) * inv_dm * es_;
-  const double fmi = (nmi * dmr - nmr * dmi) * inv_dm * es_;
+  // F(u) = (-r1 + r2 u) / (1 - g u) = f_off + f_res / (1 - g u), f_off = -r2/g,
+  // f_res = r2/g - r1, so E+- = es F(u+-) = es f_off + kp conj(d+-), kp = es f_res / |d+-|^2.
+  const double esr = es_ * f_res_;
+  const double kp = esr * inv_dp, km = esr * inv_dm;
+  const double e0 = es_ * f_off_;
+  const double fpr = e0 + kp * dpr, fpi = -kp * dpi;
+  const double fmr = e0 + km * dmr, fmi = -km * dmi;
   // Reflected carrier (t1 E - E_in) / r1.
-  const double inv_r1 = inv_r1_;
-  const double cr = (t1_ * e_sample_.real() - ein_) * inv_r1;
-  const double ci = t1_ * e_sample_.imag() * inv_r1;
-  // X = Ec conj(E+) - conj(Ec) E-.
-  const double xr = (cr * fpr + ci * fpi) - (cr * fmr + ci * fmi);
-  const double xi = (ci * fpr - cr * fpi) - (cr * fmi - ci * fmr);
+  const double cr = t1_over_r1_ * e_sample_.real() - ein_ * inv_r1_;
+  const double ci = t1_over_r1_ * e_sample_.imag();
+  // X = Ec conj(E+) - conj(Ec) E-
+  //   = cr (fpr - fmr) + ci (fpi - fmi) + i [ci (fpr + fmr) - cr (fpi + fmi)];
+  // the differences without the common es f_off (no cancellation).
+  const double dr = kp * dpr - km * dmr;
+  const double di = km * dmi - kp * dpi;
+  const double xr = cr * dr + ci * di;
+  const double xi = ci * (fpr + fmr) - cr * (fpi + fmi);
   const double eps = 2.0 * (xr * demod_rot_.imag() + xi * demod_rot_.real());
   const double pt = t2sq_ * (std::norm(e_sample_) + es_ * es_ * t1_ * t1_ * (inv_dp + inv_dm));
   sig_.trans_power_W = pt;
@@ -192,16 +209,18 @@ AdcFrame Cavity::step(std::int16_t dac_code) noexcept {
   const double dphi = k_phase_ * (x - x_prev_);
   x_prev_ = x;
   const double rate = dphi * o_.sample_rate_hz;  // rad/s
-  double c_rt, s_rt, c0, s0;
-  rotation(rate * k_.round_trip_s, c_rt, s_rt);
-  rotation(rate * t_event_, c0, s0);
-  double qr = p_.real() * c0 - p_.imag() * s0;
-  double qi = p_.real() * s0 + p_.imag() * c0;
+  const Lanes rt = rotation(rate * k_.round_trip_s);
+  const Lanes r0 = rotation(rate * t_event_);
+  const double c_rt = rt[0], s_rt = rt[1];
+  double qr = p_.real() * r0[0] - p_.imag() * r0[1];
+  double qi = p_.real() * r0[1] + p_.imag() * r0[0];
   double er = e_.real(), ei = e_.imag();
   double er_prev = e_prev_.real(), ei_prev = e_prev_.imag();
   const double drive = t1_ * ein_;
+  const double tau = k_.round_trip_s;
+  const double dt = dt_;
   double te = t_event_;
-  while (te < dt_) {
+  while (te < dt) {
     const double nr = drive + g_ * (qr * er - qi * ei);
     const double ni = g_ * (qr * ei + qi * er);
     er_prev = er;
@@ -211,20 +230,19 @@ AdcFrame Cavity::step(std::int16_t dac_code) noexcept {
     const double tq = qr * c_rt - qi * s_rt;
     qi = qr * s_rt + qi * c_rt;
     qr = tq;
-    te += k_.round_trip_s;
+    te += tau;
   }
   // The field at the sample instant t_s, one recursion step from the field a round trip
   // earlier, which lies between the last two round-trip events (linear interpolation, error
   // <= theta^2 / 8 of the stored field for a phase advance theta per round trip).
-  const double w = (dt_ - (te - k_.round_trip_s)) / k_.round_trip_s;
+  const double w = (dt - (te - tau)) * inv_round_trip_;
   t_event_ = te - dt_;
   e_ = {er, ei};
   e_prev_ = {er_prev, ei_prev};
   {
-    double c, s;
-    rotation(dphi, c, s);
-    double pr = p_.real() * c - p_.imag() * s;
-    double pi = p_.real() * s + p_.imag() * c;
+    const Lanes r = rotation(dphi);
+    const double pr = p_.real() * r[0] - p_.imag() * r[1];
+    const double pi = p_.real() * r[1] + p_.imag() * r[0];
     const double renorm = 1.5 - 0.5 * (pr * pr + pi * pi);
     p_ = {pr * renorm, pi * renorm};
   }
@@ -238,10 +256,13 @@ AdcFrame Cavity::step(std::int16_t dac_code) noexcept {
   // 5-6. Fields, detection noise, detector bandwidths.
   double trans_V, pdh_V;
   compute_outputs(trans_V, pdh_V);
-  const double nt = standard_normal(noise_rng_);
-  const double np = standard_normal(noise_rng_);
-  trans_V += noise_sigma(sigma_t_e2_, sigma_t_e_, shot_t_ * sig_.trans_power_W) * nt;
-  pdh_V += noise_sigma(sigma_p_e2_, sigma_p_e_, shot_p_ * refl_power_W_) * np;
+  if (noisy_) {
+    // Both deviates whenever any source is on, so the stream is that of the full model.
+    const double nt = standard_normal(noise_rng_);
+    const double np = standard_normal(noise_rng_);
+    trans_V += noise_sigma(sigma_t_e2_, sigma_t_e_, shot_t_ * sig_.trans_power_W) * nt;
+    pdh_V += noise_sigma(sigma_p_e2_, sigma_p_e_, shot_p_ * refl_power_W_) * np;
+  }
   y_t_ += alpha_t_ * (trans_V - y_t_);
   y_p_ += alpha_p_ * (pdh_V - y_p_);
   sig_.trans_V = y_t_;
@@ -250,7 +271,7 @@ AdcFrame Cavity::step(std::int16_t dac_code) noexcept {
   // Truth at the sample instant.
   truth_.t_s += dt_;
   truth_.x_total_m = x;
-  truth_.x_m = x - half_wavelength_ * round_nearest(x / half_wavelength_);
+  truth_.x_m = x - half_wavelength_ * round_nearest(x * inv_half_wavelength_);
   truth_.v_m_s = vf + vp_;
   truth_.a_own_m_s2 = af - pend_damp_ * vp_ - pend_w0sq_ * xp_;
   truth_.a_act_m_s2 = a_act;

@@ -143,14 +143,17 @@ class Cavity {
   // constants
   double dt_;
   double k_phase_;  // 4 pi / lambda [rad/m]
-  double half_wavelength_;
+  double half_wavelength_, inv_half_wavelength_;
+  double inv_round_trip_;  // 1 / (2L/c) [1/s]
   double adc_V_per_code_, dac_V_per_code_, adc_code_per_V_;
   double a_per_V_;               // actuator acceleration per volt [m/s^2/V]
   double coil_beta_, coil_avg_;  // one-pole decay per sample, average factor
   double pend_phi_[4]{}, pend_gamma_[2]{};
   double pend_w0sq_, pend_damp_;
   double t1_, r1_, inv_r1_, r2_, g_, t2sq_;
-  std::complex<double> sb_rot_;     // e^{i theta}
+  std::complex<double> g_sb_rot_;   // g e^{i theta}
+  double f_off_, f_res_;            // F(u) = f_off + f_res / (1 - g u) [1]
+  double t1_over_r1_;               // t1 / r1 [1]
   std::complex<double> demod_rot_;  // e^{-i psi}
   double pdh_scale_;                // sign * pdh gain
   double pdh_gain_V_per_m_;
@@ -158,6 +161,7 @@ class Cavity {
   double alpha_t_, alpha_p_;                          // detector one-pole coefficients
   double sigma_t_e2_, sigma_p_e2_, shot_t_, shot_p_;  // noise variances per sample
   double sigma_t_e_, sigma_p_e_;                      // electronic noise std per sample
+  bool noisy_;                                        // any detector noise source on
   double ein_on_, es_on_;                             // sqrt of carrier and sideband powers
 
   // state

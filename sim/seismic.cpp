@@ -54,7 +54,7 @@ SeismicModel::SeismicModel(const SeismicParams& p, double sample_rate_hz, std::u
   const double weight2 = p.pendulum_weight * p.pendulum_weight;
   const double var_v_unit = cov[0](1, 1) + weight2 * cov[1](1, 1);
   const double g = p.velocity_rms_m_s / std::sqrt(var_v_unit);
-  gain_ = {g, g * p.pendulum_weight};
+  gain_ = Lanes{g, g * p.pendulum_weight};
   for (int i = 0; i < 3; ++i) {
     rms_[i] = g * std::sqrt(cov[0](i, i) + weight2 * cov[1](i, i));
   }
@@ -62,19 +62,17 @@ SeismicModel::SeismicModel(const SeismicParams& p, double sample_rate_hz, std::u
   for (int k = 0; k < 2; ++k) {
     const Discrete d = discretise_zoh(a[k], b, dt);
     for (int i = 0; i < 3; ++i) {
-      for (int j = 0; j < 3; ++j) c_[k].phi[3 * i + j] = d.phi(i, j);
-      c_[k].gamma[i] = d.gamma(i, 0) / std::sqrt(dt);
+      for (int j = 0; j < 3; ++j) f_[3 * i + j][k] = d.phi(i, j);
+      gamma_[i][k] = d.gamma(i, 0) / std::sqrt(dt);
     }
     // Start in the stationary distribution: z = L n with L L^T = P.
     const Eigen::MatrixXd l = Eigen::LLT<Eigen::MatrixXd>(cov[k]).matrixL();
     Eigen::Vector3d n;
     for (int i = 0; i < 3; ++i) n(i) = standard_normal(rng_);
     const Eigen::Vector3d z = l * n;
-    c_[k].z = {z(0), z(1), z(2)};
+    for (int i = 0; i < 3; ++i) z_[i][k] = z(i);
   }
-  s_.x_m = gain_[0] * c_[0].z[0] + gain_[1] * c_[1].z[0];
-  s_.v_m_s = gain_[0] * c_[0].z[1] + gain_[1] * c_[1].z[1];
-  s_.a_m_s2 = gain_[0] * c_[0].z[2] + gain_[1] * c_[1].z[2];
+  update_state();
 }
 
 double SeismicModel::design_asd_m_rtHz(double f_hz) const {

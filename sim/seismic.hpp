@@ -81,11 +81,16 @@ class SeismicModel {
   double next() noexcept {
     const double w1 = standard_normal(rng_);
     const double w2 = standard_normal(rng_);
-    step_component(c_[0], w1);
-    step_component(c_[1], w2);
-    s_.x_m = gain_[0] * c_[0].z[0] + gain_[1] * c_[1].z[0];
-    s_.v_m_s = gain_[0] * c_[0].z[1] + gain_[1] * c_[1].z[1];
-    s_.a_m_s2 = gain_[0] * c_[0].z[2] + gain_[1] * c_[1].z[2];
+    // Both components at once, one per lane: the same products and sums in the same order as
+    // the scalar form, so the result is bit for bit that of two scalar 3x3 products.
+    const Lanes w = {w1, w2};
+    const Lanes z0 = f_[0] * z_[0] + f_[1] * z_[1] + f_[2] * z_[2] + gamma_[0] * w;
+    const Lanes z1 = f_[3] * z_[0] + f_[4] * z_[1] + f_[5] * z_[2] + gamma_[1] * w;
+    const Lanes z2 = f_[6] * z_[0] + f_[7] * z_[1] + f_[8] * z_[2] + gamma_[2] * w;
+    z_[0] = z0;
+    z_[1] = z1;
+    z_[2] = z2;
+    update_state();
     return s_.x_m;
   }
 
@@ -100,23 +105,27 @@ class SeismicModel {
   const SeismicParams& params() const noexcept { return p_; }
 
  private:
-  struct Component {
-    std::array<double, 9> phi{};    // row-major 3x3
-    std::array<double, 3> gamma{};  // input column, already scaled by 1/sqrt(dt)
-    std::array<double, 3> z{};
-  };
-  static void step_component(Component& c, double w) noexcept {
-    const auto& f = c.phi;
-    const double z0 = f[0] * c.z[0] + f[1] * c.z[1] + f[2] * c.z[2] + c.gamma[0] * w;
-    const double z1 = f[3] * c.z[0] + f[4] * c.z[1] + f[5] * c.z[2] + c.gamma[1] * w;
-    const double z2 = f[6] * c.z[0] + f[7] * c.z[1] + f[8] * c.z[2] + c.gamma[2] * w;
-    c.z = {z0, z1, z2};
+  // Two doubles, lane k for component k (GCC/Clang vector extension; element-wise IEEE
+  // arithmetic, compiled to SSE2 on x86-64 and to NEON on AArch64).
+  using Lanes = double __attribute__((vector_size(16)));
+
+  void update_state() noexcept {
+    const Lanes x = gain_ * z_[0];
+    const Lanes v = gain_ * z_[1];
+    const Lanes a = gain_ * z_[2];
+    s_.x_m = x[0] + x[1];
+    s_.v_m_s = v[0] + v[1];
+    s_.a_m_s2 = a[0] + a[1];
   }
 
   SeismicParams p_;
   Xoshiro256ss rng_;
-  std::array<Component, 2> c_{};
-  std::array<double, 2> gain_{};  // G and G g
+  // Per component (lane): the discrete transition matrix, row-major 3x3; the input column,
+  // already scaled by 1/sqrt(dt); the state z = (y, y', y'').
+  Lanes f_[9]{};
+  Lanes gamma_[3]{};
+  Lanes z_[3]{};
+  Lanes gain_{};  // G and G g
   std::array<double, 3> rms_{};
   State s_{};
 };
