@@ -23,6 +23,9 @@ target_link_libraries(guidelock-bench PRIVATE ${GUIDELOCK_BENCH_LIBS} benchmark:
                       benchmark::benchmark_main)
 
 # dds-roundtrip: command round trip next to ddsperf, and the loop's latency with telemetry on/off.
+if(NOT TARGET guidelockd OR NOT TARGET gl_client)
+  return()
+endif()
 add_executable(dds-roundtrip dds_roundtrip.cpp)
 target_link_libraries(dds-roundtrip PRIVATE gl_client nlohmann_json::nlohmann_json)
 target_compile_definitions(dds-roundtrip PRIVATE

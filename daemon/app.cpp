@@ -193,6 +193,7 @@ int run_daemon(const CliOptions& cli) {
   bo.cavity = c.daemon.cavity;
   bo.status_rate_hz = c.daemon.status_rate_hz;
   bo.telemetry_batch = c.daemon.telemetry_batch;
+  bo.rt_tid = r.thread->tid();
   DdsBridge bridge(*r.loop, c, r.loop->controller().config(), bo);
   SupervisorOptions so = supervisor_options(c, cli);
   so.drain_results = false;  // the bridge's command thread answers the commands' results
@@ -200,6 +201,7 @@ int run_daemon(const CliOptions& cli) {
   hooks.on_record = [&](const lock::AttemptRecord& rec) { bridge.on_record(rec); };
   hooks.on_telemetry = [&](const rt::TelemetryFrame& f) { bridge.on_telemetry(f); };
   hooks.on_poll = [&](Supervisor::Clock::time_point now) { bridge.poll(now); };
+  hooks.on_ready = [&] { bridge.set_ready(); };
   Supervisor supervisor(*r.loop, notifier, so, hooks);
   bridge.start();
   supervisor.run(*r.thread, [] { return stop_requested(); });
@@ -210,7 +212,7 @@ int run_daemon(const CliOptions& cli) {
   spdlog::info("[{}] stopping: ramping the output to zero", c.daemon.cavity);
   r.thread->request_stop();
   r.thread->join();
-  supervisor.poll(Supervisor::Clock::now());
+  supervisor.final_pass(Supervisor::Clock::now());
   supervisor.log_summary();  // also flushes pending missed-block reports
   return 0;
 }

@@ -397,6 +397,8 @@ void DdsBridge::on_telemetry(const rt::TelemetryFrame& f) {
   last_frame_sample_ = f.sample;
 }
 
+void DdsBridge::set_ready() noexcept { ready_ = true; }
+
 void DdsBridge::poll(Clock::time_point now) {
   const rt::LoopStatus s = loop_.status();
   const bool changed = !status_sent_ || s.state != last_status_.state ||
@@ -452,7 +454,18 @@ void DdsBridge::publish_status(const rt::LoopStatus& s) {
   st.loop.cycles = s.cycles;
   st.loop.overruns = s.overruns;
   st.loop.missed_blocks = s.missed_blocks;
-  st.loop.rt_page_faults = 0;
+  // Page faults of the RT thread since the daemon became ready (start-up faults are expected;
+  // later ones mean memory was not locked or prefaulted).
+  if (options_.rt_tid > 0) {
+    const rt::ThreadCounters tc = rt::read_thread_counters(options_.rt_tid);
+    const std::uint64_t faults = tc.valid ? tc.minor_faults + tc.major_faults : 0;
+    if (!ready_seen_ && ready_) {
+      faults_at_ready_ = faults;
+      ready_seen_ = true;
+    }
+    st.loop.rt_page_faults =
+        ready_seen_ && faults >= faults_at_ready_ ? faults - faults_at_ready_ : 0;
+  }
   st.loop.telemetry_dropped = s.telemetry_dropped;
   dds::set_string(st.backend, backend_name_);
   const rt::BackendHealth h = loop_.backend().health();

@@ -22,11 +22,13 @@
 #include "daemon/options.hpp"
 #include "idl/dds.hpp"
 #include "rt/loop.hpp"
+#include "rt/thread_setup.hpp"
 
 namespace gl::daemon {
 
 struct DdsBridgeOptions {
   std::string cavity = "arm1";
+  pid_t rt_tid = 0;             // the RT thread, whose page faults Status reports (0: none)
   double status_rate_hz = 5.0;  // periodic Status, besides every change [Hz]
   int telemetry_batch = 100;    // frames per Telemetry sample [1, 1000]
 };
@@ -55,6 +57,7 @@ class DdsBridge {
   void on_record(const lock::AttemptRecord& r);
   void on_telemetry(const rt::TelemetryFrame& f);
   void poll(std::chrono::steady_clock::time_point now);
+  void set_ready() noexcept;  // the supervisor saw READY (baseline of the page-fault count)
 
   // Counters for the summary and tests.
   std::uint64_t commands_received() const noexcept { return commands_; }
@@ -121,6 +124,10 @@ class DdsBridge {
   double frame_dt_s_ = 0.0;
 
   std::chrono::steady_clock::time_point started_;
+  // The RT thread's page faults when the loop became ready (baseline of Status' count).
+  std::uint64_t faults_at_ready_ = 0;
+  bool ready_seen_ = false;
+  bool ready_ = false;
   std::chrono::steady_clock::time_point next_status_{};
   rt::LoopStatus last_status_{};
   bool status_sent_ = false;

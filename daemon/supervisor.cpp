@@ -67,6 +67,12 @@ void Supervisor::poll(Clock::time_point now) {
   if (hooks_.on_poll) hooks_.on_poll(now);
 }
 
+void Supervisor::final_pass(Clock::time_point now) {
+  drain();
+  flush_missed(now, true);
+  if (hooks_.on_poll) hooks_.on_poll(now);
+}
+
 void Supervisor::run(const rt::RtThread& thread, const std::function<bool()>& stop,
                      std::chrono::milliseconds period) {
   while (!stop() && thread.running()) {

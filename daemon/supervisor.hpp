@@ -49,6 +49,9 @@ class Supervisor {
   // One pass: drain every ring, update readiness and the watchdog. `now` is injectable so tests
   // do not sleep.
   void poll(Clock::time_point now);
+  // The last pass after the RT thread has stopped: drains the rings and reports, but neither
+  // pings the watchdog nor changes readiness (STOPPING=1 has been sent).
+  void final_pass(Clock::time_point now);
 
   // Polls every `period` until `stop()` returns true or the RT thread ends.
   void run(const rt::RtThread& thread, const std::function<bool()>& stop,

@@ -230,10 +230,10 @@ TEST(Dds, AReliableTelemetryReaderSeesEveryBatchAtTheNominalRate) {
   EXPECT_EQ(gaps, 0u) << r.out;
   EXPECT_GT(batches, 200u) << r.out;  // 100 batches/s for ~3 s
   EXPECT_NEAR(rate, 10000.0, 100.0) << r.out;
-  // Telemetry leaves the RT thread through a ring; formatting and DDS writes happen elsewhere,
-  // so the RT thread's own work per 100 us block stays a few microseconds. (Overruns are
-  // reported, not asserted: on a shared VM the host's stalls, which cyclictest sees too, cause
-  // them whatever the loop does; bench/rt-latency and bench/dds-roundtrip measure that side.)
+  // Telemetry leaves the RT thread through a ring and is batched and written elsewhere, so
+  // the RT thread's own work per 100 us block stays a few microseconds. Overruns are printed,
+  // not asserted: on this shared VM the host stalls the vCPU (cyclictest sees the same), and
+  // they occur at the same rate with no telemetry reader at all.
   const json after = status_of(d.cavity);
   EXPECT_LT(after["loop"]["exec_time_p99_us"].get<double>(), 25.0) << after.dump();
   std::printf("overruns during the capture: %d (wake latency p99 %.1f us)\n",
