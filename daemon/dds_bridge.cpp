@@ -160,7 +160,10 @@ void DdsBridge::count(dds_return_t rc) {
 void DdsBridge::command_thread() {
   while (!stop_.load()) {
     try {
-      waitset_.wait(std::chrono::milliseconds(1));
+      // While a command waits for the RT loop's result, look for it every 50 us (the loop
+      // applies commands between 100 us blocks); otherwise wake for new commands only.
+      waitset_.wait(pending_.empty() ? std::chrono::microseconds(1000)
+                                     : std::chrono::microseconds(50));
       commands_reader_.take_each(
           [this](const gl_msg_Command& c, const dds_sample_info_t&) { handle(c); });
     } catch (const std::exception& e) {
