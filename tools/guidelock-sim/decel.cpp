@@ -183,29 +183,19 @@ Command add_decel_command(CLI::App& app, const CommonOptions& common) {
       c.summary = studies::summarize(c.trials);
       campaigns.push_back(std::move(c));
     }
-    if (args->common.json) {
-      nlohmann::json j;
-      j["study"] = "decel";
-      j["seed"] = args->common.seed;
-      j["ratio"] = args->ratio;
-      j["trials_per_strategy"] = args->trials;
-      j["max_time_s"] = args->max_time_s;
-      j["threads"] =
-          studies::worker_count(args->common.threads, static_cast<std::size_t>(args->trials));
-      j["setup"] = setup_json(setup);
-      if (campaigns.size() == 1) {
-        j.update(campaign_json(campaigns.front()));
-      } else {
-        j["campaigns"] = nlohmann::json::array();
-        for (const auto& c : campaigns) j["campaigns"].push_back(campaign_json(c));
-      }
-      std::cout << j.dump(2) << "\n";
-    } else {
-      for (const auto& c : campaigns) print_text(c);
-    }
-    if (!args->common.plot_path.empty()) {
-      run_gnuplot(plot_script(campaigns, *args, args->common.plot_path));
-    }
+    nlohmann::json j;
+    j["study"] = "decel";
+    j["seed"] = args->common.seed;
+    j["ratio"] = args->ratio;
+    j["trials_per_strategy"] = args->trials;
+    j["max_time_s"] = args->max_time_s;
+    j["threads"] =
+        studies::worker_count(args->common.threads, static_cast<std::size_t>(args->trials));
+    j["setup"] = setup_json(setup);
+    report_campaigns(campaigns, std::move(j), args->common, campaign_json, print_text,
+                     [&](const std::vector<Campaign>& cs) {
+                       return plot_script(cs, *args, args->common.plot_path);
+                     });
     return 0;
   };
   return Command{sub, run};

@@ -2,6 +2,7 @@
 #pragma once
 
 #include <chrono>
+#include <iostream>
 #include <string>
 #include <vector>
 
@@ -10,6 +11,7 @@
 
 #include "lock/types.hpp"
 #include "tools/guidelock-sim/campaign.hpp"
+#include "tools/guidelock-sim/common.hpp"
 
 namespace gl::tools {
 
@@ -50,5 +52,25 @@ std::string png_preamble(const std::string& path, int width = 900, int height = 
 
 // The seconds elapsed since `t0` (steady clock).
 double seconds_since(std::chrono::steady_clock::time_point t0);
+
+// The output of a campaign subcommand: with --json one object, `header` plus the campaign's
+// own JSON (or, for several strategies, plus "campaigns": [...]); otherwise one text line
+// per campaign. With --plot, the gnuplot script from `plot` is rendered too.
+template <class Campaign, class ToJson, class ToText, class Plot>
+void report_campaigns(const std::vector<Campaign>& campaigns, nlohmann::json header,
+                      const CampaignArgs& args, ToJson to_json, ToText to_text, Plot plot) {
+  if (args.json) {
+    if (campaigns.size() == 1) {
+      header.update(to_json(campaigns.front()));
+    } else {
+      header["campaigns"] = nlohmann::json::array();
+      for (const auto& c : campaigns) header["campaigns"].push_back(to_json(c));
+    }
+    std::cout << header.dump(2) << "\n";
+  } else {
+    for (const auto& c : campaigns) to_text(c);
+  }
+  if (!args.plot_path.empty()) run_gnuplot(plot(campaigns));
+}
 
 }  // namespace gl::tools
