@@ -165,7 +165,10 @@ TEST(Guidelockd, PlaysSystemdReadyThenWatchdogPingsThatStopWhenTheRtLoopStalls) 
   // Pings every 100 ms (half of WATCHDOG_USEC) while the loop runs ...
   EXPECT_GE(count(msgs, "WATCHDOG=1", ready, kStallAfter), 5) << log;
   // ... and none once the heartbeat has been still for heartbeat_timeout (0.25 s), until stop.
-  EXPECT_EQ(count(msgs, "WATCHDOG=1", kStallAfter + 0.6, 1e9), 0) << log;
+  // The stall starts kStallAfter after the supervisor starts, which is after start-up (the
+  // estimator's calibration on the simulated cavity takes a few tenths of a second) and before
+  // READY: counted from READY the window surely lies after the stall was detected.
+  EXPECT_EQ(count(msgs, "WATCHDOG=1", ready + kStallAfter + 0.6, 1e9), 0) << log;
   EXPECT_GE(first(msgs, "STOPPING=1"), 4.5) << log;
   EXPECT_EQ(status, 0) << log;
   EXPECT_NE(log.find("withholding watchdog pings"), std::string::npos) << log;
