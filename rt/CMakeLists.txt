@@ -23,10 +23,13 @@ gl_add_test(NAME rt_tests
           ${PROJECT_SOURCE_DIR}/tests/unit/rt_sim_backend_test.cpp
   LIBS gl_rt)
 
-# Its own executable: it replaces the global operator new.
-gl_add_test(NAME rt_allocation_tests
-  SOURCES ${PROJECT_SOURCE_DIR}/tests/unit/rt_allocation_test.cpp
-  LIBS gl_rt)
+# Its own executable: it interposes malloc and friends, which the sanitizers' own allocator
+# also does (the two cannot coexist), so sanitizer builds leave it out.
+if(NOT GUIDELOCK_SANITIZE AND NOT GUIDELOCK_TSAN)
+  gl_add_test(NAME rt_allocation_tests
+    SOURCES ${PROJECT_SOURCE_DIR}/tests/unit/rt_allocation_test.cpp
+    LIBS gl_rt)
+endif()
 
 gl_add_test(NAME rt_acquisition_tests
   SOURCES ${PROJECT_SOURCE_DIR}/tests/unit/rt_acquisition_test.cpp
