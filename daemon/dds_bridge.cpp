@@ -487,24 +487,20 @@ void DdsBridge::publish_parameters() {
   std::uint32_t revision;
   {
     std::lock_guard<std::mutex> g(mutex_);
-    for (const auto& p : lock::controller_params()) {
-      gl_msg_Parameter it{};
-      dds::set_string(it.name, p.key);
-      it.value = get_param(lock_options_, p);
-      dds::set_string(it.unit, p.unit);
-      it.min = p.min;
-      it.max = p.max;
-      items.push_back(it);
-    }
-    for (const auto& p : lock::servo_params()) {
-      gl_msg_Parameter it{};
-      dds::set_string(it.name, p.key);
-      it.value = get_param(servo_options_, p);
-      dds::set_string(it.unit, p.unit);
-      it.min = p.min;
-      it.max = p.max;
-      items.push_back(it);
-    }
+    // One item per row of each table: the same rows that validate and apply `set`.
+    const auto add = [&items](const auto& options, const auto& table) {
+      for (const auto& p : table) {
+        gl_msg_Parameter it{};
+        dds::set_string(it.name, p.key);
+        it.value = get_param(options, p);
+        dds::set_string(it.unit, p.unit);
+        it.min = p.min;
+        it.max = p.max;
+        items.push_back(it);
+      }
+    };
+    add(lock_options_, lock::controller_params());
+    add(servo_options_, lock::servo_params());
     revision = revision_;
     parameters_dirty_ = false;
   }

@@ -146,8 +146,9 @@ StudySetup make_setup(const daemon::DaemonConfig& base, const SetupOptions& opti
   // The estimator's errors with the constants the controller runs with.
   s.fit.gamma = c.lock.gamma;
   s.fit.scale = c.lock.velocity_scale;
-  s.fit.rows = velocity_sweep(
-      cavity, c.lock, log_space(options.fit_v_min_m_s, options.fit_v_max_m_s, options.fit_speeds),
+  s.fit.rows = sim::velocity_sweep(
+      cavity, c.lock,
+      sim::log_space(options.fit_v_min_m_s, options.fit_v_max_m_s, options.fit_speeds),
       options.fit_seed);
   double ss = 0.0;
   for (const auto& r : s.fit.rows) {

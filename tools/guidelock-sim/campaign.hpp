@@ -38,7 +38,7 @@
 #include "lock/types.hpp"
 #include "rt/options.hpp"
 #include "sim/cavity_options.hpp"
-#include "tools/guidelock-sim/velocity.hpp"
+#include "sim/velocity_study.hpp"
 
 namespace gl::studies {
 
@@ -65,7 +65,7 @@ struct StudySetup {
   rt::LoopOptions loop;               // free run, no telemetry ring
   lock::ControllerConfig controller;  // as guidelockd derives it, with the calibration below
   Calibration calibration = Calibration::kFit;
-  VelocityFit fit;  // the constants the controller runs with and their errors (a sweep)
+  sim::VelocityFit fit;  // the constants the controller runs with and their errors (a sweep)
 };
 
 // The daemon's derivation (daemon::derive_from_backend: sample rate, output latency, H, T_max,

@@ -12,12 +12,12 @@
 #include <fmt/format.h>
 #include <nlohmann/json.hpp>
 
+#include "sim/velocity_study.hpp"
 #include "tools/guidelock-sim/campaign.hpp"
 #include "tools/guidelock-sim/commands.hpp"
 #include "tools/guidelock-sim/common.hpp"
 #include "tools/guidelock-sim/mc_study.hpp"
 #include "tools/guidelock-sim/output.hpp"
-#include "tools/guidelock-sim/velocity.hpp"
 
 namespace gl::tools {
 namespace {
@@ -147,19 +147,19 @@ Command add_montecarlo_command(CLI::App& app, const CommonOptions& common) {
       throw std::invalid_argument("--v-min, --v-max: need 0 < v-min < v-max");
     }
     const std::vector<double> v0s =
-        a.sweep ? studies::log_space(a.v_min_um_s * 1e-6, a.v_max_um_s * 1e-6, a.sweep_points)
+        a.sweep ? sim::log_space(a.v_min_um_s * 1e-6, a.v_max_um_s * 1e-6, a.sweep_points)
                 : std::vector<double>{a.v0_um_s * 1e-6};
     // The estimator's systematic error over the v0 range, with the campaigns' calibration.
     nlohmann::json setup_j;
-    std::vector<studies::VelocityRow> rows;
+    std::vector<sim::VelocityRow> rows;
     if (!a.no_systematic) {
       const studies::StudySetup setup = campaign_setup(common.config_path, a.common);
       setup_j = setup_json(setup);
       const double lo = v0s.front(), hi = v0s.back();
       const auto speeds =
           lo == hi ? std::vector<double>{lo}
-                   : studies::log_space(lo, hi, std::max(3, a.sweep ? a.systematic_points : 3));
-      rows = studies::velocity_sweep(setup.cavity, setup.controller.options, speeds, a.common.seed);
+                   : sim::log_space(lo, hi, std::max(3, a.sweep ? a.systematic_points : 3));
+      rows = sim::velocity_sweep(setup.cavity, setup.controller.options, speeds, a.common.seed);
     }
     std::vector<studies::McResult> results;
     for (std::size_t i = 0; i < v0s.size(); ++i) {
@@ -170,7 +170,7 @@ Command add_montecarlo_command(CLI::App& app, const CommonOptions& common) {
       o.a0_sigma_m_s2 = a.a0_sigma_um_s2 * 1e-6;
       o.v_error_sigma = a.v_error;
       o.a_error_sigma = a.a_error;
-      o.v_systematic = rows.empty() ? 0.0 : studies::systematic_error(rows, v0s[i]);
+      o.v_systematic = rows.empty() ? 0.0 : sim::systematic_error(rows, v0s[i]);
       o.seed = studies::trial_seed(a.common.seed, i);
       results.push_back(studies::monte_carlo(o));
     }

@@ -10,14 +10,14 @@
 #include <fmt/format.h>
 #include <nlohmann/json.hpp>
 
+#include "sim/velocity_study.hpp"
 #include "tools/guidelock-sim/commands.hpp"
 #include "tools/guidelock-sim/common.hpp"
-#include "tools/guidelock-sim/velocity.hpp"
 
 namespace gl::tools {
 namespace {
 
-nlohmann::json rows_json(const std::vector<studies::VelocityRow>& rows) {
+nlohmann::json rows_json(const std::vector<sim::VelocityRow>& rows) {
   nlohmann::json out = nlohmann::json::array();
   for (const auto& r : rows) {
     out.push_back({{"v_true_m_s", r.v_true_m_s},
@@ -29,7 +29,7 @@ nlohmann::json rows_json(const std::vector<studies::VelocityRow>& rows) {
   return out;
 }
 
-void print_table(const std::vector<studies::VelocityRow>& rows, std::ostream& os) {
+void print_table(const std::vector<sim::VelocityRow>& rows, std::ostream& os) {
   os << "  v_true [um/s]  slope/H [um/s]  corrected [um/s]  T_pk/T_max  error of corrected  "
         "crossing lag [us]\n";
   for (const auto& r : rows) {
@@ -40,7 +40,7 @@ void print_table(const std::vector<studies::VelocityRow>& rows, std::ostream& os
   }
 }
 
-std::string sweep_plot(const std::vector<studies::VelocityRow>& rows, const std::string& path,
+std::string sweep_plot(const std::vector<sim::VelocityRow>& rows, const std::string& path,
                        double gamma, double scale) {
   std::ostringstream s;
   s << "set terminal pngcairo size 900,600 enhanced\n"
@@ -93,8 +93,8 @@ Command add_velocity_sweep_command(CLI::App& app, const CommonOptions& common) {
   auto run = [a, &common]() {
     const auto cavity = load_sim_options(common.config_path);
     const auto lock = load_lock_options(common.config_path);
-    const auto rows = studies::velocity_sweep(
-        cavity, lock, studies::log_space(a->v_min, a->v_max, a->speeds), a->seed);
+    const auto rows =
+        sim::velocity_sweep(cavity, lock, sim::log_space(a->v_min, a->v_max, a->speeds), a->seed);
     if (a->json) {
       std::cout << nlohmann::json{{"seed", a->seed},
                                   {"gamma", lock.gamma},
@@ -133,8 +133,7 @@ Command add_calibrate_velocity_command(CLI::App& app, const CommonOptions& commo
   auto run = [a, &common]() {
     const auto cavity = load_sim_options(common.config_path);
     const auto lock = load_lock_options(common.config_path);
-    const auto fit =
-        studies::calibrate_velocity(cavity, lock, a->v_min, a->v_max, a->speeds, a->seed);
+    const auto fit = sim::calibrate_velocity(cavity, lock, a->v_min, a->v_max, a->speeds, a->seed);
     const std::string snippet = fmt::format(
         "# Velocity estimator calibration (guidelock-sim calibrate-velocity --v-min {:g} "
         "--v-max {:g} --speeds {} --seed {})\n# rms error {:.2f} %, largest {:.2f} % over the "
