@@ -26,10 +26,14 @@
 //    the last event instead would jitter the sampling instant by up to 2L/c = 2 us.
 //    Error bound: x_total is interpolated linearly inside a sample, so phi is exact to
 //    (4 pi / lambda) |a| dt^2 / 8 (4e-8 rad at 1e-3 m/s^2). e^{i phi} is advanced by phasor
-//    rotation, not by sincos per round trip: the per-sample and per-round-trip rotations use
-//    8th-order Taylor sincos for |dphi| <= 0.05 rad (error < 1e-15 per rotation; speeds below
-//    0.85 mm/s) and libm beyond; the phasor is renormalised each sample. Round-off random-walks
-//    the phase by ~1e-16 rad per sample (1e-12 rad after 10^8 samples).
+//    rotation, never by sincos of the (large) phase itself: the rotations over a round trip, to
+//    the first round trip of a sample and over the sample use 4th-order Taylor sincos while the
+//    phase step of the sample is <= 4e-3 rad (truncation th^6/720 < 6e-18, a twentieth of an ulp
+//    of 1; speeds below ~70 um/s at the defaults), 8th order to 0.05 rad (< 5e-18) and libm
+//    beyond. The stored phasor is renormalised each sample (one Newton step for 1/|p|, which
+//    leaves |p| - 1 at round-off); the outputs use the unrenormalised product, off by the same
+//    few ulp. Round-off random-walks the phase by ~1e-16 rad per sample (1e-12 rad after 10^8
+//    samples).
 // 5. Sidebands (documented approximation): the +-f_mod sidebands are treated adiabatically,
 //    with the static reflection F(phi +- theta) at the instant's phase (theta = 2 pi f_mod 2L/c).
 //    Exact while the sidebands are far from their own resonances (10 line widths at defaults)
@@ -49,6 +53,13 @@
 // Defaults (TAMA300-like): T_max = analytic_trans_max_V() = 7.99 V; H =
 // analytic_pdh_gain_V_per_m() = 1.88e10 V/m; static PDH peak 5.0 V; storage time 2LF/(pi c) =
 // 0.318 ms (amplitude), line width lambda/(2F) = 1.06 nm.
+//
+// Cost (bench/sim_bench.cpp): everything that depends only on the motion (DAC, coil driver,
+// suspension, free motion, phase, sideband terms) is computed at the end of the previous step
+// (prepare_next()): the DAC code given with a step acts from the next sample on anyway, so the
+// next sample's motion is known then. Each step then starts at the field recursion, and the two
+// halves of consecutive steps overlap in the processor instead of forming one long dependency
+// chain per sample. The results are those of computing everything in order.
 //
 // Real-time safety: the constructor allocates and throws; step() and all const accessors are
 // noexcept, allocation-free and run on preallocated state.
@@ -99,6 +110,10 @@ struct OpticalSignals {
 
 class Cavity {
  public:
+  // Two doubles (GCC/Clang vector extension; element-wise IEEE arithmetic, SSE2 on x86-64, NEON
+  // on AArch64): the per-sample arithmetic runs pairs of independent quantities side by side.
+  using Lanes = double __attribute__((vector_size(16)));
+
   // Throws std::invalid_argument naming the key (validate()) if the options are invalid.
   Cavity(const CavityOptions& o, std::uint64_t seed);
 
@@ -133,53 +148,93 @@ class Cavity {
   void settle_optics() noexcept;
 
  private:
-  void compute_outputs(double& trans_V, double& pdh_V) noexcept;
+  // The sidebands' contributions at one phase, as coefficients of the carrier field E (which
+  // arrives last in a step): eps = eps_re Re E + eps_im Im E + eps_0 [W].
+  struct SidebandTerms {
+    double eps_re, eps_im, eps_0;
+    double trans_W;  // transmitted sideband power [W]
+    double refl_W;   // reflected sideband power [W]
+  };
+  // The next sample's motion, phase and sideband terms. They depend on the DAC code given with
+  // the current step and on the free motion only, so step() prepares them at its end, off the
+  // critical path of the next sample (field recursion -> outputs -> ADC).
+  struct Prepared {
+    double a_act = 0.0, xp = 0.0, vp = 0.0;  // actuator acceleration, actuated length, velocity
+    double xf = 0.0, vf = 0.0, af = 0.0;     // free motion
+    double x = 0.0;                          // total length [m]
+    double imposed_t = 0.0;                  // time on the imposed trajectory [s]
+    bool uses_seismic = false;               // the free motion is the pending seismic sample
+    Lanes rt{1.0, 0.0};                      // e^{i dphi} per round trip
+    Lanes q0{0.0, 0.0};                      // g e^{i phi} at the first round trip
+    std::complex<double> p{1.0, 0.0};        // e^{i phi} at the sample instant, renormalised
+    Lanes gp{0.0, 0.0};                      // g e^{i phi} at the sample instant
+    SidebandTerms sb{};
+  };
+
+  SidebandTerms sideband_terms(double pr, double pi) const noexcept;
+  // Optical signals and noise-free detector voltages for the field er + i ei at the sample
+  // instant; sets sig_.trans_power_W, sig_.pdh_error_W and refl_power_W_.
+  void compute_outputs(double er, double ei, const SidebandTerms& sb, double& trans_V,
+                       double& pdh_V) noexcept;
+  // Coil driver and suspension over the next sample, for the DAC code given now.
+  void advance_mechanics(std::int16_t dac_code) noexcept;
+  // next_ from the current state (idempotent: call again after changing the motion or input).
+  void prepare_next() noexcept;
+  void set_input_fields(bool on) noexcept;
 
   CavityOptions o_;
   OpticsConstants k_;
   SeismicModel seismic_;
-  Xoshiro256ss noise_rng_;
+  NormalStream noise_rng_;
 
   // constants
   double dt_;
   double k_phase_;  // 4 pi / lambda [rad/m]
   double half_wavelength_, inv_half_wavelength_;
-  double inv_round_trip_;  // 1 / (2L/c) [1/s]
   double adc_V_per_code_, dac_V_per_code_, adc_code_per_V_;
   double a_per_V_;               // actuator acceleration per volt [m/s^2/V]
   double coil_beta_, coil_avg_;  // one-pole decay per sample, average factor
   double pend_phi_[4]{}, pend_gamma_[2]{};
   double pend_w0sq_, pend_damp_;
   double t1_, r1_, inv_r1_, r2_, g_, t2sq_;
-  std::complex<double> g_sb_rot_;   // g e^{i theta}
-  double f_off_, f_res_;            // F(u) = f_off + f_res / (1 - g u) [1]
-  double t1_over_r1_;               // t1 / r1 [1]
-  std::complex<double> demod_rot_;  // e^{-i psi}
-  double pdh_scale_;                // sign * pdh gain
+  Lanes sb_gr_, sb_gi_;   // (Re G, Re G), (Im G, -Im G), G = g e^{i theta}
+  double f_off_, f_res_;  // F(u) = f_off + f_res / (1 - g u) [1]
+  double t1_over_r1_;     // t1 / r1 [1]
+  Lanes demod2_;          // 2 (Im e^{-i psi}, Re e^{-i psi})
+  double pdh_scale_;      // sign * pdh gain
   double pdh_gain_V_per_m_;
   double storage_time_s_;
   double alpha_t_, alpha_p_;                          // detector one-pole coefficients
   double sigma_t_e2_, sigma_p_e2_, shot_t_, shot_p_;  // noise variances per sample
   double sigma_t_e_, sigma_p_e_;                      // electronic noise std per sample
+  double half_inv_t_e_, half_inv_p_e_;                // 0.5 / those (0 if 0)
   bool noisy_;                                        // any detector noise source on
   double ein_on_, es_on_;                             // sqrt of carrier and sideband powers
+  double rt_samples_, inv_rt_samples_;                // round trip in samples, and 1 / it
+  double taylor4_dphi_limit_;                         // |phase step| of the fast rotations [rad]
 
   // state
   double ein_ = 0.0, es_ = 0.0;
-  double refl_power_W_ = 0.0;                // DC reflected power, for shot noise [W]
-  std::complex<double> e_{0.0, 0.0};         // intracavity field at the last round trip [sqrt(W)]
-  std::complex<double> e_prev_{0.0, 0.0};    // ... and at the one before
-  std::complex<double> e_sample_{0.0, 0.0};  // ... interpolated to the sample instant
-  std::complex<double> p_{1.0, 0.0};         // e^{i phi} at the sample instant
-  double t_event_ = 0.0;  // offset of the next round trip into the next sample [s]
-  double x_prev_ = 0.0;
-  std::int16_t dac_latched_ = 0;
-  double coil_V_ = 0.0;
+  // products of ein_, es_ (set_input_enabled())
+  double drive_ = 0.0;                     // t1 ein, the field entering per round trip [sqrt(W)]
+  double refl_offset_ = 0.0;               // ein / r1 [sqrt(W)]
+  double es_res_ = 0.0, es_off_ = 0.0;     // es f_res, es f_off [sqrt(W)]
+  double sb_trans_t2_ = 0.0;               // T2 es^2 t1^2 [W]
+  double refl_power_W_ = 0.0;              // DC reflected power, for shot noise [W]
+  std::complex<double> e_{0.0, 0.0};       // intracavity field at the last round trip [sqrt(W)]
+  std::complex<double> e_prev_{0.0, 0.0};  // ... and at the one before
+  std::complex<double> p_{1.0, 0.0};       // e^{i phi} at the sample instant
+  double s_event_ = 0.0;        // offset of the next round trip into the next sample [samples]
+  double x_prev_ = 0.0;         // length at the last sample [m]
+  double coil_V_ = 0.0;         // coil driver output at the end of the next sample [V]
   double xp_ = 0.0, vp_ = 0.0;  // actuated part of the length
   bool imposed_ = false;
   ImposedMotion imposed_motion_{};
   double imposed_t_ = 0.0;
   double y_t_ = 0.0, y_p_ = 0.0;  // detector filter states [V]
+  bool seismic_pending_ = false;  // seismic_ holds a drawn sample no step has used yet
+  double seismic_x_m_ = 0.0;      // seismic length of the last step that used it [m]
+  Prepared next_{};
   Truth truth_{};
   OpticalSignals sig_{};
 };

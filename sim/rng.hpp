@@ -2,7 +2,12 @@
 // and Marsaglia & Tsang's ziggurat (Doornik's ZIGNOR variant, 128 blocks) for standard normal
 // deviates. Written here rather than taken from <random> because std::normal_distribution is
 // implementation-defined; with these, a seed reproduces a run bit for bit on any platform with
-// IEEE doubles, and a normal deviate costs a few nanoseconds (one 64-bit draw in ~99 % of calls).
+// IEEE doubles, and a normal deviate costs about 2 ns (one 64-bit draw in ~99 % of calls; the
+// fast path's acceptance test is done in integers, with the same results as the float test).
+//
+// NormalStream draws the same deviates ahead in blocks (the per-sample users: seismic model and
+// detector noise): the generator state stays in registers over a block and the draws run back to
+// back, off the per-sample dependency chains.
 //
 // Pure and real-time safe: no allocation, no locks. The ziggurat tables are built once, at static
 // initialisation of the library.
@@ -11,6 +16,7 @@
 #include <array>
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 
 namespace gl::sim {
 
@@ -60,19 +66,80 @@ struct ZigguratTables {
   static constexpr int kBlocks = 128;
   std::array<double, kBlocks + 1> x;  // block edges
   std::array<double, kBlocks> ratio;  // x[i+1] / x[i]
+  std::array<double, kBlocks + 1> f;  // exp(-x[i]^2 / 2)
+  // The fast path in integers: with u = j 2^-52, |u| < ratio[i] <=> |j| < T = ceil(ratio 2^52)
+  // <=> unsigned(j + T - 1) < 2T - 1 (0, 0 when T = 0: never), and u x[i] = j (x[i] 2^-52)
+  // exactly (power-of-two scalings), so the deviates are bit for bit those of the float test.
+  std::array<std::uint64_t, kBlocks> accept_off;   // T - 1
+  std::array<std::uint64_t, kBlocks> accept_span;  // 2T - 1
+  std::array<double, kBlocks> x_ulp;               // x[i] 2^-52
 };
 extern const ZigguratTables kZiggurat;
 double normal_slow_path(Xoshiro256ss& g, int block, double u) noexcept;
+
+// The ziggurat's fast path for one 64-bit draw r: true and z the deviate (~99 % of draws), or
+// false with the block and u in [-1, 1) for the slow path. Bits 11..63 give u, independent of
+// the block bits 0..6.
+[[gnu::always_inline]] inline bool normal_fast(std::uint64_t r, double& z, int& block,
+                                               double& u) noexcept {
+  block = static_cast<int>(r & 0x7F);
+  const auto i = static_cast<std::size_t>(block);
+  const std::int64_t j = static_cast<std::int64_t>(r >> 11) - (std::int64_t{1} << 52);
+  if (static_cast<std::uint64_t>(j) + kZiggurat.accept_off[i] < kZiggurat.accept_span[i]) {
+    z = static_cast<double>(j) * kZiggurat.x_ulp[i];
+    return true;
+  }
+  u = static_cast<double>(j) * 0x1.0p-52;
+  return false;
+}
 }  // namespace detail
 
 // A standard normal deviate, N(0, 1).
 inline double standard_normal(Xoshiro256ss& g) noexcept {
-  const std::uint64_t r = g.next();
-  const int i = static_cast<int>(r & 0x7F);
-  // Bits 11..63 for u in [-1, 1), independent of the block bits 0..6.
-  const double u = static_cast<double>(r >> 11) * 0x1.0p-52 - 1.0;
-  if (std::fabs(u) < detail::kZiggurat.ratio[i]) return u * detail::kZiggurat.x[i];
-  return detail::normal_slow_path(g, i, u);
+  double z, u;
+  int block;
+  if (detail::normal_fast(g.next(), z, block, u)) return z;
+  return detail::normal_slow_path(g, block, u);
 }
+
+// Standard normal deviates of one generator, drawn kBlock at a time into a buffer. The sequence is
+// bit for bit that of repeated standard_normal() calls on Xoshiro256ss(seed, stream): only the
+// moment of drawing changes (the generator runs ahead by the unread part of the block), so a
+// seed reproduces a run exactly as before. Real-time safe: the buffer is a member.
+class NormalStream {
+ public:
+  static constexpr int kBlock = 256;
+  // Two doubles (GCC/Clang vector extension).
+  using Pair = double __attribute__((vector_size(16)));
+
+  explicit NormalStream(std::uint64_t seed, std::uint64_t stream = 0) noexcept : g_(seed, stream) {}
+
+  // The next N(0, 1) deviate.
+  double next() noexcept {
+    if (next_ == kBlock) [[unlikely]]
+      refill();
+    return buf_[static_cast<std::size_t>(next_++)];
+  }
+
+  // The next two, in order (one load when they lie in the same block, always when only pairs
+  // are drawn after an even number of single draws).
+  Pair next2() noexcept {
+    if (next_ > kBlock - 2) [[unlikely]] {
+      const double a = next();
+      return Pair{a, next()};
+    }
+    Pair p;
+    std::memcpy(&p, &buf_[static_cast<std::size_t>(next_)], sizeof p);
+    next_ += 2;
+    return p;
+  }
+
+ private:
+  void refill() noexcept;
+
+  Xoshiro256ss g_;
+  int next_ = kBlock;
+  std::array<double, kBlock> buf_{};
+};
 
 }  // namespace gl::sim

@@ -68,7 +68,7 @@ SeismicModel::SeismicModel(const SeismicParams& p, double sample_rate_hz, std::u
     // Start in the stationary distribution: z = L n with L L^T = P.
     const Eigen::MatrixXd l = Eigen::LLT<Eigen::MatrixXd>(cov[k]).matrixL();
     Eigen::Vector3d n;
-    for (int i = 0; i < 3; ++i) n(i) = standard_normal(rng_);
+    for (int i = 0; i < 3; ++i) n(i) = rng_.next();
     const Eigen::Vector3d z = l * n;
     for (int i = 0; i < 3; ++i) z_[i][k] = z(i);
   }

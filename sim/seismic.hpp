@@ -44,8 +44,8 @@
 // generated sequence is the continuous process driven by a held input: its PSD differs from the
 // design by the factor sinc^2(f dt), below 1e-6 relative under 100 Hz at 200 kHz.
 //
-// Real-time safe after construction: next() is noexcept, allocation-free, two normal deviates and
-// two 3x3 products per sample.
+// Real-time safe after construction: next() is noexcept, allocation-free, two normal deviates
+// (drawn in blocks, NormalStream) and two 3x3 products per sample.
 #pragma once
 
 #include <array>
@@ -79,11 +79,9 @@ class SeismicModel {
 
   // Advances one sample and returns the new displacement [m]. Real-time safe.
   double next() noexcept {
-    const double w1 = standard_normal(rng_);
-    const double w2 = standard_normal(rng_);
     // Both components at once, one per lane: the same products and sums in the same order as
     // the scalar form, so the result is bit for bit that of two scalar 3x3 products.
-    const Lanes w = {w1, w2};
+    const Lanes w = rng_.next2();
     const Lanes z0 = f_[0] * z_[0] + f_[1] * z_[1] + f_[2] * z_[2] + gamma_[0] * w;
     const Lanes z1 = f_[3] * z_[0] + f_[4] * z_[1] + f_[5] * z_[2] + gamma_[1] * w;
     const Lanes z2 = f_[6] * z_[0] + f_[7] * z_[1] + f_[8] * z_[2] + gamma_[2] * w;
@@ -119,7 +117,7 @@ class SeismicModel {
   }
 
   SeismicParams p_;
-  Xoshiro256ss rng_;
+  NormalStream rng_;
   // Per component (lane): the discrete transition matrix, row-major 3x3; the input column,
   // already scaled by 1/sqrt(dt); the state z = (y, y', y'').
   Lanes f_[9]{};

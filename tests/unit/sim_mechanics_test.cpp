@@ -1,7 +1,8 @@
 // Mechanics and converters of the simulated cavity (sim/cavity.hpp, sim/converters.hpp): the
 // suspension and coil-driver transfer functions against their closed forms, the one sample of
 // converter latency, the full-range calibration of the actuator, ADC clipping and quantisation,
-// bit-for-bit reproducibility of the full model from its seed, and an allocation-free step().
+// bit-for-bit reproducibility of the full model from its seed, the seismic motion pausing under
+// an imposed trajectory, and an allocation-free step().
 #include <atomic>
 #include <cmath>
 #include <complex>
@@ -166,6 +167,25 @@ TEST(SimCavity, SameSeedReproducesTheAdcStreamBitForBit) {
     differs |= fa.pdh != fc.pdh || a.truth().x_total_m != c.truth().x_total_m;
   }
   EXPECT_TRUE(differs);
+}
+
+TEST(SimCavity, ImposedMotionPausesTheSeismicMotionWhichResumesWhereItStopped) {
+  const CavityOptions o;  // seismic on, no actuation: the length is the free motion alone
+  Cavity cav(o, kSeed);
+  gl::sim::SeismicModel ref(gl::sim::seismic_params(o), o.sample_rate_hz, kSeed);
+  for (int i = 0; i < 1000; ++i) {
+    cav.step(0);
+    ref.next();
+    ASSERT_EQ(cav.truth().x_total_m, ref.state().x_m) << "sample " << i << " seed " << kSeed;
+  }
+  cav.set_imposed_motion(gl::sim::ImposedMotion{1e-9, 1e-6, 0.0});
+  for (int i = 0; i < 500; ++i) cav.step(0);
+  cav.clear_imposed_motion();
+  for (int i = 0; i < 1000; ++i) {
+    cav.step(0);
+    ref.next();
+    ASSERT_EQ(cav.truth().x_total_m, ref.state().x_m) << "sample " << i << " after the pause";
+  }
 }
 
 TEST(SimCavity, StepDoesNotAllocate) {

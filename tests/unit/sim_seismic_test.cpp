@@ -1,4 +1,5 @@
-// The seismic free-motion model (sim/seismic.hpp), its random numbers (sim/rng.hpp) and the
+// The seismic free-motion model (sim/seismic.hpp), its random numbers (sim/rng.hpp: Gaussian
+// moments and tails, the block generator equal to the one-at-a-time one) and the
 // residual study (sim/residual_study.hpp): the Welch ASD of a long record matches the design
 // curve, the rms of displacement, velocity and acceleration match the design's integrals, v and
 // a are the derivatives of x, a seed reproduces a run bit for bit, and the residual study
@@ -58,6 +59,22 @@ TEST(SimRng, NormalDeviatesHaveGaussianMomentsAndTails) {
   // P(|z| > 3) = 0.0026998.
   EXPECT_NEAR(static_cast<double>(beyond3) / n, 0.0026998, 5.0 * std::sqrt(0.0027 / n))
       << "seed " << kSeed;
+}
+
+TEST(SimRng, NormalStreamDrawsTheSequenceOfStandardNormalBitForBit) {
+  // The block generator only changes when deviates are drawn, not which: past several block
+  // boundaries, with single and paired draws mixed so that pairs also straddle a boundary.
+  gl::sim::Xoshiro256ss g(kSeed, 3);
+  gl::sim::NormalStream s(kSeed, 3);
+  for (int i = 0; i < 5 * gl::sim::NormalStream::kBlock; ++i) {
+    if (i % 7 == 3) {
+      const auto p = s.next2();
+      ASSERT_EQ(p[0], gl::sim::standard_normal(g)) << "draw " << i;
+      ASSERT_EQ(p[1], gl::sim::standard_normal(g)) << "draw " << i;
+    } else {
+      ASSERT_EQ(s.next(), gl::sim::standard_normal(g)) << "draw " << i;
+    }
+  }
 }
 
 TEST(SimSeismic, DesignRmsEqualsIntegralsOfTheDesignAsd) {
