@@ -5,8 +5,15 @@
 //   command_accepted_us {p50, p99}      write to the ACCEPTED ack (validated and queued)
 //   ddsperf_ping_us {p50, p99}          ddsperf ping/pong round trip (medians of its 1 s lines)
 //   loop_p99_us {telemetry_on, telemetry_off}   the daemon's wake latency p99 (Status), 8 s each
-// Every participant uses the project's loopback-only configuration (CYCLONEDDS_URI is set to it
-// here unless the caller set one).
+//   discovery_ms                        a new client's participant created to its Command writer
+//                                       and CommandAck reader matched with the daemon's (median)
+//   secure_command_roundtrip_us {p50, p99}, secure_command_accepted_us, secure_discovery_ms,
+//   secure_loop_p99_us                  the same with DDS Security on (daemon and client, a PKI
+//                                       made by tools/guidelock-pki in a temporary directory)
+// The telemetry-on run and the secure run are alike (telemetry at 10 kHz with a reliable reader,
+// 1000 commands, then the discovery trials), so their figures compare. Every participant uses
+// the project's loopback-only configuration (CYCLONEDDS_URI is set to it here unless the caller
+// set one), with the security QoS properties in the secure run.
 #include <signal.h>
 #include <unistd.h>
 
@@ -59,9 +66,11 @@ json ddsperf_baseline(double seconds) {
   return {{"p50", percentile(p50, 0.5)}, {"p99", percentile(p99, 0.5)}, {"lines", p50.size()}};
 }
 
-std::string write_config(const std::string& path, int telemetry_decimation) {
+std::string write_config(const std::string& path, int telemetry_decimation,
+                         const std::string& secure_dir = {}) {
   std::ofstream f(path);
   f << "[loop]\ntelemetry_decimation = " << telemetry_decimation << "\n";
+  if (!secure_dir.empty()) f << "[dds]\nsecurity = true\nsecure_dir = \"" << secure_dir << "\"\n";
   return path;
 }
 
@@ -82,15 +91,18 @@ bool read_status(gl::dds::Reader<gl_msg_Status>& r, gl_msg_Status& out, double t
 
 struct DaemonRun {
   double loop_p99_us = NAN;
-  std::vector<double> roundtrip_us, accepted_us;
+  std::vector<double> roundtrip_us, accepted_us, discovery_ms;
   std::uint64_t telemetry_batches = 0;
 };
 
+constexpr int kDiscoveryTrials = 7;
+
 DaemonRun run_daemon(const std::string& daemon, const std::string& cavity,
-                     const std::string& config, double seconds, int commands, bool read_telemetry) {
+                     const std::string& config, double seconds, int commands, bool read_telemetry,
+                     const gl::dds::SecurityOptions& security = {}) {
   DaemonRun result;
   Process d(daemon, {"--cavity", cavity, "--config", config});
-  gl::dds::Participant p(0);
+  gl::dds::Participant p(0, security);
   gl::dds::Reader<gl_msg_Status> status(p, cavity, gl::dds::Profile::kStatus);
   gl_msg_Status s{};
   if (!read_status(status, s, 20.0))
@@ -101,7 +113,7 @@ DaemonRun run_daemon(const std::string& daemon, const std::string& cavity,
   std::thread tele;
   if (read_telemetry) {
     tele = std::thread([&] {
-      gl::dds::Participant tp(0);
+      gl::dds::Participant tp(0, security);
       gl::dds::Reader<gl_msg_Telemetry> r(tp, cavity, gl::dds::Profile::kTelemetryReliable);
       while (!stop) {
         r.take_each(
@@ -111,7 +123,7 @@ DaemonRun run_daemon(const std::string& daemon, const std::string& cavity,
     });
   }
   if (commands > 0) {
-    gl::client::Client client(cavity, "bench-roundtrip");
+    gl::client::Client client(cavity, "bench-roundtrip", security);
     gl::client::CommandSpec disarm;
     disarm.kind = gl_msg_DISARM;
     for (int i = 0; i < commands; ++i) {
@@ -121,6 +133,14 @@ DaemonRun run_daemon(const std::string& daemon, const std::string& cavity,
           std::chrono::duration<double, std::micro>(out.to_final).count());
       result.accepted_us.push_back(
           std::chrono::duration<double, std::micro>(out.to_accepted).count());
+    }
+    // Discovery: a fresh participant each time, until both command endpoints match the daemon.
+    for (int i = 0; i < kDiscoveryTrials; ++i) {
+      const auto t0 = std::chrono::steady_clock::now();
+      gl::client::Client c(cavity, "bench-discovery-" + std::to_string(i), security);
+      if (!c.wait_for_daemon(20s)) throw std::runtime_error("discovery trial timed out");
+      result.discovery_ms.push_back(
+          std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
     }
   }
   const auto elapsed = std::chrono::steady_clock::now() - start;
@@ -154,6 +174,17 @@ int main(int argc, char** argv) {
         run_daemon(daemon, cavity, write_config(dir + "/on.toml", 20), 10.0, 1000, true);
     const DaemonRun off =
         run_daemon(daemon, cavity + "x", write_config(dir + "/off.toml", 0), 10.0, 0, false);
+    // The secure run, after every plain participant of this process is gone.
+    const std::string pki = dir + "/pki";
+    const std::string make_pki =
+        std::string(GL_GUIDELOCK_PKI) + " --out " + pki + " --cavities " + cavity + "s >/dev/null";
+    if (std::system(make_pki.c_str()) != 0) throw std::runtime_error("guidelock-pki failed");
+    gl::dds::SecurityOptions operator_identity;
+    operator_identity.enabled = true;
+    operator_identity.files = gl::dds::security_files_in(pki + "/operator");
+    const DaemonRun sec =
+        run_daemon(daemon, cavity + "s", write_config(dir + "/sec.toml", 20, pki + "/daemon"), 10.0,
+                   1000, true, operator_identity);
     std::system(("rm -rf " + dir).c_str());
     const json out = {
         {"command_roundtrip_us",
@@ -165,6 +196,17 @@ int main(int argc, char** argv) {
         {"ddsperf_ping_us", ping},
         {"loop_p99_us", {{"telemetry_on", on.loop_p99_us}, {"telemetry_off", off.loop_p99_us}}},
         {"telemetry_batches_read", on.telemetry_batches},
+        {"discovery_ms", percentile(on.discovery_ms, 0.5)},
+        {"secure_command_roundtrip_us",
+         {{"p50", percentile(sec.roundtrip_us, 0.5)},
+          {"p99", percentile(sec.roundtrip_us, 0.99)},
+          {"n", sec.roundtrip_us.size()}}},
+        {"secure_command_accepted_us",
+         {{"p50", percentile(sec.accepted_us, 0.5)}, {"p99", percentile(sec.accepted_us, 0.99)}}},
+        {"secure_discovery_ms", percentile(sec.discovery_ms, 0.5)},
+        {"discovery_trials", kDiscoveryTrials},
+        {"secure_loop_p99_us", sec.loop_p99_us},
+        {"secure_telemetry_batches_read", sec.telemetry_batches},
     };
     std::cout << out.dump() << std::endl;
     return 0;

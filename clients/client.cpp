@@ -25,10 +25,10 @@ Ack to_ack(const gl_msg_CommandAck& a) {
 
 }  // namespace
 
-Client::Client(std::string cavity, std::string client_id)
+Client::Client(std::string cavity, std::string client_id, const dds::SecurityOptions& security)
     : cavity_(std::move(cavity)),
       id_(client_id.empty() ? default_client_id() : std::move(client_id)),
-      participant_(0),
+      participant_(0, security),
       commands_(participant_, cavity_, dds::Profile::kCommand),
       acks_(participant_, cavity_, dds::Profile::kCommandAck),
       waitset_(participant_) {

@@ -52,8 +52,10 @@ struct CommandOutcome {
 
 class Client {
  public:
-  // `client_id` empty: host name, process id and a random suffix.
-  Client(std::string cavity, std::string client_id = {});
+  // `client_id` empty: host name, process id and a random suffix. With `security.enabled` the
+  // participant uses DDS Security (dds::SecurityError when a file is unusable; dds::Error with
+  // DDS_RETCODE_NOT_ALLOWED_BY_SECURITY when the permissions do not grant publishing Command).
+  Client(std::string cavity, std::string client_id = {}, const dds::SecurityOptions& security = {});
 
   const std::string& cavity() const noexcept { return cavity_; }
   const std::string& id() const noexcept { return id_; }

@@ -19,6 +19,8 @@
 #include <thread>
 #include <vector>
 
+#include <toml++/toml.h>
+
 #include "daemon/options.hpp"
 #include "idl/dds.hpp"
 #include "rt/loop.hpp"
@@ -28,10 +30,26 @@ namespace gl::daemon {
 
 struct DdsBridgeOptions {
   std::string cavity = "arm1";
-  pid_t rt_tid = 0;             // the RT thread, whose page faults Status reports (0: none)
-  double status_rate_hz = 5.0;  // periodic Status, besides every change [Hz]
-  int telemetry_batch = 100;    // frames per Telemetry sample [1, 1000]
+  pid_t rt_tid = 0;               // the RT thread, whose page faults Status reports (0: none)
+  double status_rate_hz = 5.0;    // periodic Status, besides every change [Hz]
+  int telemetry_batch = 100;      // frames per Telemetry sample [1, 1000]
+  dds::SecurityOptions security;  // DDS Security (off by default)
 };
+
+// The [dds] section of the configuration file (`node`; `file` is its path, against whose
+// directory relative paths are resolved):
+//   security = false | true       DDS Security (authentication, access control, encryption)
+//   secure_dir = "DIR"            a guidelock-pki role directory: sets the six files below
+//   identity_ca, certificate, private_key, permissions_ca, governance, permissions = "PATH"
+//                                 each file individually (overrides secure_dir's)
+// Problems are appended to `errors` keyed "dds.KEY". The files themselves are checked by
+// check_dds_security() (or dds::verify_security_files).
+void load_dds_section(const toml::node& node, const std::string& file, dds::SecurityOptions& out,
+                      ConfigErrors& errors);
+
+// With security on: every file checked (dds::verify_security_files), a problem as one error
+// keyed "dds.<file key>" naming the file and the reason. Nothing when security is off.
+ConfigErrors check_dds_security(const dds::SecurityOptions& security);
 
 // Applies `settings` (name = value) to copies of the option sets and checks the result as a
 // whole; on success the copies replace the originals. Names are the keys of

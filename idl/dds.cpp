@@ -77,7 +77,8 @@ void apply_profile(dds_qos_t* q, Profile p, bool writer) {
   }
 }
 
-Participant::Participant(dds_domainid_t domain) : domain_(domain) {
+Participant::Participant(dds_domainid_t domain, const SecurityOptions& security) : domain_(domain) {
+  if (security.enabled) verify_security_files(security.files, domain);
   const char* uri = std::getenv("CYCLONEDDS_URI");
   if (uri == nullptr || *uri == '\0') {
     // Never let Cyclone pick an interface by itself: without an explicit configuration the
@@ -87,8 +88,11 @@ Participant::Participant(dds_domainid_t domain) : domain_(domain) {
     if (d < 0 && d != DDS_RETCODE_PRECONDITION_NOT_MET) check(d, "dds_create_domain");
     if (d > 0) domain_entity_ = Entity(d);
   }
-  const dds_entity_t p = dds_create_participant(domain, nullptr, nullptr);
-  check(p, "dds_create_participant (" + effective_config_source() + ")");
+  Qos qos;
+  if (security.enabled) apply_security(qos.get(), security.files);
+  const dds_entity_t p = dds_create_participant(domain, qos.get(), nullptr);
+  check(p, std::string("dds_create_participant (") + (security.enabled ? "DDS Security on, " : "") +
+               effective_config_source() + ")");
   participant_ = Entity(p);
 }
 

@@ -15,6 +15,7 @@
 #include <vector>
 
 #include "idl/guidelock.h"
+#include "idl/security.hpp"
 
 namespace gl::dds {
 
@@ -113,8 +114,11 @@ void apply_profile(dds_qos_t* q, Profile p, bool writer);
 
 class Participant {
  public:
-  // Domain from the effective configuration (see effective_config_source()).
-  explicit Participant(dds_domainid_t domain = 0);
+  // Domain from the effective configuration (see effective_config_source()). With
+  // `security.enabled`, the files are checked first (SecurityError naming the file and the
+  // reason) and the participant authenticates, is access-controlled and encrypts as the
+  // governance says; nothing is created when a file is unusable.
+  explicit Participant(dds_domainid_t domain = 0, const SecurityOptions& security = {});
   dds_entity_t get() const noexcept { return participant_.get(); }
   dds_domainid_t domain() const noexcept { return domain_; }
 
