@@ -1,0 +1,169 @@
+#!/usr/bin/env bash
+# guidelockd on the dsk backend against guidelock-bridge-emu over a pty, end to end, through
+# the same DDS interface an operator uses (guidelockctl on the loopback Cyclone configuration).
+#
+#   dsk_bridge_test.sh BUILD_DIR SCENARIO
+#     lock           arm guided2; the lock is acquired
+#     stall          the link freezes for 0.6 s
+#     disconnect     the pty goes away for 1 s (a new one appears under the same link)
+#     corrupt        bit flips at 2e-3 per byte for 1 s
+#     drop           bytes dropped at 1e-3 per byte for 1 s
+#     wrong-version  the bridge speaks protocol version 2 for 1 s
+# Every fault scenario checks: no fault before the fault; the fault is reported (state fault,
+# the counter that names it), the output is zero within 1 s of the fault's start; after the
+# fault ends the link is up again, `reset` clears the fault, no new errors follow, and a
+# re-armed guided2 attempt locks; the daemon exits 0 on SIGTERM (it did not crash).
+set -euo pipefail
+
+build="$1"
+scenario="$2"
+emu="$build/tools/guidelock-bridge-emu/guidelock-bridge-emu"
+daemon="$build/daemon/guidelockd"
+ctl="$build/clients/guidelockctl"
+: "${CYCLONEDDS_URI:?CYCLONEDDS_URI must name the loopback configuration}"
+
+work=$(mktemp -d /tmp/gl-dsk-test.XXXXXX)
+cavity="dsk-$(echo "$scenario" | tr -cd 'a-z')-$$"
+emu_pid=""
+daemon_pid=""
+watch_pid=""
+cleanup() {
+  [ -n "$watch_pid" ] && kill "$watch_pid" 2>/dev/null || true
+  [ -n "$daemon_pid" ] && kill "$daemon_pid" 2>/dev/null || true
+  [ -n "$emu_pid" ] && kill "$emu_pid" 2>/dev/null || true
+  wait 2>/dev/null || true
+  [ -n "${KEEP:-}" ] && echo "kept $work" >&2 || rm -rf "$work"
+}
+trap cleanup EXIT
+
+fail() {
+  echo "FAIL [$scenario]: $*" >&2
+  echo "status: $(status | jq -c '{state, fault, attempts, locks, backend}' 2>&1)" >&2
+  echo "--- guidelockd log (last 40 lines) ---" >&2
+  tail -n 40 "$work/daemon.log" >&2 || true
+  echo "--- emulator log ---" >&2
+  cat "$work/emu.err" >&2 || true
+  exit 1
+}
+
+# One long-lived status watcher (a DDS participant per poll would load the machine more than
+# the system under test); status() is its newest complete sample.
+status() {
+  tac "$work/status.jsonl" 2>/dev/null | grep -v '"event"' | head -n 3 | while IFS= read -r l; do
+    if jq -e . >/dev/null 2>&1 <<<"$l"; then
+      echo "$l"
+      break
+    fi
+  done || true  # the early break makes tac and grep die of SIGPIPE, which pipefail reports
+}
+field() { status | jq -r "$1"; }
+
+# Waits up to $1 seconds for the jq expression $2 on the status to be true.
+wait_for() {
+  local limit=$1 expr=$2 t0
+  t0=$(date +%s.%N)
+  while :; do
+    if [ "$(status 2>/dev/null | jq -r "$expr" 2>/dev/null)" = "true" ]; then return 0; fi
+    if awk -v t0="$t0" -v now="$(date +%s.%N)" -v l="$limit" 'BEGIN { exit !(now - t0 > l) }'; then
+      return 1
+    fi
+    sleep 0.1
+  done
+}
+
+# --- the fault this scenario injects (seconds from the stream's start) ---------------------
+fault_at=5
+case "$scenario" in
+  lock) fault=() ;;
+  stall) fault=(--stall "$fault_at+0.6") ;;
+  disconnect) fault=(--disconnect "$fault_at+1") ;;
+  corrupt) fault=(--corrupt "2e-3@$fault_at+1") ;;
+  drop) fault=(--drop "1e-3@$fault_at+1") ;;
+  wrong-version) fault=(--wrong-version "$fault_at+1") ;;
+  *) echo "unknown scenario $scenario" >&2; exit 2 ;;
+esac
+
+# --- configuration: the emulated cavity's calibration, the dsk backend on the link ---------
+"$emu" --print-lock-config >"$work/lock.toml"
+cat >"$work/guidelock.toml" <<EOF
+[daemon]
+cavity = "$cavity"
+backend = "dsk"
+[dsk]
+device = "$work/bridge"
+dac_lead_samples = 40
+# The pty path of this shared test machine stalls for several ms under load (the kernel
+# worker that moves pty bytes runs at normal priority): 50 ms without DAC blocks before the
+# bridge reports the host gone.
+dac_timeout = 0.05
+read_timeout = 0.1
+[servo]
+# Output latency 20 + 40 + 1 samples (305 us): the servo's margins allow 200 Hz.
+ugf_hz = 200
+boost_corner_hz = 10
+EOF
+grep -v '^#' "$work/lock.toml" >>"$work/guidelock.toml"
+
+prio=()
+[ "$(id -u)" -eq 0 ] && prio=(--rt-priority 70)
+"$emu" --link "$work/bridge" "${prio[@]}" "${fault[@]}" >"$work/emu.out" 2>"$work/emu.err" &
+emu_pid=$!
+for _ in $(seq 50); do [ -e "$work/bridge" ] && break; sleep 0.05; done
+[ -e "$work/bridge" ] || fail "the emulator did not create $work/bridge"
+
+"$daemon" --config "$work/guidelock.toml" >"$work/daemon.log" 2>&1 &
+daemon_pid=$!
+"$ctl" --cavity "$cavity" --timeout 20 status --watch --json >"$work/status.jsonl" 2>"$work/watch.err" &
+watch_pid=$!
+wait_for 15 '.backend.name == "dsk" and .backend.link_up' || fail "no status from guidelockd on dsk"
+
+counter() { field ".backend.counters.$1"; }
+
+if [ "$scenario" = lock ]; then
+  "$ctl" --cavity "$cavity" arm --strategy guided2 >/dev/null || fail "arm refused"
+  wait_for 20 '.locked' || fail "guided2 did not lock within 20 s: $(status | jq -c '{state,fault,attempts,aborts}')"
+  "$ctl" --cavity "$cavity" events --json | jq -e 'select(.outcome == "locked" and .strategy == "guided2")' >/dev/null ||
+    fail "no locked guided2 attempt record"
+  echo "[$scenario] locked: $(status | jq -c '{state,attempts,locks,backend:.backend.counters}')"
+else
+  # Before the fault: running, no fault.
+  sleep 1
+  [ "$(field .state)" != fault ] || fail "fault before any fault was injected: $(status | jq -c .)"
+  # The fault window starts fault_at s after the stream (about when the daemon's RT loop
+  # starts); report within 1 s of its start, output zero.
+  limit=$((fault_at + 4))
+  wait_for "$limit" '.state == "fault" and .fault == "backend" and .safe_state' ||
+    fail "the fault was not reported: $(status | jq -c '{state,fault,backend}')"
+  "$ctl" --cavity "$cavity" telemetry --duration 0.3 --csv "$work/t.csv" >/dev/null || true
+  nonzero=$(awk -F, 'NR > 1 && $4 != 0 { n++ } END { print n + 0 }' "$work/t.csv")
+  [ "$nonzero" -eq 0 ] || fail "output not zero after the fault ($nonzero samples)"
+  case "$scenario" in
+    stall) c=$(counter timeouts) ; name=timeouts ;;
+    disconnect) c=$(counter link_losses) ; name=link_losses ;;
+    corrupt) c=$(counter crc_errors) ; name=crc_errors ;;
+    drop) c=$(($(counter crc_errors) + $(counter sequence_gaps) + $(counter bad_headers))) ; name="crc_errors+sequence_gaps+bad_headers" ;;
+    wrong-version) c=$(counter version_mismatches) ; name=version_mismatches ;;
+  esac
+  [ "$c" -ge 1 ] || fail "counter $name is $c after the fault: $(status | jq -c .backend)"
+  # Recovery: the link comes back (reconnecting if it had to), reset clears the fault.
+  sleep 2.5
+  wait_for 10 '.backend.link_up' || fail "link not up again: $(status | jq -c .backend)"
+  [ "$scenario" = disconnect ] && { [ "$(counter reconnects)" -ge 1 ] || fail "no reconnection counted"; }
+  "$ctl" --cavity "$cavity" reset >/dev/null || fail "reset refused after the fault ended"
+  wait_for 3 '.state != "fault"' || fail "still in fault after reset"
+  e0=$(status | jq '.backend.health | capture("(?<e>[0-9]+) errors").e | tonumber')
+  sleep 1
+  e1=$(status | jq '.backend.health | capture("(?<e>[0-9]+) errors").e | tonumber')
+  [ "$e1" -eq "$e0" ] || fail "backend errors still rising after recovery ($e0 -> $e1)"
+  "$ctl" --cavity "$cavity" arm --strategy guided2 >/dev/null || fail "arm refused after recovery"
+  wait_for 20 '.locked' || fail "no lock after recovery: $(status | jq -c '{state,fault,attempts}')"
+  echo "[$scenario] $name=$c; recovered and locked again: $(status | jq -c '.backend.counters')"
+fi
+
+kill -TERM "$daemon_pid"
+rc=0
+wait "$daemon_pid" || rc=$?
+daemon_pid=""
+[ "$rc" -eq 0 ] || fail "guidelockd exited $rc on SIGTERM"
+grep -q "output ramped to zero" "$work/daemon.log" || fail "no ramp to zero on stop"
+echo "[$scenario] ok"

@@ -1,0 +1,184 @@
+// The emulated bridge's firmware rules (tools/guidelock-bridge-emu/bridge.hpp), driven directly
+// with frames: HELLO while idle; CONFIG start answered by a streaming HELLO and one ADC block per
+// tick with contiguous sample indices; a DAC block applied exactly from its sample index; a late
+// block dropped and reported; a missing block output as zero, and the host reported gone after
+// the timeout; an
+// impossible configuration refused; corrupted host bytes reported.
+#include <gtest/gtest.h>
+
+#include <vector>
+
+#include "rt/dsk/protocol.hpp"
+#include "tools/guidelock-bridge-emu/bridge.hpp"
+
+namespace gl::tools::bridge {
+namespace {
+
+namespace dsk = rt::dsk;
+
+constexpr int kBlock = 20;
+constexpr int kLead = 40;
+constexpr std::uint32_t kTimeout = 100;
+
+struct Harness {
+  Bridge bridge{sim::CavityOptions{}, 1};
+  dsk::Parser from_bridge;
+  std::uint16_t seq = 0;
+
+  void send(std::span<const std::uint8_t> f) { bridge.receive(f); }
+  void config(std::uint8_t command, int block = kBlock, int lead = kLead,
+              std::uint32_t timeout = kTimeout) {
+    std::vector<std::uint8_t> b(dsk::kMaxFrameBytes);
+    const dsk::Config c{static_cast<std::uint16_t>(block), static_cast<std::uint16_t>(lead),
+                        timeout, command};
+    b.resize(dsk::encode_config(b, seq++, 0, c));
+    send(b);
+  }
+  void dac(std::uint64_t at, std::int16_t value, int n = kBlock) {
+    std::vector<std::int16_t> codes(static_cast<std::size_t>(n), value);
+    std::vector<std::uint8_t> b(dsk::kMaxFrameBytes);
+    b.resize(dsk::encode_dac(b, seq++, at, codes));
+    send(b);
+  }
+  // Frames the bridge sent since the last call.
+  std::vector<dsk::Frame> drain() {
+    from_bridge.feed(bridge.output());
+    bridge.discard_output();
+    std::vector<dsk::Frame> out;
+    dsk::Frame f;
+    while (from_bridge.next(f) == dsk::ParseEvent::kFrame) out.push_back(f);
+    return out;
+  }
+  std::vector<dsk::ErrorReport> errors() {
+    std::vector<dsk::ErrorReport> out;
+    for (const auto& f : drain()) {
+      dsk::ErrorReport e;
+      if (f.header.type == dsk::FrameType::kError && dsk::decode_error(f.payload, e))
+        out.push_back(e);
+    }
+    return out;
+  }
+};
+
+TEST(BridgeEmu, SaysHelloWhileIdleAndStreamsAfterConfigStart) {
+  Harness h;
+  for (int i = 0; i < 1000; ++i) h.bridge.advance();  // 1000 idle ticks of 20 samples = 0.1 s
+  auto frames = h.drain();
+  ASSERT_FALSE(frames.empty());
+  EXPECT_EQ(frames[0].header.type, dsk::FrameType::kHello);
+  dsk::Hello hello;
+  ASSERT_TRUE(dsk::decode_hello(frames[0].payload, hello));
+  EXPECT_EQ(hello.flags & dsk::kHelloStreaming, 0U);
+  EXPECT_EQ(hello.sample_rate_hz, 200000U);
+
+  h.config(dsk::kConfigStart);
+  frames = h.drain();
+  ASSERT_EQ(frames.size(), 1U);
+  ASSERT_TRUE(dsk::decode_hello(frames[0].payload, hello));
+  EXPECT_NE(hello.flags & dsk::kHelloStreaming, 0U);
+  EXPECT_EQ(hello.block_size, kBlock);
+  EXPECT_EQ(hello.dac_lead_samples, kLead);
+
+  std::uint64_t expect = h.bridge.sample_index();
+  std::uint16_t last_seq = frames[0].header.seq;
+  for (int i = 0; i < 50; ++i) EXPECT_EQ(h.bridge.advance(), kBlock);
+  for (const auto& f : h.drain()) {
+    EXPECT_EQ(f.header.seq, static_cast<std::uint16_t>(last_seq + 1));
+    last_seq = f.header.seq;
+    if (f.header.type != dsk::FrameType::kAdc) continue;
+    EXPECT_EQ(f.header.sample_index, expect);
+    EXPECT_EQ(f.payload.size(), dsk::adc_payload_bytes(kBlock));
+    expect += kBlock;
+  }
+}
+
+TEST(BridgeEmu, AppliesADacBlockExactlyFromItsIndex) {
+  Harness h;
+  h.config(dsk::kConfigStart);
+  h.bridge.advance();
+  const std::uint64_t first = h.bridge.sample_index() - kBlock;  // the block just sent
+  const std::uint64_t at = first + kBlock + kLead;               // what the host asks for
+  h.dac(at, 1234);
+  // The ticks before `at` output zero; the tick holding `at` ends on the value.
+  while (h.bridge.sample_index() + kBlock <= at) {
+    h.bridge.advance();
+    EXPECT_EQ(h.bridge.dac_output(), 0) << "applied before its index";
+  }
+  h.bridge.advance();
+  EXPECT_EQ(h.bridge.dac_output(), 1234);
+  EXPECT_EQ(h.bridge.counters().dac_blocks, 1U);
+  EXPECT_TRUE(h.errors().empty());
+}
+
+TEST(BridgeEmu, DropsAndReportsALateBlock) {
+  Harness h;
+  h.config(dsk::kConfigStart);
+  for (int i = 0; i < 5; ++i) h.bridge.advance();
+  h.drain();
+  const std::uint64_t past = h.bridge.sample_index() - 1;
+  h.dac(past, 999);
+  const auto errs = h.errors();
+  ASSERT_EQ(errs.size(), 1U);
+  EXPECT_EQ(errs[0].code, dsk::ErrorCode::kLateDac);
+  EXPECT_EQ(errs[0].index, past);
+  h.bridge.advance();
+  EXPECT_EQ(h.bridge.dac_output(), 0);
+  EXPECT_EQ(h.bridge.counters().heartbeat.late_dac_blocks, 1U);
+}
+
+TEST(BridgeEmu, OutputsZeroWithoutAValueAndReportsTheTimeout) {
+  Harness h;
+  h.config(dsk::kConfigStart);
+  const std::uint64_t at = h.bridge.sample_index();
+  h.dac(at, 500);
+  h.bridge.advance();  // applies the block [at, at + 20)
+  EXPECT_EQ(h.bridge.dac_output(), 500);
+  h.drain();
+  // No more DAC blocks: zero at once (a held value would stretch a pulse), no report until the
+  // timeout, then one report at the sample kTimeout after the last value.
+  h.bridge.advance();
+  EXPECT_EQ(h.bridge.dac_output(), 0);
+  EXPECT_TRUE(h.errors().empty());
+  for (int i = 0; i < static_cast<int>(kTimeout / kBlock) + 2; ++i) h.bridge.advance();
+  const auto errs = h.errors();
+  ASSERT_EQ(errs.size(), 1U);
+  EXPECT_EQ(errs[0].code, dsk::ErrorCode::kDacTimeout);
+  EXPECT_EQ(errs[0].index, at + kBlock - 1 + kTimeout + 1);
+  EXPECT_EQ(h.bridge.counters().heartbeat.dac_timeouts, 1U);
+  // DAC blocks back: applied again.
+  h.dac(h.bridge.sample_index(), -200);
+  h.bridge.advance();
+  EXPECT_EQ(h.bridge.dac_output(), -200);
+}
+
+TEST(BridgeEmu, RefusesAConfigurationItCannotRun) {
+  Harness h;
+  h.config(dsk::kConfigStart, dsk::kMaxBlockSize + 1);
+  auto errs = h.errors();
+  ASSERT_EQ(errs.size(), 1U);
+  EXPECT_EQ(errs[0].code, dsk::ErrorCode::kUnsupportedConfig);
+  EXPECT_EQ(errs[0].detail, 1U);
+  EXPECT_FALSE(h.bridge.streaming());
+  h.config(dsk::kConfigStart, kBlock, 5000);
+  errs = h.errors();
+  ASSERT_EQ(errs.size(), 1U);
+  EXPECT_EQ(errs[0].detail, 2U);
+}
+
+TEST(BridgeEmu, ReportsCorruptedHostFrames) {
+  Harness h;
+  h.config(dsk::kConfigStart);
+  h.drain();
+  std::vector<std::int16_t> codes(kBlock, 1);
+  std::vector<std::uint8_t> b(dsk::kMaxFrameBytes);
+  b.resize(dsk::encode_dac(b, h.seq++, h.bridge.sample_index() + 100, codes));
+  b[30] ^= 0x10;
+  h.send(b);
+  const auto errs = h.errors();
+  ASSERT_EQ(errs.size(), 1U);
+  EXPECT_EQ(errs[0].code, dsk::ErrorCode::kCrc);
+  EXPECT_EQ(h.bridge.counters().heartbeat.crc_errors, 1U);
+}
+
+}  // namespace
+}  // namespace gl::tools::bridge

@@ -1,0 +1,28 @@
+# guidelock-bridge-emu: the DSK6713IF bridge emulated over a pty, closed loop with sim/.
+# gl_bridge_emu holds the bridge's firmware behaviour (bridge.cpp) so the tests drive the same
+# code the emulator runs; the executable adds the pty, the real-time pacing and the faults.
+add_library(gl_bridge_emu bridge.cpp)
+target_include_directories(gl_bridge_emu PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(gl_bridge_emu PUBLIC gl_rt gl_sim)
+
+add_executable(guidelock-bridge-emu main.cpp)
+# gl_daemon: --print-lock-config derives the calibration exactly as guidelockd does.
+target_link_libraries(guidelock-bridge-emu PRIVATE gl_bridge_emu gl_daemon gl_config CLI11::CLI11
+                                                   fmt::fmt)
+install(TARGETS guidelock-bridge-emu RUNTIME DESTINATION bin)
+
+gl_add_test(NAME bridge_emu_tests
+  SOURCES ${PROJECT_SOURCE_DIR}/tests/unit/bridge_emu_test.cpp
+  LIBS gl_bridge_emu)
+
+# guidelockd on the dsk backend against the emulator over a pty: the lock, and each fault.
+if(TARGET guidelockd AND TARGET guidelockctl AND GUIDELOCK_BUILD_TESTS)
+  foreach(scenario lock stall disconnect corrupt drop wrong-version)
+    add_test(NAME dsk_bridge_${scenario}
+             COMMAND bash ${PROJECT_SOURCE_DIR}/tests/integration/dsk_bridge_test.sh
+                     ${PROJECT_BINARY_DIR} ${scenario})
+    set_tests_properties(dsk_bridge_${scenario} PROPERTIES
+      ENVIRONMENT "CYCLONEDDS_URI=file://${PROJECT_SOURCE_DIR}/config/cyclonedds-loopback.xml"
+      TIMEOUT 120 RUN_SERIAL TRUE)
+  endforeach()
+endif()

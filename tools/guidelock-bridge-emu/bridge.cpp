@@ -1,0 +1,253 @@
+#include "tools/guidelock-bridge-emu/bridge.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+namespace gl::tools::bridge {
+
+namespace dsk = rt::dsk;
+
+Bridge::Bridge(const sim::CavityOptions& cavity, std::uint64_t seed, const BridgeOptions& options)
+    : options_(options),
+      cavity_(cavity, seed),
+      block_(static_cast<std::size_t>(options.max_block_size)),
+      dac_value_(kSchedule, 0),
+      dac_tag_(kSchedule, 0) {
+  out_.reserve(1 << 16);
+}
+
+dsk::Hello Bridge::hello() const noexcept {
+  dsk::Hello h;
+  h.firmware_version = options_.firmware_version;
+  h.max_block_size = static_cast<std::uint16_t>(options_.max_block_size);
+  h.sample_rate_hz = static_cast<std::uint32_t>(std::lround(cavity_.options().sample_rate_hz));
+  h.block_size = static_cast<std::uint16_t>(streaming_ ? block_size_ : 0);
+  h.adc_channels = 2;
+  h.dac_channels = 1;
+  h.dac_latency_samples = 1;  // the cavity's DAC sample (sim::Cavity::step)
+  h.dac_lead_samples = static_cast<std::uint16_t>(streaming_ ? lead_ : 0);
+  h.dac_timeout_samples = streaming_ ? timeout_samples_ : 0;
+  h.adc_volts_per_code = static_cast<float>(cavity_.adc_volts_per_code());
+  h.dac_volts_per_code = static_cast<float>(1.0 / cavity_.dac_codes_per_volt());
+  h.flags = streaming_ ? dsk::kHelloStreaming : 0;
+  return h;
+}
+
+template <class Encode>
+void Bridge::emit(Encode&& encode) {
+  const std::size_t n = encode(std::span<std::uint8_t>(frame_));
+  if (n == 0) return;
+  frame_[2] = options_.version;
+  if (options_.version != dsk::kProtocolVersion) {
+    // Another version: same stable header, CRC recomputed so only the version is "wrong".
+    const std::size_t len = n - dsk::kHeaderBytes - dsk::kCrcBytes;
+    const std::uint32_t crc = dsk::crc32({frame_.data() + 2, dsk::kHeaderBytes - 2 + len});
+    for (int i = 0; i < 4; ++i) frame_[n - 4 + i] = static_cast<std::uint8_t>(crc >> (8 * i));
+  }
+  out_.insert(out_.end(), frame_.begin(), frame_.begin() + static_cast<std::ptrdiff_t>(n));
+}
+
+void Bridge::send_hello() {
+  const dsk::Hello h = hello();
+  emit([&](std::span<std::uint8_t> o) { return dsk::encode_hello(o, tx_seq_++, next_sample_, h); });
+}
+
+void Bridge::send_error(dsk::ErrorCode code, std::uint32_t detail, std::uint64_t index) {
+  const dsk::ErrorReport e{code, detail, index};
+  emit([&](std::span<std::uint8_t> o) { return dsk::encode_error(o, tx_seq_++, next_sample_, e); });
+}
+
+void Bridge::consume(std::size_t n) {
+  n = std::min(n, out_.size());
+  out_.erase(out_.begin(), out_.begin() + static_cast<std::ptrdiff_t>(n));
+}
+
+void Bridge::reset_link() {
+  streaming_ = false;
+  block_size_ = 0;
+  parser_.reset();
+  out_.clear();
+  have_rx_seq_ = false;
+  std::fill(dac_tag_.begin(), dac_tag_.end(), 0);
+  dac_seen_ = false;
+  timed_out_ = false;
+  dac_now_ = 0;
+  next_hello_ = next_sample_;
+}
+
+void Bridge::receive(std::span<const std::uint8_t> bytes) {
+  while (!bytes.empty()) {
+    const std::size_t took = parser_.feed(bytes);
+    bytes = bytes.subspan(took);
+    dsk::Frame f;
+    for (dsk::ParseEvent ev = parser_.next(f); ev != dsk::ParseEvent::kNeedMore;
+         ev = parser_.next(f)) {
+      if (ev == dsk::ParseEvent::kFrame) {
+        handle(f);
+      } else if (ev == dsk::ParseEvent::kVersionMismatch) {
+        send_error(dsk::ErrorCode::kVersionMismatch, f.header.version, 0);
+      }
+    }
+    const dsk::ParserCounters& pc = parser_.counters();
+    counters_.heartbeat.crc_errors = static_cast<std::uint32_t>(pc.crc_errors + pc.bad_headers);
+    counters_.heartbeat.bytes_discarded = static_cast<std::uint32_t>(pc.bytes_discarded);
+    if (pc.crc_errors + pc.bad_headers > crc_seen_) {
+      crc_seen_ = pc.crc_errors + pc.bad_headers;
+      if (!crc_reported_ && streaming_) {
+        send_error(dsk::ErrorCode::kCrc, static_cast<std::uint32_t>(pc.bytes_discarded),
+                   next_sample_);
+        crc_reported_ = true;
+      }
+    }
+    if (took == 0) break;  // cannot happen: next() always frees a full buffer
+  }
+}
+
+void Bridge::handle(const dsk::Frame& f) {
+  ++counters_.heartbeat.frames_received;
+  if (have_rx_seq_ && f.header.seq != static_cast<std::uint16_t>(rx_seq_ + 1) &&
+      f.header.type == dsk::FrameType::kDac) {
+    ++counters_.sequence_gaps;
+    send_error(dsk::ErrorCode::kSequenceGap,
+               static_cast<std::uint16_t>(f.header.seq - rx_seq_ - 1), next_sample_);
+  }
+  have_rx_seq_ = true;
+  rx_seq_ = f.header.seq;
+  switch (f.header.type) {
+    case dsk::FrameType::kConfig: {
+      dsk::Config c;
+      if (dsk::decode_config(f.payload, c)) on_config(c, f.header.seq);
+      break;
+    }
+    case dsk::FrameType::kDac:
+      on_dac(f);
+      break;
+    default:
+      break;  // bridge-to-host types: ignored
+  }
+}
+
+void Bridge::on_config(const dsk::Config& c, std::uint16_t) {
+  std::uint32_t bad = 0;
+  if (c.command != dsk::kConfigStart && c.command != dsk::kConfigStop) bad = 4;
+  if (c.command == dsk::kConfigStart) {
+    if (c.block_size < 1 || c.block_size > options_.max_block_size) bad = 1;
+    else if (c.dac_lead_samples > options_.max_lead_samples) bad = 2;
+    else if (c.dac_timeout_samples < 1) bad = 3;
+  }
+  if (bad != 0) {
+    send_error(dsk::ErrorCode::kUnsupportedConfig, bad, next_sample_);
+    return;
+  }
+  if (c.command == dsk::kConfigStop) {
+    streaming_ = false;
+    dac_now_ = 0;
+    std::fill(dac_tag_.begin(), dac_tag_.end(), 0);
+    dac_seen_ = false;
+    send_hello();
+    next_hello_ = next_sample_ + static_cast<std::uint64_t>(
+                                     std::llround(options_.hello_period_s * sample_rate_hz()));
+    return;
+  }
+  const bool same = streaming_ && block_size_ == c.block_size && lead_ == c.dac_lead_samples &&
+                    timeout_samples_ == c.dac_timeout_samples;
+  if (!same) {
+    // (Re)start the stream: a clean DAC schedule, output zero until the first block applies.
+    std::fill(dac_tag_.begin(), dac_tag_.end(), 0);
+    dac_seen_ = false;
+    timed_out_ = false;
+    dac_now_ = 0;
+    counters_.heartbeat = {};
+  }
+  streaming_ = true;
+  block_size_ = c.block_size;
+  lead_ = c.dac_lead_samples;
+  timeout_samples_ = c.dac_timeout_samples;
+  next_heartbeat_ = next_sample_;
+  send_hello();
+}
+
+void Bridge::on_dac(const dsk::Frame& f) {
+  if (!streaming_) return;
+  const std::size_t n = f.payload.size() / 2;
+  const std::uint64_t at = f.header.sample_index;
+  if (at < next_sample_) {
+    ++counters_.heartbeat.late_dac_blocks;
+    counters_.max_late_samples = std::max(counters_.max_late_samples, next_sample_ - at);
+    send_error(dsk::ErrorCode::kLateDac, static_cast<std::uint32_t>(next_sample_ - at), at);
+    return;
+  }
+  if (at + n > next_sample_ + kSchedule) {
+    ++counters_.early_dac_blocks;
+    send_error(dsk::ErrorCode::kEarlyDac, static_cast<std::uint32_t>(at - next_sample_), at);
+    return;
+  }
+  std::array<std::int16_t, rt::dsk::kMaxBlockSize> codes{};
+  if (!dsk::decode_dac(f.payload, {codes.data(), n})) return;
+  for (std::size_t i = 0; i < n; ++i) {
+    const std::uint64_t s = at + i;
+    dac_value_[s % kSchedule] = codes[i];
+    dac_tag_[s % kSchedule] = s + 1;
+  }
+  ++counters_.dac_blocks;
+}
+
+std::int16_t Bridge::dac_for(std::uint64_t n) {
+  const std::size_t slot = n % kSchedule;
+  if (dac_tag_[slot] == n + 1) {
+    dac_tag_[slot] = 0;
+    dac_seen_ = true;
+    timed_out_ = false;
+    last_valid_ = n;
+    dac_now_ = dac_value_[slot];
+    return dac_now_;
+  }
+  // No value for this sample: zero, never the last value. Holding would stretch a guided-lock
+  // pulse into a kick; a zero only shortens it, and costs a locked servo one block of drive.
+  dac_now_ = 0;
+  if (!dac_seen_) return 0;  // nothing applied yet since the stream started
+  ++counters_.heartbeat.held_samples;
+  if (!timed_out_ && n - last_valid_ > timeout_samples_) {
+    timed_out_ = true;
+    ++counters_.heartbeat.dac_timeouts;
+    send_error(dsk::ErrorCode::kDacTimeout, timeout_samples_, n);
+  }
+  return 0;
+}
+
+int Bridge::advance() {
+  crc_reported_ = false;
+  if (!streaming_) {
+    const int n = options_.idle_tick_samples;
+    for (int i = 0; i < n; ++i) (void)cavity_.step(0);
+    next_sample_ += static_cast<std::uint64_t>(n);
+    dac_now_ = 0;
+    if (next_sample_ >= next_hello_) {
+      send_hello();
+      next_hello_ = next_sample_ + static_cast<std::uint64_t>(
+                                       std::llround(options_.hello_period_s * sample_rate_hz()));
+    }
+    return n;
+  }
+  const std::uint64_t first = next_sample_;
+  for (int i = 0; i < block_size_; ++i) {
+    const std::int16_t code = dac_for(next_sample_);
+    const sim::AdcFrame a = cavity_.step(code);
+    block_[static_cast<std::size_t>(i)] = rt::AdcFrame{a.pdh, a.trans};
+    ++next_sample_;
+  }
+  const std::span<const rt::AdcFrame> samples(block_.data(), static_cast<std::size_t>(block_size_));
+  emit([&](std::span<std::uint8_t> o) { return dsk::encode_adc(o, tx_seq_++, first, samples); });
+  ++counters_.adc_blocks;
+  if (next_sample_ >= next_heartbeat_) {
+    const dsk::Heartbeat hb = counters_.heartbeat;
+    emit([&](std::span<std::uint8_t> o) {
+      return dsk::encode_heartbeat(o, tx_seq_++, next_sample_, hb);
+    });
+    next_heartbeat_ = next_sample_ + static_cast<std::uint64_t>(std::llround(
+                                         options_.heartbeat_period_s * sample_rate_hz()));
+  }
+  return block_size_;
+}
+
+}  // namespace gl::tools::bridge
