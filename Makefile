@@ -3,11 +3,12 @@
 #   make test   installs what is missing, builds, runs every test and the format check
 #   make bench  builds and runs the benchmarks (bench/rt-latency and bench/dds-roundtrip too)
 #   make figures regenerates docs/figures/ and docs/results.md from the studies
+#   make fuzz   the DSK bridge parser under libFuzzer (clang) for FUZZ_SECONDS (default 60)
 JOBS ?= $(shell nproc)
 BUILD ?= build
 CMAKE_FLAGS ?=
 
-.PHONY: all deps configure build test demo bench figures format format-check tidy asan clean
+.PHONY: all deps configure build test demo bench figures format format-check tidy asan fuzz clean
 
 all: build
 
@@ -45,6 +46,14 @@ tidy: configure
 
 asan: deps
 	@cmake --preset asan >/dev/null && cmake --build --preset asan -j $(JOBS) && ctest --preset asan
+
+FUZZ_SECONDS ?= 60
+fuzz:
+	@command -v clang++ >/dev/null || { echo "make fuzz needs clang++ (apt-get install clang)"; exit 1; }
+	@mkdir -p $(BUILD)/fuzz/corpus
+	@clang++ -std=c++20 -O1 -g -fsanitize=fuzzer,address,undefined -I. \
+	  tests/fuzz/dsk_parser_fuzz.cpp rt/dsk/protocol.cpp -o $(BUILD)/fuzz/dsk_parser_fuzz
+	@$(BUILD)/fuzz/dsk_parser_fuzz -max_total_time=$(FUZZ_SECONDS) -print_final_stats=1 $(BUILD)/fuzz/corpus
 
 clean:
 	@rm -rf build build-asan build-tsan

@@ -16,8 +16,9 @@ endif()
 set(GUIDELOCK_BENCH_SOURCES
   control_bench.cpp
   sim_bench.cpp
+  dsk_bench.cpp
 )
-set(GUIDELOCK_BENCH_LIBS gl_lock gl_sim)
+set(GUIDELOCK_BENCH_LIBS gl_lock gl_sim gl_rt)
 add_executable(guidelock-bench ${GUIDELOCK_BENCH_SOURCES})
 target_link_libraries(guidelock-bench PRIVATE ${GUIDELOCK_BENCH_LIBS} benchmark::benchmark
                       benchmark::benchmark_main)
@@ -30,5 +31,6 @@ add_executable(dds-roundtrip dds_roundtrip.cpp)
 target_link_libraries(dds-roundtrip PRIVATE gl_client nlohmann_json::nlohmann_json)
 target_compile_definitions(dds-roundtrip PRIVATE
   GL_GUIDELOCKD="$<TARGET_FILE:guidelockd>"
-  GL_LOOPBACK_XML="${PROJECT_SOURCE_DIR}/config/cyclonedds-loopback.xml")
+  GL_LOOPBACK_XML="${PROJECT_SOURCE_DIR}/config/cyclonedds-loopback.xml"
+  GL_GUIDELOCK_PKI="${PROJECT_SOURCE_DIR}/tools/guidelock-pki/guidelock-pki")
 add_dependencies(dds-roundtrip guidelockd)

@@ -26,8 +26,11 @@ std::vector<std::uint8_t> adc_stream(int frames, std::uint16_t seq0, std::uint64
   std::vector<AdcFrame> s(kBlock);
   std::uint8_t buf[dsk::kMaxFrameBytes];
   for (int f = 0; f < frames; ++f) {
-    for (int i = 0; i < kBlock; ++i) s[static_cast<std::size_t>(i)] = {static_cast<std::int16_t>(f * 31 + i), static_cast<std::int16_t>(i)};
-    const std::size_t n = dsk::encode_adc(buf, static_cast<std::uint16_t>(seq0 + f), index0 + static_cast<std::uint64_t>(f) * kBlock, s);
+    for (int i = 0; i < kBlock; ++i)
+      s[static_cast<std::size_t>(i)] = {static_cast<std::int16_t>(f * 31 + i),
+                                        static_cast<std::int16_t>(i)};
+    const std::size_t n = dsk::encode_adc(buf, static_cast<std::uint16_t>(seq0 + f),
+                                          index0 + static_cast<std::uint64_t>(f) * kBlock, s);
     out.insert(out.end(), buf, buf + n);
   }
   return out;
@@ -83,8 +86,10 @@ void BM_DskBackendSustained(benchmark::State& state) {
   backend.stop();
   state.SetItemsProcessed(ok);
   const double needed = 200e3 / kBlock;
-  state.counters["frames_per_s"] = benchmark::Counter(static_cast<double>(ok), benchmark::Counter::kIsRate);
-  state.counters["x_needed"] = benchmark::Counter(static_cast<double>(ok) / needed, benchmark::Counter::kIsRate);
+  state.counters["frames_per_s"] =
+      benchmark::Counter(static_cast<double>(ok), benchmark::Counter::kIsRate);
+  state.counters["x_needed"] =
+      benchmark::Counter(static_cast<double>(ok) / needed, benchmark::Counter::kIsRate);
   state.counters["errors"] = static_cast<double>(backend.health().errors);
 }
 BENCHMARK(BM_DskBackendSustained)->UseRealTime()->MinTime(1.0);

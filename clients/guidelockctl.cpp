@@ -1,9 +1,10 @@
 // guidelockctl: the command client of guidelockd, over DDS.
 //
-//   guidelockctl [--cavity NAME] [--timeout S] COMMAND ...
+//   guidelockctl [--cavity NAME] [--timeout S] [--secure DIR] COMMAND ...
 //
-// Exit codes: 0 success, 2 usage error, 3 rejected by the daemon, 4 timeout (daemon found, no
-// answer in time), 5 no daemon for the cavity, 6 DDS error, 7 not permitted by DDS Security.
+// Exit codes: 0 success, 2 usage error or unusable --secure files (nothing sent), 3 rejected by
+// the daemon, 4 timeout (daemon found, no answer in time), 5 no daemon for the cavity, 6 DDS
+// error, 7 not permitted by DDS Security (this identity's permissions do not grant the topic).
 #include <fmt/format.h>
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
@@ -38,6 +39,10 @@ json status_json(const gl_msg_Status& s) {
   for (std::uint32_t i = 0; i < s.aborts._length; ++i) {
     aborts[s.aborts._buffer[i].reason] = s.aborts._buffer[i].count;
   }
+  json backend_counters = json::object();
+  for (std::uint32_t i = 0; i < s.backend_counters._length; ++i) {
+    backend_counters[s.backend_counters._buffer[i].reason] = s.backend_counters._buffer[i].count;
+  }
   return json{
       {"cavity", s.cavity},
       {"state", s.state},
@@ -67,7 +72,12 @@ json status_json(const gl_msg_Status& s) {
         {"missed_blocks", s.loop.missed_blocks},
         {"rt_page_faults", s.loop.rt_page_faults},
         {"telemetry_dropped", s.loop.telemetry_dropped}}},
-      {"backend", {{"name", s.backend}, {"ok", s.backend_ok}, {"health", s.backend_health}}},
+      {"backend",
+       {{"name", s.backend},
+        {"ok", s.backend_ok},
+        {"health", s.backend_health},
+        {"link_up", s.backend_link_up},
+        {"counters", backend_counters}}},
       {"controller_time_s", s.controller_time_s},
       {"uptime_s", s.uptime_s},
   };
@@ -118,9 +128,11 @@ std::string event_line(const gl_msg_LockEvent& e) {
   return s;
 }
 
-int run_command(const std::string& cavity, double timeout_s, const gl::client::CommandSpec& spec,
-                const char* what) {
-  gl::client::Client client(cavity);
+using gl::dds::SecurityOptions;
+
+int run_command(const std::string& cavity, double timeout_s, const SecurityOptions& security,
+                const gl::client::CommandSpec& spec, const char* what) {
+  gl::client::Client client(cavity, {}, security);
   const auto out = client.send(spec, to_ms(timeout_s));
   if (out.exit != Exit::kOk) {
     std::fprintf(stderr, "guidelockctl %s: %s\n", what, out.message.c_str());
@@ -144,9 +156,9 @@ bool wait_for_writer(gl::dds::Reader<T>& r, double timeout_s) {
   return true;
 }
 
-int cmd_status(const std::string& cavity, double timeout_s, bool as_json, bool watch,
-               double duration_s) {
-  gl::dds::Participant p(0);
+int cmd_status(const std::string& cavity, double timeout_s, const SecurityOptions& security,
+               bool as_json, bool watch, double duration_s) {
+  gl::dds::Participant p(0, security);
   gl::dds::Reader<gl_msg_Status> r(p, cavity, gl::dds::Profile::kStatus);
   if (!wait_for_writer(r, timeout_s)) {
     std::fprintf(stderr, "guidelockctl status: no guidelockd for cavity '%s' within %.1f s\n",
@@ -199,8 +211,9 @@ int cmd_status(const std::string& cavity, double timeout_s, bool as_json, bool w
   return Exit::kOk;
 }
 
-int cmd_params(const std::string& cavity, double timeout_s, bool as_json) {
-  gl::dds::Participant p(0);
+int cmd_params(const std::string& cavity, double timeout_s, const SecurityOptions& security,
+               bool as_json) {
+  gl::dds::Participant p(0, security);
   gl::dds::Reader<gl_msg_Parameters> r(p, cavity, gl::dds::Profile::kParameters);
   if (!wait_for_writer(r, timeout_s)) {
     std::fprintf(stderr, "guidelockctl params: no guidelockd for cavity '%s' within %.1f s\n",
@@ -238,8 +251,9 @@ int cmd_params(const std::string& cavity, double timeout_s, bool as_json) {
   return Exit::kTimeout;
 }
 
-int cmd_events(const std::string& cavity, double timeout_s, bool as_json, bool follow) {
-  gl::dds::Participant p(0);
+int cmd_events(const std::string& cavity, double timeout_s, const SecurityOptions& security,
+               bool as_json, bool follow) {
+  gl::dds::Participant p(0, security);
   gl::dds::Reader<gl_msg_LockEvent> r(p, cavity, gl::dds::Profile::kLockEvent);
   if (!wait_for_writer(r, timeout_s)) {
     std::fprintf(stderr, "guidelockctl events: no guidelockd for cavity '%s' within %.1f s\n",
@@ -257,9 +271,9 @@ int cmd_events(const std::string& cavity, double timeout_s, bool as_json, bool f
   return Exit::kOk;
 }
 
-int cmd_telemetry(const std::string& cavity, double timeout_s, double duration_s,
-                  const std::string& csv_path, bool reliable) {
-  gl::dds::Participant p(0);
+int cmd_telemetry(const std::string& cavity, double timeout_s, const SecurityOptions& security,
+                  double duration_s, const std::string& csv_path, bool reliable) {
+  gl::dds::Participant p(0, security);
   gl::dds::Reader<gl_msg_Telemetry> r(
       p, cavity, reliable ? gl::dds::Profile::kTelemetryReliable : gl::dds::Profile::kTelemetry);
   if (!wait_for_writer(r, timeout_s)) {
@@ -321,14 +335,19 @@ int main(int argc, char** argv) {
 
   CLI::App app{
       "guidelockctl: command and observe guidelockd over DDS.\n"
-      "Exit codes: 0 ok, 2 usage, 3 rejected, 4 timeout, 5 no daemon, 6 DDS error, "
-      "7 not permitted."};
+      "Exit codes: 0 ok, 2 usage or unusable --secure files (nothing sent), 3 rejected, "
+      "4 timeout, 5 no daemon, 6 DDS error, 7 not permitted by DDS Security."};
   std::string cavity = "arm1";
   double timeout_s = 5.0;
   app.add_option("--cavity", cavity, "cavity name (the daemon's --cavity)")->capture_default_str();
   app.add_option("--timeout", timeout_s, "seconds to wait for the daemon's answer")
       ->check(CLI::PositiveNumber)
       ->capture_default_str();
+  std::string secure_dir;
+  app.add_option("--secure", secure_dir,
+                 "DDS Security: a role directory made by guidelock-pki (identity_ca.pem, "
+                 "cert.pem, key.pem, permissions_ca.pem, governance.p7s, permissions.p7s)")
+      ->envname("GUIDELOCK_SECURE_DIR");
   app.require_subcommand(1);
 
   gl::client::CommandSpec arm_spec;
@@ -377,16 +396,21 @@ int main(int argc, char** argv) {
     return rc == 0 ? Exit::kOk : Exit::kUsage;
   }
 
+  SecurityOptions security;
+  if (!secure_dir.empty()) {
+    security.enabled = true;
+    security.files = gl::dds::security_files_in(secure_dir);
+  }
   try {
     if (arm->parsed()) {
       arm_spec.strategy = strategy;
       arm_spec.mode = mode;
-      return run_command(cavity, timeout_s, arm_spec, "arm");
+      return run_command(cavity, timeout_s, security, arm_spec, "arm");
     }
     const auto simple = [&](gl_msg_CommandKind k, const char* what) {
       gl::client::CommandSpec s;
       s.kind = k;
-      return run_command(cavity, timeout_s, s, what);
+      return run_command(cavity, timeout_s, security, s, what);
     };
     if (disarm->parsed()) return simple(gl_msg_DISARM, "disarm");
     if (abort->parsed()) return simple(gl_msg_ABORT, "abort");
@@ -404,15 +428,27 @@ int main(int argc, char** argv) {
         }
         s.settings.push_back(*kv);
       }
-      return run_command(cavity, timeout_s, s, "set");
+      return run_command(cavity, timeout_s, security, s, "set");
     }
-    if (params->parsed()) return cmd_params(cavity, timeout_s, as_json);
-    if (status->parsed()) return cmd_status(cavity, timeout_s, as_json, watch, duration_s);
-    if (events->parsed()) return cmd_events(cavity, timeout_s, as_json, follow);
-    if (telemetry->parsed()) return cmd_telemetry(cavity, timeout_s, tele_s, csv_path, reliable);
+    if (params->parsed()) return cmd_params(cavity, timeout_s, security, as_json);
+    if (status->parsed())
+      return cmd_status(cavity, timeout_s, security, as_json, watch, duration_s);
+    if (events->parsed()) return cmd_events(cavity, timeout_s, security, as_json, follow);
+    if (telemetry->parsed())
+      return cmd_telemetry(cavity, timeout_s, security, tele_s, csv_path, reliable);
+  } catch (const gl::dds::SecurityError& e) {
+    std::fprintf(stderr, "guidelockctl: %s (nothing was sent)\n", e.what());
+    return Exit::kUsage;
   } catch (const gl::dds::Error& e) {
+    if (e.code() == DDS_RETCODE_NOT_ALLOWED_BY_SECURITY) {
+      std::fprintf(stderr,
+                   "guidelockctl: not permitted by DDS Security: %s (the permissions of %s do "
+                   "not grant this for cavity '%s'; nothing was sent)\n",
+                   e.what(), secure_dir.c_str(), cavity.c_str());
+      return Exit::kNotPermitted;
+    }
     std::fprintf(stderr, "guidelockctl: DDS: %s\n", e.what());
-    return e.code() == DDS_RETCODE_NOT_ALLOWED_BY_SECURITY ? Exit::kNotPermitted : Exit::kDdsError;
+    return Exit::kDdsError;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "guidelockctl: %s\n", e.what());
     return Exit::kDdsError;

@@ -10,6 +10,7 @@
 #include <spdlog/spdlog.h>
 #include <nlohmann/json.hpp>
 
+#include "config/toml_config.hpp"
 #include "daemon/dds_bridge.hpp"
 #include "daemon/notify.hpp"
 #include "daemon/supervisor.hpp"
@@ -85,6 +86,9 @@ DaemonConfig load_daemon_config(const CliOptions& cli) {
     }
   }
   if (!errors.empty()) throw ConfigException(std::move(errors));
+  // DDS Security files are checked here, before anything starts.
+  errors = check_dds_security(c.dds_security);
+  if (!errors.empty()) throw ConfigException(std::move(errors));
   return c;
 }
 
@@ -94,7 +98,13 @@ Runtime build_runtime(DaemonConfig config) {
   rt::BackendOptions bo;
   bo.sim = r.config.sim;
   bo.seed = static_cast<std::uint64_t>(r.config.daemon.seed);
+  bo.dsk = r.config.dsk;
   r.backend = rt::make_backend(r.config.daemon.backend, bo);
+  if (auto* dsk = dynamic_cast<rt::DskBackend*>(r.backend.get())) {
+    dsk->set_link_observer([cavity = r.config.daemon.cavity](const std::string& what) {
+      spdlog::warn("[{}] dsk: {}", cavity, what);
+    });
+  }
   r.backend->configure(r.config.loop.block_size);
   derive_from_backend(r.config, *r.backend);
   ConfigErrors errors = validate_config(r.config, r.backend->info());
@@ -124,15 +134,27 @@ void start_rt_thread(Runtime& r) {
 int check_config(const std::string& path) {
   DaemonConfig c;
   ConfigErrors errors = load_config_file(path, c);
+  if (errors.empty()) errors = check_dds_security(c.dds_security);
   if (errors.empty()) {
     try {
       rt::BackendOptions bo;
       bo.sim = c.sim;
       bo.seed = static_cast<std::uint64_t>(c.daemon.seed);
+      bo.dsk = c.dsk;
       auto backend = rt::make_backend(c.daemon.backend, bo);
-      backend->configure(c.loop.block_size);
-      derive_from_backend(c, *backend);
-      errors = validate_config(c, backend->info());
+      if (c.daemon.backend == rt::DskBackend::kName) {
+        // Checking must not talk to the bridge (a running daemon may be using it): the
+        // device's sample rate and latency are checked when guidelockd starts.
+        rt::BackendInfo info;
+        info.name = rt::DskBackend::kName;
+        info.sample_rate_hz = c.lock.sample_rate_hz;
+        info.converter_latency_samples = c.lock.output_latency_samples - c.loop.block_size;
+        errors = validate_config(c, info);
+      } else {
+        backend->configure(c.loop.block_size);
+        derive_from_backend(c, *backend);
+        errors = validate_config(c, backend->info());
+      }
     } catch (const std::exception& e) {
       errors.push_back({"daemon.backend", e.what()});
     }
@@ -194,6 +216,7 @@ int run_daemon(const CliOptions& cli) {
   bo.status_rate_hz = c.daemon.status_rate_hz;
   bo.telemetry_batch = c.daemon.telemetry_batch;
   bo.rt_tid = r.thread->tid();
+  bo.security = c.dds_security;
   DdsBridge bridge(*r.loop, c, r.loop->controller().config(), bo);
   SupervisorOptions so = supervisor_options(c, cli);
   so.drain_results = false;  // the bridge's command thread answers the commands' results

@@ -9,6 +9,7 @@
 #include <fmt/format.h>
 
 #include "config/toml_config.hpp"
+#include "daemon/dds_bridge.hpp"
 #include "rt/loop.hpp"
 #include "rt/sim/sim_backend.hpp"
 
@@ -22,7 +23,8 @@ constexpr int kCalibrationSpeeds = 16;
 
 namespace {
 
-constexpr std::array<std::string_view, 5> kSections = {"daemon", "loop", "lock", "servo", "sim"};
+constexpr std::array<std::string_view, 6> kSections = {"daemon", "loop", "lock",
+                                                       "servo",  "sim",  "dsk"};
 
 // A section with both numeric keys (the generic loader) and string keys (StringParam rows).
 // Unknown keys are reported here, listing both kinds; the rest goes to config::load_section.
@@ -90,7 +92,7 @@ void load_config(const toml::table& root, DaemonConfig& c, ConfigErrors& errors)
     if (std::find(kSections.begin(), kSections.end(), k.str()) == kSections.end()) {
       errors.push_back({std::string(k.str()),
                         fmt::format("unknown section{}; valid sections: [daemon], [loop], [lock], "
-                                    "[servo], [sim]",
+                                    "[servo], [sim], [dsk], [dds]",
                                     config::detail::at(v))});
     }
   }
@@ -99,6 +101,7 @@ void load_config(const toml::table& root, DaemonConfig& c, ConfigErrors& errors)
   config::load_section(root, "lock", c.lock, lock::controller_params(), errors);
   config::load_section(root, "servo", c.servo, lock::servo_params(), errors);
   config::load_section(root, "sim", c.sim, sim::cavity_params(), errors);
+  load_mixed_section(root, "dsk", c.dsk, rt::dsk_params(), dsk_string_params(), errors);
   c.lock_keys_given.clear();
   if (const toml::table* t = root.get_as<toml::table>("lock")) {
     for (auto&& [k, v] : *t) c.lock_keys_given.emplace_back(k.str());
@@ -113,6 +116,12 @@ ConfigErrors load_config_file(const std::string& path, DaemonConfig& c) {
   } catch (const std::exception& e) {
     errors.push_back({path, e.what()});
     return errors;
+  }
+  // [dds] names files relative to the configuration file, so it is read here, not in
+  // load_config() (daemon/dds_bridge.hpp).
+  if (const toml::node* dds = root.get("dds")) {
+    load_dds_section(*dds, path, c.dds_security, errors);
+    root.erase("dds");
   }
   load_config(root, c, errors);
   return errors;
@@ -161,6 +170,18 @@ ConfigErrors validate_config(const DaemonConfig& c, const rt::BackendInfo& info)
   prefix_errors(validate(c.daemon), "daemon.", errors);
   prefix_errors(rt::validate(c.loop), "loop.", errors);
   prefix_errors(sim::validate(c.sim), "sim.", errors);
+  prefix_errors(rt::validate(c.dsk), "dsk.", errors);
+  if (c.daemon.backend != rt::SimBackend::kName) {
+    // Only the simulated cavity knows its own calibration; on hardware it is measured.
+    for (const char* key : {"pdh_gain", "trans_max", "actuator_gain"}) {
+      if (!c.lock_key_given(key)) {
+        errors.push_back({fmt::format("lock.{}", key),
+                          fmt::format("must be set in [lock] for the {} backend (it is measured on "
+                                      "the cavity; only the sim backend derives it)",
+                                      c.daemon.backend)});
+      }
+    }
+  }
   // validate_all() prefixes "lock." and "servo." itself.
   for (auto& e : lock::validate_all(c.lock, c.servo)) errors.push_back(std::move(e));
   for (auto& e : rt::check_consistency(c.loop, info, c.lock)) errors.push_back(std::move(e));

@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <cstring>
+#include <filesystem>
 
 namespace gl::daemon {
 namespace {
@@ -74,6 +75,74 @@ std::string refusal(gl_msg_CommandKind kind, const rt::CommandResult& r, lock::F
 
 }  // namespace
 
+void load_dds_section(const toml::node& node, const std::string& file, dds::SecurityOptions& out,
+                      ConfigErrors& errors) {
+  const toml::table* t = node.as_table();
+  if (t == nullptr) {
+    errors.push_back({"dds", "must be a table ([dds])"});
+    return;
+  }
+  const std::filesystem::path base = std::filesystem::path(file).parent_path();
+  const auto resolve = [&](const std::string& p) {
+    const std::filesystem::path path(p);
+    return (path.is_absolute() || base.empty() ? path : base / path).string();
+  };
+  std::string valid = "security, secure_dir";
+  for (const char* k : dds::kSecurityFileKeys) valid += std::string(", ") + k;
+  dds::SecurityOptions o = out;
+  dds::SecurityFiles given;
+  const std::size_t before = errors.size();
+  for (auto&& [k, v] : *t) {
+    const std::string key = "dds." + std::string(k.str());
+    if (k.str() == "security") {
+      if (const auto* b = v.as_boolean()) {
+        o.enabled = b->get();
+      } else {
+        errors.push_back({key, "wrong type: expected true or false"});
+      }
+      continue;
+    }
+    const bool is_dir = k.str() == "secure_dir";
+    std::string* slot = is_dir ? nullptr : dds::security_file(given, k.str());
+    if (!is_dir && slot == nullptr) {
+      errors.push_back({key, "unknown key; valid keys of [dds]: " + valid});
+      continue;
+    }
+    const auto* str = v.as_string();
+    if (str == nullptr || str->get().empty()) {
+      errors.push_back({key, "wrong type: expected a non-empty path (a string)"});
+      continue;
+    }
+    if (is_dir) {
+      o.files = dds::security_files_in(resolve(str->get()));
+    } else {
+      *slot = resolve(str->get());
+    }
+  }
+  for (const char* k : dds::kSecurityFileKeys) {
+    if (const std::string* g = dds::security_file(given, k); !g->empty()) {
+      *dds::security_file(o.files, k) = *g;
+    }
+    if (o.enabled && dds::security_file(o.files, k)->empty()) {
+      errors.push_back({std::string("dds.") + k,
+                        "required when dds.security = true (set it, or dds.secure_dir to a "
+                        "guidelock-pki role directory)"});
+    }
+  }
+  if (errors.size() == before) out = o;
+}
+
+ConfigErrors check_dds_security(const dds::SecurityOptions& security) {
+  ConfigErrors errors;
+  if (!security.enabled) return errors;
+  try {
+    dds::verify_security_files(security.files);
+  } catch (const dds::SecurityError& e) {
+    errors.push_back({"dds." + e.key(), e.path() + " " + e.reason()});
+  }
+  return errors;
+}
+
 ConfigErrors apply_settings(const std::vector<std::pair<std::string, double>>& settings,
                             lock::ControllerOptions& lock_options,
                             lock::ServoOptions& servo_options) {
@@ -109,7 +178,7 @@ DdsBridge::DdsBridge(rt::Loop& loop, const DaemonConfig& config,
       options_(std::move(options)),
       loop_options_(config.loop),
       backend_name_(config.daemon.backend),
-      participant_(0),
+      participant_(0, options_.security),
       telemetry_(participant_, options_.cavity, dds::Profile::kTelemetry),
       events_(participant_, options_.cavity, dds::Profile::kLockEvent),
       status_(participant_, options_.cavity, dds::Profile::kStatus),
@@ -129,8 +198,11 @@ DdsBridge::DdsBridge(rt::Loop& loop, const DaemonConfig& config,
   const int decimation = std::max(1, config.loop.telemetry_decimation);
   frame_dt_s_ = decimation / running.options.sample_rate_hz;
   started_ = Clock::now();
-  spdlog::info("dds: cavity {} on domain 0, partition {}, {}", options_.cavity, options_.cavity,
-               dds::effective_config_source());
+  spdlog::info("dds: cavity {} on domain 0, partition {}, {}{}", options_.cavity, options_.cavity,
+               dds::effective_config_source(),
+               options_.security.enabled
+                   ? ", DDS Security on (identity " + options_.security.files.certificate + ")"
+                   : ", DDS Security off");
 }
 
 DdsBridge::~DdsBridge() { stop(); }
@@ -475,6 +547,14 @@ void DdsBridge::publish_status(const rt::LoopStatus& s) {
   st.backend_ok = h.errors == 0 || h.last_error == rt::BackendStatus::kOk;
   dds::set_string(st.backend_health,
                   fmt::format("{} blocks read, {} errors", h.blocks_read, h.errors));
+  st.backend_link_up = h.link_up;
+  gl_msg_ReasonCount backend_counters[rt::BackendHealth::kMaxCounters]{};
+  const auto nb = static_cast<std::uint32_t>(h.counter_count);
+  for (std::uint32_t i = 0; i < nb; ++i) {
+    dds::set_string(backend_counters[i].reason, h.counters[i].name);
+    backend_counters[i].count = h.counters[i].value;
+  }
+  st.backend_counters = {nb, nb, backend_counters, false};
   st.controller_time_s = s.time_s;
   st.uptime_s = std::chrono::duration<double>(Clock::now() - started_).count();
   count(status_.write(st));

@@ -40,7 +40,7 @@ int main(int argc, char** argv) {
   std::string cavity;
   app.add_option("--config", cli.config_path, "configuration file (TOML); default: built-in")
       ->check(CLI::ExistingFile);
-  app.add_option("--backend", backend, "device backend (overrides daemon.backend): sim");
+  app.add_option("--backend", backend, "device backend (overrides daemon.backend): sim or dsk");
   app.add_option("--cavity", cavity,
                  "short cavity name keying everything published (overrides daemon.cavity)");
   int seed = -1;

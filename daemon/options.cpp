@@ -39,7 +39,7 @@ const std::array kStrings = {
         return true;
       },
       [](const O& o) { return o.cavity; }},
-    S{"backend", "device backend", "sim",
+    S{"backend", "device backend", "sim or dsk",
       [](O& o, std::string_view v) {
         const auto names = rt::backend_names();
         if (std::find(names.begin(), names.end(), v) == names.end()) return false;
@@ -80,6 +80,21 @@ const std::array kLoopStrings = {
 
 std::span<const Param<DaemonOptions>> daemon_params() { return kParams; }
 std::span<const StringParam<DaemonOptions>> daemon_string_params() { return kStrings; }
+
+namespace {
+const std::array kDskStrings = {
+    StringParam<rt::DskOptions>{"device", "the bridge's serial device (or a stable symlink to it)",
+                                "a device path",
+                                [](rt::DskOptions& o, std::string_view v) {
+                                  if (v.empty()) return false;
+                                  o.device = std::string(v);
+                                  return true;
+                                },
+                                [](const rt::DskOptions& o) { return o.device; }},
+};
+}  // namespace
+
+std::span<const StringParam<rt::DskOptions>> dsk_string_params() { return kDskStrings; }
 std::span<const StringParam<rt::LoopOptions>> loop_string_params() { return kLoopStrings; }
 
 bool valid_cavity_name(std::string_view name) noexcept {

@@ -8,9 +8,11 @@
 #include <string_view>
 #include <vector>
 
+#include "idl/security.hpp"
 #include "lock/options.hpp"
 #include "lock/param_table.hpp"
 #include "lock/servo.hpp"
+#include "rt/dsk/dsk_backend.hpp"
 #include "rt/options.hpp"
 #include "sim/cavity_options.hpp"
 
@@ -50,6 +52,7 @@ struct StringParam {
 
 std::span<const StringParam<DaemonOptions>> daemon_string_params();
 std::span<const StringParam<rt::LoopOptions>> loop_string_params();
+std::span<const StringParam<rt::DskOptions>> dsk_string_params();
 
 ConfigErrors validate(const DaemonOptions& o);
 
@@ -63,6 +66,8 @@ struct DaemonConfig {
   lock::ControllerOptions lock;
   lock::ServoOptions servo;
   sim::CavityOptions sim;
+  dds::SecurityOptions dds_security;  // [dds] (load_dds_section in daemon/dds_bridge.hpp)
+  rt::DskOptions dsk;                 // [dsk]: the DSK6713IF serial bridge (backend = "dsk")
   // Keys of [lock] the file set explicitly: the others that the backend determines
   // (sample_rate_hz, output_latency_samples; pdh_gain and trans_max for the sim backend) are
   // derived from it instead of taking the built-in defaults.

@@ -49,6 +49,7 @@ Supervisor::Supervisor(rt::Loop& loop, const Notifier& notifier, SupervisorOptio
 void Supervisor::poll(Clock::time_point now) {
   drain();
   flush_missed(now, false);
+  flush_backend(now, false);
   const rt::LoopStatus s = loop_.status();
   update_readiness(s, now);
   update_watchdog(now);
@@ -70,6 +71,7 @@ void Supervisor::poll(Clock::time_point now) {
 void Supervisor::final_pass(Clock::time_point now) {
   drain();
   flush_missed(now, true);
+  flush_backend(now, true);
   if (hooks_.on_poll) hooks_.on_poll(now);
 }
 
@@ -81,6 +83,7 @@ void Supervisor::run(const rt::RtThread& thread, const std::function<bool()>& st
   }
   poll(Clock::now());
   flush_missed(Clock::now(), true);
+  flush_backend(Clock::now(), true);
 }
 
 void Supervisor::drain() {
@@ -136,8 +139,20 @@ void Supervisor::log_event(const rt::LogEvent& e) {
                     lock::to_string(static_cast<lock::FaultCode>(e.a)));
       break;
     case rt::LogCode::kBackendError:
-      spdlog::error("[{}] t={:.4f} s backend error: {}", c, t,
-                    rt::to_string(static_cast<rt::BackendStatus>(e.a)));
+      // A flaky link fails and recovers many times a second: the first failure is logged at
+      // once, the rest summed into one line per second at most (flush_backend).
+      if (Clock::now() >= next_backend_log_) {
+        spdlog::error("[{}] t={:.4f} s backend error: {}", c, t,
+                      rt::to_string(static_cast<rt::BackendStatus>(e.a)));
+        next_backend_log_ = Clock::now() + std::chrono::seconds(1);
+      } else {
+        ++backend_runs_pending_;
+        backend_last_error_ = static_cast<rt::BackendStatus>(e.a);
+      }
+      break;
+    case rt::LogCode::kBackendRecovered:
+      backend_failed_pending_ += static_cast<std::uint64_t>(e.a);
+      backend_recovered_ = true;
       break;
     case rt::LogCode::kRampDone:
       spdlog::info("[{}] output ramped to zero", c);
@@ -146,6 +161,27 @@ void Supervisor::log_event(const rt::LogEvent& e) {
       spdlog::info("[{}] RT loop stopped", c);
       break;
   }
+}
+
+void Supervisor::flush_backend(Clock::time_point now, bool force) {
+  if ((backend_runs_pending_ == 0 && !backend_recovered_) || (!force && now < next_backend_log_))
+    return;
+  if (backend_runs_pending_ > 0) {
+    spdlog::error(
+        "[{}] backend: {} more failure(s) (last: {}); {} failed block(s) in all since "
+        "the last report",
+        options_.cavity, backend_runs_pending_, rt::to_string(backend_last_error_),
+        backend_failed_pending_);
+  } else {
+    spdlog::warn(
+        "[{}] backend working again after {} failed block(s); a fault stays latched "
+        "until reset",
+        options_.cavity, backend_failed_pending_);
+  }
+  backend_runs_pending_ = 0;
+  backend_failed_pending_ = 0;
+  backend_recovered_ = false;
+  next_backend_log_ = now + std::chrono::seconds(1);
 }
 
 void Supervisor::flush_missed(Clock::time_point now, bool force) {
@@ -214,6 +250,7 @@ void Supervisor::log_status(const rt::LoopStatus& s) const {
 
 void Supervisor::log_summary() {
   flush_missed(Clock::now(), true);
+  flush_backend(Clock::now(), true);
   log_status(loop_.status());
 }
 

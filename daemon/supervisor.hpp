@@ -70,6 +70,7 @@ class Supervisor {
   void drain();
   void log_event(const rt::LogEvent& e);
   void flush_missed(Clock::time_point now, bool force);
+  void flush_backend(Clock::time_point now, bool force);
   void update_readiness(const rt::LoopStatus& s, Clock::time_point now);
   void update_watchdog(Clock::time_point now);
   void log_status(const rt::LoopStatus& s) const;
@@ -93,6 +94,12 @@ class Supervisor {
   std::uint64_t missed_pending_ = 0;  // their missed blocks
   std::uint64_t missed_total_ = 0;
   Clock::time_point next_missed_log_{};
+  // Backend failures summed between log lines (flush_backend).
+  std::uint64_t backend_runs_pending_ = 0;
+  std::uint64_t backend_failed_pending_ = 0;
+  bool backend_recovered_ = false;
+  rt::BackendStatus backend_last_error_ = rt::BackendStatus::kOk;
+  Clock::time_point next_backend_log_{};
 
   std::uint64_t pings_ = 0;
   std::uint64_t records_ = 0;

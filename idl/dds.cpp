@@ -27,13 +27,15 @@ void apply_profile(dds_qos_t* q, Profile p, bool writer) {
     case Profile::kTelemetry:
     case Profile::kTelemetryReliable:
       // The writer offers reliable so a reliable reader can ask for it; a best-effort reader
-      // matches too. Keep-last writers never block the publishing thread.
+      // matches too. Keep-last writers never block the publishing thread; the writer keeps 1 s
+      // of batches (100 of ~4 KB) for retransmission, so a reliable reader on a busy machine
+      // that falls behind for less than that still sees every batch.
       if (writer || p == Profile::kTelemetryReliable) {
         dds_qset_reliability(q, DDS_RELIABILITY_RELIABLE, seconds(0.01));
       } else {
         dds_qset_reliability(q, DDS_RELIABILITY_BEST_EFFORT, 0);
       }
-      dds_qset_history(q, DDS_HISTORY_KEEP_LAST, writer ? 16 : 256);
+      dds_qset_history(q, DDS_HISTORY_KEEP_LAST, writer ? 100 : 256);
       dds_qset_durability(q, DDS_DURABILITY_VOLATILE);
       break;
     case Profile::kLockEvent:

@@ -9,10 +9,16 @@ add_library(gl_rt
   rt_thread.cpp
   thread_setup.cpp
   sim/sim_backend.cpp
+  dsk/protocol.cpp
+  dsk/custom_baud.cpp
+  dsk/dsk_backend.cpp
 )
 
 target_include_directories(gl_rt PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(gl_rt PUBLIC gl_lock gl_sim fmt::fmt Threads::Threads)
+# Boost.Asio (serial_port) and Boost.CRC are header-only in Debian's Boost 1.74.
+find_package(Boost 1.74 REQUIRED)
+target_link_libraries(gl_rt PRIVATE Boost::headers)
 
 gl_add_test(NAME rt_tests
   SOURCES ${PROJECT_SOURCE_DIR}/tests/unit/rt_spsc_ring_test.cpp
@@ -21,7 +27,23 @@ gl_add_test(NAME rt_tests
           ${PROJECT_SOURCE_DIR}/tests/unit/rt_schedule_test.cpp
           ${PROJECT_SOURCE_DIR}/tests/unit/rt_loop_test.cpp
           ${PROJECT_SOURCE_DIR}/tests/unit/rt_sim_backend_test.cpp
+          ${PROJECT_SOURCE_DIR}/tests/unit/rt_dsk_protocol_test.cpp
   LIBS gl_rt)
+
+# The DSK bridge parser's fuzz target (tests/fuzz/), run for a bounded time by a seeded mutation
+# driver, compiled together with the protocol under ASan and UBSan so that any read outside the
+# parser's data aborts. `make fuzz` runs the same target under libFuzzer (clang).
+if(GUIDELOCK_BUILD_TESTS AND NOT GUIDELOCK_TSAN)
+  add_executable(dsk_fuzz_driver ${PROJECT_SOURCE_DIR}/tests/fuzz/dsk_fuzz_driver.cpp
+                                 ${PROJECT_SOURCE_DIR}/tests/fuzz/dsk_parser_fuzz.cpp
+                                 dsk/protocol.cpp)
+  target_include_directories(dsk_fuzz_driver PRIVATE ${PROJECT_SOURCE_DIR})
+  target_link_libraries(dsk_fuzz_driver PRIVATE Boost::headers)
+  target_compile_options(dsk_fuzz_driver PRIVATE -fsanitize=address,undefined
+                                                 -fno-sanitize-recover=all -fno-omit-frame-pointer)
+  target_link_options(dsk_fuzz_driver PRIVATE -fsanitize=address,undefined)
+  add_test(NAME dsk_parser_fuzz COMMAND dsk_fuzz_driver --seconds 10 --seed 20261214)
+endif()
 
 # Its own executable: it interposes malloc and friends, which the sanitizers' own allocator
 # also does (the two cannot coexist), so sanitizer builds leave it out.

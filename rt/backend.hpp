@@ -1,7 +1,7 @@
 // The device backend: where ADC frames come from and DAC values go, behind one interface
 // (the shape of ros2_control's SystemInterface: configure, start, read, write, stop, health).
 //
-// One folder per backend (rt/sim/, later rt/serial/), one factory that picks by name
+// One folder per backend (rt/sim/, rt/dsk/), one factory that picks by name
 // (rt/factory.hpp), no plugin machinery.
 //
 // Threading: configure() runs at setup on a normal thread and may throw. start(), read_block(),
@@ -9,6 +9,8 @@
 // no system calls other than the device's own I/O. health() may be called from any thread.
 #pragma once
 
+#include <array>
+#include <cstddef>
 #include <cstdint>
 #include <span>
 #include <string_view>
@@ -53,6 +55,19 @@ struct BackendHealth {
   std::uint64_t blocks_written = 0;
   std::uint64_t errors = 0;  // reads or writes that returned other than kOk
   BackendStatus last_error = BackendStatus::kOk;
+  bool link_up = true;  // false while a device backend has lost its device
+
+  // The backend's own counters (CRC errors, sequence gaps, reconnects...), by name, for Status.
+  struct Counter {
+    std::string_view name;
+    std::uint64_t value = 0;
+  };
+  static constexpr std::size_t kMaxCounters = 16;
+  std::array<Counter, kMaxCounters> counters{};
+  std::size_t counter_count = 0;
+  void add(std::string_view name, std::uint64_t value) noexcept {
+    if (counter_count < kMaxCounters) counters[counter_count++] = Counter{name, value};
+  }
 };
 
 class Backend {

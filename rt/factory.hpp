@@ -7,6 +7,7 @@
 #include <string_view>
 
 #include "rt/backend.hpp"
+#include "rt/dsk/dsk_backend.hpp"
 #include "sim/cavity_options.hpp"
 
 namespace gl::rt {
@@ -15,6 +16,7 @@ namespace gl::rt {
 struct BackendOptions {
   sim::CavityOptions sim;  // "sim": the simulated cavity
   std::uint64_t seed = 1;  // "sim": seed of every random process of the simulation
+  DskOptions dsk;          // "dsk": the DSK6713IF serial bridge
 };
 
 // The names make_backend() accepts, for messages and --help.

@@ -217,7 +217,6 @@ void Loop::cycle() noexcept {
   const BackendStatus rs = backend_.read_block(adc_);
   if (rs != BackendStatus::kOk) {
     ++backend_errors_;
-    log(LogCode::kBackendError, static_cast<std::int64_t>(rs));
     enter_safe_state(lock::FaultCode::kBackend);
     std::fill(adc_.begin(), adc_.end(), AdcFrame{});
   }
@@ -254,9 +253,19 @@ void Loop::cycle() noexcept {
   const BackendStatus ws = backend_.write_block(dac_);
   if (ws != BackendStatus::kOk) {
     ++backend_errors_;
-    log(LogCode::kBackendError, static_cast<std::int64_t>(ws));
     enter_safe_state(lock::FaultCode::kBackend);
   }
+  // One log event when the backend starts failing (or fails differently), one when it works
+  // again: a device that is gone fails every block, and the log must stay readable.
+  const BackendStatus now = rs != BackendStatus::kOk ? rs : ws;
+  if (now != BackendStatus::kOk) {
+    ++failed_blocks_;
+    if (now != last_backend_status_) log(LogCode::kBackendError, static_cast<std::int64_t>(now));
+  } else if (last_backend_status_ != BackendStatus::kOk) {
+    log(LogCode::kBackendRecovered, failed_blocks_);
+    failed_blocks_ = 0;
+  }
+  last_backend_status_ = now;
 
   lock::AttemptRecord r;
   while (controller_.pop_record(r)) rings_.records.push_from_rt(r);

@@ -155,6 +155,8 @@ class Loop {
   std::int64_t last_wake_ns_ = 0;
   std::int64_t last_exec_ns_ = 0;
   std::uint64_t backend_errors_ = 0;
+  BackendStatus last_backend_status_ = BackendStatus::kOk;
+  std::int64_t failed_blocks_ = 0;  // consecutive blocks with a backend error
 
   Seqlock<LoopStatus> status_;
   std::atomic<std::uint64_t> heartbeat_{0};

@@ -55,13 +55,14 @@ struct TelemetryFrame {
 
 // Events the RT thread reports; formatted into log lines by the non-RT side (daemon/).
 enum class LogCode : std::uint8_t {
-  kStarted,       // a = block size, b = pacing (0 real time, 1 free run, 2 backend)
-  kStateChanged,  // a = from, b = to (lock::State)
-  kLateBlocks,    // a = blocks late, caught up without skipping
-  kMissedBlocks,  // a = blocks missed, b = total missed; the grid was re-anchored
-  kSafeState,     // a = lock::FaultCode; output forced to zero
-  kBackendError,  // a = BackendStatus of the failed read or write
-  kRampDone,      // stop ramp finished, output zero
+  kStarted,           // a = block size, b = pacing (0 real time, 1 free run, 2 backend)
+  kStateChanged,      // a = from, b = to (lock::State)
+  kLateBlocks,        // a = blocks late, caught up without skipping
+  kMissedBlocks,      // a = blocks missed, b = total missed; the grid was re-anchored
+  kSafeState,         // a = lock::FaultCode; output forced to zero
+  kBackendError,      // a = BackendStatus of the failed read or write (first of a run of failures)
+  kBackendRecovered,  // a = consecutive blocks that had failed
+  kRampDone,          // stop ramp finished, output zero
   kStopped,
 };
 

@@ -13,9 +13,9 @@
 #include <cstring>
 #include <stdexcept>
 
+#include <fmt/format.h>
 #include <boost/asio/io_context.hpp>
 #include <boost/asio/serial_port.hpp>
-#include <fmt/format.h>
 
 namespace gl::rt {
 namespace dsk {
@@ -28,8 +28,8 @@ using P = Param<DskOptions>;
 using O = DskOptions;
 
 const std::array kParams = {
-    P{"baud", "bit/s", "serial link rate (8N1); ptys and CDC-ACM devices ignore it", &O::baud,
-      9600, 50e6},
+    P{"baud", "bit/s", "serial link rate (8N1); ptys and CDC-ACM devices ignore it", &O::baud, 9600,
+      50e6},
     P{"dac_lead_samples", "samples",
       "DAC blocks apply this long after the ADC block they answer, beyond the block itself",
       &O::dac_lead_samples, 0, 4096},
@@ -37,8 +37,8 @@ const std::array kParams = {
       &O::dac_timeout_s, 1e-4, 1.0},
     P{"read_timeout", "s", "no ADC block for this long is a timeout", &O::read_timeout_s, 1e-3,
       1.0},
-    P{"lost_after", "s", "timeouts for this long make the host reopen the device",
-      &O::lost_after_s, 0.01, 60.0},
+    P{"lost_after", "s", "timeouts for this long make the host reopen the device", &O::lost_after_s,
+      0.01, 60.0},
     P{"connect_timeout", "s", "a connection attempt waits this long for the bridge's HELLO",
       &O::connect_timeout_s, 0.05, 60.0},
     P{"reconnect_min", "s", "first reconnection backoff", &O::reconnect_min_s, 0.01, 10.0},
@@ -156,8 +156,7 @@ void DskBackend::configure(int block_size) {
   dsk::Config stop;
   stop.block_size = static_cast<std::uint16_t>(block_size_);
   stop.dac_lead_samples = static_cast<std::uint16_t>(options_.dac_lead_samples);
-  stop.dac_timeout_samples =
-      static_cast<std::uint32_t>(std::llround(options_.dac_timeout_s * fs));
+  stop.dac_timeout_samples = static_cast<std::uint32_t>(std::llround(options_.dac_timeout_s * fs));
   stop.command = dsk::kConfigStop;
   stop_frame_bytes_ = dsk::encode_config(stop_frame_, 0, 0, stop);
   dsk::Config start = stop;
@@ -175,7 +174,8 @@ void DskBackend::connect_or_throw(bool start_stream) {
   if (p.port.is_open()) p.port.close(ec);
   fd_ = -1;
   p.port.open(dev, ec);  // Asio opens O_RDWR | O_NOCTTY and makes the line raw
-  if (ec) throw std::runtime_error(fmt::format("dsk.device: cannot open {}: {}", dev, ec.message()));
+  if (ec)
+    throw std::runtime_error(fmt::format("dsk.device: cannot open {}: {}", dev, ec.message()));
   const auto option = [&](const auto& o, std::string_view what) {
     p.port.set_option(o, ec);
     if (ec) {
@@ -246,7 +246,8 @@ void DskBackend::connect_or_throw(bool start_stream) {
     pollfd pfd{fd, POLLIN, 0};
     const int r = ::poll(&pfd, 1, 20);
     if (r < 0 && errno != EINTR) {
-      throw std::runtime_error(fmt::format("dsk.device: poll on {}: {}", dev, std::strerror(errno)));
+      throw std::runtime_error(
+          fmt::format("dsk.device: poll on {}: {}", dev, std::strerror(errno)));
     }
     if (r > 0) {
       const std::span<std::uint8_t> area = parser_.write_area();
@@ -254,8 +255,8 @@ void DskBackend::connect_or_throw(bool start_stream) {
       if (got > 0) {
         parser_.commit(static_cast<std::size_t>(got));
       } else if (got == 0 || (errno != EAGAIN && errno != EINTR)) {
-        throw std::runtime_error(fmt::format("dsk.device: {} closed during the handshake: {}",
-                                             dev, got == 0 ? "end of file" : std::strerror(errno)));
+        throw std::runtime_error(fmt::format("dsk.device: {} closed during the handshake: {}", dev,
+                                             got == 0 ? "end of file" : std::strerror(errno)));
       }
     }
     dsk::Frame f;
@@ -270,8 +271,8 @@ void DskBackend::connect_or_throw(bool start_stream) {
       if (f.header.type == dsk::FrameType::kError) {
         dsk::ErrorReport e;
         if (dsk::decode_error(f.payload, e) && e.code == dsk::ErrorCode::kUnsupportedConfig) {
-          static constexpr std::string_view kWhat[] = {"?", "block size", "DAC lead",
-                                                       "DAC timeout", "command"};
+          static constexpr std::string_view kWhat[] = {"?", "block size", "DAC lead", "DAC timeout",
+                                                       "command"};
           throw std::runtime_error(fmt::format(
               "dsk: the bridge on {} refuses the {} (block size {}, DAC lead {} samples, DAC "
               "timeout {} samples)",
@@ -316,9 +317,9 @@ void DskBackend::connect_or_throw(bool start_stream) {
               h.dac_latency_samples));
         }
       }
-      if (start_stream && (h.block_size != cfg.block_size ||
-                           h.dac_lead_samples != cfg.dac_lead_samples ||
-                           h.dac_timeout_samples != cfg.dac_timeout_samples)) {
+      if (start_stream &&
+          (h.block_size != cfg.block_size || h.dac_lead_samples != cfg.dac_lead_samples ||
+           h.dac_timeout_samples != cfg.dac_timeout_samples)) {
         throw std::runtime_error(fmt::format(
             "dsk: the bridge on {} runs block size {}, DAC lead {}, DAC timeout {} samples; asked "
             "for {}, {}, {}",

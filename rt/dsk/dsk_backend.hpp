@@ -43,19 +43,19 @@ namespace gl::rt {
 
 struct DskOptions {
   std::string device = "/dev/ttyUSB0";  // the bridge's serial device (or a stable symlink)
-  int baud = 12'000'000;            // link rate [bit/s]; [9600, 50e6]; ignored by ptys and
-                                    // CDC-ACM devices
-  int dac_lead_samples = 60;        // DAC applied this long after the block it answers, beyond
-                                    // the block itself [samples]; [0, 4096]
-  double dac_timeout_s = 5e-3;      // bridge: no DAC value for this long -> output zero [s];
-                                    // [1e-4, 1]
-  double read_timeout_s = 20e-3;    // host: no ADC block for this long -> timeout [s]; [1e-3, 1]
-  double lost_after_s = 0.5;        // host: timeouts for this long -> reopen the device [s];
-                                    // [0.01, 60]
-  double connect_timeout_s = 2.0;   // how long a connection attempt waits for HELLO [s];
-                                    // [0.05, 60]
-  double reconnect_min_s = 0.1;     // first reconnection backoff [s]; [0.01, 10]
-  double reconnect_max_s = 5.0;     // backoff cap (doubles each failure) [s]; [0.01, 600]
+  int baud = 12'000'000;                // link rate [bit/s]; [9600, 50e6]; ignored by ptys and
+                                        // CDC-ACM devices
+  int dac_lead_samples = 60;            // DAC applied this long after the block it answers, beyond
+                                        // the block itself [samples]; [0, 4096]
+  double dac_timeout_s = 5e-3;          // bridge: no DAC value for this long -> output zero [s];
+                                        // [1e-4, 1]
+  double read_timeout_s = 20e-3;   // host: no ADC block for this long -> timeout [s]; [1e-3, 1]
+  double lost_after_s = 0.5;       // host: timeouts for this long -> reopen the device [s];
+                                   // [0.01, 60]
+  double connect_timeout_s = 2.0;  // how long a connection attempt waits for HELLO [s];
+                                   // [0.05, 60]
+  double reconnect_min_s = 0.1;    // first reconnection backoff [s]; [0.01, 10]
+  double reconnect_max_s = 5.0;    // backoff cap (doubles each failure) [s]; [0.01, 600]
 };
 
 // Numeric keys of [dsk]; `device` is a string key handled by the configuration layer.
@@ -148,9 +148,9 @@ class DskBackend final : public Backend {
     std::atomic<std::uint64_t> blocks_read{0}, blocks_written{0}, errors{0};
     std::atomic<BackendStatus> last_error{BackendStatus::kOk};
     std::atomic<std::uint64_t> crc_errors{0}, bad_headers{0}, version_mismatches{0},
-        bytes_discarded{0}, sequence_gaps{0}, index_gaps{0}, timeouts{0}, link_losses{0}, reconnects{0},
-        failed_connects{0}, bridge_errors{0}, late_dac{0}, dac_timeouts{0}, tx_overflows{0},
-        bridge_crc_errors{0}, bridge_held_samples{0};
+        bytes_discarded{0}, sequence_gaps{0}, index_gaps{0}, timeouts{0}, link_losses{0},
+        reconnects{0}, failed_connects{0}, bridge_errors{0}, late_dac{0}, dac_timeouts{0},
+        tx_overflows{0}, bridge_crc_errors{0}, bridge_held_samples{0};
   };
   Counters c_;
 };

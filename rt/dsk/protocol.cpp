@@ -320,9 +320,10 @@ ParseEvent Parser::next(Frame& out) noexcept {
     const std::uint8_t version = h[2];
     const std::uint8_t type = h[3];
     const std::size_t length = get_u16(h + 6);
-    const bool plausible = version == kProtocolVersion
-                               ? known_type(type) && plausible_v1(static_cast<FrameType>(type), length)
-                               : plausible_other_version(version, length);
+    const bool plausible =
+        version == kProtocolVersion
+            ? known_type(type) && plausible_v1(static_cast<FrameType>(type), length)
+            : plausible_other_version(version, length);
     if (!plausible) {
       ++counters_.bad_headers;
       skip(1);

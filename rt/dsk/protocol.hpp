@@ -77,11 +77,11 @@ struct Header {
 // HELLO: sent by the bridge every 100 ms while not streaming, and once in answer to each CONFIG.
 struct Hello {
   std::uint16_t firmware_version = 0;
-  std::uint16_t max_block_size = 0;      // [samples]
-  std::uint32_t sample_rate_hz = 0;      // ADC/DAC sample clock [Hz]
-  std::uint16_t block_size = 0;          // running block size [samples]; 0 = not streaming
-  std::uint8_t adc_channels = 2;         // PDH, transmission
-  std::uint8_t dac_channels = 1;         // the coil driver
+  std::uint16_t max_block_size = 0;       // [samples]
+  std::uint32_t sample_rate_hz = 0;       // ADC/DAC sample clock [Hz]
+  std::uint16_t block_size = 0;           // running block size [samples]; 0 = not streaming
+  std::uint8_t adc_channels = 2;          // PDH, transmission
+  std::uint8_t dac_channels = 1;          // the coil driver
   std::uint16_t dac_latency_samples = 0;  // DAC pipeline: applied value to analog output [samples]
   std::uint16_t dac_lead_samples = 0;     // accepted lead (CONFIG) [samples]
   std::uint32_t dac_timeout_samples = 0;  // accepted timeout (CONFIG) [samples]
@@ -105,12 +105,12 @@ inline constexpr std::uint8_t kConfigStart = 1;
 
 // HEARTBEAT: the bridge's cumulative counters since its last CONFIG start.
 struct Heartbeat {
-  std::uint32_t frames_received = 0;    // valid frames from the host
-  std::uint32_t crc_errors = 0;         // corrupted frames from the host
-  std::uint32_t bytes_discarded = 0;    // bytes skipped while resynchronising
-  std::uint32_t late_dac_blocks = 0;    // DAC blocks that arrived after their index
-  std::uint32_t held_samples = 0;       // samples output as zero for want of a DAC value
-  std::uint32_t dac_timeouts = 0;       // times the output was zeroed for lack of DAC blocks
+  std::uint32_t frames_received = 0;  // valid frames from the host
+  std::uint32_t crc_errors = 0;       // corrupted frames from the host
+  std::uint32_t bytes_discarded = 0;  // bytes skipped while resynchronising
+  std::uint32_t late_dac_blocks = 0;  // DAC blocks that arrived after their index
+  std::uint32_t held_samples = 0;     // samples output as zero for want of a DAC value
+  std::uint32_t dac_timeouts = 0;     // times the output was zeroed for lack of DAC blocks
 };
 
 enum class ErrorCode : std::uint16_t {

@@ -31,7 +31,8 @@ std::vector<std::uint8_t> valid_stream(std::mt19937_64& rng) {
       case 0: {
         gl::rt::AdcFrame a[kMaxBlockSize];
         const std::size_t b = 1 + rng() % kMaxBlockSize;
-        for (std::size_t k = 0; k < b; ++k) a[k] = {static_cast<std::int16_t>(rng()), static_cast<std::int16_t>(rng())};
+        for (std::size_t k = 0; k < b; ++k)
+          a[k] = {static_cast<std::int16_t>(rng()), static_cast<std::int16_t>(rng())};
         n = encode_adc(buf, seq, rng(), {a, b});
         break;
       }
@@ -69,7 +70,8 @@ void mutate(std::vector<std::uint8_t>& s, std::mt19937_64& rng) {
         s[at] ^= static_cast<std::uint8_t>(1U << (rng() % 8));
         break;
       case 1:
-        s.insert(s.begin() + static_cast<std::ptrdiff_t>(at), static_cast<std::uint8_t>(rng() % 2 ? 0xA5 : rng()));
+        s.insert(s.begin() + static_cast<std::ptrdiff_t>(at),
+                 static_cast<std::uint8_t>(rng() % 2 ? 0xA5 : rng()));
         break;
       case 2:
         s.erase(s.begin() + static_cast<std::ptrdiff_t>(at));
@@ -78,9 +80,9 @@ void mutate(std::vector<std::uint8_t>& s, std::mt19937_64& rng) {
         s.resize(at);  // truncation
         break;
       default: {  // a plausible header with a huge or odd length
-        const std::uint8_t h[] = {0xA5, 0x5A, static_cast<std::uint8_t>(rng() % 4),
-                                  static_cast<std::uint8_t>(rng()), 0, 0, static_cast<std::uint8_t>(rng()),
-                                  static_cast<std::uint8_t>(rng() % 8)};
+        const std::uint8_t h[] = {
+            0xA5, 0x5A, static_cast<std::uint8_t>(rng() % 4), static_cast<std::uint8_t>(rng()),
+            0,    0,    static_cast<std::uint8_t>(rng()),     static_cast<std::uint8_t>(rng() % 8)};
         s.insert(s.begin() + static_cast<std::ptrdiff_t>(at), h, h + sizeof h);
         break;
       }
@@ -92,16 +94,20 @@ void mutate(std::vector<std::uint8_t>& s, std::mt19937_64& rng) {
 
 int main(int argc, char** argv) {
   double seconds = 5.0;
-  std::uint64_t seed = static_cast<std::uint64_t>(std::chrono::steady_clock::now().time_since_epoch().count());
+  std::uint64_t seed =
+      static_cast<std::uint64_t>(std::chrono::steady_clock::now().time_since_epoch().count());
   for (int i = 1; i + 1 < argc; i += 2) {
-    if (std::strcmp(argv[i], "--seconds") == 0) seconds = std::atof(argv[i + 1]);
-    else if (std::strcmp(argv[i], "--seed") == 0) seed = std::strtoull(argv[i + 1], nullptr, 10);
+    if (std::strcmp(argv[i], "--seconds") == 0)
+      seconds = std::atof(argv[i + 1]);
+    else if (std::strcmp(argv[i], "--seed") == 0)
+      seed = std::strtoull(argv[i + 1], nullptr, 10);
     else {
       std::fprintf(stderr, "usage: %s [--seconds S] [--seed N]\n", argv[0]);
       return 2;
     }
   }
-  std::printf("dsk_fuzz_driver: seed %llu, %.1f s\n", static_cast<unsigned long long>(seed), seconds);
+  std::printf("dsk_fuzz_driver: seed %llu, %.1f s\n", static_cast<unsigned long long>(seed),
+              seconds);
   std::fflush(stdout);
   std::mt19937_64 rng(seed);
   const auto end = std::chrono::steady_clock::now() + std::chrono::duration<double>(seconds);

@@ -14,17 +14,20 @@
 #include <new>
 #include <thread>
 
+#include "rt/dsk/dsk_backend.hpp"
 #include "rt/loop.hpp"
 #include "rt/rt_thread.hpp"
 #include "rt/sim/sim_backend.hpp"
+#include "tests/unit/support/fast_bridge.hpp"
 
 namespace {
 
 std::atomic<bool> g_counting{false};
 std::atomic<std::uint64_t> g_allocations{0};
+thread_local bool t_counting = false;  // count this thread only (other threads may allocate)
 
 void count() noexcept {
-  if (g_counting.load(std::memory_order_relaxed)) {
+  if (g_counting.load(std::memory_order_relaxed) || t_counting) {
     g_allocations.fetch_add(1, std::memory_order_relaxed);
   }
 }
@@ -119,6 +122,36 @@ TEST(RealTimePath, TheRtThreadAllocatesNothingAfterReady) {
   thread.request_stop();
   thread.join();
   EXPECT_EQ(g_allocations.load(), 0U) << "seed " << kSeed;
+}
+
+// The dsk backend's RT calls over a real pty, fed at full speed by a fake bridge thread (which
+// allocates, and is not counted: only this thread is).
+TEST(RealTimePath, TheDskBackendAllocatesNothingPerBlock) {
+  gl::test::FastBridge bridge;
+  DskOptions o;
+  o.device = bridge.slave_path();
+  DskBackend backend(o);
+  backend.configure(gl::test::FastBridge::kBlock);
+  std::vector<AdcFrame> adc(gl::test::FastBridge::kBlock);
+  std::vector<std::int16_t> dac(gl::test::FastBridge::kBlock, 7);
+  ASSERT_EQ(backend.start(), BackendStatus::kOk);
+  for (int i = 0; i < 200; ++i) {  // warm-up: the handshake's answer, first blocks
+    backend.read_block(adc);
+    backend.write_block(dac);
+  }
+  const std::uint64_t errors_before = backend.health().errors;
+  std::uint64_t ok = 0;
+  g_allocations = 0;
+  t_counting = true;
+  for (int i = 0; i < 20000; ++i) {
+    if (backend.read_block(adc) == BackendStatus::kOk) ++ok;
+    backend.write_block(dac);
+  }
+  t_counting = false;
+  backend.stop();
+  EXPECT_EQ(g_allocations.load(), 0U);
+  EXPECT_EQ(ok, 20000U) << "blocks failed: the path measured was not the normal one";
+  EXPECT_EQ(backend.health().errors, errors_before);
 }
 
 TEST(RealTimePath, TheCounterSeesAnAllocation) {

@@ -134,7 +134,7 @@ TEST(DskProtocol, EveryControlFrameRoundTrips) {
 TEST(DskProtocol, HandBuiltFrameOfTheDocumentParses) {
   // docs/dsk-bridge-protocol.md, "Worked example": a DAC block of two samples.
   std::vector<std::uint8_t> b = {0xA5, 0x5A, 0x01, 0x11, 0x34, 0x12, 0x04, 0x00,  // sync .. len
-                                 0x10, 0x27, 0, 0, 0, 0, 0, 0,                    // index 10000
+                                 0x10, 0x27, 0,    0,    0,    0,    0,    0,     // index 10000
                                  0xFF, 0x7F, 0x00, 0x80};                         // 32767, -32768
   const std::uint32_t crc = crc32({b.data() + 2, b.size() - 2});
   EXPECT_EQ(crc, 0x07705E27U);  // the CRC the document prints for this frame
@@ -187,7 +187,8 @@ TEST(DskProtocol, ResynchronisesAfterCorruptionLosingOnlyTheFramesHit) {
     for (int k = 0; k < 3; ++k) {
       const int victim = std::uniform_int_distribution<int>(0, 49)(rng);
       const std::size_t len = (victim + 1 < 50 ? start[victim + 1] : stream.size()) - start[victim];
-      const std::size_t at = start[victim] + std::uniform_int_distribution<std::size_t>(0, len - 1)(rng);
+      const std::size_t at =
+          start[victim] + std::uniform_int_distribution<std::size_t>(0, len - 1)(rng);
       stream[at] ^= static_cast<std::uint8_t>(1U << std::uniform_int_distribution<int>(0, 7)(rng));
       hit[victim] = true;
     }
@@ -211,7 +212,8 @@ TEST(DskProtocol, InsertedAndDeletedBytesCostAtMostTheFramesTouched) {
       stream.insert(stream.end(), f.begin(), f.end());
     }
     const std::size_t frame = stream.size() / 30;
-    const std::size_t at = std::uniform_int_distribution<std::size_t>(frame, stream.size() - 2 * frame)(rng);
+    const std::size_t at =
+        std::uniform_int_distribution<std::size_t>(frame, stream.size() - 2 * frame)(rng);
     if (trial % 2 == 0) {
       stream.erase(stream.begin() + static_cast<std::ptrdiff_t>(at));
     } else {
@@ -242,8 +244,7 @@ TEST(DskProtocol, ForeignVersionIsReportedNotTakenForCorruption) {
 
 TEST(DskProtocol, ImplausibleHeadersAreSkippedWithoutWaiting) {
   // A sync word followed by an unknown type: skipped at once, the real frame behind it parses.
-  std::vector<std::uint8_t> s = {0xA5, 0x5A, 0x01, 0x77, 0, 0, 0xFF, 0xFF,
-                                 0,    0,    0,    0,    0, 0, 0,    0};
+  std::vector<std::uint8_t> s = {0xA5, 0x5A, 0x01, 0x77, 0, 0, 0xFF, 0xFF, 0, 0, 0, 0, 0, 0, 0, 0};
   const auto f = adc_frame(9, 180);
   s.insert(s.end(), f.begin(), f.end());
   Parser p;

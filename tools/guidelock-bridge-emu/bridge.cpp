@@ -108,8 +108,8 @@ void Bridge::handle(const dsk::Frame& f) {
   if (have_rx_seq_ && f.header.seq != static_cast<std::uint16_t>(rx_seq_ + 1) &&
       f.header.type == dsk::FrameType::kDac) {
     ++counters_.sequence_gaps;
-    send_error(dsk::ErrorCode::kSequenceGap,
-               static_cast<std::uint16_t>(f.header.seq - rx_seq_ - 1), next_sample_);
+    send_error(dsk::ErrorCode::kSequenceGap, static_cast<std::uint16_t>(f.header.seq - rx_seq_ - 1),
+               next_sample_);
   }
   have_rx_seq_ = true;
   rx_seq_ = f.header.seq;
@@ -131,9 +131,12 @@ void Bridge::on_config(const dsk::Config& c, std::uint16_t) {
   std::uint32_t bad = 0;
   if (c.command != dsk::kConfigStart && c.command != dsk::kConfigStop) bad = 4;
   if (c.command == dsk::kConfigStart) {
-    if (c.block_size < 1 || c.block_size > options_.max_block_size) bad = 1;
-    else if (c.dac_lead_samples > options_.max_lead_samples) bad = 2;
-    else if (c.dac_timeout_samples < 1) bad = 3;
+    if (c.block_size < 1 || c.block_size > options_.max_block_size)
+      bad = 1;
+    else if (c.dac_lead_samples > options_.max_lead_samples)
+      bad = 2;
+    else if (c.dac_timeout_samples < 1)
+      bad = 3;
   }
   if (bad != 0) {
     send_error(dsk::ErrorCode::kUnsupportedConfig, bad, next_sample_);
@@ -174,6 +177,10 @@ void Bridge::on_dac(const dsk::Frame& f) {
   if (at < next_sample_) {
     ++counters_.heartbeat.late_dac_blocks;
     counters_.max_late_samples = std::max(counters_.max_late_samples, next_sample_ - at);
+    static constexpr std::uint64_t kEdges[] = {20, 40, 100, 200, 1000};
+    std::size_t bin = 0;
+    while (bin < 5 && next_sample_ - at > kEdges[bin]) ++bin;
+    ++counters_.late_histogram[bin];
     send_error(dsk::ErrorCode::kLateDac, static_cast<std::uint32_t>(next_sample_ - at), at);
     return;
   }
@@ -244,8 +251,9 @@ int Bridge::advance() {
     emit([&](std::span<std::uint8_t> o) {
       return dsk::encode_heartbeat(o, tx_seq_++, next_sample_, hb);
     });
-    next_heartbeat_ = next_sample_ + static_cast<std::uint64_t>(std::llround(
-                                         options_.heartbeat_period_s * sample_rate_hz()));
+    next_heartbeat_ =
+        next_sample_ +
+        static_cast<std::uint64_t>(std::llround(options_.heartbeat_period_s * sample_rate_hz()));
   }
   return block_size_;
 }

@@ -29,11 +29,11 @@ namespace gl::tools::bridge {
 
 struct BridgeOptions {
   std::uint16_t firmware_version = 1;
-  int max_block_size = rt::dsk::kMaxBlockSize;  // [samples]
-  int max_lead_samples = 4096;                  // [samples]
-  int idle_tick_samples = 20;                   // advance() step while not streaming [samples]
-  double hello_period_s = 0.1;                  // HELLO while not streaming [s]
-  double heartbeat_period_s = 0.1;              // HEARTBEAT while streaming [s]
+  int max_block_size = rt::dsk::kMaxBlockSize;       // [samples]
+  int max_lead_samples = 4096;                       // [samples]
+  int idle_tick_samples = 20;                        // advance() step while not streaming [samples]
+  double hello_period_s = 0.1;                       // HELLO while not streaming [s]
+  double heartbeat_period_s = 0.1;                   // HEARTBEAT while streaming [s]
   std::uint8_t version = rt::dsk::kProtocolVersion;  // version byte of every frame sent
 };
 
@@ -43,6 +43,8 @@ struct BridgeCounters {
   rt::dsk::Heartbeat heartbeat;  // what the HEARTBEAT frames carry
   std::uint64_t early_dac_blocks = 0;
   std::uint64_t max_late_samples = 0;  // the latest a late DAC block arrived [samples]
+  // Late DAC blocks by how late: <= 20, 40, 100, 200, 1000, more samples.
+  std::array<std::uint64_t, 6> late_histogram{};
   std::uint64_t sequence_gaps = 0;
 };
 

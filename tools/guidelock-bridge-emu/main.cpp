@@ -18,8 +18,8 @@
 #include <fcntl.h>
 #include <poll.h>
 #include <sched.h>
-#include <sys/mman.h>
 #include <signal.h>
+#include <sys/mman.h>
 #include <termios.h>
 #include <time.h>
 #include <unistd.h>
@@ -36,8 +36,8 @@
 #include <stdexcept>
 #include <string>
 
-#include <CLI/CLI.hpp>
 #include <fmt/format.h>
+#include <CLI/CLI.hpp>
 
 #include "config/toml_config.hpp"
 #include "daemon/config.hpp"
@@ -115,7 +115,8 @@ struct Pty {
     }
     path = ::ptsname(master);
     slave = ::open(path.c_str(), O_RDWR | O_NOCTTY);
-    if (slave < 0) throw std::runtime_error(fmt::format("cannot open {}: {}", path, std::strerror(errno)));
+    if (slave < 0)
+      throw std::runtime_error(fmt::format("cannot open {}: {}", path, std::strerror(errno)));
     termios t{};
     ::tcgetattr(slave, &t);
     ::cfmakeraw(&t);
@@ -147,9 +148,8 @@ void print_lock_config(const gl::sim::CavityOptions& sim, int seed) {
   std::cout << "# The simulated cavity's calibration (guidelock-bridge-emu --print-lock-config),\n"
                "# for guidelockd on the dsk backend: what it derives itself on the sim backend.\n"
                "[lock]\n";
-  for (const char* key : {"pdh_gain", "trans_max", "actuator_gain", "cavity_pole",
-                          "actuator_pole", "gamma", "velocity_scale", "crossing_lag",
-                          "crossing_lag_slope"}) {
+  for (const char* key : {"pdh_gain", "trans_max", "actuator_gain", "cavity_pole", "actuator_pole",
+                          "gamma", "velocity_scale", "crossing_lag", "crossing_lag_slope"}) {
     const auto* p = gl::find_param(gl::lock::controller_params(), key);
     std::cout << fmt::format("{} = {:.9g}\n", key, gl::get_param(c.lock, *p));
   }
@@ -168,8 +168,7 @@ int main(int argc, char** argv) {
                  "TOML file whose [sim] section sets the simulated cavity (a guidelockd "
                  "configuration works; other sections are ignored)")
       ->check(CLI::ExistingFile);
-  app.add_option("--device", device,
-                 "play the bridge on this serial device instead of a new pty");
+  app.add_option("--device", device, "play the bridge on this serial device instead of a new pty");
   app.add_option("--link", link, "keep a symlink at this path pointing at the current pty");
   app.add_option("--seed", seed, "seed of the simulated cavity")->check(CLI::Range(0, 2147483647));
   app.add_option("--duration", duration, "stop after this many seconds (0 = run until signalled)")
@@ -180,7 +179,8 @@ int main(int argc, char** argv) {
       ->check(CLI::Range(0, 99));
   app.add_flag("--print-lock-config", print_config,
                "print the cavity's [lock] calibration as TOML and exit");
-  app.add_option("--corrupt", corrupt, "RATE[@AT+DUR]: flip a bit of a sent byte with this probability");
+  app.add_option("--corrupt", corrupt,
+                 "RATE[@AT+DUR]: flip a bit of a sent byte with this probability");
   app.add_option("--drop", drop, "RATE[@AT+DUR]: drop a sent byte with this probability");
   app.add_option("--stall", stall, "AT+DUR: the link sends and reads nothing");
   app.add_option("--disconnect", disconnect, "AT+DUR: close the pty; a new one after DUR");
@@ -221,7 +221,8 @@ int main(int argc, char** argv) {
       if (!link.empty()) std::cout << "link: " << link << "\n";
     } else {
       fd = ::open(device.c_str(), O_RDWR | O_NOCTTY | O_NONBLOCK);
-      if (fd < 0) throw std::runtime_error(fmt::format("cannot open {}: {}", device, std::strerror(errno)));
+      if (fd < 0)
+        throw std::runtime_error(fmt::format("cannot open {}: {}", device, std::strerror(errno)));
       termios t{};
       ::tcgetattr(fd, &t);
       ::cfmakeraw(&t);
@@ -233,7 +234,8 @@ int main(int argc, char** argv) {
     if (rt_priority > 0) {
       sched_param sp{};
       sp.sched_priority = rt_priority;
-      if (::sched_setscheduler(0, SCHED_FIFO, &sp) != 0 || ::mlockall(MCL_CURRENT | MCL_FUTURE) != 0) {
+      if (::sched_setscheduler(0, SCHED_FIFO, &sp) != 0 ||
+          ::mlockall(MCL_CURRENT | MCL_FUTURE) != 0) {
         std::cerr << fmt::format(
             "guidelock-bridge-emu: warning: SCHED_FIFO {} or mlockall refused ({}); running at "
             "normal priority, expect late DAC blocks on a busy machine\n",
@@ -255,16 +257,30 @@ int main(int argc, char** argv) {
     std::optional<std::int64_t> stream_t0;
     bool disconnected = false;
     bool version_set = false;
+    bool on_corrupt = false, on_drop = false, on_stall = false, on_disconnect = false,
+         on_version = false;
     std::vector<std::uint8_t> rx(8192), tx, backlog;
     constexpr std::size_t kTxFifoBytes = 65536;  // the bridge's transmit buffer: 64 ms of stream
     std::uint64_t sent_bytes = 0, reanchors = 0, overflows = 0;
+    std::int64_t max_behind_ns = 0;  // the longest this process fell behind its clock
 
     while (!g_stop.load()) {
       const std::int64_t now = now_ns();
       if (duration > 0.0 && now - t_start > static_cast<std::int64_t>(duration * 1e9)) break;
       if (!stream_t0 && bridge.streaming()) stream_t0 = now;
-      const double t = stream_t0 ? (now - *stream_t0) * 1e-9 : -1.0;
+      const double t = stream_t0 ? static_cast<double>(now - *stream_t0) * 1e-9 : -1.0;
       const bool stalled = w_stall && t >= 0 && w_stall->active(t);
+      // Announce each fault window on stdout as it opens and closes (tests time the reaction).
+      const auto announce = [&](const char* name, const std::optional<Window>& w, bool& was) {
+        const bool on = w && t >= 0 && w->active(t);
+        if (on != was) std::cout << "fault " << name << (on ? " on" : " off") << std::endl;
+        was = on;
+      };
+      announce("corrupt", w_corrupt, on_corrupt);
+      announce("drop", w_drop, on_drop);
+      announce("stall", w_stall, on_stall);
+      announce("disconnect", w_disconnect, on_disconnect);
+      announce("wrong-version", w_version, on_version);
 
       // Disconnect and reconnect.
       if (w_disconnect && t >= 0) {
@@ -317,7 +333,8 @@ int main(int argc, char** argv) {
         const bool dropping = w_drop && t >= 0 && w_drop->active(t);
         for (std::uint8_t b : out) {
           if (dropping && u01(rng) < w_drop->rate) continue;
-          if (corrupting && u01(rng) < w_corrupt->rate) b ^= static_cast<std::uint8_t>(1U << bit(rng));
+          if (corrupting && u01(rng) < w_corrupt->rate)
+            b ^= static_cast<std::uint8_t>(1U << bit(rng));
           tx.push_back(b);
         }
         bridge.discard_output();
@@ -347,6 +364,7 @@ int main(int argc, char** argv) {
       grid += tick;
       const std::int64_t after = now_ns();
       if (after - grid > tick) {
+        max_behind_ns = std::max(max_behind_ns, after - grid);
         grid = after;
         ++reanchors;
       }
@@ -358,8 +376,13 @@ int main(int argc, char** argv) {
         "samples), {} held samples, {} DAC timeouts, {} host CRC errors, {} bytes sent, {} "
         "re-anchors, {} transmit overflows\n",
         c.adc_blocks, c.dac_blocks, c.heartbeat.late_dac_blocks, c.max_late_samples,
-        c.heartbeat.held_samples,
-        c.heartbeat.dac_timeouts, c.heartbeat.crc_errors, sent_bytes, reanchors, overflows);
+        c.heartbeat.held_samples, c.heartbeat.dac_timeouts, c.heartbeat.crc_errors, sent_bytes,
+        reanchors, overflows);
+    const auto& lh = c.late_histogram;
+    std::cerr << fmt::format(
+        "guidelock-bridge-emu: late DAC blocks by lateness [samples]: <=20 {}, <=40 {}, <=100 {}, "
+        "<=200 {}, <=1000 {}, more {}; this process fell behind by up to {:.1f} ms\n",
+        lh[0], lh[1], lh[2], lh[3], lh[4], lh[5], static_cast<double>(max_behind_ns) * 1e-6);
     pty.close_all();
     if (!link.empty()) {
       std::error_code ec;
