@@ -101,6 +101,18 @@ Window parse_window(const std::string& flag, const std::string& s, bool with_rat
   return w;
 }
 
+// Opens a tty read-write and makes it raw (8 bits, no echo, no line editing).
+int open_raw(const std::string& path, int flags) {
+  const int fd = ::open(path.c_str(), O_RDWR | O_NOCTTY | flags);
+  if (fd < 0)
+    throw std::runtime_error(fmt::format("cannot open {}: {}", path, std::strerror(errno)));
+  termios t{};
+  ::tcgetattr(fd, &t);
+  ::cfmakeraw(&t);
+  ::tcsetattr(fd, TCSANOW, &t);
+  return fd;
+}
+
 // One pty: the master for the emulator, the slave kept open (raw) so the pty survives the host
 // closing it, and so nothing echoes before the host configures it.
 struct Pty {
@@ -114,13 +126,7 @@ struct Pty {
       throw std::runtime_error(fmt::format("cannot create a pty: {}", std::strerror(errno)));
     }
     path = ::ptsname(master);
-    slave = ::open(path.c_str(), O_RDWR | O_NOCTTY);
-    if (slave < 0)
-      throw std::runtime_error(fmt::format("cannot open {}: {}", path, std::strerror(errno)));
-    termios t{};
-    ::tcgetattr(slave, &t);
-    ::cfmakeraw(&t);
-    ::tcsetattr(slave, TCSANOW, &t);
+    slave = open_raw(path, 0);
   }
   void close_all() {
     if (slave >= 0) ::close(slave);
@@ -220,13 +226,7 @@ int main(int argc, char** argv) {
       std::cout << "pty: " << pty.path << "\n";
       if (!link.empty()) std::cout << "link: " << link << "\n";
     } else {
-      fd = ::open(device.c_str(), O_RDWR | O_NOCTTY | O_NONBLOCK);
-      if (fd < 0)
-        throw std::runtime_error(fmt::format("cannot open {}: {}", device, std::strerror(errno)));
-      termios t{};
-      ::tcgetattr(fd, &t);
-      ::cfmakeraw(&t);
-      ::tcsetattr(fd, TCSANOW, &t);
+      fd = open_raw(device, O_NONBLOCK);
       std::cout << "device: " << device << "\n";
     }
     std::cout.flush();
