@@ -4,13 +4,16 @@
 //   command_roundtrip_us {p50, p99}     write of a Command to its COMPLETED ack (>= 1000 disarms)
 //   command_accepted_us {p50, p99}      write to the ACCEPTED ack (validated and queued)
 //   ddsperf_ping_us {p50, p99}          ddsperf ping/pong round trip (medians of its 1 s lines)
-//   loop_p99_us {telemetry_on, telemetry_off}   the daemon's wake latency p99 (Status), 8 s each
+//   loop_p99_us {telemetry_on, telemetry_off}   the daemon's wake latency p99 (Status): medians
+//                                       of 3 alternating 3 s runs each (the runs too, under
+//                                       telemetry_on_runs / telemetry_off_runs), and
+//                                       with_commands: the command run's (telemetry on)
 //   discovery_ms                        a new client's participant created to its Command writer
 //                                       and CommandAck reader matched with the daemon's (median)
 //   secure_command_roundtrip_us {p50, p99}, secure_command_accepted_us, secure_discovery_ms,
 //   secure_loop_p99_us                  the same with DDS Security on (daemon and client, a PKI
 //                                       made by tools/guidelock-pki in a temporary directory)
-// The telemetry-on run and the secure run are alike (telemetry at 10 kHz with a reliable reader,
+// The command run and the secure run are alike (telemetry at 10 kHz with a reliable reader,
 // 1000 commands, then the discovery trials), so their figures compare. Every participant uses
 // the project's loopback-only configuration (CYCLONEDDS_URI is set to it here unless the caller
 // set one), with the security QoS properties in the secure run.
@@ -96,6 +99,8 @@ struct DaemonRun {
 };
 
 constexpr int kDiscoveryTrials = 7;
+constexpr int kLoopPairs = 3;      // telemetry on/off runs of the loop comparison
+constexpr double kLoopRunS = 3.0;  // each [s]
 
 DaemonRun run_daemon(const std::string& daemon, const std::string& cavity,
                      const std::string& config, double seconds, int commands, bool read_telemetry,
@@ -170,10 +175,20 @@ int main(int argc, char** argv) {
     const json ping = ddsperf_baseline(5.0);
     const std::string dir = "/tmp/gl-bench-" + std::to_string(getpid());
     std::system(("mkdir -p " + dir).c_str());
-    const DaemonRun on =
-        run_daemon(daemon, cavity, write_config(dir + "/on.toml", 20), 10.0, 1000, true);
-    const DaemonRun off =
-        run_daemon(daemon, cavity + "x", write_config(dir + "/off.toml", 0), 10.0, 0, false);
+    const std::string on_toml = write_config(dir + "/on.toml", 20);
+    const std::string off_toml = write_config(dir + "/off.toml", 0);
+    // The loop with telemetry on (10 kHz, a reliable reader) and off, nothing else running:
+    // alternating short runs, so a change of the machine's background load (this is a shared
+    // VM) falls on both sides alike; the medians of the runs are compared.
+    std::vector<double> loop_on, loop_off;
+    for (int i = 0; i < kLoopPairs; ++i) {
+      const std::string n = std::to_string(i);
+      loop_on.push_back(
+          run_daemon(daemon, cavity + "t" + n, on_toml, kLoopRunS, 0, true).loop_p99_us);
+      loop_off.push_back(
+          run_daemon(daemon, cavity + "o" + n, off_toml, kLoopRunS, 0, false).loop_p99_us);
+    }
+    const DaemonRun on = run_daemon(daemon, cavity, on_toml, 5.0, 1000, true);
     // The secure run, after every plain participant of this process is gone.
     const std::string pki = dir + "/pki";
     const std::string make_pki =
@@ -183,7 +198,7 @@ int main(int argc, char** argv) {
     operator_identity.enabled = true;
     operator_identity.files = gl::dds::security_files_in(pki + "/operator");
     const DaemonRun sec =
-        run_daemon(daemon, cavity + "s", write_config(dir + "/sec.toml", 20, pki + "/daemon"), 10.0,
+        run_daemon(daemon, cavity + "s", write_config(dir + "/sec.toml", 20, pki + "/daemon"), 5.0,
                    1000, true, operator_identity);
     std::system(("rm -rf " + dir).c_str());
     const json out = {
@@ -194,7 +209,12 @@ int main(int argc, char** argv) {
         {"command_accepted_us",
          {{"p50", percentile(on.accepted_us, 0.5)}, {"p99", percentile(on.accepted_us, 0.99)}}},
         {"ddsperf_ping_us", ping},
-        {"loop_p99_us", {{"telemetry_on", on.loop_p99_us}, {"telemetry_off", off.loop_p99_us}}},
+        {"loop_p99_us",
+         {{"telemetry_on", percentile(loop_on, 0.5)},
+          {"telemetry_off", percentile(loop_off, 0.5)},
+          {"telemetry_on_runs", loop_on},
+          {"telemetry_off_runs", loop_off},
+          {"with_commands", on.loop_p99_us}}},
         {"telemetry_batches_read", on.telemetry_batches},
         {"discovery_ms", percentile(on.discovery_ms, 0.5)},
         {"secure_command_roundtrip_us",
