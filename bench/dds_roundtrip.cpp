@@ -4,6 +4,7 @@
 //   command_roundtrip_us {p50, p99}     write of a Command to its COMPLETED ack (>= 1000 disarms)
 //   command_accepted_us {p50, p99}      write to the ACCEPTED ack (validated and queued)
 //   ddsperf_ping_us {p50, p99}          ddsperf ping/pong round trip (medians of its 1 s lines)
+//   rt_cpu                              the CPU the daemon's RT thread was pinned to (--rt-cpu)
 //   loop_p99_us {telemetry_on, telemetry_off}   the daemon's wake latency p99 (Status): medians
 //                                       of 3 alternating 3 s runs each (the runs too, under
 //                                       telemetry_on_runs / telemetry_off_runs), and
@@ -69,10 +70,16 @@ json ddsperf_baseline(double seconds) {
   return {{"p50", percentile(p50, 0.5)}, {"p99", percentile(p99, 0.5)}, {"lines", p50.size()}};
 }
 
+// The CPU the daemon's RT thread is pinned to ([loop] cpu), -1 for none; by default the last
+// CPU, as a commissioner would isolate it. On the 2-core development VM the medians of the
+// telemetry on/off runs differed by 0, 0, 3 and 11 % pinned, and by 5, 16 and 28 % unpinned
+// (seven runs of this program); the spread between runs of one side was up to a factor of 2.
+int g_rt_cpu = -1;
+
 std::string write_config(const std::string& path, int telemetry_decimation,
                          const std::string& secure_dir = {}) {
   std::ofstream f(path);
-  f << "[loop]\ntelemetry_decimation = " << telemetry_decimation << "\n";
+  f << "[loop]\ntelemetry_decimation = " << telemetry_decimation << "\ncpu = " << g_rt_cpu << "\n";
   if (!secure_dir.empty()) f << "[dds]\nsecurity = true\nsecure_dir = \"" << secure_dir << "\"\n";
   return path;
 }
@@ -166,7 +173,20 @@ DaemonRun run_daemon(const std::string& daemon, const std::string& cavity,
 }  // namespace
 
 int main(int argc, char** argv) {
-  const std::string daemon = argc > 1 ? argv[1] : GL_GUIDELOCKD;
+  // dds-roundtrip [--rt-cpu N] [GUIDELOCKD]
+  std::string daemon = GL_GUIDELOCKD;
+  g_rt_cpu = static_cast<int>(sysconf(_SC_NPROCESSORS_ONLN)) - 1;
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a == "--rt-cpu" && i + 1 < argc) {
+      g_rt_cpu = std::atoi(argv[++i]);
+    } else if (a.rfind("--", 0) == 0) {
+      std::cerr << "usage: dds-roundtrip [--rt-cpu N (-1: no pinning)] [GUIDELOCKD]\n";
+      return 2;
+    } else {
+      daemon = a;
+    }
+  }
   if (std::getenv("CYCLONEDDS_URI") == nullptr) {
     setenv("CYCLONEDDS_URI", "file://" GL_LOOPBACK_XML, 1);
   }
@@ -227,6 +247,7 @@ int main(int argc, char** argv) {
         {"discovery_trials", kDiscoveryTrials},
         {"secure_loop_p99_us", sec.loop_p99_us},
         {"secure_telemetry_batches_read", sec.telemetry_batches},
+        {"rt_cpu", g_rt_cpu},
     };
     std::cout << out.dump() << std::endl;
     return 0;
