@@ -14,13 +14,14 @@
      Cyclone expands ${VAR} from the environment when it reads the file, so one copy serves every
      host:  GUIDELOCK_DDS_INTERFACE=eth1 GUIDELOCK_DDS_PEER=192.168.10.2 \
             CYCLONEDDS_URI=file:///etc/guidelock/cyclonedds-network.xml guidelockd ...
-     An unset variable leaves an empty interface name or peer, which Cyclone refuses at start-up.
+     An unset variable is an error (${VAR:?...}): the participant is not created and Cyclone's
+     message names the variable, so Cyclone never falls back to picking an interface itself.
      Use DDS Security (docs/security.md) on any network that is not physically closed. -->
 <CycloneDDS xmlns="https://cdds.io/config">
   <Domain Id="any">
     <General>
       <Interfaces>
-        <NetworkInterface name="${GUIDELOCK_DDS_INTERFACE}" multicast="false"/>
+        <NetworkInterface name="${GUIDELOCK_DDS_INTERFACE:?set GUIDELOCK_DDS_INTERFACE to the control network interface}" multicast="false"/>
       </Interfaces>
       <AllowMulticast>false</AllowMulticast>
     </General>
@@ -28,7 +29,7 @@
       <ParticipantIndex>auto</ParticipantIndex>
       <MaxAutoParticipantIndex>60</MaxAutoParticipantIndex>
       <Peers>
-        <Peer Address="${GUIDELOCK_DDS_PEER}"/>
+        <Peer Address="${GUIDELOCK_DDS_PEER:?set GUIDELOCK_DDS_PEER to the other guidelock host}"/>
       </Peers>
     </Discovery>
   </Domain>

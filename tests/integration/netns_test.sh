@@ -118,6 +118,21 @@ expect() { # expect CODE WHAT
   echo "ok: $2 (exit $code)"
 }
 
+# The network configuration never lets Cyclone choose: without GUIDELOCK_DDS_INTERFACE (or
+# GUIDELOCK_DDS_PEER) no participant is created, and the error names the variable. Checked inside
+# host B, so even a participant that did start could reach nothing outside the namespace.
+for var in GUIDELOCK_DDS_INTERFACE GUIDELOCK_DDS_PEER; do
+  set +e
+  ip netns exec "$ns_b" env -u GUIDELOCK_SECURE_DIR CYCLONEDDS_URI="$net_xml" \
+    GUIDELOCK_DDS_INTERFACE="$dev" GUIDELOCK_DDS_PEER="$addr_a" env -u "$var" \
+    "$guidelockctl" --cavity "$cavity" --timeout 1 status >"$work/unset.out" 2>"$work/unset.err"
+  code=$?
+  set -e
+  [ "$code" -eq 6 ] && grep -q "$var" "$work/unset.err" ||
+    fail "with $var unset guidelockctl exited $code (expected 6, DDS error naming it): $(cat "$work/unset.err")"
+  echo "ok: $var unset: no participant, the error names it"
+done
+
 # --- the daemon on host A ---------------------------------------------------------------------
 pki="$work/pki"
 {
