@@ -153,15 +153,6 @@ void DskBackend::configure(int block_size) {
   connect_or_throw(false);
   const double fs = hello_.sample_rate_hz;
   block_period_ns_ = static_cast<std::int64_t>(std::llround(block_size * 1e9 / fs));
-  dsk::Config stop;
-  stop.block_size = static_cast<std::uint16_t>(block_size_);
-  stop.dac_lead_samples = static_cast<std::uint16_t>(options_.dac_lead_samples);
-  stop.dac_timeout_samples = static_cast<std::uint32_t>(std::llround(options_.dac_timeout_s * fs));
-  stop.command = dsk::kConfigStop;
-  stop_frame_bytes_ = dsk::encode_config(stop_frame_, 0, 0, stop);
-  dsk::Config start = stop;
-  start.command = dsk::kConfigStart;
-  start_frame_bytes_ = dsk::encode_config(start_frame_, 0, 0, start);
   link_.store(Link::kUp, std::memory_order_release);
   thread_ = std::thread([this] { link_thread_main(); });
 }
@@ -212,12 +203,7 @@ void DskBackend::connect_or_throw(bool start_stream) {
   timeout_since_ns_ = -1;
 
   // The handshake: CONFIG (start or stop), answered by HELLO; resent every 200 ms.
-  const double fs = hello_.sample_rate_hz > 0 ? hello_.sample_rate_hz : 200e3;
-  dsk::Config cfg;
-  cfg.block_size = static_cast<std::uint16_t>(block_size_);
-  cfg.dac_lead_samples = static_cast<std::uint16_t>(options_.dac_lead_samples);
-  cfg.dac_timeout_samples = static_cast<std::uint32_t>(std::llround(options_.dac_timeout_s * fs));
-  cfg.command = start_stream ? dsk::kConfigStart : dsk::kConfigStop;
+  const dsk::Config cfg = make_config(start_stream ? dsk::kConfigStart : dsk::kConfigStop);
   std::array<std::uint8_t, dsk::kMaxFrameBytes> buf{};
   const std::int64_t deadline = now_ns() + to_ns(options_.connect_timeout_s);
   std::int64_t resend = 0;
@@ -381,6 +367,26 @@ void DskBackend::link_thread_main() {
   }
 }
 
+dsk::Config DskBackend::make_config(std::uint8_t command) const noexcept {
+  dsk::Config c;
+  c.block_size = static_cast<std::uint16_t>(block_size_);
+  c.dac_lead_samples = static_cast<std::uint16_t>(options_.dac_lead_samples);
+  // The timeout in samples needs the bridge's rate; the first CONFIG (a stop, before any HELLO)
+  // does not use it.
+  c.dac_timeout_samples =
+      hello_.sample_rate_hz > 0
+          ? static_cast<std::uint32_t>(std::llround(options_.dac_timeout_s * hello_.sample_rate_hz))
+          : 0;
+  c.command = command;
+  return c;
+}
+
+bool DskBackend::send_config(std::uint8_t command) noexcept {
+  // Encoded here with the running sequence number: the bridge checks the host's sequence.
+  const std::size_t n = dsk::encode_config(frame_buf_, tx_seq_++, 0, make_config(command));
+  return send_frame({frame_buf_.data(), n});
+}
+
 BackendInfo DskBackend::info() const noexcept {
   BackendInfo i;
   i.name = kName;
@@ -458,7 +464,7 @@ BackendStatus DskBackend::start() noexcept {
   timeout_since_ns_ = -1;
   if (link_.load(std::memory_order_acquire) == Link::kUp) {
     have_adc_ = false;
-    if (!send_frame({start_frame_.data(), start_frame_bytes_})) {
+    if (!send_config(dsk::kConfigStart)) {
       return fail(BackendStatus::kDeviceError);
     }
   }
@@ -468,7 +474,7 @@ BackendStatus DskBackend::start() noexcept {
 BackendStatus DskBackend::stop() noexcept {
   want_stream_.store(false, std::memory_order_release);
   if (running_ && link_.load(std::memory_order_acquire) == Link::kUp) {
-    send_frame({stop_frame_.data(), stop_frame_bytes_});
+    send_config(dsk::kConfigStop);
     // Give the stop frame its chance to leave: a bounded wait, at setup/teardown only.
     for (int i = 0; i < 50 && tx_begin_ < tx_end_; ++i) {
       sleep_until_ns(now_ns() + 1'000'000);

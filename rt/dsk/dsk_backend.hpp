@@ -101,6 +101,8 @@ class DskBackend final : public Backend {
   BackendStatus fail(BackendStatus s) noexcept;
   bool flush_tx() noexcept;
   bool send_frame(std::span<const std::uint8_t> frame) noexcept;
+  dsk::Config make_config(std::uint8_t command) const noexcept;
+  bool send_config(std::uint8_t command) noexcept;  // RT side: CONFIG start or stop
   BackendStatus wait_for_adc(std::span<AdcFrame> frames) noexcept;
   void sleep_block() noexcept;
   void note(const std::string& what);
@@ -117,10 +119,6 @@ class DskBackend final : public Backend {
   std::size_t tx_begin_ = 0;
   std::size_t tx_end_ = 0;
   std::array<std::uint8_t, dsk::kMaxFrameBytes> frame_buf_{};
-  std::array<std::uint8_t, dsk::kMaxFrameBytes> start_frame_{};
-  std::size_t start_frame_bytes_ = 0;
-  std::array<std::uint8_t, dsk::kMaxFrameBytes> stop_frame_{};
-  std::size_t stop_frame_bytes_ = 0;
   std::uint16_t tx_seq_ = 0;
   bool have_adc_ = false;     // a first ADC block seen since (re)connect
   bool have_rx_seq_ = false;  // a first frame seen since (re)connect
