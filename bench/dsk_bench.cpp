@@ -19,26 +19,12 @@ namespace {
 
 using namespace gl::rt;
 
-constexpr int kBlock = 20;
-
-std::vector<std::uint8_t> adc_stream(int frames, std::uint16_t seq0, std::uint64_t index0) {
-  std::vector<std::uint8_t> out;
-  std::vector<AdcFrame> s(kBlock);
-  std::uint8_t buf[dsk::kMaxFrameBytes];
-  for (int f = 0; f < frames; ++f) {
-    for (int i = 0; i < kBlock; ++i)
-      s[static_cast<std::size_t>(i)] = {static_cast<std::int16_t>(f * 31 + i),
-                                        static_cast<std::int16_t>(i)};
-    const std::size_t n = dsk::encode_adc(buf, static_cast<std::uint16_t>(seq0 + f),
-                                          index0 + static_cast<std::uint64_t>(f) * kBlock, s);
-    out.insert(out.end(), buf, buf + n);
-  }
-  return out;
-}
+constexpr int kBlock = gl::test::FastBridge::kBlock;
 
 void BM_DskParseAdcFrame(benchmark::State& state) {
   const int frames = 1000;
-  const std::vector<std::uint8_t> stream = adc_stream(frames, 0, 0);
+  std::vector<std::uint8_t> stream;
+  gl::test::FastBridge::append_adc(stream, frames, 0, 0);
   dsk::Parser p;
   std::vector<AdcFrame> out(kBlock);
   std::int64_t n = 0;

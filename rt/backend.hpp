@@ -75,7 +75,9 @@ class Backend {
   virtual ~Backend() = default;
 
   // Setup: prepares for blocks of `block_size` samples. Throws std::invalid_argument naming the
-  // setting and its valid range when the backend cannot run that way.
+  // setting and its valid range when the backend cannot run that way. Called again with the same
+  // size it does nothing more: the daemon configures first to learn info() for its own
+  // configuration, and the Loop configures the backend it is given.
   virtual void configure(int block_size) = 0;
   virtual BackendInfo info() const noexcept = 0;
 

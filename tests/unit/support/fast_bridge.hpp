@@ -46,7 +46,8 @@ class FastBridge {
 
   const std::string& slave_path() const { return slave_path_; }
 
- private:
+  // `frames` ADC frames of kBlock samples, sequence numbers and sample indices contiguous from
+  // seq0 and index0, appended to `out`.
   static void append_adc(std::vector<std::uint8_t>& out, int frames, std::uint16_t seq0,
                          std::uint64_t index0) {
     namespace dsk = rt::dsk;
@@ -63,6 +64,7 @@ class FastBridge {
     }
   }
 
+ private:
   void run() {
     namespace dsk = rt::dsk;
     dsk::Parser p;
