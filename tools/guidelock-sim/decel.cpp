@@ -27,12 +27,7 @@ struct DecelArgs {
   double max_time_s = 60.0;
 };
 
-struct Campaign {
-  lock::Strategy strategy;
-  std::vector<studies::DecelTrial> trials;
-  studies::DecelSummary summary;
-  double wall_time_s = 0.0;
-};
+using Campaign = StrategyCampaign<studies::DecelTrial>;
 
 nlohmann::json summary_json(const studies::DecelSummary& s) {
   return {{"n", s.n},
@@ -162,27 +157,12 @@ Command add_decel_command(CLI::App& app, const CommonOptions& common) {
   auto run = [args, &common]() {
     const auto strategies = parse_strategies(args->strategy);
     const studies::StudySetup setup = campaign_setup(common.config_path, args->common);
-    std::vector<Campaign> campaigns;
-    for (const lock::Strategy st : strategies) {
-      Campaign c;
-      c.strategy = st;
-      const studies::DecelOptions o{st, args->ratio, args->max_time_s};
-      const auto t0 = std::chrono::steady_clock::now();
-      const std::uint64_t seed = args->common.seed;
-      c.trials = studies::run_trials<studies::DecelTrial>(
-          static_cast<std::size_t>(args->trials),
-          [&](std::size_t i) {
-            studies::DecelTrial t =
-                studies::run_decel_trial(setup, o, studies::trial_seed(seed, i));
-            t.index = i;
-            return t;
-          },
-          {args->common.threads, !args->common.no_progress,
-           fmt::format("decel {}", lock::to_string(st))});
-      c.wall_time_s = seconds_since(t0);
-      c.summary = studies::summarize(c.trials);
-      campaigns.push_back(std::move(c));
-    }
+    const std::vector<Campaign> campaigns = run_campaigns<studies::DecelTrial>(
+        strategies, static_cast<std::size_t>(args->trials), args->common, "decel",
+        [&](lock::Strategy st, std::uint64_t seed) {
+          return studies::run_decel_trial(
+              setup, studies::DecelOptions{st, args->ratio, args->max_time_s}, seed);
+        });
     nlohmann::json j;
     j["study"] = "decel";
     j["seed"] = args->common.seed;

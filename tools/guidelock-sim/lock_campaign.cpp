@@ -27,12 +27,7 @@ struct LockArgs {
   double max_time_s = 300.0;
 };
 
-struct Campaign {
-  lock::Strategy strategy;
-  std::vector<studies::LockTrial> trials;
-  studies::LockSummary summary;
-  double wall_time_s = 0.0;
-};
+using Campaign = StrategyCampaign<studies::LockTrial>;
 
 nlohmann::json campaign_json(const Campaign& c) {
   const auto& s = c.summary;
@@ -149,26 +144,12 @@ Command add_lock_command(CLI::App& app, const CommonOptions& common) {
   auto run = [args, &common]() {
     const auto strategies = parse_strategies(args->strategy);
     const studies::StudySetup setup = campaign_setup(common.config_path, args->common);
-    std::vector<Campaign> campaigns;
-    for (const lock::Strategy st : strategies) {
-      Campaign c;
-      c.strategy = st;
-      const studies::LockOptions o{st, args->ratio, args->max_time_s};
-      const std::uint64_t seed = args->common.seed;
-      const auto t0 = std::chrono::steady_clock::now();
-      c.trials = studies::run_trials<studies::LockTrial>(
-          static_cast<std::size_t>(args->locks),
-          [&](std::size_t i) {
-            studies::LockTrial t = studies::run_lock_trial(setup, o, studies::trial_seed(seed, i));
-            t.index = i;
-            return t;
-          },
-          {args->common.threads, !args->common.no_progress,
-           fmt::format("lock {}", lock::to_string(st))});
-      c.wall_time_s = seconds_since(t0);
-      c.summary = studies::summarize(c.trials);
-      campaigns.push_back(std::move(c));
-    }
+    const std::vector<Campaign> campaigns = run_campaigns<studies::LockTrial>(
+        strategies, static_cast<std::size_t>(args->locks), args->common, "lock",
+        [&](lock::Strategy st, std::uint64_t seed) {
+          return studies::run_lock_trial(
+              setup, studies::LockOptions{st, args->ratio, args->max_time_s}, seed);
+        });
     nlohmann::json j;
     j["study"] = "lock";
     j["seed"] = args->common.seed;

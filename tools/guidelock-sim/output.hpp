@@ -4,8 +4,10 @@
 #include <chrono>
 #include <iostream>
 #include <string>
+#include <string_view>
 #include <vector>
 
+#include <fmt/format.h>
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
@@ -52,6 +54,42 @@ std::string png_preamble(const std::string& path, int width = 900, int height = 
 
 // The seconds elapsed since `t0` (steady clock).
 double seconds_since(std::chrono::steady_clock::time_point t0);
+
+// One campaign of a subcommand for one strategy: its trials, their summary, its wall time.
+template <class Trial>
+struct StrategyCampaign {
+  lock::Strategy strategy = lock::Strategy::kGuided2;
+  std::vector<Trial> trials;
+  decltype(studies::summarize(std::vector<Trial>{})) summary{};
+  double wall_time_s = 0.0;
+};
+
+// One campaign per strategy of `n` trials each, trial i seeded with
+// studies::trial_seed(args.seed, i) and run on args.threads workers; `run_trial(strategy, seed)`
+// runs one. `name` labels the progress line ("decel guided2").
+template <class Trial, class RunTrial>
+std::vector<StrategyCampaign<Trial>> run_campaigns(const std::vector<lock::Strategy>& strategies,
+                                                   std::size_t n, const CampaignArgs& args,
+                                                   std::string_view name, RunTrial run_trial) {
+  std::vector<StrategyCampaign<Trial>> campaigns;
+  for (const lock::Strategy st : strategies) {
+    StrategyCampaign<Trial> c;
+    c.strategy = st;
+    const auto t0 = std::chrono::steady_clock::now();
+    c.trials = studies::run_trials<Trial>(
+        n,
+        [&](std::size_t i) {
+          Trial t = run_trial(st, studies::trial_seed(args.seed, i));
+          t.index = i;
+          return t;
+        },
+        {args.threads, !args.no_progress, fmt::format("{} {}", name, lock::to_string(st))});
+    c.wall_time_s = seconds_since(t0);
+    c.summary = studies::summarize(c.trials);
+    campaigns.push_back(std::move(c));
+  }
+  return campaigns;
+}
 
 // The output of a campaign subcommand: with --json one object, `header` plus the campaign's
 // own JSON (or, for several strategies, plus "campaigns": [...]); otherwise one text line
