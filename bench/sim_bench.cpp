@@ -39,6 +39,19 @@ void BM_SimulatorStepOptics(benchmark::State& state) {
 }
 BENCHMARK(BM_SimulatorStepOptics);
 
+// Full model with the DAC at zero 0.3 s after 0.1 s of drive, as in an idle daemon: the states
+// that decay freely (coil driver, suspension) must not be left in subnormal arithmetic.
+void BM_SimulatorStepDacIdle(benchmark::State& state) {
+  gl::sim::Cavity cav(gl::sim::CavityOptions{}, 1);
+  for (int i = 0; i < 20000; ++i) cav.step(1000);
+  for (int i = 0; i < 60000; ++i) cav.step(0);
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(cav.step(0));
+  }
+  state.SetItemsProcessed(state.iterations());
+}
+BENCHMARK(BM_SimulatorStepDacIdle);
+
 // The seismic shaping filter alone.
 void BM_SimulatorStepSeismic(benchmark::State& state) {
   gl::sim::SeismicModel m(gl::sim::SeismicParams{}, 200e3, 1);

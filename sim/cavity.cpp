@@ -366,10 +366,31 @@ AdcFrame Cavity::step(std::int16_t dac_code) noexcept {
   // 7. ADC.
   const AdcFrame out{adc_code(y_p_, adc_code_per_V_), adc_code(y_t_, adc_code_per_V_)};
 
+  if (++flush_count_ == kFlushPeriod) [[unlikely]] {
+    flush_count_ = 0;
+    flush_tiny_states();
+  }
   // The next sample's motion and phase.
   advance_mechanics(dac_code);
   prepare_next();
   return out;
+}
+
+void Cavity::flush_tiny_states() noexcept {
+  const auto flush = [](double& v) {
+    if (std::fabs(v) < kTinyState) v = 0.0;
+  };
+  flush(coil_V_);
+  flush(xp_);
+  flush(vp_);
+  flush(y_t_);
+  flush(y_p_);
+  // The powers are squares of the field: its limit is the square root.
+  constexpr double kTinyField = 1e-100;
+  if (std::fabs(e_.real()) < kTinyField && std::fabs(e_.imag()) < kTinyField &&
+      std::fabs(e_prev_.real()) < kTinyField && std::fabs(e_prev_.imag()) < kTinyField) {
+    e_ = e_prev_ = {0.0, 0.0};
+  }
 }
 
 void Cavity::set_input_fields(bool on) noexcept {

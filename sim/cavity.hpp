@@ -61,6 +61,16 @@
 // halves of consecutive steps overlap in the processor instead of forming one long dependency
 // chain per sample. The results are those of computing everything in order.
 //
+// Subnormal numbers: the states that decay freely (the coil driver with the DAC at zero, the
+// suspension without actuation, the detector filters and, with the input off, the field) would
+// reach subnormal doubles after tens of ms to an hour, and subnormal arithmetic is many times
+// slower on x86 (BM_SimulatorStepDacIdle: the coil driver gets there 60 ms after the DAC goes
+// to zero). Every kFlushPeriod samples each of them below kTinyState (in its unit: V, m, m/s)
+// is set to 0, and the field below 1e-100 sqrt(W) (its square is a power): this catches every
+// decay slower than a factor 0.78 per sample before it is subnormal (0.89 for the field), and
+// a faster one crosses the subnormal range within 150 samples. Both limits are beyond 1e-90 of
+// every physical scale in the model, so no result depends on them.
+//
 // Real-time safety: the constructor allocates and throws; step() and all const accessors are
 // noexcept, allocation-free and run on preallocated state.
 #pragma once
@@ -181,6 +191,10 @@ class Cavity {
   // next_ from the current state (idempotent: call again after changing the motion or input).
   void prepare_next() noexcept;
   void set_input_fields(bool on) noexcept;
+  // Zeroes the decaying states below kTinyState (see Subnormal numbers).
+  void flush_tiny_states() noexcept;
+  static constexpr unsigned kFlushPeriod = 1024;
+  static constexpr double kTinyState = 1e-200;
 
   CavityOptions o_;
   OpticsConstants k_;
@@ -234,6 +248,7 @@ class Cavity {
   double y_t_ = 0.0, y_p_ = 0.0;  // detector filter states [V]
   bool seismic_pending_ = false;  // seismic_ holds a drawn sample no step has used yet
   double seismic_x_m_ = 0.0;      // seismic length of the last step that used it [m]
+  unsigned flush_count_ = 0;      // samples since the last flush_tiny_states()
   Prepared next_{};
   Truth truth_{};
   OpticalSignals sig_{};

@@ -113,6 +113,34 @@ TEST(SimMechanics, DacValueActsFromTheNextSampleOn) {
   EXPECT_GT(cav.truth().a_act_m_s2, 0.0);
 }
 
+// Freely decaying states reach exact zeros, never subnormal numbers (whose arithmetic is many
+// times slower): the coil driver after the DAC returns to zero, the field after the laser is
+// switched off.
+TEST(SimMechanics, DecayingStatesEndAtZeroNotInSubnormals) {
+  Cavity cav(CavityOptions{}, kSeed);
+  for (int i = 0; i < 2000; ++i) cav.step(1000);
+  ASSERT_GT(cav.truth().a_act_m_s2, 0.0);
+  for (int i = 0; i < 100000; ++i) {  // 0.5 s: ~100 e-folds beyond the subnormal range
+    cav.step(0);
+    ASSERT_NE(std::fpclassify(cav.truth().a_act_m_s2), FP_SUBNORMAL) << "sample " << i;
+  }
+  EXPECT_EQ(cav.truth().a_act_m_s2, 0.0);
+
+  CavityOptions dark;
+  dark.shot_noise = false;
+  dark.trans_noise_V_rtHz = 0.0;
+  dark.pdh_noise_V_rtHz = 0.0;
+  Cavity ring(dark, kSeed);
+  ring.set_input_enabled(false);
+  for (int i = 0; i < 200000; ++i) {  // 1 s: the field falls by e^-3000
+    ring.step(0);
+    ASSERT_NE(std::fpclassify(ring.signals().trans_power_W), FP_SUBNORMAL) << "sample " << i;
+    ASSERT_NE(std::fpclassify(ring.signals().trans_V), FP_SUBNORMAL) << "sample " << i;
+  }
+  EXPECT_EQ(ring.signals().trans_power_W, 0.0);
+  EXPECT_EQ(ring.signals().trans_V, 0.0);
+}
+
 TEST(SimMechanics, FullScaleDacGivesTheFullRangeAcceleration) {
   const CavityOptions o = still_options();
   Cavity cav(o, kSeed);
