@@ -64,6 +64,8 @@ constexpr std::array kParams{
       &O::seismic_pendulum_weight, 0, 100},
     P{"seismic_pendulum_pole_hz", "Hz", "extra pole of the pendulum component",
       &O::seismic_pendulum_pole_hz, 0.01, 1000},
+    P{"seismic_noise_rate_hz", "Hz", "rate of the held noise that drives the free motion",
+      &O::seismic_noise_rate_hz, 100, 1e6},
     P{"length_offset_m", "m", "static length offset from a resonance", &O::length_offset_m, -1e-3,
       1e-3},
 };
@@ -82,6 +84,7 @@ SeismicParams seismic_params(const CavityOptions& o) {
   p.pendulum_q = o.pendulum_q;
   p.pendulum_weight = o.seismic_pendulum_weight;
   p.pendulum_pole_hz = o.seismic_pendulum_pole_hz;
+  p.noise_rate_hz = o.seismic_noise_rate_hz;
   return p;
 }
 
@@ -112,6 +115,12 @@ gl::ConfigErrors validate(const CavityOptions& o) {
     errors.push_back({"length_m", fmt::format("{:g} m gives {:.0f} round trips per sample; the "
                                               "time-domain optics allow at most 1000",
                                               o.length_m, rt_per_sample)});
+  }
+  if (o.seismic_noise_rate_hz > o.sample_rate_hz) {
+    errors.push_back({"seismic_noise_rate_hz",
+                      fmt::format("{:g} Hz exceeds sample_rate_hz {:g}: the noise is held over "
+                                  "whole samples, at most one value per sample",
+                                  o.seismic_noise_rate_hz, o.sample_rate_hz)});
   }
   if (std::fabs(std::cos(o.demod_phase_rad)) < 0.1) {
     errors.push_back({"demod_phase_rad", fmt::format("{:g} rad leaves |cos| < 0.1 of the PDH slope",

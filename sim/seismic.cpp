@@ -1,6 +1,7 @@
 // See seismic.hpp for the model and its calibration.
 #include "sim/seismic.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <complex>
 #include <numbers>
@@ -39,10 +40,20 @@ SeismicModel::SeismicModel(const SeismicParams& p, double sample_rate_hz, std::u
     : p_(p), rng_(seed, 0x5e15) {
   if (!(sample_rate_hz > 0.0) || !(p.microseism_hz > 0.0) || !(p.microseism_q > 0.0) ||
       !(p.microseism_pole_hz > 0.0) || !(p.pendulum_hz > 0.0) || !(p.pendulum_q > 0.0) ||
-      !(p.pendulum_pole_hz > 0.0) || !(p.pendulum_weight >= 0.0) || !(p.velocity_rms_m_s >= 0.0)) {
-    throw std::invalid_argument("SeismicModel: frequencies, Q and sample rate must be positive");
+      !(p.pendulum_pole_hz > 0.0) || !(p.pendulum_weight >= 0.0) || !(p.velocity_rms_m_s >= 0.0) ||
+      !(p.noise_rate_hz > 0.0)) {
+    throw std::invalid_argument(
+        "SeismicModel: frequencies, Q, noise rate and sample rate must be positive");
   }
-  const double dt = 1.0 / sample_rate_hz;
+  const double samples_per_noise = sample_rate_hz / p.noise_rate_hz;
+  if (!(samples_per_noise <= 1e6)) {
+    throw std::invalid_argument("SeismicModel: noise rate below 1e-6 of the sample rate");
+  }
+  hold_ = std::max(1, static_cast<int>(std::lround(samples_per_noise)));
+  dt_ = 1.0 / sample_rate_hz;
+  const double t_hold = hold_ / sample_rate_hz;
+  u_scale_ = 1.0 / std::sqrt(t_hold);
+
   const std::array<Eigen::MatrixXd, 2> a = {
       companion(p.microseism_hz, p.microseism_q, p.microseism_pole_hz),
       companion(p.pendulum_hz, p.pendulum_q, p.pendulum_pole_hz)};
@@ -60,10 +71,11 @@ SeismicModel::SeismicModel(const SeismicParams& p, double sample_rate_hz, std::u
   }
 
   for (int k = 0; k < 2; ++k) {
-    const Discrete d = discretise_zoh(a[k], b, dt);
+    const Discrete d = discretise_zoh(a[k], b, t_hold);
     for (int i = 0; i < 3; ++i) {
       for (int j = 0; j < 3; ++j) f_[3 * i + j][k] = d.phi(i, j);
-      gamma_[i][k] = d.gamma(i, 0) / std::sqrt(dt);
+      gamma_[i][k] = d.gamma(i, 0);
+      c_[i][k] = -a[k](2, i);
     }
     // Start in the stationary distribution: z = L n with L L^T = P.
     const Eigen::MatrixXd l = Eigen::LLT<Eigen::MatrixXd>(cov[k]).matrixL();
@@ -72,7 +84,65 @@ SeismicModel::SeismicModel(const SeismicParams& p, double sample_rate_hz, std::u
     const Eigen::Vector3d z = l * n;
     for (int i = 0; i < 3; ++i) z_[i][k] = z(i);
   }
-  update_state();
+
+  // Truncation bound (Discretisation): |x^(5)| t^5 / 120, |v^(4)| t^4 / 24 and |a^(3)| t^3 / 6
+  // at the last polynomial sample of a block, with x^(5) = sum_k gain_k y5_k, y5 = -(c0 y2 + c1
+  // y3 + c2 y4) and y3, y4 from the filter equation (yi the i-th derivative), for |u| and every
+  // state at 5 sigma, grown by exp(||A|| T) for the drift of the derivatives over the block.
+  double x5 = 0.0;
+  for (int k = 0; k < 2; ++k) {
+    const double c0 = c_[0][k], c1 = c_[1][k], c2 = c_[2][k];
+    const double y0 = 5.0 * std::sqrt(cov[k](0, 0)), y1 = 5.0 * std::sqrt(cov[k](1, 1));
+    const double y2 = 5.0 * std::sqrt(cov[k](2, 2));
+    const double y3 = 5.0 * u_scale_ + c0 * y0 + c1 * y1 + c2 * y2;
+    const double y4 = c0 * y1 + c1 * y2 + c2 * y3;
+    const double y5 = c0 * y2 + c1 * y3 + c2 * y4;
+    const double growth = std::exp(std::max(1.0, c0 + c1 + c2) * t_hold);
+    x5 += gain_[k] * y5 * growth;
+  }
+  const double t_last = (hold_ - 1) * dt_;
+  bound_.x_m = x5 * std::pow(t_last, 5) / 120.0;
+  bound_.v_m_s = x5 * std::pow(t_last, 4) / 24.0;
+  bound_.a_m_s2 = x5 * std::pow(t_last, 3) / 6.0;
+
+  u_ = rng_.next2() * u_scale_;
+  start_block();
+}
+
+void SeismicModel::next_block() noexcept {
+  // Both components at once, one per lane: the same products and sums in the same order as
+  // the scalar form, so the result is bit for bit that of two scalar 3x3 products.
+  const Lanes z0 = f_[0] * z_[0] + f_[1] * z_[1] + f_[2] * z_[2] + gamma_[0] * u_;
+  const Lanes z1 = f_[3] * z_[0] + f_[4] * z_[1] + f_[5] * z_[2] + gamma_[1] * u_;
+  const Lanes z2 = f_[6] * z_[0] + f_[7] * z_[1] + f_[8] * z_[2] + gamma_[2] * u_;
+  z_[0] = z0;
+  z_[1] = z1;
+  z_[2] = z2;
+  u_ = rng_.next2() * u_scale_;
+  k_ = 0;
+  start_block();
+}
+
+void SeismicModel::start_block() noexcept {
+  // The derivatives at the block start: y3 and y4 from the filter equation with the held input.
+  const Lanes y3 = u_ - c_[0] * z_[0] - c_[1] * z_[1] - c_[2] * z_[2];
+  const Lanes y4 = -(c_[0] * z_[1] + c_[1] * z_[2] + c_[2] * y3);
+  const Lanes gx = gain_ * z_[0], gv = gain_ * z_[1], ga = gain_ * z_[2];
+  const Lanes gj = gain_ * y3, gs = gain_ * y4;
+  const double x = gx[0] + gx[1], v = gv[0] + gv[1], a = ga[0] + ga[1];
+  const double j = gj[0] + gj[1], s = gs[0] + gs[1];
+  // x(t) = x + v t + a t^2/2 + j t^3/6 + s t^4/24, and its first and second derivatives.
+  poly_xv_[0] = Lanes{x, v};
+  poly_xv_[1] = Lanes{v, a};
+  poly_xv_[2] = Lanes{a / 2.0, j / 2.0};
+  poly_xv_[3] = Lanes{j / 6.0, s / 6.0};
+  poly_xv_[4] = Lanes{s / 24.0, 0.0};
+  poly_a_[0] = a;
+  poly_a_[1] = j;
+  poly_a_[2] = s / 2.0;
+  s_.x_m = x;
+  s_.v_m_s = v;
+  s_.a_m_s2 = a;
 }
 
 double SeismicModel::design_asd_m_rtHz(double f_hz) const {

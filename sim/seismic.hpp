@@ -36,16 +36,29 @@
 // sigma_v^2), H_1 = 1 - e^{i w dt}, H_2 = 1 + i w dt - e^{i w dt}, then checked in the time
 // domain with `guidelock-sim residual` (docs/cavity-model-notes.md).
 //
+//
 // ## Discretisation
 //
 // Each component runs in controllable canonical form z = (y, y', y''), so x, v and a are states
-// (relative degree 3: v and a are exact derivatives of x). The noise is held over each sample
-// (zero-order hold, variance 1/dt) and the filter discretised exactly for that input, so the
-// generated sequence is the continuous process driven by a held input: its PSD differs from the
-// design by the factor sinc^2(f dt), below 1e-6 relative under 100 Hz at 200 kHz.
+// (relative degree 3: v and a are exact derivatives of x). The driving noise is held over
+// `hold` samples (T = hold / sample_rate_hz, hold = sample_rate_hz / noise_rate_hz rounded and
+// at least 1: 10 samples, T = 50 us, at the defaults) with variance 1/T, and each component is
+// discretised exactly over T for that held input. The states at the block boundaries are then
+// those of the continuous process driven by a held input: its PSD differs from the design by
+// the factor sinc^2(f T), 1e-5 relative at 100 Hz and 1e-3 at 1 kHz, where the displacement
+// ASD is already 1e-9 of its low-frequency level.
 //
-// Real-time safe after construction: next() is noexcept, allocation-free, two normal deviates
-// (drawn in blocks, NormalStream) and two 3x3 products per sample.
+// Inside a block the input is constant and the motion analytic: x at the samples between block
+// boundaries is the degree-4 Taylor polynomial of the exact solution about the block start
+// (y''' and y'''' from the filter equation with the held input), and v and a are its exact
+// derivatives. The truncation error is |x^(5)| t^5 / 120 at t < T; hold_error_bound() gives it
+// for a 5-sigma input. At the defaults that is 1e-24 m (1e-17 rad of optical phase, below the
+// rounding of x itself), 3e-14 of the rms velocity and 1.3e-9 of the rms acceleration. hold =
+// 1 is the exact per-sample discretisation. A seed reproduces a run bit for bit.
+//
+// Cost: two normal deviates (drawn in blocks, NormalStream) and two 3x3 products per hold
+// block, and per sample one Horner evaluation of x, v and a. Real-time safe after construction:
+// next() is noexcept and allocation-free.
 #pragma once
 
 #include <array>
@@ -64,6 +77,7 @@ struct SeismicParams {
   double pendulum_q = 10.0;          // its quality factor [1]
   double pendulum_weight = 1.25;  // amplitude of the pendulum component relative to the other [1]
   double pendulum_pole_hz = 1.0;  // extra pole of the pendulum component [Hz]
+  double noise_rate_hz = 20e3;    // rate of the held driving noise [Hz] (see Discretisation)
 };
 
 class SeismicModel {
@@ -74,25 +88,32 @@ class SeismicModel {
     double a_m_s2 = 0.0;
   };
 
-  // Throws std::invalid_argument for non-positive frequencies, Q or sample rate.
+  // Bounds of the in-block truncation error (Discretisation) for a held input of 5 sigma in
+  // both components at once.
+  struct HoldErrorBound {
+    double x_m = 0.0;
+    double v_m_s = 0.0;
+    double a_m_s2 = 0.0;
+  };
+
+  // Throws std::invalid_argument for non-positive frequencies, Q, noise rate or sample rate.
   SeismicModel(const SeismicParams& p, double sample_rate_hz, std::uint64_t seed);
 
   // Advances one sample and returns the new displacement [m]. Real-time safe.
   double next() noexcept {
-    // Both components at once, one per lane: the same products and sums in the same order as
-    // the scalar form, so the result is bit for bit that of two scalar 3x3 products.
-    const Lanes w = rng_.next2();
-    const Lanes z0 = f_[0] * z_[0] + f_[1] * z_[1] + f_[2] * z_[2] + gamma_[0] * w;
-    const Lanes z1 = f_[3] * z_[0] + f_[4] * z_[1] + f_[5] * z_[2] + gamma_[1] * w;
-    const Lanes z2 = f_[6] * z_[0] + f_[7] * z_[1] + f_[8] * z_[2] + gamma_[2] * w;
-    z_[0] = z0;
-    z_[1] = z1;
-    z_[2] = z2;
-    update_state();
+    if (++k_ < hold_) [[likely]] {
+      evaluate(static_cast<double>(k_) * dt_);
+    } else {
+      next_block();
+    }
     return s_.x_m;
   }
 
   const State& state() const noexcept { return s_; }
+
+  // Samples per held noise value, and the truncation bound of the samples inside a block.
+  int hold() const noexcept { return hold_; }
+  const HoldErrorBound& hold_error_bound() const noexcept { return bound_; }
 
   // One-sided displacement amplitude spectral density of the design [m/sqrt(Hz)].
   double design_asd_m_rtHz(double f_hz) const;
@@ -107,24 +128,46 @@ class SeismicModel {
   // arithmetic, compiled to SSE2 on x86-64 and to NEON on AArch64).
   using Lanes = double __attribute__((vector_size(16)));
 
-  void update_state() noexcept {
-    const Lanes x = gain_ * z_[0];
-    const Lanes v = gain_ * z_[1];
-    const Lanes a = gain_ * z_[2];
-    s_.x_m = x[0] + x[1];
-    s_.v_m_s = v[0] + v[1];
-    s_.a_m_s2 = a[0] + a[1];
+  // x, v and a at time t into the block: one Horner recursion for (x, v) side by side (v's
+  // degree-4 coefficient is 0, which leaves its lane bit for bit the scalar cubic), one for a.
+  [[gnu::always_inline]] void evaluate(double t) noexcept {
+    const Lanes tt = {t, t};
+    Lanes xv = poly_xv_[3] + tt * poly_xv_[4];
+    double a = poly_a_[1] + t * poly_a_[2];
+    xv = poly_xv_[2] + tt * xv;
+    a = poly_a_[0] + t * a;
+    xv = poly_xv_[1] + tt * xv;
+    xv = poly_xv_[0] + tt * xv;
+    s_.x_m = xv[0];
+    s_.v_m_s = xv[1];
+    s_.a_m_s2 = a;
   }
+
+  // The exact state at the block boundary, then the next held input and start_block().
+  void next_block() noexcept;
+  // s_ and the block's polynomials from z_ and u_.
+  void start_block() noexcept;
 
   SeismicParams p_;
   NormalStream rng_;
-  // Per component (lane): the discrete transition matrix, row-major 3x3; the input column,
-  // already scaled by 1/sqrt(dt); the state z = (y, y', y'').
+  int hold_ = 1;
+  int k_ = 0;        // sample index inside the block
+  double dt_ = 0.0;  // sample period [s]
+  // Per component (lane): the transition matrix over a block, row-major 3x3, and its input
+  // column; the state z = (y, y', y'') at the block start; the held input u (variance 1/T); the
+  // companion coefficients (c0, c1, c2) of y''' = u - c0 y - c1 y' - c2 y''.
   Lanes f_[9]{};
   Lanes gamma_[3]{};
   Lanes z_[3]{};
-  Lanes gain_{};  // G and G g
+  Lanes u_{};
+  Lanes c_[3]{};
+  double u_scale_ = 0.0;  // 1 / sqrt(T)
+  Lanes gain_{};          // G and G g
+  // The block's Taylor coefficients in t: x in lane 0 (degree 4), v in lane 1 (degree 3); a.
+  Lanes poly_xv_[5]{};
+  double poly_a_[3]{};
   std::array<double, 3> rms_{};
+  HoldErrorBound bound_{};
   State s_{};
 };
 

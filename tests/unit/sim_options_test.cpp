@@ -73,6 +73,12 @@ TEST(SimOptions, CrossFieldChecksNameTheKey) {
     o.demod_phase_rad = 1.55;
     EXPECT_TRUE(has_key(gl::sim::validate(o), "demod_phase_rad"));
   }
+  {
+    CavityOptions o;
+    o.sample_rate_hz = 50e3;
+    o.seismic_noise_rate_hz = 100e3;  // within its own range, above the sample rate
+    EXPECT_TRUE(has_key(gl::sim::validate(o), "seismic_noise_rate_hz"));
+  }
 }
 
 TEST(SimOptions, ConstructorThrowsNamingTheKey) {

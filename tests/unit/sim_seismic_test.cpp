@@ -2,10 +2,13 @@
 // moments and tails, the block generator equal to the one-at-a-time one) and the
 // residual study (sim/residual_study.hpp): the Welch ASD of a long record matches the design
 // curve, the rms of displacement, velocity and acceleration match the design's integrals, v and
-// a are the derivatives of x, a seed reproduces a run bit for bit, and the residual study
-// reports R2 ~ dt^1.5 at short dt. The spectral tests run the model at 1 kHz: the shaping filter
-// is discretised exactly for any rate, so the design (rate-independent) is what is tested.
+// a are the derivatives of x, the held-noise blocks are the exact discretisation at the noise
+// rate and lie on the exact solution inside, a seed reproduces a run bit for bit, and the residual
+// study reports R2 ~ dt^1.5 at short dt. The spectral tests run the model at 1 kHz: the shaping
+// filter is discretised exactly for any rate, so the design (rate-independent) is what is tested.
+#include <algorithm>
 #include <cmath>
+#include <limits>
 #include <numbers>
 #include <vector>
 
@@ -156,6 +159,86 @@ TEST(SimSeismic, SameSeedReproducesTheRunBitForBit) {
     differs |= xa != c.next();
   }
   EXPECT_TRUE(differs);
+}
+
+// The noise is held over `hold` samples: the states at the block boundaries are exactly those
+// of the model discretised at the noise rate (same seed, same matrices, same deviates).
+TEST(SimSeismic, BlockBoundariesAreTheExactDiscretisationAtTheNoiseRate) {
+  SeismicParams p;
+  p.noise_rate_hz = 20e3;
+  SeismicModel fast(p, 200e3, kSeed);
+  SeismicModel slow(p, 20e3, kSeed);
+  ASSERT_EQ(fast.hold(), 10);
+  ASSERT_EQ(slow.hold(), 1);
+  for (int block = 0; block < 20000; ++block) {
+    ASSERT_EQ(fast.state().x_m, slow.state().x_m) << "block " << block;
+    ASSERT_EQ(fast.state().v_m_s, slow.state().v_m_s) << "block " << block;
+    ASSERT_EQ(fast.state().a_m_s2, slow.state().a_m_s2) << "block " << block;
+    for (int k = 0; k < fast.hold(); ++k) fast.next();
+    slow.next();
+  }
+}
+
+// Inside a block the input is constant and the motion analytic: the samples must lie on the
+// exact solution through the two boundary states. The quintic Hermite interpolant of (x, v, a)
+// at the boundaries is that solution to |x^(6)| T^6 / 46080, and the cubic one of (v, a) to
+// |x^(5)| T^4 / 384, both far below hold_error_bound(), which the samples must meet (plus the
+// rounding of x and v themselves).
+TEST(SimSeismic, SamplesInsideABlockLieOnTheExactHeldInputSolution) {
+  SeismicParams p;
+  p.noise_rate_hz = 5e3;  // long blocks (40 samples): the largest truncation
+  const double fs = 200e3;
+  SeismicModel fast(p, fs, kSeed);
+  SeismicModel slow(p, fs / fast.hold(), kSeed);
+  const double t_block = fast.hold() / fs;
+  const auto bound = fast.hold_error_bound();
+  ASSERT_GT(bound.x_m, 0.0);
+  double worst_x = 0.0, worst_v = 0.0;
+  for (int block = 0; block < 2000; ++block) {
+    const SeismicModel::State s0 = slow.state();
+    slow.next();
+    const SeismicModel::State s1 = slow.state();
+    for (int k = 1; k < fast.hold(); ++k) {
+      fast.next();
+      const double s = static_cast<double>(k) / fast.hold();
+      const double s2 = s * s, s3 = s2 * s, s4 = s3 * s, s5 = s4 * s;
+      const double T = t_block;
+      const double hx = s0.x_m * (1 - 10 * s3 + 15 * s4 - 6 * s5) +
+                        T * s0.v_m_s * (s - 6 * s3 + 8 * s4 - 3 * s5) +
+                        T * T * s0.a_m_s2 * 0.5 * (s2 - 3 * s3 + 3 * s4 - s5) +
+                        s1.x_m * (10 * s3 - 15 * s4 + 6 * s5) +
+                        T * s1.v_m_s * (-4 * s3 + 7 * s4 - 3 * s5) +
+                        T * T * s1.a_m_s2 * 0.5 * (s3 - 2 * s4 + s5);
+      const double hv = s0.v_m_s * (1 - 3 * s2 + 2 * s3) + T * s0.a_m_s2 * (s - 2 * s2 + s3) +
+                        s1.v_m_s * (3 * s2 - 2 * s3) + T * s1.a_m_s2 * (s3 - s2);
+      const double ex = std::fabs(fast.state().x_m - hx);
+      const double ev = std::fabs(fast.state().v_m_s - hv);
+      const double round_x = 16.0 * std::numeric_limits<double>::epsilon() * std::fabs(s0.x_m);
+      const double round_v =
+          16.0 * std::numeric_limits<double>::epsilon() * fast.design_rms_v_m_s();
+      ASSERT_LE(ex, bound.x_m + round_x) << "block " << block << " sample " << k;
+      ASSERT_LE(ev, 1.1 * bound.v_m_s + round_v) << "block " << block << " sample " << k;
+      worst_x = std::max(worst_x, ex);
+      worst_v = std::max(worst_v, ev);
+    }
+    fast.next();  // the boundary: exact (BlockBoundariesAreTheExactDiscretisationAtTheNoiseRate)
+    ASSERT_EQ(fast.state().x_m, s1.x_m) << "block " << block;
+  }
+  // The polynomial is not a straight line: a linear interpolation between the boundaries would
+  // be off by ~a T^2 / 8 (1e-15 m here), far beyond the bound.
+  EXPECT_LT(worst_x, 1e-3 * fast.design_rms_a_m_s2() * t_block * t_block / 8.0);
+  EXPECT_LT(worst_v, 1e-3 * fast.design_rms_a_m_s2() * t_block);
+}
+
+// At the default noise rate the truncation is below the rounding of x (and far below anything
+// the optics can see: 1e-12 rad of phase would be 1e-19 m).
+TEST(SimSeismic, DefaultHoldTruncationIsBelowTheRoundingOfTheMotion) {
+  const SeismicModel m(SeismicParams{}, 200e3, kSeed);
+  EXPECT_EQ(m.hold(), 10);
+  const auto b = m.hold_error_bound();
+  EXPECT_LT(b.x_m, std::numeric_limits<double>::epsilon() * m.design_rms_x_m());
+  EXPECT_LT(b.v_m_s, 1e-12 * m.design_rms_v_m_s());
+  EXPECT_LT(b.a_m_s2, 1e-8 * m.design_rms_a_m_s2());
 }
 
 TEST(SimResidualStudy, ReportsR2GrowingAsDtToTheThreeHalvesAtShortDt) {
