@@ -11,10 +11,18 @@
 #include <filesystem>
 #include <fstream>
 #include <string>
+#include <string_view>
+#include <vector>
 
 #include "config/toml_config.hpp"
 #include "daemon/app.hpp"
+#include "daemon/options.hpp"
+#include "lock/options.hpp"
+#include "lock/servo.hpp"
+#include "rt/dsk/dsk_backend.hpp"
 #include "rt/factory.hpp"
+#include "rt/options.hpp"
+#include "sim/cavity_options.hpp"
 
 namespace gl::daemon {
 namespace {
@@ -64,6 +72,35 @@ TEST(DaemonConfig, TheShippedConfigurationIsValid) {
   errors = check(c);
   EXPECT_TRUE(errors.empty()) << all(errors);
   EXPECT_EQ(c.daemon.backend, "sim");
+}
+
+// The shipped file says it lists every key with its unit and range: check that it does, so a
+// new option cannot be left out of it.
+TEST(DaemonConfig, TheShippedConfigurationListsEveryKey) {
+  std::ifstream in(GL_SOURCE_DIR "/systemd/guidelock.toml");
+  ASSERT_TRUE(in.good());
+  std::vector<std::string> lines;
+  for (std::string line; std::getline(in, line);) lines.push_back(line);
+  const auto listed = [&](std::string_view key) {
+    for (const std::string& l : lines) {
+      std::string_view v = l;
+      if (v.starts_with("# ")) v.remove_prefix(2);  // a commented-out key still shows it
+      if (v.starts_with(key) && v.substr(key.size()).starts_with(" =")) return true;
+    }
+    return false;
+  };
+  const auto check_table = [&](const auto& table) {
+    for (const auto& p : table) EXPECT_TRUE(listed(p.key)) << p.key;
+  };
+  check_table(daemon_params());
+  check_table(daemon_string_params());
+  check_table(rt::loop_params());
+  check_table(loop_string_params());
+  check_table(lock::controller_params());
+  check_table(lock::servo_params());
+  check_table(sim::cavity_params());
+  check_table(rt::dsk_params());
+  check_table(dsk_string_params());
 }
 
 TEST(DaemonConfig, ReportsEveryErrorKeyedBySectionAndKeyWithItsValidRange) {
