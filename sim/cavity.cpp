@@ -153,10 +153,9 @@ Cavity::Cavity(const CavityOptions& o, std::uint64_t seed)
   const double xf = o_.seismic_enabled ? s.x_m : 0.0;
   x_prev_ = o_.length_offset_m + xf;
   p_ = std::polar(1.0, k_phase_ * x_prev_);
-  truth_.x_total_m = x_prev_;
-  truth_.x_m = x_prev_ - half_wavelength_ * round_nearest(x_prev_ / half_wavelength_);
-  truth_.v_m_s = o_.seismic_enabled ? s.v_m_s : 0.0;
-  truth_.a_own_m_s2 = o_.seismic_enabled ? s.a_m_s2 : 0.0;
+  truth_x_ = x_prev_;
+  truth_vf_ = o_.seismic_enabled ? s.v_m_s : 0.0;
+  truth_af_ = o_.seismic_enabled ? s.a_m_s2 : 0.0;
   seismic_x_m_ = xf;
   settle_optics();
   advance_mechanics(0);
@@ -355,13 +354,12 @@ AdcFrame Cavity::step(std::int16_t dac_code) noexcept {
   sig_.trans_V = y_t_;
   sig_.pdh_V = y_p_;
 
-  // Truth at the sample instant.
-  truth_.t_s += dt_;
-  truth_.x_total_m = x;
-  truth_.x_m = x - half_wavelength_ * round_nearest(x * inv_half_wavelength_);
-  truth_.v_m_s = n.vf + vp_;
-  truth_.a_own_m_s2 = n.af - pend_damp_ * vp_ - pend_w0sq_ * xp_;
-  truth_.a_act_m_s2 = n.a_act;
+  // What truth() needs of this sample (next_ is overwritten below).
+  ++steps_;
+  truth_x_ = x;
+  truth_vf_ = n.vf;
+  truth_af_ = n.af;
+  truth_a_act_ = n.a_act;
 
   // 7. ADC.
   const AdcFrame out{adc_code(y_p_, adc_code_per_V_), adc_code(y_t_, adc_code_per_V_)};
@@ -393,6 +391,17 @@ void Cavity::flush_tiny_states() noexcept {
   }
 }
 
+Truth Cavity::truth() const noexcept {
+  Truth t;
+  t.t_s = static_cast<double>(steps_) * dt_;
+  t.x_total_m = truth_x_;
+  t.x_m = truth_x_ - half_wavelength_ * round_nearest(truth_x_ * inv_half_wavelength_);
+  t.v_m_s = truth_vf_ + vp_;
+  t.a_own_m_s2 = truth_af_ - pend_damp_ * vp_ - pend_w0sq_ * xp_;
+  t.a_act_m_s2 = truth_a_act_;
+  return t;
+}
+
 void Cavity::set_input_fields(bool on) noexcept {
   ein_ = on ? ein_on_ : 0.0;
   es_ = on ? es_on_ : 0.0;
@@ -414,9 +423,8 @@ void Cavity::set_imposed_motion(const ImposedMotion& m) noexcept {
   imposed_t_ = 0.0;
   x_prev_ = o_.length_offset_m + m.x0_m + xp_;
   p_ = std::polar(1.0, k_phase_ * x_prev_);
-  truth_.x_total_m = x_prev_;
-  truth_.x_m = x_prev_ - half_wavelength_ * round_nearest(x_prev_ / half_wavelength_);
-  truth_.v_m_s = m.v_m_s + vp_;
+  truth_x_ = x_prev_;
+  truth_vf_ = m.v_m_s;
   prepare_next();
 }
 

@@ -131,7 +131,8 @@ class Cavity {
   // Returns the ADC codes at the end of the sample. Real-time safe.
   AdcFrame step(std::int16_t dac_code) noexcept;
 
-  const Truth& truth() const noexcept { return truth_; }
+  // Computed on demand from the state the step keeps (most users never look at it).
+  Truth truth() const noexcept;
   const OpticalSignals& signals() const noexcept { return sig_; }
   const CavityOptions& options() const noexcept { return o_; }
 
@@ -250,7 +251,10 @@ class Cavity {
   double seismic_x_m_ = 0.0;      // seismic length of the last step that used it [m]
   unsigned flush_count_ = 0;      // samples since the last flush_tiny_states()
   Prepared next_{};
-  Truth truth_{};
+  // What truth() is computed from: the step count, the length at the latest sample and the
+  // free motion and actuator acceleration of that sample (the suspension is xp_, vp_).
+  std::uint64_t steps_ = 0;
+  double truth_x_ = 0.0, truth_vf_ = 0.0, truth_af_ = 0.0, truth_a_act_ = 0.0;
   OpticalSignals sig_{};
 };
 
