@@ -1,5 +1,6 @@
 // Cost of the simulated cavity per 200 kHz ADC sample. Goal: <= 50 ns per sample (>= 100x
 // faster than real time on one core) for the full model.
+#include <array>
 #include <cstdint>
 
 #include <benchmark/benchmark.h>
@@ -22,6 +23,20 @@ void BM_SimulatorStepFull(benchmark::State& state) {
   state.SetItemsProcessed(state.iterations());
 }
 BENCHMARK(BM_SimulatorStepFull);
+
+// Full model driven as the sim backend drives it: blocks of 20 samples, each block's DAC codes
+// computed from the previous block's ADC codes (no dependency from one sample to the next).
+void BM_SimulatorStepFullBlock20(benchmark::State& state) {
+  gl::sim::Cavity cav(gl::sim::CavityOptions{}, 1);
+  std::array<std::int16_t, 20> dac{}, adc{};
+  for (auto _ : state) {
+    for (std::size_t k = 0; k < dac.size(); ++k) adc[k] = cav.step(dac[k]).pdh;
+    for (std::size_t k = 0; k < dac.size(); ++k) dac[k] = static_cast<std::int16_t>(adc[k] >> 4);
+    benchmark::DoNotOptimize(dac);
+  }
+  state.SetItemsProcessed(state.iterations() * static_cast<std::int64_t>(dac.size()));
+}
+BENCHMARK(BM_SimulatorStepFullBlock20);
 
 // Optics and detection alone: seismic off, detector noise off (no normal deviates).
 void BM_SimulatorStepOptics(benchmark::State& state) {
