@@ -187,6 +187,19 @@ TEST(CheckConfig, ExitsZeroForAValidFileAndTwoListingErrors) {
   EXPECT_EQ(check_config("/nonexistent/guidelock.toml"), 2);
 }
 
+// On the dsk backend --check-config does not talk to the bridge, but it must check the servo at
+// the latency guidelockd will derive (20 + dac_lead_samples + 1), not at the built-in 21: the
+// default 300 Hz servo fails its margins at 81 samples, 150 Hz with a 10 Hz boost meets them.
+TEST(CheckConfig, ChecksTheDskServoAtTheLatencyTheDaemonWillDerive) {
+  const std::string common =
+      "[daemon]\nbackend = \"dsk\"\n[dsk]\ndevice = \"/dev/null\"\n"
+      "[lock]\npdh_gain = 1.88e10\ntrans_max = 7.99\nactuator_gain = 1.8e-4\n";
+  EXPECT_EQ(check_config(write_temp("gl_dsk_300.toml", common)), 2);
+  EXPECT_EQ(check_config(write_temp("gl_dsk_150.toml",
+                                    common + "[servo]\nugf_hz = 150\nboost_corner_hz = 10\n")),
+            0);
+}
+
 TEST(DaemonCli, OverridesBackendAndCavityAndRejectsInvalidNames) {
   CliOptions cli;
   cli.cavity = "arm7";
