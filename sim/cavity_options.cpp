@@ -1,6 +1,7 @@
 // Parameter table and validation of CavityOptions.
 #include "sim/cavity_options.hpp"
 
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <numbers>
@@ -116,11 +117,17 @@ gl::ConfigErrors validate(const CavityOptions& o) {
                                               "time-domain optics allow at most 1000",
                                               o.length_m, rt_per_sample)});
   }
-  if (o.seismic_noise_rate_hz > o.sample_rate_hz) {
-    errors.push_back({"seismic_noise_rate_hz",
-                      fmt::format("{:g} Hz exceeds sample_rate_hz {:g}: the noise is held over "
-                                  "whole samples, at most one value per sample",
-                                  o.seismic_noise_rate_hz, o.sample_rate_hz)});
+  // The noise is held over a whole number of samples: the rate must divide the sample rate
+  // (a rounded hold would silently run at another rate than the one configured).
+  const double hold = o.sample_rate_hz / o.seismic_noise_rate_hz;
+  const double whole = std::round(hold);
+  if (hold < 1.0 || std::fabs(hold - whole) > 1e-9 * hold) {
+    const double near = o.sample_rate_hz / std::max(1.0, whole);
+    errors.push_back(
+        {"seismic_noise_rate_hz",
+         fmt::format("{:g} Hz must divide sample_rate_hz {:g} into a whole number of samples "
+                     "(at most one value per sample); the nearest valid rate is {:g} Hz",
+                     o.seismic_noise_rate_hz, o.sample_rate_hz, near)});
   }
   if (std::fabs(std::cos(o.demod_phase_rad)) < 0.1) {
     errors.push_back({"demod_phase_rad", fmt::format("{:g} rad leaves |cos| < 0.1 of the PDH slope",

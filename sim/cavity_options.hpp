@@ -52,7 +52,7 @@ struct CavityOptions {
   double seismic_microseism_pole_hz = 0.45;  // extra pole of that component [Hz], [0.01, 1000]
   double seismic_pendulum_weight = 1.25;     // pendulum-mode amplitude relative [1], [0, 100]
   double seismic_pendulum_pole_hz = 1.0;  // extra pole of the pendulum component [Hz], [0.01, 1000]
-  double seismic_noise_rate_hz = 20e3;    // rate of the held driving noise [Hz], [100, 1e6]
+  double seismic_noise_rate_hz = 20e3;    // held driving noise [Hz], [100, 1e6], divides the rate
   double length_offset_m = 0.0;  // static length offset from a resonance [m], [-1e-3, 1e-3]
 };
 
@@ -61,7 +61,7 @@ std::span<const gl::Param<CavityOptions>> cavity_params();
 
 // Ranges of every field plus the cross-field checks: the end mirror must allow the finesse, the
 // sidebands must stay >= 3 line widths from any carrier resonance, the round trip must be at
-// least 1/1000 of a sample (cost), the seismic noise rate must not exceed the sample rate, the
+// least 1/1000 of a sample (cost), the seismic noise rate must divide the sample rate, the
 // demodulation phase must leave a usable slope, and the resonant transmission and the static PDH
 // peak must fit the ADC range.
 gl::ConfigErrors validate(const CavityOptions& o);

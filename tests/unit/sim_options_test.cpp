@@ -78,6 +78,10 @@ TEST(SimOptions, CrossFieldChecksNameTheKey) {
     o.sample_rate_hz = 50e3;
     o.seismic_noise_rate_hz = 100e3;  // within its own range, above the sample rate
     EXPECT_TRUE(has_key(gl::sim::validate(o), "seismic_noise_rate_hz"));
+    o.seismic_noise_rate_hz = 30e3;  // 5e4 / 3e4: not a whole number of samples
+    EXPECT_TRUE(has_key(gl::sim::validate(o), "seismic_noise_rate_hz"));
+    o.seismic_noise_rate_hz = 25e3;  // a hold of 2 samples
+    EXPECT_FALSE(has_key(gl::sim::validate(o), "seismic_noise_rate_hz"));
   }
 }
 
