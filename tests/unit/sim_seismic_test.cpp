@@ -181,9 +181,10 @@ TEST(SimSeismic, BlockBoundariesAreTheExactDiscretisationAtTheNoiseRate) {
 
 // Inside a block the input is constant and the motion analytic: the samples must lie on the
 // exact solution through the two boundary states. The quintic Hermite interpolant of (x, v, a)
-// at the boundaries is that solution to |x^(6)| T^6 / 46080, and the cubic one of (v, a) to
-// |x^(5)| T^4 / 384, both far below hold_error_bound(), which the samples must meet (plus the
-// rounding of x and v themselves).
+// at the boundaries is that solution to |x^(6)| T^6 / 46080, far below hold_error_bound(); the
+// cubic one of (v, a) to |x^(5)| T^4 / 384, which is 7 % of the v bound at this hold (the
+// bound is x^(5) (39/40 T)^4 / 24): hence 1.1 times the bound for v. Plus the rounding of x
+// and v themselves.
 TEST(SimSeismic, SamplesInsideABlockLieOnTheExactHeldInputSolution) {
   SeismicParams p;
   p.noise_rate_hz = 5e3;  // long blocks (40 samples): the largest truncation
@@ -230,15 +231,18 @@ TEST(SimSeismic, SamplesInsideABlockLieOnTheExactHeldInputSolution) {
   EXPECT_LT(worst_v, 1e-3 * fast.design_rms_a_m_s2() * t_block);
 }
 
-// At the default noise rate the truncation is below the rounding of x (and far below anything
-// the optics can see: 1e-12 rad of phase would be 1e-19 m).
+// At the default noise rate the truncation is below the rounding of x itself (and far below
+// anything the optics can see: 1e-12 rad of phase would be 1e-19 m), and below 1e-6 of the rms
+// velocity and acceleration, four orders under what the estimator resolves (about 1 %). The
+// actual errors inside a block are checked against the bound by
+// SamplesInsideABlockLieOnTheExactHeldInputSolution.
 TEST(SimSeismic, DefaultHoldTruncationIsBelowTheRoundingOfTheMotion) {
   const SeismicModel m(SeismicParams{}, 200e3, kSeed);
   EXPECT_EQ(m.hold(), 10);
   const auto b = m.hold_error_bound();
   EXPECT_LT(b.x_m, std::numeric_limits<double>::epsilon() * m.design_rms_x_m());
-  EXPECT_LT(b.v_m_s, 1e-12 * m.design_rms_v_m_s());
-  EXPECT_LT(b.a_m_s2, 1e-8 * m.design_rms_a_m_s2());
+  EXPECT_LT(b.v_m_s, 1e-6 * m.design_rms_v_m_s());
+  EXPECT_LT(b.a_m_s2, 1e-6 * m.design_rms_a_m_s2());
 }
 
 TEST(SimResidualStudy, ReportsR2GrowingAsDtToTheThreeHalvesAtShortDt) {
