@@ -108,12 +108,10 @@ ConfigErrors validate(const DskOptions& o) {
 
 DskBackend::DskBackend(const DskOptions& options)
     : options_(options), port_(std::make_unique<Port>()) {
-  const ConfigErrors errors = validate(options_);
+  ConfigErrors errors = validate(options_);
   if (!errors.empty()) {
-    std::string text;
-    for (const auto& e : errors)
-      text += fmt::format("{}dsk.{}: {}", text.empty() ? "" : "; ", e.key, e.message);
-    throw std::invalid_argument(text);
+    for (auto& e : errors) e.key = "dsk." + e.key;
+    throw std::invalid_argument(join_errors(errors));
   }
 }
 
@@ -312,11 +310,7 @@ void DskBackend::connect_or_throw(bool start_stream) {
             dev, h.block_size, h.dac_lead_samples, h.dac_timeout_samples, cfg.block_size,
             cfg.dac_lead_samples, cfg.dac_timeout_samples));
       }
-      if (hello_.sample_rate_hz == 0) hello_ = h;
-      hello_.block_size = h.block_size;
-      hello_.dac_lead_samples = h.dac_lead_samples;
-      hello_.dac_timeout_samples = h.dac_timeout_samples;
-      hello_.flags = h.flags;
+      if (hello_.sample_rate_hz == 0) hello_ = h;  // the reference for reconnections
       return;  // what follows (ADC frames of the stream) stays in parser_ for the RT thread
     }
   }

@@ -83,9 +83,6 @@ class DskBackend final : public Backend {
   BackendStatus stop() noexcept override;
   BackendHealth health() const noexcept override;
 
-  // What the bridge reported at configure() (the reference every reconnection must match).
-  const dsk::Hello& hello() const noexcept { return hello_; }
-
   // Called on the link thread (never the RT thread) with a sentence for the log: link lost,
   // reconnection failed and why, link up again. Set before configure().
   using LinkObserver = std::function<void(const std::string&)>;

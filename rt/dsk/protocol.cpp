@@ -37,19 +37,6 @@ std::uint64_t get_u64(const std::uint8_t* p) noexcept {
 }
 float get_f32(const std::uint8_t* p) noexcept { return std::bit_cast<float>(get_u32(p)); }
 
-bool known_type(std::uint8_t t) noexcept {
-  switch (static_cast<FrameType>(t)) {
-    case FrameType::kHello:
-    case FrameType::kConfig:
-    case FrameType::kAdc:
-    case FrameType::kDac:
-    case FrameType::kHeartbeat:
-    case FrameType::kError:
-      return true;
-  }
-  return false;
-}
-
 // Whether a header of this protocol version can be real: a known type with its payload size.
 bool plausible_v1(FrameType t, std::size_t length) noexcept {
   switch (t) {
@@ -320,10 +307,9 @@ ParseEvent Parser::next(Frame& out) noexcept {
     const std::uint8_t version = h[2];
     const std::uint8_t type = h[3];
     const std::size_t length = get_u16(h + 6);
-    const bool plausible =
-        version == kProtocolVersion
-            ? known_type(type) && plausible_v1(static_cast<FrameType>(type), length)
-            : plausible_other_version(version, length);
+    const bool plausible = version == kProtocolVersion
+                               ? plausible_v1(static_cast<FrameType>(type), length)
+                               : plausible_other_version(version, length);
     if (!plausible) {
       ++counters_.bad_headers;
       skip(1);
