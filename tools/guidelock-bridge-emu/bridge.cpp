@@ -89,8 +89,11 @@ void Bridge::receive(std::span<const std::uint8_t> bytes) {
       }
     }
     const dsk::ParserCounters& pc = parser_.counters();
-    counters_.heartbeat.crc_errors = static_cast<std::uint32_t>(pc.crc_errors + pc.bad_headers);
-    counters_.heartbeat.bytes_discarded = static_cast<std::uint32_t>(pc.bytes_discarded);
+    // The heartbeat counts since the stream (re)started; the parser counts for its lifetime.
+    counters_.heartbeat.crc_errors =
+        static_cast<std::uint32_t>(pc.crc_errors + pc.bad_headers - stream_base_crc_);
+    counters_.heartbeat.bytes_discarded =
+        static_cast<std::uint32_t>(pc.bytes_discarded - stream_base_discarded_);
     if (pc.crc_errors + pc.bad_headers > crc_seen_) {
       crc_seen_ = pc.crc_errors + pc.bad_headers;
       if (!crc_reported_ && streaming_) {
@@ -116,7 +119,7 @@ void Bridge::handle(const dsk::Frame& f) {
   switch (f.header.type) {
     case dsk::FrameType::kConfig: {
       dsk::Config c;
-      if (dsk::decode_config(f.payload, c)) on_config(c, f.header.seq);
+      if (dsk::decode_config(f.payload, c)) on_config(c);
       break;
     }
     case dsk::FrameType::kDac:
@@ -127,7 +130,7 @@ void Bridge::handle(const dsk::Frame& f) {
   }
 }
 
-void Bridge::on_config(const dsk::Config& c, std::uint16_t) {
+void Bridge::on_config(const dsk::Config& c) {
   std::uint32_t bad = 0;
   if (c.command != dsk::kConfigStart && c.command != dsk::kConfigStop) bad = 4;
   if (c.command == dsk::kConfigStart) {
@@ -161,6 +164,8 @@ void Bridge::on_config(const dsk::Config& c, std::uint16_t) {
     timed_out_ = false;
     dac_now_ = 0;
     counters_.heartbeat = {};
+    stream_base_crc_ = parser_.counters().crc_errors + parser_.counters().bad_headers;
+    stream_base_discarded_ = parser_.counters().bytes_discarded;
   }
   streaming_ = true;
   block_size_ = c.block_size;

@@ -81,7 +81,7 @@ class Bridge {
   static constexpr std::size_t kSchedule = 16384;  // > max lead + 2 max blocks [samples]
 
   void handle(const rt::dsk::Frame& f);
-  void on_config(const rt::dsk::Config& c, std::uint16_t seq);
+  void on_config(const rt::dsk::Config& c);
   void on_dac(const rt::dsk::Frame& f);
   std::int16_t dac_for(std::uint64_t n);
   void send_hello();
@@ -106,6 +106,8 @@ class Bridge {
   std::uint16_t rx_seq_ = 0;
   bool crc_reported_ = false;  // one ERROR crc per tick at most
   std::uint64_t crc_seen_ = 0;
+  // The parser's lifetime counts when the stream last (re)started (the heartbeat's zero).
+  std::uint64_t stream_base_crc_ = 0, stream_base_discarded_ = 0;
 
   // DAC schedule: value and tag (sample index + 1; 0 = empty) per sample, modulo kSchedule.
   std::vector<std::int16_t> dac_value_;

@@ -373,11 +373,12 @@ int main(int argc, char** argv) {
     const auto& c = bridge.counters();
     std::cerr << fmt::format(
         "guidelock-bridge-emu: {} ADC blocks, {} DAC blocks applied, {} late (at most {} "
-        "samples), {} held samples, {} DAC timeouts, {} host CRC errors, {} bytes sent, {} "
-        "re-anchors, {} transmit overflows, {} host sequence gaps\n",
+        "samples), {} early, {} samples output as zero for want of a value, {} DAC timeouts, {} "
+        "host CRC errors, {} bytes sent, {} re-anchors, {} transmit overflows, {} host sequence "
+        "gaps\n",
         c.adc_blocks, c.dac_blocks, c.heartbeat.late_dac_blocks, c.max_late_samples,
-        c.heartbeat.held_samples, c.heartbeat.dac_timeouts, c.heartbeat.crc_errors, sent_bytes,
-        reanchors, overflows, c.sequence_gaps);
+        c.early_dac_blocks, c.heartbeat.held_samples, c.heartbeat.dac_timeouts,
+        c.heartbeat.crc_errors, sent_bytes, reanchors, overflows, c.sequence_gaps);
     const auto& lh = c.late_histogram;
     std::cerr << fmt::format(
         "guidelock-bridge-emu: late DAC blocks by lateness [samples]: <=20 {}, <=40 {}, <=100 {}, "
