@@ -23,6 +23,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <charconv>
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
@@ -31,6 +32,7 @@
 #include <regex>
 #include <sstream>
 #include <string>
+#include <string_view>
 #include <thread>
 #include <vector>
 
@@ -179,7 +181,16 @@ int main(int argc, char** argv) {
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--rt-cpu" && i + 1 < argc) {
-      g_rt_cpu = std::atoi(argv[++i]);
+      const std::string_view v = argv[++i];
+      const int cpus = static_cast<int>(sysconf(_SC_NPROCESSORS_ONLN));
+      int cpu = 0;
+      const auto [end, ec] = std::from_chars(v.data(), v.data() + v.size(), cpu);
+      if (ec != std::errc{} || end != v.data() + v.size() || cpu < -1 || cpu >= cpus) {
+        std::cerr << "dds-roundtrip: --rt-cpu '" << v << "' is not valid; valid: -1 (no pinning) "
+                  << "or a CPU in [0, " << cpus - 1 << "]\n";
+        return 2;
+      }
+      g_rt_cpu = cpu;
     } else if (a.rfind("--", 0) == 0) {
       std::cerr << "usage: dds-roundtrip [--rt-cpu N (-1: no pinning)] [GUIDELOCKD]\n";
       return 2;
