@@ -403,13 +403,13 @@ Truth Cavity::truth() const noexcept {
 }
 
 void Cavity::set_input_fields(bool on) noexcept {
-  ein_ = on ? ein_on_ : 0.0;
-  es_ = on ? es_on_ : 0.0;
-  drive_ = t1_ * ein_;
-  refl_offset_ = ein_ * inv_r1_;
-  es_res_ = es_ * f_res_;
-  es_off_ = es_ * f_off_;
-  sb_trans_t2_ = t2sq_ * es_ * es_ * t1_ * t1_;
+  const double ein = on ? ein_on_ : 0.0;
+  const double es = on ? es_on_ : 0.0;
+  drive_ = t1_ * ein;
+  refl_offset_ = ein * inv_r1_;
+  es_res_ = es * f_res_;
+  es_off_ = es * f_off_;
+  sb_trans_t2_ = t2sq_ * es * es * t1_ * t1_;
 }
 
 void Cavity::set_input_enabled(bool on) noexcept {

@@ -229,8 +229,7 @@ class Cavity {
   double taylor4_dphi_limit_;                         // |phase step| of the fast rotations [rad]
 
   // state
-  double ein_ = 0.0, es_ = 0.0;
-  // products of ein_, es_ (set_input_enabled())
+  // products of the input carrier and sideband amplitudes (set_input_enabled())
   double drive_ = 0.0;                     // t1 ein, the field entering per round trip [sqrt(W)]
   double refl_offset_ = 0.0;               // ein / r1 [sqrt(W)]
   double es_res_ = 0.0, es_off_ = 0.0;     // es f_res, es f_off [sqrt(W)]
