@@ -7,6 +7,9 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <utility>
+
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -17,6 +20,7 @@
 #include "config/toml_config.hpp"
 #include "daemon/app.hpp"
 #include "daemon/options.hpp"
+#include "idl/security.hpp"
 #include "lock/options.hpp"
 #include "lock/servo.hpp"
 #include "rt/dsk/dsk_backend.hpp"
@@ -74,33 +78,45 @@ TEST(DaemonConfig, TheShippedConfigurationIsValid) {
   EXPECT_EQ(c.daemon.backend, "sim");
 }
 
-// The shipped file says it lists every key with its unit and range: check that it does, so a
-// new option cannot be left out of it.
+// The shipped file says it lists every key with its unit and range: check that it does, each in
+// its own section (sample_rate_hz is in both [lock] and [sim]), so a new option cannot be left
+// out of it. Sections and keys shown commented out ("# [dsk]", "# key = ...") count.
 TEST(DaemonConfig, TheShippedConfigurationListsEveryKey) {
   std::ifstream in(GL_SOURCE_DIR "/systemd/guidelock.toml");
   ASSERT_TRUE(in.good());
-  std::vector<std::string> lines;
-  for (std::string line; std::getline(in, line);) lines.push_back(line);
-  const auto listed = [&](std::string_view key) {
-    for (const std::string& l : lines) {
-      std::string_view v = l;
-      if (v.starts_with("# ")) v.remove_prefix(2);  // a commented-out key still shows it
-      if (v.starts_with(key) && v.substr(key.size()).starts_with(" =")) return true;
+  std::vector<std::pair<std::string, std::string>> listed;  // (section, key)
+  std::string section;
+  for (std::string line; std::getline(in, line);) {
+    std::string_view v = line;
+    if (v.starts_with("# ")) v.remove_prefix(2);
+    if (v.starts_with("[") && v.find(']') != std::string_view::npos) {
+      section = std::string(v.substr(1, v.find(']') - 1));
+      continue;
     }
-    return false;
+    const auto eq = v.find(" =");
+    if (eq == std::string_view::npos || eq == 0 || v.find(' ') < eq) continue;
+    listed.emplace_back(section, std::string(v.substr(0, eq)));
+  }
+  const auto check = [&](std::string_view sec, std::string_view key) {
+    const bool found = std::find(listed.begin(), listed.end(),
+                                 std::pair<std::string, std::string>(sec, key)) != listed.end();
+    EXPECT_TRUE(found) << "[" << sec << "] " << key;
   };
-  const auto check_table = [&](const auto& table) {
-    for (const auto& p : table) EXPECT_TRUE(listed(p.key)) << p.key;
+  const auto check_table = [&](std::string_view sec, const auto& table) {
+    for (const auto& p : table) check(sec, p.key);
   };
-  check_table(daemon_params());
-  check_table(daemon_string_params());
-  check_table(rt::loop_params());
-  check_table(loop_string_params());
-  check_table(lock::controller_params());
-  check_table(lock::servo_params());
-  check_table(sim::cavity_params());
-  check_table(rt::dsk_params());
-  check_table(dsk_string_params());
+  check_table("daemon", daemon_params());
+  check_table("daemon", daemon_string_params());
+  check_table("loop", rt::loop_params());
+  check_table("loop", loop_string_params());
+  check_table("lock", lock::controller_params());
+  check_table("servo", lock::servo_params());
+  check_table("sim", sim::cavity_params());
+  check_table("dsk", rt::dsk_params());
+  check_table("dsk", dsk_string_params());
+  check("dds", "security");
+  check("dds", "secure_dir");
+  for (const char* key : dds::kSecurityFileKeys) check("dds", key);
 }
 
 TEST(DaemonConfig, ReportsEveryErrorKeyedBySectionAndKeyWithItsValidRange) {
