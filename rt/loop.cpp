@@ -1,5 +1,7 @@
 #include "rt/loop.hpp"
 
+#include "rt/clock.hpp"
+
 #include <time.h>
 
 #include <algorithm>
@@ -10,23 +12,6 @@
 
 namespace gl::rt {
 namespace {
-
-constexpr std::int64_t kNsPerS = 1'000'000'000;
-
-std::int64_t now_ns() noexcept {
-  timespec ts{};
-  clock_gettime(CLOCK_MONOTONIC, &ts);  // vDSO: no system call
-  return static_cast<std::int64_t>(ts.tv_sec) * kNsPerS + ts.tv_nsec;
-}
-
-void sleep_until_ns(std::int64_t t_ns) noexcept {
-  timespec ts{};
-  ts.tv_sec = static_cast<time_t>(t_ns / kNsPerS);
-  ts.tv_nsec = static_cast<long>(t_ns % kNsPerS);
-  // EINTR only: the RT thread blocks signals, and a spurious early wake is measured and rerun.
-  while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, nullptr) != 0) {
-  }
-}
 
 std::int16_t to_code(double volts, double codes_per_volt) noexcept {
   const double c = std::nearbyint(volts * codes_per_volt);

@@ -17,6 +17,8 @@
 #include <boost/asio/io_context.hpp>
 #include <boost/asio/serial_port.hpp>
 
+#include "rt/clock.hpp"
+
 namespace gl::rt {
 namespace dsk {
 int set_custom_baud(int fd, int baud) noexcept;  // custom_baud.cpp
@@ -45,27 +47,6 @@ const std::array kParams = {
     P{"reconnect_max", "s", "reconnection backoff cap (it doubles after each failure)",
       &O::reconnect_max_s, 0.01, 600.0},
 };
-
-constexpr std::int64_t kNsPerS = 1'000'000'000;
-
-std::int64_t now_ns() noexcept {
-  timespec ts{};
-  clock_gettime(CLOCK_MONOTONIC, &ts);
-  return static_cast<std::int64_t>(ts.tv_sec) * kNsPerS + ts.tv_nsec;
-}
-
-timespec to_timespec(std::int64_t ns) noexcept {
-  timespec ts{};
-  ts.tv_sec = static_cast<time_t>(ns / kNsPerS);
-  ts.tv_nsec = static_cast<long>(ns % kNsPerS);
-  return ts;
-}
-
-void sleep_until_ns(std::int64_t t_ns) noexcept {
-  const timespec ts = to_timespec(t_ns);
-  while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, nullptr) == EINTR) {
-  }
-}
 
 std::int64_t to_ns(double s) noexcept { return static_cast<std::int64_t>(std::llround(s * 1e9)); }
 

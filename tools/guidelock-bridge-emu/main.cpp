@@ -41,6 +41,7 @@
 
 #include "config/toml_config.hpp"
 #include "daemon/config.hpp"
+#include "rt/clock.hpp"
 #include "rt/sim/sim_backend.hpp"
 #include "tools/guidelock-bridge-emu/bridge.hpp"
 
@@ -52,17 +53,11 @@ using gl::tools::bridge::Bridge;
 std::atomic<bool> g_stop{false};
 extern "C" void on_signal(int) { g_stop.store(true); }
 
-std::int64_t now_ns() {
-  timespec ts{};
-  clock_gettime(CLOCK_MONOTONIC, &ts);
-  return static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
-}
+using gl::rt::now_ns;
 
+// Sleeps until t, or until a signal asks the emulator to stop.
 void sleep_until_ns(std::int64_t t) {
-  timespec ts{};
-  ts.tv_sec = static_cast<time_t>(t / 1'000'000'000);
-  ts.tv_nsec = static_cast<long>(t % 1'000'000'000);
-  while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, nullptr) == EINTR && !g_stop) {
+  while (!gl::rt::sleep_until_ns_or_signal(t) && !g_stop) {
   }
 }
 
