@@ -35,7 +35,9 @@ struct Harness {
     send(b);
   }
   void dac(std::uint64_t at, std::int16_t value, int n = kBlock) {
-    std::vector<std::int16_t> codes(static_cast<std::size_t>(n), value);
+    dac(at, std::vector<std::int16_t>(static_cast<std::size_t>(n), value));
+  }
+  void dac(std::uint64_t at, const std::vector<std::int16_t>& codes) {
     std::vector<std::uint8_t> b(dsk::kMaxFrameBytes);
     b.resize(dsk::encode_dac(b, seq++, at, codes));
     send(b);
@@ -98,14 +100,22 @@ TEST(BridgeEmu, AppliesADacBlockExactlyFromItsIndex) {
   h.bridge.advance();
   const std::uint64_t first = h.bridge.sample_index() - kBlock;  // the block just sent
   const std::uint64_t at = first + kBlock + kLead;               // what the host asks for
-  h.dac(at, 1234);
-  // The ticks before `at` output zero; the tick holding `at` ends on the value.
+  // A different value per sample (1000 + i at at + i), so the value output at a tick's last
+  // sample tells which sample of the block landed there: off by k samples, it would end on
+  // 1000 + kBlock - 1 - k, or on zero (no value) for an early start.
+  std::vector<std::int16_t> codes(kBlock);
+  for (int i = 0; i < kBlock; ++i) codes[static_cast<std::size_t>(i)] = 1000 + i;
+  h.dac(at, codes);
+  // The ticks before `at` output zero; the tick holding at .. at + kBlock - 1 ends on the last.
   while (h.bridge.sample_index() + kBlock <= at) {
     h.bridge.advance();
     EXPECT_EQ(h.bridge.dac_output(), 0) << "applied before its index";
   }
+  ASSERT_EQ(h.bridge.sample_index(), at) << "the next tick starts at the apply index";
   h.bridge.advance();
-  EXPECT_EQ(h.bridge.dac_output(), 1234);
+  EXPECT_EQ(h.bridge.dac_output(), 1000 + kBlock - 1);
+  h.bridge.advance();
+  EXPECT_EQ(h.bridge.dac_output(), 0) << "a sample without a value is output as zero";
   EXPECT_EQ(h.bridge.counters().dac_blocks, 1U);
   EXPECT_TRUE(h.errors().empty());
 }
