@@ -88,7 +88,7 @@ void load_dds_section(const toml::node& node, const std::string& file, dds::Secu
     return (path.is_absolute() || base.empty() ? path : base / path).string();
   };
   std::string valid = "security, secure_dir";
-  for (const char* k : dds::kSecurityFileKeys) valid += std::string(", ") + k;
+  for (const auto& r : dds::kSecurityFileRoles) valid += std::string(", ") + r.key;
   dds::SecurityOptions o = out;
   dds::SecurityFiles given;
   const std::size_t before = errors.size();
@@ -119,12 +119,10 @@ void load_dds_section(const toml::node& node, const std::string& file, dds::Secu
       *slot = resolve(str->get());
     }
   }
-  for (const char* k : dds::kSecurityFileKeys) {
-    if (const std::string* g = dds::security_file(given, k); !g->empty()) {
-      *dds::security_file(o.files, k) = *g;
-    }
-    if (o.enabled && dds::security_file(o.files, k)->empty()) {
-      errors.push_back({std::string("dds.") + k,
+  for (const auto& r : dds::kSecurityFileRoles) {
+    if (!(given.*r.member).empty()) o.files.*r.member = given.*r.member;
+    if (o.enabled && (o.files.*r.member).empty()) {
+      errors.push_back({std::string("dds.") + r.key,
                         "required when dds.security = true (set it, or dds.secure_dir to a "
                         "guidelock-pki role directory)"});
     }

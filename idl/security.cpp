@@ -299,19 +299,15 @@ SecurityError::SecurityError(std::string key, std::string path, std::string reas
       reason_(std::move(reason)) {}
 
 SecurityFiles security_files_in(const std::string& dir) {
-  const fs::path d(dir);
-  return SecurityFiles{(d / "identity_ca.pem").string(), (d / "cert.pem").string(),
-                       (d / "key.pem").string(),         (d / "permissions_ca.pem").string(),
-                       (d / "governance.p7s").string(),  (d / "permissions.p7s").string()};
+  SecurityFiles f;
+  for (const auto& r : kSecurityFileRoles) f.*r.member = (fs::path(dir) / r.file_name).string();
+  return f;
 }
 
 std::string* security_file(SecurityFiles& f, std::string_view key) {
-  if (key == "identity_ca") return &f.identity_ca;
-  if (key == "certificate") return &f.certificate;
-  if (key == "private_key") return &f.private_key;
-  if (key == "permissions_ca") return &f.permissions_ca;
-  if (key == "governance") return &f.governance;
-  if (key == "permissions") return &f.permissions;
+  for (const auto& r : kSecurityFileRoles) {
+    if (key == r.key) return &(f.*r.member);
+  }
   return nullptr;
 }
 

@@ -30,13 +30,25 @@ struct SecurityOptions {
   SecurityFiles files;
 };
 
-// The files of one role's directory as tools/guidelock-pki writes it: identity_ca.pem,
-// cert.pem, key.pem, permissions_ca.pem, governance.p7s, permissions.p7s.
+// Each file's role: its name for messages and configuration keys, its file name in a role
+// directory as tools/guidelock-pki writes it, and where SecurityFiles keeps its path.
+struct SecurityFileRole {
+  const char* key;
+  const char* file_name;
+  std::string SecurityFiles::*member;
+};
+inline constexpr SecurityFileRole kSecurityFileRoles[] = {
+    {"identity_ca", "identity_ca.pem", &SecurityFiles::identity_ca},
+    {"certificate", "cert.pem", &SecurityFiles::certificate},
+    {"private_key", "key.pem", &SecurityFiles::private_key},
+    {"permissions_ca", "permissions_ca.pem", &SecurityFiles::permissions_ca},
+    {"governance", "governance.p7s", &SecurityFiles::governance},
+    {"permissions", "permissions.p7s", &SecurityFiles::permissions},
+};
+
+// The files of one role's directory (kSecurityFileRoles' file names).
 SecurityFiles security_files_in(const std::string& dir);
 
-// The name of each file's role ("certificate", ...), for messages and configuration keys.
-inline constexpr const char* kSecurityFileKeys[] = {"identity_ca",    "certificate", "private_key",
-                                                    "permissions_ca", "governance",  "permissions"};
 std::string* security_file(SecurityFiles& f, std::string_view key);  // nullptr: unknown key
 
 // A file that cannot be used: which one (key and path) and why.

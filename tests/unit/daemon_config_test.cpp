@@ -116,7 +116,7 @@ TEST(DaemonConfig, TheShippedConfigurationListsEveryKey) {
   check_table("dsk", dsk_string_params());
   check("dds", "security");
   check("dds", "secure_dir");
-  for (const char* key : dds::kSecurityFileKeys) check("dds", key);
+  for (const auto& r : dds::kSecurityFileRoles) check("dds", r.key);
 }
 
 TEST(DaemonConfig, ReportsEveryErrorKeyedBySectionAndKeyWithItsValidRange) {
