@@ -104,7 +104,8 @@ TEST(BridgeEmu, AppliesADacBlockExactlyFromItsIndex) {
   // sample tells which sample of the block landed there: off by k samples, it would end on
   // 1000 + kBlock - 1 - k, or on zero (no value) for an early start.
   std::vector<std::int16_t> codes(kBlock);
-  for (int i = 0; i < kBlock; ++i) codes[static_cast<std::size_t>(i)] = 1000 + i;
+  for (int i = 0; i < kBlock; ++i)
+    codes[static_cast<std::size_t>(i)] = static_cast<std::int16_t>(1000 + i);
   h.dac(at, codes);
   // The ticks before `at` output zero; the tick holding at .. at + kBlock - 1 ends on the last.
   while (h.bridge.sample_index() + kBlock <= at) {
