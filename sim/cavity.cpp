@@ -15,8 +15,6 @@ namespace {
 
 constexpr double kTwoPi = 2.0 * std::numbers::pi;
 
-using Lanes = Cavity::Lanes;
-
 using LaneMask = std::int64_t __attribute__((vector_size(16)));
 
 // {b, a} of {a, b}.

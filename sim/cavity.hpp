@@ -79,6 +79,7 @@
 #include <cstdint>
 
 #include "sim/cavity_options.hpp"
+#include "sim/lanes.hpp"
 #include "sim/optics_constants.hpp"
 #include "sim/rng.hpp"
 #include "sim/seismic.hpp"
@@ -120,10 +121,6 @@ struct OpticalSignals {
 
 class Cavity {
  public:
-  // Two doubles (GCC/Clang vector extension; element-wise IEEE arithmetic, SSE2 on x86-64, NEON
-  // on AArch64): the per-sample arithmetic runs pairs of independent quantities side by side.
-  using Lanes = double __attribute__((vector_size(16)));
-
   // Throws std::invalid_argument naming the key (validate()) if the options are invalid.
   Cavity(const CavityOptions& o, std::uint64_t seed);
 

@@ -18,6 +18,8 @@
 #include <cstdint>
 #include <cstring>
 
+#include "sim/lanes.hpp"
+
 namespace gl::sim {
 
 // splitmix64: expands one 64-bit seed into well-mixed state words (Vigna's recommended seeding).
@@ -109,8 +111,6 @@ inline double standard_normal(Xoshiro256ss& g) noexcept {
 class NormalStream {
  public:
   static constexpr int kBlock = 256;
-  // Two doubles (GCC/Clang vector extension).
-  using Pair = double __attribute__((vector_size(16)));
 
   explicit NormalStream(std::uint64_t seed, std::uint64_t stream = 0) noexcept : g_(seed, stream) {}
 
@@ -123,12 +123,12 @@ class NormalStream {
 
   // The next two, in order (one load when they lie in the same block, always when only pairs
   // are drawn after an even number of single draws).
-  Pair next2() noexcept {
+  Lanes next2() noexcept {
     if (next_ > kBlock - 2) [[unlikely]] {
       const double a = next();
-      return Pair{a, next()};
+      return Lanes{a, next()};
     }
-    Pair p;
+    Lanes p;
     std::memcpy(&p, &buf_[static_cast<std::size_t>(next_)], sizeof p);
     next_ += 2;
     return p;

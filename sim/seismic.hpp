@@ -124,10 +124,6 @@ class SeismicModel {
   const SeismicParams& params() const noexcept { return p_; }
 
  private:
-  // Two doubles, lane k for component k (GCC/Clang vector extension; element-wise IEEE
-  // arithmetic, compiled to SSE2 on x86-64 and to NEON on AArch64).
-  using Lanes = double __attribute__((vector_size(16)));
-
   // x, v and a at time t into the block: one Horner recursion for (x, v) side by side (v's
   // degree-4 coefficient is 0, which leaves its lane bit for bit the scalar cubic), one for a.
   [[gnu::always_inline]] void evaluate(double t) noexcept {
