@@ -10,10 +10,13 @@
 
 namespace {
 
-// Full model: seismic motion, suspension and coil driver, time-domain optics with sidebands,
-// detector noise and bandwidths, converters. Items = ADC samples.
-void BM_SimulatorStepFull(benchmark::State& state) {
-  gl::sim::Cavity cav(gl::sim::CavityOptions{}, 1);
+// The label names the arithmetic step() runs ("fma" or "portable", see Arithmetic in cavity.hpp).
+void label(benchmark::State& state, const gl::sim::Cavity& cav) {
+  state.SetLabel(cav.fused_multiply_add() ? "fma" : "portable");
+}
+
+void step_full(benchmark::State& state, gl::sim::Arithmetic arithmetic) {
+  gl::sim::Cavity cav(gl::sim::CavityOptions{}, 1, arithmetic);
   std::int16_t code = 0;
   for (auto _ : state) {
     const gl::sim::AdcFrame f = cav.step(code);
@@ -21,8 +24,21 @@ void BM_SimulatorStepFull(benchmark::State& state) {
     benchmark::DoNotOptimize(f);
   }
   state.SetItemsProcessed(state.iterations());
+  label(state, cav);
+}
+
+// Full model: seismic motion, suspension and coil driver, time-domain optics with sidebands,
+// detector noise and bandwidths, converters. Items = ADC samples.
+void BM_SimulatorStepFull(benchmark::State& state) {
+  step_full(state, gl::sim::Arithmetic::kFastest);
 }
 BENCHMARK(BM_SimulatorStepFull);
+
+// The same with Arithmetic::kPortable (no fused multiply-add), as on a processor without FMA.
+void BM_SimulatorStepFullPortable(benchmark::State& state) {
+  step_full(state, gl::sim::Arithmetic::kPortable);
+}
+BENCHMARK(BM_SimulatorStepFullPortable);
 
 // Full model driven as the sim backend drives it: blocks of 20 samples, each block's DAC codes
 // computed from the previous block's ADC codes (no dependency from one sample to the next).
@@ -35,6 +51,7 @@ void BM_SimulatorStepFullBlock20(benchmark::State& state) {
     benchmark::DoNotOptimize(dac);
   }
   state.SetItemsProcessed(state.iterations() * static_cast<std::int64_t>(dac.size()));
+  label(state, cav);
 }
 BENCHMARK(BM_SimulatorStepFullBlock20);
 
@@ -51,6 +68,7 @@ void BM_SimulatorStepOptics(benchmark::State& state) {
     benchmark::DoNotOptimize(cav.step(0));
   }
   state.SetItemsProcessed(state.iterations());
+  label(state, cav);
 }
 BENCHMARK(BM_SimulatorStepOptics);
 
@@ -64,6 +82,7 @@ void BM_SimulatorStepDacIdle(benchmark::State& state) {
     benchmark::DoNotOptimize(cav.step(0));
   }
   state.SetItemsProcessed(state.iterations());
+  label(state, cav);
 }
 BENCHMARK(BM_SimulatorStepDacIdle);
 

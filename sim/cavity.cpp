@@ -62,15 +62,28 @@ const CavityOptions& checked(const CavityOptions& o) {
 // sqrt(e2 + s2) with e = sqrt(e2): when the shot-noise variance s2 is below 1 % of the
 // electronic one (always at the defaults), the first-order expansion e (1 + s2 / (2 e2)),
 // relative error < 1.3e-5, saves the square root.
-inline double noise_sigma(double e2, double e, double half_inv_e, double s2) noexcept {
+[[gnu::always_inline]] inline double noise_sigma(double e2, double e, double half_inv_e,
+                                                 double s2) noexcept {
   if (s2 < 0.01 * e2) [[likely]]
     return e + s2 * half_inv_e;
   return std::sqrt(e2 + s2);
 }
 
+// The fused copy of the step: x86-64 with AVX2 and FMA (GCC and Clang).
+#if defined(__x86_64__) && defined(__GNUC__)
+#define GL_SIM_FUSED_TARGET [[gnu::target("avx2,fma")]]
+bool processor_has_fma() noexcept {
+  __builtin_cpu_init();
+  return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+}
+#else
+#define GL_SIM_FUSED_TARGET
+bool processor_has_fma() noexcept { return false; }
+#endif
+
 }  // namespace
 
-Cavity::Cavity(const CavityOptions& o, std::uint64_t seed)
+Cavity::Cavity(const CavityOptions& o, std::uint64_t seed, Arithmetic arithmetic)
     : o_(checked(o)),
       k_(optics_constants(o_)),
       seismic_(seismic_params(o_), o_.sample_rate_hz, seed),
@@ -146,6 +159,7 @@ Cavity::Cavity(const CavityOptions& o, std::uint64_t seed)
   rt_samples_ = k_.round_trip_s * o_.sample_rate_hz;
   inv_rt_samples_ = 1.0 / rt_samples_;
   taylor4_dphi_limit_ = kTaylor4Limit / std::max(rt_samples_, 1.0);
+  fused_ = arithmetic == Arithmetic::kFastest && processor_has_fma();
 
   const auto& s = seismic_.state();
   const double xf = o_.seismic_enabled ? s.x_m : 0.0;
@@ -285,7 +299,7 @@ Cavity::Cavity(const CavityOptions& o, std::uint64_t seed)
   n.sb = sideband_terms(pr, pi);
 }
 
-AdcFrame Cavity::step(std::int16_t dac_code) noexcept {
+[[gnu::always_inline]] inline AdcFrame Cavity::step_body(std::int16_t dac_code) noexcept {
   // Everything that depends only on the motion (mechanics, free motion, phase, sidebands) was
   // prepared at the end of the previous call, so this sample's work starts at the field
   // recursion: the prepared quantities do not wait for the previous sample's outputs.
@@ -370,6 +384,15 @@ AdcFrame Cavity::step(std::int16_t dac_code) noexcept {
   advance_mechanics(dac_code);
   prepare_next();
   return out;
+}
+
+AdcFrame Cavity::step_portable(std::int16_t dac_code) noexcept { return step_body(dac_code); }
+
+// The same body compiled for FMA: the compiler contracts a * b + c (-ffp-contract=fast, GCC's
+// default) once it may use the instruction. Everything the body calls is always_inline, so the
+// whole sample runs in this arithmetic.
+GL_SIM_FUSED_TARGET AdcFrame Cavity::step_fused(std::int16_t dac_code) noexcept {
+  return step_body(dac_code);
 }
 
 void Cavity::flush_tiny_states() noexcept {

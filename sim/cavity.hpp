@@ -71,6 +71,17 @@
 // a faster one crosses the subnormal range within 150 samples. Both limits are beyond 1e-90 of
 // every physical scale in the model, so no result depends on them.
 //
+// Arithmetic: step() runs one body compiled twice. Where the processor has fused multiply-add
+// (x86-64 with AVX2 and FMA, detected at construction) the default Arithmetic::kFastest runs the
+// copy compiled for it, in which the compiler fuses a * b + c into one rounding: about 12 % less
+// time per sample (bench/sim_bench.cpp, BM_SimulatorStepFull against ...FullPortable).
+// Arithmetic::kPortable runs the copy with separate multiplies and adds, the arithmetic of every
+// x86-64. The two differ by rounding only (tests/unit/sim_arithmetic_test.cpp bounds the
+// difference): a seed reproduces a run bit for bit on one machine, and on any two machines that
+// run the same path; kPortable makes runs on machines with and without FMA comparable bit for
+// bit. The seismic block boundaries and the random deviates are computed outside step(), in
+// the portable arithmetic, on every path.
+//
 // Real-time safety: the constructor allocates and throws; step() and all const accessors are
 // noexcept, allocation-free and run on preallocated state.
 #pragma once
@@ -119,14 +130,24 @@ struct OpticalSignals {
   double pdh_V = 0.0;          // PDH output after the demodulator low-pass [V]
 };
 
+// The floating-point arithmetic of Cavity::step() (see Arithmetic in the notes above).
+enum class Arithmetic {
+  kFastest,   // fused multiply-add where the processor has it, else as kPortable
+  kPortable,  // separate multiply and add: the same bits with and without FMA hardware
+};
+
 class Cavity {
  public:
   // Throws std::invalid_argument naming the key (validate()) if the options are invalid.
-  Cavity(const CavityOptions& o, std::uint64_t seed);
+  Cavity(const CavityOptions& o, std::uint64_t seed, Arithmetic arithmetic = Arithmetic::kFastest);
 
   // One sample: `dac_code` is the host's output for this sample (applied from the next one).
   // Returns the ADC codes at the end of the sample. Real-time safe.
-  AdcFrame step(std::int16_t dac_code) noexcept;
+  AdcFrame step(std::int16_t dac_code) noexcept {
+    return fused_ ? step_fused(dac_code) : step_portable(dac_code);
+  }
+  // True if step() runs the fused multiply-add copy.
+  bool fused_multiply_add() const noexcept { return fused_; }
 
   // Computed on demand from the state the step keeps (most users never look at it).
   Truth truth() const noexcept;
@@ -179,6 +200,11 @@ class Cavity {
     SidebandTerms sb{};
   };
 
+  // The two compilations of the step's body (step_fused() is step_portable() where the
+  // compiler cannot target FMA; the constructor then never selects it).
+  AdcFrame step_portable(std::int16_t dac_code) noexcept;
+  AdcFrame step_fused(std::int16_t dac_code) noexcept;
+  AdcFrame step_body(std::int16_t dac_code) noexcept;
   SidebandTerms sideband_terms(double pr, double pi) const noexcept;
   // Optical signals and noise-free detector voltages for the field er + i ei at the sample
   // instant; sets sig_.trans_power_W, sig_.pdh_error_W and refl_power_W_.
@@ -224,6 +250,7 @@ class Cavity {
   double ein_on_, es_on_;                             // sqrt of carrier and sideband powers
   double rt_samples_, inv_rt_samples_;                // round trip in samples, and 1 / it
   double taylor4_dphi_limit_;                         // |phase step| of the fast rotations [rad]
+  bool fused_ = false;                                // step() runs step_fused()
 
   // state
   // products of the input carrier and sideband amplitudes (set_input_enabled())
