@@ -15,11 +15,9 @@ namespace {
 
 constexpr double kTwoPi = 2.0 * std::numbers::pi;
 
-using LaneMask = std::int64_t __attribute__((vector_size(16)));
-
 // {b, a} of {a, b}.
 [[gnu::always_inline]] inline Lanes swap(Lanes v) noexcept {
-  return __builtin_shuffle(v, LaneMask{1, 0});
+  return __builtin_shufflevector(v, v, 1, 0);
 }
 
 // {cos th, sin th}: 8th-order Taylor for |th| <= 0.05 rad (truncation < 0.05^9/9! = 5e-18), libm
@@ -196,15 +194,15 @@ Cavity::Cavity(const CavityOptions& o, std::uint64_t seed, Arithmetic arithmetic
   // dr, di, sr, si the differences and sums of the sideband fields (the differences without the
   // common es f_off: no cancellation), and eps = 2 Im{X e^{-i psi}} = cr ka + ci kb with
   // (ka, kb) = ds (dr, di) + dc (-si, sr), (ds, dc) = 2 (Im, Re) e^{-i psi}.
-  const Lanes lo = __builtin_shuffle(kd_re, f_im, LaneMask{0, 2});  // (kd+, fi+)
-  const Lanes hi = __builtin_shuffle(kd_re, f_im, LaneMask{1, 3});  // (kd-, fi-)
-  const Lanes dri = lo - hi;                                        // (dr, di)
-  const Lanes ssum = (lo + hi) + Lanes{2.0 * es_off_, 0.0};         // (sr, si)
+  const Lanes lo = __builtin_shufflevector(kd_re, f_im, 0, 2);  // (kd+, fi+)
+  const Lanes hi = __builtin_shufflevector(kd_re, f_im, 1, 3);  // (kd-, fi-)
+  const Lanes dri = lo - hi;                                    // (dr, di)
+  const Lanes ssum = (lo + hi) + Lanes{2.0 * es_off_, 0.0};     // (sr, si)
   const Lanes kab = demod2_[0] * dri + Lanes{-demod2_[1], demod2_[1]} * swap(ssum);
   // Transmitted and reflected sideband powers: sums over the two lanes.
   const Lanes sq = f_re * f_re + f_im * f_im;
-  const Lanes psum = __builtin_shuffle(inv_d, sq, LaneMask{0, 2}) +
-                     __builtin_shuffle(inv_d, sq, LaneMask{1, 3});  // (sum 1/|d|^2, sum |E|^2)
+  const Lanes psum = __builtin_shufflevector(inv_d, sq, 0, 2) +
+                     __builtin_shufflevector(inv_d, sq, 1, 3);  // (sum 1/|d|^2, sum |E|^2)
   SidebandTerms t;
   // cr = (t1/r1) Re E - E_in/r1, ci = (t1/r1) Im E.
   const Lanes eps_ri = t1_over_r1_ * kab;
