@@ -7,6 +7,11 @@ add_executable(guidelockctl guidelockctl.cpp)
 target_link_libraries(guidelockctl PRIVATE gl_client CLI11::CLI11 nlohmann_json::nlohmann_json)
 install(TARGETS guidelockctl RUNTIME DESTINATION bin)
 
+# The client's local checks (no participant).
+gl_add_test(NAME client_tests
+  SOURCES ${PROJECT_SOURCE_DIR}/tests/unit/client_test.cpp
+  LIBS gl_client)
+
 # guidelockd and guidelockctl over real Cyclone DDS on loopback.
 gl_add_test(NAME dds_tests
   SOURCES ${PROJECT_SOURCE_DIR}/tests/integration/dds_test.cpp

@@ -78,6 +78,11 @@ std::optional<Ack> Client::wait_ack(std::uint64_t correlation,
 CommandOutcome Client::send(const CommandSpec& spec, std::chrono::milliseconds timeout,
                             std::optional<std::uint64_t> correlation) {
   CommandOutcome out;
+  if (std::string error = command_fit_error(spec); !error.empty()) {
+    out.exit = kUsage;
+    out.message = error + " (nothing was sent)";
+    return out;
+  }
   const auto t0 = std::chrono::steady_clock::now();
   const auto deadline = t0 + timeout;
   if (!wait_for_daemon(timeout)) {
@@ -136,6 +141,31 @@ CommandOutcome Client::send(const CommandSpec& spec, std::chrono::milliseconds t
     out.message = "rejected: " + out.final->reason;
   }
   return out;
+}
+
+std::string command_fit_error(const CommandSpec& spec) {
+  // A bounded IDL string of N characters is char[N + 1].
+  constexpr std::size_t kKey = sizeof(gl_msg_Setting{}.name) - 1;
+  constexpr std::size_t kStrategy = sizeof(gl_msg_Command{}.strategy) - 1;
+  constexpr std::size_t kMode = sizeof(gl_msg_Command{}.mode) - 1;
+  if (spec.settings.size() > gl_msg_MAX_SETTINGS) {
+    return fmt::format("{} settings in one set; one command holds at most {}", spec.settings.size(),
+                       gl_msg_MAX_SETTINGS);
+  }
+  for (const auto& [key, value] : spec.settings) {
+    if (key.size() > kKey) {
+      return fmt::format("'{}' is not a parameter: keys are at most {} characters", key, kKey);
+    }
+  }
+  if (spec.strategy.size() > kStrategy) {
+    return fmt::format("strategy '{}' is longer than {} characters; valid: none, guided1, guided2",
+                       spec.strategy, kStrategy);
+  }
+  if (spec.mode.size() > kMode) {
+    return fmt::format("mode '{}' is longer than {} characters; valid: lock, decel", spec.mode,
+                       kMode);
+  }
+  return {};
 }
 
 std::optional<std::pair<std::string, double>> parse_setting(const std::string& text,

@@ -83,6 +83,11 @@ class Client {
   std::vector<std::pair<std::uint64_t, Ack>> early_;  // acks taken, not yet consumed
 };
 
+// Empty if `spec` fits the Command topic's bounds (at most gl_msg_MAX_SETTINGS settings, keys,
+// strategy and mode within their string bounds), else what does not fit and the limit. send()
+// checks it first and sends nothing (kUsage) rather than truncating a key or failing in DDS.
+std::string command_fit_error(const CommandSpec& spec);
+
 // Parses "key=value" (value a number, SI units); nullopt with `error` set otherwise.
 std::optional<std::pair<std::string, double>> parse_setting(const std::string& text,
                                                             std::string& error);

@@ -508,9 +508,11 @@ void DdsBridge::publish_status(const rt::LoopStatus& s) {
   st.decel_trials = s.counters.decel_trials;
   st.lock_losses = s.counters.lock_losses;
   st.faults = s.counters.faults;
-  gl_msg_ReasonCount reasons[16]{};
+  // Every abort reason but kNone, so the IDL bound must hold them all.
+  static_assert(lock::kAbortReasonCount - 1 <= gl_msg_MAX_REASONS);
+  gl_msg_ReasonCount reasons[gl_msg_MAX_REASONS]{};
   std::uint32_t n = 0;
-  for (std::size_t i = 1; i < lock::kAbortReasonCount && n < 16; ++i) {
+  for (std::size_t i = 1; i < lock::kAbortReasonCount; ++i) {
     dds::set_string(reasons[n].reason, lock::to_string(static_cast<lock::AbortReason>(i)));
     reasons[n].count = s.counters.aborts[i];
     ++n;
@@ -546,6 +548,7 @@ void DdsBridge::publish_status(const rt::LoopStatus& s) {
   dds::set_string(st.backend_health,
                   fmt::format("{} blocks read, {} errors", h.blocks_read, h.errors));
   st.backend_link_up = h.link_up;
+  static_assert(rt::BackendHealth::kMaxCounters <= gl_msg_MAX_REASONS);
   gl_msg_ReasonCount backend_counters[rt::BackendHealth::kMaxCounters]{};
   const auto nb = static_cast<std::uint32_t>(h.counter_count);
   for (std::uint32_t i = 0; i < nb; ++i) {

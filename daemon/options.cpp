@@ -5,6 +5,7 @@
 
 #include <fmt/format.h>
 
+#include "idl/guidelock.h"
 #include "rt/factory.hpp"
 
 namespace gl::daemon {
@@ -27,7 +28,7 @@ const std::array kParams = {
     P{"status_rate", "Hz", "DDS Status published this often, besides on every change",
       &O::status_rate_hz, 2.0, 100.0},
     P{"telemetry_batch", "frames", "telemetry frames per DDS Telemetry sample", &O::telemetry_batch,
-      1, 1000},
+      1, static_cast<double>(gl_msg_MAX_TELEMETRY_FRAMES)},
 };
 
 const std::array kStrings = {

@@ -20,6 +20,7 @@
 #include "config/toml_config.hpp"
 #include "daemon/app.hpp"
 #include "daemon/options.hpp"
+#include "idl/guidelock.h"
 #include "idl/security.hpp"
 #include "lock/options.hpp"
 #include "lock/servo.hpp"
@@ -232,6 +233,24 @@ TEST(DaemonCli, OverridesBackendAndCavityAndRejectsInvalidNames) {
     EXPECT_EQ(e.errors()[0].key, "--backend");
     EXPECT_NE(e.errors()[0].message.find("sim"), std::string::npos);
   }
+}
+
+// The Parameters topic carries every lock.* and servo.* row, and a Command's settings name them:
+// the tables must fit the IDL bounds (a key truncated in DDS could name another parameter).
+TEST(DdsTopics, EveryParameterFitsTheParametersAndCommandTopics) {
+  const auto lock_rows = lock::controller_params();
+  const auto servo_rows = lock::servo_params();
+  EXPECT_LE(lock_rows.size() + servo_rows.size(), gl_msg_MAX_PARAMETERS);
+  const auto check = [](const auto& rows) {
+    for (const auto& p : rows) {
+      const std::string_view key = p.key, unit = p.unit;
+      EXPECT_LT(key.size(), sizeof(gl_msg_Parameter{}.name)) << key;
+      EXPECT_LT(key.size(), sizeof(gl_msg_Setting{}.name)) << key;
+      EXPECT_LT(unit.size(), sizeof(gl_msg_Parameter{}.unit)) << key << " [" << unit << "]";
+    }
+  };
+  check(lock_rows);
+  check(servo_rows);
 }
 
 }  // namespace

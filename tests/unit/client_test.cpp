@@ -1,0 +1,68 @@
+// The command client's local checks (clients/client.hpp), which run before anything is sent:
+// KEY=VALUE parsing, and that a command fits the Command topic's bounds (idl/guidelock.idl)
+// rather than being truncated or refused by DDS.
+#include <gtest/gtest.h>
+
+#include <string>
+
+#include "clients/client.hpp"
+
+namespace {
+
+using gl::client::command_fit_error;
+using gl::client::CommandSpec;
+using gl::client::parse_setting;
+
+TEST(ClientParseSetting, AcceptsKeyEqualsAFiniteNumberOnly) {
+  std::string error;
+  const auto kv = parse_setting("a_act=300e-6", error);
+  ASSERT_TRUE(kv) << error;
+  EXPECT_EQ(kv->first, "a_act");
+  EXPECT_DOUBLE_EQ(kv->second, 300e-6);
+  for (const char* bad : {"a_act", "=1", "a_act=", "a_act=1x", "a_act=nan", "a_act=inf"}) {
+    EXPECT_FALSE(parse_setting(bad, error)) << bad;
+    EXPECT_FALSE(error.empty()) << bad;
+  }
+  parse_setting("ratio=fast", error);
+  EXPECT_EQ(error, "'fast' (for ratio) is not a finite number");
+}
+
+TEST(ClientCommandFit, ACommandWithinTheTopicBoundsFits) {
+  CommandSpec s;
+  s.kind = gl_msg_SET_PARAMETERS;
+  // As many settings as the topic holds, the last with a key of the longest length it holds.
+  for (unsigned i = 1; i < gl_msg_MAX_SETTINGS; ++i) s.settings.emplace_back("ratio", 0.1);
+  s.settings.emplace_back(std::string(40, 'k'), 1.0);
+  EXPECT_EQ(command_fit_error(s), "");
+  CommandSpec arm;
+  arm.kind = gl_msg_ARM;
+  arm.strategy = "guided2";
+  arm.mode = "decel";
+  EXPECT_EQ(command_fit_error(arm), "");
+}
+
+TEST(ClientCommandFit, TooManySettingsOrTooLongAKeyIsRefusedWithTheLimit) {
+  CommandSpec s;
+  s.kind = gl_msg_SET_PARAMETERS;
+  for (unsigned i = 0; i <= gl_msg_MAX_SETTINGS; ++i) s.settings.emplace_back("ratio", 0.1);
+  EXPECT_EQ(command_fit_error(s), "65 settings in one set; one command holds at most 64");
+
+  CommandSpec k;
+  k.kind = gl_msg_SET_PARAMETERS;
+  // One character more than the key bound: truncated, it could name another parameter.
+  const std::string key = std::string(41, 'k');
+  k.settings.emplace_back(key, 1.0);
+  EXPECT_EQ(command_fit_error(k),
+            "'" + key + "' is not a parameter: keys are at most 40 characters");
+
+  CommandSpec arm;
+  arm.kind = gl_msg_ARM;
+  arm.strategy = "guided2-with-a-long-name";
+  EXPECT_NE(command_fit_error(arm).find("strategy 'guided2-with-a-long-name' is longer than 16"),
+            std::string::npos);
+  arm.strategy.clear();
+  arm.mode = "deceleration";
+  EXPECT_NE(command_fit_error(arm).find("mode 'deceleration' is longer than 8"), std::string::npos);
+}
+
+}  // namespace
