@@ -101,6 +101,16 @@ std::size_t encode_frame(std::span<std::uint8_t> out, const Header& h,
   return n;
 }
 
+bool set_frame_version(std::span<std::uint8_t> frame, std::uint8_t version) noexcept {
+  if (frame.size() < frame_bytes(0)) return false;
+  std::uint8_t* p = frame.data();
+  const std::size_t len = get_u16(p + 6);
+  if (frame.size() != frame_bytes(len)) return false;
+  p[2] = version;
+  put_u32(p + kHeaderBytes + len, crc32({p + 2, kHeaderBytes - 2 + len}));
+  return true;
+}
+
 std::size_t encode_adc(std::span<std::uint8_t> out, std::uint16_t seq, std::uint64_t first_index,
                        std::span<const AdcFrame> samples) noexcept {
   if (samples.empty() || samples.size() > static_cast<std::size_t>(kMaxBlockSize)) return 0;

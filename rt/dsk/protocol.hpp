@@ -147,6 +147,10 @@ std::size_t encode_heartbeat(std::span<std::uint8_t> out, std::uint16_t seq, std
                              const Heartbeat& h) noexcept;
 std::size_t encode_error(std::span<std::uint8_t> out, std::uint16_t seq, std::uint64_t index,
                          const ErrorReport& e) noexcept;
+// Rewrites the version byte of one whole encoded frame and its CRC (so that only the version
+// differs: the bridge emulator's --wrong-version). False, and nothing written, if `frame` is
+// not exactly a frame of the length its header gives.
+bool set_frame_version(std::span<std::uint8_t> frame, std::uint8_t version) noexcept;
 
 // --- decoding payloads: false when the payload has the wrong size for its type -------------
 bool decode_adc(std::span<const std::uint8_t> payload, std::span<AdcFrame> out) noexcept;

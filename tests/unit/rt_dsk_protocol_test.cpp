@@ -242,6 +242,29 @@ TEST(DskProtocol, ForeignVersionIsReportedNotTakenForCorruption) {
   EXPECT_EQ(p.counters().crc_errors, 0U);
 }
 
+TEST(DskProtocol, SetFrameVersionRewritesTheVersionAndItsCrcOnly) {
+  const std::vector<std::uint8_t> original = adc_frame(1, 0);
+  std::vector<std::uint8_t> f = original;
+  ASSERT_TRUE(set_frame_version(f, 2));
+  // The frame built by hand in ForeignVersionIsReportedNotTakenForCorruption.
+  std::vector<std::uint8_t> expected = original;
+  expected[2] = 2;
+  const std::size_t len = expected.size() - kHeaderBytes - kCrcBytes;
+  const std::uint32_t crc = crc32({expected.data() + 2, kHeaderBytes - 2 + len});
+  for (int i = 0; i < 4; ++i)
+    expected[expected.size() - 4 + i] = static_cast<std::uint8_t>(crc >> (8 * i));
+  EXPECT_EQ(f, expected);
+  ASSERT_TRUE(set_frame_version(f, kProtocolVersion));
+  EXPECT_EQ(f, original);
+  // Not one whole frame: refused, untouched.
+  std::vector<std::uint8_t> cut(original.begin(), original.end() - 1);
+  const std::vector<std::uint8_t> cut_before = cut;
+  EXPECT_FALSE(set_frame_version(cut, 2));
+  EXPECT_EQ(cut, cut_before);
+  std::vector<std::uint8_t> tiny(kHeaderBytes, 0);
+  EXPECT_FALSE(set_frame_version(tiny, 2));
+}
+
 TEST(DskProtocol, ImplausibleHeadersAreSkippedWithoutWaiting) {
   // A sync word followed by an unknown type: skipped at once, the real frame behind it parses.
   std::vector<std::uint8_t> s = {0xA5, 0x5A, 0x01, 0x77, 0, 0, 0xFF, 0xFF, 0, 0, 0, 0, 0, 0, 0, 0};

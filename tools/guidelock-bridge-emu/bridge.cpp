@@ -37,13 +37,9 @@ template <class Encode>
 void Bridge::emit(Encode&& encode) {
   const std::size_t n = encode(std::span<std::uint8_t>(frame_));
   if (n == 0) return;
-  frame_[2] = options_.version;
-  if (options_.version != dsk::kProtocolVersion) {
-    // Another version: same stable header, CRC recomputed so only the version is "wrong".
-    const std::size_t len = n - dsk::kHeaderBytes - dsk::kCrcBytes;
-    const std::uint32_t crc = dsk::crc32({frame_.data() + 2, dsk::kHeaderBytes - 2 + len});
-    for (int i = 0; i < 4; ++i) frame_[n - 4 + i] = static_cast<std::uint8_t>(crc >> (8 * i));
-  }
+  // Another version (--wrong-version): the same frame, only its version "wrong".
+  if (options_.version != dsk::kProtocolVersion)
+    dsk::set_frame_version({frame_.data(), n}, options_.version);
   out_.insert(out_.end(), frame_.begin(), frame_.begin() + static_cast<std::ptrdiff_t>(n));
 }
 
