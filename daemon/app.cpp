@@ -85,9 +85,9 @@ DaemonConfig load_daemon_config(const CliOptions& cli) {
       errors.push_back({"--seed", e->message});
     }
   }
-  if (!errors.empty()) throw ConfigException(std::move(errors));
-  // DDS Security files are checked here, before anything starts.
-  errors = check_dds_security(c.dds_security);
+  // DDS Security files are checked here, before anything starts, and reported with every other
+  // error of the file (a [dds] section with errors is not applied, so its files are not read).
+  for (auto& e : check_dds_security(c.dds_security)) errors.push_back(std::move(e));
   if (!errors.empty()) throw ConfigException(std::move(errors));
   return c;
 }
@@ -134,7 +134,9 @@ void start_rt_thread(Runtime& r) {
 int check_config(const std::string& path) {
   DaemonConfig c;
   ConfigErrors errors = load_config_file(path, c);
-  if (errors.empty()) errors = check_dds_security(c.dds_security);
+  // The security files are independent of the rest: their problems are listed with the others.
+  // The backend and servo checks need every section loaded, so they wait for a clean file.
+  ConfigErrors security = check_dds_security(c.dds_security);
   if (errors.empty()) {
     try {
       rt::BackendOptions bo;
@@ -168,6 +170,7 @@ int check_config(const std::string& path) {
       errors.push_back({"daemon.backend", e.what()});
     }
   }
+  for (auto& e : security) errors.push_back(std::move(e));
   if (errors.empty()) {
     fmt::print("{}: ok\n", path);
     return 0;

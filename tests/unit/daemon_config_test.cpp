@@ -235,6 +235,26 @@ TEST(DaemonCli, OverridesBackendAndCavityAndRejectsInvalidNames) {
   }
 }
 
+// A file with a bad [loop] value and unusable DDS Security files gets both errors at once, not
+// the security one only after the rest is mended.
+TEST(DaemonCli, ReportsSecurityFileErrorsTogetherWithTheOtherErrors) {
+  CliOptions cli;
+  cli.config_path = write_temp("gl_sec_and_loop.toml",
+                               "[loop]\nblock_size = -3\n"
+                               "[dds]\nsecurity = true\nsecure_dir = \"/nonexistent/pki\"\n");
+  try {
+    load_daemon_config(cli);
+    FAIL() << "expected a configuration error";
+  } catch (const ConfigException& e) {
+    EXPECT_NE(find(e.errors(), "loop.block_size"), nullptr) << all(e.errors());
+    const auto dds_error = std::find_if(e.errors().begin(), e.errors().end(),
+                                        [](const auto& x) { return x.key.rfind("dds.", 0) == 0; });
+    ASSERT_NE(dds_error, e.errors().end()) << all(e.errors());
+    EXPECT_NE(dds_error->message.find("/nonexistent/pki"), std::string::npos) << dds_error->message;
+  }
+  EXPECT_EQ(check_config(cli.config_path), 2);
+}
+
 // The Parameters topic carries every lock.* and servo.* row, and a Command's settings name them:
 // the tables must fit the IDL bounds (a key truncated in DDS could name another parameter).
 TEST(DdsTopics, EveryParameterFitsTheParametersAndCommandTopics) {
