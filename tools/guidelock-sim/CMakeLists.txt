@@ -28,3 +28,14 @@ gl_add_test(NAME studies_tests
   SOURCES ${PROJECT_SOURCE_DIR}/tests/unit/studies_montecarlo_test.cpp
           ${PROJECT_SOURCE_DIR}/tests/unit/studies_campaign_test.cpp
   LIBS gl_studies)
+
+# The studies as a user runs them: the executable's JSON, plots and configuration snippet.
+gl_add_test(NAME sim_cli_tests
+  SOURCES ${PROJECT_SOURCE_DIR}/tests/integration/sim_cli_test.cpp
+  LIBS nlohmann_json::nlohmann_json)
+if(TARGET sim_cli_tests)
+  target_include_directories(sim_cli_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests/integration)
+  target_compile_definitions(sim_cli_tests PRIVATE GL_GUIDELOCK_SIM="$<TARGET_FILE:guidelock-sim>"
+                                                   GL_GUIDELOCKD="$<TARGET_FILE:guidelockd>")
+  add_dependencies(sim_cli_tests guidelock-sim guidelockd)
+endif()
