@@ -102,6 +102,13 @@ double Controller::update(double pdh_V, double trans_V) noexcept {
     out = std::fmax(-limit,
                     std::fmin(limit, scheduled_accel() / config_.options.actuator_gain_m_s2_per_V));
   }
+  // A command that is not a number must not reach the DAC (it would convert to a full-scale
+  // code): the safe state, with the output at zero from this sample on.
+  if (!std::isfinite(out)) [[unlikely]] {
+    ++n_;
+    fault(FaultCode::kOutputNotFinite);
+    return 0.0;
+  }
   last_output_V_ = out;
   ++n_;
   return out;

@@ -30,8 +30,8 @@ constexpr std::array<std::string_view, kAbortReasonCount> kReasons = {"none",
                                                                       "catch_failed",
                                                                       "command",
                                                                       "fault"};
-constexpr std::array<std::string_view, 5> kFaults = {"none", "input_not_finite", "backend",
-                                                     "overrun", "commanded"};
+constexpr std::array<std::string_view, 6> kFaults = {
+    "none", "input_not_finite", "backend", "overrun", "commanded", "output_not_finite"};
 constexpr std::array<std::string_view, 4> kCommandStatuses = {"ok", "rejected_in_fault",
                                                               "invalid_argument", "not_applicable"};
 

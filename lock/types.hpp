@@ -62,10 +62,11 @@ enum class AbortReason : std::uint8_t {
 
 enum class FaultCode : std::uint8_t {
   kNone,
-  kInputNotFinite,  // an ADC sample was NaN or infinite
-  kBackend,         // the device backend reported a fault
-  kOverrun,         // the real-time loop missed too many blocks
-  kCommanded,       // a test or operator forced the safe state
+  kInputNotFinite,   // an ADC sample was NaN or infinite
+  kBackend,          // the device backend reported a fault
+  kOverrun,          // the real-time loop missed too many blocks
+  kCommanded,        // a test or operator forced the safe state
+  kOutputNotFinite,  // the computed actuator command was NaN or infinite (a diverged servo)
 };
 
 enum class CommandStatus : std::uint8_t {

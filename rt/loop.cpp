@@ -15,7 +15,8 @@ namespace {
 
 std::int16_t to_code(double volts, double codes_per_volt) noexcept {
   const double c = std::nearbyint(volts * codes_per_volt);
-  if (!(c > -32768.0)) return -32768;  // also NaN: the safe state follows from the controller
+  if (std::isnan(c)) return 0;  // never full scale (the controller faults on it first)
+  if (c < -32768.0) return -32768;
   if (c > 32767.0) return 32767;
   return static_cast<std::int16_t>(c);
 }

@@ -349,6 +349,31 @@ TEST(Controller, NonFiniteInputIsAFault) {
   EXPECT_EQ(loop.controller.fault_code(), FaultCode::kInputNotFinite);
 }
 
+// A servo driven into overflow (inf - inf in its filters) computes NaN: the controller must
+// fault and command zero rather than hand NaN to the DAC conversion.
+TEST(Controller, NonFiniteOutputIsAFaultWithZeroOutput) {
+  const auto c = passing_cavity(5e-6, 0.0);
+  KinematicLoop* loop = nullptr;
+  const AttemptRecord r =
+      one_attempt(c, exact_options(c), Strategy::kGuided2, Mode::kLock, 0.1, &loop);
+  ASSERT_EQ(r.outcome, Outcome::kLocked) << to_string(r.reason);
+  Controller& ctl = loop->controller;
+  const double t_max = exact_options(c).trans_max_V;
+  bool faulted = false;
+  for (int i = 0; i < 64 && !faulted; ++i) {
+    const double out = ctl.update((i % 2 ? -1.0 : 1.0) * 1e308, t_max);
+    EXPECT_TRUE(std::isfinite(out)) << "sample " << i;
+    faulted = ctl.state() == State::kFault;
+    if (faulted) {
+      EXPECT_EQ(out, 0.0);
+    }
+  }
+  ASSERT_TRUE(faulted) << "the servo never overflowed: the test needs a larger input";
+  EXPECT_EQ(ctl.fault_code(), FaultCode::kOutputNotFinite);
+  EXPECT_EQ(to_string(ctl.fault_code()), "output_not_finite");
+  for (int i = 0; i < 10; ++i) EXPECT_EQ(ctl.update(0.0, t_max), 0.0);
+}
+
 TEST(Controller, RejectsInvalidArmArguments) {
   const auto c = passing_cavity(5e-6, 0.0);
   KinematicLoop loop(c, exact_options(c));
