@@ -15,8 +15,10 @@ void label(benchmark::State& state, const gl::sim::Cavity& cav) {
   state.SetLabel(cav.fused_multiply_add() ? "fma" : "portable");
 }
 
-void step_full(benchmark::State& state, gl::sim::Arithmetic arithmetic) {
-  gl::sim::Cavity cav(gl::sim::CavityOptions{}, 1, arithmetic);
+void step_full(benchmark::State& state, bool portable_arithmetic) {
+  gl::sim::CavityOptions o;
+  o.portable_arithmetic = portable_arithmetic;
+  gl::sim::Cavity cav(o, 1);
   std::int16_t code = 0;
   for (auto _ : state) {
     const gl::sim::AdcFrame f = cav.step(code);
@@ -29,15 +31,11 @@ void step_full(benchmark::State& state, gl::sim::Arithmetic arithmetic) {
 
 // Full model: seismic motion, suspension and coil driver, time-domain optics with sidebands,
 // detector noise and bandwidths, converters. Items = ADC samples.
-void BM_SimulatorStepFull(benchmark::State& state) {
-  step_full(state, gl::sim::Arithmetic::kFastest);
-}
+void BM_SimulatorStepFull(benchmark::State& state) { step_full(state, false); }
 BENCHMARK(BM_SimulatorStepFull);
 
-// The same with Arithmetic::kPortable (no fused multiply-add), as on a processor without FMA.
-void BM_SimulatorStepFullPortable(benchmark::State& state) {
-  step_full(state, gl::sim::Arithmetic::kPortable);
-}
+// The same with portable_arithmetic (no fused multiply-add), as on a processor without FMA.
+void BM_SimulatorStepFullPortable(benchmark::State& state) { step_full(state, true); }
 BENCHMARK(BM_SimulatorStepFullPortable);
 
 // Full model driven as the sim backend drives it: blocks of 20 samples, each block's DAC codes

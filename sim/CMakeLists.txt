@@ -11,6 +11,9 @@ add_library(gl_sim STATIC
   velocity_study.cpp
 )
 target_include_directories(gl_sim PUBLIC ${PROJECT_SOURCE_DIR})
+# No contraction of a * b + c anywhere but in the cavity's fused copy (sim/cavity.cpp), so that
+# Arithmetic::kPortable and the rest of the library round the same with any -march.
+target_compile_options(gl_sim PRIVATE -ffp-contract=off)
 # gl_lock: the velocity study measures passages with the control core's own detector.
 target_link_libraries(gl_sim PUBLIC gl_lock Eigen3::Eigen fmt::fmt)
 

@@ -20,7 +20,7 @@ constexpr double kTwoPi = 2.0 * std::numbers::pi;
   return __builtin_shufflevector(v, v, 1, 0);
 }
 
-// {cos th, sin th}: 8th-order Taylor for |th| <= 0.05 rad (truncation < 0.05^9/9! = 5e-18), libm
+// {cos th, sin th}: 8th-order Taylor for |th| <= 0.05 rad (truncation < 0.05^9/9! = 5.4e-18), libm
 // beyond. The two series run in one Horner recursion, cos in lane 0 and sin / th in lane 1 (its
 // leading 0 coefficient contributes an exact 0), so each lane is bit for bit the scalar series.
 [[gnu::always_inline]] inline Lanes taylor8(double th) noexcept {
@@ -34,7 +34,7 @@ constexpr double kTwoPi = 2.0 * std::numbers::pi;
 }
 
 // {cos th, sin th} to 4th order, for |th| <= kTaylor4Limit: the truncation errors th^6/720 and
-// th^7/5040 are below 6e-18, a twentieth of an ulp of 1.
+// th^7/5040 are below 6e-18, a fortieth of an ulp of 1.
 constexpr double kTaylor4Limit = 4e-3;
 [[gnu::always_inline]] inline Lanes taylor4(double th) noexcept {
   const double t2 = th * th;
@@ -67,21 +67,37 @@ const CavityOptions& checked(const CavityOptions& o) {
   return std::sqrt(e2 + s2);
 }
 
-// The fused copy of the step: x86-64 with AVX2 and FMA (GCC and Clang).
-#if defined(__x86_64__) && defined(__GNUC__)
-#define GL_SIM_FUSED_TARGET [[gnu::target("avx2,fma")]]
+// The fused copy: x86-64 with AVX2 and FMA, GCC. The library is compiled with
+// -ffp-contract=off (sim/CMakeLists.txt), so nothing else fuses, whatever -march says; these
+// functions alone may contract a * b + c, and do where the compiler optimises (-O2).
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+#define GL_SIM_FUSED [[gnu::target("avx2,fma"), gnu::optimize("fp-contract=fast")]]
 bool processor_has_fma() noexcept {
   __builtin_cpu_init();
   return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
 }
 #else
-#define GL_SIM_FUSED_TARGET
+#define GL_SIM_FUSED
 bool processor_has_fma() noexcept { return false; }
 #endif
 
+// a * b + c compiled as the fused copy is: with a = 1 + 2^-30, b = 1 - 2^-30, c = -1 it is
+// -2^-60 if the multiply-add is fused and 0 if the product is rounded first.
+GL_SIM_FUSED [[gnu::noinline]] double multiply_add_as_fused_copy(double a, double b,
+                                                                 double c) noexcept {
+  return a * b + c;
+}
+
+// True if the fused copy really fuses: an FMA processor, and a build that contracts (not -O0).
+bool fused_copy_fuses() noexcept {
+  if (!processor_has_fma()) return false;
+  volatile double a = 1.0 + 0x1p-30, b = 1.0 - 0x1p-30, c = -1.0;
+  return multiply_add_as_fused_copy(a, b, c) != 0.0;
+}
+
 }  // namespace
 
-Cavity::Cavity(const CavityOptions& o, std::uint64_t seed, Arithmetic arithmetic)
+Cavity::Cavity(const CavityOptions& o, std::uint64_t seed)
     : o_(checked(o)),
       k_(optics_constants(o_)),
       seismic_(seismic_params(o_), o_.sample_rate_hz, seed),
@@ -157,7 +173,7 @@ Cavity::Cavity(const CavityOptions& o, std::uint64_t seed, Arithmetic arithmetic
   rt_samples_ = k_.round_trip_s * o_.sample_rate_hz;
   inv_rt_samples_ = 1.0 / rt_samples_;
   taylor4_dphi_limit_ = kTaylor4Limit / std::max(rt_samples_, 1.0);
-  fused_ = arithmetic == Arithmetic::kFastest && processor_has_fma();
+  fused_ = !o_.portable_arithmetic && fused_copy_fuses();
 
   const auto& s = seismic_.state();
   const double xf = o_.seismic_enabled ? s.x_m : 0.0;
@@ -167,9 +183,15 @@ Cavity::Cavity(const CavityOptions& o, std::uint64_t seed, Arithmetic arithmetic
   truth_vf_ = o_.seismic_enabled ? s.v_m_s : 0.0;
   truth_af_ = o_.seismic_enabled ? s.a_m_s2 : 0.0;
   seismic_x_m_ = xf;
+  seismic_v_m_s_ = truth_vf_;
+  seismic_a_m_s2_ = truth_af_;
   settle_optics();
-  advance_mechanics(0);
-  prepare_next();
+  if (fused_) {
+    start_fused();
+  } else {
+    advance_mechanics(0);
+    prepare_next();
+  }
 }
 
 [[gnu::always_inline]] inline Cavity::SidebandTerms Cavity::sideband_terms(
@@ -307,6 +329,8 @@ Cavity::Cavity(const CavityOptions& o, std::uint64_t seed, Arithmetic arithmetic
   if (n.uses_seismic) {
     seismic_pending_ = false;
     seismic_x_m_ = n.xf;
+    seismic_v_m_s_ = n.vf;
+    seismic_a_m_s2_ = n.af;
   }
   if (imposed_) imposed_t_ = n.imposed_t;
   const double x = n.x;
@@ -384,15 +408,6 @@ Cavity::Cavity(const CavityOptions& o, std::uint64_t seed, Arithmetic arithmetic
   return out;
 }
 
-AdcFrame Cavity::step_portable(std::int16_t dac_code) noexcept { return step_body(dac_code); }
-
-// The same body compiled for FMA: the compiler contracts a * b + c (-ffp-contract=fast, GCC's
-// default) once it may use the instruction. Everything the body calls is always_inline, so the
-// whole sample runs in this arithmetic.
-GL_SIM_FUSED_TARGET AdcFrame Cavity::step_fused(std::int16_t dac_code) noexcept {
-  return step_body(dac_code);
-}
-
 void Cavity::flush_tiny_states() noexcept {
   const auto flush = [](double& v) {
     if (std::fabs(v) < kTinyState) v = 0.0;
@@ -433,7 +448,7 @@ void Cavity::set_input_fields(bool on) noexcept {
 
 void Cavity::set_input_enabled(bool on) noexcept {
   set_input_fields(on);
-  prepare_next();
+  prepare();
 }
 
 void Cavity::set_imposed_motion(const ImposedMotion& m) noexcept {
@@ -442,9 +457,11 @@ void Cavity::set_imposed_motion(const ImposedMotion& m) noexcept {
   imposed_t_ = 0.0;
   x_prev_ = o_.length_offset_m + m.x0_m + xp_;
   p_ = std::polar(1.0, k_phase_ * x_prev_);
+  // truth() now reads the trajectory's start.
   truth_x_ = x_prev_;
   truth_vf_ = m.v_m_s;
-  prepare_next();
+  truth_af_ = m.a_m_s2;
+  prepare();
 }
 
 void Cavity::clear_imposed_motion() noexcept {
@@ -452,10 +469,21 @@ void Cavity::clear_imposed_motion() noexcept {
   // The seismic filter resumes from its last consumed state.
   x_prev_ = o_.length_offset_m + seismic_x_m_ + xp_;
   p_ = std::polar(1.0, k_phase_ * x_prev_);
-  prepare_next();
+  truth_x_ = x_prev_;
+  truth_vf_ = seismic_v_m_s_;
+  truth_af_ = seismic_a_m_s2_;
+  prepare();
 }
 
 void Cavity::settle_optics() noexcept {
+  if (fused_) {
+    settle_fused();
+  } else {
+    settle_body();
+  }
+}
+
+[[gnu::always_inline]] inline void Cavity::settle_body() noexcept {
   // E = t1 E_in / (1 - g p).
   const double dr = 1.0 - g_ * p_.real();
   const double di = -g_ * p_.imag();
@@ -468,6 +496,29 @@ void Cavity::settle_optics() noexcept {
   y_p_ = pdh_V;
   sig_.trans_V = y_t_;
   sig_.pdh_V = y_p_;
+}
+
+AdcFrame Cavity::step_portable(std::int16_t dac_code) noexcept { return step_body(dac_code); }
+
+// The same bodies compiled as the fused copy. What they inline (the helpers above, all
+// always_inline) runs fused; what they call out of line (SeismicModel::next_block(),
+// NormalStream::refill(), rotation_slow(), flush_tiny_states()) runs portable on both paths.
+GL_SIM_FUSED AdcFrame Cavity::step_fused(std::int16_t dac_code) noexcept {
+  return step_body(dac_code);
+}
+GL_SIM_FUSED void Cavity::prepare_fused() noexcept { prepare_next(); }
+GL_SIM_FUSED void Cavity::settle_fused() noexcept { settle_body(); }
+GL_SIM_FUSED void Cavity::start_fused() noexcept {
+  advance_mechanics(0);
+  prepare_next();
+}
+
+void Cavity::prepare() noexcept {
+  if (fused_) {
+    prepare_fused();
+  } else {
+    prepare_next();
+  }
 }
 
 }  // namespace gl::sim

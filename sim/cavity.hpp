@@ -28,8 +28,8 @@
 //    (4 pi / lambda) |a| dt^2 / 8 (4e-8 rad at 1e-3 m/s^2). e^{i phi} is advanced by phasor
 //    rotation, never by sincos of the (large) phase itself: the rotations over a round trip, to
 //    the first round trip of a sample and over the sample use 4th-order Taylor sincos while the
-//    phase step of the sample is <= 4e-3 rad (truncation th^6/720 < 6e-18, a twentieth of an ulp
-//    of 1; speeds below ~70 um/s at the defaults), 8th order to 0.05 rad (< 5e-18) and libm
+//    phase step of the sample is <= 4e-3 rad (truncation th^6/720 < 6e-18, a fortieth of an ulp
+//    of 1; speeds below ~70 um/s at the defaults), 8th order to 0.05 rad (< 6e-18) and libm
 //    beyond. The stored phasor is renormalised each sample (one Newton step for 1/|p|, which
 //    leaves |p| - 1 at round-off); the outputs use the unrenormalised product, off by the same
 //    few ulp. Round-off random-walks the phase by ~1e-16 rad per sample (1e-12 rad after 10^8
@@ -71,16 +71,21 @@
 // a faster one crosses the subnormal range within 150 samples. Both limits are beyond 1e-90 of
 // every physical scale in the model, so no result depends on them.
 //
-// Arithmetic: step() runs one body compiled twice. Where the processor has fused multiply-add
-// (x86-64 with AVX2 and FMA, detected at construction) the default Arithmetic::kFastest runs the
-// copy compiled for it, in which the compiler fuses a * b + c into one rounding: about 12 % less
-// time per sample (bench/sim_bench.cpp, BM_SimulatorStepFull against ...FullPortable).
-// Arithmetic::kPortable runs the copy with separate multiplies and adds, the arithmetic of every
-// x86-64. The two differ by rounding only (tests/unit/sim_arithmetic_test.cpp bounds the
-// difference): a seed reproduces a run bit for bit on one machine, and on any two machines that
-// run the same path; kPortable makes runs on machines with and without FMA comparable bit for
-// bit. The seismic block boundaries and the random deviates are computed outside step(), in
-// the portable arithmetic, on every path.
+// Arithmetic: the per-sample work (step(), and prepare_next() and settle_optics() wherever they
+// run) is one body compiled twice. The library is built with -ffp-contract=off: the portable
+// copy (portable_arithmetic = true) rounds every product and sum, whatever -march says. The
+// fused copy (GCC on x86-64) may contract a * b + c into one fused multiply-add and uses
+// AVX2+FMA instructions. With portable_arithmetic = false, the default, it runs when the
+// processor has AVX2 and FMA and the build really fuses (a probe at construction: an
+// unoptimised -O0 build does not); fused_multiply_add() tells which copy runs. It costs about 12 %
+// less per sample (bench/sim_bench.cpp: BM_SimulatorStepFull against BM_SimulatorStepFullPortable).
+// What the fused copy inlines runs fused, including the seismic samples inside a hold block;
+// what it calls out of line (the seismic block boundaries, the normal deviates, rotations
+// faster than the Taylor range, the subnormal flush) is the same portable code on both paths.
+// The two copies differ by rounding only (tests/unit/sim_arithmetic_test.cpp bounds it). A seed
+// reproduces a run bit for bit with the same binary, processor features and libm;
+// portable_arithmetic removes the dependence on FMA, not on the libm (exp, log, sin and cos of the
+// constructor, the ziggurat tables and the rare paths, which glibc itself dispatches by processor).
 //
 // Real-time safety: the constructor allocates and throws; step() and all const accessors are
 // noexcept, allocation-free and run on preallocated state.
@@ -130,23 +135,17 @@ struct OpticalSignals {
   double pdh_V = 0.0;          // PDH output after the demodulator low-pass [V]
 };
 
-// The floating-point arithmetic of Cavity::step() (see Arithmetic in the notes above).
-enum class Arithmetic {
-  kFastest,   // fused multiply-add where the processor has it, else as kPortable
-  kPortable,  // separate multiply and add: the same bits with and without FMA hardware
-};
-
 class Cavity {
  public:
   // Throws std::invalid_argument naming the key (validate()) if the options are invalid.
-  Cavity(const CavityOptions& o, std::uint64_t seed, Arithmetic arithmetic = Arithmetic::kFastest);
+  Cavity(const CavityOptions& o, std::uint64_t seed);
 
   // One sample: `dac_code` is the host's output for this sample (applied from the next one).
   // Returns the ADC codes at the end of the sample. Real-time safe.
   AdcFrame step(std::int16_t dac_code) noexcept {
     return fused_ ? step_fused(dac_code) : step_portable(dac_code);
   }
-  // True if step() runs the fused multiply-add copy.
+  // True if step() runs the fused multiply-add copy (see Arithmetic above).
   bool fused_multiply_add() const noexcept { return fused_; }
 
   // Computed on demand from the state the step keeps (most users never look at it).
@@ -205,6 +204,12 @@ class Cavity {
   AdcFrame step_portable(std::int16_t dac_code) noexcept;
   AdcFrame step_fused(std::int16_t dac_code) noexcept;
   AdcFrame step_body(std::int16_t dac_code) noexcept;
+  // prepare_next() and settle_optics() outside step(), in the arithmetic of step().
+  void prepare() noexcept;
+  void prepare_fused() noexcept;
+  void settle_fused() noexcept;
+  void settle_body() noexcept;
+  void start_fused() noexcept;  // the constructor's first advance_mechanics() and prepare_next()
   SidebandTerms sideband_terms(double pr, double pi) const noexcept;
   // Optical signals and noise-free detector voltages for the field er + i ei at the sample
   // instant; sets sig_.trans_power_W, sig_.pdh_error_W and refl_power_W_.
@@ -272,7 +277,8 @@ class Cavity {
   double y_t_ = 0.0, y_p_ = 0.0;  // detector filter states [V]
   bool seismic_pending_ = false;  // seismic_ holds a drawn sample no step has used yet
   double seismic_x_m_ = 0.0;      // seismic length of the last step that used it [m]
-  unsigned flush_count_ = 0;      // samples since the last flush_tiny_states()
+  double seismic_v_m_s_ = 0.0, seismic_a_m_s2_ = 0.0;  // ... its velocity and acceleration
+  unsigned flush_count_ = 0;                           // samples since the last flush_tiny_states()
   Prepared next_{};
   // What truth() is computed from: the step count, the length at the latest sample and the
   // free motion and actuator acceleration of that sample (the suspension is xp_, vp_).

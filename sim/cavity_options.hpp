@@ -54,6 +54,12 @@ struct CavityOptions {
   double seismic_pendulum_pole_hz = 1.0;  // extra pole of the pendulum component [Hz], [0.01, 1000]
   double seismic_noise_rate_hz = 20e3;    // held driving noise [Hz], [100, 1e6], divides the rate
   double length_offset_m = 0.0;  // static length offset from a resonance [m], [-1e-3, 1e-3]
+
+  // --- numerics ---
+  // true: round every product and sum of the per-sample arithmetic, never a fused multiply-add,
+  // so runs agree bit for bit on processors with and without FMA (cavity.hpp, Arithmetic);
+  // false: the fused copy where available, about 12 % faster.
+  bool portable_arithmetic = false;
 };
 
 // The Param table of CavityOptions (keys are the field names).

@@ -2,7 +2,9 @@
 // and Marsaglia & Tsang's ziggurat (Doornik's ZIGNOR variant, 128 blocks) for standard normal
 // deviates. Written here rather than taken from <random> because std::normal_distribution is
 // implementation-defined; with these, a seed reproduces a run bit for bit on any platform with
-// IEEE doubles, and a normal deviate costs about 2 ns (one 64-bit draw in ~99 % of calls; the
+// IEEE doubles whose libm gives the same exp and log (the tables and the ~1 % of deviates on the
+// slow paths use them; glibc's are correctly rounded in practice), and a normal deviate costs
+// about 2 ns (one 64-bit draw in ~99 % of calls; the
 // fast path's acceptance test is done in integers, with the same results as the float test).
 //
 // NormalStream draws the same deviates ahead in blocks (the per-sample users: seismic model and

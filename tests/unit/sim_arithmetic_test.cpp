@@ -1,5 +1,5 @@
 // The two arithmetic paths of the simulated cavity (sim/cavity.hpp, Arithmetic): step() runs the
-// fused multiply-add copy exactly when the processor has FMA and the caller allows it, and the
+// fused multiply-add copy exactly when portable_arithmetic is off and it is available, and the
 // two copies compute the same model: over seconds of the full model (seismic passages through
 // resonance, an actuator drive, detector noise) they differ by rounding only, with the same ADC
 // codes to within one code, while they are really two different computations.
@@ -15,31 +15,42 @@
 
 namespace {
 
-using gl::sim::Arithmetic;
 using gl::sim::Cavity;
 using gl::sim::CavityOptions;
 
-bool processor_has_fma() {
-#if defined(__x86_64__) && defined(__GNUC__)
-  return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
-#else
-  return false;
-#endif
+// Independently of sim/cavity.cpp: the processor has FMA, and this build contracts a * b + c
+// where FMA code may be generated (it does not at -O0, the sanitizer presets' Debug).
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+[[gnu::target("avx2,fma"), gnu::optimize("fp-contract=fast"), gnu::noinline]] double fma_probe(
+    double a, double b, double c) {
+  return a * b + c;
 }
+bool fused_arithmetic_available() {
+  if (!__builtin_cpu_supports("avx2") || !__builtin_cpu_supports("fma")) return false;
+  volatile double a = 1.0 + 0x1p-30, b = 1.0 - 0x1p-30, c = -1.0;
+  return fma_probe(a, b, c) == -0x1p-60;
+}
+#else
+bool fused_arithmetic_available() { return false; }
+#endif
 
-TEST(SimArithmetic, FusedPathRunsExactlyWhenAllowedAndTheProcessorHasFma) {
-  const CavityOptions o;
-  EXPECT_FALSE(Cavity(o, 1, Arithmetic::kPortable).fused_multiply_add());
-  EXPECT_EQ(Cavity(o, 1, Arithmetic::kFastest).fused_multiply_add(), processor_has_fma());
-  EXPECT_EQ(Cavity(o, 1).fused_multiply_add(), processor_has_fma());
+TEST(SimArithmetic, FusedPathRunsExactlyWhenAllowedAndAvailable) {
+  CavityOptions o;
+  EXPECT_EQ(Cavity(o, 1).fused_multiply_add(), fused_arithmetic_available());
+  o.portable_arithmetic = true;
+  EXPECT_FALSE(Cavity(o, 1).fused_multiply_add());
 }
 
 TEST(SimArithmetic, FusedAndPortablePathsDifferByRoundingOnly) {
-  if (!processor_has_fma()) GTEST_SKIP() << "this processor has no FMA: one path only";
+  if (!fused_arithmetic_available()) {
+    GTEST_SKIP() << "no fused path here (no FMA, or an unoptimised build): one path only";
+  }
   const CavityOptions o;  // the full model: seismic motion, detector noise, converters
   constexpr std::uint64_t kSeed = 4242;
-  Cavity fused(o, kSeed, Arithmetic::kFastest);
-  Cavity portable(o, kSeed, Arithmetic::kPortable);
+  CavityOptions po = o;
+  po.portable_arithmetic = true;
+  Cavity fused(o, kSeed);
+  Cavity portable(po, kSeed);
   ASSERT_TRUE(fused.fused_multiply_add());
 
   // 2 s, with a 37 Hz drive of a quarter of the DAC range so that the actuator, the coil driver
@@ -80,11 +91,13 @@ TEST(SimArithmetic, FusedAndPortablePathsDifferByRoundingOnly) {
   EXPECT_GT(max_trans, 0.1 * fused.analytic_trans_max_V() / o.trans_gain_V_per_W);
   // Really two computations: the detector voltages differ in their last bits.
   EXPECT_GT(bit_diffs, n / 2);
-  // Rounding only: one rounding is 1.1e-16 relative; the differences random-walk over the run
-  // (the phase by ~1e-16 rad per sample, cavity.hpp: ~1e-13 rad after these 4e5 samples) and
-  // the finesse amplifies a phase difference in the fields by ~2F/pi = 300. The bounds leave a
-  // factor ~30 to that and sit 3e4 times below one ADC code (3e-5 of the range): the phase
-  // agrees to 1e-11 rad, the optical signals to 1e-9 of their peaks, the codes to one code.
+  // Rounding only: one rounding is 1.1e-16 relative. The length (the suspension's recursion,
+  // the seismic samples inside a hold block) differs by a few tens of ulp of x (~1e-20 m, 1e-13
+  // rad of phase); the stored phasor random-walks by ~1e-16 rad per sample in each path
+  // (cavity.hpp), and the finesse amplifies phase differences in the fields by ~2F/pi = 300.
+  // The bounds leave a factor of at least 30 to that and sit 3e4 times below one ADC code
+  // (3e-5 of the range): the length to 1e-11 rad of phase, the optical signals to 1e-9 of
+  // their peaks, the codes to one code.
   EXPECT_LT(max_dx * 4.0 * std::numbers::pi / lambda, 1e-11);
   EXPECT_LT(max_dtrans, 1e-9 * max_trans);
   EXPECT_LT(max_dpdh, 1e-9 * max_pdh);

@@ -197,22 +197,38 @@ TEST(SimCavity, SameSeedReproducesTheAdcStreamBitForBit) {
   EXPECT_TRUE(differs);
 }
 
+// In the portable arithmetic the free motion is the stand-alone model's bit for bit; the fused
+// copy evaluates the samples inside a hold block with fused multiply-adds, so there it agrees to
+// rounding (1e-20 m against a 2 um rms).
 TEST(SimCavity, ImposedMotionPausesTheSeismicMotionWhichResumesWhereItStopped) {
-  const CavityOptions o;  // seismic on, no actuation: the length is the free motion alone
-  Cavity cav(o, kSeed);
-  gl::sim::SeismicModel ref(gl::sim::seismic_params(o), o.sample_rate_hz, kSeed);
-  for (int i = 0; i < 1000; ++i) {
-    cav.step(0);
-    ref.next();
-    ASSERT_EQ(cav.truth().x_total_m, ref.state().x_m) << "sample " << i << " seed " << kSeed;
-  }
-  cav.set_imposed_motion(gl::sim::ImposedMotion{1e-9, 1e-6, 0.0});
-  for (int i = 0; i < 500; ++i) cav.step(0);
-  cav.clear_imposed_motion();
-  for (int i = 0; i < 1000; ++i) {
-    cav.step(0);
-    ref.next();
-    ASSERT_EQ(cav.truth().x_total_m, ref.state().x_m) << "sample " << i << " after the pause";
+  for (const bool portable : {true, false}) {
+    CavityOptions o;  // seismic on, no actuation: the length is the free motion alone
+    o.portable_arithmetic = portable;
+    Cavity cav(o, kSeed);
+    const double tolerance = cav.fused_multiply_add() ? 1e-18 : 0.0;
+    gl::sim::SeismicModel ref(gl::sim::seismic_params(o), o.sample_rate_hz, kSeed);
+    for (int i = 0; i < 1000; ++i) {
+      cav.step(0);
+      ref.next();
+      ASSERT_LE(std::fabs(cav.truth().x_total_m - ref.state().x_m), tolerance)
+          << "sample " << i << " seed " << kSeed;
+    }
+    // truth() follows each switch at once, before any step.
+    cav.set_imposed_motion(gl::sim::ImposedMotion{1e-9, 1e-6, 2e-6});
+    EXPECT_EQ(cav.truth().x_total_m, o.length_offset_m + 1e-9);
+    EXPECT_EQ(cav.truth().v_m_s, 1e-6);
+    EXPECT_EQ(cav.truth().a_own_m_s2, 2e-6);
+    for (int i = 0; i < 500; ++i) cav.step(0);
+    cav.clear_imposed_motion();
+    EXPECT_LE(std::fabs(cav.truth().x_total_m - ref.state().x_m), tolerance);
+    EXPECT_NEAR(cav.truth().v_m_s, ref.state().v_m_s, 1e3 * tolerance);
+    EXPECT_NEAR(cav.truth().a_own_m_s2, ref.state().a_m_s2, 1e6 * tolerance);
+    for (int i = 0; i < 1000; ++i) {
+      cav.step(0);
+      ref.next();
+      ASSERT_LE(std::fabs(cav.truth().x_total_m - ref.state().x_m), tolerance)
+          << "sample " << i << " after the pause";
+    }
   }
 }
 
