@@ -113,12 +113,12 @@ ResidualStudyResult residual_study(const CavityOptions& o, std::uint64_t seed,
   }
   r.r2_short_slope = cnt >= 2 ? (cnt * sly - sl * sy) / (cnt * sll - sl * sl) : kNaN;
 
-  // Passages: the resonance index floor(x / (lambda/2) + 1/2) changes between samples.
+  // Passages: x crosses a resonance k lambda/2, so floor(x / (lambda/2)) changes between samples.
   const double half = 0.5 * o.wavelength_m;
   std::vector<double> speeds;
   for (std::size_t i = 1; i < n; ++i) {
-    const double k0 = std::floor(x[i - 1] / half + 0.5);
-    const double k1 = std::floor(x[i] / half + 0.5);
+    const double k0 = std::floor(x[i - 1] / half);
+    const double k1 = std::floor(x[i] / half);
     if (k0 != k1) speeds.push_back(0.5 * std::fabs(v[i - 1] + v[i]));
   }
   r.passages = static_cast<int>(speeds.size());
