@@ -120,6 +120,33 @@ TEST(DaemonConfig, TheShippedConfigurationListsEveryKey) {
   for (const auto& r : dds::kSecurityFileRoles) check("dds", r.key);
 }
 
+// Its header says absent keys keep the values it lists: so every value it sets is the built-in
+// default (a differing one would make the installed daemon a different cavity or loop than the
+// one documented and tested).
+TEST(DaemonConfig, TheShippedConfigurationSetsTheBuiltInDefaults) {
+  DaemonConfig shipped;
+  ASSERT_TRUE(load_config_file(GL_SOURCE_DIR "/systemd/guidelock.toml", shipped).empty());
+  const DaemonConfig defaults;
+  const auto same = [](std::string_view sec, const auto& a, const auto& b, const auto& table) {
+    for (const auto& p : table) {
+      EXPECT_EQ(get_param(a, p), get_param(b, p)) << "[" << sec << "] " << p.key;
+    }
+  };
+  const auto same_strings = [](std::string_view sec, const auto& a, const auto& b,
+                               const auto& table) {
+    for (const auto& p : table) EXPECT_EQ(p.get(a), p.get(b)) << "[" << sec << "] " << p.key;
+  };
+  same("daemon", shipped.daemon, defaults.daemon, daemon_params());
+  same_strings("daemon", shipped.daemon, defaults.daemon, daemon_string_params());
+  same("loop", shipped.loop, defaults.loop, rt::loop_params());
+  same_strings("loop", shipped.loop, defaults.loop, loop_string_params());
+  same("lock", shipped.lock, defaults.lock, lock::controller_params());
+  same("servo", shipped.servo, defaults.servo, lock::servo_params());
+  same("sim", shipped.sim, defaults.sim, sim::cavity_params());
+  same("dsk", shipped.dsk, defaults.dsk, rt::dsk_params());
+  same_strings("dsk", shipped.dsk, defaults.dsk, dsk_string_params());
+}
+
 TEST(DaemonConfig, ReportsEveryErrorKeyedBySectionAndKeyWithItsValidRange) {
   DaemonConfig c;
   const ConfigErrors errors = load(R"(
