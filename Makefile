@@ -1,7 +1,7 @@
 # The two commands of the README, plus the ones developers use.
 #   make demo   installs what is missing, builds, runs the main job on the simulated backend
 #   make test   installs what is missing, builds, runs every test and the format check
-#   make bench  builds and runs the benchmarks (bench/rt-latency and bench/dds-roundtrip too)
+#   make bench  builds and runs guidelock-bench (bench/rt-latency and dds-roundtrip: README)
 #   make figures regenerates docs/figures/ and docs/results.md from the studies
 #   make fuzz   the DSK bridge parser under libFuzzer (clang) for FUZZ_SECONDS (default 60)
 JOBS ?= $(shell nproc)
