@@ -7,16 +7,28 @@
 #include <charconv>
 #include <cmath>
 #include <random>
+#include <stdexcept>
 #include <thread>
 
 namespace gl::client {
 namespace {
 
+// Command.client and CommandAck.client are string<64>: an id longer than that would come back
+// truncated in the acks and never match.
+constexpr std::size_t kMaxClientId = sizeof(gl_msg_Command{}.client) - 1;
+
 std::string default_client_id() {
-  char host[64] = {0};
+  char host[256] = {0};
   gethostname(host, sizeof host - 1);
-  std::random_device rd;
-  return fmt::format("{}-{}-{:04x}", host, getpid(), rd() & 0xffff);
+  return client_id_for(host);
+}
+
+std::string checked_client_id(std::string id) {
+  if (id.size() > kMaxClientId) {
+    throw std::invalid_argument(
+        fmt::format("client id \"{}\" is longer than {} characters", id, kMaxClientId));
+  }
+  return id;
 }
 
 Ack to_ack(const gl_msg_CommandAck& a) {
@@ -25,9 +37,17 @@ Ack to_ack(const gl_msg_CommandAck& a) {
 
 }  // namespace
 
+std::string client_id_for(std::string_view host) {
+  std::random_device rd;
+  const std::string suffix = fmt::format("-{}-{:04x}", getpid(), rd() & 0xffff);
+  std::string h(host);
+  if (h.size() + suffix.size() > kMaxClientId) h.resize(kMaxClientId - suffix.size());
+  return h + suffix;
+}
+
 Client::Client(std::string cavity, std::string client_id, const dds::SecurityOptions& security)
     : cavity_(std::move(cavity)),
-      id_(client_id.empty() ? default_client_id() : std::move(client_id)),
+      id_(client_id.empty() ? default_client_id() : checked_client_id(std::move(client_id))),
       participant_(0, security),
       commands_(participant_, cavity_, dds::Profile::kCommand),
       acks_(participant_, cavity_, dds::Profile::kCommandAck),

@@ -8,6 +8,7 @@
 #include <cstdint>
 #include <optional>
 #include <string>
+#include <string_view>
 #include <utility>
 #include <vector>
 
@@ -52,7 +53,8 @@ struct CommandOutcome {
 
 class Client {
  public:
-  // `client_id` empty: host name, process id and a random suffix. With `security.enabled` the
+  // `client_id` empty: host name (shortened to fit), process id and a random suffix; a given id
+  // longer than the topic's 64 characters is std::invalid_argument. With `security.enabled` the
   // participant uses DDS Security (dds::SecurityError when a file is unusable; dds::Error with
   // DDS_RETCODE_NOT_ALLOWED_BY_SECURITY when the permissions do not grant publishing Command).
   Client(std::string cavity, std::string client_id = {}, const dds::SecurityOptions& security = {});
@@ -82,6 +84,10 @@ class Client {
   std::uint64_t next_correlation_;
   std::vector<std::pair<std::uint64_t, Ack>> early_;  // acks taken, not yet consumed
 };
+
+// The default client id on `host`: host-pid-rand, the host name shortened so that the id fits
+// the topic's 64 characters (a longer id would come back truncated in the acks, never matching).
+std::string client_id_for(std::string_view host);
 
 // Empty if `spec` fits the Command topic's bounds (at most gl_msg_MAX_SETTINGS settings, keys,
 // strategy and mode within their string bounds), else what does not fit and the limit. send()

@@ -395,6 +395,11 @@ int main(int argc, char** argv) {
     const int rc = app.exit(e);
     return rc == 0 ? Exit::kOk : Exit::kUsage;
   }
+  if (!gl::dds::valid_cavity_name(cavity)) {
+    std::fprintf(stderr, "guidelockctl: --cavity \"%s\" is not a cavity name (%s)\n",
+                 cavity.c_str(), gl::dds::kValidCavityNames);
+    return Exit::kUsage;
+  }
 
   SecurityOptions security;
   if (!secure_dir.empty()) {

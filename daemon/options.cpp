@@ -5,7 +5,7 @@
 
 #include <fmt/format.h>
 
-#include "idl/guidelock.h"
+#include "idl/dds.hpp"
 #include "rt/factory.hpp"
 
 namespace gl::daemon {
@@ -98,12 +98,7 @@ const std::array kDskStrings = {
 std::span<const StringParam<rt::DskOptions>> dsk_string_params() { return kDskStrings; }
 std::span<const StringParam<rt::LoopOptions>> loop_string_params() { return kLoopStrings; }
 
-bool valid_cavity_name(std::string_view name) noexcept {
-  if (name.empty() || name.size() > 32) return false;
-  return std::all_of(name.begin(), name.end(), [](char c) {
-    return (c >= 'a' && c <= 'z') || (c >= '0' && c <= '9') || c == '_' || c == '-';
-  });
-}
+bool valid_cavity_name(std::string_view name) noexcept { return dds::valid_cavity_name(name); }
 
 ConfigErrors validate(const DaemonOptions& o) {
   ConfigErrors errors;

@@ -15,6 +15,14 @@ dds_return_t check(dds_return_t rc, std::string_view what) {
 
 const char* embedded_loopback_config() noexcept { return kEmbeddedLoopbackConfig; }
 
+bool valid_cavity_name(std::string_view name) noexcept {
+  if (name.empty() || name.size() > sizeof(gl_msg_Status{}.cavity) - 1) return false;
+  for (const char c : name) {
+    if (!((c >= 'a' && c <= 'z') || (c >= '0' && c <= '9') || c == '_' || c == '-')) return false;
+  }
+  return true;
+}
+
 std::string effective_config_source() {
   const char* uri = std::getenv("CYCLONEDDS_URI");
   if (uri != nullptr && *uri != '\0') return std::string("CYCLONEDDS_URI=") + uri;

@@ -34,6 +34,11 @@ dds_return_t check(dds_return_t rc, std::string_view what);
 // The configuration a participant gets: $CYCLONEDDS_URI when set, else the project's embedded
 // loopback-only configuration (config/cyclonedds-loopback.xml).
 std::string effective_config_source();
+
+// Whether `name` is a valid cavity name: 1 to 32 characters of a-z, 0-9, _ and - (the key of
+// every topic, string<32>, and the partition named after the cavity).
+bool valid_cavity_name(std::string_view name) noexcept;
+inline constexpr const char* kValidCavityNames = "1 to 32 characters of a-z, 0-9, _ and -";
 const char* embedded_loopback_config() noexcept;
 
 // An owned DDS entity, deleted (with its children) on destruction.

@@ -3,6 +3,7 @@
 // rather than being truncated or refused by DDS.
 #include <gtest/gtest.h>
 
+#include <stdexcept>
 #include <string>
 
 #include "clients/client.hpp"
@@ -63,6 +64,25 @@ TEST(ClientCommandFit, TooManySettingsOrTooLongAKeyIsRefusedWithTheLimit) {
   arm.strategy.clear();
   arm.mode = "deceleration";
   EXPECT_NE(command_fit_error(arm).find("mode 'deceleration' is longer than 8"), std::string::npos);
+}
+
+TEST(ClientId, FitsTheTopicWhateverTheHostNameAndALongerGivenIdIsRefused) {
+  const std::string host(100, 'h');
+  const std::string id = gl::client::client_id_for(host);
+  EXPECT_LE(id.size(), sizeof(gl_msg_Command{}.client) - 1);
+  EXPECT_EQ(id.rfind("hhhh", 0), 0U) << id;
+  const std::string short_id = gl::client::client_id_for("ctl");
+  EXPECT_EQ(short_id.rfind("ctl-", 0), 0U) << short_id;
+  EXPECT_THROW(gl::client::Client("x", std::string(65, 'c')), std::invalid_argument);
+}
+
+TEST(ClientCavityName, OnlyWhatTheDaemonAcceptsAndTheTopicKeyHolds) {
+  for (const char* good : {"arm1", "x", "t123-tama_300", "abcdefghijklmnopqrstuvwxyz012345"}) {
+    EXPECT_TRUE(gl::dds::valid_cavity_name(good)) << good;
+  }
+  for (const char* bad : {"", "Arm1", "arm 1", "arm/1", "abcdefghijklmnopqrstuvwxyz0123456"}) {
+    EXPECT_FALSE(gl::dds::valid_cavity_name(bad)) << bad;
+  }
 }
 
 }  // namespace
