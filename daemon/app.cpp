@@ -184,8 +184,12 @@ void install_stop_signals() {
   struct sigaction sa {};
   sa.sa_handler = on_stop_signal;
   sigemptyset(&sa.sa_mask);
-  sigaction(SIGTERM, &sa, nullptr);
-  sigaction(SIGINT, &sa, nullptr);
+  // System calls interrupted by the signal resume (the serial handshake's write must not fail
+  // with EINTR); the stop flag is polled.
+  sa.sa_flags = SA_RESTART;
+  // SIGHUP (a closed terminal) and SIGQUIT stop as SIGTERM does, output ramped to zero, rather
+  // than killing the daemon with the actuator driven.
+  for (const int sig : {SIGTERM, SIGINT, SIGHUP, SIGQUIT}) sigaction(sig, &sa, nullptr);
 }
 
 bool stop_requested() noexcept { return g_stop != 0; }

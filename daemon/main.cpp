@@ -3,6 +3,7 @@
 // logged, and turned into a non-zero exit status.
 #include <cstdlib>
 #include <iostream>
+#include <string_view>
 
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
@@ -22,7 +23,16 @@ void init_logging() {
   }
   spdlog::set_default_logger(logger);
   if (const char* level = std::getenv("GUIDELOCK_LOG_LEVEL")) {
-    spdlog::set_level(spdlog::level::from_str(level));
+    // from_str() turns any unknown name into "off", which would silence even the fatal errors.
+    const spdlog::level::level_enum l = spdlog::level::from_str(level);
+    if (l == spdlog::level::off && std::string_view(level) != "off") {
+      spdlog::warn(
+          "GUIDELOCK_LOG_LEVEL=\"{}\" is not a level (trace, debug, info, warning, error, "
+          "critical, off); logging at info",
+          level);
+    } else {
+      spdlog::set_level(l);
+    }
   }
 }
 
@@ -38,8 +48,9 @@ int main(int argc, char** argv) {
   bool json = false;
   std::string backend;
   std::string cavity;
-  app.add_option("--config", cli.config_path, "configuration file (TOML); default: built-in")
-      ->check(CLI::ExistingFile);
+  // A missing file is a configuration error like any other (exit 1, reported by
+  // load_config_file), not a command-line error.
+  app.add_option("--config", cli.config_path, "configuration file (TOML); default: built-in");
   app.add_option("--backend", backend, "device backend (overrides daemon.backend): sim or dsk");
   app.add_option("--cavity", cavity,
                  "short cavity name keying everything published (overrides daemon.cavity)");

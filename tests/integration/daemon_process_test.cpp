@@ -174,19 +174,35 @@ TEST(Guidelockd, PlaysSystemdReadyThenWatchdogPingsThatStopWhenTheRtLoopStalls) 
   EXPECT_NE(log.find("withholding watchdog pings"), std::string::npos) << log;
 }
 
-TEST(Guidelockd, StopsCleanlyOnSigtermWithTheOutputRampedToZero) {
+// SIGTERM (systemctl stop), and SIGHUP and SIGQUIT too (a closed terminal, ^\): each stops the
+// daemon with the output ramped to zero, never kills it with the actuator driven.
+TEST(Guidelockd, StopsCleanlyOnSigtermSighupAndSigquitWithTheOutputRampedToZero) {
+  for (const int sig : {SIGTERM, SIGHUP, SIGQUIT}) {
+    TempDir dir;
+    NotifySocket sock(dir.path / "notify.sock");
+    Daemon d({"--arm"}, {"NOTIFY_SOCKET=" + sock.path()}, dir.path);
+    std::vector<Message> msgs;
+    sock.collect(d.started, d.started + std::chrono::milliseconds(1500), msgs);
+    ASSERT_GE(first(msgs, "READY=1"), 0.0) << slurp(d.err);
+    ::kill(d.pid, sig);
+    EXPECT_EQ(d.wait(), 0) << "signal " << sig;
+    const std::string log = slurp(d.err);
+    EXPECT_NE(log.find("command arm (id 1): ok"), std::string::npos) << log;
+    EXPECT_NE(log.find("output ramped to zero"), std::string::npos) << "signal " << sig << log;
+    EXPECT_NE(log.find("RT loop stopped"), std::string::npos) << log;
+  }
+}
+
+// An unknown GUIDELOCK_LOG_LEVEL must not silence the log (spdlog maps it to "off"): the
+// configuration error is still printed, with a warning naming the valid levels.
+TEST(Guidelockd, AnUnknownLogLevelIsReportedAndErrorsStillPrinted) {
   TempDir dir;
-  NotifySocket sock(dir.path / "notify.sock");
-  Daemon d({"--arm"}, {"NOTIFY_SOCKET=" + sock.path()}, dir.path);
-  std::vector<Message> msgs;
-  sock.collect(d.started, d.started + std::chrono::milliseconds(1500), msgs);
-  ASSERT_GE(first(msgs, "READY=1"), 0.0) << slurp(d.err);
-  ::kill(d.pid, SIGTERM);
-  EXPECT_EQ(d.wait(), 0);
+  Daemon d({"--config", (dir.path / "missing.toml").string()}, {"GUIDELOCK_LOG_LEVEL=INFO"},
+           dir.path);
+  EXPECT_EQ(d.wait(), 1);
   const std::string log = slurp(d.err);
-  EXPECT_NE(log.find("command arm (id 1): ok"), std::string::npos) << log;
-  EXPECT_NE(log.find("output ramped to zero"), std::string::npos) << log;
-  EXPECT_NE(log.find("RT loop stopped"), std::string::npos) << log;
+  EXPECT_NE(log.find("GUIDELOCK_LOG_LEVEL=\"INFO\" is not a level"), std::string::npos) << log;
+  EXPECT_NE(log.find("missing.toml"), std::string::npos) << log;
 }
 
 TEST(Guidelockd, CheckConfigPrintsEveryErrorWithKeyAndRangeAndExitsTwo) {
