@@ -25,6 +25,7 @@ enum Exit : int {
   kNoDaemon = 5,      // no daemon for that cavity answered within the timeout
   kDdsError = 6,      // DDS could not be set up
   kNotPermitted = 7,  // DDS Security refused this participant the topic
+  kRtStalled = 8,     // status: the daemon answers but its RT loop is stalled (Status.rt_alive)
 };
 
 struct Ack {

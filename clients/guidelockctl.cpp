@@ -45,6 +45,8 @@ json status_json(const gl_msg_Status& s) {
   }
   return json{
       {"cavity", s.cavity},
+      {"rt_alive", s.rt_alive},
+      {"rt_stalled_s", s.rt_stalled_s},
       {"state", s.state},
       {"strategy", s.strategy},
       {"mode", s.mode},
@@ -84,13 +86,19 @@ json status_json(const gl_msg_Status& s) {
 }
 
 std::string status_line(const gl_msg_Status& s) {
-  return fmt::format(
-      "{}: {}{} strategy {} D={:g} mode {} | attempts {} locks {} losses {} | loop p99 {:.1f} "
-      "us max {:.1f} us, overruns {}, missed {} | backend {} ({}) | rev {}",
-      s.cavity, s.state, s.safe_state ? " (safe state, fault " + std::string(s.fault) + ")" : "",
-      s.strategy, s.ratio, s.mode, s.attempts, s.locks, s.lock_losses, s.loop.wake_latency_p99_us,
-      s.loop.wake_latency_max_us, s.loop.overruns, s.loop.missed_blocks, s.backend,
-      s.backend_health, s.param_revision);
+  const std::string stalled =
+      s.rt_alive
+          ? std::string()
+          : fmt::format("RT LOOP STALLED for {:.1f} s, state as it stalled: ", s.rt_stalled_s);
+  return stalled + fmt::format(
+                       "{}: {}{} strategy {} D={:g} mode {} | attempts {} locks {} losses {} | "
+                       "loop p99 {:.1f} "
+                       "us max {:.1f} us, overruns {}, missed {} | backend {} ({}) | rev {}",
+                       s.cavity, s.state,
+                       s.safe_state ? " (safe state, fault " + std::string(s.fault) + ")" : "",
+                       s.strategy, s.ratio, s.mode, s.attempts, s.locks, s.lock_losses,
+                       s.loop.wake_latency_p99_us, s.loop.wake_latency_max_us, s.loop.overruns,
+                       s.loop.missed_blocks, s.backend, s.backend_health, s.param_revision);
 }
 
 json event_json(const gl_msg_LockEvent& e) {
@@ -169,10 +177,25 @@ int cmd_status(const std::string& cavity, double timeout_s, const SecurityOption
   const auto deadline = start + to_ms(watch ? duration_s : timeout_s);
   bool got = false;
   bool alive = true;
+  bool rt_alive = true;  // of the latest Status
   const auto stamp = [&] { return std::chrono::duration<double>(Clock::now() - start).count(); };
   while (Clock::now() < deadline && !g_interrupted) {
     r.take_each([&](const gl_msg_Status& s, const dds_sample_info_t&) {
       got = true;
+      if (watch && s.rt_alive != rt_alive) {
+        if (as_json) {
+          std::cout << json{{"event", s.rt_alive ? "rt_resumed" : "rt_stalled"},
+                            {"cavity", cavity},
+                            {"t_s", stamp()}}
+                           .dump()
+                    << std::endl;
+        } else {
+          std::cout << cavity
+                    << (s.rt_alive ? ": RT loop running again" : ": RT loop stalled (heartbeat)")
+                    << std::endl;
+        }
+      }
+      rt_alive = s.rt_alive;
       if (as_json) {
         json j = status_json(s);
         if (watch) j["t_s"] = stamp();
@@ -181,7 +204,7 @@ int cmd_status(const std::string& cavity, double timeout_s, const SecurityOption
         std::cout << status_line(s) << std::endl;
       }
     });
-    if (got && !watch) return Exit::kOk;
+    if (got && !watch) return rt_alive ? Exit::kOk : Exit::kRtStalled;
     if (watch) {
       dds_liveliness_changed_status_t lc{};
       gl::dds::check(dds_get_liveliness_changed_status(r.get(), &lc),
@@ -336,7 +359,8 @@ int main(int argc, char** argv) {
   CLI::App app{
       "guidelockctl: command and observe guidelockd over DDS.\n"
       "Exit codes: 0 ok, 2 usage or unusable --secure files (nothing sent), 3 rejected, "
-      "4 timeout, 5 no daemon, 6 DDS error, 7 not permitted by DDS Security."};
+      "4 timeout, 5 no daemon, 6 DDS error, 7 not permitted by DDS Security, 8 (status) the "
+      "daemon's RT loop is stalled."};
   std::string cavity = "arm1";
   double timeout_s = 5.0;
   app.add_option("--cavity", cavity, "cavity name (the daemon's --cavity)")->capture_default_str();

@@ -230,6 +230,7 @@ int run_daemon(const CliOptions& cli) {
   DdsBridgeOptions bo;
   bo.cavity = c.daemon.cavity;
   bo.status_rate_hz = c.daemon.status_rate_hz;
+  bo.heartbeat_timeout_s = c.daemon.heartbeat_timeout_s;
   bo.telemetry_batch = c.daemon.telemetry_batch;
   bo.rt_tid = r.thread->tid();
   bo.security = c.dds_security;

@@ -474,7 +474,15 @@ void DdsBridge::set_ready() noexcept { ready_ = true; }
 
 void DdsBridge::poll(Clock::time_point now) {
   const rt::LoopStatus s = loop_.status();
-  const bool changed = !status_sent_ || s.state != last_status_.state ||
+  if (s.cycles != last_cycles_ || cycles_advanced_ == Clock::time_point{}) {
+    last_cycles_ = s.cycles;
+    cycles_advanced_ = now;
+  }
+  const bool alive =
+      now - cycles_advanced_ < std::chrono::duration<double>(options_.heartbeat_timeout_s);
+  const bool liveness_changed = alive != rt_alive_;
+  rt_alive_ = alive;
+  const bool changed = !status_sent_ || liveness_changed || s.state != last_status_.state ||
                        s.armed != last_status_.armed || s.safe_state != last_status_.safe_state ||
                        s.config_revision != last_status_.config_revision ||
                        s.counters.attempts != last_status_.counters.attempts;
@@ -557,7 +565,10 @@ void DdsBridge::publish_status(const rt::LoopStatus& s) {
   }
   st.backend_counters = {nb, nb, backend_counters, false};
   st.controller_time_s = s.time_s;
-  st.uptime_s = std::chrono::duration<double>(Clock::now() - started_).count();
+  const auto now = Clock::now();
+  st.uptime_s = std::chrono::duration<double>(now - started_).count();
+  st.rt_alive = rt_alive_;
+  st.rt_stalled_s = rt_alive_ ? 0.0 : std::chrono::duration<double>(now - cycles_advanced_).count();
   count(status_.write(st));
   last_status_ = s;
   status_sent_ = true;

@@ -30,10 +30,11 @@ namespace gl::daemon {
 
 struct DdsBridgeOptions {
   std::string cavity = "arm1";
-  pid_t rt_tid = 0;               // the RT thread, whose page faults Status reports (0: none)
-  double status_rate_hz = 5.0;    // periodic Status, besides every change [Hz]
-  int telemetry_batch = 100;      // frames per Telemetry sample [1, 1000]
-  dds::SecurityOptions security;  // DDS Security (off by default)
+  pid_t rt_tid = 0;                   // the RT thread, whose page faults Status reports (0: none)
+  double status_rate_hz = 5.0;        // periodic Status, besides every change [Hz]
+  double heartbeat_timeout_s = 0.25;  // Status.rt_alive false after the heartbeat stalls this long
+  int telemetry_batch = 100;          // frames per Telemetry sample [1, 1000]
+  dds::SecurityOptions security;      // DDS Security (off by default)
 };
 
 // The [dds] section of the configuration file (`node`; `file` is its path, against whose
@@ -149,6 +150,10 @@ class DdsBridge {
   std::chrono::steady_clock::time_point next_status_{};
   rt::LoopStatus last_status_{};
   bool status_sent_ = false;
+  // RT liveness: the heartbeat (LoopStatus::cycles) last seen and when it last advanced.
+  std::uint64_t last_cycles_ = 0;
+  std::chrono::steady_clock::time_point cycles_advanced_{};
+  bool rt_alive_ = true;
 
   std::atomic<bool> stop_{false};
   std::thread thread_;

@@ -7,7 +7,8 @@
 // gone within 2 s and found again when restarted; two cavities on one domain keep their
 // commands apart; a reliable telemetry reader sees consecutive batches at the nominal rate
 // while the RT thread's own execution time stays small;
-// a repeated correlation id is acknowledged but not executed twice.
+// a repeated correlation id is acknowledged but not executed twice; a stalled RT loop shows in
+// Status (rt_alive) and in guidelockctl status's exit code.
 #include <gtest/gtest.h>
 #include <unistd.h>
 #include <nlohmann/json.hpp>
@@ -40,10 +41,15 @@ std::string cavity_name(const std::string& tag) {
 struct Daemon {
   std::string cavity;
   std::unique_ptr<Process> p;
-  explicit Daemon(std::string name, int seed = 1) : cavity(std::move(name)) { start(seed); }
+  std::vector<std::string> extra;
+  explicit Daemon(std::string name, int seed = 1, std::vector<std::string> extra_args = {})
+      : cavity(std::move(name)), extra(std::move(extra_args)) {
+    start(seed);
+  }
   void start(int seed = 1) {
-    p = std::make_unique<Process>(
-        kDaemon, std::vector<std::string>{"--cavity", cavity, "--seed", std::to_string(seed)});
+    std::vector<std::string> args{"--cavity", cavity, "--seed", std::to_string(seed)};
+    args.insert(args.end(), extra.begin(), extra.end());
+    p = std::make_unique<Process>(kDaemon, args);
   }
   ~Daemon() {
     if (p && p->running()) {
@@ -196,6 +202,25 @@ TEST(Dds, ReportsAKilledDaemonGoneWithinTwoSecondsAndFindsItAgain) {
   }
   watch.signal(SIGTERM);
   EXPECT_TRUE(back) << watch.out();
+}
+
+// The process and its DDS threads stay alive when only the RT loop stalls (the test hook
+// freezes it): Status must say so rather than go on reporting the state it froze in.
+TEST(Dds, AStalledRtLoopShowsInStatusAndInTheExitCode) {
+  Daemon d(cavity_name("stall"), 1, {"--test-stall-after", "1.5"});
+  json before = status_of(d.cavity);
+  ASSERT_TRUE(before.contains("rt_alive")) << before.dump();
+  EXPECT_TRUE(before["rt_alive"].get<bool>());
+  EXPECT_EQ(before["rt_stalled_s"].get<double>(), 0.0);
+  std::this_thread::sleep_for(3s);
+  const auto r = ctl(d.cavity, {"status", "--json"});
+  EXPECT_EQ(r.code, 8) << r.out << r.err;
+  const json after = json::parse(r.out);
+  EXPECT_FALSE(after["rt_alive"].get<bool>()) << r.out;
+  EXPECT_GT(after["rt_stalled_s"].get<double>(), 0.5) << r.out;
+  const auto line = ctl(d.cavity, {"status"});
+  EXPECT_EQ(line.code, 8);
+  EXPECT_NE(line.out.find("RT LOOP STALLED"), std::string::npos) << line.out;
 }
 
 TEST(Dds, TwoCavitiesOnOneDomainKeepTheirCommandsApart) {
