@@ -259,8 +259,12 @@ void Loop::cycle() noexcept {
 }
 
 void Loop::apply_commands() noexcept {
+  // A command is executed only when its result has room: with the results ring full it waits
+  // in its own ring for a later block, so no executed command goes unanswered. (This thread is
+  // the results' only producer: the room it sees cannot shrink before its push.)
+  constexpr std::size_t kResults = decltype(rings_.results)::kCapacity;
   Command c;
-  while (rings_.commands.pop_in_rt(c)) {
+  while (rings_.results.size() < kResults && rings_.commands.pop_in_rt(c)) {
     const CommandResult r = execute(c);
     rings_.results.push_from_rt(r);
   }

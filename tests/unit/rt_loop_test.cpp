@@ -108,6 +108,37 @@ TEST(Loop, AppliesCommandsBetweenBlocksAndAcknowledgesThemWithTheirId) {
   EXPECT_TRUE(loop->status().armed);
 }
 
+// More commands than the results ring holds, with nobody draining the results for a while:
+// every command executed is answered, none is executed without its result.
+TEST(Loop, ExecutesNoCommandWhoseResultHasNoRoom) {
+  ScriptedBackend backend;
+  auto loop = std::make_unique<Loop>(unprivileged(), default_config(), backend);
+  constexpr std::size_t kResults = decltype(LoopRings::results)::kCapacity;
+  constexpr std::size_t kCommands = decltype(LoopRings::commands)::kCapacity;
+  Command c;
+  c.kind = CommandKind::kDisarm;
+  std::uint32_t id = 0;
+  for (int round = 0; round < 2; ++round) {
+    while (loop->rings().commands.size() < kCommands) {
+      c.id = ++id;
+      ASSERT_TRUE(loop->rings().commands.push_to_rt(c));
+    }
+    loop->run_blocks(1);
+  }
+  EXPECT_EQ(loop->rings().results.size(), kResults);
+  EXPECT_EQ(loop->rings().results.dropped(), 0U);
+  // Draining lets the rest run, in order, each answered once.
+  std::uint32_t next = 1;
+  CommandResult r;
+  for (int block = 0; block < 4 && next <= id; ++block) {
+    while (loop->rings().results.pop_outside_rt(r)) EXPECT_EQ(r.id, next++);
+    loop->run_blocks(1);
+  }
+  while (loop->rings().results.pop_outside_rt(r)) EXPECT_EQ(r.id, next++);
+  EXPECT_EQ(next, id + 1);
+  EXPECT_EQ(loop->rings().results.dropped(), 0U);
+}
+
 TEST(Loop, RejectsAParameterSetWhoseLatencyDoesNotFitTheLoop) {
   ScriptedBackend backend;
   auto loop = std::make_unique<Loop>(unprivileged(), default_config(), backend);
