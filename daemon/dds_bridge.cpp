@@ -2,9 +2,11 @@
 
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 #include <filesystem>
+#include <thread>
 
 namespace gl::daemon {
 namespace {
@@ -340,6 +342,14 @@ void DdsBridge::handle(const gl_msg_Command& c) {
         settings.emplace_back(c.settings._buffer[i].name, c.settings._buffer[i].value);
       }
       if (settings.empty()) return reject("set: no parameters given");
+      // A set is built on the parameters in force: an earlier set still on its way to the loop
+      // (applied between two blocks) is waited for, so that two sets in flight cannot build on
+      // the same revision and the second silently undo the first.
+      if (!settle_pending_sets(std::chrono::milliseconds(200))) {
+        return reject(
+            "set: the previous parameter set was not applied within 200 ms (is the real-time "
+            "loop running?); nothing was changed, try again");
+      }
       lock::ControllerOptions l;
       lock::ServoOptions s;
       std::uint32_t revision;
@@ -381,6 +391,19 @@ void DdsBridge::handle(const gl_msg_Command& c) {
   }
   pending_[cmd.id] = std::move(p);
   ack(client, c.correlation, gl_msg_ACCEPTED, "", status.state, status.config_revision);
+}
+
+bool DdsBridge::settle_pending_sets(std::chrono::microseconds timeout) {
+  const auto deadline = Clock::now() + timeout;
+  for (;;) {
+    rt::CommandResult r;
+    while (loop_.rings().results.pop_outside_rt(r)) handle_result(r);
+    const bool pending_set = std::any_of(pending_.begin(), pending_.end(),
+                                         [](const auto& kv) { return kv.second.has_config; });
+    if (!pending_set) return true;
+    if (Clock::now() >= deadline) return false;
+    std::this_thread::sleep_for(std::chrono::microseconds(50));
+  }
 }
 
 void DdsBridge::handle_result(const rt::CommandResult& r) {

@@ -95,6 +95,8 @@ class DdsBridge {
   void command_thread();
   void handle(const gl_msg_Command& c);
   void handle_result(const rt::CommandResult& r);
+  // Answers the loop's results until no parameter set is pending; false after `timeout`.
+  bool settle_pending_sets(std::chrono::microseconds timeout);
   void ack(const std::string& client, std::uint64_t correlation, gl_msg_AckStatus status,
            const std::string& reason, lock::State state, std::uint32_t revision);
   bool duplicate(const std::string& client, std::uint64_t correlation);

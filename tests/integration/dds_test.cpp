@@ -284,4 +284,44 @@ TEST(Dds, ARepeatedCorrelationIdIsAcknowledgedButNotExecutedTwice) {
   EXPECT_DOUBLE_EQ(p["parameters"]["ratio"]["value"].get<double>(), 0.2);
 }
 
+// Two sets written back to back (as two commissioners might): both reach the command thread
+// together, and the second must be built on the first, not on the revision both saw.
+TEST(Dds, TwoSetsInFlightAreBothApplied) {
+  Daemon d(cavity_name("twoset"));
+  const json before = params_of(d.cavity);
+  ASSERT_TRUE(before.contains("revision"));
+  gl::client::Client client(d.cavity, "twoset-client");  // waits for the daemon's reader
+  ASSERT_TRUE(client.wait_for_daemon(10s));
+  gl::dds::Writer<gl_msg_Command> w(client.participant(), d.cavity, gl::dds::Profile::kCommand);
+  const auto deadline = std::chrono::steady_clock::now() + 10s;
+  while (w.matched_readers() < 1 && std::chrono::steady_clock::now() < deadline) {
+    std::this_thread::sleep_for(5ms);
+  }
+  ASSERT_GE(w.matched_readers(), 1);
+  const auto write_set = [&](const char* client_id, const char* key, double value) {
+    gl_msg_Command c{};
+    gl::dds::set_string(c.cavity, d.cavity);
+    gl::dds::set_string(c.client, client_id);
+    c.correlation = 1;
+    c.kind = gl_msg_SET_PARAMETERS;
+    c.ratio = NAN;
+    gl_msg_Setting s{};
+    gl::dds::set_string(s.name, key);
+    s.value = value;
+    c.settings = {1, 1, &s, false};
+    ASSERT_GE(w.write(c), 0);
+  };
+  write_set("commissioner-a", "ratio", 0.3);
+  write_set("commissioner-b", "a_act", 300e-6);
+  json after;
+  for (int i = 0; i < 50; ++i) {
+    std::this_thread::sleep_for(100ms);
+    after = params_of(d.cavity);
+    if (after["revision"].get<int>() >= before["revision"].get<int>() + 2) break;
+  }
+  EXPECT_EQ(after["revision"].get<int>(), before["revision"].get<int>() + 2) << after.dump();
+  EXPECT_DOUBLE_EQ(after["parameters"]["ratio"]["value"].get<double>(), 0.3);
+  EXPECT_DOUBLE_EQ(after["parameters"]["a_act"]["value"].get<double>(), 300e-6);
+}
+
 }  // namespace
