@@ -146,18 +146,16 @@ int check_config(const std::string& path) {
       auto backend = rt::make_backend(c.daemon.backend, bo);
       if (c.daemon.backend == rt::DskBackend::kName) {
         // Checking must not talk to the bridge (a running daemon may be using it): the
-        // device's sample rate and own DAC latency are checked when guidelockd starts. Unless
-        // [lock] gives the output latency, check the servo at the one guidelockd will derive
-        // with the documented bridge (block + dac_lead_samples + its one DAC sample), not at
-        // the built-in default: a file must not pass here and be refused at start.
+        // device's sample rate and own DAC latency are checked when guidelockd starts. The
+        // latency is that of the documented bridge (block + dac_lead_samples + its one DAC
+        // sample): derived from it unless [lock] gives it, and a given one checked against
+        // it, as guidelockd will (a file must not pass here and be refused at start).
         rt::BackendInfo info;
         info.name = rt::DskBackend::kName;
         info.sample_rate_hz = c.lock.sample_rate_hz;
-        if (c.lock_key_given("output_latency_samples")) {
-          info.converter_latency_samples = c.lock.output_latency_samples - c.loop.block_size;
-        } else {
-          constexpr int kBridgeDacLatencySamples = 1;  // docs/dsk-bridge-protocol.md
-          info.converter_latency_samples = c.dsk.dac_lead_samples + kBridgeDacLatencySamples;
+        constexpr int kBridgeDacLatencySamples = 1;  // docs/dsk-bridge-protocol.md
+        info.converter_latency_samples = c.dsk.dac_lead_samples + kBridgeDacLatencySamples;
+        if (!c.lock_key_given("output_latency_samples")) {
           c.lock.output_latency_samples = rt::required_output_latency(c.loop, info);
         }
         errors = validate_config(c, info);

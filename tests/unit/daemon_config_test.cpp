@@ -242,6 +242,14 @@ TEST(CheckConfig, ChecksTheDskServoAtTheLatencyTheDaemonWillDerive) {
   EXPECT_EQ(check_config(write_temp("gl_dsk_150.toml",
                                     common + "[servo]\nugf_hz = 150\nboost_corner_hz = 10\n")),
             0);
+  // A latency given in [lock] is checked against the bridge's (20 + 60 + 1 = 81), not trusted.
+  const std::string servo150 = "[servo]\nugf_hz = 150\nboost_corner_hz = 10\n";
+  EXPECT_EQ(check_config(write_temp("gl_dsk_lat21.toml",
+                                    common + "output_latency_samples = 21\n" + servo150)),
+            2);
+  EXPECT_EQ(check_config(write_temp("gl_dsk_lat81.toml",
+                                    common + "output_latency_samples = 81\n" + servo150)),
+            0);
 }
 
 TEST(DaemonCli, OverridesBackendAndCavityAndRejectsInvalidNames) {
