@@ -508,6 +508,7 @@ void DdsBridge::poll(Clock::time_point now) {
   const bool changed = !status_sent_ || liveness_changed || s.state != last_status_.state ||
                        s.armed != last_status_.armed || s.safe_state != last_status_.safe_state ||
                        s.config_revision != last_status_.config_revision ||
+                       s.backend_status != last_status_.backend_status ||
                        s.counters.attempts != last_status_.counters.attempts;
   if (changed || now >= next_status_) {
     publish_status(s);
@@ -575,7 +576,9 @@ void DdsBridge::publish_status(const rt::LoopStatus& s) {
   st.loop.telemetry_dropped = s.telemetry_dropped;
   dds::set_string(st.backend, backend_name_);
   const rt::BackendHealth h = loop_.backend().health();
-  st.backend_ok = h.errors == 0 || h.last_error == rt::BackendStatus::kOk;
+  // The latest block's, not a history: one transient error (a CRC gap the bridge recovered
+  // from) must not leave the backend reported bad after it works again.
+  st.backend_ok = s.backend_status == rt::BackendStatus::kOk;
   dds::set_string(st.backend_health,
                   fmt::format("{} blocks read, {} errors", h.blocks_read, h.errors));
   st.backend_link_up = h.link_up;

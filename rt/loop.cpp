@@ -345,6 +345,7 @@ void Loop::publish() noexcept {
   s.wake_latency_ns = last_wake_ns_;
   s.exec_time_ns = last_exec_ns_;
   s.backend_errors = backend_errors_;
+  s.backend_status = last_backend_status_;
   s.telemetry_dropped = rings_.telemetry.dropped();
   s.records_dropped = rings_.records.dropped();
   s.log_dropped = rings_.log.dropped();

@@ -8,6 +8,7 @@
 
 #include "lock/controller.hpp"
 #include "lock/types.hpp"
+#include "rt/backend.hpp"
 
 namespace gl::rt {
 
@@ -96,6 +97,7 @@ struct LoopStatus {
   std::int64_t wake_latency_ns = 0;  // last cycle
   std::int64_t exec_time_ns = 0;     // last cycle
   std::uint64_t backend_errors = 0;
+  BackendStatus backend_status = BackendStatus::kOk;  // of the latest block (read, then write)
   // Ring drops since start.
   std::uint64_t telemetry_dropped = 0;
   std::uint64_t records_dropped = 0;

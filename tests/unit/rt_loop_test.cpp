@@ -139,6 +139,23 @@ TEST(Loop, ExecutesNoCommandWhoseResultHasNoRoom) {
   EXPECT_EQ(loop->rings().results.dropped(), 0U);
 }
 
+// The status reports the latest block's backend result: bad for the block that failed, good
+// again once the backend works, while the error count keeps the history.
+TEST(Loop, StatusReportsTheLatestBackendResultNotItsHistory) {
+  ScriptedBackend backend;
+  backend.fail_block = 1;
+  auto loop = std::make_unique<Loop>(unprivileged(), default_config(), backend);
+  loop->run_blocks(1);
+  EXPECT_EQ(loop->status().backend_status, BackendStatus::kOk);
+  loop->run_blocks(1);
+  EXPECT_EQ(loop->status().backend_status, BackendStatus::kDeviceError);
+  EXPECT_TRUE(loop->status().safe_state);
+  loop->run_blocks(1);
+  EXPECT_EQ(loop->status().backend_status, BackendStatus::kOk);
+  EXPECT_EQ(loop->status().backend_errors, 1U);
+  EXPECT_TRUE(loop->status().safe_state) << "the fault stays until reset";
+}
+
 TEST(Loop, RejectsAParameterSetWhoseLatencyDoesNotFitTheLoop) {
   ScriptedBackend backend;
   auto loop = std::make_unique<Loop>(unprivileged(), default_config(), backend);

@@ -22,6 +22,7 @@ class ScriptedBackend final : public Backend {
   AdcFrame frame{};               // returned for every sample
   std::int64_t stall_block = -1;  // read_block() of this block sleeps stall_ns
   std::int64_t stall_ns = 0;
+  std::int64_t fail_block = -1;  // read_block() of this block reports kDeviceError
   std::vector<std::vector<std::int16_t>> written;
   bool record_writes = true;
   bool started = false;
@@ -40,7 +41,7 @@ class ScriptedBackend final : public Backend {
       nanosleep(&ts, nullptr);
     }
     for (auto& f : frames) f = frame;
-    return BackendStatus::kOk;
+    return blocks_read_ - 1 == fail_block ? BackendStatus::kDeviceError : BackendStatus::kOk;
   }
   BackendStatus write_block(std::span<const std::int16_t> dac) noexcept override {
     if (record_writes) written.emplace_back(dac.begin(), dac.end());
