@@ -18,12 +18,45 @@ std::string_view strip_prefix(std::string_view name, std::string_view prefix) {
   return name;
 }
 
-std::string valid_names() {
-  std::string out;
-  for (const auto& p : lock::controller_params())
-    out += std::string(out.empty() ? "" : ", ") + std::string(p.key);
-  for (const auto& p : lock::servo_params()) out += ", " + std::string(p.key);
-  return out;
+// Edit distance with adjacent transpositions (optimal string alignment), for suggesting the
+// parameter a mistyped key meant: "ratoi" is one edit from "ratio".
+std::size_t edit_distance(std::string_view a, std::string_view b) {
+  const std::size_t m = b.size() + 1;
+  std::vector<std::size_t> d((a.size() + 1) * m);
+  for (std::size_t i = 0; i <= a.size(); ++i) d[i * m] = i;
+  for (std::size_t j = 0; j <= b.size(); ++j) d[j] = j;
+  for (std::size_t i = 1; i <= a.size(); ++i) {
+    for (std::size_t j = 1; j <= b.size(); ++j) {
+      const std::size_t cost = a[i - 1] == b[j - 1] ? 0 : 1;
+      std::size_t v =
+          std::min({d[(i - 1) * m + j] + 1, d[i * m + j - 1] + 1, d[(i - 1) * m + j - 1] + cost});
+      if (i > 1 && j > 1 && a[i - 1] == b[j - 2] && a[i - 2] == b[j - 1]) {
+        v = std::min(v, d[(i - 2) * m + j - 2] + 1);
+      }
+      d[i * m + j] = v;
+    }
+  }
+  return d[a.size() * m + b.size()];
+}
+
+// What an unknown key is told: the nearest names (a third of the key's length in edits at
+// most), and where the whole list is. All names would not fit an acknowledgement's reason.
+std::string unknown_parameter(std::string_view key) {
+  std::vector<std::pair<std::size_t, std::string_view>> near;
+  const auto consider = [&](std::string_view name) {
+    const std::size_t d = edit_distance(key, name);
+    if (d <= std::max<std::size_t>(1, key.size() / 3)) near.emplace_back(d, name);
+  };
+  for (const auto& p : lock::controller_params()) consider(p.key);
+  for (const auto& p : lock::servo_params()) consider(p.key);
+  std::sort(near.begin(), near.end());
+  std::string out = "unknown parameter";
+  for (std::size_t i = 0; i < near.size() && i < 3; ++i) {
+    out += fmt::format("{}{}", i == 0 ? "; did you mean " : " or ", near[i].second);
+  }
+  if (!near.empty()) out += "?";
+  return out + fmt::format(" (guidelockctl params lists all {} names)",
+                           lock::controller_params().size() + lock::servo_params().size());
 }
 
 const char* kind_name(gl_msg_CommandKind k) {
@@ -160,7 +193,7 @@ ConfigErrors apply_settings(const std::vector<std::pair<std::string, double>>& s
     } else if (sp != nullptr) {
       if (auto e = set_param(s, *sp, value)) errors.push_back(*e);
     } else {
-      errors.push_back({name, "unknown parameter; valid names: " + valid_names()});
+      errors.push_back({name, unknown_parameter(name)});
     }
   }
   if (!errors.empty()) return errors;
@@ -265,7 +298,15 @@ void DdsBridge::ack(const std::string& client, std::uint64_t correlation, gl_msg
   dds::set_string(a.client, client);
   a.correlation = correlation;
   a.status = status;
-  dds::set_string(a.reason, reason);
+  // The reason is string<256>: a longer one (many errors in one set) is cut with a pointer to
+  // the daemon's log, which has it whole.
+  constexpr std::size_t kReason = sizeof(a.reason) - 1;
+  if (reason.size() > kReason) {
+    static constexpr std::string_view kCut = " ... (the rest in guidelockd's log)";
+    dds::set_string(a.reason, reason.substr(0, kReason - kCut.size()) + std::string(kCut));
+  } else {
+    dds::set_string(a.reason, reason);
+  }
   dds::set_string(a.state, lock::to_string(state));
   a.param_revision = revision;
   count(acks_.write(a));
@@ -372,7 +413,7 @@ void DdsBridge::handle(const gl_msg_Command& c) {
           errors.push_back({"servo", e.what()});
         }
       }
-      if (!errors.empty()) return reject(join_errors(errors) + " (nothing was changed)");
+      if (!errors.empty()) return reject("nothing was changed: " + join_errors(errors));
       cmd.kind = rt::CommandKind::kApplyConfig;
       p.has_config = true;
       p.lock_options = l;

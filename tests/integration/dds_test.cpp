@@ -119,6 +119,20 @@ TEST(Dds, RejectsBadCommandsWithTheReasonAndChangesNothing) {
   auto r = ctl(d.cavity, {"set", "no_such_key=1"});
   EXPECT_EQ(r.code, 3) << r.out << r.err;
   EXPECT_NE(r.err.find("unknown parameter"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("guidelockctl params lists all"), std::string::npos) << r.err;
+
+  r = ctl(d.cavity, {"set", "ratoi=0.3"});  // a typo: the nearest name is offered
+  EXPECT_EQ(r.code, 3);
+  EXPECT_NE(r.err.find("did you mean ratio?"), std::string::npos) << r.err;
+
+  // Errors beyond the acknowledgement's 256 characters: cut, saying where the rest is, with
+  // the fact that nothing changed first.
+  std::vector<std::string> many = {"set"};
+  for (int i = 0; i < 12; ++i) many.push_back("ratio=" + std::to_string(2 + i));
+  r = ctl(d.cavity, many);
+  EXPECT_EQ(r.code, 3);
+  EXPECT_NE(r.err.find("rejected: nothing was changed: ratio"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("(the rest in guidelockd's log)"), std::string::npos) << r.err;
 
   r = ctl(d.cavity, {"set", "ratio=2"});
   EXPECT_EQ(r.code, 3);
