@@ -168,9 +168,7 @@ void load_dds_section(const toml::node& node, const std::string& file, dds::Secu
 ConfigErrors check_dds_security(const dds::SecurityOptions& security) {
   ConfigErrors errors;
   if (!security.enabled) return errors;
-  try {
-    dds::verify_security_files(security.files);
-  } catch (const dds::SecurityError& e) {
+  for (const auto& e : dds::security_file_problems(security.files)) {
     errors.push_back({"dds." + e.key(), e.path() + " " + e.reason()});
   }
   return errors;

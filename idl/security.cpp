@@ -311,11 +311,24 @@ std::string* security_file(SecurityFiles& f, std::string_view key) {
   return nullptr;
 }
 
-void verify_security_files(const SecurityFiles& f, dds_domainid_t domain) {
+std::vector<SecurityError> security_file_problems(const SecurityFiles& f, dds_domainid_t domain) {
+  std::vector<SecurityError> problems;
+  // One check of one file: its first problem is recorded and the others go on.
+  const auto attempt = [&problems](auto&& check) {
+    try {
+      check();
+      return true;
+    } catch (const SecurityError& e) {
+      problems.push_back(e);
+      return false;
+    }
+  };
   ERR_clear_error();
-  Own<X509> identity_ca = load_certificate("identity_ca", f.identity_ca);
-  Own<X509> cert = load_certificate("certificate", f.certificate);
-  {
+  Own<X509> identity_ca, cert, permissions_ca;
+  attempt([&] { identity_ca = load_certificate("identity_ca", f.identity_ca); });
+  const bool cert_ok = attempt([&] {
+    cert = load_certificate("certificate", f.certificate);
+    if (identity_ca == nullptr) return;  // reported as identity_ca's problem
     Own<X509_STORE> store = store_of(identity_ca.get());
     Own<X509_STORE_CTX> ctx(X509_STORE_CTX_new());
     X509_STORE_CTX_init(ctx.get(), store.get(), cert.get(), nullptr);
@@ -325,8 +338,8 @@ void verify_security_files(const SecurityFiles& f, dds_domainid_t domain) {
                               X509_verify_cert_error_string(X509_STORE_CTX_get_error(ctx.get())) +
                               ")");
     }
-  }
-  {
+  });
+  attempt([&] {
     const std::string pem = read_all("private_key", f.private_key);
     Own<BIO> b = memory_bio(pem);
     // An empty passphrase: an encrypted key fails here instead of prompting.
@@ -337,28 +350,48 @@ void verify_security_files(const SecurityFiles& f, dds_domainid_t domain) {
           "private_key", f.private_key,
           "is not an unencrypted PEM private key (" + openssl_error("no key") + ")");
     }
-    if (X509_check_private_key(cert.get(), key.get()) != 1) {
+    if (cert != nullptr && X509_check_private_key(cert.get(), key.get()) != 1) {
       ERR_clear_error();
       throw SecurityError(
           "private_key", f.private_key,
           "does not match the certificate " + f.certificate + " (it is another identity's key)");
     }
-  }
-  Own<X509> permissions_ca = load_certificate("permissions_ca", f.permissions_ca);
-  const std::string governance =
-      signed_content("governance", f.governance, permissions_ca.get(), f.permissions_ca);
-  if (governance.find("<domain_access_rules>") == std::string::npos) {
-    throw SecurityError("governance", f.governance,
-                        "is signed but is not a governance document (no <domain_access_rules>)");
-  }
-  check_domain("governance", f.governance, governance, 0, governance.size(), domain);
-  const std::string permissions =
-      signed_content("permissions", f.permissions, permissions_ca.get(), f.permissions_ca);
-  if (permissions.find("<permissions>") == std::string::npos) {
-    throw SecurityError("permissions", f.permissions,
-                        "is signed but is not a permissions document (no <permissions>)");
-  }
-  check_grant("permissions", f.permissions, permissions, subject_of(cert.get()), domain);
+  });
+  attempt([&] { permissions_ca = load_certificate("permissions_ca", f.permissions_ca); });
+  attempt([&] {
+    if (permissions_ca == nullptr) {
+      (void)read_all("governance", f.governance);  // at least there and readable
+      return;
+    }
+    const std::string governance =
+        signed_content("governance", f.governance, permissions_ca.get(), f.permissions_ca);
+    if (governance.find("<domain_access_rules>") == std::string::npos) {
+      throw SecurityError("governance", f.governance,
+                          "is signed but is not a governance document (no <domain_access_rules>)");
+    }
+    check_domain("governance", f.governance, governance, 0, governance.size(), domain);
+  });
+  attempt([&] {
+    if (permissions_ca == nullptr) {
+      (void)read_all("permissions", f.permissions);
+      return;
+    }
+    const std::string permissions =
+        signed_content("permissions", f.permissions, permissions_ca.get(), f.permissions_ca);
+    if (permissions.find("<permissions>") == std::string::npos) {
+      throw SecurityError("permissions", f.permissions,
+                          "is signed but is not a permissions document (no <permissions>)");
+    }
+    if (cert_ok && cert != nullptr) {
+      check_grant("permissions", f.permissions, permissions, subject_of(cert.get()), domain);
+    }
+  });
+  return problems;
+}
+
+void verify_security_files(const SecurityFiles& f, dds_domainid_t domain) {
+  const std::vector<SecurityError> problems = security_file_problems(f, domain);
+  if (!problems.empty()) throw problems.front();
 }
 
 void apply_security(dds_qos_t* qos, const SecurityFiles& f) {

@@ -12,6 +12,7 @@
 
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 namespace gl::dds {
 
@@ -69,6 +70,12 @@ class SecurityError : public std::runtime_error {
 // a grant for this identity's subject that is valid now. Throws SecurityError on the first
 // problem.
 void verify_security_files(const SecurityFiles& files, dds_domainid_t domain = 0);
+
+// The same checks, every problem: at most one per file, in the order of kSecurityFileRoles; a
+// check that needs another file (the certificate against identity_ca, the documents' signatures
+// against permissions_ca) is skipped when that file already failed. Empty if all is well.
+std::vector<SecurityError> security_file_problems(const SecurityFiles& files,
+                                                  dds_domainid_t domain = 0);
 
 // Adds the dds.sec.* properties (plugins, file: URIs of absolute paths) to `qos`.
 void apply_security(dds_qos_t* qos, const SecurityFiles& files);

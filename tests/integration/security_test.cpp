@@ -175,6 +175,21 @@ TEST_F(Security, CheckConfigReportsTheSameProblemAndRequiredFiles) {
   EXPECT_EQ(r.code, 0) << r.out;
 }
 
+// Two unusable files: both are reported in one run, each with its own reason; the checks that
+// need the missing certificate (the key's match, the grant) do not add errors of their own.
+TEST_F(Security, CheckConfigReportsEveryUnusableFileAtOnce) {
+  const auto r =
+      run(kDaemon, {"--check-config", config("two", {{"certificate", path("nowhere/cert.pem")},
+                                                     {"governance", path("pki")}})});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.out.find("dds.certificate: " + path("nowhere/cert.pem") + " does not exist"),
+            std::string::npos)
+      << r.out;
+  EXPECT_NE(r.out.find("dds.governance: " + path("pki") + " is a directory"), std::string::npos)
+      << r.out;
+  EXPECT_NE(r.out.find("2 error(s)"), std::string::npos) << r.out;
+}
+
 TEST_F(Security, ClientRefusesAnExpiredIdentityBeforeSendingAnything) {
   const auto r = ctl({"--secure", path("expired/operator"), "arm"});
   EXPECT_EQ(r.code, gl::client::kUsage) << r.err;
