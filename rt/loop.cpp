@@ -56,6 +56,17 @@ ConfigErrors check_consistency(const LoopOptions& options, const BackendInfo& in
                      controller.output_latency_samples, need, options.block_size, info.name,
                      info.converter_latency_samples)});
   }
+  // The controller's authority (and a_act, checked against it) must be one the DAC can give:
+  // beyond its full scale every pulse would be clipped without a word.
+  if (info.dac_codes_per_volt > 0.0) {
+    const double full_scale_V = 32768.0 / info.dac_codes_per_volt;
+    if (controller.output_limit_V > full_scale_V * (1.0 + 1e-9)) {
+      errors.push_back({"lock.output_limit",
+                        fmt::format("{:g} V is beyond the {} backend's DAC full scale; at most "
+                                    "{:g} V",
+                                    controller.output_limit_V, info.name, full_scale_V)});
+    }
+  }
   return errors;
 }
 
@@ -68,14 +79,20 @@ Loop::Loop(const LoopOptions& options, const lock::ControllerConfig& config, Bac
       dac_(static_cast<std::size_t>(options_.block_size), 0),
       volts_per_code_(info_.adc_volts_per_code),
       codes_per_volt_(info_.dac_codes_per_volt) {
+  // Full scales of 16-bit converters between 10 mV and 1 kV: anything else is a unit mix-up
+  // or a broken device report (an infinite or tiny scale would saturate every command).
+  const double adc_fs_V = 32768.0 * volts_per_code_;
+  const double dac_fs_V = 32768.0 / codes_per_volt_;
+  const auto plausible = [](double v) { return std::isfinite(v) && v >= 0.01 && v <= 1000.0; };
+  if (!plausible(adc_fs_V) || !plausible(dac_fs_V)) {
+    throw std::invalid_argument(fmt::format(
+        "daemon.backend: the {} backend reports converter scales {:g} V/code (ADC) and {:g} "
+        "code/V (DAC), full scales {:g} V and {:g} V; each full scale must be within [0.01, "
+        "1000] V",
+        info_.name, volts_per_code_, codes_per_volt_, adc_fs_V, dac_fs_V));
+  }
   const ConfigErrors errors = check_consistency(options_, info_, config.options);
   if (!errors.empty()) throw std::invalid_argument(join_errors(errors));
-  if (!(volts_per_code_ > 0.0) || !(codes_per_volt_ > 0.0)) {
-    throw std::invalid_argument(fmt::format(
-        "daemon.backend: the {} backend reports converter scales {:g} V/code and {:g} code/V; "
-        "both must be positive",
-        info_.name, volts_per_code_, codes_per_volt_));
-  }
   last_state_ = controller_.state();
   publish();
 }

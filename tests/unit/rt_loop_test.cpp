@@ -156,6 +156,40 @@ TEST(Loop, StatusReportsTheLatestBackendResultNotItsHistory) {
   EXPECT_TRUE(loop->status().safe_state) << "the fault stays until reset";
 }
 
+// A DAC of 1 V full scale cannot give the default 10 V authority: refused, naming the limit,
+// rather than every guided-lock pulse clipped silently.
+TEST(Loop, RejectsAnOutputLimitBeyondTheDacFullScale) {
+  ScriptedBackend backend;
+  backend.codes_per_volt = 32768.0;  // 1 V full scale
+  try {
+    Loop loop(unprivileged(), default_config(), backend);
+    FAIL() << "expected the output limit to be refused";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("lock.output_limit: 10 V is beyond the scripted "
+                                         "backend's DAC full scale; at most 1 V"),
+              std::string::npos)
+        << e.what();
+  }
+}
+
+// Converter scales from a device report that make no sense (infinite, or a unit mix-up of a
+// factor 1000) are refused, naming the plausible window.
+TEST(Loop, RejectsImplausibleConverterScales) {
+  for (const auto& [vpc, cpv] :
+       {std::pair{static_cast<double>(INFINITY), gl::rt::testing::kCodesPerVolt},
+        std::pair{gl::rt::testing::kVoltsPerCode, gl::rt::testing::kCodesPerVolt * 1e6}}) {
+    ScriptedBackend backend;
+    backend.volts_per_code = vpc;
+    backend.codes_per_volt = cpv;
+    try {
+      Loop loop(unprivileged(), default_config(), backend);
+      FAIL() << "expected the scales to be refused";
+    } catch (const std::invalid_argument& e) {
+      EXPECT_NE(std::string(e.what()).find("within [0.01, 1000] V"), std::string::npos) << e.what();
+    }
+  }
+}
+
 TEST(Loop, RejectsAParameterSetWhoseLatencyDoesNotFitTheLoop) {
   ScriptedBackend backend;
   auto loop = std::make_unique<Loop>(unprivileged(), default_config(), backend);

@@ -19,7 +19,9 @@ inline constexpr double kCodesPerVolt = 32768.0 / 10.0;
 
 class ScriptedBackend final : public Backend {
  public:
-  AdcFrame frame{};               // returned for every sample
+  AdcFrame frame{};                       // returned for every sample
+  double volts_per_code = kVoltsPerCode;  // the converter scales info() reports
+  double codes_per_volt = kCodesPerVolt;
   std::int64_t stall_block = -1;  // read_block() of this block sleeps stall_ns
   std::int64_t stall_ns = 0;
   std::int64_t fail_block = -1;  // read_block() of this block reports kDeviceError
@@ -29,7 +31,7 @@ class ScriptedBackend final : public Backend {
 
   void configure(int block_size) override { block_size_ = block_size; }
   BackendInfo info() const noexcept override {
-    return {"scripted", 200e3, kVoltsPerCode, kCodesPerVolt, 1, false};
+    return {"scripted", 200e3, volts_per_code, codes_per_volt, 1, false};
   }
   BackendStatus start() noexcept override {
     started = true;
