@@ -15,6 +15,7 @@
 #include "daemon/notify.hpp"
 #include "daemon/supervisor.hpp"
 #include "rt/factory.hpp"
+#include "rt/sim/sim_backend.hpp"
 #include "rt/thread_setup.hpp"
 
 namespace gl::daemon {
@@ -63,6 +64,20 @@ void log_grant(std::string_view what, const rt::Grant& g) {
 ConfigException::ConfigException(ConfigErrors errors)
     : std::runtime_error(describe(errors)), errors_(std::move(errors)) {}
 
+namespace {
+
+// What guidelockd refuses that the offline studies (which load the same file) accept.
+void check_daemon_only(const DaemonConfig& c, ConfigErrors& errors) {
+  if (c.loop.pacing == rt::Pacing::kFreeRun && c.daemon.backend == rt::SimBackend::kName) {
+    errors.push_back({"loop.pacing",
+                      "freerun runs the loop as fast as the CPU allows (a SCHED_FIFO thread that "
+                      "never sleeps, simulated time faster than real time): it is for the "
+                      "offline studies (guidelock-sim); guidelockd needs realtime"});
+  }
+}
+
+}  // namespace
+
 DaemonConfig load_daemon_config(const CliOptions& cli) {
   DaemonConfig c;
   ConfigErrors errors;
@@ -85,6 +100,7 @@ DaemonConfig load_daemon_config(const CliOptions& cli) {
       errors.push_back({"--seed", e->message});
     }
   }
+  check_daemon_only(c, errors);
   // DDS Security files are checked here, before anything starts, and reported with every other
   // error of the file (a [dds] section with errors is not applied, so its files are not read).
   for (auto& e : check_dds_security(c.dds_security)) errors.push_back(std::move(e));
@@ -134,6 +150,7 @@ void start_rt_thread(Runtime& r) {
 int check_config(const std::string& path) {
   DaemonConfig c;
   ConfigErrors errors = load_config_file(path, c);
+  check_daemon_only(c, errors);
   // The security files are independent of the rest: their problems are listed with the others.
   // The backend and servo checks need every section loaded, so they wait for a clean file.
   ConfigErrors security = check_dds_security(c.dds_security);

@@ -270,6 +270,21 @@ TEST(DaemonCli, OverridesBackendAndCavityAndRejectsInvalidNames) {
   }
 }
 
+// The studies read the same file in free run; guidelockd must not spin an RT core on it.
+TEST(DaemonCli, RefusesFreeRunPacingOnTheSimBackend) {
+  CliOptions cli;
+  cli.config_path = write_temp("gl_freerun.toml", "[loop]\npacing = \"freerun\"\n");
+  try {
+    load_daemon_config(cli);
+    FAIL() << "expected a configuration error";
+  } catch (const ConfigException& e) {
+    const ConfigError* err = find(e.errors(), "loop.pacing");
+    ASSERT_NE(err, nullptr) << all(e.errors());
+    EXPECT_NE(err->message.find("guidelockd needs realtime"), std::string::npos) << err->message;
+  }
+  EXPECT_EQ(check_config(cli.config_path), 2);
+}
+
 // A file with a bad [loop] value and unusable DDS Security files gets both errors at once, not
 // the security one only after the rest is mended.
 TEST(DaemonCli, ReportsSecurityFileErrorsTogetherWithTheOtherErrors) {
