@@ -101,6 +101,12 @@ std::string refusal(gl_msg_CommandKind kind, const rt::CommandResult& r, lock::F
           return fmt::format("release: not locked (state {}); valid only when locked", state);
         case gl_msg_RESET_FAULT:
           return fmt::format("reset: not in fault (state {})", state);
+        case gl_msg_SET_PARAMETERS:
+          return fmt::format(
+              "set: nothing was changed: these values change the servo, which would restart "
+              "from zero and drop the lock (state {}); release first, or change only "
+              "parameters the servo does not use",
+              state);
         default:
           return fmt::format("{}: not applicable in state {}", kind_name(kind), state);
       }

@@ -505,18 +505,23 @@ void Controller::fault(FaultCode code) noexcept {
   enter(State::kFault);
 }
 
-void Controller::apply(const ControllerConfig& config) noexcept {
+CommandStatus Controller::apply(const ControllerConfig& config) noexcept {
+  const bool servo_unchanged = servo_.runs_as(config.servo);
+  if (state_ == State::kLocked && !servo_unchanged) return CommandStatus::kNotApplicable;
   // A plan made with the old parameters is not continued with the new ones.
   if (in_attempt(state_)) {
     abort_attempt(AbortReason::kCommand);
     enter(armed_ ? State::kArmed : State::kIdle);
   }
-  const bool was_locked = state_ == State::kLocked;
   config_ = config;
   dt_ = 1.0 / config_.options.sample_rate_hz;
   detector_.configure(detector_options(config_.options));
-  servo_.load(config_.servo);  // load() resets the servo; a held lock re-engages with it
-  if (was_locked) servo_.engage();
+  if (servo_unchanged) {
+    servo_.retune(config_.servo);
+  } else {
+    servo_.load(config_.servo);  // resets the servo: not locked here
+  }
+  return CommandStatus::kOk;
 }
 
 }  // namespace gl::lock

@@ -53,7 +53,10 @@ class Controller {
   CommandStatus release() noexcept;      // locked -> resting (force released), re-armed after rest
   CommandStatus reset_fault() noexcept;  // fault -> idle
   void fault(FaultCode code) noexcept;   // external fault: output zero, state fault
-  void apply(const ControllerConfig& config) noexcept;  // new parameters, atomically
+  // New parameters, atomically. kNotApplicable (nothing applied) while locked if the servo
+  // would change: it restarts from zero then, which would drop the lock. A set that leaves the
+  // servo as it runs keeps it running, locked or not.
+  CommandStatus apply(const ControllerConfig& config) noexcept;
 
   // --- observation -----------------------------------------------------------------------
   State state() const noexcept { return state_; }

@@ -422,6 +422,22 @@ void Servo::load(const ServoDesign& d) noexcept {
   disengage();
 }
 
+bool Servo::runs_as(const ServoDesign& d) const noexcept {
+  if (d.n_sections != d_.n_sections || d.boost_section != d_.boost_section || d.gain != d_.gain ||
+      d.options.output_limit_V != d_.options.output_limit_V ||
+      d.options.anti_windup != d_.options.anti_windup ||
+      d.engage_ramp_samples != d_.engage_ramp_samples ||
+      d.boost_delay_samples != d_.boost_delay_samples) {
+    return false;
+  }
+  for (int i = 0; i < d.n_sections; ++i) {
+    const BiquadCoeffs& a = d.sections[i];
+    const BiquadCoeffs& b = d_.sections[i];
+    if (a.b0 != b.b0 || a.b1 != b.b1 || a.b2 != b.b2 || a.a1 != b.a1 || a.a2 != b.a2) return false;
+  }
+  return true;
+}
+
 void Servo::clear_state() noexcept {
   for (auto& f : filters_) f.reset();
   saturated_ = false;

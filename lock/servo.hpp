@@ -129,6 +129,11 @@ class Servo {
 
   // Real-time safe copy of a design; disengages and clears all state.
   void load(const ServoDesign& d) noexcept;
+  // True if `d` runs exactly as the loaded design (same sections, gain, clamp, anti-windup,
+  // ramp and boost delay): it can replace it without touching the filter state.
+  bool runs_as(const ServoDesign& d) const noexcept;
+  // Takes `d`, which runs_as() the loaded design, keeping the state (engaged, ramp, filters).
+  void retune(const ServoDesign& d) noexcept { d_ = d; }
 
   // Starts the gain ramp; the boost turns on boost_delay_s later. No effect while engaged.
   void engage() noexcept;

@@ -314,7 +314,7 @@ CommandResult Loop::execute(const Command& c) noexcept {
           o.output_latency_samples != required_output_latency(options_, info_)) {
         st = CommandStatus::kInvalidArgument;
       } else {
-        controller_.apply(c.config);
+        st = controller_.apply(c.config);
       }
       break;
     }

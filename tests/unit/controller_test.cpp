@@ -402,6 +402,41 @@ TEST(Controller, NewParametersAbortAPlanMadeWithTheOldOnes) {
   EXPECT_EQ(loop.controller.last_output_V(), 0.0);
 }
 
+// While locked, a set that leaves the servo as it runs keeps the lock (the servo is not
+// restarted); one that would change the servo is refused with nothing applied.
+TEST(Controller, ParametersChangedWhileLockedKeepTheServoOrAreRefused) {
+  // A constant force on the mirror: the locked servo holds a steady output against it.
+  const auto c = passing_cavity(5e-6, 50e-6);
+  const ControllerOptions o = exact_options(c);
+  KinematicLoop* loop = nullptr;
+  const AttemptRecord r = one_attempt(c, o, Strategy::kGuided2, Mode::kLock, 0.1, &loop);
+  ASSERT_EQ(r.outcome, Outcome::kLocked) << to_string(r.reason);
+  loop->run_for(0.05);
+  Controller& ctl = loop->controller;
+  ASSERT_EQ(ctl.state(), State::kLocked);
+  const std::uint32_t revision = ctl.config().revision;
+  ControllerOptions other_ratio = o;
+  other_ratio.ratio = 0.3;  // the servo does not use it
+  const double holding_V = ctl.last_output_V();
+  ASSERT_GT(std::fabs(holding_V), 1e-3);
+  EXPECT_EQ(ctl.apply(prepare(other_ratio, ServoOptions{}, revision + 1)), CommandStatus::kOk);
+  EXPECT_EQ(ctl.state(), State::kLocked);
+  EXPECT_EQ(ctl.config().revision, revision + 1);
+  loop->step();
+  // A restarted servo would ramp up from zero over engage_ramp_s.
+  EXPECT_NEAR(ctl.last_output_V(), holding_V, 0.1 * std::fabs(holding_V))
+      << "the servo went on, not restarted from zero";
+  ServoOptions slower;
+  slower.ugf_hz = 150.0;
+  slower.boost_corner_hz = 10.0;
+  EXPECT_EQ(ctl.apply(prepare(other_ratio, slower, revision + 2)), CommandStatus::kNotApplicable);
+  EXPECT_EQ(ctl.config().revision, revision + 1) << "nothing applied";
+  EXPECT_EQ(ctl.config().servo.options.ugf_hz, ServoOptions{}.ugf_hz);
+  loop->run_for(0.2);
+  EXPECT_EQ(ctl.state(), State::kLocked);
+  EXPECT_LT(std::fabs(loop->cavity.x_m()), 0.1e-9);
+}
+
 TEST(Controller, DecelModeRestsAndRunsTheNextTrial) {
   const auto c = passing_cavity(5e-6, 0.0);
   KinematicLoop* loop = nullptr;
