@@ -36,7 +36,21 @@ configure_file(${PROJECT_SOURCE_DIR}/systemd/guidelockd.service.in
                ${CMAKE_CURRENT_BINARY_DIR}/guidelockd.service @ONLY)
 install(FILES ${CMAKE_CURRENT_BINARY_DIR}/guidelockd.service
         DESTINATION ${GUIDELOCK_SYSTEMD_UNIT_DIR})
-install(FILES ${PROJECT_SOURCE_DIR}/systemd/guidelock.toml DESTINATION ${GUIDELOCK_CONFIG_DIR})
+# The configuration is the commissioners' once installed: a reinstall leaves an existing
+# guidelock.toml alone and puts the shipped one next to it as guidelock.toml.dist.
+install(FILES ${PROJECT_SOURCE_DIR}/systemd/guidelock.toml DESTINATION ${GUIDELOCK_CONFIG_DIR}
+        RENAME guidelock.toml.dist)
+install(CODE "
+  set(cfg \"\$ENV{DESTDIR}${GUIDELOCK_CONFIG_DIR}/guidelock.toml\")
+  if(NOT EXISTS \"\${cfg}\")
+    message(STATUS \"Installing: \${cfg}\")
+    file(COPY_FILE \"${PROJECT_SOURCE_DIR}/systemd/guidelock.toml\" \"\${cfg}\")
+  else()
+    message(STATUS \"Keeping: \${cfg} (the shipped one is guidelock.toml.dist)\")
+  endif()")
+# The network DDS configuration of docs/security.md, next to it.
+install(FILES ${PROJECT_SOURCE_DIR}/config/cyclonedds-network.xml
+        DESTINATION ${GUIDELOCK_CONFIG_DIR})
 
 # The same unit pointing at the build tree, for `systemd-analyze verify` (it checks ExecStart).
 set(GUIDELOCK_UNIT_EXEC "$<TARGET_FILE:guidelockd>")
