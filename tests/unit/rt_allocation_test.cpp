@@ -107,6 +107,52 @@ TEST(RealTimePath, SynchronousFreeRunAllocatesNothingOverAHundredThousandBlocks)
   EXPECT_GT(r.loop->status().counters.attempts, 0U) << "the controller path was not exercised";
 }
 
+// The rarer RT paths too: every command kind the loop executes (a parameter set, prepared
+// outside as the daemon does), a forced fault (the safe state, as a backend error enters it)
+// and its reset, and the stop ramp with its final zero block.
+TEST(RealTimePath, CommandsFaultsAndTheStopRampAllocateNothing) {
+  Rig r = make_rig(Pacing::kFreeRun);
+  r.loop->run_blocks(kWarmupBlocks);
+  lock::ControllerOptions changed = r.loop->controller().config().options;
+  changed.ratio = 0.3;
+  Command apply;
+  apply.kind = CommandKind::kApplyConfig;
+  apply.config = lock::prepare(changed, lock::ServoOptions{}, 1);
+  const auto simple = [](CommandKind k) {
+    Command c;
+    c.kind = k;
+    c.strategy = lock::Strategy::kGuided2;
+    c.ratio = 0.1;
+    return c;
+  };
+  const Command sequence[] = {apply,
+                              simple(CommandKind::kDisarm),
+                              simple(CommandKind::kArm),
+                              simple(CommandKind::kAbort),
+                              simple(CommandKind::kRelease),
+                              simple(CommandKind::kFault),
+                              simple(CommandKind::kArm),  // refused in fault
+                              simple(CommandKind::kResetFault),
+                              simple(CommandKind::kArm)};
+  g_allocations = 0;
+  g_counting = true;
+  std::uint32_t id = 0;
+  for (Command c : sequence) {
+    c.id = ++id;
+    r.loop->rings().commands.push_to_rt(c);
+    r.loop->run_blocks(50);
+    CommandResult res;
+    while (r.loop->rings().results.pop_outside_rt(res)) {
+    }
+  }
+  r.loop->run_blocks(2000);
+  r.loop->ramp_down_and_stop();
+  g_counting = false;
+  EXPECT_EQ(g_allocations.load(), 0U) << "seed " << kSeed;
+  EXPECT_EQ(r.loop->controller().config().options.ratio, 0.3) << "the set was applied";
+  EXPECT_GE(r.loop->status().counters.faults, 1U) << "the fault path ran";
+}
+
 TEST(RealTimePath, TheRtThreadAllocatesNothingAfterReady) {
   Rig r = make_rig(Pacing::kFreeRun);
   RtThread thread(*r.loop);
