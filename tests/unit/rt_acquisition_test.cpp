@@ -6,6 +6,7 @@
 // derives it.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <memory>
@@ -69,6 +70,80 @@ TEST(Acquisition, Guided2LocksTheSimulatedCavityThroughTheRealLoop) {
   loop->run_blocks(static_cast<std::int64_t>(0.05 * co.sample_rate_hz / lo.block_size));
   EXPECT_EQ(loop->controller().state(), lock::State::kLocked) << "seed " << kSeed;
   EXPECT_LT(std::fabs(backend.cavity().truth().x_m), 0.1e-9) << "seed " << kSeed;
+}
+
+// A loop over the simulated cavity, locked (guided2), with every sample's command recorded.
+struct LockedRig {
+  SimBackend backend{sim::CavityOptions{}, kSeed};
+  LoopOptions lo;
+  std::unique_ptr<Loop> loop;
+  std::vector<double> out_V;  // the command of every sample since the hook was set
+  bool locked = false;
+
+  LockedRig() {
+    lo.pacing = Pacing::kFreeRun;
+    lo.telemetry_decimation = 0;
+    lo.ramp_down_s = 0.02;
+    lock::ControllerOptions co;
+    co.sample_rate_hz = backend.info().sample_rate_hz;
+    co.output_latency_samples = lo.block_size + backend.info().converter_latency_samples;
+    co.pdh_gain_V_per_m = backend.cavity().analytic_pdh_gain_V_per_m();
+    co.trans_max_V = backend.cavity().analytic_trans_max_V();
+    co.actuator_gain_m_s2_per_V =
+        backend.cavity_options().actuator_N_per_V / backend.cavity_options().mirror_mass_kg;
+    loop = std::make_unique<Loop>(lo, lock::prepare(co, lock::ServoOptions{}), backend);
+    loop->controller().arm(lock::Strategy::kGuided2, kRatio, lock::Mode::kLock);
+    const auto blocks =
+        static_cast<std::int64_t>(kMaxSimSeconds * co.sample_rate_hz / lo.block_size);
+    locked = loop->run_until([](Loop& l) { return l.controller().state() == lock::State::kLocked; },
+                             blocks);
+    // 20 ms into the lock: the servo holds the cavity with a live command.
+    loop->run_blocks(static_cast<std::int64_t>(0.02 * co.sample_rate_hz / lo.block_size));
+    loop->set_sample_hook([this](const TelemetryFrame& f) { out_V.push_back(f.out_V); });
+  }
+};
+
+// The output is never left driven by a fault: from the sample the fault is taken on, every
+// command is exactly zero (here while the servo was holding a lock with a live command).
+TEST(Acquisition, AFaultWhileLockedZeroesTheOutputAtOnce) {
+  LockedRig r;
+  ASSERT_TRUE(r.locked) << "no lock within " << kMaxSimSeconds << " s (seed " << kSeed << ")";
+  r.loop->run_blocks(10);
+  double before = 0.0;
+  for (double v : r.out_V) before = std::max(before, std::fabs(v));
+  ASSERT_GT(before, 1e-4) << "the locked servo's command was already zero: nothing to test";
+  Command fault;
+  fault.kind = CommandKind::kFault;
+  ASSERT_TRUE(r.loop->rings().commands.push_to_rt(fault));
+  r.out_V.clear();
+  r.loop->run_blocks(500);  // 50 ms
+  ASSERT_EQ(r.out_V.size(), 500U * static_cast<std::size_t>(r.lo.block_size));
+  for (std::size_t i = 0; i < r.out_V.size(); ++i) ASSERT_EQ(r.out_V[i], 0.0) << "sample " << i;
+  EXPECT_TRUE(r.loop->status().safe_state);
+}
+
+// Stopping while locked ramps the live command down over ramp_down_s, then holds zero.
+TEST(Acquisition, StopWhileLockedRampsTheCommandToZero) {
+  LockedRig r;
+  ASSERT_TRUE(r.locked) << "no lock within " << kMaxSimSeconds << " s (seed " << kSeed << ")";
+  r.loop->run_blocks(10);
+  double held = 0.0;
+  for (double v : r.out_V) held = std::max(held, std::fabs(v));
+  ASSERT_GT(held, 1e-4) << "the locked servo's command was already zero: nothing to test";
+  r.out_V.clear();
+  r.loop->ramp_down_and_stop();
+  const double ramp_samples = r.lo.ramp_down_s * r.backend.info().sample_rate_hz;
+  ASSERT_GE(static_cast<double>(r.out_V.size()), ramp_samples);
+  // The command is the controller's scaled by a factor falling linearly to zero over the ramp:
+  // whatever the servo asks as the cavity is let go, sample i is within (1 - (i+1)/N) of the
+  // output limit, and the ramp ends at exactly zero.
+  const double limit = r.loop->controller().config().options.output_limit_V;
+  for (std::size_t i = 0; i < r.out_V.size(); ++i) {
+    const double envelope = std::max(0.0, 1.0 - static_cast<double>(i + 1) / ramp_samples);
+    ASSERT_LE(std::fabs(r.out_V[i]), envelope * limit + 1e-9) << "sample " << i;
+  }
+  EXPECT_EQ(r.out_V.back(), 0.0);
+  EXPECT_FALSE(r.loop->controller().armed());
 }
 
 }  // namespace
