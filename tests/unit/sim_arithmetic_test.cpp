@@ -105,4 +105,23 @@ TEST(SimArithmetic, FusedAndPortablePathsDifferByRoundingOnly) {
   EXPECT_LE(code_diffs, n / 100000);
 }
 
+// prepare_next() also runs outside step() (set_input_enabled(), the imposed-motion calls): it
+// must run in step()'s arithmetic there too, or a call that changes nothing would change the
+// rounding of the samples after it.
+TEST(SimArithmetic, ANoOpCallBetweenStepsLeavesTheRunBitForBit) {
+  for (const bool portable : {false, true}) {
+    CavityOptions o;
+    o.portable_arithmetic = portable;
+    Cavity a(o, 99), b(o, 99);
+    for (int i = 0; i < 50000; ++i) {
+      if (i == 20000) b.set_input_enabled(true);  // on already: changes nothing
+      const gl::sim::AdcFrame fa = a.step(static_cast<std::int16_t>(i % 7 * 300));
+      const gl::sim::AdcFrame fb = b.step(static_cast<std::int16_t>(i % 7 * 300));
+      ASSERT_EQ(fa.pdh, fb.pdh) << "sample " << i << (portable ? " portable" : " fused");
+      ASSERT_EQ(a.signals().pdh_V, b.signals().pdh_V) << "sample " << i;
+      ASSERT_EQ(a.signals().trans_power_W, b.signals().trans_power_W) << "sample " << i;
+    }
+  }
+}
+
 }  // namespace
