@@ -3,6 +3,7 @@
 #include "sim/velocity_study.hpp"
 
 #include <array>
+#include <cstdio>
 #include <numbers>
 #include <stdexcept>
 
@@ -114,7 +115,22 @@ ConfigErrors load_config_file(const std::string& path, DaemonConfig& c) {
   try {
     root = config::parse_file(path);
   } catch (const std::exception& e) {
-    errors.push_back({path, e.what()});
+    // The error is keyed by the file; its message names the file too ("PATH: ..." or
+    // "PATH:LINE:COLUMN: ..."): said once, the position in words.
+    std::string_view what = e.what();
+    std::string message(what);
+    if (what.starts_with(path + ":")) {
+      what.remove_prefix(path.size() + 1);
+      unsigned line = 0, column = 0;
+      int used = 0;
+      const std::string rest(what);
+      if (std::sscanf(rest.c_str(), "%u:%u:%n", &line, &column, &used) == 2 && used > 0) {
+        message = fmt::format("line {}, column {}:{}", line, column, rest.substr(used));
+      } else {
+        message = std::string(what.starts_with(' ') ? what.substr(1) : what);
+      }
+    }
+    errors.push_back({path, message});
     return errors;
   }
   // [dds] names files relative to the configuration file, so it is read here, not in

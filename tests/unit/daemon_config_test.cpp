@@ -231,6 +231,20 @@ TEST(CheckConfig, ExitsZeroForAValidFileAndTwoListingErrors) {
   EXPECT_EQ(check_config("/nonexistent/guidelock.toml"), 2);
 }
 
+// An unreadable or malformed file: one error keyed by the file, which the message does not
+// repeat, with the position in words.
+TEST(CheckConfig, NamesTheFileOnceAndThePositionOfASyntaxError) {
+  DaemonConfig c;
+  const std::string bad = write_temp("gl_syntax2.toml", "[loop\n");
+  ConfigErrors errors = load_config_file(bad, c);
+  ASSERT_EQ(errors.size(), 1U);
+  EXPECT_EQ(errors[0].key, bad);
+  EXPECT_EQ(errors[0].message.rfind("line 1, column 6: ", 0), 0U) << errors[0].message;
+  errors = load_config_file("/nonexistent/guidelock.toml", c);
+  ASSERT_EQ(errors.size(), 1U);
+  EXPECT_EQ(errors[0].message, "cannot open configuration file");
+}
+
 // On the dsk backend --check-config does not talk to the bridge, but it must check the servo at
 // the latency guidelockd will derive (20 + dac_lead_samples + 1), not at the built-in 21: the
 // default 300 Hz servo fails its margins at 81 samples, 150 Hz with a 10 Hz boost meets them.
