@@ -176,6 +176,7 @@ TEST(RealTimePath, TheDskBackendAllocatesNothingPerBlock) {
   gl::test::FastBridge bridge;
   DskOptions o;
   o.device = bridge.slave_path();
+  o.read_timeout_s = 0.5;  // the fake bridge's thread may be descheduled on a loaded host
   DskBackend backend(o);
   backend.configure(gl::test::FastBridge::kBlock);
   std::vector<AdcFrame> adc(gl::test::FastBridge::kBlock);

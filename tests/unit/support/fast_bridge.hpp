@@ -1,6 +1,8 @@
 // A minimal DSK bridge on the master side of a pty, for tests and benchmarks of the dsk
 // backend at full speed: answers CONFIG with HELLO, then writes ADC frames (contiguous sequence
-// numbers and sample indices) as fast as the pty takes them, and discards the DAC blocks. Its
+// numbers and sample indices) as fast as the host answers them, at most kAhead blocks ahead of
+// the DAC blocks it has read back (so a host running while this thread is descheduled waits
+// for ADC data instead of filling the pty with DAC frames), and discards the DAC blocks. Its
 // thread allocates; the backend's RT calls are what is measured.
 #pragma once
 
@@ -22,6 +24,7 @@ namespace gl::test {
 class FastBridge {
  public:
   static constexpr int kBlock = 20;
+  static constexpr std::uint64_t kAhead = 32;  // ADC blocks sent ahead of DAC blocks read
 
   FastBridge() {
     master_ = posix_openpt(O_RDWR | O_NOCTTY | O_NONBLOCK);
@@ -70,6 +73,7 @@ class FastBridge {
     dsk::Parser p;
     std::uint16_t seq = 0;
     std::uint64_t index = 0;
+    std::uint64_t adc_blocks = 0, dac_blocks = 0;  // of the current stream
     bool streaming = false;
     std::vector<std::uint8_t> pending;
     std::size_t off = 0;
@@ -83,10 +87,12 @@ class FastBridge {
         p.feed({rx.data(), static_cast<std::size_t>(n)});
         dsk::Frame f;
         while (p.next(f) == dsk::ParseEvent::kFrame) {
+          if (f.header.type == dsk::FrameType::kDac) ++dac_blocks;
           if (f.header.type != dsk::FrameType::kConfig) continue;
           dsk::Config c;
           dsk::decode_config(f.payload, c);
           streaming = c.command == dsk::kConfigStart;
+          adc_blocks = dac_blocks = 0;
           dsk::Hello h;
           h.max_block_size = 256;
           h.sample_rate_hz = 200000;
@@ -101,10 +107,12 @@ class FastBridge {
           pending.insert(pending.end(), buf, buf + m);
         }
       }
-      if (streaming && pending.size() - off < 4096) {
-        append_adc(pending, 100, seq, index);
-        seq = static_cast<std::uint16_t>(seq + 100);
-        index += 100 * kBlock;
+      if (streaming && adc_blocks < dac_blocks + kAhead) {
+        const auto frames = static_cast<int>(dac_blocks + kAhead - adc_blocks);
+        append_adc(pending, frames, seq, index);
+        seq = static_cast<std::uint16_t>(seq + frames);
+        index += static_cast<std::uint64_t>(frames) * kBlock;
+        adc_blocks += static_cast<std::uint64_t>(frames);
       }
       if (pending.size() > off) {
         const ssize_t w = ::write(master_, pending.data() + off, pending.size() - off);
