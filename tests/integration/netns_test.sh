@@ -16,7 +16,15 @@
 #         (exit 5); the capture holds the command traffic (packets counted) but no plaintext of
 #         the marker, which the daemon's answer also echoes.
 # Both: every captured packet is between 10.231.0.1 and 10.231.0.2.
+#
+# Opt-in (GUIDELOCK_NETNS_TESTS=1): its participants use the network configuration, not the
+# loopback-only one that every participant of make test uses, so by default it skips (77).
 set -euo pipefail
+
+if [ "${GUIDELOCK_NETNS_TESTS:-0}" != 1 ]; then
+  echo "SKIPPED: DDS off loopback (veth between two namespaces); run with GUIDELOCK_NETNS_TESTS=1"
+  exit 77
+fi
 
 mode="${1:?usage: netns_test.sh plain|secure GUIDELOCKD GUIDELOCKCTL SOURCE_DIR}"
 guidelockd="${2:?}"
