@@ -17,7 +17,9 @@
 #include <filesystem>
 #include <fstream>
 #include <memory>
+#include <optional>
 #include <sstream>
+#include <string_view>
 #include <vector>
 
 namespace gl::dds {
@@ -358,32 +360,31 @@ std::vector<SecurityError> security_file_problems(const SecurityFiles& f, dds_do
     }
   });
   attempt([&] { permissions_ca = load_certificate("permissions_ca", f.permissions_ca); });
-  attempt([&] {
+  // A signed document's content, of the kind its root element names; without a usable
+  // permissions CA only its presence can be checked (std::nullopt then).
+  const auto document = [&](const char* key, const std::string& path, std::string_view root,
+                            std::string_view kind) -> std::optional<std::string> {
     if (permissions_ca == nullptr) {
-      (void)read_all("governance", f.governance);  // at least there and readable
-      return;
+      (void)read_all(key, path);
+      return std::nullopt;
     }
-    const std::string governance =
-        signed_content("governance", f.governance, permissions_ca.get(), f.permissions_ca);
-    if (governance.find("<domain_access_rules>") == std::string::npos) {
-      throw SecurityError("governance", f.governance,
-                          "is signed but is not a governance document (no <domain_access_rules>)");
+    std::string text = signed_content(key, path, permissions_ca.get(), f.permissions_ca);
+    if (text.find(root) == std::string::npos) {
+      throw SecurityError(key, path,
+                          "is signed but is not a " + std::string(kind) + " document (no " +
+                              std::string(root) + ")");
     }
-    check_domain("governance", f.governance, governance, 0, governance.size(), domain);
+    return text;
+  };
+  attempt([&] {
+    if (auto g = document("governance", f.governance, "<domain_access_rules>", "governance")) {
+      check_domain("governance", f.governance, *g, 0, g->size(), domain);
+    }
   });
   attempt([&] {
-    if (permissions_ca == nullptr) {
-      (void)read_all("permissions", f.permissions);
-      return;
-    }
-    const std::string permissions =
-        signed_content("permissions", f.permissions, permissions_ca.get(), f.permissions_ca);
-    if (permissions.find("<permissions>") == std::string::npos) {
-      throw SecurityError("permissions", f.permissions,
-                          "is signed but is not a permissions document (no <permissions>)");
-    }
-    if (cert_ok && cert != nullptr) {
-      check_grant("permissions", f.permissions, permissions, subject_of(cert.get()), domain);
+    const auto p = document("permissions", f.permissions, "<permissions>", "permissions");
+    if (p && cert_ok && cert != nullptr) {
+      check_grant("permissions", f.permissions, *p, subject_of(cert.get()), domain);
     }
   });
   return problems;
