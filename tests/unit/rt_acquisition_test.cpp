@@ -22,11 +22,9 @@ constexpr std::uint64_t kSeed = 12345;
 constexpr double kMaxSimSeconds = 60.0;
 constexpr double kRatio = 0.1;
 
-TEST(Acquisition, Guided2LocksTheSimulatedCavityThroughTheRealLoop) {
-  SimBackend backend(sim::CavityOptions{}, kSeed);
-  LoopOptions lo;
-  lo.pacing = Pacing::kFreeRun;
-  lo.telemetry_decimation = 0;
+// The controller as the daemon configures it on the sim backend: the cavity's analytic
+// calibration, the loop's output latency.
+lock::ControllerOptions calibrated_for(const SimBackend& backend, const LoopOptions& lo) {
   lock::ControllerOptions co;
   co.sample_rate_hz = backend.info().sample_rate_hz;
   co.output_latency_samples = lo.block_size + backend.info().converter_latency_samples;
@@ -34,6 +32,15 @@ TEST(Acquisition, Guided2LocksTheSimulatedCavityThroughTheRealLoop) {
   co.trans_max_V = backend.cavity().analytic_trans_max_V();
   co.actuator_gain_m_s2_per_V =
       backend.cavity_options().actuator_N_per_V / backend.cavity_options().mirror_mass_kg;
+  return co;
+}
+
+TEST(Acquisition, Guided2LocksTheSimulatedCavityThroughTheRealLoop) {
+  SimBackend backend(sim::CavityOptions{}, kSeed);
+  LoopOptions lo;
+  lo.pacing = Pacing::kFreeRun;
+  lo.telemetry_decimation = 0;
+  const lock::ControllerOptions co = calibrated_for(backend, lo);
   auto loop = std::make_unique<Loop>(lo, lock::prepare(co, lock::ServoOptions{}), backend);
   ASSERT_EQ(loop->controller().arm(lock::Strategy::kGuided2, kRatio, lock::Mode::kLock),
             lock::CommandStatus::kOk);
@@ -84,13 +91,7 @@ struct LockedRig {
     lo.pacing = Pacing::kFreeRun;
     lo.telemetry_decimation = 0;
     lo.ramp_down_s = 0.02;
-    lock::ControllerOptions co;
-    co.sample_rate_hz = backend.info().sample_rate_hz;
-    co.output_latency_samples = lo.block_size + backend.info().converter_latency_samples;
-    co.pdh_gain_V_per_m = backend.cavity().analytic_pdh_gain_V_per_m();
-    co.trans_max_V = backend.cavity().analytic_trans_max_V();
-    co.actuator_gain_m_s2_per_V =
-        backend.cavity_options().actuator_N_per_V / backend.cavity_options().mirror_mass_kg;
+    const lock::ControllerOptions co = calibrated_for(backend, lo);
     loop = std::make_unique<Loop>(lo, lock::prepare(co, lock::ServoOptions{}), backend);
     loop->controller().arm(lock::Strategy::kGuided2, kRatio, lock::Mode::kLock);
     const auto blocks =
