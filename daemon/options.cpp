@@ -32,10 +32,9 @@ const std::array kParams = {
 };
 
 const std::array kStrings = {
-    S{"cavity", "short name keying everything the daemon publishes",
-      "1 to 32 characters of a-z, 0-9, _ and -",
+    S{"cavity", "short name keying everything the daemon publishes", dds::kValidCavityNames,
       [](O& o, std::string_view v) {
-        if (!valid_cavity_name(v)) return false;
+        if (!dds::valid_cavity_name(v)) return false;
         o.cavity = std::string(v);
         return true;
       },
@@ -97,8 +96,6 @@ const std::array kDskStrings = {
 
 std::span<const StringParam<rt::DskOptions>> dsk_string_params() { return kDskStrings; }
 std::span<const StringParam<rt::LoopOptions>> loop_string_params() { return kLoopStrings; }
-
-bool valid_cavity_name(std::string_view name) noexcept { return dds::valid_cavity_name(name); }
 
 ConfigErrors validate(const DaemonOptions& o) {
   ConfigErrors errors;

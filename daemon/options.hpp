@@ -56,9 +56,6 @@ std::span<const StringParam<rt::DskOptions>> dsk_string_params();
 
 ConfigErrors validate(const DaemonOptions& o);
 
-// Whether `name` is a valid cavity name ([a-z0-9_-], 1..32 characters).
-bool valid_cavity_name(std::string_view name) noexcept;
-
 // Everything guidelockd runs with.
 struct DaemonConfig {
   DaemonOptions daemon;
