@@ -30,8 +30,10 @@ cavity="dsk-$(echo "$scenario" | tr -cd 'a-z')-$$"
 emu_pid=""
 daemon_pid=""
 watch_pid=""
+events_pid=""
 cleanup() {
   [ -n "$watch_pid" ] && kill "$watch_pid" 2>/dev/null || true
+  [ -n "$events_pid" ] && kill "$events_pid" 2>/dev/null || true
   [ -n "$daemon_pid" ] && kill "$daemon_pid" 2>/dev/null || true
   [ -n "$emu_pid" ] && kill "$emu_pid" 2>/dev/null || true
   wait 2>/dev/null || true
@@ -123,20 +125,34 @@ wait_for 15 '.backend.name == "dsk" and .backend.link_up' || fail "no status fro
 counter() { field ".backend.counters.$1"; }
 
 if [ "$scenario" = lock ]; then
-  # The pty path of a shared machine can stall for tens of ms now and then, and a stall that
-  # loses data is a fault (rightly). Such a fault is not what this test is about: it is
-  # reported, reset and re-armed, at most twice.
+  # Every attempt record, as it is published (a history read at the end could miss the one
+  # that locked: the daemon re-arms after a loss, and later attempts follow it).
+  "$ctl" --cavity "$cavity" --timeout 20 events --follow --json >"$work/events.jsonl" 2>"$work/events.err" &
+  events_pid=$!
+  # What this test asserts is the acquisition: a guided2 attempt ends locked (Status.locks counts
+  # them, and never goes down). Whether the lock then holds is reported, not asserted: this
+  # machine's pty path delays DAC blocks by up to a few ms now and then (the bridge reports
+  # them late and outputs zero for them; see bridge_late_dac), and a few ms without drive can
+  # cost a lock that the servo holds on a steady link (the sim-backend tests assert that).
+  # A stall that loses data is a fault (rightly); such a fault is not what this test is about:
+  # it is reported, reset and re-armed, at most twice.
   for try in 1 2 3; do
     "$ctl" --cavity "$cavity" arm --strategy guided2 >/dev/null || fail "arm refused"
-    if wait_for 20 '.locked or .state == "fault"' && [ "$(field .locked)" = true ]; then break; fi
+    if wait_for 20 '.locks >= 1 or .state == "fault"' && [ "$(field .locks)" -ge 1 ]; then break; fi
     [ "$(field .state)" = fault ] || fail "guided2 did not lock within 20 s: $(status | jq -c '{state,fault,attempts,aborts}')"
     [ "$try" -lt 3 ] || fail "three link faults without injection: $(status | jq -c .backend)"
     echo "[$scenario] a link fault without injection (try $try): $(status | jq -c .backend.counters); reset" >&2
     "$ctl" --cavity "$cavity" reset >/dev/null || fail "reset refused"
   done
-  "$ctl" --cavity "$cavity" events --json | jq -e 'select(.outcome == "locked" and .strategy == "guided2")' >/dev/null ||
-    fail "no locked guided2 attempt record"
-  echo "[$scenario] locked: $(status | jq -c '{state,attempts,locks,backend:.backend.counters}')"
+  # (jq -s and any(): with -e over several inputs, jq 1.6 reports only on the last one.)
+  record='.outcome == "locked" and .strategy == "guided2"'
+  has_record() { jq -s -e "any(.[]; $record)" "$work/events.jsonl" >/dev/null 2>&1; }
+  for _ in $(seq 50); do has_record && break; sleep 0.1; done
+  has_record ||
+    fail "Status counts a lock but no locked guided2 attempt record arrived within 5 s: $(cat "$work/events.err")"
+  sleep 1
+  echo "[$scenario] locked by attempt $(jq -s -c "map(select($record)) | first | .attempt" "$work/events.jsonl");" \
+    "1 s later: $(status | jq -c '{state,attempts,locks,lock_losses,late_dac:.backend.counters.bridge_late_dac}')"
 else
   # Before the fault: running, no fault.
   sleep 1
