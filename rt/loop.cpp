@@ -206,7 +206,7 @@ void Loop::run(const std::atomic<bool>& stop) noexcept {
     }
     cycle();
     const std::int64_t end = now_ns();
-    last_exec_ns_ = end - wake;
+    last_exec_ns_ = end - wake - (clocking == Clocking::kBackend ? last_read_ns_ : 0);
     exec_hist_.record(last_exec_ns_);
     if (clocking == Clocking::kRealTime) account(schedule.after_block(end));
     publish();
@@ -217,7 +217,9 @@ void Loop::run(const std::atomic<bool>& stop) noexcept {
 void Loop::cycle() noexcept {
   apply_commands();
 
+  const std::int64_t t_read = now_ns();
   const BackendStatus rs = backend_.read_block(adc_);
+  last_read_ns_ = now_ns() - t_read;
   if (rs != BackendStatus::kOk) {
     ++backend_errors_;
     enter_safe_state(lock::FaultCode::kBackend);

@@ -101,6 +101,9 @@ class Loop {
   LoopStatus status() const noexcept { return status_.load(); }
   std::uint64_t heartbeat() const noexcept { return heartbeat_.load(std::memory_order_acquire); }
   const LatencyHistogram& wake_latency() const noexcept { return wake_hist_; }
+  // From the wake-up to the end of the block's work. On a device-paced loop (the backend's
+  // read_block() blocks until the device delivers) the wait inside read_block() is not counted:
+  // it is the device's pace, not the loop's work.
   const LatencyHistogram& exec_time() const noexcept { return exec_hist_; }
 
   // Restarts the timing statistics (histograms, overrun counts): call from the loop's thread,
@@ -154,6 +157,7 @@ class Loop {
   std::uint64_t reanchors_ = 0;
   std::int64_t last_wake_ns_ = 0;
   std::int64_t last_exec_ns_ = 0;
+  std::int64_t last_read_ns_ = 0;  // the time read_block() took in the last cycle
   std::uint64_t backend_errors_ = 0;
   BackendStatus last_backend_status_ = BackendStatus::kOk;
   std::int64_t failed_blocks_ = 0;  // consecutive blocks with a backend error

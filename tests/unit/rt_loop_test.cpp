@@ -289,5 +289,27 @@ TEST(RtThread, AStallBeyondTheMissedBlockLimitEntersTheSafeState) {
   EXPECT_TRUE(saw_missed);
 }
 
+TEST(RtThread, ExecTimeOnADevicePacedLoopLeavesOutTheWaitForTheDevice) {
+  // The dsk backend's read_block() waits for the bridge's next ADC block: that wait is the
+  // device's pace. Counted as work, a loop that keeps up would show an exec time above its
+  // period (on the dsk link Status read p99 380 us for a 100 us block).
+  ScriptedBackend backend;
+  backend.record_writes = false;
+  backend.paces_loop = true;
+  backend.read_wait_ns = 2'000'000;  // 2 ms per block: the device's pace, far above any work
+  LoopOptions o = unprivileged();
+  o.ramp_down_s = 0.0;  // the stop ramp would take a block per sample step at this pace
+  auto loop = std::make_unique<Loop>(o, default_config(), backend);
+  RtThread thread(*loop);
+  thread.start();
+  std::this_thread::sleep_for(std::chrono::milliseconds(60));
+  thread.request_stop();
+  thread.join();
+  const Percentiles x = loop->exec_time().percentiles();
+  ASSERT_GE(x.count, 10U);
+  EXPECT_LT(x.p50_us, 1000.0) << "the 2 ms read wait counted as work";
+  EXPECT_EQ(loop->wake_latency().count(), 0U) << "a device-paced loop does not sleep";
+}
+
 }  // namespace
 }  // namespace gl::rt

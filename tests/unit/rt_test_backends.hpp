@@ -24,14 +24,16 @@ class ScriptedBackend final : public Backend {
   double codes_per_volt = kCodesPerVolt;
   std::int64_t stall_block = -1;  // read_block() of this block sleeps stall_ns
   std::int64_t stall_ns = 0;
-  std::int64_t fail_block = -1;  // read_block() of this block reports kDeviceError
+  std::int64_t fail_block = -1;   // read_block() of this block reports kDeviceError
+  bool paces_loop = false;        // as a device whose read_block() waits for the next block
+  std::int64_t read_wait_ns = 0;  // every read_block() sleeps this long
   std::vector<std::vector<std::int16_t>> written;
   bool record_writes = true;
   bool started = false;
 
   void configure(int block_size) override { block_size_ = block_size; }
   BackendInfo info() const noexcept override {
-    return {"scripted", 200e3, volts_per_code, codes_per_volt, 1, false};
+    return {"scripted", 200e3, volts_per_code, codes_per_volt, 1, paces_loop};
   }
   BackendStatus start() noexcept override {
     started = true;
@@ -40,6 +42,10 @@ class ScriptedBackend final : public Backend {
   BackendStatus read_block(std::span<AdcFrame> frames) noexcept override {
     if (blocks_read_++ == stall_block) {
       timespec ts{0, static_cast<long>(stall_ns)};
+      nanosleep(&ts, nullptr);
+    }
+    if (read_wait_ns > 0) {
+      timespec ts{0, static_cast<long>(read_wait_ns)};
       nanosleep(&ts, nullptr);
     }
     for (auto& f : frames) f = frame;
