@@ -9,12 +9,15 @@
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <csignal>
+#include <cstdint>
 #include <cstdio>
 #include <fstream>
 #include <iostream>
+#include <optional>
 #include <thread>
 
 #include "clients/client.hpp"
@@ -283,15 +286,47 @@ int cmd_events(const std::string& cavity, double timeout_s, const SecurityOption
                  cavity.c_str(), timeout_s);
     return Exit::kNoDaemon;
   }
-  // Historical samples arrive right after matching; give them a moment when not following.
-  const auto settle = Clock::now() + std::chrono::milliseconds(300);
-  while (!g_interrupted && (follow || Clock::now() < settle)) {
+  std::uint64_t newest = 0;  // the latest attempt printed
+  const auto print_new = [&] {
     r.take_each([&](const gl_msg_LockEvent& e, const dds_sample_info_t&) {
       std::cout << (as_json ? event_json(e).dump() : event_line(e)) << std::endl;
+      newest = std::max<std::uint64_t>(newest, e.attempt);
     });
+  };
+  if (follow) {
+    while (!g_interrupted) {
+      print_new();
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    }
+    return Exit::kOk;
+  }
+  // The daemon's history (its last kLockEventHistory records) is complete once the record of
+  // the latest attempt, the one Status counts, has arrived. Matching does not mean the history
+  // has: on a loaded machine it can take longer than any fixed wait.
+  gl::dds::Reader<gl_msg_Status> status(p, cavity, gl::dds::Profile::kStatus);
+  std::optional<std::uint64_t> attempts;
+  const auto deadline = Clock::now() + to_ms(timeout_s);
+  while (!g_interrupted) {
+    status.take_each([&](const gl_msg_Status& s, const dds_sample_info_t&) {
+      if (!attempts) attempts = s.attempts;
+    });
+    print_new();
+    if (attempts && newest >= *attempts) return Exit::kOk;
+    if (Clock::now() >= deadline) break;
     std::this_thread::sleep_for(std::chrono::milliseconds(10));
   }
-  return Exit::kOk;
+  if (g_interrupted) return Exit::kOk;
+  if (!attempts) {
+    std::fprintf(stderr, "guidelockctl events: cavity '%s' sent no status within %.1f s\n",
+                 cavity.c_str(), timeout_s);
+  } else {
+    std::fprintf(stderr,
+                 "guidelockctl events: the history of '%s' is incomplete: records up to attempt "
+                 "%llu arrived within %.1f s, and its status counts %llu attempts\n",
+                 cavity.c_str(), static_cast<unsigned long long>(newest), timeout_s,
+                 static_cast<unsigned long long>(*attempts));
+  }
+  return Exit::kTimeout;
 }
 
 int cmd_telemetry(const std::string& cavity, double timeout_s, const SecurityOptions& security,
@@ -403,7 +438,9 @@ int main(int argc, char** argv) {
   status->add_flag("--watch", watch, "keep printing; report a daemon that goes away");
   status->add_option("--duration", duration_s, "with --watch: stop after this many seconds")
       ->default_val(1e9);
-  auto* events = app.add_subcommand("events", "print the attempt records");
+  auto* events = app.add_subcommand(
+      "events", fmt::format("print the attempt records (the daemon keeps the last {})",
+                            gl::dds::kLockEventHistory));
   events->add_flag("--json", as_json, "JSON lines, one per attempt");
   events->add_flag("--follow", follow, "keep printing new attempts");
   std::string csv_path;

@@ -15,6 +15,7 @@
 
 #include <chrono>
 #include <memory>
+#include <set>
 #include <sstream>
 #include <string>
 #include <thread>
@@ -109,6 +110,15 @@ TEST(Dds, ArmLeadsToALockEventAndALockedStatus) {
   EXPECT_GE(s["attempts"].get<int>(), 1);
   // Locked, unless a lock loss has already happened (then it is re-armed or trying again).
   EXPECT_TRUE(s["locked"].get<bool>() || s["lock_losses"].get<int>() > 0) << s.dump();
+  // Without --follow, events prints the whole history: every attempt up to the one Status
+  // counted when it started (fewer than the history's 100 here).
+  const auto history = ctl(d.cavity, {"events", "--json"});
+  ASSERT_EQ(history.code, 0) << history.out << history.err;
+  std::set<int> seen;
+  for (const auto& e : json_lines(history.out)) seen.insert(e["attempt"].get<int>());
+  const int counted = s["attempts"].get<int>();
+  ASSERT_LT(counted, 100);
+  for (int a = 1; a <= counted; ++a) EXPECT_TRUE(seen.count(a)) << "no record of attempt " << a;
 }
 
 TEST(Dds, RejectsBadCommandsWithTheReasonAndChangesNothing) {
