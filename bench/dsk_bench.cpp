@@ -67,7 +67,7 @@ void BM_DskBackendSustained(benchmark::State& state) {
   std::int64_t ok = 0;
   for (auto _ : state) {
     if (backend.read_block(adc) == BackendStatus::kOk) ++ok;
-    backend.write_block(dac);
+    backend.write_block(dac, GapPolicy::kZero);
   }
   backend.stop();
   state.SetItemsProcessed(ok);

@@ -28,6 +28,7 @@ gl_add_test(NAME rt_tests
           ${PROJECT_SOURCE_DIR}/tests/unit/rt_loop_test.cpp
           ${PROJECT_SOURCE_DIR}/tests/unit/rt_sim_backend_test.cpp
           ${PROJECT_SOURCE_DIR}/tests/unit/rt_dsk_protocol_test.cpp
+          ${PROJECT_SOURCE_DIR}/tests/unit/rt_dsk_backend_test.cpp
   LIBS gl_rt)
 
 # The DSK bridge parser's fuzz target (tests/fuzz/), run for a bounded time by a seeded mutation

@@ -70,6 +70,16 @@ struct BackendHealth {
   }
 };
 
+// What a device that applies blocks on its own clock (the DSK bridge) does with the output over
+// a gap after a block, when the next block is late or missing:
+//   kZero  output zero: for guided-lock pulses and everything else, a held pulse would become a
+//          kick, and a zero only shortens it;
+//   kHold  hold the block's last value (up to the device's timeout): for a linear servo's drive,
+//          which is the force already holding the cavity; zero would take it away and can cost
+//          the lock.
+// A device that cannot hold, or has no gaps (the simulated cavity), treats both alike.
+enum class GapPolicy : std::uint8_t { kZero, kHold };
+
 class Backend {
  public:
   virtual ~Backend() = default;
@@ -86,7 +96,7 @@ class Backend {
   // Fills exactly block_size frames: the next block of samples.
   virtual BackendStatus read_block(std::span<AdcFrame> frames) noexcept = 0;
   // Exactly block_size DAC codes, applied from the next block on (plus the converter latency).
-  virtual BackendStatus write_block(std::span<const std::int16_t> dac) noexcept = 0;
+  virtual BackendStatus write_block(std::span<const std::int16_t> dac, GapPolicy gap) noexcept = 0;
   virtual BackendStatus stop() noexcept = 0;
 
   // Any thread.

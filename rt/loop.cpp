@@ -136,7 +136,7 @@ void Loop::finish_stop() noexcept {
   controller_.disarm();
   // One block of zeros, so the device holds zero whatever it does after stop().
   std::fill(dac_.begin(), dac_.end(), std::int16_t{0});
-  backend_.write_block(dac_);
+  backend_.write_block(dac_, GapPolicy::kZero);
   backend_.stop();
   started_ = false;
   log(LogCode::kRampDone);
@@ -214,6 +214,14 @@ void Loop::run(const std::atomic<bool>& stop) noexcept {
   finish_stop();
 }
 
+GapPolicy Loop::gap_policy() const noexcept {
+  // The linear servo's drive is held over a gap; pulses, zeros and the stop ramp are not.
+  if (safe_ || ramping_) return GapPolicy::kZero;
+  const lock::State s = controller_.state();
+  return s == lock::State::kLocked || s == lock::State::kCatching ? GapPolicy::kHold
+                                                                  : GapPolicy::kZero;
+}
+
 void Loop::cycle() noexcept {
   apply_commands();
 
@@ -255,7 +263,7 @@ void Loop::cycle() noexcept {
     }
   }
 
-  const BackendStatus ws = backend_.write_block(dac_);
+  const BackendStatus ws = backend_.write_block(dac_, gap_policy());
   if (ws != BackendStatus::kOk) {
     ++backend_errors_;
     enter_safe_state(lock::FaultCode::kBackend);

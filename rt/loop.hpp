@@ -121,6 +121,8 @@ class Loop {
   void cycle() noexcept;
   void apply_commands() noexcept;
   CommandResult execute(const Command& c) noexcept;
+  // How the device may fill a gap after the block just computed (GapPolicy).
+  GapPolicy gap_policy() const noexcept;
   void enter_safe_state(lock::FaultCode code) noexcept;
   void log(LogCode code, std::int64_t a = 0, std::int64_t b = 0, double value = 0.0) noexcept;
   void publish() noexcept;

@@ -274,10 +274,12 @@ void DskBackend::connect_or_throw(bool start_stream) {
         if (h.sample_rate_hz != hello_.sample_rate_hz ||
             h.adc_volts_per_code != hello_.adc_volts_per_code ||
             h.dac_volts_per_code != hello_.dac_volts_per_code ||
-            h.dac_latency_samples != hello_.dac_latency_samples) {
+            h.dac_latency_samples != hello_.dac_latency_samples ||
+            (h.flags & dsk::kHelloHolds) != (hello_.flags & dsk::kHelloHolds)) {
           throw std::runtime_error(fmt::format(
               "dsk: the bridge on {} changed since start (sample rate {} -> {} Hz, DAC latency {} "
-              "-> {} samples, or converter scales); restart guidelockd",
+              "-> {} samples, converter scales, or whether it holds a servo's output over a "
+              "gap); restart guidelockd",
               dev, hello_.sample_rate_hz, h.sample_rate_hz, hello_.dac_latency_samples,
               h.dac_latency_samples));
         }
@@ -564,6 +566,7 @@ BackendStatus DskBackend::wait_for_adc(std::span<AdcFrame> frames) noexcept {
         }
         case dsk::FrameType::kConfig:
         case dsk::FrameType::kDac:
+        case dsk::FrameType::kDacHold:
           continue;  // host-to-bridge types never come from the bridge; ignore
       }
       continue;
@@ -604,14 +607,16 @@ BackendStatus DskBackend::wait_for_adc(std::span<AdcFrame> frames) noexcept {
   }
 }
 
-BackendStatus DskBackend::write_block(std::span<const std::int16_t> dac) noexcept {
+BackendStatus DskBackend::write_block(std::span<const std::int16_t> dac, GapPolicy gap) noexcept {
   if (!running_) return fail(BackendStatus::kNotConfigured);
   if (dac.size() != static_cast<std::size_t>(block_size_)) return fail(BackendStatus::kWrongSize);
   if (link_.load(std::memory_order_acquire) != Link::kUp) return fail(BackendStatus::kDeviceError);
   // Only a block that answers a block read: after a failed read there is no index to apply at.
   if (!answer_pending_) return BackendStatus::kOk;
   answer_pending_ = false;
-  const std::size_t n = dsk::encode_dac(frame_buf_, tx_seq_++, next_apply_, dac);
+  const bool hold = gap == GapPolicy::kHold && (hello_.flags & dsk::kHelloHolds) != 0;
+  const std::size_t n = dsk::encode_dac(frame_buf_, tx_seq_++, next_apply_, dac,
+                                        hold ? dsk::FrameType::kDacHold : dsk::FrameType::kDac);
   if (n == 0 || !send_frame({frame_buf_.data(), n})) return fail(BackendStatus::kDeviceError);
   bump(c_.blocks_written);
   return BackendStatus::kOk;

@@ -79,7 +79,8 @@ class DskBackend final : public Backend {
   BackendInfo info() const noexcept override;
   BackendStatus start() noexcept override;
   BackendStatus read_block(std::span<AdcFrame> frames) noexcept override;
-  BackendStatus write_block(std::span<const std::int16_t> dac) noexcept override;
+  // gap kHold is sent as DAC_HOLD when the bridge announced it applies those (HELLO kHelloHolds).
+  BackendStatus write_block(std::span<const std::int16_t> dac, GapPolicy gap) noexcept override;
   BackendStatus stop() noexcept override;
   BackendHealth health() const noexcept override;
 

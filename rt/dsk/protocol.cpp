@@ -52,6 +52,7 @@ bool plausible_v1(FrameType t, std::size_t length) noexcept {
       return length >= adc_payload_bytes(1) && length <= adc_payload_bytes(kMaxBlockSize) &&
              length % 4 == 0;
     case FrameType::kDac:
+    case FrameType::kDacHold:
       return length >= dac_payload_bytes(1) && length <= dac_payload_bytes(kMaxBlockSize) &&
              length % 2 == 0;
   }
@@ -133,7 +134,8 @@ std::size_t encode_adc(std::span<std::uint8_t> out, std::uint16_t seq, std::uint
 }
 
 std::size_t encode_dac(std::span<std::uint8_t> out, std::uint16_t seq, std::uint64_t apply_index,
-                       std::span<const std::int16_t> codes) noexcept {
+                       std::span<const std::int16_t> codes, FrameType type) noexcept {
+  if (type != FrameType::kDac && type != FrameType::kDacHold) return 0;
   if (codes.empty() || codes.size() > static_cast<std::size_t>(kMaxBlockSize)) return 0;
   const std::size_t len = dac_payload_bytes(static_cast<int>(codes.size()));
   if (out.size() < frame_bytes(len)) return 0;
@@ -143,7 +145,7 @@ std::size_t encode_dac(std::span<std::uint8_t> out, std::uint16_t seq, std::uint
     q += 2;
   }
   Header h;
-  h.type = FrameType::kDac;
+  h.type = type;
   h.seq = seq;
   h.length = static_cast<std::uint16_t>(len);
   h.sample_index = apply_index;
@@ -379,6 +381,8 @@ std::string_view to_string(FrameType t) noexcept {
       return "adc";
     case FrameType::kDac:
       return "dac";
+    case FrameType::kDacHold:
+      return "dac_hold";
     case FrameType::kHeartbeat:
       return "heartbeat";
     case FrameType::kError:

@@ -45,6 +45,8 @@ enum class FrameType : std::uint8_t {
   kConfig = 0x02,     // host -> bridge: block size, DAC lead and timeout, start/stop
   kAdc = 0x10,        // bridge -> host: one block of (PDH, transmission) samples
   kDac = 0x11,        // host -> bridge: one block of DAC codes, applied from the header's index
+  kDacHold = 0x12,    // host -> bridge: a DAC block of a linear servo's drive: over a gap right
+                      // after it the bridge holds its last value (only if HELLO says kHelloHolds)
   kHeartbeat = 0x20,  // bridge -> host: its counters, every 100 ms
   kError = 0x30,      // bridge -> host: something went wrong (ErrorCode)
 };
@@ -90,6 +92,10 @@ struct Hello {
   std::uint32_t flags = 0;                // kHelloStreaming
 };
 inline constexpr std::uint32_t kHelloStreaming = 1U << 0;
+// The bridge applies kDacHold blocks: a sample without a value after one is output as that
+// block's last value (up to the DAC timeout), not as zero. Without this flag the host sends
+// kDac only (a bridge that does not know kDacHold would skip those blocks as bad headers).
+inline constexpr std::uint32_t kHelloHolds = 1U << 1;
 
 // CONFIG: the host asks the bridge to stream (or stop). The bridge answers with HELLO (the
 // accepted values) or ERROR kUnsupportedConfig.
@@ -109,7 +115,7 @@ struct Heartbeat {
   std::uint32_t crc_errors = 0;       // corrupted frames from the host
   std::uint32_t bytes_discarded = 0;  // bytes skipped while resynchronising
   std::uint32_t late_dac_blocks = 0;  // DAC blocks that arrived after their index
-  std::uint32_t held_samples = 0;     // samples output as zero for want of a DAC value
+  std::uint32_t held_samples = 0;     // samples without a DAC value (output zero, or held)
   std::uint32_t dac_timeouts = 0;     // times the output was zeroed for lack of DAC blocks
 };
 
@@ -137,8 +143,10 @@ std::size_t encode_frame(std::span<std::uint8_t> out, const Header& h,
                          std::span<const std::uint8_t> payload) noexcept;
 std::size_t encode_adc(std::span<std::uint8_t> out, std::uint16_t seq, std::uint64_t first_index,
                        std::span<const AdcFrame> samples) noexcept;
+// type: kDac or kDacHold (anything else: 0).
 std::size_t encode_dac(std::span<std::uint8_t> out, std::uint16_t seq, std::uint64_t apply_index,
-                       std::span<const std::int16_t> codes) noexcept;
+                       std::span<const std::int16_t> codes,
+                       FrameType type = FrameType::kDac) noexcept;
 std::size_t encode_hello(std::span<std::uint8_t> out, std::uint16_t seq, std::uint64_t index,
                          const Hello& h) noexcept;
 std::size_t encode_config(std::span<std::uint8_t> out, std::uint16_t seq, std::uint64_t index,

@@ -76,7 +76,8 @@ BackendStatus SimBackend::read_block(std::span<AdcFrame> frames) noexcept {
   return s;
 }
 
-BackendStatus SimBackend::write_block(std::span<const std::int16_t> dac) noexcept {
+BackendStatus SimBackend::write_block(std::span<const std::int16_t> dac,
+                                      GapPolicy /*gap: the simulated loop has no gaps*/) noexcept {
   BackendStatus s = BackendStatus::kOk;
   if (!running_)
     s = BackendStatus::kNotConfigured;

@@ -34,7 +34,7 @@ class SimBackend final : public Backend {
   BackendInfo info() const noexcept override;
   BackendStatus start() noexcept override;
   BackendStatus read_block(std::span<AdcFrame> frames) noexcept override;
-  BackendStatus write_block(std::span<const std::int16_t> dac) noexcept override;
+  BackendStatus write_block(std::span<const std::int16_t> dac, GapPolicy gap) noexcept override;
   BackendStatus stop() noexcept override;
   BackendHealth health() const noexcept override;
 

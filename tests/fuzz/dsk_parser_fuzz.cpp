@@ -34,7 +34,8 @@ void check_frame(const Frame& f) {
         violated("ADC frame with an undecodable payload");
       break;
     }
-    case FrameType::kDac: {
+    case FrameType::kDac:
+    case FrameType::kDacHold: {
       std::int16_t c[kMaxBlockSize];
       const std::size_t n = f.payload.size() / 2;
       if (n == 0 || n > static_cast<std::size_t>(kMaxBlockSize) || !decode_dac(f.payload, {c, n}))

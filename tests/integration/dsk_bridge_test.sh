@@ -111,7 +111,9 @@ grep -v '^#' "$work/lock.toml" >>"$work/guidelock.toml"
 
 prio=()
 [ "$(id -u)" -eq 0 ] && prio=(--rt-priority 70)
-"$emu" --link "$work/bridge" "${prio[@]}" "${fault[@]}" >"$work/emu.out" 2>"$work/emu.err" &
+# GUIDELOCK_EMU_ARGS: extra emulator options for experiments (e.g. --no-hold); empty in ctest.
+read -r -a extra <<<"${GUIDELOCK_EMU_ARGS:-}"
+"$emu" --link "$work/bridge" "${prio[@]}" "${fault[@]}" "${extra[@]}" >"$work/emu.out" 2>"$work/emu.err" &
 emu_pid=$!
 for _ in $(seq 50); do [ -e "$work/bridge" ] && break; sleep 0.05; done
 [ -e "$work/bridge" ] || fail "the emulator did not create $work/bridge"

@@ -1,9 +1,9 @@
 // The emulated bridge's firmware rules (tools/guidelock-bridge-emu/bridge.hpp), driven directly
 // with frames: HELLO while idle; CONFIG start answered by a streaming HELLO and one ADC block per
 // tick with contiguous sample indices; a DAC block applied exactly from its sample index; a late
-// block dropped and reported; a missing block output as zero, and the host reported gone after
-// the timeout; an
-// impossible configuration refused; corrupted host bytes reported.
+// block dropped and reported; a missing block output as zero (or held, after a DAC_HOLD block,
+// up to the timeout), and the host reported gone after the timeout; an impossible
+// configuration refused; corrupted host bytes reported.
 #include <gtest/gtest.h>
 
 #include <vector>
@@ -21,7 +21,8 @@ constexpr int kLead = 40;
 constexpr std::uint32_t kTimeout = 100;
 
 struct Harness {
-  Bridge bridge{sim::CavityOptions{}, 1};
+  explicit Harness(BridgeOptions o = {}) : bridge(sim::CavityOptions{}, 1, o) {}
+  Bridge bridge;
   dsk::Parser from_bridge;
   std::uint16_t seq = 0;
 
@@ -34,12 +35,14 @@ struct Harness {
     b.resize(dsk::encode_config(b, seq++, 0, c));
     send(b);
   }
-  void dac(std::uint64_t at, std::int16_t value, int n = kBlock) {
-    dac(at, std::vector<std::int16_t>(static_cast<std::size_t>(n), value));
+  void dac(std::uint64_t at, std::int16_t value, int n = kBlock,
+           dsk::FrameType type = dsk::FrameType::kDac) {
+    dac(at, std::vector<std::int16_t>(static_cast<std::size_t>(n), value), type);
   }
-  void dac(std::uint64_t at, const std::vector<std::int16_t>& codes) {
+  void dac(std::uint64_t at, const std::vector<std::int16_t>& codes,
+           dsk::FrameType type = dsk::FrameType::kDac) {
     std::vector<std::uint8_t> b(dsk::kMaxFrameBytes);
-    b.resize(dsk::encode_dac(b, seq++, at, codes));
+    b.resize(dsk::encode_dac(b, seq++, at, codes, type));
     send(b);
   }
   // Frames the bridge sent since the last call.
@@ -160,6 +163,68 @@ TEST(BridgeEmu, OutputsZeroWithoutAValueAndReportsTheTimeout) {
   h.dac(h.bridge.sample_index(), -200);
   h.bridge.advance();
   EXPECT_EQ(h.bridge.dac_output(), -200);
+}
+
+// After a DAC_HOLD block (a servo's drive) a gap is filled with its last value, up to the
+// timeout; then zero and the timeout report, as after a DAC block. A DAC block after it drops
+// the hold again.
+TEST(BridgeEmu, HoldsTheLastValueOfADacHoldBlockOverAGapUntilTheTimeout) {
+  Harness h;
+  h.config(dsk::kConfigStart);
+  std::uint64_t at = h.bridge.sample_index();
+  std::vector<std::int16_t> codes(kBlock, 300);
+  codes.back() = 321;  // the last value is the one held
+  h.dac(at, codes, dsk::FrameType::kDacHold);
+  h.bridge.advance();
+  EXPECT_EQ(h.bridge.dac_output(), 321);
+  h.drain();
+  const int ticks_to_timeout = static_cast<int>(kTimeout / kBlock);  // 5 ticks: 100 samples
+  for (int i = 0; i < ticks_to_timeout; ++i) {
+    h.bridge.advance();
+    EXPECT_EQ(h.bridge.dac_output(), 321) << "not held over the gap, tick " << i;
+  }
+  EXPECT_TRUE(h.errors().empty());
+  EXPECT_EQ(h.bridge.counters().heartbeat.held_samples, kTimeout);
+  h.bridge.advance();
+  EXPECT_EQ(h.bridge.dac_output(), 0) << "held beyond the timeout";
+  const auto errs = h.errors();
+  ASSERT_EQ(errs.size(), 1U);
+  EXPECT_EQ(errs[0].code, dsk::ErrorCode::kDacTimeout);
+
+  at = h.bridge.sample_index();
+  h.dac(at, -40, kBlock, dsk::FrameType::kDacHold);
+  h.dac(at + kBlock, 55, kBlock, dsk::FrameType::kDac);
+  h.bridge.advance();
+  EXPECT_EQ(h.bridge.dac_output(), -40);
+  h.bridge.advance();
+  EXPECT_EQ(h.bridge.dac_output(), 55);
+  h.bridge.advance();
+  EXPECT_EQ(h.bridge.dac_output(), 0) << "a gap after a DAC block is zero";
+}
+
+// A bridge built without the hold says so in HELLO (the host then sends DAC blocks only) and
+// ignores DAC_HOLD frames.
+TEST(BridgeEmu, WithoutTheHoldItSaysSoAndIgnoresDacHoldBlocks) {
+  BridgeOptions o;
+  o.holds = false;
+  Harness h(o);
+  h.config(dsk::kConfigStart);
+  auto frames = h.drain();
+  ASSERT_EQ(frames.size(), 1U);
+  dsk::Hello hello;
+  ASSERT_TRUE(dsk::decode_hello(frames[0].payload, hello));
+  EXPECT_EQ(hello.flags & dsk::kHelloHolds, 0U);
+  h.dac(h.bridge.sample_index(), 77, kBlock, dsk::FrameType::kDacHold);
+  h.bridge.advance();
+  EXPECT_EQ(h.bridge.dac_output(), 0);
+  EXPECT_EQ(h.bridge.counters().dac_blocks, 0U);
+
+  Harness holding;
+  holding.config(dsk::kConfigStart);
+  frames = holding.drain();
+  ASSERT_EQ(frames.size(), 1U);
+  ASSERT_TRUE(dsk::decode_hello(frames[0].payload, hello));
+  EXPECT_NE(hello.flags & dsk::kHelloHolds, 0U);
 }
 
 TEST(BridgeEmu, RefusesAConfigurationItCannotRun) {

@@ -10,6 +10,7 @@
 #include <cmath>
 #include <cstdio>
 #include <memory>
+#include <span>
 #include <vector>
 
 #include "rt/loop.hpp"
@@ -77,6 +78,72 @@ TEST(Acquisition, Guided2LocksTheSimulatedCavityThroughTheRealLoop) {
   loop->run_blocks(static_cast<std::int64_t>(0.05 * co.sample_rate_hz / lo.block_size));
   EXPECT_EQ(loop->controller().state(), lock::State::kLocked) << "seed " << kSeed;
   EXPECT_LT(std::fabs(backend.cavity().truth().x_m), 0.1e-9) << "seed " << kSeed;
+}
+
+// The simulated backend, with the gap policy of the latest block the loop wrote.
+class GapRecorder final : public Backend {
+ public:
+  explicit GapRecorder(SimBackend& inner) : inner_(inner) {}
+  void configure(int block_size) override { inner_.configure(block_size); }
+  BackendInfo info() const noexcept override { return inner_.info(); }
+  BackendStatus start() noexcept override { return inner_.start(); }
+  BackendStatus read_block(std::span<AdcFrame> frames) noexcept override {
+    return inner_.read_block(frames);
+  }
+  BackendStatus write_block(std::span<const std::int16_t> dac, GapPolicy gap) noexcept override {
+    last = gap;
+    return inner_.write_block(dac, gap);
+  }
+  BackendStatus stop() noexcept override { return inner_.stop(); }
+  BackendHealth health() const noexcept override { return inner_.health(); }
+
+  GapPolicy last = GapPolicy::kZero;
+
+ private:
+  SimBackend& inner_;
+};
+
+// A device may hold a block's last value over a gap after it (a late block on the DSK link)
+// only while the linear servo drives: catching and locked. Pulses, the coasting and armed
+// zeros, and everything after a fault are zero over a gap.
+TEST(Acquisition, OnlyTheServosDriveMayBeHeldOverALinkGap) {
+  SimBackend sim(sim::CavityOptions{}, kSeed);
+  GapRecorder backend(sim);
+  LoopOptions lo;
+  lo.pacing = Pacing::kFreeRun;
+  lo.telemetry_decimation = 0;
+  const lock::ControllerOptions co = calibrated_for(sim, lo);
+  auto loop = std::make_unique<Loop>(lo, lock::prepare(co, lock::ServoOptions{}), backend);
+  ASSERT_EQ(loop->controller().arm(lock::Strategy::kGuided2, kRatio, lock::Mode::kLock),
+            lock::CommandStatus::kOk);
+  std::int64_t held = 0, pulses = 0, wrong = 0;
+  const auto blocks = static_cast<std::int64_t>(kMaxSimSeconds * co.sample_rate_hz / lo.block_size);
+  std::int64_t locked_blocks = 0;
+  loop->run_until(
+      [&](Loop& l) {
+        const lock::State s = l.controller().state();
+        const bool servo = s == lock::State::kCatching || s == lock::State::kLocked;
+        const bool pulse = s == lock::State::kPulse1 || s == lock::State::kPulse2;
+        if ((backend.last == GapPolicy::kHold) != servo) ++wrong;
+        held += backend.last == GapPolicy::kHold ? 1 : 0;
+        pulses += pulse ? 1 : 0;
+        locked_blocks += s == lock::State::kLocked ? 1 : 0;
+        return locked_blocks >= 100;  // 10 ms into the lock
+      },
+      blocks);
+  ASSERT_GE(locked_blocks, 100) << "no lock within " << kMaxSimSeconds << " s (seed " << kSeed
+                                << ")";
+  EXPECT_EQ(wrong, 0) << "blocks whose gap policy does not follow the state";
+  EXPECT_GE(held, 100);
+  EXPECT_GT(pulses, 0);
+
+  Command fault;
+  fault.kind = CommandKind::kFault;
+  ASSERT_TRUE(loop->rings().commands.push_to_rt(fault));
+  for (int i = 0; i < 100; ++i) {
+    loop->run_blocks(1);
+    ASSERT_EQ(backend.last, GapPolicy::kZero) << "held after a fault, block " << i;
+  }
 }
 
 // A loop over the simulated cavity, locked (guided2), with every sample's command recorded.

@@ -182,9 +182,11 @@ TEST(RealTimePath, TheDskBackendAllocatesNothingPerBlock) {
   std::vector<AdcFrame> adc(gl::test::FastBridge::kBlock);
   std::vector<std::int16_t> dac(gl::test::FastBridge::kBlock, 7);
   ASSERT_EQ(backend.start(), BackendStatus::kOk);
+  // Both kinds of DAC frame, as the loop sends them (pulses, then a servo's drive).
+  const auto gap = [](int i) { return i % 2 == 0 ? GapPolicy::kZero : GapPolicy::kHold; };
   for (int i = 0; i < 200; ++i) {  // warm-up: the handshake's answer, first blocks
     backend.read_block(adc);
-    backend.write_block(dac);
+    backend.write_block(dac, gap(i));
   }
   const std::uint64_t errors_before = backend.health().errors;
   std::uint64_t ok = 0;
@@ -192,7 +194,7 @@ TEST(RealTimePath, TheDskBackendAllocatesNothingPerBlock) {
   t_counting = true;
   for (int i = 0; i < 20000; ++i) {
     if (backend.read_block(adc) == BackendStatus::kOk) ++ok;
-    backend.write_block(dac);
+    backend.write_block(dac, gap(i));
   }
   t_counting = false;
   backend.stop();

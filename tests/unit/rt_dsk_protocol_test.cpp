@@ -65,6 +65,26 @@ TEST(DskProtocol, AdcBlockRoundTripsThroughParser) {
   EXPECT_EQ(p.counters().frames, 1U);
 }
 
+// DAC and DAC_HOLD carry the same payload; only the type tells the bridge what a gap after the
+// block may be filled with.
+TEST(DskProtocol, DacAndDacHoldBlocksRoundTripWithTheirType) {
+  const std::vector<std::int16_t> codes = {32767, -32768, 0, 123};
+  for (const FrameType type : {FrameType::kDac, FrameType::kDacHold}) {
+    std::vector<std::uint8_t> buf(kMaxFrameBytes);
+    buf.resize(encode_dac(buf, 9, 4242, codes, type));
+    ASSERT_EQ(buf.size(), frame_bytes(dac_payload_bytes(4)));
+    Parser p;
+    p.feed(buf);
+    Frame f;
+    ASSERT_EQ(p.next(f), ParseEvent::kFrame) << to_string(type);
+    EXPECT_EQ(f.header.type, type);
+    EXPECT_EQ(f.header.sample_index, 4242U);
+    std::vector<std::int16_t> got(4);
+    ASSERT_TRUE(decode_dac(f.payload, got));
+    EXPECT_EQ(got, codes);
+  }
+}
+
 TEST(DskProtocol, EveryControlFrameRoundTrips) {
   std::vector<std::uint8_t> buf(kMaxFrameBytes);
   Parser p;
@@ -283,6 +303,8 @@ TEST(DskProtocol, EncodersRefuseWhatTheProtocolCannotCarry) {
   EXPECT_EQ(encode_adc(buf, 0, 0, too_many), 0U);
   std::vector<std::int16_t> none;
   EXPECT_EQ(encode_dac(buf, 0, 0, none), 0U);
+  std::vector<std::int16_t> codes(4, 1);
+  EXPECT_EQ(encode_dac(buf, 0, 0, codes, FrameType::kAdc), 0U) << "a DAC payload as another type";
   std::vector<std::uint8_t> small(10);
   std::vector<AdcFrame> one(1);
   EXPECT_EQ(encode_adc(small, 0, 0, one), 0U);

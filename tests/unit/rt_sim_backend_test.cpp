@@ -32,7 +32,7 @@ TEST(SimBackend, DrivesTheCavityWithTheBlockWrittenOneCycleEarlier) {
   ASSERT_EQ(b.read_block(frames), BackendStatus::kOk);
   std::vector<std::int16_t> out(kBlock);
   for (int i = 0; i < kBlock; ++i) out[i] = static_cast<std::int16_t>(i + 1);
-  ASSERT_EQ(b.write_block(out), BackendStatus::kOk);
+  ASSERT_EQ(b.write_block(out, GapPolicy::kZero), BackendStatus::kOk);
   ASSERT_EQ(b.read_block(frames), BackendStatus::kOk);
   ASSERT_EQ(seen.size(), 2U * kBlock);
   for (int i = 0; i < kBlock; ++i) {
@@ -55,10 +55,10 @@ TEST(SimBackend, AnOutputReachesTheMirrorOneBlockPlusOneSampleLater) {
   b.read_block(frames);
   std::vector<std::int16_t> out(kBlock, 0);
   out[kOutputSample] = 3000;
-  b.write_block(out);
+  b.write_block(out, GapPolicy::kZero);
   b.read_block(frames);
   std::fill(out.begin(), out.end(), std::int16_t{0});
-  b.write_block(out);
+  b.write_block(out, GapPolicy::kZero);
   b.read_block(frames);
   int first = -1;
   for (int i = 0; i < static_cast<int>(a_act.size()); ++i) {

@@ -28,6 +28,7 @@ class ScriptedBackend final : public Backend {
   bool paces_loop = false;        // as a device whose read_block() waits for the next block
   std::int64_t read_wait_ns = 0;  // every read_block() sleeps this long
   std::vector<std::vector<std::int16_t>> written;
+  std::vector<GapPolicy> gaps;  // of each block written
   bool record_writes = true;
   bool started = false;
 
@@ -51,8 +52,11 @@ class ScriptedBackend final : public Backend {
     for (auto& f : frames) f = frame;
     return blocks_read_ - 1 == fail_block ? BackendStatus::kDeviceError : BackendStatus::kOk;
   }
-  BackendStatus write_block(std::span<const std::int16_t> dac) noexcept override {
-    if (record_writes) written.emplace_back(dac.begin(), dac.end());
+  BackendStatus write_block(std::span<const std::int16_t> dac, GapPolicy gap) noexcept override {
+    if (record_writes) {
+      written.emplace_back(dac.begin(), dac.end());
+      gaps.push_back(gap);
+    }
     return BackendStatus::kOk;
   }
   BackendStatus stop() noexcept override {
@@ -85,7 +89,7 @@ class KinematicBackend final : public Backend {
     }
     return BackendStatus::kOk;
   }
-  BackendStatus write_block(std::span<const std::int16_t> dac) noexcept override {
+  BackendStatus write_block(std::span<const std::int16_t> dac, GapPolicy) noexcept override {
     std::copy(dac.begin(), dac.end(), pending_.begin());
     return BackendStatus::kOk;
   }

@@ -12,7 +12,8 @@ Bridge::Bridge(const sim::CavityOptions& cavity, std::uint64_t seed, const Bridg
       cavity_(cavity, seed),
       block_(static_cast<std::size_t>(options.max_block_size)),
       dac_value_(kSchedule, 0),
-      dac_tag_(kSchedule, 0) {
+      dac_tag_(kSchedule, 0),
+      dac_hold_(kSchedule, 0) {
   out_.reserve(1 << 16);
 }
 
@@ -29,7 +30,7 @@ dsk::Hello Bridge::hello() const noexcept {
   h.dac_timeout_samples = streaming_ ? timeout_samples_ : 0;
   h.adc_volts_per_code = static_cast<float>(cavity_.adc_volts_per_code());
   h.dac_volts_per_code = static_cast<float>(1.0 / cavity_.dac_codes_per_volt());
-  h.flags = streaming_ ? dsk::kHelloStreaming : 0;
+  h.flags = (streaming_ ? dsk::kHelloStreaming : 0) | (options_.holds ? dsk::kHelloHolds : 0);
   return h;
 }
 
@@ -68,6 +69,7 @@ void Bridge::reset_link() {
   dac_seen_ = false;
   timed_out_ = false;
   dac_now_ = 0;
+  hold_now_ = false;
   next_hello_ = next_sample_;
 }
 
@@ -105,7 +107,7 @@ void Bridge::receive(std::span<const std::uint8_t> bytes) {
 void Bridge::handle(const dsk::Frame& f) {
   ++counters_.heartbeat.frames_received;
   if (have_rx_seq_ && f.header.seq != static_cast<std::uint16_t>(rx_seq_ + 1) &&
-      f.header.type == dsk::FrameType::kDac) {
+      (f.header.type == dsk::FrameType::kDac || f.header.type == dsk::FrameType::kDacHold)) {
     ++counters_.sequence_gaps;
     send_error(dsk::ErrorCode::kSequenceGap, static_cast<std::uint16_t>(f.header.seq - rx_seq_ - 1),
                next_sample_);
@@ -120,6 +122,10 @@ void Bridge::handle(const dsk::Frame& f) {
     }
     case dsk::FrameType::kDac:
       on_dac(f);
+      break;
+    case dsk::FrameType::kDacHold:
+      // A bridge without kHelloHolds does not know this type (the host never sends it one).
+      if (options_.holds) on_dac(f);
       break;
     default:
       break;  // bridge-to-host types: ignored
@@ -144,6 +150,7 @@ void Bridge::on_config(const dsk::Config& c) {
   if (c.command == dsk::kConfigStop) {
     streaming_ = false;
     dac_now_ = 0;
+    hold_now_ = false;
     std::fill(dac_tag_.begin(), dac_tag_.end(), 0);
     dac_seen_ = false;
     send_hello();
@@ -159,6 +166,7 @@ void Bridge::on_config(const dsk::Config& c) {
     dac_seen_ = false;
     timed_out_ = false;
     dac_now_ = 0;
+    hold_now_ = false;
     counters_.heartbeat = {};
     stream_base_crc_ = parser_.counters().crc_errors + parser_.counters().bad_headers;
     stream_base_discarded_ = parser_.counters().bytes_discarded;
@@ -192,9 +200,11 @@ void Bridge::on_dac(const dsk::Frame& f) {
   }
   std::array<std::int16_t, rt::dsk::kMaxBlockSize> codes{};
   if (!dsk::decode_dac(f.payload, {codes.data(), n})) return;
+  const bool hold = f.header.type == dsk::FrameType::kDacHold;
   for (std::size_t i = 0; i < n; ++i) {
     const std::uint64_t s = at + i;
     dac_value_[s % kSchedule] = codes[i];
+    dac_hold_[s % kSchedule] = hold;
     dac_tag_[s % kSchedule] = s + 1;
   }
   ++counters_.dac_blocks;
@@ -208,19 +218,25 @@ std::int16_t Bridge::dac_for(std::uint64_t n) {
     timed_out_ = false;
     last_valid_ = n;
     dac_now_ = dac_value_[slot];
+    hold_now_ = dac_hold_[slot] != 0;
     return dac_now_;
   }
-  // No value for this sample: zero, never the last value. Holding would stretch a guided-lock
-  // pulse into a kick; a zero only shortens it, and costs a locked servo one block of drive.
-  dac_now_ = 0;
+  // No value for this sample. After a DAC block: zero, never the last value (holding would
+  // stretch a guided-lock pulse into a kick; a zero only shortens it). After a DAC_HOLD block (a
+  // linear servo's drive): its last value, which is the force already holding the cavity;
+  // zero would take that force away and can cost the lock. Either way only until the timeout.
   if (!dac_seen_) return 0;  // nothing applied yet since the stream started
   ++counters_.heartbeat.held_samples;
-  if (!timed_out_ && n - last_valid_ > timeout_samples_) {
-    timed_out_ = true;
-    ++counters_.heartbeat.dac_timeouts;
-    send_error(dsk::ErrorCode::kDacTimeout, timeout_samples_, n);
+  if (n - last_valid_ > timeout_samples_) {
+    hold_now_ = false;
+    if (!timed_out_) {
+      timed_out_ = true;
+      ++counters_.heartbeat.dac_timeouts;
+      send_error(dsk::ErrorCode::kDacTimeout, timeout_samples_, n);
+    }
   }
-  return 0;
+  if (!hold_now_) dac_now_ = 0;
+  return dac_now_;
 }
 
 int Bridge::advance() {
@@ -230,6 +246,7 @@ int Bridge::advance() {
     for (int i = 0; i < n; ++i) (void)cavity_.step(0);
     next_sample_ += static_cast<std::uint64_t>(n);
     dac_now_ = 0;
+    hold_now_ = false;
     if (next_sample_ >= next_hello_) {
       send_hello();
       next_hello_ = next_sample_ + static_cast<std::uint64_t>(

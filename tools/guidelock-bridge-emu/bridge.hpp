@@ -9,9 +9,10 @@
 //   - CONFIG start: checks the block size, lead and timeout (ERROR unsupported_config if not
 //     possible), answers HELLO (streaming), then sends one ADC block per block of samples;
 //   - DAC blocks are applied at their sample index; a block that arrives after its index is
-//     dropped whole (ERROR late_dac); a sample without a value is output as zero (counted as a
-//     missed sample), and after dac_timeout samples without any value the bridge reports that
-//     the host is gone (ERROR dac_timeout) until DAC blocks return;
+//     dropped whole (ERROR late_dac); a sample without a value is output as zero, or as the
+//     last value if that came in a DAC_HOLD block (counted as a held sample either way), and
+//     after dac_timeout samples without any value the output is zero and the bridge reports
+//     that the host is gone (ERROR dac_timeout) until DAC blocks return;
 //   - corrupted host frames are skipped (ERROR crc, at most one per tick), host sequence gaps
 //     are reported (ERROR sequence_gap);
 //   - a HEARTBEAT with the counters every heartbeat_period.
@@ -35,6 +36,7 @@ struct BridgeOptions {
   double hello_period_s = 0.1;                       // HELLO while not streaming [s]
   double heartbeat_period_s = 0.1;                   // HEARTBEAT while streaming [s]
   std::uint8_t version = rt::dsk::kProtocolVersion;  // version byte of every frame sent
+  bool holds = true;  // applies DAC_HOLD blocks, and says so in HELLO (kHelloHolds)
 };
 
 struct BridgeCounters {
@@ -112,10 +114,12 @@ class Bridge {
   // DAC schedule: value and tag (sample index + 1; 0 = empty) per sample, modulo kSchedule.
   std::vector<std::int16_t> dac_value_;
   std::vector<std::uint64_t> dac_tag_;
+  std::vector<std::uint8_t> dac_hold_;  // the value came in a DAC_HOLD block
   bool dac_seen_ = false;
   bool timed_out_ = false;
   std::uint64_t last_valid_ = 0;
   std::int16_t dac_now_ = 0;
+  bool hold_now_ = false;  // dac_now_ came from a DAC_HOLD block: held over a gap
   std::uint64_t next_hello_ = 0;
   std::uint64_t next_heartbeat_ = 0;
 

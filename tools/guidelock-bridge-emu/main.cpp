@@ -4,6 +4,9 @@
 // the current pty, as udev's /dev/serial/by-id links do) on stdout, then runs until SIGINT or
 // SIGTERM (or --duration).
 //
+// --no-hold plays a bridge that does not apply DAC_HOLD blocks (it says so in HELLO): every gap
+// in the DAC blocks is then output as zero, a servo's drive included.
+//
 // Fault injection (times in seconds from the first CONFIG start, the start of the stream):
 //   --corrupt RATE[@AT+DUR]   flip one random bit of a sent byte with probability RATE
 //   --drop RATE[@AT+DUR]      drop a sent byte with probability RATE
@@ -49,6 +52,7 @@ namespace {
 
 namespace fs = std::filesystem;
 using gl::tools::bridge::Bridge;
+using gl::tools::bridge::BridgeOptions;
 
 std::atomic<bool> g_stop{false};
 extern "C" void on_signal(int) { g_stop.store(true); }
@@ -164,6 +168,7 @@ int main(int argc, char** argv) {
   int seed = 1;
   double duration = 0.0;
   bool print_config = false;
+  bool no_hold = false;
   std::string corrupt, drop, stall, disconnect, wrong_version;
   app.add_option("--config", config_path,
                  "TOML file whose [sim] section sets the simulated cavity (a guidelockd "
@@ -180,6 +185,8 @@ int main(int argc, char** argv) {
       ->check(CLI::Range(0, 99));
   app.add_flag("--print-lock-config", print_config,
                "print the cavity's [lock] calibration as TOML and exit");
+  app.add_flag("--no-hold", no_hold,
+               "play a bridge without DAC_HOLD: every gap in the DAC blocks is output as zero");
   app.add_option("--corrupt", corrupt,
                  "RATE[@AT+DUR]: flip a bit of a sent byte with this probability");
   app.add_option("--drop", drop, "RATE[@AT+DUR]: drop a sent byte with this probability");
@@ -211,7 +218,9 @@ int main(int argc, char** argv) {
       throw std::invalid_argument("--disconnect needs the pty (it cannot unplug --device)");
     }
 
-    Bridge bridge(sim, static_cast<std::uint64_t>(seed));
+    BridgeOptions bridge_options;
+    bridge_options.holds = !no_hold;
+    Bridge bridge(sim, static_cast<std::uint64_t>(seed), bridge_options);
     Pty pty;
     int fd = -1;
     if (device.empty()) {
@@ -368,7 +377,8 @@ int main(int argc, char** argv) {
     const auto& c = bridge.counters();
     std::cerr << fmt::format(
         "guidelock-bridge-emu: {} ADC blocks, {} DAC blocks applied, {} late (at most {} "
-        "samples), {} early, {} samples output as zero for want of a value, {} DAC timeouts, {} "
+        "samples), {} early, {} samples without a value (zero, or held after DAC_HOLD), {} DAC "
+        "timeouts, {} "
         "host CRC errors, {} bytes sent, {} re-anchors, {} transmit overflows, {} host sequence "
         "gaps\n",
         c.adc_blocks, c.dac_blocks, c.heartbeat.late_dac_blocks, c.max_late_samples,

@@ -2,8 +2,9 @@
 // backend at full speed: answers CONFIG with HELLO, then writes ADC frames (contiguous sequence
 // numbers and sample indices) as fast as the host answers them, at most kAhead blocks ahead of
 // the DAC blocks it has read back (so a host running while this thread is descheduled waits
-// for ADC data instead of filling the pty with DAC frames), and discards the DAC blocks. Its
-// thread allocates; the backend's RT calls are what is measured.
+// for ADC data instead of filling the pty with DAC frames), and discards the DAC blocks (counting
+// DAC and DAC_HOLD frames). It announces DAC_HOLD (kHelloHolds) unless told not to. Its thread
+// allocates; the backend's RT calls are what is measured.
 #pragma once
 
 #include <fcntl.h>
@@ -26,7 +27,7 @@ class FastBridge {
   static constexpr int kBlock = 20;
   static constexpr std::uint64_t kAhead = 32;  // ADC blocks sent ahead of DAC blocks read
 
-  FastBridge() {
+  explicit FastBridge(bool holds = true) : holds_(holds) {
     master_ = posix_openpt(O_RDWR | O_NOCTTY | O_NONBLOCK);
     grantpt(master_);
     unlockpt(master_);
@@ -48,6 +49,9 @@ class FastBridge {
   FastBridge& operator=(const FastBridge&) = delete;
 
   const std::string& slave_path() const { return slave_path_; }
+  // DAC frames received since the bridge started, by type.
+  std::uint64_t dac_frames() const { return dac_frames_.load(); }
+  std::uint64_t dac_hold_frames() const { return dac_hold_frames_.load(); }
 
   // `frames` ADC frames of kBlock samples, sequence numbers and sample indices contiguous from
   // seq0 and index0, appended to `out`.
@@ -87,7 +91,10 @@ class FastBridge {
         p.feed({rx.data(), static_cast<std::size_t>(n)});
         dsk::Frame f;
         while (p.next(f) == dsk::ParseEvent::kFrame) {
-          if (f.header.type == dsk::FrameType::kDac) ++dac_blocks;
+          if (f.header.type == dsk::FrameType::kDac) ++dac_frames_;
+          if (f.header.type == dsk::FrameType::kDacHold) ++dac_hold_frames_;
+          if (f.header.type == dsk::FrameType::kDac || f.header.type == dsk::FrameType::kDacHold)
+            ++dac_blocks;
           if (f.header.type != dsk::FrameType::kConfig) continue;
           dsk::Config c;
           dsk::decode_config(f.payload, c);
@@ -102,7 +109,7 @@ class FastBridge {
           h.dac_timeout_samples = c.dac_timeout_samples;
           h.adc_volts_per_code = 10.0F / 32768;
           h.dac_volts_per_code = 10.0F / 32768;
-          h.flags = streaming ? dsk::kHelloStreaming : 0;
+          h.flags = (streaming ? dsk::kHelloStreaming : 0) | (holds_ ? dsk::kHelloHolds : 0);
           const std::size_t m = dsk::encode_hello(buf, seq++, index, h);
           pending.insert(pending.end(), buf, buf + m);
         }
@@ -125,6 +132,8 @@ class FastBridge {
     }
   }
 
+  bool holds_ = true;
+  std::atomic<std::uint64_t> dac_frames_{0}, dac_hold_frames_{0};
   int master_ = -1;
   std::string slave_path_;
   std::atomic<bool> quit_{false};
