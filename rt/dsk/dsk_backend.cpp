@@ -550,8 +550,9 @@ BackendStatus DskBackend::wait_for_adc(std::span<AdcFrame> frames) noexcept {
             case dsk::ErrorCode::kSequenceGap:
             case dsk::ErrorCode::kCrc:
               // One DAC block missed its index (late, lost or corrupted): the bridge output
-              // zero for that block. Counted, not a fault: one block without drive must not
-              // drop a lock. If they persist, the DAC timeout below fires.
+              // zero for that block, or held a servo's DAC_HOLD value over it. Counted, not a
+              // fault: one missed block must not drop a lock. If they persist, the DAC
+              // timeout below fires.
               if (e.code == dsk::ErrorCode::kLateDac) bump(c_.late_dac);
               break;
             case dsk::ErrorCode::kDacTimeout:

@@ -12,7 +12,8 @@
 // version mismatch, a read timeout or a lost device make read_block() return kDeviceError or
 // kTimeout; the loop then forces the output to zero and latches the fault (rt/loop.hpp).
 // Counted but not faults: CRC errors that cost no data, and the bridge's reports of a DAC block
-// that missed its index (late, lost or corrupted), for which it output zero one block long;
+// that missed its index (late, lost or corrupted), for which it output zero one block long (or
+// held a servo's DAC_HOLD value);
 // persistent misses end in its DAC timeout, which is a fault. The device is reopened
 // with exponential backoff by the link thread, a normal-priority thread this backend owns,
 // so the RT thread never opens, configures or handshakes. While the link is down, read_block()

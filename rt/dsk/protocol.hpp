@@ -96,6 +96,11 @@ inline constexpr std::uint32_t kHelloStreaming = 1U << 0;
 // block's last value (up to the DAC timeout), not as zero. Without this flag the host sends
 // kDac only (a bridge that does not know kDacHold would skip those blocks as bad headers).
 inline constexpr std::uint32_t kHelloHolds = 1U << 1;
+// The longest a bridge holds a DAC_HOLD value over a gap, whatever the DAC timeout: 5 ms at
+// 200 kHz. The hold also ends at once when any DAC block arrives (even late: the host has
+// stopped asking for it) and when a host frame may have been lost (CRC error, bad header,
+// sequence gap, another version).
+inline constexpr std::uint32_t kMaxHoldSamples = 1000;
 
 // CONFIG: the host asks the bridge to stream (or stop). The bridge answers with HELLO (the
 // accepted values) or ERROR kUnsupportedConfig.

@@ -202,6 +202,48 @@ TEST(BridgeEmu, HoldsTheLastValueOfADacHoldBlockOverAGapUntilTheTimeout) {
   EXPECT_EQ(h.bridge.dac_output(), 0) << "a gap after a DAC block is zero";
 }
 
+// A DAC block ends a hold when it arrives, even too late to apply: the host has stopped
+// driving the servo (a fault's zeros, the stop ramp), and its lateness must not keep the old
+// drive on. A corrupted host frame (which may have been those zeros) ends it too.
+TEST(BridgeEmu, ALateDacBlockOrACorruptedFrameEndsTheHold) {
+  for (const bool corrupt : {false, true}) {
+    Harness h;
+    h.config(dsk::kConfigStart);
+    h.dac(h.bridge.sample_index(), 250, kBlock, dsk::FrameType::kDacHold);
+    h.bridge.advance();
+    ASSERT_EQ(h.bridge.dac_output(), 250);
+    h.bridge.advance();
+    ASSERT_EQ(h.bridge.dac_output(), 250) << "held over the gap";
+    if (corrupt) {
+      std::vector<std::int16_t> zeros(kBlock, 0);
+      std::vector<std::uint8_t> b(dsk::kMaxFrameBytes);
+      b.resize(dsk::encode_dac(b, h.seq++, h.bridge.sample_index() + kBlock, zeros));
+      b[20] ^= 0x01;
+      h.send(b);
+    } else {
+      h.dac(h.bridge.sample_index() - kBlock, 0);  // late: dropped, and reported
+    }
+    h.bridge.advance();
+    EXPECT_EQ(h.bridge.dac_output(), 0) << (corrupt ? "corrupted frame" : "late DAC block");
+  }
+}
+
+// However long the DAC timeout, a hold lasts at most kMaxHoldSamples.
+TEST(BridgeEmu, TheHoldLastsAtMostItsLimitWhateverTheTimeout) {
+  Harness h;
+  h.config(dsk::kConfigStart, kBlock, kLead, 20 * dsk::kMaxHoldSamples);
+  h.dac(h.bridge.sample_index(), 99, kBlock, dsk::FrameType::kDacHold);
+  h.bridge.advance();
+  ASSERT_EQ(h.bridge.dac_output(), 99);
+  for (std::uint32_t s = 0; s < dsk::kMaxHoldSamples; s += kBlock) {
+    h.bridge.advance();
+    ASSERT_EQ(h.bridge.dac_output(), 99) << "hold ended early, " << s << " samples into the gap";
+  }
+  h.bridge.advance();
+  EXPECT_EQ(h.bridge.dac_output(), 0) << "held beyond kMaxHoldSamples";
+  EXPECT_TRUE(h.errors().empty()) << "the DAC timeout is far away";
+}
+
 // A bridge built without the hold says so in HELLO (the host then sends DAC blocks only) and
 // ignores DAC_HOLD frames.
 TEST(BridgeEmu, WithoutTheHoldItSaysSoAndIgnoresDacHoldBlocks) {

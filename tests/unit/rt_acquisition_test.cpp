@@ -9,6 +9,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <functional>
 #include <memory>
 #include <span>
 #include <vector>
@@ -92,58 +93,86 @@ class GapRecorder final : public Backend {
   }
   BackendStatus write_block(std::span<const std::int16_t> dac, GapPolicy gap) noexcept override {
     last = gap;
+    if (on_write) on_write(gap);
     return inner_.write_block(dac, gap);
   }
   BackendStatus stop() noexcept override { return inner_.stop(); }
   BackendHealth health() const noexcept override { return inner_.health(); }
 
   GapPolicy last = GapPolicy::kZero;
+  std::function<void(GapPolicy)> on_write;  // called for every block written, if set
 
  private:
   SimBackend& inner_;
+};
+
+// A loop over the simulated cavity behind a GapRecorder, run through a guided2 acquisition to
+// 10 ms into the lock, checking every block's gap policy against the state it ends in.
+struct GapRig {
+  SimBackend cavity{sim::CavityOptions{}, kSeed};
+  GapRecorder backend{cavity};
+  LoopOptions lo;
+  std::unique_ptr<Loop> loop;
+  std::int64_t held = 0, pulses = 0, wrong = 0, locked_blocks = 0;
+
+  GapRig() {
+    lo.pacing = Pacing::kFreeRun;
+    lo.telemetry_decimation = 0;
+    lo.ramp_down_s = 0.02;
+    const lock::ControllerOptions co = calibrated_for(cavity, lo);
+    loop = std::make_unique<Loop>(lo, lock::prepare(co, lock::ServoOptions{}), backend);
+    loop->controller().arm(lock::Strategy::kGuided2, kRatio, lock::Mode::kLock);
+    const auto blocks =
+        static_cast<std::int64_t>(kMaxSimSeconds * co.sample_rate_hz / lo.block_size);
+    loop->run_until(
+        [&](Loop& l) {
+          const lock::State s = l.controller().state();
+          const bool servo = s == lock::State::kCatching || s == lock::State::kLocked;
+          const bool pulse = s == lock::State::kPulse1 || s == lock::State::kPulse2;
+          if ((backend.last == GapPolicy::kHold) != servo) ++wrong;
+          held += backend.last == GapPolicy::kHold ? 1 : 0;
+          pulses += pulse ? 1 : 0;
+          locked_blocks += s == lock::State::kLocked ? 1 : 0;
+          return locked_blocks >= 100;  // 10 ms into the lock
+        },
+        blocks);
+  }
 };
 
 // A device may hold a block's last value over a gap after it (a late block on the DSK link)
 // only while the linear servo drives: catching and locked. Pulses, the coasting and armed
 // zeros, and everything after a fault are zero over a gap.
 TEST(Acquisition, OnlyTheServosDriveMayBeHeldOverALinkGap) {
-  SimBackend sim(sim::CavityOptions{}, kSeed);
-  GapRecorder backend(sim);
-  LoopOptions lo;
-  lo.pacing = Pacing::kFreeRun;
-  lo.telemetry_decimation = 0;
-  const lock::ControllerOptions co = calibrated_for(sim, lo);
-  auto loop = std::make_unique<Loop>(lo, lock::prepare(co, lock::ServoOptions{}), backend);
-  ASSERT_EQ(loop->controller().arm(lock::Strategy::kGuided2, kRatio, lock::Mode::kLock),
-            lock::CommandStatus::kOk);
-  std::int64_t held = 0, pulses = 0, wrong = 0;
-  const auto blocks = static_cast<std::int64_t>(kMaxSimSeconds * co.sample_rate_hz / lo.block_size);
-  std::int64_t locked_blocks = 0;
-  loop->run_until(
-      [&](Loop& l) {
-        const lock::State s = l.controller().state();
-        const bool servo = s == lock::State::kCatching || s == lock::State::kLocked;
-        const bool pulse = s == lock::State::kPulse1 || s == lock::State::kPulse2;
-        if ((backend.last == GapPolicy::kHold) != servo) ++wrong;
-        held += backend.last == GapPolicy::kHold ? 1 : 0;
-        pulses += pulse ? 1 : 0;
-        locked_blocks += s == lock::State::kLocked ? 1 : 0;
-        return locked_blocks >= 100;  // 10 ms into the lock
-      },
-      blocks);
-  ASSERT_GE(locked_blocks, 100) << "no lock within " << kMaxSimSeconds << " s (seed " << kSeed
-                                << ")";
-  EXPECT_EQ(wrong, 0) << "blocks whose gap policy does not follow the state";
-  EXPECT_GE(held, 100);
-  EXPECT_GT(pulses, 0);
+  GapRig r;
+  ASSERT_GE(r.locked_blocks, 100) << "no lock within " << kMaxSimSeconds << " s (seed " << kSeed
+                                  << ")";
+  EXPECT_EQ(r.wrong, 0) << "blocks whose gap policy does not follow the state";
+  EXPECT_GE(r.held, 100);
+  EXPECT_GT(r.pulses, 0);
 
   Command fault;
   fault.kind = CommandKind::kFault;
-  ASSERT_TRUE(loop->rings().commands.push_to_rt(fault));
+  ASSERT_TRUE(r.loop->rings().commands.push_to_rt(fault));
   for (int i = 0; i < 100; ++i) {
-    loop->run_blocks(1);
-    ASSERT_EQ(backend.last, GapPolicy::kZero) << "held after a fault, block " << i;
+    r.loop->run_blocks(1);
+    ASSERT_EQ(r.backend.last, GapPolicy::kZero) << "held after a fault, block " << i;
   }
+}
+
+// The stop ramp from a live lock is not held over a gap either: the controller is still locked
+// while its command is scaled down, so only the ramp tells.
+TEST(Acquisition, TheStopRampFromALockIsNeverHeld) {
+  GapRig r;
+  ASSERT_GE(r.locked_blocks, 100) << "no lock within " << kMaxSimSeconds << " s (seed " << kSeed
+                                  << ")";
+  std::int64_t ramp_blocks = 0, held = 0;
+  r.backend.on_write = [&](GapPolicy g) {
+    ++ramp_blocks;
+    held += g == GapPolicy::kHold ? 1 : 0;
+  };
+  r.loop->ramp_down_and_stop();
+  EXPECT_GE(ramp_blocks, 40) << "the 20 ms ramp is 40 blocks";
+  EXPECT_EQ(held, 0) << "ramp blocks sent as held";
 }
 
 // A loop over the simulated cavity, locked (guided2), with every sample's command recorded.

@@ -83,6 +83,7 @@ void Bridge::receive(std::span<const std::uint8_t> bytes) {
       if (ev == dsk::ParseEvent::kFrame) {
         handle(f);
       } else if (ev == dsk::ParseEvent::kVersionMismatch) {
+        hold_now_ = false;  // a frame it cannot read may have been the host's zeros
         send_error(dsk::ErrorCode::kVersionMismatch, f.header.version, 0);
       }
     }
@@ -94,6 +95,7 @@ void Bridge::receive(std::span<const std::uint8_t> bytes) {
         static_cast<std::uint32_t>(pc.bytes_discarded - stream_base_discarded_);
     if (pc.crc_errors + pc.bad_headers > crc_seen_) {
       crc_seen_ = pc.crc_errors + pc.bad_headers;
+      hold_now_ = false;  // the frame lost may have been the host's zeros
       if (!crc_reported_ && streaming_) {
         send_error(dsk::ErrorCode::kCrc, static_cast<std::uint32_t>(pc.bytes_discarded),
                    next_sample_);
@@ -109,6 +111,7 @@ void Bridge::handle(const dsk::Frame& f) {
   if (have_rx_seq_ && f.header.seq != static_cast<std::uint16_t>(rx_seq_ + 1) &&
       (f.header.type == dsk::FrameType::kDac || f.header.type == dsk::FrameType::kDacHold)) {
     ++counters_.sequence_gaps;
+    hold_now_ = false;  // the frames missing may have been the host's zeros
     send_error(dsk::ErrorCode::kSequenceGap, static_cast<std::uint16_t>(f.header.seq - rx_seq_ - 1),
                next_sample_);
   }
@@ -181,6 +184,9 @@ void Bridge::on_config(const dsk::Config& c) {
 
 void Bridge::on_dac(const dsk::Frame& f) {
   if (!streaming_) return;
+  // A DAC block ends any hold when it arrives, late or not: the host has stopped asking for it
+  // (a fault's zeros, the stop ramp, a pulse), and its values are dropped if late.
+  if (f.header.type == dsk::FrameType::kDac) hold_now_ = false;
   const std::size_t n = f.payload.size() / 2;
   const std::uint64_t at = f.header.sample_index;
   if (at < next_sample_) {
@@ -224,9 +230,11 @@ std::int16_t Bridge::dac_for(std::uint64_t n) {
   // No value for this sample. After a DAC block: zero, never the last value (holding would
   // stretch a guided-lock pulse into a kick; a zero only shortens it). After a DAC_HOLD block (a
   // linear servo's drive): its last value, which is the force already holding the cavity;
-  // zero would take that force away and can cost the lock. Either way only until the timeout.
+  // zero would take that force away and can cost the lock. The hold lasts at most
+  // kMaxHoldSamples and ends at once on any sign that the host wants something else.
   if (!dac_seen_) return 0;  // nothing applied yet since the stream started
   ++counters_.heartbeat.held_samples;
+  if (n - last_valid_ > dsk::kMaxHoldSamples) hold_now_ = false;
   if (n - last_valid_ > timeout_samples_) {
     hold_now_ = false;
     if (!timed_out_) {
