@@ -18,6 +18,7 @@
 #include <fstream>
 #include <iostream>
 #include <optional>
+#include <string_view>
 #include <thread>
 
 #include "clients/client.hpp"
@@ -301,14 +302,21 @@ int cmd_events(const std::string& cavity, double timeout_s, const SecurityOption
     return Exit::kOk;
   }
   // The daemon's history (its last kLockEventHistory records) is complete once the record of
-  // the latest attempt, the one Status counts, has arrived. Matching does not mean the history
-  // has: on a loaded machine it can take longer than any fixed wait.
+  // the latest finished attempt has arrived. Matching does not mean the history has: on a
+  // loaded machine it can take longer than any fixed wait. Status counts an attempt from its
+  // first passage, and its record is published when it ends: while one runs, the latest
+  // record is the one before it.
   gl::dds::Reader<gl_msg_Status> status(p, cavity, gl::dds::Profile::kStatus);
   std::optional<std::uint64_t> attempts;
+  const auto in_attempt = [](std::string_view state) {
+    for (const char* s : {"first_passage", "returning", "pulse1", "pulse2", "coasting", "catching"})
+      if (state == s) return true;
+    return false;
+  };
   const auto deadline = Clock::now() + to_ms(timeout_s);
   while (!g_interrupted) {
     status.take_each([&](const gl_msg_Status& s, const dds_sample_info_t&) {
-      if (!attempts) attempts = s.attempts;
+      if (!attempts) attempts = s.attempts - (in_attempt(s.state) && s.attempts > 0 ? 1 : 0);
     });
     print_new();
     if (attempts && newest >= *attempts) return Exit::kOk;
@@ -322,7 +330,8 @@ int cmd_events(const std::string& cavity, double timeout_s, const SecurityOption
   } else {
     std::fprintf(stderr,
                  "guidelockctl events: the history of '%s' is incomplete: records up to attempt "
-                 "%llu arrived within %.1f s, and its status counts %llu attempts\n",
+                 "%llu arrived within %.1f s, and its status counts %llu finished attempts (a "
+                 "record the daemon dropped is in its log)\n",
                  cavity.c_str(), static_cast<unsigned long long>(newest), timeout_s,
                  static_cast<unsigned long long>(*attempts));
   }

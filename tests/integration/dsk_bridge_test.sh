@@ -134,13 +134,14 @@ if [ "$scenario" = lock ]; then
   # What this test asserts is the acquisition: a guided2 attempt ends locked (Status.locks counts
   # them, and never goes down). Whether the lock then holds is reported, not asserted: this
   # machine's pty path delays DAC blocks by up to a few ms now and then (the bridge reports
-  # them late and outputs zero for them; see bridge_late_dac), and a few ms without drive can
-  # cost a lock that the servo holds on a steady link (the sim-backend tests assert that).
+  # them late, and holds the servo's last value over them: DAC_HOLD, at most 5 ms), and a
+  # longer gap can still cost a lock that the servo holds on a steady link (the sim-backend
+  # tests assert that).
   # A stall that loses data is a fault (rightly); such a fault is not what this test is about:
   # it is reported, reset and re-armed, at most twice.
   for try in 1 2 3; do
     "$ctl" --cavity "$cavity" arm --strategy guided2 >/dev/null || fail "arm refused"
-    if wait_for 20 '.locks >= 1 or .state == "fault"' && [ "$(field .locks)" -ge 1 ]; then break; fi
+    if wait_for 20 '.locks >= 1 or .state == "fault"' && status | jq -e '.locks >= 1' >/dev/null; then break; fi
     [ "$(field .state)" = fault ] || fail "guided2 did not lock within 20 s: $(status | jq -c '{state,fault,attempts,aborts}')"
     [ "$try" -lt 3 ] || fail "three link faults without injection: $(status | jq -c .backend)"
     echo "[$scenario] a link fault without injection (try $try): $(status | jq -c .backend.counters); reset" >&2
