@@ -116,7 +116,7 @@ std::int64_t Loop::run_blocks(std::int64_t n) noexcept {
   for (std::int64_t i = 0; i < n; ++i) {
     const std::int64_t t0 = now_ns();
     cycle();
-    last_exec_ns_ = now_ns() - t0;
+    last_exec_ns_ = now_ns() - t0 - (info_.paces_loop ? last_read_ns_ : 0);
     exec_hist_.record(last_exec_ns_);
     publish();
   }

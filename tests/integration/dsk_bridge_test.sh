@@ -146,6 +146,7 @@ if [ "$scenario" = lock ]; then
     [ "$try" -lt 3 ] || fail "three link faults without injection: $(status | jq -c .backend)"
     echo "[$scenario] a link fault without injection (try $try): $(status | jq -c .backend.counters); reset" >&2
     "$ctl" --cavity "$cavity" reset >/dev/null || fail "reset refused"
+    wait_for 3 '.state != "fault"' || fail "still in fault after reset"
   done
   # (jq -s and any(): with -e over several inputs, jq 1.6 reports only on the last one.)
   record='.outcome == "locked" and .strategy == "guided2"'
