@@ -77,7 +77,10 @@ json status_json(const gl_msg_Status& s) {
         {"overruns", s.loop.overruns},
         {"missed_blocks", s.loop.missed_blocks},
         {"rt_page_faults", s.loop.rt_page_faults},
-        {"telemetry_dropped", s.loop.telemetry_dropped}}},
+        {"telemetry_dropped", s.loop.telemetry_dropped},
+        {"records_dropped", s.loop.records_dropped},
+        {"log_dropped", s.loop.log_dropped},
+        {"results_dropped", s.loop.results_dropped}}},
       {"backend",
        {{"name", s.backend},
         {"ok", s.backend_ok},
@@ -308,6 +311,7 @@ int cmd_events(const std::string& cavity, double timeout_s, const SecurityOption
   // record is the one before it.
   gl::dds::Reader<gl_msg_Status> status(p, cavity, gl::dds::Profile::kStatus);
   std::optional<std::uint64_t> attempts;
+  std::uint64_t dropped = 0;  // records the daemon could not publish
   const auto in_attempt = [](std::string_view state) {
     for (const char* s : {"first_passage", "returning", "pulse1", "pulse2", "coasting", "catching"})
       if (state == s) return true;
@@ -317,6 +321,7 @@ int cmd_events(const std::string& cavity, double timeout_s, const SecurityOption
   while (!g_interrupted) {
     status.take_each([&](const gl_msg_Status& s, const dds_sample_info_t&) {
       if (!attempts) attempts = s.attempts - (in_attempt(s.state) && s.attempts > 0 ? 1 : 0);
+      dropped = s.loop.records_dropped;
     });
     print_new();
     if (attempts && newest >= *attempts) return Exit::kOk;
@@ -330,10 +335,11 @@ int cmd_events(const std::string& cavity, double timeout_s, const SecurityOption
   } else {
     std::fprintf(stderr,
                  "guidelockctl events: the history of '%s' is incomplete: records up to attempt "
-                 "%llu arrived within %.1f s, and its status counts %llu finished attempts (a "
-                 "record the daemon dropped is in its log)\n",
+                 "%llu arrived within %.1f s, and its status counts %llu finished attempts; "
+                 "the daemon dropped %llu records since it started\n",
                  cavity.c_str(), static_cast<unsigned long long>(newest), timeout_s,
-                 static_cast<unsigned long long>(*attempts));
+                 static_cast<unsigned long long>(*attempts),
+                 static_cast<unsigned long long>(dropped));
   }
   return Exit::kTimeout;
 }

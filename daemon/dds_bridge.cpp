@@ -619,6 +619,9 @@ void DdsBridge::publish_status(const rt::LoopStatus& s) {
         ready_seen_ && faults >= faults_at_ready_ ? faults - faults_at_ready_ : 0;
   }
   st.loop.telemetry_dropped = s.telemetry_dropped;
+  st.loop.records_dropped = s.records_dropped + s.counters.records_dropped;
+  st.loop.log_dropped = s.log_dropped;
+  st.loop.results_dropped = s.results_dropped;
   dds::set_string(st.backend, backend_name_);
   const rt::BackendHealth h = loop_.backend().health();
   // The latest block's, not a history: one transient error (a CRC gap the bridge recovered

@@ -119,6 +119,11 @@ TEST(Dds, ArmLeadsToALockEventAndALockedStatus) {
   const int counted = s["attempts"].get<int>();
   ASSERT_LT(counted, 100);
   for (int a = 1; a <= counted; ++a) EXPECT_TRUE(seen.count(a)) << "no record of attempt " << a;
+  // Nothing was lost between the RT loop and DDS on the way (and Status says so).
+  for (const char* key : {"records_dropped", "log_dropped", "results_dropped"}) {
+    ASSERT_TRUE(s["loop"].contains(key)) << key << " missing: " << s.dump();
+    EXPECT_EQ(s["loop"][key].get<int>(), 0) << key;
+  }
 }
 
 TEST(Dds, RejectsBadCommandsWithTheReasonAndChangesNothing) {
