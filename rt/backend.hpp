@@ -74,7 +74,8 @@ struct BackendHealth {
 // a gap after a block, when the next block is late or missing:
 //   kZero  output zero: for guided-lock pulses and everything else, a held pulse would become a
 //          kick, and a zero only shortens it;
-//   kHold  hold the block's last value (up to the device's timeout): for a linear servo's drive,
+//   kHold  hold the block's last value (the DSK bridge: at most 1000 samples, and never past
+//          its DAC timeout or a sign the host wants zero): for a linear servo's drive,
 //          which is the force already holding the cavity; zero would take it away and can cost
 //          the lock.
 // A device that cannot hold, or has no gaps (the simulated cavity), treats both alike.

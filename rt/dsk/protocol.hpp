@@ -89,17 +89,18 @@ struct Hello {
   std::uint32_t dac_timeout_samples = 0;  // accepted timeout (CONFIG) [samples]
   float adc_volts_per_code = 0.0F;        // [V/code]
   float dac_volts_per_code = 0.0F;        // [V/code]
-  std::uint32_t flags = 0;                // kHelloStreaming
+  std::uint32_t flags = 0;                // kHelloStreaming, kHelloHolds
 };
 inline constexpr std::uint32_t kHelloStreaming = 1U << 0;
 // The bridge applies kDacHold blocks: a sample without a value after one is output as that
-// block's last value (up to the DAC timeout), not as zero. Without this flag the host sends
-// kDac only (a bridge that does not know kDacHold would skip those blocks as bad headers).
+// block's last value (at most kMaxHoldSamples, and never beyond the DAC timeout), not as zero.
+// Constant: set in every HELLO, idle or streaming. Without it the host sends kDac only (a
+// bridge that does not know kDacHold would skip those blocks as bad headers).
 inline constexpr std::uint32_t kHelloHolds = 1U << 1;
-// The longest a bridge holds a DAC_HOLD value over a gap, whatever the DAC timeout: 5 ms at
-// 200 kHz. The hold also ends at once when any DAC block arrives (even late: the host has
-// stopped asking for it) and when a host frame may have been lost (CRC error, bad header,
-// sequence gap, another version).
+// The longest a bridge holds a DAC_HOLD value over a gap, whatever the DAC timeout and the
+// sample rate (5 ms at 200 kHz). The hold also ends, for the values already scheduled too, when
+// any kDac (0x11) block arrives (even late: the host has stopped driving the servo) and when a
+// host frame may have been lost (CRC error, bad header, sequence gap, another version).
 inline constexpr std::uint32_t kMaxHoldSamples = 1000;
 
 // CONFIG: the host asks the bridge to stream (or stop). The bridge answers with HELLO (the

@@ -116,7 +116,11 @@ TEST(Dds, ArmLeadsToALockEventAndALockedStatus) {
   ASSERT_EQ(history.code, 0) << history.out << history.err;
   std::set<int> seen;
   for (const auto& e : json_lines(history.out)) seen.insert(e["attempt"].get<int>());
-  const int counted = s["attempts"].get<int>();
+  // An attempt still running has no record yet (its record is published when it ends).
+  const std::string st = s["state"].get<std::string>();
+  const bool running = st == "first_passage" || st == "returning" || st == "pulse1" ||
+                       st == "pulse2" || st == "coasting" || st == "catching";
+  const int counted = s["attempts"].get<int>() - (running ? 1 : 0);
   ASSERT_LT(counted, 100);
   for (int a = 1; a <= counted; ++a) EXPECT_TRUE(seen.count(a)) << "no record of attempt " << a;
   // Nothing was lost between the RT loop and DDS on the way (and Status says so).

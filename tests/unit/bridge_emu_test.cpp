@@ -1,9 +1,9 @@
 // The emulated bridge's firmware rules (tools/guidelock-bridge-emu/bridge.hpp), driven directly
 // with frames: HELLO while idle; CONFIG start answered by a streaming HELLO and one ADC block per
 // tick with contiguous sample indices; a DAC block applied exactly from its sample index; a late
-// block dropped and reported; a missing block output as zero (or held, after a DAC_HOLD block,
-// up to the timeout), and the host reported gone after the timeout; an impossible
-// configuration refused; corrupted host bytes reported.
+// block dropped and reported; a missing block output as zero (or held after a DAC_HOLD block,
+// at most kMaxHoldSamples, and ended by a DAC block or a lost frame), and the host reported gone
+// after the timeout; an impossible configuration refused; corrupted host bytes reported.
 #include <gtest/gtest.h>
 
 #include <vector>
@@ -204,27 +204,46 @@ TEST(BridgeEmu, HoldsTheLastValueOfADacHoldBlockOverAGapUntilTheTimeout) {
 
 // A DAC block ends a hold when it arrives, even too late to apply: the host has stopped
 // driving the servo (a fault's zeros, the stop ramp), and its lateness must not keep the old
-// drive on. A corrupted host frame (which may have been those zeros) ends it too.
-TEST(BridgeEmu, ALateDacBlockOrACorruptedFrameEndsTheHold) {
-  for (const bool corrupt : {false, true}) {
+// drive on. So does any sign that a host frame was lost (it may have been those zeros): a
+// corrupted frame, a sequence gap, a frame of another version. DAC_HOLD values already
+// scheduled are still applied at their index, but the gap after them is zero.
+TEST(BridgeEmu, ALateDacBlockOrALostFrameEndsTheHoldOfWhatIsScheduled) {
+  enum class Event { kLateDac, kCorrupted, kSequenceGap, kOtherVersion };
+  for (const Event ev :
+       {Event::kLateDac, Event::kCorrupted, Event::kSequenceGap, Event::kOtherVersion}) {
+    SCOPED_TRACE(static_cast<int>(ev));
     Harness h;
     h.config(dsk::kConfigStart);
-    h.dac(h.bridge.sample_index(), 250, kBlock, dsk::FrameType::kDacHold);
+    const std::uint64_t at = h.bridge.sample_index();
+    h.dac(at, 250, kBlock, dsk::FrameType::kDacHold);
+    h.dac(at + kBlock, 260, kBlock, dsk::FrameType::kDacHold);  // scheduled one block ahead
     h.bridge.advance();
     ASSERT_EQ(h.bridge.dac_output(), 250);
-    h.bridge.advance();
-    ASSERT_EQ(h.bridge.dac_output(), 250) << "held over the gap";
-    if (corrupt) {
-      std::vector<std::int16_t> zeros(kBlock, 0);
-      std::vector<std::uint8_t> b(dsk::kMaxFrameBytes);
-      b.resize(dsk::encode_dac(b, h.seq++, h.bridge.sample_index() + kBlock, zeros));
-      b[20] ^= 0x01;
-      h.send(b);
-    } else {
-      h.dac(h.bridge.sample_index() - kBlock, 0);  // late: dropped, and reported
+    std::vector<std::int16_t> zeros(kBlock, 0);
+    std::vector<std::uint8_t> b(dsk::kMaxFrameBytes);
+    switch (ev) {
+      case Event::kLateDac:
+        h.dac(h.bridge.sample_index() - kBlock, 0);  // dropped as late, and reported
+        break;
+      case Event::kCorrupted:
+        b.resize(dsk::encode_dac(b, h.seq++, at + 2 * kBlock, zeros));
+        b[20] ^= 0x01;
+        h.send(b);
+        break;
+      case Event::kSequenceGap:  // a DAC_HOLD block far ahead, after a frame that never came
+        h.seq++;
+        h.dac(at + 20 * kBlock, 270, kBlock, dsk::FrameType::kDacHold);
+        break;
+      case Event::kOtherVersion:
+        b.resize(dsk::encode_dac(b, h.seq++, at + 2 * kBlock, zeros));
+        ASSERT_TRUE(dsk::set_frame_version(b, 2));
+        h.send(b);
+        break;
     }
     h.bridge.advance();
-    EXPECT_EQ(h.bridge.dac_output(), 0) << (corrupt ? "corrupted frame" : "late DAC block");
+    EXPECT_EQ(h.bridge.dac_output(), 260) << "a scheduled value is still applied";
+    h.bridge.advance();
+    EXPECT_EQ(h.bridge.dac_output(), 0) << "held after the event";
   }
 }
 

@@ -83,7 +83,7 @@ void Bridge::receive(std::span<const std::uint8_t> bytes) {
       if (ev == dsk::ParseEvent::kFrame) {
         handle(f);
       } else if (ev == dsk::ParseEvent::kVersionMismatch) {
-        hold_now_ = false;  // a frame it cannot read may have been the host's zeros
+        end_hold();  // a frame it cannot read may have been the host's zeros
         send_error(dsk::ErrorCode::kVersionMismatch, f.header.version, 0);
       }
     }
@@ -95,7 +95,7 @@ void Bridge::receive(std::span<const std::uint8_t> bytes) {
         static_cast<std::uint32_t>(pc.bytes_discarded - stream_base_discarded_);
     if (pc.crc_errors + pc.bad_headers > crc_seen_) {
       crc_seen_ = pc.crc_errors + pc.bad_headers;
-      hold_now_ = false;  // the frame lost may have been the host's zeros
+      end_hold();  // the frame lost may have been the host's zeros
       if (!crc_reported_ && streaming_) {
         send_error(dsk::ErrorCode::kCrc, static_cast<std::uint32_t>(pc.bytes_discarded),
                    next_sample_);
@@ -111,7 +111,7 @@ void Bridge::handle(const dsk::Frame& f) {
   if (have_rx_seq_ && f.header.seq != static_cast<std::uint16_t>(rx_seq_ + 1) &&
       (f.header.type == dsk::FrameType::kDac || f.header.type == dsk::FrameType::kDacHold)) {
     ++counters_.sequence_gaps;
-    hold_now_ = false;  // the frames missing may have been the host's zeros
+    end_hold();  // the frames missing may have been the host's zeros
     send_error(dsk::ErrorCode::kSequenceGap, static_cast<std::uint16_t>(f.header.seq - rx_seq_ - 1),
                next_sample_);
   }
@@ -182,11 +182,18 @@ void Bridge::on_config(const dsk::Config& c) {
   send_hello();
 }
 
+void Bridge::end_hold() noexcept {
+  // Ends the hold now and for every DAC_HOLD value already scheduled: those are still applied
+  // at their index, but a gap after them is zero.
+  hold_now_ = false;
+  if (++hold_epoch_ == 0) hold_epoch_ = 1;
+}
+
 void Bridge::on_dac(const dsk::Frame& f) {
   if (!streaming_) return;
   // A DAC block ends any hold when it arrives, late or not: the host has stopped asking for it
   // (a fault's zeros, the stop ramp, a pulse), and its values are dropped if late.
-  if (f.header.type == dsk::FrameType::kDac) hold_now_ = false;
+  if (f.header.type == dsk::FrameType::kDac) end_hold();
   const std::size_t n = f.payload.size() / 2;
   const std::uint64_t at = f.header.sample_index;
   if (at < next_sample_) {
@@ -210,7 +217,7 @@ void Bridge::on_dac(const dsk::Frame& f) {
   for (std::size_t i = 0; i < n; ++i) {
     const std::uint64_t s = at + i;
     dac_value_[s % kSchedule] = codes[i];
-    dac_hold_[s % kSchedule] = hold;
+    dac_hold_[s % kSchedule] = hold ? hold_epoch_ : 0;
     dac_tag_[s % kSchedule] = s + 1;
   }
   ++counters_.dac_blocks;
@@ -224,7 +231,7 @@ std::int16_t Bridge::dac_for(std::uint64_t n) {
     timed_out_ = false;
     last_valid_ = n;
     dac_now_ = dac_value_[slot];
-    hold_now_ = dac_hold_[slot] != 0;
+    hold_now_ = dac_hold_[slot] == hold_epoch_;
     return dac_now_;
   }
   // No value for this sample. After a DAC block: zero, never the last value (holding would

@@ -10,9 +10,10 @@
 //     possible), answers HELLO (streaming), then sends one ADC block per block of samples;
 //   - DAC blocks are applied at their sample index; a block that arrives after its index is
 //     dropped whole (ERROR late_dac); a sample without a value is output as zero, or as the
-//     last value if that came in a DAC_HOLD block (counted as a held sample either way), and
-//     after dac_timeout samples without any value the output is zero and the bridge reports
-//     that the host is gone (ERROR dac_timeout) until DAC blocks return;
+//     last value if that came in a DAC_HOLD block (at most kMaxHoldSamples; a DAC block or a
+//     lost host frame ends it; counted as a held sample either way), and after dac_timeout
+//     samples without any value the output is zero and the bridge reports that the host is
+//     gone (ERROR dac_timeout) until DAC blocks return;
 //   - corrupted host frames are skipped (ERROR crc, at most one per tick), host sequence gaps
 //     are reported (ERROR sequence_gap);
 //   - a HEARTBEAT with the counters every heartbeat_period.
@@ -85,6 +86,7 @@ class Bridge {
   void handle(const rt::dsk::Frame& f);
   void on_config(const rt::dsk::Config& c);
   void on_dac(const rt::dsk::Frame& f);
+  void end_hold() noexcept;
   std::int16_t dac_for(std::uint64_t n);
   void send_hello();
   void send_error(rt::dsk::ErrorCode code, std::uint32_t detail, std::uint64_t index);
@@ -114,7 +116,10 @@ class Bridge {
   // DAC schedule: value and tag (sample index + 1; 0 = empty) per sample, modulo kSchedule.
   std::vector<std::int16_t> dac_value_;
   std::vector<std::uint64_t> dac_tag_;
-  std::vector<std::uint8_t> dac_hold_;  // the value came in a DAC_HOLD block
+  // The hold epoch the value was scheduled in if it came in a DAC_HOLD block, else 0. A value
+  // may be held over a gap only while its epoch is current; end_hold() starts a new one.
+  std::vector<std::uint32_t> dac_hold_;
+  std::uint32_t hold_epoch_ = 1;
   bool dac_seen_ = false;
   bool timed_out_ = false;
   std::uint64_t last_valid_ = 0;
