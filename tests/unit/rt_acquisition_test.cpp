@@ -12,6 +12,7 @@
 #include <functional>
 #include <memory>
 #include <span>
+#include <utility>
 #include <vector>
 
 #include "rt/loop.hpp"
@@ -106,6 +107,24 @@ class GapRecorder final : public Backend {
   SimBackend& inner_;
 };
 
+// The loop of the rigs below, as the daemon configures it over `cavity` (reached through
+// `device`, which may wrap it), in synchronous free run with a 20 ms stop ramp, armed with
+// guided2; and the bound on its acquisition in blocks.
+struct ArmedLoop {
+  std::unique_ptr<Loop> loop;
+  std::int64_t max_blocks = 0;
+};
+ArmedLoop arm_guided2(const SimBackend& cavity, Backend& device, LoopOptions& lo) {
+  lo.pacing = Pacing::kFreeRun;
+  lo.telemetry_decimation = 0;
+  lo.ramp_down_s = 0.02;
+  const lock::ControllerOptions co = calibrated_for(cavity, lo);
+  auto loop = std::make_unique<Loop>(lo, lock::prepare(co, lock::ServoOptions{}), device);
+  loop->controller().arm(lock::Strategy::kGuided2, kRatio, lock::Mode::kLock);
+  return {std::move(loop),
+          static_cast<std::int64_t>(kMaxSimSeconds * co.sample_rate_hz / lo.block_size)};
+}
+
 // A loop over the simulated cavity behind a GapRecorder, run through a guided2 acquisition to
 // 10 ms into the lock, checking every block's gap policy against the state it ends in.
 struct GapRig {
@@ -116,14 +135,8 @@ struct GapRig {
   std::int64_t held = 0, pulses = 0, wrong = 0, locked_blocks = 0;
 
   GapRig() {
-    lo.pacing = Pacing::kFreeRun;
-    lo.telemetry_decimation = 0;
-    lo.ramp_down_s = 0.02;
-    const lock::ControllerOptions co = calibrated_for(cavity, lo);
-    loop = std::make_unique<Loop>(lo, lock::prepare(co, lock::ServoOptions{}), backend);
-    loop->controller().arm(lock::Strategy::kGuided2, kRatio, lock::Mode::kLock);
-    const auto blocks =
-        static_cast<std::int64_t>(kMaxSimSeconds * co.sample_rate_hz / lo.block_size);
+    ArmedLoop a = arm_guided2(cavity, backend, lo);
+    loop = std::move(a.loop);
     loop->run_until(
         [&](Loop& l) {
           const lock::State s = l.controller().state();
@@ -135,7 +148,7 @@ struct GapRig {
           locked_blocks += s == lock::State::kLocked ? 1 : 0;
           return locked_blocks >= 100;  // 10 ms into the lock
         },
-        blocks);
+        a.max_blocks);
   }
 };
 
@@ -184,18 +197,13 @@ struct LockedRig {
   bool locked = false;
 
   LockedRig() {
-    lo.pacing = Pacing::kFreeRun;
-    lo.telemetry_decimation = 0;
-    lo.ramp_down_s = 0.02;
-    const lock::ControllerOptions co = calibrated_for(backend, lo);
-    loop = std::make_unique<Loop>(lo, lock::prepare(co, lock::ServoOptions{}), backend);
-    loop->controller().arm(lock::Strategy::kGuided2, kRatio, lock::Mode::kLock);
-    const auto blocks =
-        static_cast<std::int64_t>(kMaxSimSeconds * co.sample_rate_hz / lo.block_size);
+    ArmedLoop a = arm_guided2(backend, backend, lo);
+    loop = std::move(a.loop);
     locked = loop->run_until([](Loop& l) { return l.controller().state() == lock::State::kLocked; },
-                             blocks);
+                             a.max_blocks);
     // 20 ms into the lock: the servo holds the cavity with a live command.
-    loop->run_blocks(static_cast<std::int64_t>(0.02 * co.sample_rate_hz / lo.block_size));
+    loop->run_blocks(
+        static_cast<std::int64_t>(0.02 * backend.info().sample_rate_hz / lo.block_size));
     loop->set_sample_hook([this](const TelemetryFrame& f) { out_V.push_back(f.out_V); });
   }
 };
