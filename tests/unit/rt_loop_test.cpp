@@ -249,21 +249,27 @@ TEST(Loop, StopLeavesZeroOnTheDacAndTheControllerDisarmed) {
   for (auto code : backend.written.back()) EXPECT_EQ(code, 0);
 }
 
+// Runs the loop on its RT thread for `d`, then stops it; returns the thread's id.
+pid_t run_on_rt_thread(Loop& loop, std::chrono::milliseconds d) {
+  RtThread thread(loop);
+  thread.start();
+  std::this_thread::sleep_for(d);
+  thread.request_stop();
+  thread.join();
+  return thread.tid();
+}
+
 TEST(RtThread, PacesBlocksOnTheAbsoluteGridWithoutPrivileges) {
   ScriptedBackend backend;
   backend.record_writes = false;
   auto loop = std::make_unique<Loop>(unprivileged(), default_config(), backend);
-  RtThread thread(*loop);
-  thread.start();
-  std::this_thread::sleep_for(std::chrono::milliseconds(100));
-  thread.request_stop();
-  thread.join();
+  const pid_t tid = run_on_rt_thread(*loop, std::chrono::milliseconds(100));
   const LoopStatus s = loop->status();
   // 100 ms at 100 us per block is 1000 blocks; allow for a loaded, shared machine.
   EXPECT_GT(s.cycles + s.missed_blocks, 700U);
   EXPECT_LT(s.cycles, 1300U);
   EXPECT_GT(loop->wake_latency().count(), 0U);
-  EXPECT_NE(thread.tid(), 0);
+  EXPECT_NE(tid, 0);
 }
 
 TEST(RtThread, AStallBeyondTheMissedBlockLimitEntersTheSafeState) {
@@ -274,11 +280,7 @@ TEST(RtThread, AStallBeyondTheMissedBlockLimitEntersTheSafeState) {
   LoopOptions o = unprivileged();
   o.missed_block_limit = 10;
   auto loop = std::make_unique<Loop>(o, default_config(), backend);
-  RtThread thread(*loop);
-  thread.start();
-  std::this_thread::sleep_for(std::chrono::milliseconds(30));
-  thread.request_stop();
-  thread.join();
+  run_on_rt_thread(*loop, std::chrono::milliseconds(30));
   const LoopStatus s = loop->status();
   EXPECT_TRUE(s.safe_state);
   EXPECT_EQ(s.fault, lock::FaultCode::kOverrun);
@@ -300,11 +302,7 @@ TEST(RtThread, ExecTimeOnADevicePacedLoopLeavesOutTheWaitForTheDevice) {
   LoopOptions o = unprivileged();
   o.ramp_down_s = 0.0;  // the stop ramp would take a block per sample step at this pace
   auto loop = std::make_unique<Loop>(o, default_config(), backend);
-  RtThread thread(*loop);
-  thread.start();
-  std::this_thread::sleep_for(std::chrono::milliseconds(60));
-  thread.request_stop();
-  thread.join();
+  run_on_rt_thread(*loop, std::chrono::milliseconds(60));
   const Percentiles x = loop->exec_time().percentiles();
   ASSERT_GE(x.count, 10U);
   EXPECT_LT(x.p50_us, 1000.0) << "the 2 ms read wait counted as work";
