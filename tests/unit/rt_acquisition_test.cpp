@@ -206,6 +206,15 @@ struct LockedRig {
         static_cast<std::int64_t>(0.02 * backend.info().sample_rate_hz / lo.block_size));
     loop->set_sample_hook([this](const TelemetryFrame& f) { out_V.push_back(f.out_V); });
   }
+
+  // Runs 10 more blocks and returns the largest |command| of every sample recorded so far:
+  // what a fault or a stop must take away.
+  double live_command() {
+    loop->run_blocks(10);
+    double m = 0.0;
+    for (double v : out_V) m = std::max(m, std::fabs(v));
+    return m;
+  }
 };
 
 // The output is never left driven by a fault: from the sample the fault is taken on, every
@@ -213,10 +222,8 @@ struct LockedRig {
 TEST(Acquisition, AFaultWhileLockedZeroesTheOutputAtOnce) {
   LockedRig r;
   ASSERT_TRUE(r.locked) << "no lock within " << kMaxSimSeconds << " s (seed " << kSeed << ")";
-  r.loop->run_blocks(10);
-  double before = 0.0;
-  for (double v : r.out_V) before = std::max(before, std::fabs(v));
-  ASSERT_GT(before, 1e-4) << "the locked servo's command was already zero: nothing to test";
+  ASSERT_GT(r.live_command(), 1e-4)
+      << "the locked servo's command was already zero: nothing to test";
   Command fault;
   fault.kind = CommandKind::kFault;
   ASSERT_TRUE(r.loop->rings().commands.push_to_rt(fault));
@@ -231,10 +238,8 @@ TEST(Acquisition, AFaultWhileLockedZeroesTheOutputAtOnce) {
 TEST(Acquisition, StopWhileLockedRampsTheCommandToZero) {
   LockedRig r;
   ASSERT_TRUE(r.locked) << "no lock within " << kMaxSimSeconds << " s (seed " << kSeed << ")";
-  r.loop->run_blocks(10);
-  double held = 0.0;
-  for (double v : r.out_V) held = std::max(held, std::fabs(v));
-  ASSERT_GT(held, 1e-4) << "the locked servo's command was already zero: nothing to test";
+  ASSERT_GT(r.live_command(), 1e-4)
+      << "the locked servo's command was already zero: nothing to test";
   r.out_V.clear();
   r.loop->ramp_down_and_stop();
   const double ramp_samples = r.lo.ramp_down_s * r.backend.info().sample_rate_hz;
