@@ -180,6 +180,7 @@ Cavity::Cavity(const CavityOptions& o, std::uint64_t seed)
   x_prev_ = o_.length_offset_m + xf;
   p_ = std::polar(1.0, k_phase_ * x_prev_);
   truth_x_ = x_prev_;
+  truth_xf_ = xf;
   truth_vf_ = o_.seismic_enabled ? s.v_m_s : 0.0;
   truth_af_ = o_.seismic_enabled ? s.a_m_s2 : 0.0;
   seismic_x_m_ = xf;
@@ -391,6 +392,7 @@ Cavity::Cavity(const CavityOptions& o, std::uint64_t seed)
   // What truth() needs of this sample (next_ is overwritten below).
   ++steps_;
   truth_x_ = x;
+  truth_xf_ = n.xf;
   truth_vf_ = n.vf;
   truth_af_ = n.af;
   truth_a_act_ = n.a_act;
@@ -429,6 +431,8 @@ Truth Cavity::truth() const noexcept {
   Truth t;
   t.t_s = static_cast<double>(steps_) * dt_;
   t.x_total_m = truth_x_;
+  t.x_free_m = truth_xf_;
+  t.x_actuated_m = xp_;
   t.x_m = truth_x_ - half_wavelength_ * round_nearest(truth_x_ * inv_half_wavelength_);
   t.v_m_s = truth_vf_ + vp_;
   t.a_own_m_s2 = truth_af_ - pend_damp_ * vp_ - pend_w0sq_ * xp_;
@@ -459,6 +463,7 @@ void Cavity::set_imposed_motion(const ImposedMotion& m) noexcept {
   p_ = std::polar(1.0, k_phase_ * x_prev_);
   // truth() now reads the trajectory's start.
   truth_x_ = x_prev_;
+  truth_xf_ = m.x0_m;
   truth_vf_ = m.v_m_s;
   truth_af_ = m.a_m_s2;
   prepare();
@@ -470,6 +475,7 @@ void Cavity::clear_imposed_motion() noexcept {
   x_prev_ = o_.length_offset_m + seismic_x_m_ + xp_;
   p_ = std::polar(1.0, k_phase_ * x_prev_);
   truth_x_ = x_prev_;
+  truth_xf_ = seismic_x_m_;
   truth_vf_ = seismic_v_m_s_;
   truth_af_ = seismic_a_m_s2_;
   prepare();

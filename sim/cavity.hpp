@@ -12,7 +12,9 @@
 //    (180e-6 m/s^2 per V static by default: full range 10 V <-> 1800e-6 m/s^2).
 // 3. Suspension: the actuated length x_p obeys x_p'' = a_act - (w0/Q) x_p' - w0^2 x_p, discretised
 //    exactly for a_act held over the sample. The free motion (SeismicModel, or an imposed
-//    trajectory) adds on top: x_total = length_offset + x_free + x_p.
+//    trajectory) adds on top: x_total = length_offset + x_free + x_p. x_free is the acquired
+//    cavity's own seismic motion minus that of the reference cavity the laser follows
+//    (seismic.hpp, The reference cavity); the actuator pushes only the acquired cavity.
 // 4. Optics, the round-trip recursion at 2L/c, not at the sample rate:
 //        E_k = t1 E_in + r1 r2 e^{i phi(t_k)} E_{k-1},   phi = 4 pi x_total / lambda,
 //    with t_k on the round-trip grid (2.5 round trips per sample by default). This is the
@@ -116,6 +118,9 @@ struct Truth {
   double a_own_m_s2 = 0.0;  // seismic + suspension acceleration, actuator excluded [m/s^2]
   double a_act_m_s2 = 0.0;  // actuator acceleration applied over the latest sample [m/s^2]
   double x_total_m = 0.0;   // length deviation from the resonance at x = 0 [m]
+  // x_total_m = length_offset + x_free_m + x_actuated_m (each rounded once):
+  double x_free_m = 0.0;      // free motion: own seismic minus the reference cavity's [m]
+  double x_actuated_m = 0.0;  // the suspension's response to the actuator [m]
 };
 
 // A kinematic trajectory that replaces the seismic free motion (passage studies, tests):
@@ -283,7 +288,7 @@ class Cavity {
   // What truth() is computed from: the step count, the length at the latest sample and the
   // free motion and actuator acceleration of that sample (the suspension is xp_, vp_).
   std::uint64_t steps_ = 0;
-  double truth_x_ = 0.0, truth_vf_ = 0.0, truth_af_ = 0.0, truth_a_act_ = 0.0;
+  double truth_x_ = 0.0, truth_xf_ = 0.0, truth_vf_ = 0.0, truth_af_ = 0.0, truth_a_act_ = 0.0;
   OpticalSignals sig_{};
 };
 

@@ -56,8 +56,8 @@ constexpr std::array kParams{
     P{"portable_arithmetic", "",
       "no fused multiply-add in the per-sample arithmetic (the same bits with and without FMA)",
       &O::portable_arithmetic, 0, 1},
-    P{"seismic_velocity_rms_m_s", "m/s", "rms free length velocity", &O::seismic_velocity_rms_m_s,
-      0, 1e-3},
+    P{"seismic_velocity_rms_m_s", "m/s", "rms free length velocity of this cavity alone",
+      &O::seismic_velocity_rms_m_s, 0, 1e-3},
     P{"seismic_microseism_hz", "Hz", "microseismic peak of the free motion",
       &O::seismic_microseism_hz, 0.01, 10},
     P{"seismic_microseism_q", "1", "quality factor of the microseismic peak",
@@ -72,6 +72,10 @@ constexpr std::array kParams{
       &O::seismic_noise_rate_hz, 100, 1e6},
     P{"length_offset_m", "m", "static length offset from a resonance", &O::length_offset_m, -1e-3,
       1e-3},
+    P{"reference_cavity_level", "1",
+      "free motion of the reference cavity the laser follows, relative to this cavity's (0: a "
+      "stable laser)",
+      &O::reference_cavity_level, 0, 10},
 };
 
 }  // namespace
@@ -89,6 +93,7 @@ SeismicParams seismic_params(const CavityOptions& o) {
   p.pendulum_weight = o.seismic_pendulum_weight;
   p.pendulum_pole_hz = o.seismic_pendulum_pole_hz;
   p.noise_rate_hz = o.seismic_noise_rate_hz;
+  p.reference_level = o.reference_cavity_level;
   return p;
 }
 

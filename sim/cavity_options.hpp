@@ -45,8 +45,10 @@ struct CavityOptions {
   double pendulum_q = 10.0;             // suspension quality factor [1], [0.5, 1e7]
 
   // --- free motion ---
-  bool seismic_enabled = true;               // seismic free motion on
-  double seismic_velocity_rms_m_s = 3.6e-6;  // rms of the free length velocity [m/s], [0, 1e-3]
+  bool seismic_enabled = true;  // seismic free motion on
+  // rms of the acquired cavity's own free length velocity [m/s], [0, 1e-3]; the readout sees
+  // sqrt(1 + reference_cavity_level^2) times it (seismic.hpp, The reference cavity)
+  double seismic_velocity_rms_m_s = 3.7e-6;
   double seismic_microseism_hz = 0.255;      // microseismic peak [Hz], [0.01, 10]
   double seismic_microseism_q = 10.0;        // its quality factor [1], [0.5, 1000]
   double seismic_microseism_pole_hz = 0.45;  // extra pole of that component [Hz], [0.01, 1000]
@@ -54,6 +56,10 @@ struct CavityOptions {
   double seismic_pendulum_pole_hz = 1.0;  // extra pole of the pendulum component [Hz], [0.01, 1000]
   double seismic_noise_rate_hz = 20e3;    // held driving noise [Hz], [100, 1e6], divides the rate
   double length_offset_m = 0.0;  // static length offset from a resonance [m], [-1e-3, 1e-3]
+  // The laser follows a second, identical suspended cavity: the amplitude of that reference
+  // cavity's free motion relative to this one's, an independent realisation of the same model
+  // entering the optical phase with the opposite sign; 0 = a perfectly stable laser [1], [0, 10]
+  double reference_cavity_level = 1.0;
 
   // --- numerics ---
   // true: round every product and sum of the per-sample arithmetic, never a fused multiply-add,

@@ -26,14 +26,66 @@ double crossing(const std::vector<double>& dt, const std::vector<double>& y, dou
   return kNaN;
 }
 
-double percentile(std::vector<double> v, double q) {
-  if (v.empty()) return kNaN;
-  std::sort(v.begin(), v.end());
-  const auto k = static_cast<std::size_t>(std::floor(q * static_cast<double>(v.size() - 1)));
-  return v[k];
+// Speed statistics with weights w (summing to 1): the weighted mean, the fraction of weight
+// below 2 um/s and the weighted quantiles (the smallest speed whose cumulative weight reaches q).
+PassageSpeeds weighted_speeds(const std::vector<double>& speed, const std::vector<double>& w) {
+  PassageSpeeds r;
+  std::vector<std::size_t> order(speed.size());
+  for (std::size_t i = 0; i < order.size(); ++i) order[i] = i;
+  std::sort(order.begin(), order.end(),
+            [&speed](std::size_t a, std::size_t b) { return speed[a] < speed[b]; });
+  double mean = 0, below = 0, cum = 0;
+  r.p95_m_s = r.p99_m_s = kNaN;
+  for (const std::size_t i : order) {
+    mean += w[i] * speed[i];
+    if (speed[i] < 2e-6) below += w[i];
+    cum += w[i];
+    if (std::isnan(r.p95_m_s) && cum >= 0.95 - 1e-12) r.p95_m_s = speed[i];
+    if (std::isnan(r.p99_m_s) && cum >= 0.99 - 1e-12) r.p99_m_s = speed[i];
+  }
+  r.mean_m_s = mean;
+  r.fraction_below_2um_s = below;
+  return r;
 }
 
 }  // namespace
+
+PassageStatistics passage_statistics(const std::vector<double>& t_s,
+                                     const std::vector<double>& speed_m_s) {
+  if (t_s.size() != speed_m_s.size())
+    throw std::invalid_argument("passage_statistics: as many times as speeds");
+  PassageStatistics r;
+  r.count = static_cast<int>(t_s.size());
+  if (t_s.size() < 2) {
+    r.all = r.first_after_random_moment = {kNaN, kNaN, kNaN, kNaN};
+    return r;
+  }
+  // Every passage once; or each passage after the first weighted by the gap before it (the
+  // first has no gap inside the record).
+  const std::size_t n = t_s.size();
+  std::vector<double> all(n, 1.0 / static_cast<double>(n));
+  r.all = weighted_speeds(speed_m_s, all);
+  const double span = t_s.back() - t_s.front();
+  std::vector<double> gap(n, 0.0);
+  for (std::size_t k = 1; k < n; ++k) gap[k] = (t_s[k] - t_s[k - 1]) / span;
+  r.first_after_random_moment = weighted_speeds(speed_m_s, gap);
+  return r;
+}
+
+Passages find_passages(const std::vector<double>& x_m, const std::vector<double>& v_m_s,
+                       double dt_s, double half_wavelength_m) {
+  Passages p;
+  for (std::size_t i = 1; i < x_m.size(); ++i) {
+    const double k0 = std::floor(x_m[i - 1] / half_wavelength_m);
+    const double k1 = std::floor(x_m[i] / half_wavelength_m);
+    if (k0 == k1) continue;
+    const double line = half_wavelength_m * std::max(k0, k1);
+    const double f = (line - x_m[i - 1]) / (x_m[i] - x_m[i - 1]);
+    p.t_s.push_back((static_cast<double>(i - 1) + f) * dt_s);
+    p.speed_m_s.push_back(0.5 * std::fabs(v_m_s[i - 1] + v_m_s[i]));
+  }
+  return p;
+}
 
 ResidualStudyResult residual_study(const CavityOptions& o, std::uint64_t seed,
                                    const ResidualStudyOptions& s) {
@@ -113,28 +165,8 @@ ResidualStudyResult residual_study(const CavityOptions& o, std::uint64_t seed,
   }
   r.r2_short_slope = cnt >= 2 ? (cnt * sly - sl * sy) / (cnt * sll - sl * sl) : kNaN;
 
-  // Passages: x crosses a resonance k lambda/2, so floor(x / (lambda/2)) changes between samples.
-  const double half = 0.5 * o.wavelength_m;
-  std::vector<double> speeds;
-  for (std::size_t i = 1; i < n; ++i) {
-    const double k0 = std::floor(x[i - 1] / half);
-    const double k1 = std::floor(x[i] / half);
-    if (k0 != k1) speeds.push_back(0.5 * std::fabs(v[i - 1] + v[i]));
-  }
-  r.passages = static_cast<int>(speeds.size());
-  if (!speeds.empty()) {
-    double sum = 0;
-    int above = 0;
-    for (double sp : speeds) {
-      sum += sp;
-      if (sp > 2e-6) ++above;
-    }
-    r.passage_mean_speed_m_s = sum / static_cast<double>(speeds.size());
-    r.passage_fraction_above_2um_s =
-        static_cast<double>(above) / static_cast<double>(speeds.size());
-    r.passage_p95_speed_m_s = percentile(speeds, 0.95);
-    r.passage_p99_speed_m_s = percentile(speeds, 0.99);
-  }
+  const Passages p = find_passages(x, v, dt_rec, 0.5 * o.wavelength_m);
+  r.passages = passage_statistics(p.t_s, p.speed_m_s);
   return r;
 }
 

@@ -14,12 +14,13 @@
 //   10
 //
 // with w_c1 = 2 pi 0.45 Hz, w_c2 = 2 pi 1 Hz, g = 1.25 (relative weight, amplitude), and G set so
-// that the rms velocity is 3.6 um/s. The one-sided displacement ASD is
+// that the rms velocity of one cavity is 3.7 um/s (5.2 um/s for the difference of two: The
+// reference cavity). The one-sided displacement ASD is
 // sqrt(2) G sqrt(|H_ms|^2 + g^2 |H_p|^2) (design_asd_m_rtHz()): flat below the 0.255 Hz
 // microseismic peak, falling as 1/f^2 just above it and as 1/f^3 above ~0.5 Hz, with the
 // suspension's 1 Hz resonance on top; the velocity power sits below 1 Hz.
 //
-// Why this shape: it is what the calibration targets of docs (cavity-model.md) require of the
+// Why this shape: it is what the calibration targets (docs/cavity-model.md) require of the
 // residual study (guided-lock.md Section 8), and each feature maps to one target:
 //   - velocity dominated by the 0.255 Hz microseism: its correlation sets R1 = 1 near 0.58 s;
 //   - the 1 Hz pendulum mode decorrelates the acceleration within a few hundred ms, so R2
@@ -29,12 +30,18 @@
 //     pendulum on 1/f^2 ground motion would give) makes R2 ~ dt^2 and the acceleration too
 //     predictable; keeping 1/f^2 up to 1 Hz (the spec's coarse description) gives
 //     sigma_a / sigma_v ~ 5 /s and R1 = 1 near 0.3 s, missing the targets. The targets win.
-//   - the 3.6 um/s rms velocity gives, for a Gaussian process, Rayleigh-distributed speeds at
-//     resonance passages with mean sigma_v sqrt(pi/2) = 4.5 um/s, 1 % above 11 um/s and 86 %
-//     above 2 um/s.
+//   - the level sets the passage speeds. The target (about 4.5 um/s) is the mean speed of the
+//     first passage after a random moment, which is what the method's deceleration test met
+//     (it armed at a random time): a passage is that one for every moment in the dwell before
+//     it, and slow passages follow long dwells, so this mean is about 0.7 of the mean over all
+//     passages (Rice: Rayleigh-distributed, mean sigma_v sqrt(pi/2)). With the reference cavity
+//     in, sigma_v = sqrt(2) 3.7 um/s = 5.2 um/s: all passages 6.6 um/s on average, the first
+//     after a random moment 4.5 um/s (8 seeds of 1000 s at 3.6 um/s gave 4.38 um/s, scaled
+//     linearly), 95 % of those below ~10 um/s (guidelock-sim residual, docs/cavity-model.md).
+//     The shape, and so every R target, does not depend on the level.
 // The shape parameters were fitted with the closed-form R_k(dt) = sqrt(int S_v |H_k|^2 df /
 // sigma_v^2), H_1 = 1 - e^{i w dt}, H_2 = 1 + i w dt - e^{i w dt}, then checked in the time
-// domain with `guidelock-sim residual` (docs/cavity-model-notes.md).
+// domain with `guidelock-sim residual` (docs/cavity-model.md).
 //
 //
 // ## Discretisation
@@ -56,9 +63,27 @@
 // rounding of x itself), 3e-14 of the rms velocity and 1.3e-9 of the rms acceleration. hold =
 // 1 is the exact per-sample discretisation. A seed reproduces a run bit for bit.
 //
+// ## The reference cavity
+//
+// The laser is stabilised to a second, identical suspended cavity, so its frequency follows that
+// cavity's length: delta nu / nu = -delta L_ref / L. Relative to the laser, the acquired cavity's
+// length then moves by delta L_eff = delta L - delta L_ref (equal lengths), and that difference
+// is what the PDH readout sees. The reference's motion is a second, independent realisation of
+// the same filters (its own noise stream), with amplitude `reference_level` times this cavity's
+// (1 by default: identical cavities on the same ground; 0: a perfectly stable laser). The two
+// are independent (no correlation is modelled: the two arms of the method's prototype stand 300 m
+// apart, where the microseism above 0.1 Hz is largely incoherent), so the effective motion has
+// the same spectral shape and sqrt(1 + level^2) times the amplitude; design_*() describe it.
+// Only the acquired cavity's mirror is pushed by the actuator (the Cavity adds that on top).
+//
+// The per-sample cost does not grow with the reference: the two cavities share the hold blocks,
+// so the block's Taylor polynomial is formed once for the difference, and next() evaluates one
+// polynomial as before. At the block boundaries the reference costs a second pair of 3x3
+// products and two more deviates.
+//
 // Cost: two normal deviates (drawn in blocks, NormalStream) and two 3x3 products per hold
-// block, and per sample one Horner evaluation of x, v and a. Real-time safe after construction:
-// next() is noexcept and allocation-free.
+// block and cavity, and per sample one Horner evaluation of x, v and a. Real-time safe after
+// construction: next() is noexcept and allocation-free.
 #pragma once
 
 #include <array>
@@ -69,7 +94,7 @@
 namespace gl::sim {
 
 struct SeismicParams {
-  double velocity_rms_m_s = 3.6e-6;  // rms of dx/dt [m/s]
+  double velocity_rms_m_s = 3.7e-6;  // rms of dx/dt of this cavity alone [m/s]
   double microseism_hz = 0.255;      // microseismic peak [Hz]
   double microseism_q = 10.0;        // its quality factor [1]
   double microseism_pole_hz = 0.45;  // extra pole of the microseismic component [Hz]
@@ -78,6 +103,9 @@ struct SeismicParams {
   double pendulum_weight = 1.25;  // amplitude of the pendulum component relative to the other [1]
   double pendulum_pole_hz = 1.0;  // extra pole of the pendulum component [Hz]
   double noise_rate_hz = 20e3;    // rate of the held driving noise [Hz] (see Discretisation)
+  // Amplitude of the reference cavity's free motion relative to this cavity's, subtracted from
+  // it (The reference cavity); 0 = the laser is perfectly stable [1].
+  double reference_level = 1.0;
 };
 
 class SeismicModel {
@@ -109,15 +137,22 @@ class SeismicModel {
     return s_.x_m;
   }
 
+  // The effective motion: this cavity's own minus the reference cavity's.
   const State& state() const noexcept { return s_; }
+  // The reference cavity's motion at the same instant (computed on demand; zero when its level
+  // is 0). state() + reference_state() is this cavity's own motion.
+  State reference_state() const noexcept;
 
   // Samples per held noise value, and the truncation bound of the samples inside a block.
   int hold() const noexcept { return hold_; }
   const HoldErrorBound& hold_error_bound() const noexcept { return bound_; }
 
-  // One-sided displacement amplitude spectral density of the design [m/sqrt(Hz)].
+  // One-sided displacement amplitude spectral density of the design [m/sqrt(Hz)], of the
+  // effective motion; reference_asd_m_rtHz() is the reference cavity's alone.
   double design_asd_m_rtHz(double f_hz) const;
-  // Stationary rms of displacement [m], velocity [m/s] and acceleration [m/s^2] of the design.
+  double reference_asd_m_rtHz(double f_hz) const;
+  // Stationary rms of displacement [m], velocity [m/s] and acceleration [m/s^2] of the design
+  // (the effective motion).
   double design_rms_x_m() const noexcept { return rms_[0]; }
   double design_rms_v_m_s() const noexcept { return rms_[1]; }
   double design_rms_a_m_s2() const noexcept { return rms_[2]; }
@@ -139,32 +174,49 @@ class SeismicModel {
     s_.a_m_s2 = a;
   }
 
-  // The exact state at the block boundary, then the next held input and start_block().
+  // One cavity's filters: the two components side by side (lanes), their state z = (y, y',
+  // y'') at the block start, the held input u (variance 1/T) and its noise stream.
+  struct Filters {
+    Filters(std::uint64_t seed, std::uint64_t stream) noexcept : rng(seed, stream) {}
+    NormalStream rng;
+    Lanes z[3]{};
+    Lanes u{};
+  };
+  // x, v, a, jerk and snap at the block start of one cavity's filters, with the gains `gain`.
+  struct Derivatives {
+    double x, v, a, j, s;
+  };
+  Derivatives derivatives(const Filters& c, Lanes gain) const noexcept;
+  // The exact state of one cavity's filters at the block boundary, and its next held input.
+  void advance(Filters& c) noexcept;
+  // The exact states at the block boundary, then the next held inputs and start_block().
   void next_block() noexcept;
-  // s_ and the block's polynomials from z_ and u_.
+  // s_ and the block's polynomials from the filters' z and u.
   void start_block() noexcept;
 
   SeismicParams p_;
-  NormalStream rng_;
   int hold_ = 1;
   int k_ = 0;        // sample index inside the block
   double dt_ = 0.0;  // sample period [s]
   // Per component (lane): the transition matrix over a block, row-major 3x3, and its input
-  // column; the state z = (y, y', y'') at the block start; the held input u (variance 1/T); the
-  // companion coefficients (c0, c1, c2) of y''' = u - c0 y - c1 y' - c2 y''.
+  // column; the companion coefficients (c0, c1, c2) of y''' = u - c0 y - c1 y' - c2 y''.
   Lanes f_[9]{};
   Lanes gamma_[3]{};
-  Lanes z_[3]{};
-  Lanes u_{};
   Lanes c_[3]{};
   double u_scale_ = 0.0;  // 1 / sqrt(T)
   Lanes gain_{};          // G and G g
+  bool ref_on_ = false;
+  Lanes ref_gain_{};         // the reference's gains: gain_ times its level
+  Derivatives ref_start_{};  // the reference's motion at the block start
   // The block's Taylor coefficients in t: x in lane 0 (degree 4), v in lane 1 (degree 3); a.
   Lanes poly_xv_[5]{};
   double poly_a_[3]{};
   std::array<double, 3> rms_{};
   HoldErrorBound bound_{};
   State s_{};
+  // Last: the noise buffers are large and cold (read once per block).
+  Filters own_;  // this cavity
+  Filters ref_;  // the reference cavity (unused when its level is 0)
 };
 
 }  // namespace gl::sim

@@ -232,6 +232,27 @@ TEST(SimCavity, ImposedMotionPausesTheSeismicMotionWhichResumesWhereItStopped) {
   }
 }
 
+// The actuator pushes only the acquired cavity's mirror: under a strong drive the free motion
+// (the own seismic motion minus the reference cavity's) is bit for bit that of an undriven cavity
+// with the same seed, and the drive shows in the actuated part alone.
+TEST(SimCavity, TheActuatorMovesTheAcquiredMirrorButNotTheFreeMotionOrTheReference) {
+  CavityOptions o;
+  ASSERT_GT(o.reference_cavity_level, 0.0);
+  Cavity driven(o, kSeed);
+  Cavity quiet(o, kSeed);
+  double largest_push = 0.0;
+  for (int i = 0; i < 200000; ++i) {
+    const auto code = static_cast<std::int16_t>((i / 5000) % 2 == 0 ? 20000 : -20000);
+    driven.step(code);
+    quiet.step(0);
+    ASSERT_EQ(driven.truth().x_free_m, quiet.truth().x_free_m) << "sample " << i;
+    ASSERT_EQ(quiet.truth().x_actuated_m, 0.0) << "sample " << i;
+    largest_push = std::max(largest_push, std::fabs(driven.truth().x_actuated_m));
+  }
+  // 1100 um/s^2 for 25 ms moves the mirror by ~0.1 um (a_act t^2 / 8 per half period).
+  EXPECT_GT(largest_push, 1e-8);
+}
+
 TEST(SimCavity, StepDoesNotAllocate) {
   Cavity cav(CavityOptions{}, kSeed);
   g_allocations = 0;

@@ -85,7 +85,10 @@ TEST(SimSeismic, DesignRmsEqualsIntegralsOfTheDesignAsd) {
   EXPECT_NEAR(std::sqrt(design_moment(m, 0)) / m.design_rms_x_m(), 1.0, 2e-3);
   EXPECT_NEAR(std::sqrt(design_moment(m, 1)) / m.design_rms_v_m_s(), 1.0, 2e-3);
   EXPECT_NEAR(std::sqrt(design_moment(m, 2)) / m.design_rms_a_m_s2(), 1.0, 2e-3);
-  EXPECT_NEAR(m.design_rms_v_m_s(), SeismicParams{}.velocity_rms_m_s, 1e-12);
+  // The effective motion: the own and the reference cavity's, independent, added in power.
+  const SeismicParams p;
+  EXPECT_NEAR(m.design_rms_v_m_s(),
+              p.velocity_rms_m_s * std::sqrt(1.0 + p.reference_level * p.reference_level), 1e-12);
 }
 
 TEST(SimSeismic, WelchAsdMatchesTheDesignCurveWithin10Percent) {
@@ -258,9 +261,132 @@ TEST(SimResidualStudy, ReportsR2GrowingAsDtToTheThreeHalvesAtShortDt) {
   for (std::size_t i = 0; i < r.dt_s.size() && r.dt_s[i] < 0.3; ++i) {
     EXPECT_LT(r.r2[i], r.r1[i]) << "dt " << r.dt_s[i] << " seed " << kSeed;
   }
-  EXPECT_GT(r.passages, 1000);
-  // Rayleigh-distributed passage speeds: mean sigma_v sqrt(pi/2) (stated within 10 %).
-  EXPECT_NEAR(r.passage_mean_speed_m_s / (r.v_rms_m_s * std::sqrt(std::numbers::pi / 2.0)), 1.0,
-              0.1)
+  EXPECT_GT(r.passages.count, 1000);
+  // Rayleigh-distributed passage speeds (Rice): mean sigma_v sqrt(pi/2) (stated within 10 %).
+  EXPECT_NEAR(r.passages.all.mean_m_s / (r.v_rms_m_s * std::sqrt(std::numbers::pi / 2.0)), 1.0, 0.1)
+      << "seed " << kSeed;
+  // A random moment falls more often in the long dwells before slow passages.
+  EXPECT_LT(r.passages.first_after_random_moment.mean_m_s, 0.9 * r.passages.all.mean_m_s)
+      << "seed " << kSeed;
+}
+
+// The laser follows a second cavity: the effective motion is this cavity's own minus the
+// reference's, and the reference is an independent realisation of the same model. With the same
+// seed, the own motion is the stream a model without reference draws (its noise stream is the
+// same), so eff + ref must equal that model's motion to rounding, sample by sample.
+TEST(SimSeismic, TheEffectiveMotionIsTheOwnMinusAnIndependentReferenceOfTheSameModel) {
+  const double fs = 1000.0;
+  SeismicParams with_ref;
+  with_ref.reference_level = 1.0;
+  SeismicParams alone = with_ref;
+  alone.reference_level = 0.0;
+  SeismicModel eff(with_ref, fs, kSeed);
+  SeismicModel own(alone, fs, kSeed);
+  EXPECT_NEAR(eff.design_rms_v_m_s() / own.design_rms_v_m_s(), std::sqrt(2.0), 1e-12);
+  EXPECT_EQ(own.reference_state().x_m, 0.0);
+  const int n = 3000000;  // 3000 s
+  double svv = 0, soo = 0, srr = 0, sor = 0;
+  for (int i = 0; i < n; ++i) {
+    eff.next();
+    own.next();
+    const auto r = eff.reference_state();
+    ASSERT_NEAR(eff.state().x_m + r.x_m, own.state().x_m, 1e-12 * own.design_rms_x_m())
+        << "sample " << i << " seed " << kSeed;
+    ASSERT_NEAR(eff.state().v_m_s + r.v_m_s, own.state().v_m_s, 1e-12 * own.design_rms_v_m_s())
+        << "sample " << i;
+    soo += own.state().v_m_s * own.state().v_m_s;
+    srr += r.v_m_s * r.v_m_s;
+    sor += own.state().v_m_s * r.v_m_s;
+    svv += eff.state().v_m_s * eff.state().v_m_s;
+  }
+  // Independent: the correlation of the two velocities is zero within its scatter (~120
+  // independent stretches of the 0.25 Hz microseism: sigma ~ 0.09; 3.5 sigma).
+  EXPECT_LT(std::fabs(sor / std::sqrt(soo * srr)), 0.3) << "seed " << kSeed;
+  // The reference has the same level, and the effective rms is sqrt(2) times the own one (the
+  // rms scatter of RecordRmsMatchesTheDesignRms).
+  EXPECT_NEAR(std::sqrt(srr / n) / own.design_rms_v_m_s(), 1.0, 0.18) << "seed " << kSeed;
+  EXPECT_NEAR(std::sqrt(svv / n) / eff.design_rms_v_m_s(), 1.0, 0.18) << "seed " << kSeed;
+}
+
+TEST(SimSeismic, TheReferenceCavityMotionHasTheModelsSpectrum) {
+  const double fs = 1000.0;
+  SeismicParams p;
+  p.reference_level = 0.7;
+  SeismicModel m(p, fs, kSeed);
+  SeismicParams alone = p;
+  alone.reference_level = 0.0;
+  const SeismicModel single(alone, fs, kSeed);
+  const int seg = 1 << 17;
+  std::vector<double> x(static_cast<std::size_t>(seg) * 40);
+  for (auto& xi : x) {
+    m.next();
+    xi = m.reference_state().x_m;
+  }
+  const gl::sim::Psd psd = gl::sim::welch(x, fs, seg);
+  // The same bands and tolerance as WelchAsdMatchesTheDesignCurveWithin10Percent; the design is
+  // the single cavity's shape scaled by the level.
+  for (double f0 = 0.1; f0 < 100.0; f0 *= std::pow(10.0, 0.25)) {
+    const double f1 = f0 * std::pow(10.0, 0.25);
+    double est = 0, des = 0;
+    int bins = 0;
+    for (std::size_t k = 1; k < psd.f_hz.size(); ++k) {
+      if (psd.f_hz[k] < f0 || psd.f_hz[k] >= f1) continue;
+      est += psd.psd[k];
+      const double a = m.reference_asd_m_rtHz(psd.f_hz[k]);
+      EXPECT_NEAR(a / (0.7 * single.design_asd_m_rtHz(psd.f_hz[k])), 1.0, 1e-12);
+      des += a * a;
+      ++bins;
+    }
+    ASSERT_GE(bins, 10);
+    EXPECT_NEAR(std::sqrt(est / des), 1.0, 0.10) << "band " << f0 << " Hz, seed " << kSeed;
+  }
+}
+
+// The first-passage statistic on a motion whose passages are known: the length moves at v1 for
+// t1, then at v2 for t2, repeatedly. Every passage of a stretch at speed v follows a gap of
+// d / v (d = lambda/2), so the all-passage mean is (t1 v1^2 + t2 v2^2) / (t1 v1 + t2 v2) and the
+// mean of the first passage after a random moment is the time average (t1 v1 + t2 v2) /
+// (t1 + t2). (The gap that straddles a change of speed, at most d / v1 = 0.53 s per 100 s cycle,
+// moves up to 0.5 % of the weight: the tolerances.) The second is also checked against its
+// definition: random moments, the next passage.
+TEST(SimResidualStudy, FirstPassageAfterARandomMomentIsTheGapWeightedStatistic) {
+  const double half = 532e-9, fs = 1000.0, dt = 1.0 / fs;
+  const double v1 = 1e-6, t1 = 80.0, v2 = 8e-6, t2 = 20.0;
+  std::vector<double> x, v;
+  double pos = 0.25 * half;  // off the lattice, so no passage falls on a sample
+  for (int cycle = 0; cycle < 20; ++cycle) {
+    for (const auto& [speed, dur] : {std::pair{v1, t1}, std::pair{v2, t2}}) {
+      const auto steps = static_cast<int>(std::lround(dur * fs));
+      for (int i = 0; i < steps; ++i) {
+        x.push_back(pos);
+        v.push_back(speed);
+        pos += speed * dt;
+      }
+    }
+  }
+  const auto p = gl::sim::find_passages(x, v, dt, half);
+  // Every crossing of the lattice is found once.
+  EXPECT_EQ(static_cast<double>(p.t_s.size()), std::floor((pos - v2 * dt) / half));
+  const auto s = gl::sim::passage_statistics(p.t_s, p.speed_m_s);
+  EXPECT_NEAR(s.all.mean_m_s, (t1 * v1 * v1 + t2 * v2 * v2) / (t1 * v1 + t2 * v2), 0.01e-6);
+  EXPECT_NEAR(s.first_after_random_moment.mean_m_s, (t1 * v1 + t2 * v2) / (t1 + t2), 0.04e-6);
+  EXPECT_NEAR(s.all.fraction_below_2um_s, t1 * v1 / (t1 * v1 + t2 * v2), 0.01);
+  EXPECT_NEAR(s.first_after_random_moment.fraction_below_2um_s, t1 / (t1 + t2), 0.01);
+  EXPECT_EQ(s.all.p99_m_s, v2);
+  EXPECT_EQ(s.first_after_random_moment.p95_m_s, v2);
+
+  // The definition: the speed of the first passage after moments drawn uniformly between the
+  // first and the last passage.
+  gl::sim::Xoshiro256ss g(kSeed);
+  const int draws = 200000;
+  double sum = 0;
+  for (int i = 0; i < draws; ++i) {
+    const double u = p.t_s.front() + g.uniform() * (p.t_s.back() - p.t_s.front());
+    const auto k = std::upper_bound(p.t_s.begin(), p.t_s.end(), u) - p.t_s.begin();
+    sum += p.speed_m_s[static_cast<std::size_t>(k)];
+  }
+  // Scatter of the mean: the speed is v1 or v2 with probability 0.8 / 0.2, sigma 2.8 um/s.
+  EXPECT_NEAR(sum / draws, s.first_after_random_moment.mean_m_s,
+              5.0 * 2.8e-6 / std::sqrt(static_cast<double>(draws)))
       << "seed " << kSeed;
 }

@@ -9,14 +9,17 @@
 //     that test has finesse 50 (storage time 32 us), where the estimator is within about 1 %
 //     below 4 um/s and the passage detector's lag is small, so the test isolates the method.
 //   - plain acquisition (none) catches a passage only below the capture speed
-//     v_max = sqrt(lambda a_max / F) (Section 1), about 2 um/s: P = 1 - exp(-v_max^2 / 2 s^2)
-//     for passage speeds of rms s (Rayleigh), ~14 % at the default seismic model; guided2 slows
-//     the passages it attempts and succeeds at its first attempt far more often.
+//     v_max = sqrt(lambda a_max / F) (Section 1), about 2 um/s. A trial arms at a random moment
+//     of the free motion, so its first attempt meets the first passage after a random moment:
+//     its capture probability is at most the share of those passages below 2 um/s (> v_max),
+//     ~17 % at the default plant, taken from the free motion alone (the residual study);
+//     guided2 slows the passages it attempts and succeeds at its first attempt far more often.
 #include <gtest/gtest.h>
 
 #include <algorithm>
 #include <cmath>
 
+#include "sim/residual_study.hpp"
 #include "tools/guidelock-sim/campaign.hpp"
 #include "tools/guidelock-sim/mc_study.hpp"
 
@@ -132,8 +135,11 @@ TEST(Lock, NoneSucceedsFarLessOftenThanGuided2) {
   const sim::CavityOptions c;
   const double a_max = 10.0 * c.actuator_N_per_V / c.mirror_mass_kg;
   const double v_max = std::sqrt(c.wavelength_m * a_max / c.finesse);
-  const double s = c.seismic_velocity_rms_m_s;
-  const double p = 1.0 - std::exp(-v_max * v_max / (2.0 * s * s));
+  ASSERT_LT(v_max, 2e-6);
+  sim::ResidualStudyOptions free_run;
+  free_run.duration_s = 300.0;
+  const double p = sim::residual_study(c, kSeed, free_run)
+                       .passages.first_after_random_moment.fraction_below_2um_s;
   EXPECT_LE(none.first_attempt_fraction, p + 3.0 * std::sqrt(p * (1 - p) / n)) << "seed " << kSeed;
   EXPECT_GE(g2.first_attempt_fraction, none.first_attempt_fraction + 0.3) << "seed " << kSeed;
 }

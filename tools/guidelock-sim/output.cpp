@@ -76,6 +76,7 @@ nlohmann::json setup_json(const studies::StudySetup& s) {
                  {"finesse", k.finesse},
                  {"wavelength_m", k.wavelength_m},
                  {"seismic_velocity_rms_m_s", k.seismic_velocity_rms_m_s},
+                 {"reference_cavity_level", k.reference_cavity_level},
                  {"coil_driver_pole_hz", k.coil_driver_pole_hz}};
   j["loop"] = {{"block_size", s.loop.block_size}};
   return j;

@@ -82,11 +82,19 @@ Command add_residual_command(CLI::App& app, const CommonOptions& common) {
                      {"dt_r1_eq_1_s", number_or_null(r.dt_r1_eq_1_s)},
                      {"dt_r2_eq_1_s", number_or_null(r.dt_r2_eq_1_s)},
                      {"r2_slope_2_to_20_ms", number_or_null(r.r2_short_slope)}};
-    j["passages"] = {{"count", r.passages},
-                     {"mean_speed_m_s", number_or_null(r.passage_mean_speed_m_s)},
-                     {"p95_speed_m_s", number_or_null(r.passage_p95_speed_m_s)},
-                     {"p99_speed_m_s", number_or_null(r.passage_p99_speed_m_s)},
-                     {"fraction_above_2um_s", number_or_null(r.passage_fraction_above_2um_s)}};
+    const auto speeds = [](const gl::sim::PassageSpeeds& p) {
+      return nlohmann::json{{"mean_speed_m_s", number_or_null(p.mean_m_s)},
+                            {"p95_speed_m_s", number_or_null(p.p95_m_s)},
+                            {"p99_speed_m_s", number_or_null(p.p99_m_s)},
+                            {"fraction_below_2um_s", number_or_null(p.fraction_below_2um_s)}};
+    };
+    // Two statistics of the same passages: every passage once, and the first passage after a
+    // random moment (what a trial armed at a random time meets; the calibration target).
+    j["passages"] = {{"count", r.passages.count},
+                     {"all", speeds(r.passages.all)},
+                     {"first_after_random_moment", speeds(r.passages.first_after_random_moment)}};
+    j["reference_cavity_level"] = o.reference_cavity_level;
+    j["own_velocity_rms_m_s"] = o.seismic_velocity_rms_m_s;
     std::cout << j.dump(2) << "\n";
     if (!args->plot_path.empty()) {
       run_gnuplot(plot_script(r, args->plot_path, args->duration_s, args->seed));
