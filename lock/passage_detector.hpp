@@ -48,13 +48,15 @@ class PassageDetector {
   void configure(const PassageDetectorOptions& o) noexcept {
     o_ = o;
     reset();
+    last_accepted_ = kNever;
   }
-  // Forgets any passage in progress (not the PDH history).
+  // Forgets any passage in progress (not the PDH history, and not the hold-off after the last
+  // accepted crossing: the ringing after a fast passage crosses zero again within it, and an
+  // abort must not turn those crossings into new passages).
   void reset() noexcept {
     in_window_ = false;
     pending_ = false;
     slope_done_ = false;
-    last_accepted_ = kNever;
     window_peak_ = 0.0;
   }
 

@@ -7,6 +7,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <utility>
 
 #include "lock/passage_detector.hpp"
 #include "lock/planner.hpp"
@@ -143,6 +144,40 @@ TEST(PassageDetector, IgnoresRepeatedCrossingsWithinTheHoldoff) {
     if (det.update(n, pdh, trans) == PassageDetector::Event::kCrossing) ++crossings;
   }
   EXPECT_EQ(crossings, 1);
+}
+
+// An abort resets the detector (reset()) while the ringing after a fast passage still crosses
+// zero: those crossings inside the hold-off must not become new passages, and a crossing after
+// it must.
+TEST(PassageDetector, TheHoldoffSurvivesAReset) {
+  PassageDetector det(detector_for(kH));
+  const auto sample = [](std::int64_t n, int sign) {
+    // A slow dithered crossing at n = 1000 (0.2 um/s), as in the test above, mirrored by sign.
+    const double x = sign * (-1e-9 + 1e-12 * static_cast<double>(n % 2000));
+    const double dither = 2e-12 * ((n % 2) ? 1.0 : -1.0);
+    return std::pair{kH * (x + dither), kTmax / (1 + (x / 0.53e-9) * (x / 0.53e-9))};
+  };
+  std::int64_t first = -1;
+  std::int64_t n = 0;
+  for (; n < 1200 && first < 0; ++n) {
+    const auto [pdh, trans] = sample(n, 1);
+    if (det.update(n, pdh, trans) == PassageDetector::Event::kCrossing) first = n;
+  }
+  ASSERT_GE(first, 0);
+  det.reset();  // what Controller::abort_attempt() does
+  int within = 0;
+  for (; n < first + 300; ++n) {  // the dither crosses zero again every few samples
+    const auto [pdh, trans] = sample(n, 1);
+    if (det.update(n, pdh, trans) == PassageDetector::Event::kCrossing) ++within;
+  }
+  EXPECT_EQ(within, 0) << "a crossing inside the hold-off after a reset";
+  // After the hold-off the next crossing (2000 samples on, the other way) is a passage.
+  int after = 0;
+  for (; n < 4000; ++n) {
+    const auto [pdh, trans] = sample(n, n < 2000 ? 1 : -1);
+    if (det.update(n, pdh, trans) == PassageDetector::Event::kCrossing) ++after;
+  }
+  EXPECT_EQ(after, 1);
 }
 
 TEST(PassageDetector, DropsAMeasurementAcrossAGapInTheInput) {
