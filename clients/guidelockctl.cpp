@@ -132,9 +132,12 @@ json event_json(const gl_msg_LockEvent& e) {
 }
 
 std::string event_line(const gl_msg_LockEvent& e) {
-  std::string s = fmt::format("{} attempt {} ({} {}, D={:g}): {}", e.cavity, e.attempt, e.strategy,
-                              e.mode, e.ratio, e.outcome);
-  if (std::string(e.outcome) == "aborted") s += fmt::format(" ({})", e.reason);
+  // A declined passage started no sequence: it has no attempt number (0).
+  const std::string what = e.attempt == 0 ? "passage" : fmt::format("attempt {}", e.attempt);
+  std::string s = fmt::format("{} {} ({} {}, D={:g}): {}", e.cavity, what, e.strategy, e.mode,
+                              e.ratio, e.outcome);
+  const std::string outcome(e.outcome);
+  if (outcome == "aborted" || outcome == "declined") s += fmt::format(" ({})", e.reason);
   s += fmt::format(
       " | v1 {:+.2f} um/s v2 {:+.2f} um/s a0 {:+.1f} um/s^2 | tau1 {:.1f} ms tau2 "
       "{:.1f} ms tau3 {:.1f} ms | vd {:+.3f} um/s",
@@ -306,14 +309,15 @@ int cmd_events(const std::string& cavity, double timeout_s, const SecurityOption
   }
   // The daemon's history (its last kLockEventHistory records) is complete once the record of
   // the latest finished attempt has arrived. Matching does not mean the history has: on a
-  // loaded machine it can take longer than any fixed wait. Status counts an attempt from its
-  // first passage, and its record is published when it ends: while one runs, the latest
-  // record is the one before it.
+  // loaded machine it can take longer than any fixed wait. Status counts an attempt once its
+  // sequence starts (after the first passage's measurement), and its record is published when
+  // it ends: while one runs, the latest record is the one before it.
   gl::dds::Reader<gl_msg_Status> status(p, cavity, gl::dds::Profile::kStatus);
   std::optional<std::uint64_t> attempts;
   std::uint64_t dropped = 0;  // records the daemon could not publish
   const auto in_attempt = [](std::string_view state) {
-    for (const char* s : {"first_passage", "returning", "pulse1", "pulse2", "coasting", "catching"})
+    // (A passage in first_passage is not counted yet: it may still be declined.)
+    for (const char* s : {"returning", "pulse1", "pulse2", "coasting", "catching"})
       if (state == s) return true;
     return false;
   };

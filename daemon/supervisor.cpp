@@ -24,12 +24,15 @@ std::string_view state_name(std::int64_t s) { return lock::to_string(static_cast
 
 std::string format_record(const std::string& cavity, const lock::AttemptRecord& r) {
   std::string outcome(lock::to_string(r.outcome));
-  if (r.outcome == lock::Outcome::kAborted)
+  if (r.outcome == lock::Outcome::kAborted || r.outcome == lock::Outcome::kDeclined)
     outcome += fmt::format(" ({})", lock::to_string(r.reason));
+  // A declined passage started no sequence and has no attempt number.
+  const std::string what =
+      r.attempt == 0 ? std::string("passage") : fmt::format("attempt {}", r.attempt);
   return fmt::format(
-      "[{}] attempt {}: {} strategy={} mode={} D={} v1={} um/s v2={} um/s Tpk1={} Tpk2={} "
+      "[{}] {}: {} strategy={} mode={} D={} v1={} um/s v2={} um/s Tpk1={} Tpk2={} "
       "a0={} um/s^2 tau1={} ms tau2={} ms tau3={} ms vd={} um/s t_start={} s t_end={} s",
-      cavity, r.attempt, outcome, lock::to_string(r.strategy), lock::to_string(r.mode),
+      cavity, what, outcome, lock::to_string(r.strategy), lock::to_string(r.mode),
       num(r.ratio, 1.0, 2), num(r.v1_m_s, 1e6, 3), num(r.v2_m_s, 1e6, 3),
       num(r.t_peak_ratio1, 1.0, 3), num(r.t_peak_ratio2, 1.0, 3), num(r.a0_m_s2, 1e6, 1),
       num(r.tau1_s, 1e3, 2), num(r.tau2_s, 1e3, 2), num(r.tau3_s, 1e3, 2), num(r.vd_m_s, 1e6, 3),

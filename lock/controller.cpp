@@ -145,6 +145,7 @@ double Controller::estimate_velocity(const Passage& p) const noexcept {
 
 void Controller::on_crossing(const Passage& p) noexcept {
   const ControllerOptions& o = config_.options;
+  if (state_ == State::kArmed || in_attempt(state_)) ++counters_.passages;
   const double now_act = static_cast<double>(n_ + o.output_latency_samples);
   switch (state_) {
     case State::kArmed:
@@ -220,6 +221,11 @@ void Controller::on_measured(const Passage& p) noexcept {
       record_.t_peak_ratio1 = p.t_peak_V / o.trans_max_V;
       if (!valid) return abort_attempt(AbortReason::kMeasurementInvalid);
       if (std::fabs(v) > o.max_speed_m_s) return abort_attempt(AbortReason::kSpeedTooHigh);
+      // A sequence that cannot end within max_sequence_s is declined here, before the tau1
+      // push is continued: a push on a passage too fast to finish only pumps the swing.
+      if (predicted_sequence_s(std::fabs(v)) > o.max_sequence_s)
+        return abort_attempt(AbortReason::kSequenceTooLong);
+      commit_attempt();
       v1_ = v;
       t1_ -= crossing_lag_samples(v);
       record_.t_start_s = t1_ * dt_;
@@ -304,6 +310,7 @@ void Controller::step_timers(double trans_V) noexcept {
     case State::kArmed:
       if (strategy_ == Strategy::kNone && trans_V > o.engage_threshold * t_max) {
         start_attempt();
+        commit_attempt();
         record_.t_start_s = now * dt_;
         engage_servo();
       }
@@ -394,13 +401,25 @@ void Controller::enter(State s) noexcept {
 }
 
 void Controller::start_attempt() noexcept {
-  ++counters_.attempts;
   record_ = AttemptRecord{};
-  record_.attempt = static_cast<std::uint32_t>(counters_.attempts);
+  record_.attempt = 0;  // numbered when the sequence starts (commit_attempt)
   record_.strategy = strategy_;
   record_.mode = mode_;
   record_.ratio = ratio_;
   passage_pending_ = false;
+}
+
+void Controller::commit_attempt() noexcept {
+  ++counters_.attempts;
+  record_.attempt = static_cast<std::uint32_t>(counters_.attempts);
+}
+
+// tau1 + tau2 + tau3 of the free-mass plan with a0 = 0 for a passage at `speed`: about
+// 4 speed / a_act, the length of the sequence the passage would start.
+double Controller::predicted_sequence_s(double speed_m_s) const noexcept {
+  const double a_act = config_.options.a_act_m_s2;
+  const PulsePlan plan = lock::plan_pulses(speed_m_s, 0.0, a_act, ratio_);
+  return 2.0 * speed_m_s / a_act + plan.tau2_s + plan.tau3_s;
 }
 
 void Controller::finish(Outcome outcome, AbortReason reason) noexcept {
@@ -411,8 +430,14 @@ void Controller::finish(Outcome outcome, AbortReason reason) noexcept {
 }
 
 void Controller::abort_attempt(AbortReason reason) noexcept {
-  ++counters_.aborts[static_cast<std::size_t>(reason)];
-  finish(Outcome::kAborted, reason);
+  // Before its sequence started (attempt 0), the passage is declined, not an attempt aborted.
+  if (record_.attempt == 0) {
+    ++counters_.declined;
+    finish(Outcome::kDeclined, reason);
+  } else {
+    ++counters_.aborts[static_cast<std::size_t>(reason)];
+    finish(Outcome::kAborted, reason);
+  }
   servo_.disengage();
   clear_force();
   passage_pending_ = false;

@@ -86,7 +86,9 @@ class Controller {
   };
 
   void enter(State s) noexcept;
-  void start_attempt() noexcept;
+  void start_attempt() noexcept;   // a passage is acted on: its record begins (attempt 0)
+  void commit_attempt() noexcept;  // its sequence starts: counted and numbered
+  double predicted_sequence_s(double speed_m_s) const noexcept;
   void finish(Outcome outcome, AbortReason reason) noexcept;
   void abort_attempt(AbortReason reason) noexcept;
   void rearm_after(State s, double hold_s) noexcept;

@@ -16,7 +16,8 @@ constexpr std::array<std::string_view, 2> kModes = {"lock", "decel"};
 constexpr std::array<std::string_view, 12> kStates = {
     "idle",     "armed",    "first_passage", "returning", "pulse1",  "pulse2",
     "coasting", "catching", "locked",        "lost",      "resting", "fault"};
-constexpr std::array<std::string_view, 3> kOutcomes = {"locked", "decel_measured", "aborted"};
+constexpr std::array<std::string_view, 4> kOutcomes = {"locked", "decel_measured", "aborted",
+                                                       "declined"};
 constexpr std::array<std::string_view, kAbortReasonCount> kReasons = {"none",
                                                                       "measurement_invalid",
                                                                       "speed_too_high",

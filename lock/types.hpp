@@ -40,7 +40,11 @@ enum class State : std::uint8_t {
 enum class Outcome : std::uint8_t {
   kLocked,         // success criterion met
   kDecelMeasured,  // deceleration test: terminal velocity measured
-  kAborted,        // see AbortReason
+  kAborted,        // a sequence was started and given up: see AbortReason
+  // A passage the controller looked at but started no sequence for (too fast, unmeasurable, or
+  // a sequence that could not end within max_sequence_s): no attempt (the method's count,
+  // which counts guided-lock sequences started); the reason says why. Its record has attempt 0.
+  kDeclined,
 };
 
 enum class AbortReason : std::uint8_t {
@@ -98,7 +102,7 @@ constexpr bool in_attempt(State s) noexcept {
 // the controller started (sample index / sample rate); NaN where a quantity was not reached.
 struct AttemptRecord {
   static constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
-  std::uint32_t attempt = 0;  // 1-based attempt number since start
+  std::uint32_t attempt = 0;  // 1-based attempt number since start; 0 for a declined passage
   Strategy strategy = Strategy::kGuided2;
   Mode mode = Mode::kLock;
   Outcome outcome = Outcome::kAborted;
@@ -121,7 +125,11 @@ struct AttemptRecord {
 
 // Counters since start; monotonic.
 struct Counters {
+  // Guided-lock sequences started (past the first passage's measurement), or for strategy none
+  // servo engagements: the method's count of attempts.
   std::uint64_t attempts = 0;
+  std::uint64_t declined = 0;  // passages acted on but declined (Outcome::kDeclined)
+  std::uint64_t passages = 0;  // resonance passages seen while armed or in an attempt
   std::uint64_t locks = 0;
   std::uint64_t decel_trials = 0;
   std::uint64_t lock_losses = 0;

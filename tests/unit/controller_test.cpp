@@ -227,21 +227,42 @@ TEST(Controller, AbortsAnInfeasiblePlanWithoutDrivingTheActuator) {
   EXPECT_EQ(loop->controller.state(), State::kArmed);
 }
 
-TEST(Controller, AbortsPassagesFasterThanTheLimit) {
+// A passage the controller starts no sequence for is declined: it is no attempt (the method
+// counts guided-lock sequences started), and its record says why.
+TEST(Controller, DeclinesPassagesFasterThanTheLimit) {
   const auto c = passing_cavity(20e-6, 0.0);
   KinematicLoop* loop = nullptr;
   const AttemptRecord r =
       one_attempt(c, exact_options(c), Strategy::kGuided2, Mode::kLock, 0.1, &loop);
+  EXPECT_EQ(r.outcome, Outcome::kDeclined);
   EXPECT_EQ(r.reason, AbortReason::kSpeedTooHigh);
+  EXPECT_EQ(r.attempt, 0u);
+  EXPECT_EQ(loop->controller.counters().attempts, 0u);
+  EXPECT_EQ(loop->controller.counters().declined, 1u);
+  EXPECT_EQ(loop->controller.counters().passages, 1u);
   EXPECT_EQ(loop->controller.last_output_V(), 0.0);
+  EXPECT_EQ(loop->controller.state(), State::kArmed);
 }
 
-TEST(Controller, AbortsASequenceLongerThanTheExtrapolationHolds) {
+// A passage whose sequence could not end within max_sequence_s is declined at the first
+// passage, before the tau1 push goes on (a push that cannot finish only pumps the swing).
+TEST(Controller, DeclinesAtTheFirstPassageASequenceLongerThanTheExtrapolationHolds) {
   const auto c = passing_cavity(5e-6, 0.0);
   ControllerOptions o = exact_options(c);
   o.max_sequence_s = 0.04;  // the sequence needs about 4 |v0| / a_act = 56 ms
-  const AttemptRecord r = one_attempt(c, o, Strategy::kGuided2, Mode::kLock, 0.1);
+  KinematicLoop* loop = nullptr;
+  const AttemptRecord r = one_attempt(c, o, Strategy::kGuided2, Mode::kLock, 0.1, &loop);
+  EXPECT_EQ(r.outcome, Outcome::kDeclined);
   EXPECT_EQ(r.reason, AbortReason::kSequenceTooLong);
+  EXPECT_TRUE(std::isnan(r.tau1_s)) << "declined before the return";
+  EXPECT_LT(r.t_end_s - r.t_start_s, 1e-3);
+  EXPECT_EQ(loop->controller.counters().attempts, 0u);
+  EXPECT_EQ(loop->controller.last_output_V(), 0.0);
+  // With room for it, the same passage starts a sequence and is attempt 1.
+  o.max_sequence_s = 0.1;
+  const AttemptRecord ok = one_attempt(c, o, Strategy::kGuided2, Mode::kLock, 0.1);
+  EXPECT_EQ(ok.attempt, 1u);
+  EXPECT_EQ(ok.outcome, Outcome::kLocked) << to_string(ok.reason);
 }
 
 // A 50 % velocity underestimate with a0 = 0 assumed (guided1): pulse 1 ends before the cavity

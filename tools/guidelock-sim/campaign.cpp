@@ -6,6 +6,7 @@
 #include <cmath>
 #include <cstdio>
 #include <stdexcept>
+#include <utility>
 
 #include <fmt/format.h>
 
@@ -79,12 +80,18 @@ class TruthCrossings {
 
 int sign_of(double v) { return v > 0.0 ? 1 : -1; }
 
-double median(std::vector<double> v) {
+// Linear interpolation between order statistics (the convention of mc_study.cpp); q = 0.5 is
+// the median.
+double quantile(std::vector<double> v, double q) {
   if (v.empty()) return std::nan("");
   std::sort(v.begin(), v.end());
-  const std::size_t n = v.size();
-  return n % 2 == 1 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+  const double pos = q * static_cast<double>(v.size() - 1);
+  const auto i = static_cast<std::size_t>(pos);
+  if (i + 1 >= v.size()) return v.back();
+  return v[i] + (pos - static_cast<double>(i)) * (v[i + 1] - v[i]);
 }
+
+double median(std::vector<double> v) { return quantile(std::move(v), 0.5); }
 
 void mean_std(const std::vector<double>& v, double& mean, double& sd) {
   mean = sd = std::nan("");
@@ -190,6 +197,10 @@ DecelTrial run_decel_trial(const StudySetup& setup, const DecelOptions& options,
   while (!out.measured && blocks < limit) {
     blocks += loop.run_blocks(std::min(kChunkBlocks, limit - blocks));
     while (!out.measured && loop.rings().records.pop_outside_rt(r)) {
+      if (r.outcome == lock::Outcome::kDeclined) {
+        ++out.declined[static_cast<std::size_t>(r.reason)];
+        continue;
+      }
       ++out.attempts;
       if (r.outcome == lock::Outcome::kDecelMeasured) {
         out.measured = true;
@@ -231,6 +242,7 @@ DecelSummary summarize(const std::vector<DecelTrial>& trials) {
   for (const auto& t : trials) {
     s.attempts += t.attempts;
     for (std::size_t i = 0; i < s.aborts.size(); ++i) s.aborts[i] += t.aborts[i];
+    for (std::size_t i = 0; i < s.declined.size(); ++i) s.declined[i] += t.declined[i];
     if (!t.measured) {
       ++s.n_timeout;
       continue;
@@ -270,11 +282,17 @@ LockTrial run_lock_trial(const StudySetup& setup, const LockOptions& options, st
   while (!out.locked && blocks < limit) {
     blocks += loop.run_blocks(std::min(kChunkBlocks, limit - blocks));
     while (!out.locked && loop.rings().records.pop_outside_rt(r)) {
+      if (r.outcome == lock::Outcome::kDeclined) {
+        ++out.declined[static_cast<std::size_t>(r.reason)];
+        continue;
+      }
       ++out.attempts;
       if (r.outcome == lock::Outcome::kLocked) {
         out.locked = true;
         out.record = r;
         out.time_to_lock_s = r.t_end_s;
+        // Locked at the end of the chunk: no passage since the success.
+        out.passages = loop.status().counters.passages;
       } else {
         ++out.aborts[static_cast<std::size_t>(r.reason)];
       }
@@ -287,17 +305,19 @@ LockTrial run_lock_trial(const StudySetup& setup, const LockOptions& options, st
 LockSummary summarize(const std::vector<LockTrial>& trials) {
   LockSummary s;
   std::vector<double> times, attempts;
-  double sum_attempts = 0.0;
+  double sum_attempts = 0.0, sum_passages = 0.0;
   std::size_t first = 0;
   for (const auto& t : trials) {
     s.attempts += t.attempts;
     for (std::size_t i = 0; i < s.aborts.size(); ++i) s.aborts[i] += t.aborts[i];
+    for (std::size_t i = 0; i < s.declined.size(); ++i) s.declined[i] += t.declined[i];
     if (!t.locked) {
       ++s.n_timeout;
       continue;
     }
     ++s.locks;
     sum_attempts += t.attempts;
+    sum_passages += static_cast<double>(t.passages);
     if (t.attempts == 1) ++first;
     times.push_back(t.time_to_lock_s);
     attempts.push_back(t.attempts);
@@ -305,7 +325,9 @@ LockSummary summarize(const std::vector<LockTrial>& trials) {
   const double n = static_cast<double>(s.locks);
   s.mean_attempts = s.locks > 0 ? sum_attempts / n : std::nan("");
   s.first_attempt_fraction = s.locks > 0 ? static_cast<double>(first) / n : std::nan("");
+  s.mean_passages = s.locks > 0 ? sum_passages / n : std::nan("");
   s.median_time_to_lock_s = median(times);
+  s.p95_time_to_lock_s = quantile(times, 0.95);
   s.median_attempts = median(attempts);
   return s;
 }

@@ -105,8 +105,10 @@ struct DecelTrial {
   // passage detector (optical build-up, detector bandwidth) that no part of the plan sees.
   double lag1_s = lock::AttemptRecord::kNaN;
   double lag2_s = lock::AttemptRecord::kNaN;
-  std::uint32_t attempts = 0;  // attempts in the trial, the measured one included
-  AbortCounts aborts{};        // aborted attempts by reason
+  std::uint32_t attempts =
+      0;                   // attempts in the trial (sequences started), the measured one included
+  AbortCounts aborts{};    // aborted attempts by reason
+  AbortCounts declined{};  // declined passages by reason (no sequence started)
   double sim_time_s = 0.0;
 
   double ratio() const noexcept { return record.vd_m_s / record.v2_m_s; }  // signed, -D ideal
@@ -132,6 +134,7 @@ struct DecelSummary {
   std::size_t n_reversed = 0;  // ratio < 0: came back through the resonance as requested
   std::uint64_t attempts = 0;
   AbortCounts aborts{};
+  AbortCounts declined{};
 };
 
 DecelSummary summarize(const std::vector<DecelTrial>& trials);
@@ -144,14 +147,19 @@ struct LockOptions {
   double max_time_s = 300.0;  // simulated time limit of one lock: not locked -> timeout
 };
 
+// The method's count: an attempt is a guided-lock sequence started (past the first passage's
+// measurement), or for strategy none a servo engagement; a passage declined before its sequence
+// starts (too fast, unmeasurable, a sequence that cannot fit max_sequence_s) is no attempt.
 struct LockTrial {
   std::size_t index = 0;
   std::uint64_t seed = 0;
   bool locked = false;
   std::uint32_t attempts = 0;                         // attempts until the success, inclusive
+  std::uint64_t passages = 0;                         // resonance passages seen until the lock
   double time_to_lock_s = lock::AttemptRecord::kNaN;  // arm to success criterion met
   lock::AttemptRecord record;                         // the successful attempt
   AbortCounts aborts{};
+  AbortCounts declined{};
   double sim_time_s = 0.0;
 };
 
@@ -165,9 +173,12 @@ struct LockSummary {
   double mean_attempts = 0.0;
   double median_attempts = 0.0;
   double first_attempt_fraction = 0.0;  // of the locks achieved
+  double mean_passages = 0.0;           // passages seen until the lock, mean over the locks
   double median_time_to_lock_s = 0.0;
+  double p95_time_to_lock_s = 0.0;
   std::uint64_t attempts = 0;
   AbortCounts aborts{};
+  AbortCounts declined{};
 };
 
 LockSummary summarize(const std::vector<LockTrial>& trials);

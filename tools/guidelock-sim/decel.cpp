@@ -43,7 +43,8 @@ nlohmann::json summary_json(const studies::DecelSummary& s) {
           {"std_ratio_true", num(s.std_ratio_true)},
           {"median_abs_ratio_true", num(s.median_abs_ratio_true)},
           {"attempts", s.attempts},
-          {"aborted", aborts_json(s.aborts)}};
+          {"aborted", aborts_json(s.aborts)},
+          {"declined", aborts_json(s.declined)}};
 }
 
 nlohmann::json trial_json(const studies::DecelTrial& t) {

@@ -37,9 +37,11 @@ nlohmann::json campaign_json(const Campaign& c) {
                         {"seed", t.seed},
                         {"locked", t.locked},
                         {"attempts", t.attempts},
+                        {"passages", t.passages},
                         {"time_to_lock_s", num(t.time_to_lock_s)},
                         {"sim_time_s", t.sim_time_s},
-                        {"aborted", aborts_json(t.aborts)}};
+                        {"aborted", aborts_json(t.aborts)},
+                        {"declined", aborts_json(t.declined)}};
     if (t.locked && c.strategy != lock::Strategy::kNone) {
       j["v0_m_s"] = num(t.record.v2_m_s);
       j["vd_m_s"] = num(t.record.vd_m_s);
@@ -57,9 +59,12 @@ nlohmann::json campaign_json(const Campaign& c) {
             {"mean_attempts", num(s.mean_attempts)},
             {"median_attempts", num(s.median_attempts)},
             {"first_attempt_fraction", num(s.first_attempt_fraction)},
+            {"mean_passages", num(s.mean_passages)},
             {"median_time_to_lock_s", num(s.median_time_to_lock_s)},
+            {"p95_time_to_lock_s", num(s.p95_time_to_lock_s)},
             {"attempts", s.attempts},
-            {"aborted", aborts_json(s.aborts)}}},
+            {"aborted", aborts_json(s.aborts)},
+            {"declined", aborts_json(s.declined)}}},
           {"locks", locks}};
 }
 
