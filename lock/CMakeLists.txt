@@ -1,5 +1,6 @@
 # lock/: the guided-lock algorithm. Pure: no threads, clocks, I/O or logging.
 add_library(gl_lock
+  actuated_model.cpp
   controller.cpp
   options.cpp
   passage_detector.cpp
@@ -13,6 +14,7 @@ gl_add_test(NAME servo_tests SOURCES ${PROJECT_SOURCE_DIR}/tests/unit/servo_test
 gl_add_test(NAME lock_tests
   SOURCES
     ${PROJECT_SOURCE_DIR}/tests/unit/planner_test.cpp
+    ${PROJECT_SOURCE_DIR}/tests/unit/actuated_model_test.cpp
     ${PROJECT_SOURCE_DIR}/tests/unit/passage_detector_test.cpp
     ${PROJECT_SOURCE_DIR}/tests/unit/controller_test.cpp
     ${PROJECT_SOURCE_DIR}/tests/unit/options_test.cpp
