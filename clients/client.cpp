@@ -178,8 +178,9 @@ std::string command_fit_error(const CommandSpec& spec) {
     }
   }
   if (spec.strategy.size() > kStrategy) {
-    return fmt::format("strategy '{}' is longer than {} characters; valid: none, guided1, guided2",
-                       spec.strategy, kStrategy);
+    return fmt::format(
+        "strategy '{}' is longer than {} characters; valid: none, guided1, guided2, model",
+        spec.strategy, kStrategy);
   }
   if (spec.mode.size() > kMode) {
     return fmt::format("mode '{}' is longer than {} characters; valid: lock, decel", spec.mode,

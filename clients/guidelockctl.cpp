@@ -432,8 +432,8 @@ int main(int argc, char** argv) {
   arm_spec.kind = gl_msg_ARM;
   std::string strategy = "guided2", mode = "lock";
   auto* arm = app.add_subcommand("arm", "arm the guided lock");
-  arm->add_option("--strategy", strategy, "guided2 | guided1 | none")
-      ->check(CLI::IsMember({"guided2", "guided1", "none"}))
+  arm->add_option("--strategy", strategy, "model | guided2 | guided1 | none")
+      ->check(CLI::IsMember({"model", "guided2", "guided1", "none"}))
       ->capture_default_str();
   arm->add_option("--ratio", arm_spec.ratio,
                   "requested terminal speed ratio D (default: the "

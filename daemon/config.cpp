@@ -2,6 +2,7 @@
 
 #include "sim/velocity_study.hpp"
 
+#include <algorithm>
 #include <array>
 #include <cstdio>
 #include <numbers>
@@ -20,6 +21,7 @@ namespace {
 constexpr double kCalibrationMin_m_s = 0.5e-6;
 constexpr double kCalibrationMax_m_s = 10e-6;
 constexpr int kCalibrationSpeeds = 16;
+
 }  // namespace
 
 namespace {
@@ -163,6 +165,9 @@ void derive_from_backend(DaemonConfig& c, const rt::Backend& backend) {
       c.lock.cavity_pole_hz = 1.0 / (2.0 * std::numbers::pi * simb->cavity().storage_time_s());
     }
     if (!c.lock_key_given("actuator_pole")) c.lock.actuator_pole_hz = c.sim.coil_driver_pole_hz;
+    // The suspension, for the model strategy's plan.
+    if (!c.lock_key_given("pendulum")) c.lock.pendulum_hz = c.sim.pendulum_hz;
+    if (!c.lock_key_given("pendulum_q")) c.lock.pendulum_q = c.sim.pendulum_q;
     // The velocity estimator's gamma and scale, as `guidelock-sim calibrate-velocity` would
     // fit them for this cavity (constant-speed passages, 0.5-10 um/s), unless [lock] sets them.
     if (!c.lock_key_given("gamma") && !c.lock_key_given("velocity_scale")) {
@@ -178,6 +183,28 @@ void derive_from_backend(DaemonConfig& c, const rt::Backend& backend) {
       c.velocity_calibrated = true;
       c.velocity_calibration_rms = fit.rms_error;
     }
+    // The model strategy's curves: first passages at constant speed, second passages under the
+    // tau1 force (a_act along the motion), unless [lock] gives them.
+    double error = 0.0;  // the larger rms error of the curves fitted here
+    const auto fit_curve = [&](const char* prefix, double accel, double* c0, double* c1, double* c2,
+                               double* c3) {
+      for (const char* k : {"_c0", "_c1", "_c2", "_c3"}) {
+        if (c.lock_key_given(std::string(prefix) + k)) return;
+      }
+      const sim::VelocityCurveFit f = sim::calibrate_velocity_curve(
+          c.sim, c.lock, sim::kCurveMin_m_s, sim::kCurveMax_m_s, sim::kCurveSpeeds,
+          static_cast<std::uint64_t>(c.daemon.seed) + 2, accel);
+      *c0 = f.curve.c[0];
+      *c1 = f.curve.c[1];
+      *c2 = f.curve.c[2];
+      *c3 = f.curve.c[3];
+      error = std::max(error, f.rms_error);
+    };
+    fit_curve("curve1", 0.0, &c.lock.curve1_c0, &c.lock.curve1_c1, &c.lock.curve1_c2,
+              &c.lock.curve1_c3);
+    fit_curve("curve2", c.lock.a_act_m_s2, &c.lock.curve2_c0, &c.lock.curve2_c1, &c.lock.curve2_c2,
+              &c.lock.curve2_c3);
+    if (!c.lock_key_given("velocity_error")) c.lock.velocity_error = error;
   }
 }
 

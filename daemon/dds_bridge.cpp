@@ -354,7 +354,8 @@ void DdsBridge::handle(const gl_msg_Command& c) {
       const auto s = lock::parse_strategy(strategy);
       const auto m = lock::parse_mode(mode);
       if (!s)
-        return reject("strategy '" + strategy + "' is not valid; valid: none, guided1, guided2");
+        return reject("strategy '" + strategy +
+                      "' is not valid; valid: none, guided1, guided2, model");
       if (!m) return reject("mode '" + mode + "' is not valid; valid: lock, decel");
       std::lock_guard<std::mutex> g(mutex_);
       const double ratio = std::isnan(c.ratio) ? lock_options_.ratio : c.ratio;
@@ -362,7 +363,7 @@ void DdsBridge::handle(const gl_msg_Command& c) {
         return reject(fmt::format("ratio: {:g} is out of range; valid range [0, 1]", ratio));
       }
       if (*s == lock::Strategy::kNone && *m == lock::Mode::kDecel) {
-        return reject("mode decel needs a guided strategy (guided1 or guided2), not none");
+        return reject("mode decel needs a guided strategy (guided1, guided2 or model), not none");
       }
       cmd.strategy = *s;
       cmd.mode = *m;

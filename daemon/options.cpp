@@ -47,7 +47,7 @@ const std::array kStrings = {
         return true;
       },
       [](const O& o) { return o.backend; }},
-    S{"strategy", "strategy armed on start", "none, guided1 or guided2",
+    S{"strategy", "strategy armed on start", "none, guided1, guided2 or model",
       [](O& o, std::string_view v) {
         const auto s = lock::parse_strategy(v);
         if (!s) return false;

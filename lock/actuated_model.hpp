@@ -34,8 +34,9 @@
 // (plan_pulses_from), with a forward-difference Jacobian and the step halved until the residual
 // shrinks (damped Newton). Each evaluation is three closed-form propagations (two exponentials,
 // a sine and a cosine each); at most kMaxModelPlanIterations steps of at most
-// 3 + kMaxStepHalvings evaluations, so the plan's cost is bounded (a few us; usually 3-5 steps). The plan is refused (feasible = false) when Newton
-// does not converge to the tolerances or a duration comes out negative.
+// 3 + kMaxStepHalvings evaluations, so the plan's cost is bounded (a few us; usually 3-5 steps).
+// The plan is refused (feasible = false) when Newton does not converge to the tolerances or a
+// duration comes out negative.
 //
 // Pure and real-time safe: no allocation, no exceptions after construction.
 #pragma once
@@ -76,14 +77,14 @@ class ActuatedModel {
 };
 
 struct ModelPlanInput {
-  ActuatedState start;           // actuated state at the second crossing
-  double v_free_m_s = 0.0;       // free-motion velocity there (lab frame)
-  double a_free_m_s2 = 0.0;      // free-motion acceleration over the sequence (lab frame)
-  double u_before_m_s2 = 0.0;    // commanded acceleration until the flip reaches the mirror
-  double flip_delay_s = 0.0;     // from the crossing to the flip, actuator time
-  double u_pulse1_m_s2 = 0.0;    // pulse 1 (tau2); pulse 2 (tau3) is its opposite
-  double v_final_m_s = 0.0;      // requested velocity at the terminal crossing (lab frame)
-  double tau2_guess_s = 0.0;     // starting point (the free-mass plan)
+  ActuatedState start;         // actuated state at the second crossing
+  double v_free_m_s = 0.0;     // free-motion velocity there (lab frame)
+  double a_free_m_s2 = 0.0;    // free-motion acceleration over the sequence (lab frame)
+  double u_before_m_s2 = 0.0;  // commanded acceleration until the flip reaches the mirror
+  double flip_delay_s = 0.0;   // from the crossing to the flip, actuator time
+  double u_pulse1_m_s2 = 0.0;  // pulse 1 (tau2); pulse 2 (tau3) is its opposite
+  double v_final_m_s = 0.0;    // requested velocity at the terminal crossing (lab frame)
+  double tau2_guess_s = 0.0;   // starting point (the free-mass plan)
   double tau3_guess_s = 0.0;
 };
 

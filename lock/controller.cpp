@@ -63,10 +63,17 @@ ControllerConfig prepare(const ControllerOptions& options, const ServoOptions& s
   return c;
 }
 
+namespace {
+ActuatedModel actuated_model(const ControllerOptions& o) {
+  return ActuatedModel(o.pendulum_hz, o.pendulum_q, o.actuator_pole_hz, o.sample_rate_hz);
+}
+}  // namespace
+
 Controller::Controller(const ControllerConfig& config)
     : config_(config), dt_(1.0 / config.options.sample_rate_hz) {
   const ConfigErrors errors = validate(config.options);
   if (!errors.empty()) throw std::invalid_argument(join_errors(errors));
+  model_ = actuated_model(config_.options);
   detector_.configure(detector_options(config_.options));
   servo_.load(config_.servo);
   ratio_ = config_.options.ratio;
@@ -77,6 +84,7 @@ Controller::Controller(const ControllerConfig& config)
 double Controller::update(double pdh_V, double trans_V) noexcept {
   if (!std::isfinite(pdh_V) || !std::isfinite(trans_V)) {
     if (state_ != State::kFault) fault(FaultCode::kInputNotFinite);
+    track(0.0);
     ++n_;
     last_output_V_ = 0.0;
     return 0.0;
@@ -105,13 +113,28 @@ double Controller::update(double pdh_V, double trans_V) noexcept {
   // A command that is not a number must not reach the DAC (it would convert to a full-scale
   // code): the safe state, with the output at zero from this sample on.
   if (!std::isfinite(out)) [[unlikely]] {
+    track(0.0);
     ++n_;
     fault(FaultCode::kOutputNotFinite);
     return 0.0;
   }
   last_output_V_ = out;
+  track(out);
   ++n_;
   return out;
+}
+
+void Controller::track(double out_V) noexcept {
+  const ControllerOptions& o = config_.options;
+  commands_[static_cast<std::size_t>(n_) % kCommandHistory] = out_V * o.actuator_gain_m_s2_per_V;
+  // Over mirror sample [n, n + 1) the command of sample n - L acts.
+  const std::int64_t k = n_ - o.output_latency_samples;
+  const double u = k >= 0 ? commands_[static_cast<std::size_t>(k) % kCommandHistory] : 0.0;
+  act_ = model_.step(act_, u);
+}
+
+ActuatedState Controller::actuated_at(double t) const noexcept {
+  return model_.propagate(act_cross_, u_cross_, (t - static_cast<double>(n_cross_)) * dt_);
 }
 
 // The command of sample n acts on the mirror over [n + L, n + L + 1); a segment boundary
@@ -137,8 +160,17 @@ double Controller::crossing_lag_samples(double v_m_s) const noexcept {
   return lag * o.sample_rate_hz;
 }
 
+// The paper's methods use the gamma law; the model strategy its per-cavity curves, the second
+// for the second passage, which happens with the tau1 force on.
 double Controller::estimate_velocity(const Passage& p) const noexcept {
   const ControllerOptions& o = config_.options;
+  if (strategy_ == Strategy::kModel) {
+    const VelocityCurve curve =
+        state_ == State::kPulse1
+            ? VelocityCurve{{o.curve2_c0, o.curve2_c1, o.curve2_c2, o.curve2_c3}}
+            : VelocityCurve{{o.curve1_c0, o.curve1_c1, o.curve1_c2, o.curve1_c3}};
+    return curve.estimate(p.slope_V_per_s, p.t_peak_V, o.pdh_gain_V_per_m, o.trans_max_V);
+  }
   const VelocityCalibration cal{o.pdh_gain_V_per_m, o.trans_max_V, o.gamma, o.velocity_scale};
   return cal.estimate(p.slope_V_per_s, p.t_peak_V);
 }
@@ -146,6 +178,12 @@ double Controller::estimate_velocity(const Passage& p) const noexcept {
 void Controller::on_crossing(const Passage& p) noexcept {
   const ControllerOptions& o = config_.options;
   if (state_ == State::kArmed || in_attempt(state_)) ++counters_.passages;
+  // The modelled actuated state now (mirror time n_), and the command acting on it; a crossing
+  // lies a fraction of a sample, plus the optical lag, before.
+  act_cross_ = act_;
+  n_cross_ = n_;
+  const std::int64_t k = n_ - 1 - o.output_latency_samples;
+  u_cross_ = k >= 0 ? commands_[static_cast<std::size_t>(k) % kCommandHistory] : 0.0;
   const double now_act = static_cast<double>(n_ + o.output_latency_samples);
   switch (state_) {
     case State::kArmed:
@@ -228,6 +266,7 @@ void Controller::on_measured(const Passage& p) noexcept {
       commit_attempt();
       v1_ = v;
       t1_ -= crossing_lag_samples(v);
+      act1_ = actuated_at(t1_);
       record_.t_start_s = t1_ * dt_;
       enter(State::kReturning);
       const double expected_s = 2.0 * std::fabs(v) / o.a_act_m_s2;
@@ -266,31 +305,39 @@ void Controller::plan_pulses(const Passage& p) noexcept {
   const ControllerOptions& o = config_.options;
   const double fs = o.sample_rate_hz;
   const double tau1 = (t2_ - t1_) * dt_;
-  double a0 = 0.0;
-  if (strategy_ == Strategy::kGuided2) {
-    const double delay1 = (force_start1_ - t1_) * dt_;
-    a0 = own_acceleration_from_return(std::fabs(v1_), tau1, o.a_act_m_s2, delay1);
-  }
-  record_.a0_m_s2 = a0;
-  if (!std::isfinite(a0)) return abort_attempt(AbortReason::kPlanNotFinite);
-  if (std::fabs(a0) >= o.a_act_m_s2) return abort_attempt(AbortReason::kAccelOutOfRange);
+  double tau2 = 0.0, tau3 = 0.0;
+  if (strategy_ == Strategy::kModel) {
+    plan_with_suspension(p, tau2, tau3);
+    if (!in_attempt(state_)) return;  // aborted there
+  } else {
+    double a0 = 0.0;
+    if (strategy_ == Strategy::kGuided2) {
+      const double delay1 = (force_start1_ - t1_) * dt_;
+      a0 = own_acceleration_from_return(std::fabs(v1_), tau1, o.a_act_m_s2, delay1);
+    }
+    record_.a0_m_s2 = a0;
+    if (!std::isfinite(a0)) return abort_attempt(AbortReason::kPlanNotFinite);
+    if (std::fabs(a0) >= o.a_act_m_s2) return abort_attempt(AbortReason::kAccelOutOfRange);
 
-  // State at the moment the flipped force reaches the mirror, in the frame of the departure
-  // from the second passage: until then the tau1 force (+a_act) and a0 both act along it.
-  const double speed = std::fabs(v2_);
-  const double d2 = (flip_ - t2_) * dt_;
-  const double a_before = o.a_act_m_s2 + a0;
-  const double y_s = speed * d2 + 0.5 * a_before * d2 * d2;
-  const double v_s = speed + a_before * d2;
-  const PulsePlan plan = plan_pulses_from(y_s, v_s, ratio_ * speed, a0, o.a_act_m_s2);
-  record_.tau2_s = plan.tau2_s;
-  record_.tau3_s = plan.tau3_s;
-  if (!plan.feasible) return abort_attempt(AbortReason::kPlanNotFinite);
-  if (tau1 + plan.tau2_s + plan.tau3_s > o.max_sequence_s) {
+    // State at the moment the flipped force reaches the mirror, in the frame of the departure
+    // from the second passage: until then the tau1 force (+a_act) and a0 both act along it.
+    const double speed = std::fabs(v2_);
+    const double d2 = (flip_ - t2_) * dt_;
+    const double a_before = o.a_act_m_s2 + a0;
+    const double y_s = speed * d2 + 0.5 * a_before * d2 * d2;
+    const double v_s = speed + a_before * d2;
+    const PulsePlan plan = plan_pulses_from(y_s, v_s, ratio_ * speed, a0, o.a_act_m_s2);
+    record_.tau2_s = plan.tau2_s;
+    record_.tau3_s = plan.tau3_s;
+    if (!plan.feasible) return abort_attempt(AbortReason::kPlanNotFinite);
+    tau2 = plan.tau2_s;
+    tau3 = plan.tau3_s;
+  }
+  if (tau1 + tau2 + tau3 > o.max_sequence_s) {
     return abort_attempt(AbortReason::kSequenceTooLong);
   }
-  const double end1 = flip_ + plan.tau2_s * fs;
-  const double end2 = end1 + plan.tau3_s * fs;
+  const double end1 = flip_ + tau2 * fs;
+  const double end2 = end1 + tau3 * fs;
   if (end1 < static_cast<double>(n_ + o.output_latency_samples)) {
     return abort_attempt(AbortReason::kPlanTooLate);
   }
@@ -299,6 +346,55 @@ void Controller::plan_pulses(const Passage& p) noexcept {
   segments_[2] = {end1, end2, dir2_ * o.a_act_m_s2};
   n_segments_ = 3;
   deadline_ = 0;  // pulse ends are driven by the plan
+}
+
+// The model strategy's plan (actuated_model.hpp). The free motion is what remains of the length
+// once the modelled actuated part is taken out: at the two passages its velocities are
+// V_i = v_i - v_act(t_i), and between them it moved by -(x_act(t2) - x_act(t1)) (the length is
+// at the same resonance at both). With constant acceleration over tau1, the least-squares fit of
+// the two velocities under that exact displacement gives a_f = (V2 - V1) / tau1 and, at the
+// second passage, v_f = -(x_act(t2) - x_act(t1)) / tau1 + (V2 - V1) / 2: the mean velocity the
+// return time measures, plus half the change. The pulses are then solved for the suspended
+// mirror driven through the coil driver, from the free-mass plan as the starting point.
+void Controller::plan_with_suspension(const Passage& p, double& tau2_s, double& tau3_s) noexcept {
+  const ControllerOptions& o = config_.options;
+  const double tau1 = (t2_ - t1_) * dt_;
+  const ActuatedState act2 = actuated_at(t2_);
+  const double v_free1 = v1_ - act1_.v_m_s;
+  const double v_free2_measured = v2_ - act2.v_m_s;
+  const double a_free = (v_free2_measured - v_free1) / tau1;
+  const double v_free2 = -(act2.x_m - act1_.x_m) / tau1 + 0.5 * (v_free2_measured - v_free1);
+  const double dir = static_cast<double>(p.direction);
+  const double a0 = a_free * dir;  // along the departure from the second passage
+  record_.a0_m_s2 = a0;
+  if (!std::isfinite(a0) || !std::isfinite(v_free2))
+    return abort_attempt(AbortReason::kPlanNotFinite);
+  if (std::fabs(a0) >= o.a_act_m_s2) return abort_attempt(AbortReason::kAccelOutOfRange);
+  const double speed = std::fabs(v_free2 + act2.v_m_s);
+
+  // The free-mass plan from the same estimates, as the starting point.
+  const double d2 = (flip_ - t2_) * dt_;
+  const double a_before = o.a_act_m_s2 + a0;
+  const PulsePlan guess = plan_pulses_from(speed * d2 + 0.5 * a_before * d2 * d2,
+                                           speed + a_before * d2, ratio_ * speed, a0, o.a_act_m_s2);
+  ModelPlanInput in;
+  in.start = act2;
+  in.v_free_m_s = v_free2;
+  in.a_free_m_s2 = a_free;
+  in.u_before_m_s2 = segments_[0].accel_m_s2;
+  in.flip_delay_s = d2;
+  in.u_pulse1_m_s2 = segments_[1].accel_m_s2;
+  // The aim below D that the estimator's error model gives (planner.hpp, aim_ratio).
+  const double aim = aim_ratio(ratio_, o.velocity_error);
+  in.v_final_m_s = -dir * aim * speed;
+  in.tau2_guess_s = guess.tau2_s;
+  in.tau3_guess_s = guess.tau3_s;
+  const ModelPlan plan = plan_with_model(model_, in);
+  record_.tau2_s = plan.tau2_s;
+  record_.tau3_s = plan.tau3_s;
+  if (!guess.feasible || !plan.feasible) return abort_attempt(AbortReason::kPlanNotFinite);
+  tau2_s = plan.tau2_s;
+  tau3_s = plan.tau3_s;
 }
 
 void Controller::step_timers(double trans_V) noexcept {
@@ -540,6 +636,7 @@ CommandStatus Controller::apply(const ControllerConfig& config) noexcept {
   }
   config_ = config;
   dt_ = 1.0 / config_.options.sample_rate_hz;
+  model_ = actuated_model(config_.options);
   detector_.configure(detector_options(config_.options));
   if (servo_unchanged) {
     servo_.retune(config_.servo);

@@ -8,8 +8,10 @@
 // path and applied between samples with apply().
 #pragma once
 
+#include <array>
 #include <cstdint>
 
+#include "lock/actuated_model.hpp"
 #include "lock/options.hpp"
 #include "lock/passage_detector.hpp"
 #include "lock/record_sink.hpp"
@@ -71,6 +73,9 @@ class Controller {
   double time_s() const noexcept { return static_cast<double>(n_) * dt_; }
   double last_output_V() const noexcept { return last_output_V_; }
   const Servo& servo() const noexcept { return servo_; }
+  // The controller's model of the actuated part of the length now (what its own commands have
+  // done to the mirror, through the coil driver and the suspension; actuated_model.hpp).
+  const ActuatedState& actuated() const noexcept { return act_; }
   // The record of the attempt in progress (valid while in_attempt(state())).
   const AttemptRecord& current_record() const noexcept { return record_; }
 
@@ -96,6 +101,12 @@ class Controller {
   double scheduled_accel() const noexcept;
   double estimate_velocity(const Passage& p) const noexcept;
   double crossing_lag_samples(double v_m_s) const noexcept;
+
+  // The command of this sample becomes history, and the model advances one sample of mirror time.
+  void track(double out_V) noexcept;
+  // The modelled actuated state at time t [sample, fractional] shortly before the last crossing.
+  ActuatedState actuated_at(double t) const noexcept;
+  void plan_with_suspension(const Passage& p, double& tau2_s, double& tau3_s) noexcept;
 
   void on_crossing(const Passage& p) noexcept;
   void on_measured(const Passage& p) noexcept;
@@ -139,6 +150,18 @@ class Controller {
   int dir2_ = 0;                  // departure direction after the second passage (+1/-1)
   double a0_ = 0.0;               // own acceleration for the plan [m/s^2]
   bool passage_pending_ = false;  // a crossing whose measurement is not complete yet
+
+  // The actuated chain (model strategy): the model, its state at mirror time n_, the commanded
+  // accelerations of the last kCommandHistory samples (a command acts output_latency_samples
+  // later), and the state at the last crossing and at the first passage of the attempt.
+  static constexpr std::size_t kCommandHistory = 8192;  // > the largest output latency (4096)
+  ActuatedModel model_;
+  ActuatedState act_{};
+  std::array<double, kCommandHistory> commands_{};
+  ActuatedState act_cross_{};  // act_ when the last crossing was seen ...
+  std::int64_t n_cross_ = 0;   // ... at this sample (mirror time)
+  double u_cross_ = 0.0;       // ... under this commanded acceleration
+  ActuatedState act1_{};       // at the first passage of the attempt (t1_)
 
   double last_output_V_ = 0.0;
 };

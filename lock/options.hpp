@@ -22,6 +22,19 @@ struct ControllerOptions {
   double velocity_scale = 1.0;       // overall scale of the velocity estimate [1]
   double cavity_pole_hz = 500.0;     // PDH response to length falls off above c/(4 L F) [Hz]
   double actuator_pole_hz = 0.0;     // coil driver corner, 0 = flat (measured) [Hz]
+  // The suspension of the actuated mirror, for the model strategy's plan (measured; derived from
+  // [sim] on the sim backend): resonance [Hz], [0.01, 100], and quality factor [1], [0.51, 1e7].
+  double pendulum_hz = 1.0;
+  double pendulum_q = 10.0;
+  // The model strategy's velocity curves (planner.hpp, VelocityCurve): ln(v / v_slope) =
+  // c0 + c1 x + c2 x^2 + c3 x^3, x = ln(T_pk / T_max), for first passages (no force) and second
+  // passages (the tau1 force on); fitted by calibrate-velocity, and at start-up on the sim
+  // backend. Each in [-50, 50]; the defaults are the method's gamma = 1.4, scale 1.
+  double curve1_c0 = 0.0, curve1_c1 = -1.4, curve1_c2 = 0.0, curve1_c3 = 0.0;
+  double curve2_c0 = 0.0, curve2_c1 = -1.4, curve2_c2 = 0.0, curve2_c3 = 0.0;
+  // The rms fractional error of those curves' speed estimates (the fit's residual), which sets
+  // the model strategy's aim below D (planner.hpp, aim_ratio) [1], [0, 0.5]; 0 aims at D.
+  double velocity_error = 0.0;
   // How late the PDH zero crossing is seen after the true resonance (the field's build-up),
   // as a function of the passage speed: lag = crossing_lag + crossing_lag_slope log10(|v| /
   // 1 um/s), clamped to [0, 5 ms]; measured (calibrate-velocity) [s], [s per decade].

@@ -23,6 +23,26 @@ struct VelocityCalibration {
   }
 };
 
+// The per-cavity velocity curve of the model strategy: the same measured quantities, with the
+// correction a cubic in x = ln(T_pk / T_max) instead of one power law,
+//   v = (1/H) dS/dt exp(c0 + c1 x + c2 x^2 + c3 x^3),
+// fitted on simulated (or measured) constant-speed passages over 0.2-20 um/s, once for first
+// passages (no force) and once for second passages (the tau1 force on). c = {ln scale, -gamma,
+// 0, 0} is the method's law exactly.
+struct VelocityCurve {
+  double c[4] = {0.0, -1.4, 0.0, 0.0};
+
+  double correction(double t_peak_ratio) const noexcept {
+    const double x = std::log(t_peak_ratio);
+    return std::exp(c[0] + x * (c[1] + x * (c[2] + x * c[3])));
+  }
+  // Signed velocity [m/s] from the PDH slope [V/s], the peak power [V], H and T_max.
+  double estimate(double slope_V_per_s, double t_peak_V, double pdh_gain_V_per_m,
+                  double trans_max_V) const noexcept {
+    return slope_V_per_s / pdh_gain_V_per_m * correction(t_peak_V / trans_max_V);
+  }
+};
+
 // Section 4, generalised to a force that starts `delay_s` after the first crossing (the time
 // the controller needs to see the crossing plus the output latency). The cavity leaves at
 // speed v (> 0), is pulled back by a_act from t = delay, and returns after tau1:
@@ -58,6 +78,51 @@ inline PulsePlan plan_pulses(double v0_m_s, double a0_m_s2, double a_act_m_s2,
   p.v_cross_m_s = m * v0_m_s;
   p.feasible = std::isfinite(p.tau2_s) && std::isfinite(p.tau3_s) && p.tau3_s >= 0.0;
   return p;
+}
+
+// The aim of the model strategy: the terminal ratio a (<= D) to plan for, so that the ratio the
+// cavity really arrives with lands in (0, D] as often as possible when the speed the plan rests
+// on has a fractional error delta ~ N(0, sigma^2) (the estimator's error model: sigma is its rms
+// error over the calibration). By Section 7 (free mass, a0 = 0) the arrival ratio is
+// a + delta (1 + a) for delta < 0 (it must stay > 0: the cavity returns) and
+// sqrt(a^2 + 4M(M+1) delta + 2(M+1)^2 delta^2) for delta > 0 (it must stay <= D), so the accepted
+// errors are the window (-a / (1 + a), delta_+(a)] and the probability is
+//   P(a) = Phi(delta_+(a) / sigma) - Phi(-a / ((1 + a) sigma)).
+// Overshoots hurt far more than undershoots, so the best aim lies below D; it is found by a
+// golden-section search over [0, D] (P is unimodal there). sigma = 0 aims at D. Real-time safe
+// (bounded: kAimIterations evaluations of two erfc).
+inline constexpr int kAimIterations = 48;
+inline double aim_ratio(double ratio, double sigma) noexcept {
+  if (!(sigma > 0.0) || !(ratio > 0.0)) return ratio;
+  const auto p = [ratio, sigma](double a) {
+    const double m = std::sqrt(0.5 + 0.5 * a * a);
+    const double b = 4.0 * m * (m + 1.0), c2 = 2.0 * (m + 1.0) * (m + 1.0);
+    // delta_+: the root of c2 d^2 + b d + (a^2 - D^2) = 0 (>= 0 for a <= D).
+    const double up = (-b + std::sqrt(b * b - 4.0 * c2 * (a * a - ratio * ratio))) / (2.0 * c2);
+    const double lo = -a / (1.0 + a);
+    const double k = 1.0 / (sigma * std::sqrt(2.0));
+    return 0.5 * (std::erfc(-up * k) - std::erfc(-lo * k));
+  };
+  constexpr double kInvPhi = 0.6180339887498949;
+  double lo = 0.0, hi = ratio;
+  double x1 = hi - kInvPhi * (hi - lo), x2 = lo + kInvPhi * (hi - lo);
+  double p1 = p(x1), p2 = p(x2);
+  for (int i = 0; i < kAimIterations; ++i) {
+    if (p1 < p2) {
+      lo = x1;
+      x1 = x2;
+      p1 = p2;
+      x2 = lo + kInvPhi * (hi - lo);
+      p2 = p(x2);
+    } else {
+      hi = x2;
+      x2 = x1;
+      p2 = p1;
+      x1 = hi - kInvPhi * (hi - lo);
+      p1 = p(x1);
+    }
+  }
+  return 0.5 * (lo + hi);
 }
 
 // The same pulses from a general start: when pulse 1 begins the cavity is at y_s (>= 0 in the

@@ -11,7 +11,7 @@ std::string_view name_of(E e, const std::array<std::string_view, N>& names) noex
   return i < N ? names[i] : std::string_view("unknown");
 }
 
-constexpr std::array<std::string_view, 3> kStrategies = {"none", "guided1", "guided2"};
+constexpr std::array<std::string_view, 4> kStrategies = {"none", "guided1", "guided2", "model"};
 constexpr std::array<std::string_view, 2> kModes = {"lock", "decel"};
 constexpr std::array<std::string_view, 12> kStates = {
     "idle",     "armed",    "first_passage", "returning", "pulse1",  "pulse2",

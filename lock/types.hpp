@@ -15,6 +15,10 @@ enum class Strategy : std::uint8_t {
   kNone,     // plain acquisition: the servo is switched on at a passage
   kGuided1,  // constant-velocity guided lock (Camp 1995): pulses planned with a0 = 0
   kGuided2,  // this method: a0 measured from the return time tau1, pulses planned with it
+  // The same sequence planned on the controller's model of the suspension and the coil driver
+  // (actuated_model.hpp): the pendulum's and the coil's share of the motion taken out of v and
+  // a0, tau2 and tau3 solved for the suspended mirror instead of a free mass.
+  kModel,
 };
 
 enum class Mode : std::uint8_t {

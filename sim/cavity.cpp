@@ -97,9 +97,14 @@ bool fused_copy_fuses() noexcept {
 
 }  // namespace
 
-Cavity::Cavity(const CavityOptions& o, std::uint64_t seed)
-    : o_(checked(o)),
-      k_(optics_constants(o_)),
+PreparedCavity::PreparedCavity(const CavityOptions& o)
+    : options(checked(o)), constants(optics_constants(options)) {}
+
+Cavity::Cavity(const CavityOptions& o, std::uint64_t seed) : Cavity(PreparedCavity(o), seed) {}
+
+Cavity::Cavity(const PreparedCavity& p, std::uint64_t seed)
+    : o_(p.options),
+      k_(p.constants),
       seismic_(seismic_params(o_), o_.sample_rate_hz, seed),
       noise_rng_(seed, 0xde7ec7) {
   dt_ = 1.0 / o_.sample_rate_hz;

@@ -140,10 +140,20 @@ struct OpticalSignals {
   double pdh_V = 0.0;          // PDH output after the demodulator low-pass [V]
 };
 
+// Validated options with their optics constants, computed once: building many cavities of one
+// configuration (a calibration sweep, one per passage) then skips the validation and the
+// constants (a scan of the PDH response) each time. Throws as Cavity's constructor does.
+struct PreparedCavity {
+  explicit PreparedCavity(const CavityOptions& o);
+  CavityOptions options;
+  OpticsConstants constants;
+};
+
 class Cavity {
  public:
   // Throws std::invalid_argument naming the key (validate()) if the options are invalid.
   Cavity(const CavityOptions& o, std::uint64_t seed);
+  Cavity(const PreparedCavity& p, std::uint64_t seed);
 
   // One sample: `dac_code` is the host's output for this sample (applied from the next one).
   // Returns the ADC codes at the end of the sample. Real-time safe.

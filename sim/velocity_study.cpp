@@ -1,8 +1,11 @@
 #include "sim/velocity_study.hpp"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <stdexcept>
+
+#include <Eigen/Dense>
 
 #include "lock/controller.hpp"
 #include "lock/passage_detector.hpp"
@@ -19,17 +22,23 @@ struct Measured {
   bool ok = false;
 };
 
-// One passage at constant speed v through the resonance at x = 0.
-Measured one_passage(const CavityOptions& co, const lock::ControllerOptions& cal, double v,
-                     std::uint64_t seed) {
-  Cavity cav(co, seed);
+// One passage through the resonance at x = 0 at speed v > 0, under a constant acceleration
+// a >= 0 along the motion (0: constant speed). It starts 30 line widths before the resonance,
+// or at the turning point when that is closer (a slow passage under force).
+Measured one_passage(const PreparedCavity& pc, const lock::ControllerOptions& cal, double v,
+                     std::uint64_t seed, double a = 0.0) {
+  const CavityOptions& co = pc.options;
+  Cavity cav(pc, seed);
   const double linewidth = co.wavelength_m / (2.0 * co.finesse);
-  const double x0 = -30.0 * linewidth;
-  cav.set_imposed_motion({x0, v, 0.0});
+  const double d = 30.0 * linewidth;
+  // Start time ts < 0 relative to the crossing: x(ts) = v ts + a ts^2 / 2 = -d, or -v / a.
+  double ts = -d / v;
+  if (a > 0.0) ts = v * v > 2.0 * a * d ? (-v + std::sqrt(v * v - 2.0 * a * d)) / a : -v / a;
+  cav.set_imposed_motion({v * ts + 0.5 * a * ts * ts, v + a * ts, a});
   cav.settle_optics();
   lock::PassageDetector det(lock::detector_options(cal));
   const double fs = co.sample_rate_hz;
-  const double t_cross = -x0 / v;
+  const double t_cross = -ts;
   const auto n_max = static_cast<std::int64_t>((2.0 * t_cross + 0.01) * fs);
   const double volts = cav.adc_volts_per_code();
   double x_prev = cav.truth().x_total_m;
@@ -65,7 +74,7 @@ std::vector<double> log_space(double a, double b, int n) {
 std::vector<VelocityRow> velocity_sweep(const CavityOptions& cavity,
                                         const lock::ControllerOptions& calibration,
                                         const std::vector<double>& speeds_m_s, std::uint64_t seed,
-                                        int repeats, bool use_analytic) {
+                                        int repeats, bool use_analytic, double accel_m_s2) {
   lock::ControllerOptions cal = calibration;
   if (use_analytic) {
     const Cavity probe(cavity, seed);
@@ -75,6 +84,7 @@ std::vector<VelocityRow> velocity_sweep(const CavityOptions& cavity,
   const lock::VelocityCalibration raw{cal.pdh_gain_V_per_m, cal.trans_max_V, 0.0, 1.0};
   const lock::VelocityCalibration corrected{cal.pdh_gain_V_per_m, cal.trans_max_V, cal.gamma,
                                             cal.velocity_scale};
+  const PreparedCavity prepared(cavity);
   std::vector<VelocityRow> rows;
   for (std::size_t i = 0; i < speeds_m_s.size(); ++i) {
     const double v = speeds_m_s[i];
@@ -82,7 +92,8 @@ std::vector<VelocityRow> velocity_sweep(const CavityOptions& cavity,
     row.v_true_m_s = v;
     int good = 0;
     for (int k = 0; k < repeats; ++k) {
-      const Measured m = one_passage(cavity, cal, v, seed + 1000 * i + static_cast<unsigned>(k));
+      const Measured m =
+          one_passage(prepared, cal, v, seed + 1000 * i + static_cast<unsigned>(k), accel_m_s2);
       if (!m.ok) continue;
       row.v_slope_m_s += raw.estimate(m.slope_V_per_s, m.t_peak_V);
       row.v_corrected_m_s += corrected.estimate(m.slope_V_per_s, m.t_peak_V);
@@ -159,6 +170,82 @@ VelocityFit calibrate_velocity(const CavityOptions& cavity, const lock::Controll
   }
   fit.rms_error = std::sqrt(ss / static_cast<double>(fit.rows.size()));
   return fit;
+}
+
+namespace {
+
+// Least squares of y = sum_k c_k x^k, k < degree + 1, by the normal equations.
+std::array<double, 4> poly_fit(const std::vector<double>& x, const std::vector<double>& y,
+                               int degree) {
+  const int m = degree + 1;
+  Eigen::MatrixXd a = Eigen::MatrixXd::Zero(m, m);
+  Eigen::VectorXd b = Eigen::VectorXd::Zero(m);
+  for (std::size_t i = 0; i < x.size(); ++i) {
+    double pi = 1.0;
+    Eigen::VectorXd p(m);
+    for (int k = 0; k < m; ++k, pi *= x[i]) p(k) = pi;
+    a += p * p.transpose();
+    b += y[i] * p;
+  }
+  const Eigen::VectorXd c = a.ldlt().solve(b);
+  std::array<double, 4> out{};
+  for (int k = 0; k < m; ++k) out[static_cast<std::size_t>(k)] = c(k);
+  return out;
+}
+
+}  // namespace
+
+VelocityCurveFit calibrate_velocity_curve(const CavityOptions& cavity,
+                                          const lock::ControllerOptions& base, double v_min_m_s,
+                                          double v_max_m_s, int n_speeds, std::uint64_t seed,
+                                          double accel_m_s2) {
+  if (!(v_min_m_s > 0.0 && v_max_m_s > v_min_m_s && n_speeds >= 5)) {
+    throw std::invalid_argument("velocity curve: need 0 < v_min < v_max and >= 5 speeds");
+  }
+  const auto speeds = log_space(v_min_m_s, v_max_m_s, n_speeds);
+  lock::ControllerOptions raw_cal = base;
+  raw_cal.gamma = 0.0;
+  raw_cal.velocity_scale = 1.0;
+  const auto raw = velocity_sweep(cavity, raw_cal, speeds, seed, kCurveRepeats, true, accel_m_s2);
+  std::vector<double> x, y;
+  for (const auto& r : raw) {
+    x.push_back(std::log(r.t_peak_ratio));
+    y.push_back(std::log(r.v_true_m_s / r.v_slope_m_s));
+  }
+  VelocityCurveFit fit;
+  // The cubic, or the highest degree below it whose curve is monotone over the sweep (the
+  // estimate must grow with the speed) and whose coefficients are in their valid range (a
+  // cavity whose passages barely change T_pk, e.g. a low finesse, leaves the higher terms
+  // undetermined); degree 1 is the method's gamma law, degree 0 a scale alone.
+  for (int degree = 3; degree >= 0; --degree) {
+    const auto c = poly_fit(x, y, degree);
+    bool in_range = true;
+    for (const double ck : c) in_range = in_range && std::fabs(ck) <= kCurveCoefficientLimit;
+    if (!in_range) continue;
+    lock::VelocityCurve curve;
+    for (int k = 0; k < 4; ++k) curve.c[k] = c[static_cast<std::size_t>(k)];
+    fit.curve = curve;
+    fit.degree = degree;
+    fit.rows.clear();
+    bool monotone = true;
+    double ss = 0.0, worst = 0.0;
+    for (const auto& r : raw) {
+      VelocityRow row = r;
+      row.v_corrected_m_s = r.v_slope_m_s * curve.correction(r.t_peak_ratio);
+      if (!fit.rows.empty() && !(row.v_corrected_m_s > fit.rows.back().v_corrected_m_s))
+        monotone = false;
+      const double e = row.v_corrected_m_s / row.v_true_m_s - 1.0;
+      ss += e * e;
+      worst = std::max(worst, std::fabs(e));
+      fit.rows.push_back(row);
+    }
+    fit.rms_error = std::sqrt(ss / static_cast<double>(raw.size()));
+    fit.max_abs_error = worst;
+    if (monotone) return fit;
+  }
+  throw std::runtime_error(
+      "velocity curve: no monotone fit over the sweep (is the range "
+      "beyond what the passage detector measures?)");
 }
 
 double systematic_error(const std::vector<VelocityRow>& rows, double speed_m_s) {

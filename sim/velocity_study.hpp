@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "lock/options.hpp"
+#include "lock/planner.hpp"
 #include "sim/cavity_options.hpp"
 
 namespace gl::sim {
@@ -29,10 +30,13 @@ struct VelocityRow {
 // starting 30 line widths away with the optics settled), each the mean of `repeats` passages
 // with independent noise. `calibration` supplies H, T_max, gamma, scale and the detector
 // settings; H and T_max are taken from the cavity's analytic responses when `use_analytic`.
+// With accel_m_s2 > 0 the passages happen under that constant acceleration along the motion, as
+// a second passage does with the tau1 force on.
 std::vector<VelocityRow> velocity_sweep(const CavityOptions& cavity,
                                         const lock::ControllerOptions& calibration,
                                         const std::vector<double>& speeds_m_s, std::uint64_t seed,
-                                        int repeats = 3, bool use_analytic = true);
+                                        int repeats = 3, bool use_analytic = true,
+                                        double accel_m_s2 = 0.0);
 
 struct VelocityFit {
   double gamma = 0.0;
@@ -55,6 +59,32 @@ std::pair<double, double> fit_gamma_scale(const std::vector<VelocityRow>& raw);
 VelocityFit calibrate_velocity(const CavityOptions& cavity, const lock::ControllerOptions& base,
                                double v_min_m_s, double v_max_m_s, int n_speeds,
                                std::uint64_t seed);
+
+// The model strategy's velocity curve (lock::VelocityCurve): ln(v_true / v_slope) fitted as a
+// cubic in ln(T_pk / T_max) on passages at n_speeds log-spaced speeds in [v_min, v_max], under
+// accel_m_s2 along the motion (0 for first passages, a_act for second ones). Falls back to a
+// lower degree when the cubic's estimate is not monotone in the speed over the sweep; throws
+// when no degree is.
+struct VelocityCurveFit {
+  lock::VelocityCurve curve;
+  int degree = 3;
+  double rms_error = 0.0;      // rms of v_corrected / v_true - 1 over the sweep [1]
+  double max_abs_error = 0.0;  // largest |v_corrected / v_true - 1| there [1]
+  std::vector<VelocityRow> rows;
+};
+// The range the daemon (on the sim backend) and calibrate-velocity fit the curves over: every
+// speed the controller accepts at its default max_speed. (A cubic over 0.2-20 um/s leaves
+// errors of +-0.6 % at 2-10 um/s, where most passages are; over this range about half that.)
+inline constexpr double kCurveMin_m_s = 0.5e-6;
+inline constexpr double kCurveMax_m_s = 15e-6;
+inline constexpr int kCurveSpeeds = 16;
+inline constexpr int kCurveRepeats = 2;  // passages averaged per speed
+// The valid range of each coefficient ([lock] curve*_c*).
+inline constexpr double kCurveCoefficientLimit = 50.0;
+VelocityCurveFit calibrate_velocity_curve(const CavityOptions& cavity,
+                                          const lock::ControllerOptions& base, double v_min_m_s,
+                                          double v_max_m_s, int n_speeds, std::uint64_t seed,
+                                          double accel_m_s2);
 
 // Fractional systematic error v_corrected / v_true - 1 at `speed_m_s`, interpolated in log
 // speed between the rows (clamped to the end rows).

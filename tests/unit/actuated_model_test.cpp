@@ -159,18 +159,18 @@ TEST(ModelPlan, ReturnsToTheResonanceWithTheRequestedVelocityOverAGridOfPlants) 
             double v_final = 0.0;
             const ModelPlanInput in = input_for(c, m, v_final);
             const ModelPlan plan = plan_with_model(m, in);
-            ASSERT_TRUE(plan.feasible) << "v0 " << v0 << " a0 " << a0 << " D " << d << " f0 "
-                                       << f0 << " Q " << q;
+            ASSERT_TRUE(plan.feasible)
+                << "v0 " << v0 << " a0 " << a0 << " D " << d << " f0 " << f0 << " Q " << q;
             EXPECT_LE(plan.iterations, 6);
             const Full end = integrate(p, in, plan.tau2_s, plan.tau3_s);
             const double y = end.xf + (end.x - in.start.x_m);
             const double v = end.vf + end.v;
             // Back at the resonance to a thousandth of a line width, at the requested speed
             // to 1e-4 of v0.
-            EXPECT_NEAR(y, 0.0, 1e-12) << "v0 " << v0 << " a0 " << a0 << " D " << d << " f0 " << f0
-                                       << " Q " << q;
-            EXPECT_NEAR(v, v_final, 1e-4 * v0) << "v0 " << v0 << " a0 " << a0 << " D " << d
-                                               << " f0 " << f0 << " Q " << q;
+            EXPECT_NEAR(y, 0.0, 1e-12)
+                << "v0 " << v0 << " a0 " << a0 << " D " << d << " f0 " << f0 << " Q " << q;
+            EXPECT_NEAR(v, v_final, 1e-4 * v0)
+                << "v0 " << v0 << " a0 " << a0 << " D " << d << " f0 " << f0 << " Q " << q;
             ++cases;
           }
         }

@@ -40,31 +40,35 @@ TEST(ControllerRealTime, AllocatesNothingOverAMillionSamplesOfAttempts) {
   // A slow passage locks; every 0.1 s the lock is released and the cavity given an own
   // acceleration of alternating sign, so it drifts off, swings back through the resonance and
   // the controller rests, re-arms and tries again, over and over within the run.
-  auto c = gl::testing::passing_cavity(0.3e-6, 0.0);
-  ControllerOptions o = gl::testing::options_for(c);
-  o.rest_s = 0.05;
-  gl::testing::KinematicLoop loop(c, o);
-  AttemptRecord r;
-  std::uint64_t locks_seen = 0;
+  // Both plans: the method's and the model strategy's (Newton on the suspension model).
+  for (const Strategy strategy : {Strategy::kGuided2, Strategy::kModel}) {
+    auto c = gl::testing::passing_cavity(0.3e-6, 0.0);
+    ControllerOptions o = gl::testing::options_for(c);
+    o.rest_s = 0.05;
+    gl::testing::KinematicLoop loop(c, o);
+    AttemptRecord r;
+    std::uint64_t locks_seen = 0;
 
-  counting = true;
-  Eigen::internal::set_is_malloc_allowed(false);
-  loop.controller.arm(Strategy::kGuided2, 0.1, Mode::kLock);
-  for (int i = 0; i < 1'000'000; ++i) {
-    loop.step();
-    if (loop.controller.state() == State::kLocked && (i % 20000) == 0) {
-      loop.controller.release();
-      // Give the cavity a fresh swing through the resonance for the next attempt.
-      loop.cavity.set_own_acceleration((i / 20000) % 2 ? 40e-6 : -40e-6);
+    allocations = 0;
+    counting = true;
+    Eigen::internal::set_is_malloc_allowed(false);
+    loop.controller.arm(strategy, 0.1, Mode::kLock);
+    for (int i = 0; i < 1'000'000; ++i) {
+      loop.step();
+      if (loop.controller.state() == State::kLocked && (i % 20000) == 0) {
+        loop.controller.release();
+        // Give the cavity a fresh swing through the resonance for the next attempt.
+        loop.cavity.set_own_acceleration((i / 20000) % 2 ? 40e-6 : -40e-6);
+      }
+      while (loop.controller.pop_record(r)) ++locks_seen;
     }
-    while (loop.controller.pop_record(r)) ++locks_seen;
-  }
-  Eigen::internal::set_is_malloc_allowed(true);
-  counting = false;
+    Eigen::internal::set_is_malloc_allowed(true);
+    counting = false;
 
-  EXPECT_EQ(allocations.load(), 0);
-  EXPECT_GT(loop.controller.counters().attempts, 1u) << "the run must exercise attempts";
-  EXPECT_GT(locks_seen, 0u);
+    EXPECT_EQ(allocations.load(), 0) << to_string(strategy);
+    EXPECT_GT(loop.controller.counters().attempts, 1u) << "the run must exercise attempts";
+    EXPECT_GT(locks_seen, 0u);
+  }
 }
 
 }  // namespace

@@ -104,6 +104,29 @@ TEST(Controller, Guided2DeceleratesToTheRequestedRatio) {
   }
 }
 
+// The model strategy on a plant its model describes: the kinematic cavity is a free mass with a
+// flat actuator, which the model is at a 0.01 Hz, Q 1e6 suspension with no coil pole. With exact
+// speeds (velocity_error 0: the aim is D) it must do what the method does there.
+TEST(Controller, ModelStrategyDeceleratesToTheRequestedRatioOnThePlantItModels) {
+  for (double d : {0.1, 0.3}) {
+    for (double a_phys : {-100e-6, 0.0, 100e-6}) {
+      const auto c = exact_cavity(5e-6, a_phys);
+      ControllerOptions o = exact_options(c);
+      o.pendulum_hz = 0.01;
+      o.pendulum_q = 1e6;
+      o.actuator_pole_hz = 0.0;
+      o.velocity_error = 0.0;
+      const AttemptRecord r = one_attempt(c, o, Strategy::kModel, Mode::kDecel, d);
+      ASSERT_EQ(r.outcome, Outcome::kDecelMeasured) << to_string(r.reason);
+      EXPECT_EQ(r.strategy, Strategy::kModel);
+      EXPECT_NEAR(r.vd_m_s / r.v2_m_s, -d, 0.005) << "D=" << d << " a=" << a_phys;
+      // The own acceleration from the two passages and the return time, in the frame of the
+      // departure from the second passage.
+      EXPECT_NEAR(r.a0_m_s2, std::copysign(1.0, r.v2_m_s) * a_phys, 1e-6) << "a=" << a_phys;
+    }
+  }
+}
+
 TEST(Controller, CompensatesTheOutputLatency) {
   for (int latency : {0, 21, 41}) {
     auto c = exact_cavity(6e-6, 50e-6);

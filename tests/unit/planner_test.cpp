@@ -220,3 +220,59 @@ TEST(VelocityCalibration, AppliesTheTransmittedPowerCorrection) {
 
 }  // namespace
 }  // namespace gl::lock
+
+namespace gl::lock {
+namespace {
+
+// The aim of the model strategy (aim_ratio): D when the speed is exact; below D otherwise, by
+// less as the error grows (the undershoot side of the window, a / (1 + a), must stay several
+// sigma wide while the overshoot side is at most (D^2 - a^2) / (4 M (M + 1))); and the maximum of
+// the probability it is defined by, checked on a grid against a quadrature of the Section 7
+// arrival ratio under the same error.
+double arrival_ratio(double aim, double delta) {
+  const double m = std::sqrt(0.5 + 0.5 * aim * aim);
+  if (delta < 0.0) return aim + delta * (1.0 + aim);
+  return std::sqrt(aim * aim + 4 * m * (m + 1) * delta + 2 * (m + 1) * (m + 1) * delta * delta);
+}
+
+double landing_probability(double aim, double d, double sigma) {
+  // Deterministic quadrature of the Gaussian error over +-8 sigma.
+  const int n = 4000;
+  double p = 0.0;
+  for (int i = 0; i < n; ++i) {
+    const double z = -8.0 + 16.0 * (i + 0.5) / n;
+    const double r = arrival_ratio(aim, z * sigma);
+    if (r > 0.0 && r <= d) p += std::exp(-0.5 * z * z) * 16.0 / n / std::sqrt(2.0 * M_PI);
+  }
+  return p;
+}
+
+TEST(AimRatio, IsDWithAnExactSpeedAndBelowItByLessAsTheErrorGrows) {
+  EXPECT_EQ(aim_ratio(0.1, 0.0), 0.1);
+  EXPECT_EQ(aim_ratio(0.0, 0.01), 0.0);
+  double previous = 0.0;
+  for (const double sigma : {0.001, 0.003, 0.01, 0.03}) {
+    const double a = aim_ratio(0.1, sigma);
+    EXPECT_GT(a, previous) << "sigma " << sigma;
+    EXPECT_LT(a, 0.1) << "sigma " << sigma;
+    EXPECT_GT(a / (1.0 + a), 2.0 * sigma) << "sigma " << sigma;
+    previous = a;
+  }
+}
+
+TEST(AimRatio, MaximisesTheChanceOfArrivingBetweenZeroAndD) {
+  for (const double d : {0.1, 0.3}) {
+    for (const double sigma : {0.002, 0.005, 0.02}) {
+      const double a = aim_ratio(d, sigma);
+      const double best = landing_probability(a, d, sigma);
+      for (int i = 0; i <= 50; ++i) {
+        const double other = d * i / 50.0;
+        EXPECT_LE(landing_probability(other, d, sigma), best + 2e-3)
+            << "D " << d << " sigma " << sigma << " aim " << a << " vs " << other;
+      }
+    }
+  }
+}
+
+}  // namespace
+}  // namespace gl::lock

@@ -92,11 +92,11 @@ std::string plot_script(const std::vector<Campaign>& cs, const LockArgs& a,
       }()
     << ")\n"
     << "set grid noxtics\nplot ";
-  const char* colors[] = {"#7f7f7f", "#d62728", "#1f77b4"};
+  const char* colors[] = {"#7f7f7f", "#d62728", "#1f77b4", "#2ca02c"};  // by strategy
   for (std::size_t i = 0; i < cs.size(); ++i) {
     const auto& sm = cs[i].summary;
     s << (i ? ", " : "") << "'-' using 1:2 with boxes lc '"
-      << colors[static_cast<int>(cs[i].strategy) % 3] << "' title '"
+      << colors[static_cast<int>(cs[i].strategy) % 4] << "' title '"
       << lock::to_string(cs[i].strategy)
       << fmt::format(" (mean {:.2f}, first {:.0f} %)'", sm.mean_attempts,
                      100.0 * sm.first_attempt_fraction);

@@ -1,5 +1,6 @@
 // `guidelock-sim velocity-sweep` and `guidelock-sim calibrate-velocity`: the velocity
 // estimator of guided-lock.md Section 3 on constant-speed passages through the simulated cavity.
+#include <algorithm>
 #include <cmath>
 #include <ctime>
 #include <fstream>
@@ -134,13 +135,28 @@ Command add_calibrate_velocity_command(CLI::App& app, const CommonOptions& commo
     const auto cavity = load_sim_options(common.config_path);
     const auto lock = load_lock_options(common.config_path);
     const auto fit = sim::calibrate_velocity(cavity, lock, a->v_min, a->v_max, a->speeds, a->seed);
+    // The model strategy's curves, for first passages and for second ones under the tau1 force.
+    const auto curve1 = sim::calibrate_velocity_curve(
+        cavity, lock, sim::kCurveMin_m_s, sim::kCurveMax_m_s, sim::kCurveSpeeds, a->seed, 0.0);
+    const auto curve2 =
+        sim::calibrate_velocity_curve(cavity, lock, sim::kCurveMin_m_s, sim::kCurveMax_m_s,
+                                      sim::kCurveSpeeds, a->seed, lock.a_act_m_s2);
+    const auto curve_keys = [](const char* name, const sim::VelocityCurveFit& f) {
+      return fmt::format("{0}_c0 = {1:.6g}\n{0}_c1 = {2:.6g}\n{0}_c2 = {3:.6g}\n{0}_c3 = {4:.6g}\n",
+                         name, f.curve.c[0], f.curve.c[1], f.curve.c[2], f.curve.c[3]);
+    };
     const std::string snippet = fmt::format(
         "# Velocity estimator calibration (guidelock-sim calibrate-velocity --v-min {:g} "
         "--v-max {:g} --speeds {} --seed {})\n# rms error {:.2f} %, largest {:.2f} % over the "
         "fitted range\n[lock]\ngamma = {:.4f}\nvelocity_scale = {:.4f}\ncrossing_lag = "
-        "{:.4g}\ncrossing_lag_slope = {:.4g}\n",
+        "{:.4g}\ncrossing_lag_slope = {:.4g}\n"
+        "# The model strategy's velocity curves over {:g}-{:g} um/s: rms error {:.2f} % (first "
+        "passages), {:.2f} % (second, a_act = {:g} m/s^2 on)\n{}{}velocity_error = {:.4g}\n",
         a->v_min, a->v_max, a->speeds, a->seed, 100 * fit.rms_error, 100 * fit.max_abs_error,
-        fit.gamma, fit.scale, fit.crossing_lag_s, fit.crossing_lag_slope_s);
+        fit.gamma, fit.scale, fit.crossing_lag_s, fit.crossing_lag_slope_s,
+        sim::kCurveMin_m_s * 1e6, sim::kCurveMax_m_s * 1e6, 100 * curve1.rms_error,
+        100 * curve2.rms_error, lock.a_act_m_s2, curve_keys("curve1", curve1),
+        curve_keys("curve2", curve2), std::max(curve1.rms_error, curve2.rms_error));
     if (a->json) {
       std::cout << nlohmann::json{{"gamma", fit.gamma},
                                   {"velocity_scale", fit.scale},
@@ -148,6 +164,14 @@ Command add_calibrate_velocity_command(CLI::App& app, const CommonOptions& commo
                                   {"max_abs_error", fit.max_abs_error},
                                   {"crossing_lag_s", fit.crossing_lag_s},
                                   {"crossing_lag_slope_s", fit.crossing_lag_slope_s},
+                                  {"curve1",
+                                   {{"c", curve1.curve.c},
+                                    {"rms_error", curve1.rms_error},
+                                    {"degree", curve1.degree}}},
+                                  {"curve2",
+                                   {{"c", curve2.curve.c},
+                                    {"rms_error", curve2.rms_error},
+                                    {"degree", curve2.degree}}},
                                   {"rows", rows_json(fit.rows)}}
                        .dump(2)
                 << "\n";
