@@ -124,17 +124,14 @@ double Controller::update(double pdh_V, double trans_V) noexcept {
   return out;
 }
 
+// The command of sample n acts over [n + L, n + L + 1): after it the model is at n + L + 1.
 void Controller::track(double out_V) noexcept {
-  const ControllerOptions& o = config_.options;
-  commands_[static_cast<std::size_t>(n_) % kCommandHistory] = out_V * o.actuator_gain_m_s2_per_V;
-  // Over mirror sample [n, n + 1) the command of sample n - L acts.
-  const std::int64_t k = n_ - o.output_latency_samples;
-  const double u = k >= 0 ? commands_[static_cast<std::size_t>(k) % kCommandHistory] : 0.0;
-  act_ = model_.step(act_, u);
+  last_u_ = out_V * config_.options.actuator_gain_m_s2_per_V;
+  act_ = model_.step(act_, last_u_);
 }
 
 ActuatedState Controller::actuated_at(double t) const noexcept {
-  return model_.propagate(act_cross_, u_cross_, (t - static_cast<double>(n_cross_)) * dt_);
+  return model_.propagate(act_cross_, u_cross_, (t - t_cross_state_) * dt_);
 }
 
 // The command of sample n acts on the mirror over [n + L, n + L + 1); a segment boundary
@@ -178,12 +175,10 @@ double Controller::estimate_velocity(const Passage& p) const noexcept {
 void Controller::on_crossing(const Passage& p) noexcept {
   const ControllerOptions& o = config_.options;
   if (state_ == State::kArmed || in_attempt(state_)) ++counters_.passages;
-  // The modelled actuated state now (mirror time n_), and the command acting on it; a crossing
-  // lies a fraction of a sample, plus the optical lag, before.
+  // The modelled actuated state (at actuator time n_ + L) and the command it was reached under.
   act_cross_ = act_;
-  n_cross_ = n_;
-  const std::int64_t k = n_ - 1 - o.output_latency_samples;
-  u_cross_ = k >= 0 ? commands_[static_cast<std::size_t>(k) % kCommandHistory] : 0.0;
+  t_cross_state_ = static_cast<double>(n_ + o.output_latency_samples);
+  u_cross_ = last_u_;
   const double now_act = static_cast<double>(n_ + o.output_latency_samples);
   switch (state_) {
     case State::kArmed:

@@ -8,7 +8,6 @@
 // path and applied between samples with apply().
 #pragma once
 
-#include <array>
 #include <cstdint>
 
 #include "lock/actuated_model.hpp"
@@ -73,8 +72,8 @@ class Controller {
   double time_s() const noexcept { return static_cast<double>(n_) * dt_; }
   double last_output_V() const noexcept { return last_output_V_; }
   const Servo& servo() const noexcept { return servo_; }
-  // The controller's model of the actuated part of the length now (what its own commands have
-  // done to the mirror, through the coil driver and the suspension; actuated_model.hpp).
+  // The controller's model of the actuated part of the length once every command given so far
+  // has acted (output_latency_samples ahead of now; actuated_model.hpp).
   const ActuatedState& actuated() const noexcept { return act_; }
   // The record of the attempt in progress (valid while in_attempt(state())).
   const AttemptRecord& current_record() const noexcept { return record_; }
@@ -151,17 +150,20 @@ class Controller {
   double a0_ = 0.0;               // own acceleration for the plan [m/s^2]
   bool passage_pending_ = false;  // a crossing whose measurement is not complete yet
 
-  // The actuated chain (model strategy): the model, its state at mirror time n_, the commanded
-  // accelerations of the last kCommandHistory samples (a command acts output_latency_samples
-  // later), and the state at the last crossing and at the first passage of the attempt.
-  static constexpr std::size_t kCommandHistory = 8192;  // > the largest output latency (4096)
+  // The actuated chain (model strategy): the model and its state in actuator time, after every
+  // command given so far (at n_ + output_latency_samples before this sample's command), the
+  // latest commanded acceleration, and the state at the last crossing and at the first passage
+  // of the attempt. A crossing lies output_latency_samples (plus its optical lag) before the
+  // state then: the model goes back over that stretch, under the command that was acting (the
+  // commands of the last output_latency_samples samples, constant around every passage the
+  // plan uses: zero while armed, the tau1 force while returning).
   ActuatedModel model_;
   ActuatedState act_{};
-  std::array<double, kCommandHistory> commands_{};
-  ActuatedState act_cross_{};  // act_ when the last crossing was seen ...
-  std::int64_t n_cross_ = 0;   // ... at this sample (mirror time)
-  double u_cross_ = 0.0;       // ... under this commanded acceleration
-  ActuatedState act1_{};       // at the first passage of the attempt (t1_)
+  double last_u_ = 0.0;         // the latest commanded acceleration [m/s^2]
+  ActuatedState act_cross_{};   // act_ when the last crossing was seen ...
+  double t_cross_state_ = 0.0;  // ... at this actuator time [sample]
+  double u_cross_ = 0.0;        // ... under this commanded acceleration
+  ActuatedState act1_{};        // at the first passage of the attempt (t1_)
 
   double last_output_V_ = 0.0;
 };
