@@ -42,6 +42,26 @@ double design_moment(const SeismicModel& m, int k) {
   return sum * (l1 - l0) / n;
 }
 
+// The Welch estimate against a design ASD, averaged over bands of 1/4 decade from 0.1 Hz to
+// 100 Hz: ~80 segments x >= 10 bins give a relative PSD scatter below 4 %; tolerance 10 % in ASD.
+template <class Asd>
+void expect_asd_matches(const gl::sim::Psd& psd, Asd design_asd) {
+  for (double f0 = 0.1; f0 < 100.0; f0 *= std::pow(10.0, 0.25)) {
+    const double f1 = f0 * std::pow(10.0, 0.25);
+    double est = 0, des = 0;
+    int bins = 0;
+    for (std::size_t k = 1; k < psd.f_hz.size(); ++k) {
+      if (psd.f_hz[k] < f0 || psd.f_hz[k] >= f1) continue;
+      est += psd.psd[k];
+      const double a = design_asd(psd.f_hz[k]);
+      des += a * a;
+      ++bins;
+    }
+    ASSERT_GE(bins, 10);
+    EXPECT_NEAR(std::sqrt(est / des), 1.0, 0.10) << "band " << f0 << " Hz, seed " << kSeed;
+  }
+}
+
 }  // namespace
 
 TEST(SimRng, NormalDeviatesHaveGaussianMomentsAndTails) {
@@ -99,22 +119,7 @@ TEST(SimSeismic, WelchAsdMatchesTheDesignCurveWithin10Percent) {
   for (auto& xi : x) xi = m.next();
   const gl::sim::Psd psd = gl::sim::welch(x, fs, seg);
   ASSERT_GE(psd.segments, 75);
-  // Average over bands of 1/4 decade from 0.1 Hz to 100 Hz: ~80 segments x >= 10 bins give a
-  // relative PSD scatter below 4 %; tolerance 10 % in ASD.
-  for (double f0 = 0.1; f0 < 100.0; f0 *= std::pow(10.0, 0.25)) {
-    const double f1 = f0 * std::pow(10.0, 0.25);
-    double est = 0, des = 0;
-    int bins = 0;
-    for (std::size_t k = 1; k < psd.f_hz.size(); ++k) {
-      if (psd.f_hz[k] < f0 || psd.f_hz[k] >= f1) continue;
-      est += psd.psd[k];
-      const double a = m.design_asd_m_rtHz(psd.f_hz[k]);
-      des += a * a;
-      ++bins;
-    }
-    ASSERT_GE(bins, 10);
-    EXPECT_NEAR(std::sqrt(est / des), 1.0, 0.10) << "band " << f0 << " Hz, seed " << kSeed;
-  }
+  expect_asd_matches(psd, [&m](double f) { return m.design_asd_m_rtHz(f); });
 }
 
 TEST(SimSeismic, RecordRmsMatchesTheDesignRms) {
@@ -323,23 +328,10 @@ TEST(SimSeismic, TheReferenceCavityMotionHasTheModelsSpectrum) {
     xi = m.reference_state().x_m;
   }
   const gl::sim::Psd psd = gl::sim::welch(x, fs, seg);
-  // The same bands and tolerance as WelchAsdMatchesTheDesignCurveWithin10Percent; the design is
-  // the single cavity's shape scaled by the level.
-  for (double f0 = 0.1; f0 < 100.0; f0 *= std::pow(10.0, 0.25)) {
-    const double f1 = f0 * std::pow(10.0, 0.25);
-    double est = 0, des = 0;
-    int bins = 0;
-    for (std::size_t k = 1; k < psd.f_hz.size(); ++k) {
-      if (psd.f_hz[k] < f0 || psd.f_hz[k] >= f1) continue;
-      est += psd.psd[k];
-      const double a = m.reference_asd_m_rtHz(psd.f_hz[k]);
-      EXPECT_NEAR(a / (0.7 * single.design_asd_m_rtHz(psd.f_hz[k])), 1.0, 1e-12);
-      des += a * a;
-      ++bins;
-    }
-    ASSERT_GE(bins, 10);
-    EXPECT_NEAR(std::sqrt(est / des), 1.0, 0.10) << "band " << f0 << " Hz, seed " << kSeed;
-  }
+  // The design is the single cavity's shape scaled by the level.
+  for (const double f : {0.1, 1.0, 10.0})
+    EXPECT_NEAR(m.reference_asd_m_rtHz(f) / (0.7 * single.design_asd_m_rtHz(f)), 1.0, 1e-12);
+  expect_asd_matches(psd, [&m](double f) { return m.reference_asd_m_rtHz(f); });
 }
 
 // The first-passage statistic on a motion whose passages are known: the length moves at v1 for
