@@ -72,9 +72,6 @@ class Controller {
   double time_s() const noexcept { return static_cast<double>(n_) * dt_; }
   double last_output_V() const noexcept { return last_output_V_; }
   const Servo& servo() const noexcept { return servo_; }
-  // The controller's model of the actuated part of the length once every command given so far
-  // has acted (output_latency_samples ahead of now; actuated_model.hpp).
-  const ActuatedState& actuated() const noexcept { return act_; }
   // The record of the attempt in progress (valid while in_attempt(state())).
   const AttemptRecord& current_record() const noexcept { return record_; }
 
@@ -101,7 +98,7 @@ class Controller {
   double estimate_velocity(const Passage& p) const noexcept;
   double crossing_lag_samples(double v_m_s) const noexcept;
 
-  // The command of this sample becomes history, and the model advances one sample of mirror time.
+  // The model takes this sample's command: one sample on, in actuator time.
   void track(double out_V) noexcept;
   // The modelled actuated state at time t [sample, fractional] shortly before the last crossing.
   ActuatedState actuated_at(double t) const noexcept;
