@@ -185,7 +185,6 @@ void derive_from_backend(DaemonConfig& c, const rt::Backend& backend) {
     }
     // The model strategy's curves: first passages at constant speed, second passages under the
     // tau1 force (a_act along the motion), unless [lock] gives them.
-    double error = 0.0;  // the larger rms error of the curves fitted here
     const auto fit_curve = [&](const char* prefix, double accel, double* c0, double* c1, double* c2,
                                double* c3) {
       for (const char* k : {"_c0", "_c1", "_c2", "_c3"}) {
@@ -198,13 +197,11 @@ void derive_from_backend(DaemonConfig& c, const rt::Backend& backend) {
       *c1 = f.curve.c[1];
       *c2 = f.curve.c[2];
       *c3 = f.curve.c[3];
-      error = std::max(error, f.rms_error);
     };
     fit_curve("curve1", 0.0, &c.lock.curve1_c0, &c.lock.curve1_c1, &c.lock.curve1_c2,
               &c.lock.curve1_c3);
     fit_curve("curve2", c.lock.a_act_m_s2, &c.lock.curve2_c0, &c.lock.curve2_c1, &c.lock.curve2_c2,
               &c.lock.curve2_c3);
-    if (!c.lock_key_given("velocity_error")) c.lock.velocity_error = error;
   }
 }
 

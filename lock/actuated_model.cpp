@@ -53,12 +53,28 @@ ActuatedState ActuatedModel::propagate(const ActuatedState& s, double u, double 
 Terminal model_terminal(const ActuatedModel& m, const ModelPlanInput& in, double tau2_s,
                         double tau3_s) noexcept {
   const ActuatedState flip = m.propagate(in.start, in.u_before_m_s2, in.flip_delay_s);
-  const ActuatedState end1 = m.propagate(flip, in.u_pulse1_m_s2, tau2_s);
+  const double early = std::fmin(std::fmax(in.early_s, 0.0), tau2_s);
+  const ActuatedState mid1 =
+      early > 0.0 ? m.propagate(flip, in.u_pulse1_early_m_s2, early) : flip;
+  const ActuatedState end1 = m.propagate(mid1, in.u_pulse1_m_s2, tau2_s - early);
   const ActuatedState end2 = m.propagate(end1, -in.u_pulse1_m_s2, tau3_s);
   const double t = in.flip_delay_s + tau2_s + tau3_s;
   Terminal r;
   r.y_m = in.v_free_m_s * t + 0.5 * in.a_free_m_s2 * t * t + (end2.x_m - in.start.x_m);
   r.v_m_s = in.v_free_m_s + in.a_free_m_s2 * t + end2.v_m_s;
+  if (in.coast_s > 0.0) {
+    // The glide: the hold command cancels the free and the pendulum's accelerations, so the
+    // length moves at constant velocity, apart from the coil's tail: its force decays from the
+    // end of pulse 2 to the hold command with time constant T = 1/wc, adding
+    // dv (1 - e^{-t/T}) to the velocity and dv (t - T (1 - e^{-t/T})) to the length after t,
+    // dv = (f - u_hold) T (the pendulum's change over the glide is the hold's business).
+    const double u_hold = -in.a_free_m_s2 - m.suspension_acceleration(end2);
+    const double tc = m.coil_time_constant_s();
+    const double dv = (end2.f_m_s2 - u_hold) * tc;
+    const double settled = tc > 0.0 ? 1.0 - std::exp(-in.coast_s / tc) : 1.0;
+    r.y_m += r.v_m_s * in.coast_s + dv * (in.coast_s - tc * settled);
+    r.v_m_s += dv * settled;
+  }
   return r;
 }
 

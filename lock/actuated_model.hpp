@@ -29,7 +29,9 @@
 // acceleration over the sequence, as the method extrapolates it) plus the actuated part:
 //     y(t) = v_f t + a_f t^2 / 2 + x(t) - x(0),    t from the second crossing,
 // with the force: u_before until the flip reaches the mirror, u1 for tau2, -u1 for tau3, then 0.
-// tau2 and tau3 are the roots of y(T) = 0, y'(T) = v_final at T = flip + tau2 + tau3: two
+// tau2 and tau3 are the roots of y(T) = 0, y'(T) = v_final at T = flip + tau2 + tau3 + coast
+// (the glide of planner.hpp's terminal_margin: the controller's hold segment cancels the free
+// acceleration and the pendulum's, so the length moves at constant velocity): two
 // equations in two unknowns, solved by Newton's method from the free-mass closed form
 // (plan_pulses_from), with a forward-difference Jacobian and the step halved until the residual
 // shrinks (damped Newton). Each evaluation is three closed-form propagations (two exponentials,
@@ -69,6 +71,13 @@ class ActuatedModel {
   }
 
   bool flat_actuator() const noexcept { return !(wc_ > 0.0); }
+  double coil_time_constant_s() const noexcept { return flat_actuator() ? 0.0 : 1.0 / wc_; }
+
+  // The suspension's acceleration of the actuated part in state s, coil force aside: what a
+  // command must add to hold the actuated part on a free-mass trajectory (the glide).
+  double suspension_acceleration(const ActuatedState& s) const noexcept {
+    return -2.0 * sigma_ * s.v_m_s - w0sq_ * s.x_m;
+  }
 
  private:
   double w0sq_ = 1.0, sigma_ = 0.0, wd_ = 1.0, wc_ = 0.0;
@@ -83,7 +92,12 @@ struct ModelPlanInput {
   double u_before_m_s2 = 0.0;  // commanded acceleration until the flip reaches the mirror
   double flip_delay_s = 0.0;   // from the crossing to the flip, actuator time
   double u_pulse1_m_s2 = 0.0;  // pulse 1 (tau2); pulse 2 (tau3) is its opposite
+  // Pulse 1 begins with another magnitude for its first early_s (it starts at the crossing,
+  // before the plan has chosen its magnitude).
+  double early_s = 0.0;
+  double u_pulse1_early_m_s2 = 0.0;
   double v_final_m_s = 0.0;    // requested velocity at the terminal crossing (lab frame)
+  double coast_s = 0.0;        // glide from the end of tau3 to that crossing (constant velocity)
   double tau2_guess_s = 0.0;   // starting point (the free-mass plan)
   double tau3_guess_s = 0.0;
 };
@@ -95,7 +109,7 @@ struct ModelPlan {
   bool feasible = false;
 };
 
-// Length and velocity of y (above) at the end of tau3 for the given durations.
+// Length and velocity of y (above) at the end of the glide after tau3 for the given durations.
 struct Terminal {
   double y_m = 0.0;
   double v_m_s = 0.0;

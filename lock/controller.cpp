@@ -143,7 +143,9 @@ double Controller::scheduled_accel() const noexcept {
   for (int i = 0; i < n_segments_; ++i) {
     const Segment& s = segments_[i];
     const double overlap = std::fmin(t1, s.end) - std::fmax(t0, s.start);
-    if (overlap > 0.0) a += overlap * s.accel_m_s2;
+    if (overlap <= 0.0) continue;
+    // act_ is the modelled state at t0, where this command starts to act.
+    a += overlap * (s.hold ? s.accel_m_s2 - model_.suspension_acceleration(act_) : s.accel_m_s2);
   }
   return a;
 }
@@ -298,6 +300,8 @@ void Controller::on_measured(const Passage& p) noexcept {
 
 void Controller::plan_pulses(const Passage& p) noexcept {
   const ControllerOptions& o = config_.options;
+  glide_s_ = 0.0;
+  pulse_accel_ = o.a_act_m_s2;
   const double fs = o.sample_rate_hz;
   const double tau1 = (t2_ - t1_) * dt_;
   double tau2 = 0.0, tau3 = 0.0;
@@ -338,8 +342,20 @@ void Controller::plan_pulses(const Passage& p) noexcept {
   }
   dir2_ = p.direction;  // departure direction after the second passage
   segments_[1].end = end1;
-  segments_[2] = {end1, end2, dir2_ * o.a_act_m_s2};
+  segments_[2] = {end1, end2, dir2_ * pulse_accel_};
   n_segments_ = 3;
+  if (strategy_ == Strategy::kModel) {
+    // The glide (terminal_margin), held for twice its planned length: a cavity that comes in
+    // slower than planned is still held; after that the force is off.
+    segments_[3] = glide_s_ > 0.0 ? Segment{end2, end2 + 2.0 * glide_s_ * fs, glide_accel_, true}
+                                  : Segment{};
+    // Stronger pulses: pulse 1 gains the difference from the plan's first command on.
+    segments_[4] = pulse_accel_ > o.a_act_m_s2
+                       ? Segment{boost_start_, end1,
+                                 segments_[1].accel_m_s2 * (pulse_accel_ / o.a_act_m_s2 - 1.0)}
+                       : Segment{};
+    n_segments_ = 5;
+  }
   deadline_ = 0;  // pulse ends are driven by the plan
 }
 
@@ -367,21 +383,36 @@ void Controller::plan_with_suspension(const Passage& p, double& tau2_s, double& 
   if (std::fabs(a0) >= o.a_act_m_s2) return abort_attempt(AbortReason::kAccelOutOfRange);
   const double speed = std::fabs(v_free2 + act2.v_m_s);
 
-  // The free-mass plan from the same estimates, as the starting point.
   const double d2 = (flip_ - t2_) * dt_;
   const double a_before = o.a_act_m_s2 + a0;
-  const PulsePlan guess = plan_pulses_from(speed * d2 + 0.5 * a_before * d2 * d2,
-                                           speed + a_before * d2, ratio_ * speed, a0, o.a_act_m_s2);
+  const double y_s = speed * d2 + 0.5 * a_before * d2 * d2;
+  const double v_s = speed + a_before * d2;
   ModelPlanInput in;
   in.start = act2;
   in.v_free_m_s = v_free2;
   in.a_free_m_s2 = a_free;
   in.u_before_m_s2 = segments_[0].accel_m_s2;
   in.flip_delay_s = d2;
-  in.u_pulse1_m_s2 = segments_[1].accel_m_s2;
-  // The aim below D that the estimator's error model gives (planner.hpp, aim_ratio).
-  const double aim = aim_ratio(ratio_, o.velocity_error);
-  in.v_final_m_s = -dir * aim * speed;
+  // The terminal margin (planner.hpp, terminal_margin): tau3 ends short of the resonance and
+  // the cavity glides in, so that an overestimate of the speed up to the margin still arrives
+  // below D; the sequence after this passage gets what max_sequence leaves after tau1.
+  // The pulses after this passage have the model strategy's own magnitude (pulse_accel, by
+  // default the actuator's range): every error that grows with the length of the sequence (the
+  // own acceleration's, the extrapolation's) shrinks with it, while the margin's window, relative
+  // to the speed, does not depend on it.
+  const double budget = o.max_sequence_s - tau1 - d2;
+  const double a_pulse = model_pulse_accel();
+  const TerminalMargin margin = terminal_margin(speed, ratio_, a_pulse, budget);
+  // Pulse 1 has acted at a_act since the flip; from this sample's command on it has a_pulse.
+  const double now_act = static_cast<double>(n_ + o.output_latency_samples);
+  in.u_pulse1_early_m_s2 = segments_[1].accel_m_s2;
+  in.early_s = (now_act - flip_) * dt_;
+  in.u_pulse1_m_s2 = segments_[1].accel_m_s2 * (a_pulse / o.a_act_m_s2);
+  // The free-mass plan to that gate, as Newton's starting point.
+  const PulsePlan guess =
+      plan_pulses_from(y_s - margin.coast_m, v_s, margin.approach_m_s, a0, a_pulse);
+  in.v_final_m_s = -dir * margin.aim * speed;
+  in.coast_s = margin.coast_s;
   in.tau2_guess_s = guess.tau2_s;
   in.tau3_guess_s = guess.tau3_s;
   const ModelPlan plan = plan_with_model(model_, in);
@@ -390,6 +421,10 @@ void Controller::plan_with_suspension(const Passage& p, double& tau2_s, double& 
   if (!guess.feasible || !plan.feasible) return abort_attempt(AbortReason::kPlanNotFinite);
   tau2_s = plan.tau2_s;
   tau3_s = plan.tau3_s;
+  glide_s_ = margin.coast_s;
+  glide_accel_ = -a_free;
+  pulse_accel_ = a_pulse;
+  boost_start_ = now_act;
 }
 
 void Controller::step_timers(double trans_V) noexcept {
@@ -414,7 +449,7 @@ void Controller::step_timers(double trans_V) noexcept {
       }
       break;
     case State::kPulse1:
-      if (n_segments_ == 3) {
+      if (n_segments_ >= 3) {
         if (now >= segments_[2].start) enter(State::kPulse2);
       } else if (n_ > deadline_) {
         abort_attempt(AbortReason::kMeasurementInvalid);
@@ -425,7 +460,13 @@ void Controller::step_timers(double trans_V) noexcept {
         enter(State::kCoasting);
         deadline_ = n_ + samples(o.terminal_timeout_s, fs);
       }
-      if (mode_ == Mode::kLock && trans_V > o.engage_threshold * t_max) engage_servo();
+      // The method's cavity arrives as tau3 ends: the servo takes over as the transmission
+      // rises. The model strategy's stops short and glides in: the transmission rises already
+      // in the line's wings (its gate can be a few line widths out), so the servo waits for the
+      // glide, or for a crossing (on_crossing) if the cavity does pass during pulse 2.
+      if (mode_ == Mode::kLock && strategy_ != Strategy::kModel &&
+          trans_V > o.engage_threshold * t_max)
+        engage_servo();
       break;
     case State::kCoasting:
       if (mode_ == Mode::kLock && trans_V > o.engage_threshold * t_max) {
@@ -505,11 +546,20 @@ void Controller::commit_attempt() noexcept {
   record_.attempt = static_cast<std::uint32_t>(counters_.attempts);
 }
 
+double Controller::model_pulse_accel() const noexcept {
+  const ControllerOptions& o = config_.options;
+  return o.pulse_accel_m_s2 > 0.0 ? o.pulse_accel_m_s2
+                                  : o.output_limit_V * std::fabs(o.actuator_gain_m_s2_per_V);
+}
+
 // tau1 + tau2 + tau3 of the free-mass plan with a0 = 0 for a passage at `speed`: about
-// 4 speed / a_act, the length of the sequence the passage would start.
+// 4 speed / a_act, the length of the sequence the passage would start (with the model
+// strategy's stronger pulses, 2 speed / a_act + 2.3 speed / pulse_accel).
 double Controller::predicted_sequence_s(double speed_m_s) const noexcept {
-  const double a_act = config_.options.a_act_m_s2;
-  const PulsePlan plan = lock::plan_pulses(speed_m_s, 0.0, a_act, ratio_);
+  const ControllerOptions& o = config_.options;
+  const double a_act = o.a_act_m_s2;
+  const double a_pulse = strategy_ == Strategy::kModel ? model_pulse_accel() : a_act;
+  const PulsePlan plan = lock::plan_pulses(speed_m_s, 0.0, a_pulse, ratio_);
   return 2.0 * speed_m_s / a_act + plan.tau2_s + plan.tau3_s;
 }
 

@@ -79,17 +79,22 @@ class Controller {
   bool pop_record(AttemptRecord& out) noexcept { return records_.pop(out); }
 
  private:
-  // A constant acceleration over an interval of actuator time (samples, fractional).
+  // A constant acceleration over an interval of actuator time (samples, fractional). A hold
+  // segment (the model strategy's glide) adds to it what cancels the modelled pendulum's
+  // acceleration of the actuated part, so that with accel_m_s2 = -a_free the length moves at
+  // constant velocity.
   struct Segment {
     double start = 0.0;
     double end = 0.0;
     double accel_m_s2 = 0.0;
+    bool hold = false;
   };
 
   void enter(State s) noexcept;
   void start_attempt() noexcept;   // a passage is acted on: its record begins (attempt 0)
   void commit_attempt() noexcept;  // its sequence starts: counted and numbered
   double predicted_sequence_s(double speed_m_s) const noexcept;
+  double model_pulse_accel() const noexcept;  // pulse_accel, or the actuator's range
   void finish(Outcome outcome, AbortReason reason) noexcept;
   void abort_attempt(AbortReason reason) noexcept;
   void rearm_after(State s, double hold_s) noexcept;
@@ -132,7 +137,8 @@ class Controller {
   std::int64_t low_since_ = -1;   // first sample of the current run of T below threshold
 
   // The force plan, in actuator time (samples at which the force acts).
-  Segment segments_[3];
+  // tau1, pulse 1, pulse 2; the model strategy's glide and the boost of a stronger pulse 1.
+  Segment segments_[5];
   int n_segments_ = 0;
 
   // Kinematics of the attempt.
@@ -145,6 +151,10 @@ class Controller {
   double flip_ = 0.0;             // actuator time at which pulse 1 began [sample]
   int dir2_ = 0;                  // departure direction after the second passage (+1/-1)
   double a0_ = 0.0;               // own acceleration for the plan [m/s^2]
+  double glide_s_ = 0.0;          // the model strategy's planned glide after tau3 [s]
+  double glide_accel_ = 0.0;      // its command besides the pendulum's cancellation [m/s^2]
+  double pulse_accel_ = 0.0;      // magnitude of pulses 1 and 2 [m/s^2] (a_act but for model)
+  double boost_start_ = 0.0;      // actuator time from which pulse 1 has pulse_accel_ [sample]
   bool passage_pending_ = false;  // a crossing whose measurement is not complete yet
 
   // The actuated chain (model strategy): the model and its state in actuator time, after every

@@ -46,9 +46,6 @@ const std::array kParams = {
       &O::curve2_c2, -50.0, 50.0},
     P{"curve2_c3", "1", "second-passage velocity curve: coefficient of ln(T_pk/T_max)^3",
       &O::curve2_c3, -50.0, 50.0},
-    P{"velocity_error", "1",
-      "rms fractional error of the velocity curves; sets the model strategy's aim below D",
-      &O::velocity_error, 0.0, 0.5},
     P{"crossing_lag", "s", "lag of the seen PDH zero crossing behind the resonance at 1 um/s",
       &O::crossing_lag_s, 0.0, 5e-3},
     P{"crossing_lag_slope", "s", "change of crossing_lag per decade of passage speed",
@@ -57,6 +54,10 @@ const std::array kParams = {
       &O::actuator_gain_m_s2_per_V, -1.0, 1.0},
     P{"output_limit", "V", "DAC full range", &O::output_limit_V, 0.1, 10.0},
     P{"a_act", "m/s^2", "guided-lock pulse acceleration magnitude", &O::a_act_m_s2, 1e-6, 1e-2},
+    P{"pulse_accel", "m/s^2",
+      "model strategy: tau2 and tau3 pulse magnitude, from a_act to the actuator's range; 0 = "
+      "the range",
+      &O::pulse_accel_m_s2, 0.0, 1.0},
     P{"ratio", "1", "default requested terminal speed ratio D", &O::ratio, 0.0, 1.0},
     P{"max_speed", "m/s", "passages faster than this abort the attempt", &O::max_speed_m_s, 1e-8,
       1e-3},
@@ -116,6 +117,13 @@ ConfigErrors validate(const ControllerOptions& o) {
     errors.push_back({"a_act", fmt::format("{:g} m/s^2 exceeds the actuator's full range {:g} "
                                            "m/s^2 (actuator_gain x output_limit)",
                                            o.a_act_m_s2, full_range)});
+  }
+  if (o.pulse_accel_m_s2 != 0.0 &&
+      (o.pulse_accel_m_s2 < o.a_act_m_s2 || o.pulse_accel_m_s2 > full_range)) {
+    errors.push_back(
+        {"pulse_accel", fmt::format("{:g} m/s^2 is outside [a_act, full range] = [{:g}, {:g}] "
+                                    "m/s^2; 0 uses the full range",
+                                    o.pulse_accel_m_s2, o.a_act_m_s2, full_range)});
   }
   if (o.slope_span_samples % 2 != 0) {
     errors.push_back({"slope_span_samples",

@@ -32,9 +32,6 @@ struct ControllerOptions {
   // backend. Each in [-50, 50]; the defaults are the method's gamma = 1.4, scale 1.
   double curve1_c0 = 0.0, curve1_c1 = -1.4, curve1_c2 = 0.0, curve1_c3 = 0.0;
   double curve2_c0 = 0.0, curve2_c1 = -1.4, curve2_c2 = 0.0, curve2_c3 = 0.0;
-  // The rms fractional error of those curves' speed estimates (the fit's residual), which sets
-  // the model strategy's aim below D (planner.hpp, aim_ratio) [1], [0, 0.5]; 0 aims at D.
-  double velocity_error = 0.0;
   // How late the PDH zero crossing is seen after the true resonance (the field's build-up),
   // as a function of the passage speed: lag = crossing_lag + crossing_lag_slope log10(|v| /
   // 1 um/s), clamped to [0, 5 ms]; measured (calibrate-velocity) [s], [s per decade].
@@ -45,6 +42,10 @@ struct ControllerOptions {
   double actuator_gain_m_s2_per_V = 180e-6;  // length acceleration per DAC volt [m/s^2/V], signed
   double output_limit_V = 10.0;              // DAC full range [V]
   double a_act_m_s2 = 360e-6;                // pulse acceleration magnitude [m/s^2]
+  // The model strategy's pulses after the second passage (tau2, tau3) [m/s^2], at least a_act
+  // and at most the actuator's range; 0 (the default): the range, actuator_gain x output_limit.
+  // tau1 keeps a_act: the second-passage velocity curve is fitted under it.
+  double pulse_accel_m_s2 = 0.0;
   double ratio = 0.1;                        // default D, terminal/initial speed ratio [1]
   double max_speed_m_s = 15e-6;              // faster passages abort the attempt [m/s]
   double max_sequence_s = 0.15;              // tau1 + tau2 + tau3 limit (extrapolation) [s]

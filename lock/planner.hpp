@@ -80,51 +80,6 @@ inline PulsePlan plan_pulses(double v0_m_s, double a0_m_s2, double a_act_m_s2,
   return p;
 }
 
-// The aim of the model strategy: the terminal ratio a (<= D) to plan for, so that the ratio the
-// cavity really arrives with lands in (0, D] as often as possible when the speed the plan rests
-// on has a fractional error delta ~ N(0, sigma^2) (the estimator's error model: sigma is its rms
-// error over the calibration). By Section 7 (free mass, a0 = 0) the arrival ratio is
-// a + delta (1 + a) for delta < 0 (it must stay > 0: the cavity returns) and
-// sqrt(a^2 + 4M(M+1) delta + 2(M+1)^2 delta^2) for delta > 0 (it must stay <= D), so the accepted
-// errors are the window (-a / (1 + a), delta_+(a)] and the probability is
-//   P(a) = Phi(delta_+(a) / sigma) - Phi(-a / ((1 + a) sigma)).
-// Overshoots hurt far more than undershoots, so the best aim lies below D; it is found by a
-// golden-section search over [0, D] (P is unimodal there). sigma = 0 aims at D. Real-time safe
-// (bounded: kAimIterations evaluations of two erfc).
-inline constexpr int kAimIterations = 48;
-inline double aim_ratio(double ratio, double sigma) noexcept {
-  if (!(sigma > 0.0) || !(ratio > 0.0)) return ratio;
-  const auto p = [ratio, sigma](double a) {
-    const double m = std::sqrt(0.5 + 0.5 * a * a);
-    const double b = 4.0 * m * (m + 1.0), c2 = 2.0 * (m + 1.0) * (m + 1.0);
-    // delta_+: the root of c2 d^2 + b d + (a^2 - D^2) = 0 (>= 0 for a <= D).
-    const double up = (-b + std::sqrt(b * b - 4.0 * c2 * (a * a - ratio * ratio))) / (2.0 * c2);
-    const double lo = -a / (1.0 + a);
-    const double k = 1.0 / (sigma * std::sqrt(2.0));
-    return 0.5 * (std::erfc(-up * k) - std::erfc(-lo * k));
-  };
-  constexpr double kInvPhi = 0.6180339887498949;
-  double lo = 0.0, hi = ratio;
-  double x1 = hi - kInvPhi * (hi - lo), x2 = lo + kInvPhi * (hi - lo);
-  double p1 = p(x1), p2 = p(x2);
-  for (int i = 0; i < kAimIterations; ++i) {
-    if (p1 < p2) {
-      lo = x1;
-      x1 = x2;
-      p1 = p2;
-      x2 = lo + kInvPhi * (hi - lo);
-      p2 = p(x2);
-    } else {
-      hi = x2;
-      x2 = x1;
-      p2 = p1;
-      x1 = hi - kInvPhi * (hi - lo);
-      p1 = p(x1);
-    }
-  }
-  return 0.5 * (lo + hi);
-}
-
 // The same pulses from a general start: when pulse 1 begins the cavity is at y_s (>= 0 in the
 // departure frame) moving at v_s (> 0), and it must arrive at y = 0 with velocity -v_final.
 // Equating the position of the switch seen from both pulses gives
@@ -148,6 +103,65 @@ inline PulsePlan plan_pulses_from(double y_s_m, double v_s_m_s, double v_final_m
   p.v_cross_m_s = u;
   p.feasible = std::isfinite(p.tau2_s) && std::isfinite(p.tau3_s) && p.tau3_s >= 0.0;
   return p;
+}
+
+// The terminal margin of the model strategy (docs/method.md, Section 11). The method's plan
+// reaches the resonance exactly when tau3 ends, so a speed overestimated by delta (measured =
+// true (1 + delta)) passes it while still braking: the arrival ratio grows like
+// sqrt(D^2 + 4M(M+1) delta) (Section 7), by about 24 delta at D = 0.1, while an underestimate
+// only coasts in a little slower. The model plan therefore ends tau3 a distance c short of the
+// resonance, approaching at w, and glides the rest of the way at constant velocity (the
+// controller's hold command cancels the free acceleration it estimated and the pendulum's pull
+// on the displaced mirror, which would otherwise accelerate the approach by tens of um/s^2).
+// To first order in delta (free mass, a0 = 0): the end of tau3 moves by delta K v0^2 / a_act
+// towards the resonance, K = 2M + 1 - w/|v0| with M = sqrt((1 + (w/|v0|)^2) / 2), and its
+// approach speed by +delta |v0|; so the cavity arrives with the ratio w/|v0| + delta for every
+// delta in [-w/|v0|, m], where m = c a_act / (K v0^2) is the overestimate that just reaches the
+// resonance as tau3 ends.
+//
+// The window's top is put at D (w/|v0| + m = D), and its position where it catches most of the
+// estimator's error distribution: for an unbiased error (the curves are fitted, so their error
+// model has no known bias) and any symmetric unimodal distribution that is the centre,
+// m = w/|v0| = D / 2, whatever the spread. The exact estimate then arrives at D / 2, after a glide
+// of c / w = K |v0| / a_act. The sequence after the second passage (tau2 + tau3 + glide, about
+// K D / (D - m) |v0| / a_act) must fit budget_s (what max_sequence leaves after tau1); when it
+// does not, m is reduced until it does (bisection, bounded: kMarginIterations), down to m = 0:
+// the method's plan, aimed at D. Real-time safe.
+struct TerminalMargin {
+  double aim = 0.0;           // w / |v0|: the arrival ratio planned for
+  double coast_s = 0.0;       // the glide, from the end of tau3 to the terminal crossing
+  double coast_m = 0.0;       // c: the distance from the resonance where tau3 ends
+  double approach_m_s = 0.0;  // w: the approach speed of the glide
+  double margin = 0.0;        // m: the overestimate of the speed still absorbed
+};
+inline constexpr int kMarginIterations = 40;
+inline TerminalMargin terminal_margin(double speed_m_s, double ratio, double a_act_m_s2,
+                                      double budget_s) noexcept {
+  const auto design = [=](double m) {
+    TerminalMargin t;
+    t.aim = ratio - m;
+    t.margin = m;
+    const double k = 2.0 * std::sqrt(0.5 + 0.5 * t.aim * t.aim) + 1.0 - t.aim;
+    t.coast_m = m * k * speed_m_s * speed_m_s / a_act_m_s2;
+    t.approach_m_s = t.aim * speed_m_s;
+    t.coast_s = m > 0.0 ? t.coast_m / t.approach_m_s : 0.0;
+    return t;
+  };
+  // tau2 + tau3 + glide of the free-mass plan (a0 = 0) to that gate.
+  const auto length = [=](const TerminalMargin& t) {
+    const PulsePlan p = plan_pulses_from(-t.coast_m, speed_m_s, t.approach_m_s, 0.0, a_act_m_s2);
+    return p.tau2_s + p.tau3_s + t.coast_s;
+  };
+  if (!(speed_m_s > 0.0) || !(ratio > 0.0) || !(a_act_m_s2 > 0.0)) return design(0.0);
+  const TerminalMargin best = design(0.5 * ratio);
+  if (!(length(best) > budget_s)) return best;
+  if (length(design(0.0)) > budget_s) return design(0.0);  // the caller's max_sequence decides
+  double lo = 0.0, hi = 0.5 * ratio;
+  for (int i = 0; i < kMarginIterations; ++i) {
+    const double mid = 0.5 * (lo + hi);
+    (length(design(mid)) > budget_s ? hi : lo) = mid;
+  }
+  return design(lo);
 }
 
 }  // namespace gl::lock

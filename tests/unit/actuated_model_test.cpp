@@ -32,14 +32,16 @@ struct Full {
 };
 
 // RK4 of f' = wc (u - f), x'' = f - (w0/Q) x' - w0^2 x, free motion at constant a_free, for
-// duration t under constant u.
-Full rk4(Full s, const Plant& p, double u, double a_free, double t) {
+// duration t under constant u; with `hold`, u is instead the glide's hold command, computed
+// from the state at every stage: -a_free + (w0/Q) x' + w0^2 x.
+Full rk4(Full s, const Plant& p, double u, double a_free, double t, bool hold = false) {
   const double w0 = kTwoPi * p.f0_hz, wc = kTwoPi * p.coil_hz;
   const auto deriv = [&](const Full& y) {
     Full d;
     d.xf = y.vf;
     d.vf = a_free;
-    d.f = wc * (u - y.f);
+    const double command = hold ? -a_free + w0 / p.q * y.v + w0 * w0 * y.x : u;
+    d.f = wc * (command - y.f);
     d.x = y.v;
     d.v = y.f - w0 / p.q * y.v - w0 * w0 * y.x;
     return d;
@@ -178,6 +180,57 @@ TEST(ModelPlan, ReturnsToTheResonanceWithTheRequestedVelocityOverAGridOfPlants) 
     }
   }
   EXPECT_EQ(cases, 405);
+}
+
+// The model strategy's full plan: pulse 1 starts at a_act and is raised to a stronger pulse
+// after early_s, and the sequence ends with the glide of terminal_margin under the hold command.
+// Integrated exactly with the hold computed from the state, the length reaches the resonance at
+// the end of the glide with the aimed velocity. (The model takes the hold's coil lag into account
+// only at the glide's start; the lag behind the slowly changing hold command itself leaves
+// errors of tens of picometres, far inside the line width.)
+TEST(ModelPlan, ReachesTheResonanceAtTheEndOfTheGlideWithStrongerPulses) {
+  constexpr double kPulse = 5.0 * kAct;
+  int cases = 0;
+  for (const double v0 : {1e-6, 5e-6, 12e-6}) {
+    for (const double a0 : {-80e-6, 0.0, 80e-6}) {
+      for (const Plant p : {Plant{1.0, 10.0, 2000.0}, Plant{2.0, 3.0, 2000.0}}) {
+        const ActuatedModel m(p.f0_hz, p.q, p.coil_hz, kFs);
+        double unused = 0.0;
+        ModelPlanInput in = input_for(Case{v0, a0, 0.1, p.f0_hz, p.q}, m, unused);
+        const TerminalMargin t = terminal_margin(v0, 0.1, kPulse, 1.0);
+        ASSERT_GT(t.coast_s, 0.0);
+        in.u_pulse1_early_m_s2 = -kAct;
+        in.early_s = 30.0 / kFs;
+        in.u_pulse1_m_s2 = -kPulse;
+        in.v_final_m_s = -t.aim * v0;
+        in.coast_s = t.coast_s;
+        const double d2 = in.flip_delay_s;
+        const double a_before = kAct + a0;
+        const PulsePlan guess =
+            plan_pulses_from(v0 * d2 + 0.5 * a_before * d2 * d2 - t.coast_m,
+                             v0 + a_before * d2, t.approach_m_s, a0, kPulse);
+        in.tau2_guess_s = guess.tau2_s;
+        in.tau3_guess_s = guess.tau3_s;
+        const ModelPlan plan = plan_with_model(m, in);
+        ASSERT_TRUE(plan.feasible) << "v0 " << v0 << " a0 " << a0 << " f0 " << p.f0_hz;
+        Full s{0.0, in.v_free_m_s, in.start.f_m_s2, in.start.x_m, in.start.v_m_s};
+        s = rk4(s, p, in.u_before_m_s2, a0, d2);
+        s = rk4(s, p, -kAct, a0, in.early_s);
+        s = rk4(s, p, -kPulse, a0, plan.tau2_s - in.early_s);
+        s = rk4(s, p, kPulse, a0, plan.tau3_s);
+        // At the glide's gate: short of the resonance (y > 0 on the departure side), coming in.
+        EXPECT_GT(s.xf + (s.x - in.start.x_m), 0.0);
+        EXPECT_LT(s.vf + s.v, 0.0);
+        s = rk4(s, p, 0.0, a0, t.coast_s, true);
+        EXPECT_NEAR(s.xf + (s.x - in.start.x_m), 0.0, 1e-10)
+            << "v0 " << v0 << " a0 " << a0 << " f0 " << p.f0_hz;
+        EXPECT_NEAR(s.vf + s.v, in.v_final_m_s, 1e-3 * v0)
+            << "v0 " << v0 << " a0 " << a0 << " f0 " << p.f0_hz;
+        ++cases;
+      }
+    }
+  }
+  EXPECT_EQ(cases, 18);
 }
 
 TEST(ModelPlan, ArrivesAtRestWhenAskedOnTheDefaultSuspension) {

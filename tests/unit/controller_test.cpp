@@ -106,7 +106,7 @@ TEST(Controller, Guided2DeceleratesToTheRequestedRatio) {
 
 // The model strategy on a plant its model describes: the kinematic cavity is a free mass with a
 // flat actuator, which the model is at a 0.01 Hz, Q 1e6 suspension with no coil pole. With exact
-// speeds (velocity_error 0: the aim is D) it must do what the method does there.
+// speeds it arrives where its plan says: at D/2, through the coast of its terminal margin.
 TEST(Controller, ModelStrategyDeceleratesToTheRequestedRatioOnThePlantItModels) {
   for (double d : {0.1, 0.3}) {
     for (double a_phys : {-100e-6, 0.0, 100e-6}) {
@@ -115,15 +115,35 @@ TEST(Controller, ModelStrategyDeceleratesToTheRequestedRatioOnThePlantItModels) 
       o.pendulum_hz = 0.01;
       o.pendulum_q = 1e6;
       o.actuator_pole_hz = 0.0;
-      o.velocity_error = 0.0;
       const AttemptRecord r = one_attempt(c, o, Strategy::kModel, Mode::kDecel, d);
       ASSERT_EQ(r.outcome, Outcome::kDecelMeasured) << to_string(r.reason);
       EXPECT_EQ(r.strategy, Strategy::kModel);
-      EXPECT_NEAR(r.vd_m_s / r.v2_m_s, -d, 0.005) << "D=" << d << " a=" << a_phys;
+      // Its plan coasts in at D/2 (planner.hpp, terminal_margin): the sequence fits max_sequence.
+      EXPECT_NEAR(r.vd_m_s / r.v2_m_s, -0.5 * d, 0.005) << "D=" << d << " a=" << a_phys;
       // The own acceleration from the two passages and the return time, in the frame of the
       // departure from the second passage.
       EXPECT_NEAR(r.a0_m_s2, std::copysign(1.0, r.v2_m_s) * a_phys, 1e-6) << "a=" << a_phys;
     }
+  }
+}
+
+// A passage too fast for the full margin within max_sequence at a_act gets stronger pulses
+// (planner.hpp, pulse_acceleration) and still arrives at D/2, its sequence within the limit.
+TEST(Controller, ModelStrategyShortensTheSequenceOfAFastPassageWithStrongerPulses) {
+  for (double a_phys : {-50e-6, 0.0, 50e-6}) {
+    const auto c = exact_cavity(11e-6, a_phys);
+    ControllerOptions o = exact_options(c);
+    o.pendulum_hz = 0.01;
+    o.pendulum_q = 1e6;
+    o.actuator_pole_hz = 0.0;
+    const AttemptRecord r = one_attempt(c, o, Strategy::kModel, Mode::kDecel, 0.1);
+    ASSERT_EQ(r.outcome, Outcome::kDecelMeasured) << to_string(r.reason);
+    const double speed = std::fabs(r.v2_m_s);
+    // At a_act the pulses alone would take about K |v0| / a_act and the glide as long again.
+    const PulsePlan slow = plan_pulses(speed, r.a0_m_s2, kAct, 0.05);
+    EXPECT_LT(r.tau2_s + r.tau3_s, 0.9 * (slow.tau2_s + slow.tau3_s)) << "a=" << a_phys;
+    EXPECT_LE(r.tau1_s + r.tau2_s + r.tau3_s, o.max_sequence_s);
+    EXPECT_NEAR(r.vd_m_s / r.v2_m_s, -0.05, 0.005) << "a=" << a_phys;
   }
 }
 

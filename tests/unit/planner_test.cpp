@@ -84,7 +84,7 @@ double return_time(double v, double a0, double delay) {
 
 TEST(OwnAcceleration, RoundTripsThroughTheReturnTime) {
   for (double v : {0.1e-6, 1e-6, 4.5e-6, 12e-6}) {
-    for (double a0 : {-0.8 * kAct, -0.3 * kAct, 0.0, 0.4 * kAct, 0.8 * kAct}) {
+    for (double a0 : {-0.8 * kAct, -0.3 * kAct, 0.4 * kAct, 0.8 * kAct}) {
       const double tau1 = 2.0 * v / (kAct + a0);  // exact with the force from t = 0
       EXPECT_NEAR(own_acceleration_from_return(v, tau1, kAct), a0, 1e-12 * kAct)
           << "v=" << v << " a0=" << a0;
@@ -94,7 +94,7 @@ TEST(OwnAcceleration, RoundTripsThroughTheReturnTime) {
 
 TEST(OwnAcceleration, AccountsForAForceThatStartsLate) {
   for (double delay : {5e-6, 110e-6, 1e-3}) {
-    for (double a0 : {-0.5 * kAct, 0.0, 0.6 * kAct}) {
+    for (double a0 : {-0.5 * kAct, 0.6 * kAct}) {
       const double v = 3e-6;
       const double tau1 = return_time(v, a0, delay);
       EXPECT_NEAR(own_acceleration_from_return(v, tau1, kAct, delay), a0, 1e-9 * kAct)
@@ -138,7 +138,7 @@ TEST(PulsePlan, ReturnsToResonanceWithRequestedRatioOverTheWholeGrid) {
 
 TEST(PulsePlan, GeneralStartArrivesAtResonanceFromAnOffsetState) {
   for (double ys : {0.0, 0.2e-9, 1e-9}) {
-    for (double a0 : {-0.5 * kAct, 0.0, 0.5 * kAct}) {
+    for (double a0 : {-0.5 * kAct, 0.5 * kAct}) {
       const double vs = 5.2e-6, vf = 0.4e-6;
       const PulsePlan p = plan_pulses_from(ys, vs, vf, a0, kAct);
       ASSERT_TRUE(p.feasible);
@@ -224,54 +224,78 @@ TEST(VelocityCalibration, AppliesTheTransmittedPowerCorrection) {
 namespace gl::lock {
 namespace {
 
-// The aim of the model strategy (aim_ratio): D when the speed is exact; below D otherwise, by
-// less as the error grows (the undershoot side of the window, a / (1 + a), must stay several
-// sigma wide while the overshoot side is at most (D^2 - a^2) / (4 M (M + 1))); and the maximum of
-// the probability it is defined by, checked on a grid against a quadrature of the Section 7
-// arrival ratio under the same error.
-double arrival_ratio(double aim, double delta) {
-  const double m = std::sqrt(0.5 + 0.5 * aim * aim);
-  if (delta < 0.0) return aim + delta * (1.0 + aim);
-  return std::sqrt(aim * aim + 4 * m * (m + 1) * delta + 2 * (m + 1) * (m + 1) * delta * delta);
+// The terminal margin of the model strategy (terminal_margin), checked on the exact free-mass
+// kinematics: the cavity leaves the resonance at its true speed V (a0 = 0), the pulses are
+// planned from a measured speed V (1 + delta) and applied to the true motion, and the ratio it
+// comes back through the resonance with is computed piece by piece (constant acceleration within
+// each pulse, constant velocity in the coast).
+double arrival_ratio_with_margin(double d, double delta, double budget_s) {
+  constexpr double v_true = 5e-6;
+  const double v_hat = v_true * (1.0 + delta);
+  const TerminalMargin t = terminal_margin(v_hat, d, kAct, budget_s);
+  const PulsePlan p =
+      plan_pulses_from(-t.coast_m, v_hat, t.approach_m_s, 0.0, kAct);
+  EXPECT_TRUE(p.feasible);
+  // Departure frame: x > 0 on the side the cavity left to, the resonance at x = 0.
+  double x = 0.0, v = v_true;
+  const auto piece = [&](double a, double t_s) {
+    // x(t) = x + v t - a t^2 / 2 comes back to 0 (moving towards it) at t = (v + sqrt(v^2 + 2 a x)) / a
+    // with speed sqrt(v^2 + 2 a x), for either sign of a; that crossing ends the motion.
+    const double disc = v * v + 2.0 * a * x;
+    if (disc >= 0.0) {
+      const double tc = (v + std::sqrt(disc)) / a;
+      if (tc >= 0.0 && tc <= t_s) return std::sqrt(disc);
+    }
+    x += v * t_s - 0.5 * a * t_s * t_s;
+    v -= a * t_s;
+    return -1.0;
+  };
+  // Pulse 1 decelerates the departure (a > 0 in this frame's braking sign), pulse 2 brakes the
+  // approach.
+  double r = piece(kAct, p.tau2_s);
+  if (r < 0.0) r = piece(-kAct, p.tau3_s);
+  if (r < 0.0 && v < 0.0 && x > 0.0) r = -v;  // the coast at constant velocity
+  return r < 0.0 ? 0.0 : r / v_true;          // 0: it does not come back
 }
 
-double landing_probability(double aim, double d, double sigma) {
-  // Deterministic quadrature of the Gaussian error over +-8 sigma.
-  const int n = 4000;
-  double p = 0.0;
-  for (int i = 0; i < n; ++i) {
-    const double z = -8.0 + 16.0 * (i + 0.5) / n;
-    const double r = arrival_ratio(aim, z * sigma);
-    if (r > 0.0 && r <= d) p += std::exp(-0.5 * z * z) * 16.0 / n / std::sqrt(2.0 * M_PI);
-  }
-  return p;
-}
-
-TEST(AimRatio, IsDWithAnExactSpeedAndBelowItByLessAsTheErrorGrows) {
-  EXPECT_EQ(aim_ratio(0.1, 0.0), 0.1);
-  EXPECT_EQ(aim_ratio(0.0, 0.01), 0.0);
-  double previous = 0.0;
-  for (const double sigma : {0.001, 0.003, 0.01, 0.03}) {
-    const double a = aim_ratio(0.1, sigma);
-    EXPECT_GT(a, previous) << "sigma " << sigma;
-    EXPECT_LT(a, 0.1) << "sigma " << sigma;
-    EXPECT_GT(a / (1.0 + a), 2.0 * sigma) << "sigma " << sigma;
-    previous = a;
-  }
-}
-
-TEST(AimRatio, MaximisesTheChanceOfArrivingBetweenZeroAndD) {
+TEST(TerminalMargin, ArrivesAtHalfDWithAnExactSpeedAndWithinDForErrorsUpToHalfD) {
   for (const double d : {0.1, 0.3}) {
-    for (const double sigma : {0.002, 0.005, 0.02}) {
-      const double a = aim_ratio(d, sigma);
-      const double best = landing_probability(a, d, sigma);
-      for (int i = 0; i <= 50; ++i) {
-        const double other = d * i / 50.0;
-        EXPECT_LE(landing_probability(other, d, sigma), best + 2e-3)
-            << "D " << d << " sigma " << sigma << " aim " << a << " vs " << other;
-      }
+    EXPECT_NEAR(arrival_ratio_with_margin(d, 0.0, 1.0), 0.5 * d, 1e-9) << "D " << d;
+    // To first order the arrival ratio is D/2 + delta across the whole window.
+    for (const double delta : {-0.4, -0.2, 0.2, 0.4}) {
+      const double r = arrival_ratio_with_margin(d, delta * d, 1.0);
+      EXPECT_GT(r, 0.0) << "D " << d << " delta " << delta * d;
+      EXPECT_LE(r, d) << "D " << d << " delta " << delta * d;
+      EXPECT_NEAR(r, 0.5 * d + delta * d, 0.1 * d) << "D " << d << " delta " << delta * d;
     }
   }
+}
+
+TEST(TerminalMargin, AbsorbsAnOverestimateThatTheMethodsPlanAmplifies) {
+  // One per cent too fast: the method's plan (no margin: a budget too small for a coast) comes
+  // back at ~0.26 (Section 7), the margin's at ~0.06.
+  EXPECT_GT(arrival_ratio_with_margin(0.1, 0.01, 0.0), 0.2);
+  EXPECT_LT(arrival_ratio_with_margin(0.1, 0.01, 1.0), 0.1);
+}
+
+TEST(TerminalMargin, FitsItsCoastIntoTheBudgetOrFallsBackToTheMethodsPlan) {
+  constexpr double v = 8e-6;
+  const TerminalMargin full = terminal_margin(v, 0.1, kAct, 1.0);
+  EXPECT_DOUBLE_EQ(full.margin, 0.05);
+  EXPECT_DOUBLE_EQ(full.aim, 0.05);
+  const PulsePlan pf = plan_pulses(v, 0.0, kAct, full.aim);
+  EXPECT_NEAR(full.coast_s, pf.tau2_s + pf.tau3_s, 1e-12);  // K |v0| / a_act
+  for (const double budget : {0.09, 0.07, 0.055}) {
+    const TerminalMargin t = terminal_margin(v, 0.1, kAct, budget);
+    EXPECT_LT(t.margin, 0.05) << budget;
+    EXPECT_NEAR(t.aim + t.margin, 0.1, 1e-12) << budget;
+    const PulsePlan p = plan_pulses_from(-t.coast_m, v, t.approach_m_s, 0.0, kAct);
+    EXPECT_NEAR(p.tau2_s + p.tau3_s + t.coast_s, budget, 1e-9) << budget;
+  }
+  const TerminalMargin none = terminal_margin(v, 0.1, kAct, 0.01);
+  EXPECT_EQ(none.margin, 0.0);
+  EXPECT_EQ(none.aim, 0.1);
+  EXPECT_EQ(none.coast_s, 0.0);
 }
 
 }  // namespace

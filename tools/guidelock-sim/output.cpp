@@ -64,7 +64,6 @@ nlohmann::json setup_json(const studies::StudySetup& s) {
                      {"pendulum_hz", c.pendulum_hz},
                      {"pendulum_q", c.pendulum_q},
                      {"actuator_pole_hz", c.actuator_pole_hz},
-                     {"velocity_error", c.velocity_error},
                      {"curve1", {c.curve1_c0, c.curve1_c1, c.curve1_c2, c.curve1_c3}},
                      {"curve2", {c.curve2_c0, c.curve2_c1, c.curve2_c2, c.curve2_c3}},
                      {"max_speed_m_s", c.max_speed_m_s},

@@ -151,12 +151,12 @@ Command add_calibrate_velocity_command(CLI::App& app, const CommonOptions& commo
         "fitted range\n[lock]\ngamma = {:.4f}\nvelocity_scale = {:.4f}\ncrossing_lag = "
         "{:.4g}\ncrossing_lag_slope = {:.4g}\n"
         "# The model strategy's velocity curves over {:g}-{:g} um/s: rms error {:.2f} % (first "
-        "passages), {:.2f} % (second, a_act = {:g} m/s^2 on)\n{}{}velocity_error = {:.4g}\n",
+        "passages), {:.2f} % (second, a_act = {:g} m/s^2 on)\n{}{}",
         a->v_min, a->v_max, a->speeds, a->seed, 100 * fit.rms_error, 100 * fit.max_abs_error,
         fit.gamma, fit.scale, fit.crossing_lag_s, fit.crossing_lag_slope_s,
         sim::kCurveMin_m_s * 1e6, sim::kCurveMax_m_s * 1e6, 100 * curve1.rms_error,
         100 * curve2.rms_error, lock.a_act_m_s2, curve_keys("curve1", curve1),
-        curve_keys("curve2", curve2), std::max(curve1.rms_error, curve2.rms_error));
+        curve_keys("curve2", curve2));
     if (a->json) {
       std::cout << nlohmann::json{{"gamma", fit.gamma},
                                   {"velocity_scale", fit.scale},
