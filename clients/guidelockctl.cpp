@@ -430,7 +430,7 @@ int main(int argc, char** argv) {
 
   gl::client::CommandSpec arm_spec;
   arm_spec.kind = gl_msg_ARM;
-  std::string strategy = "guided2", mode = "lock";
+  std::string strategy = "model", mode = "lock";
   auto* arm = app.add_subcommand("arm", "arm the guided lock");
   arm->add_option("--strategy", strategy, "model | guided2 | guided1 | none")
       ->check(CLI::IsMember({"model", "guided2", "guided1", "none"}))

@@ -349,7 +349,7 @@ void DdsBridge::handle(const gl_msg_Command& c) {
   switch (c.kind) {
     case gl_msg_ARM: {
       cmd.kind = rt::CommandKind::kArm;
-      const std::string strategy = c.strategy[0] ? c.strategy : "guided2";
+      const std::string strategy = c.strategy[0] ? c.strategy : "model";
       const std::string mode = c.mode[0] ? c.mode : "lock";
       const auto s = lock::parse_strategy(strategy);
       const auto m = lock::parse_mode(mode);

@@ -124,7 +124,7 @@ class Controller {
   AttemptRecord record_;
 
   State state_ = State::kIdle;
-  Strategy strategy_ = Strategy::kGuided2;
+  Strategy strategy_ = Strategy::kModel;
   Mode mode_ = Mode::kLock;
   double ratio_ = 0.1;
   bool armed_ = false;

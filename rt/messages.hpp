@@ -29,7 +29,7 @@ std::string_view to_string(CommandKind k) noexcept;
 struct Command {
   std::uint32_t id = 0;  // correlation id, echoed in the CommandResult
   CommandKind kind = CommandKind::kDisarm;
-  lock::Strategy strategy = lock::Strategy::kGuided2;  // kArm
+  lock::Strategy strategy = lock::Strategy::kModel;  // kArm
   lock::Mode mode = lock::Mode::kLock;                 // kArm
   double ratio = 0.1;                                  // kArm: requested D [1]
   lock::ControllerConfig config{};                     // kApplyConfig
@@ -83,7 +83,7 @@ struct LoopStatus {
   double time_s = 0.0;       // controller time [s]
   lock::State state = lock::State::kIdle;
   lock::FaultCode fault = lock::FaultCode::kNone;
-  lock::Strategy strategy = lock::Strategy::kGuided2;
+  lock::Strategy strategy = lock::Strategy::kModel;
   lock::Mode mode = lock::Mode::kLock;
   bool armed = false;
   bool safe_state = false;  // the loop forces zero output (overrun, backend fault, command)
