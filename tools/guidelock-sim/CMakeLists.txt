@@ -13,6 +13,7 @@ add_library(gl_studies
   lock_campaign.cpp
   mc_study.cpp
   montecarlo.cpp
+  robustness.cpp
   output.cpp
 )
 target_include_directories(gl_studies PUBLIC ${PROJECT_SOURCE_DIR})

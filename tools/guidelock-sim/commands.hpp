@@ -24,5 +24,6 @@ Command add_calibrate_velocity_command(CLI::App& app, const CommonOptions& commo
 Command add_decel_command(CLI::App& app, const CommonOptions& common);
 Command add_lock_command(CLI::App& app, const CommonOptions& common);
 Command add_montecarlo_command(CLI::App& app, const CommonOptions& common);
+Command add_robustness_command(CLI::App& app, const CommonOptions& common);
 
 }  // namespace gl::tools

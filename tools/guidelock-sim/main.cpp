@@ -24,6 +24,7 @@ int main(int argc, char** argv) {
   commands.push_back(gl::tools::add_decel_command(app, common));
   commands.push_back(gl::tools::add_lock_command(app, common));
   commands.push_back(gl::tools::add_montecarlo_command(app, common));
+  commands.push_back(gl::tools::add_robustness_command(app, common));
 
   CLI11_PARSE(app, argc, argv);
   try {

@@ -1,0 +1,207 @@
+// `guidelock-sim robustness`: the acquisition campaign on plants set apart from the controller's
+// model. The controller is configured once, as guidelockd configures itself on the nominal
+// simulated cavity (its pendulum, coil driver, actuator gain, velocity curves); each cell then
+// runs the lock campaign (studies::run_lock_trial, the same seeds in every cell) on a cavity
+// whose [sim] settings differ from that nominal: the suspension's resonance and Q, the actuator's
+// strength, the seismic level. One table of first-attempt fraction and mean attempts per cell and
+// strategy.
+#include <cerrno>
+#include <cstdlib>
+#include <iostream>
+#include <memory>
+#include <stdexcept>
+
+#include <fmt/format.h>
+#include <nlohmann/json.hpp>
+
+#include "lock/param_table.hpp"
+#include "tools/guidelock-sim/campaign.hpp"
+#include "tools/guidelock-sim/commands.hpp"
+#include "tools/guidelock-sim/common.hpp"
+#include "tools/guidelock-sim/output.hpp"
+
+namespace gl::tools {
+namespace {
+
+// One plant: [sim] keys and the factor each is multiplied by (relative to the nominal plant)
+// or the value it is set to.
+struct Change {
+  std::string key;
+  double value = 0.0;
+  bool relative = false;  // value multiplies the nominal
+};
+
+struct Cell {
+  std::string name;
+  std::vector<Change> changes;
+};
+
+// The grid: pendulum frequency +-10 %, Q 5 and 30, actuator strength +-5 %, seismic level
+// x0.5 and x2 (both cavities: the reference follows the same model).
+std::vector<Cell> default_cells() {
+  return {{"nominal", {}},
+          {"pendulum x0.9", {{"pendulum_hz", 0.9, true}}},
+          {"pendulum x1.1", {{"pendulum_hz", 1.1, true}}},
+          {"Q = 5", {{"pendulum_q", 5.0, false}}},
+          {"Q = 30", {{"pendulum_q", 30.0, false}}},
+          {"a_act x0.95", {{"actuator_N_per_V", 0.95, true}}},
+          {"a_act x1.05", {{"actuator_N_per_V", 1.05, true}}},
+          {"seismic x0.5", {{"seismic_velocity_rms_m_s", 0.5, true}}},
+          {"seismic x2", {{"seismic_velocity_rms_m_s", 2.0, true}}}};
+}
+
+// "KEY=VALUE" or "KEY*=FACTOR" -> a change of the [sim] key; throws std::invalid_argument naming
+// what is wrong.
+Change parse_change(const std::string& text) {
+  const auto eq = text.find('=');
+  if (eq == std::string::npos || eq == 0) {
+    throw std::invalid_argument(fmt::format(
+        "--plant '{}': expected KEY=VALUE or KEY*=FACTOR with a [sim] key", text));
+  }
+  Change c;
+  c.relative = text[eq - 1] == '*';
+  c.key = text.substr(0, c.relative ? eq - 1 : eq);
+  const std::string number = text.substr(eq + 1);
+  if (find_param(sim::cavity_params(), c.key) == nullptr) {
+    throw std::invalid_argument(
+        fmt::format("--plant '{}': '{}' is not a [sim] key (see guidelockd --print-config)",
+                    text, c.key));
+  }
+  char* end = nullptr;
+  errno = 0;
+  c.value = std::strtod(number.c_str(), &end);
+  if (number.empty() || end != number.c_str() + number.size() || errno != 0) {
+    throw std::invalid_argument(
+        fmt::format("--plant '{}': '{}' is not a number", text, number));
+  }
+  return c;
+}
+
+// The nominal plant with the cell's changes, validated; throws std::invalid_argument.
+sim::CavityOptions plant_for(const sim::CavityOptions& nominal, const Cell& cell) {
+  sim::CavityOptions o = nominal;
+  for (const Change& c : cell.changes) {
+    const auto* p = find_param(sim::cavity_params(), c.key);
+    const double value = c.relative ? get_param(nominal, *p) * c.value : c.value;
+    if (auto e = set_param(o, *p, value)) {
+      throw std::invalid_argument(fmt::format("plant '{}': {}: {}", cell.name, e->key, e->message));
+    }
+  }
+  const ConfigErrors errors = sim::validate(o);
+  if (!errors.empty()) {
+    throw std::invalid_argument(fmt::format("plant '{}': {}", cell.name, join_errors(errors)));
+  }
+  return o;
+}
+
+struct RobustnessArgs {
+  CampaignArgs common;
+  double ratio = 0.1;
+  int locks = 100;
+  std::string strategy = "guided2,model";
+  double max_time_s = 300.0;
+  std::vector<std::string> plant;
+};
+
+}  // namespace
+
+Command add_robustness_command(CLI::App& app, const CommonOptions& common) {
+  auto args = std::make_shared<RobustnessArgs>();
+  CLI::App* sub = app.add_subcommand(
+      "robustness",
+      "lock campaigns on plants set apart from the controller's model (pendulum, Q, actuator, "
+      "seismic level)");
+  sub->add_option("--strategy", args->strategy, "comma-separated strategies")
+      ->capture_default_str();
+  sub->add_option("--locks", args->locks, "locks per strategy and plant")
+      ->check(CLI::Range(1, 1000000))
+      ->capture_default_str();
+  sub->add_option("--ratio", args->ratio, "requested terminal ratio D")
+      ->check(CLI::Range(0.0, 1.0))
+      ->capture_default_str();
+  sub->add_option("--max-time", args->max_time_s, "simulated time limit of one lock [s]")
+      ->check(CLI::Range(1.0, 1e5))
+      ->capture_default_str();
+  sub->add_option("--plant", args->plant,
+                  "one plant instead of the default grid: [sim] KEY=VALUE or KEY*=FACTOR "
+                  "(repeatable); the controller stays configured for the nominal plant");
+  add_campaign_options(sub, args->common);
+
+  auto run = [args, &common]() {
+    if (!args->common.plot_path.empty()) {
+      throw std::invalid_argument("robustness draws no figure; its table is in --json");
+    }
+    const auto strategies = parse_strategies(args->strategy);
+    std::vector<Cell> cells;
+    if (args->plant.empty()) {
+      cells = default_cells();
+    } else {
+      Cell custom{"", {}};
+      for (const auto& t : args->plant) {
+        custom.changes.push_back(parse_change(t));
+        custom.name += (custom.name.empty() ? "" : ", ") + t;
+      }
+      cells = {{"nominal", {}}, custom};
+    }
+    // The controller as guidelockd derives it on the nominal plant (configuration file, if any).
+    const studies::StudySetup nominal = campaign_setup(common.config_path, args->common);
+    std::vector<studies::StudySetup> setups;
+    for (const Cell& c : cells) {
+      studies::StudySetup s = nominal;
+      s.cavity = plant_for(nominal.cavity, c);  // every plant checked before anything runs
+      setups.push_back(std::move(s));
+    }
+    nlohmann::json rows = nlohmann::json::array();
+    for (std::size_t i = 0; i < cells.size(); ++i) {
+      const auto campaigns = run_campaigns<studies::LockTrial>(
+          strategies, static_cast<std::size_t>(args->locks), args->common,
+          fmt::format("robustness {}", cells[i].name),
+          [&](lock::Strategy st, std::uint64_t seed) {
+            return studies::run_lock_trial(
+                setups[i], studies::LockOptions{st, args->ratio, args->max_time_s}, seed);
+          });
+      nlohmann::json changes = nlohmann::json::object();
+      for (const Change& c : cells[i].changes) {
+        const auto* p = find_param(sim::cavity_params(), c.key);
+        changes[c.key] = get_param(setups[i].cavity, *p);
+      }
+      nlohmann::json by_strategy = nlohmann::json::object();
+      for (const auto& c : campaigns) {
+        const auto& s = c.summary;
+        by_strategy[std::string(lock::to_string(c.strategy))] = {
+            {"locks", s.locks},
+            {"n_timeout", s.n_timeout},
+            {"first_attempt_fraction", num(s.first_attempt_fraction)},
+            {"mean_attempts", num(s.mean_attempts)},
+            {"mean_passages", num(s.mean_passages)},
+            {"median_time_to_lock_s", num(s.median_time_to_lock_s)},
+            {"p95_time_to_lock_s", num(s.p95_time_to_lock_s)},
+            {"aborted", aborts_json(s.aborts)},
+            {"wall_time_s", c.wall_time_s}};
+        if (!args->common.json) {
+          std::cout << fmt::format("{:<16} {:<8} first attempt {:5.1f} %, mean attempts {:.2f}, "
+                                   "{} locks ({} timeouts)\n",
+                                   cells[i].name, lock::to_string(c.strategy),
+                                   100.0 * s.first_attempt_fraction, s.mean_attempts, s.locks,
+                                   s.n_timeout);
+        }
+      }
+      rows.push_back({{"plant", cells[i].name}, {"changes", changes}, {"strategies", by_strategy}});
+    }
+    if (args->common.json) {
+      nlohmann::json j;
+      j["study"] = "robustness";
+      j["seed"] = args->common.seed;
+      j["ratio"] = args->ratio;
+      j["locks_per_strategy"] = args->locks;
+      j["max_time_s"] = args->max_time_s;
+      j["setup"] = setup_json(nominal);
+      j["cells"] = rows;
+      std::cout << j.dump(1) << '\n';
+    }
+    return 0;
+  };
+  return Command{sub, run};
+}
+
+}  // namespace gl::tools
