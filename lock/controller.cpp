@@ -176,7 +176,8 @@ double Controller::estimate_velocity(const Passage& p) const noexcept {
 
 void Controller::on_crossing(const Passage& p) noexcept {
   const ControllerOptions& o = config_.options;
-  if (state_ == State::kArmed || in_attempt(state_)) ++counters_.passages;
+  if (state_ == State::kArmed || state_ == State::kDamping || in_attempt(state_))
+    ++counters_.passages;
   // The modelled actuated state (at actuator time n_ + L) and the command it was reached under.
   act_cross_ = act_;
   t_cross_state_ = static_cast<double>(n_ + o.output_latency_samples);
@@ -239,6 +240,10 @@ void Controller::on_crossing(const Passage& p) noexcept {
     case State::kCatching:
       passage_pending_ = true;  // its velocity is recorded as the terminal velocity
       break;
+    case State::kDamping:
+      passage_pending_ = true;
+      damp_cross_ = p.t_cross + static_cast<double>(o.output_latency_samples);
+      break;
     default:
       break;
   }
@@ -281,6 +286,9 @@ void Controller::on_measured(const Passage& p) noexcept {
       record_.t_second_s = t2_ * dt_;
       record_.tau1_s = (t2_ - t1_) * dt_;
       plan_pulses(p);
+      break;
+    case State::kDamping:
+      if (valid) damp(v);
       break;
     case State::kCoasting:
     case State::kCatching:
@@ -434,7 +442,12 @@ void Controller::step_timers(double trans_V) noexcept {
   const double now = static_cast<double>(n_);
   switch (state_) {
     case State::kArmed:
-      if (strategy_ == Strategy::kNone && trans_V > o.engage_threshold * t_max) {
+      // Plain acquisition engages as the transmission rises through the threshold; re-armed by
+      // a recovery at a passage's measurement, it waits for the transmission to fall first, or
+      // it would engage on the tail of that passage.
+      if (trans_V <= o.engage_threshold * t_max) dark_since_armed_ = true;
+      if (strategy_ == Strategy::kNone && dark_since_armed_ &&
+          trans_V > o.engage_threshold * t_max) {
         start_attempt();
         commit_attempt();
         record_.t_start_s = now * dt_;
@@ -506,11 +519,14 @@ void Controller::step_timers(double trans_V) noexcept {
           ++counters_.lock_losses;
           servo_.disengage();
           clear_force();
-          rearm_after(State::kLost, o.lost_hold_s);
+          recover_or_rearm();
         }
       } else {
         low_since_ = -1;
       }
+      break;
+    case State::kDamping:
+      if (n_ > deadline_) end_recovery();
       break;
     case State::kLost:
     case State::kResting:
@@ -528,6 +544,7 @@ void Controller::step_timers(double trans_V) noexcept {
 // --- transitions --------------------------------------------------------------------------
 
 void Controller::enter(State s) noexcept {
+  if (s == State::kArmed) dark_since_armed_ = true;
   state_ = s;
   state_since_ = n_;
 }
@@ -583,13 +600,54 @@ void Controller::abort_attempt(AbortReason reason) noexcept {
   clear_force();
   passage_pending_ = false;
   detector_.reset();
-  if (reason == AbortReason::kCatchFailed) {
-    rearm_after(State::kLost, config_.options.lost_hold_s);
-  } else if (reason == AbortReason::kCommand || reason == AbortReason::kFault) {
+  if (reason == AbortReason::kCommand || reason == AbortReason::kFault) {
     // The caller decides the next state.
+  } else if (record_.attempt != 0) {
+    // A sequence was started: its force has moved the mirror (Section 12).
+    recover_or_rearm();
   } else {
     enter(armed_ ? State::kArmed : State::kIdle);
   }
+}
+
+// Recovery (docs/method.md, Section 12): after force was applied and the attempt failed, the
+// mirror swings on its suspension faster than the free motion would move it, and every passage
+// it makes is declined or fails. Each passage faster than recover_speed is braked: a pulse of
+// a_act against the measured velocity, lasting |v| / a_act from the crossing (as far as the
+// measurement's delay leaves), which stops the length within v^2 / (2 a_act) of the resonance;
+// the pendulum's stored energy is taken out passage by passage. The first passage no faster
+// than recover_speed ends the recovery (armed again: the next passage starts an attempt), as
+// does recover_timeout. With recover_timeout = 0 there is no recovery: re-armed after lost_hold
+// (a failed catch or a lost lock) or at once.
+void Controller::recover_or_rearm() noexcept {
+  const ControllerOptions& o = config_.options;
+  clear_force();
+  if (o.recover_timeout_s > 0.0) {
+    enter(State::kDamping);
+    deadline_ = n_ + samples(o.recover_timeout_s, o.sample_rate_hz);
+    passage_pending_ = false;
+  } else if (record_.reason == AbortReason::kCatchFailed || state_ == State::kLocked) {
+    rearm_after(State::kLost, o.lost_hold_s);
+  } else {
+    enter(armed_ ? State::kArmed : State::kIdle);
+  }
+}
+
+void Controller::damp(double v_m_s) noexcept {
+  const ControllerOptions& o = config_.options;
+  if (std::fabs(v_m_s) <= o.recover_speed_m_s) return end_recovery();
+  const double now_act = static_cast<double>(n_ + o.output_latency_samples);
+  const double end = damp_cross_ + std::fabs(v_m_s) / o.a_act_m_s2 * o.sample_rate_hz;
+  if (end <= now_act) return;
+  segments_[0] = {now_act, end, -std::copysign(o.a_act_m_s2, v_m_s)};
+  n_segments_ = 1;
+}
+
+void Controller::end_recovery() noexcept {
+  clear_force();
+  passage_pending_ = false;
+  enter(armed_ ? State::kArmed : State::kIdle);
+  dark_since_armed_ = false;
 }
 
 void Controller::rearm_after(State s, double hold_s) noexcept {
@@ -620,6 +678,7 @@ CommandStatus Controller::arm(Strategy strategy, double ratio, Mode mode) noexce
   ratio_ = ratio;
   mode_ = mode;
   armed_ = true;
+  clear_force();  // a recovery's braking pulse
   detector_.reset();
   enter(State::kArmed);
   return CommandStatus::kOk;
@@ -637,6 +696,10 @@ CommandStatus Controller::disarm() noexcept {
 
 CommandStatus Controller::abort() noexcept {
   if (state_ == State::kFault) return CommandStatus::kRejectedInFault;
+  if (state_ == State::kDamping) {
+    end_recovery();
+    return CommandStatus::kOk;
+  }
   if (!in_attempt(state_)) return CommandStatus::kNotApplicable;
   abort_attempt(AbortReason::kCommand);
   enter(armed_ ? State::kArmed : State::kIdle);

@@ -98,6 +98,9 @@ class Controller {
   void finish(Outcome outcome, AbortReason reason) noexcept;
   void abort_attempt(AbortReason reason) noexcept;
   void rearm_after(State s, double hold_s) noexcept;
+  void recover_or_rearm() noexcept;  // after a failure that applied force (Section 12)
+  void damp(double v_m_s) noexcept;  // a passage measured while recovering
+  void end_recovery() noexcept;
   void clear_force() noexcept;
   double scheduled_accel() const noexcept;
   double estimate_velocity(const Passage& p) const noexcept;
@@ -156,6 +159,8 @@ class Controller {
   double pulse_accel_ = 0.0;      // magnitude of pulses 1 and 2 [m/s^2] (a_act but for model)
   double boost_start_ = 0.0;      // actuator time from which pulse 1 has pulse_accel_ [sample]
   bool passage_pending_ = false;  // a crossing whose measurement is not complete yet
+  double damp_cross_ = 0.0;       // recovery: the last crossing, in actuator time [sample]
+  bool dark_since_armed_ = false;  // the transmission was below engage_threshold since armed
 
   // The actuated chain (model strategy): the model and its state in actuator time, after every
   // command given so far (at n_ + output_latency_samples before this sample's command), the

@@ -89,6 +89,11 @@ const std::array kParams = {
     P{"lock_loss_time", "s", "lock lost when T stays low this long", &O::lock_loss_time_s, 1e-5,
       1.0},
     P{"lost_hold", "s", "output zero after a loss before re-arming", &O::lost_hold_s, 0.0, 10.0},
+    P{"recover_speed", "m/s",
+      "recovery: re-armed at the first passage no faster than this (braked if faster)",
+      &O::recover_speed_m_s, 1e-8, 1e-3},
+    P{"recover_timeout", "s", "recovery: longest damping before re-arming; 0 = no recovery",
+      &O::recover_timeout_s, 0.0, 600.0},
     P{"rest", "s", "rest after release or a deceleration trial before re-arming", &O::rest_s, 0.0,
       3600.0},
 };

@@ -68,6 +68,9 @@ struct ControllerOptions {
   double lock_loss_time_s = 2e-3;      // ... for this long [s]
   double lost_hold_s = 20e-3;          // output zero after a loss before re-arming [s]
   double rest_s = 30.0;                // rest after release or a deceleration trial [s]
+  // --- recovery (docs/method.md, Section 12) --------------------------------------------
+  double recover_speed_m_s = 10e-6;  // re-armed at a passage no faster than this [m/s]
+  double recover_timeout_s = 10.0;   // longest recovery [s]; 0: none (re-armed at once)
 };
 
 std::span<const Param<ControllerOptions>> controller_params();

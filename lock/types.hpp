@@ -39,6 +39,9 @@ enum class State : std::uint8_t {
   kLost,          // lock or catch lost; output zero for a moment, then re-armed
   kResting,       // force released after a lock or a deceleration trial; re-arms when done
   kFault,         // output zero until reset
+  // After a failed attempt that applied force, a lost lock or a failed catch: braking pulses at
+  // every passage faster than recover_speed, until one is not (then armed), or recover_timeout.
+  kDamping,
 };
 
 enum class Outcome : std::uint8_t {

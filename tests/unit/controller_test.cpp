@@ -147,6 +147,79 @@ TEST(Controller, ModelStrategyShortensTheSequenceOfAFastPassageWithStrongerPulse
   }
 }
 
+// Recovery (Section 12): plain acquisition at a 6 um/s passage fails its catch (the servo
+// cannot stop it within the line), and the servo's kick leaves the length moving. The
+// controller then brakes every passage faster than recover_speed (a pulse against the
+// measured velocity, nothing else on the output) and re-arms at the first one no faster; with
+// recover_timeout = 0 it re-arms after lost_hold as before.
+TEST(Controller, RecoversAfterAFailedCatchBeforeReArming) {
+  const auto c = passing_cavity(6e-6, 0.0);
+  ControllerOptions o = exact_options(c);
+  o.recover_speed_m_s = 1e-6;  // every passage of this drifting cavity is too fast
+  o.recover_timeout_s = 2.0;
+  KinematicLoop loop(c, o);
+  ASSERT_EQ(loop.controller.arm(Strategy::kNone, 0.1, Mode::kLock), CommandStatus::kOk);
+  AttemptRecord r;
+  ASSERT_TRUE(loop.next_record(r, 1.0));
+  ASSERT_EQ(r.reason, AbortReason::kCatchFailed);
+  EXPECT_EQ(loop.controller.state(), State::kDamping);
+  // Until the next passage is measured the output is zero; then a braking pulse against its
+  // velocity (the drift's sign) follows.
+  double v_before = loop.cavity.v_m_s();
+  bool braked = false, wrong_sign = false;
+  loop.run_until(
+      [&] {
+        const double out = loop.controller.last_output_V();
+        if (out != 0.0) {
+          braked = true;
+          if (out * v_before * c.actuator_gain_m_s2_per_V > 0.0) wrong_sign = true;
+        } else {
+          v_before = loop.cavity.v_m_s();
+        }
+        return loop.controller.state() != State::kDamping;
+      },
+      1.0);
+  EXPECT_TRUE(braked);
+  EXPECT_FALSE(wrong_sign);
+  EXPECT_EQ(loop.controller.state(), State::kDamping);  // braked to rest: no passage since
+  EXPECT_LT(std::fabs(loop.cavity.v_m_s()), 0.1e-6);
+  EXPECT_EQ(loop.controller.counters().attempts, 1u);  // braking is no attempt
+  // The timeout ends the recovery: armed again, output zero.
+  loop.run_for(1.5);
+  EXPECT_EQ(loop.controller.state(), State::kArmed);
+  EXPECT_EQ(loop.controller.last_output_V(), 0.0);
+}
+
+TEST(Controller, ReArmsAtTheFirstPassageNoFasterThanRecoverSpeed) {
+  const auto c = passing_cavity(6e-6, 0.0);
+  ControllerOptions o = exact_options(c);
+  o.recover_speed_m_s = 1e-3;
+  KinematicLoop loop(c, o);
+  ASSERT_EQ(loop.controller.arm(Strategy::kNone, 0.1, Mode::kLock), CommandStatus::kOk);
+  AttemptRecord r;
+  ASSERT_TRUE(loop.next_record(r, 1.0));
+  ASSERT_EQ(loop.controller.state(), State::kDamping);
+  const std::uint64_t passages = loop.controller.counters().passages;
+  ASSERT_TRUE(loop.run_until([&] { return loop.controller.state() != State::kDamping; }, 2.0));
+  EXPECT_EQ(loop.controller.state(), State::kArmed);
+  EXPECT_EQ(loop.controller.counters().passages, passages + 1);  // re-armed at that passage
+  EXPECT_EQ(loop.controller.last_output_V(), 0.0);
+}
+
+TEST(Controller, WithoutRecoveryReArmsAfterLostHold) {
+  const auto c = passing_cavity(6e-6, 0.0);
+  ControllerOptions o = exact_options(c);
+  o.recover_timeout_s = 0.0;
+  KinematicLoop loop(c, o);
+  ASSERT_EQ(loop.controller.arm(Strategy::kNone, 0.1, Mode::kLock), CommandStatus::kOk);
+  AttemptRecord r;
+  ASSERT_TRUE(loop.next_record(r, 1.0));
+  ASSERT_EQ(r.reason, AbortReason::kCatchFailed);
+  EXPECT_EQ(loop.controller.state(), State::kLost);
+  loop.run_for(o.lost_hold_s + 1e-3);
+  EXPECT_EQ(loop.controller.state(), State::kArmed);
+}
+
 TEST(Controller, CompensatesTheOutputLatency) {
   for (int latency : {0, 21, 41}) {
     auto c = exact_cavity(6e-6, 50e-6);
@@ -240,9 +313,8 @@ TEST(Controller, NoneStrategyCatchesSlowPassagesOnly) {
         one_attempt(c, exact_options(c), Strategy::kNone, Mode::kLock, 0.1, &loop);
     EXPECT_EQ(r.outcome, Outcome::kAborted);
     EXPECT_EQ(r.reason, AbortReason::kCatchFailed);
-    EXPECT_EQ(loop->controller.state(), State::kLost);
-    loop->run_for(0.05);
-    EXPECT_EQ(loop->controller.state(), State::kArmed) << "re-armed after the loss hold";
+    // The servo's force moved the mirror: recovery before re-arming (Section 12).
+    EXPECT_EQ(loop->controller.state(), State::kDamping);
   }
 }
 
@@ -254,7 +326,7 @@ TEST(Controller, AbortsWhenTheCavityDoesNotReturn) {
       one_attempt(c, exact_options(c), Strategy::kGuided2, Mode::kLock, 0.1, &loop);
   EXPECT_EQ(r.reason, AbortReason::kNoReturn);
   EXPECT_NEAR(r.t_end_s - r.t_start_s, 4.0 * 2 * 2e-6 / kAct, 1e-3);
-  EXPECT_EQ(loop->controller.state(), State::kArmed);
+  EXPECT_EQ(loop->controller.state(), State::kDamping);  // the tau1 force was applied
   EXPECT_EQ(loop->controller.counters().aborts[static_cast<int>(AbortReason::kNoReturn)], 1u);
 }
 
@@ -267,7 +339,7 @@ TEST(Controller, AbortsAnInfeasiblePlanWithoutDrivingTheActuator) {
   EXPECT_EQ(r.reason, AbortReason::kAccelOutOfRange);
   EXPECT_GT(r.a0_m_s2, kAct);
   EXPECT_EQ(loop->controller.last_output_V(), 0.0);
-  EXPECT_EQ(loop->controller.state(), State::kArmed);
+  EXPECT_EQ(loop->controller.state(), State::kDamping);  // the tau1 force was applied
 }
 
 // A passage the controller starts no sequence for is declined: it is no attempt (the method
@@ -335,11 +407,24 @@ TEST(Controller, FailsTheCatchWhenTheCavityArrivesTooFast) {
   EXPECT_EQ(r.reason, AbortReason::kCatchFailed);
 }
 
-TEST(Controller, DetectsLockLossAndReArms) {
+TEST(Controller, DetectsLockLossAndRecovers) {
   const auto c = passing_cavity(0.3e-6, 0.0);
   KinematicLoop* loop = nullptr;
   const AttemptRecord r =
       one_attempt(c, exact_options(c), Strategy::kNone, Mode::kLock, 0.1, &loop);
+  ASSERT_EQ(r.outcome, Outcome::kLocked);
+  loop->cavity.set_own_acceleration(3e-3);  // beyond the actuator's 1.8e-3 m/s^2
+  ASSERT_TRUE(loop->run_until([&] { return loop->controller.state() == State::kDamping; }, 0.1));
+  EXPECT_EQ(loop->controller.counters().lock_losses, 1u);
+  EXPECT_EQ(loop->controller.last_output_V(), 0.0);
+}
+
+TEST(Controller, DetectsLockLossAndReArmsWithoutRecovery) {
+  const auto c = passing_cavity(0.3e-6, 0.0);
+  KinematicLoop* loop = nullptr;
+  ControllerOptions o = exact_options(c);
+  o.recover_timeout_s = 0.0;
+  const AttemptRecord r = one_attempt(c, o, Strategy::kNone, Mode::kLock, 0.1, &loop);
   ASSERT_EQ(r.outcome, Outcome::kLocked);
   loop->cavity.set_own_acceleration(3e-3);  // beyond the actuator's 1.8e-3 m/s^2
   ASSERT_TRUE(loop->run_until([&] { return loop->controller.state() == State::kLost; }, 0.1));
