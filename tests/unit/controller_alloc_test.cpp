@@ -71,5 +71,38 @@ TEST(ControllerRealTime, AllocatesNothingOverAMillionSamplesOfAttempts) {
   }
 }
 
+// The recovery's braking pulses (Section 12): plain acquisition fails its catches on a cavity
+// kept swinging fast through the resonances, and each failure is followed by damping.
+TEST(ControllerRealTime, AllocatesNothingWhileRecovering) {
+  auto c = gl::testing::passing_cavity(6e-6, 0.0);
+  ControllerOptions o = gl::testing::options_for(c);
+  o.recover_speed_m_s = 1e-6;
+  o.recover_timeout_s = 0.05;
+  gl::testing::KinematicLoop loop(c, o);
+  AttemptRecord r;
+  std::uint64_t damping_samples = 0, braking_samples = 0;
+
+  allocations = 0;
+  counting = true;
+  Eigen::internal::set_is_malloc_allowed(false);
+  loop.controller.arm(Strategy::kNone, 0.1, Mode::kLock);
+  for (int i = 0; i < 400'000; ++i) {
+    loop.step();
+    if (i % 40000 == 0) loop.cavity.set_own_acceleration((i / 40000) % 2 ? 300e-6 : -300e-6);
+    if (loop.controller.state() == State::kDamping) {
+      ++damping_samples;
+      if (loop.controller.last_output_V() != 0.0) ++braking_samples;
+    }
+    while (loop.controller.pop_record(r)) {
+    }
+  }
+  Eigen::internal::set_is_malloc_allowed(true);
+  counting = false;
+
+  EXPECT_EQ(allocations.load(), 0);
+  EXPECT_GT(damping_samples, 0u) << "the run must recover";
+  EXPECT_GT(braking_samples, 0u) << "the run must brake";
+}
+
 }  // namespace
 }  // namespace gl::lock

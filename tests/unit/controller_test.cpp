@@ -152,16 +152,25 @@ TEST(Controller, ModelStrategyShortensTheSequenceOfAFastPassageWithStrongerPulse
 // controller then brakes every passage faster than recover_speed (a pulse against the
 // measured velocity, nothing else on the output) and re-arms at the first one no faster; with
 // recover_timeout = 0 it re-arms after lost_hold as before.
-TEST(Controller, RecoversAfterAFailedCatchBeforeReArming) {
+// Plain acquisition armed on a cavity passing at 6 um/s, run until that catch has failed.
+std::unique_ptr<KinematicLoop> after_a_failed_catch(double recover_speed, double recover_timeout) {
   const auto c = passing_cavity(6e-6, 0.0);
   ControllerOptions o = exact_options(c);
-  o.recover_speed_m_s = 1e-6;  // every passage of this drifting cavity is too fast
-  o.recover_timeout_s = 2.0;
-  KinematicLoop loop(c, o);
-  ASSERT_EQ(loop.controller.arm(Strategy::kNone, 0.1, Mode::kLock), CommandStatus::kOk);
+  o.recover_speed_m_s = recover_speed;
+  o.recover_timeout_s = recover_timeout;
+  auto loop = std::make_unique<KinematicLoop>(c, o);
+  EXPECT_EQ(loop->controller.arm(Strategy::kNone, 0.1, Mode::kLock), CommandStatus::kOk);
   AttemptRecord r;
-  ASSERT_TRUE(loop.next_record(r, 1.0));
-  ASSERT_EQ(r.reason, AbortReason::kCatchFailed);
+  EXPECT_TRUE(loop->next_record(r, 1.0));
+  EXPECT_EQ(r.reason, AbortReason::kCatchFailed);
+  return loop;
+}
+
+TEST(Controller, RecoversAfterAFailedCatchBeforeReArming) {
+  // Every passage of this drifting cavity is faster than recover_speed.
+  const auto owned = after_a_failed_catch(1e-6, 2.0);
+  KinematicLoop& loop = *owned;
+  const double gain = loop.cavity.options().actuator_gain_m_s2_per_V;
   EXPECT_EQ(loop.controller.state(), State::kDamping);
   // Until the next passage is measured the output is zero; then a braking pulse against its
   // velocity (the drift's sign) follows.
@@ -172,7 +181,7 @@ TEST(Controller, RecoversAfterAFailedCatchBeforeReArming) {
         const double out = loop.controller.last_output_V();
         if (out != 0.0) {
           braked = true;
-          if (out * v_before * c.actuator_gain_m_s2_per_V > 0.0) wrong_sign = true;
+          if (out * v_before * gain > 0.0) wrong_sign = true;
         } else {
           v_before = loop.cavity.v_m_s();
         }
@@ -191,13 +200,8 @@ TEST(Controller, RecoversAfterAFailedCatchBeforeReArming) {
 }
 
 TEST(Controller, ReArmsAtTheFirstPassageNoFasterThanRecoverSpeed) {
-  const auto c = passing_cavity(6e-6, 0.0);
-  ControllerOptions o = exact_options(c);
-  o.recover_speed_m_s = 1e-3;
-  KinematicLoop loop(c, o);
-  ASSERT_EQ(loop.controller.arm(Strategy::kNone, 0.1, Mode::kLock), CommandStatus::kOk);
-  AttemptRecord r;
-  ASSERT_TRUE(loop.next_record(r, 1.0));
+  const auto owned = after_a_failed_catch(1e-3, 10.0);
+  KinematicLoop& loop = *owned;
   ASSERT_EQ(loop.controller.state(), State::kDamping);
   const std::uint64_t passages = loop.controller.counters().passages;
   ASSERT_TRUE(loop.run_until([&] { return loop.controller.state() != State::kDamping; }, 2.0));
@@ -207,16 +211,10 @@ TEST(Controller, ReArmsAtTheFirstPassageNoFasterThanRecoverSpeed) {
 }
 
 TEST(Controller, WithoutRecoveryReArmsAfterLostHold) {
-  const auto c = passing_cavity(6e-6, 0.0);
-  ControllerOptions o = exact_options(c);
-  o.recover_timeout_s = 0.0;
-  KinematicLoop loop(c, o);
-  ASSERT_EQ(loop.controller.arm(Strategy::kNone, 0.1, Mode::kLock), CommandStatus::kOk);
-  AttemptRecord r;
-  ASSERT_TRUE(loop.next_record(r, 1.0));
-  ASSERT_EQ(r.reason, AbortReason::kCatchFailed);
+  const auto owned = after_a_failed_catch(10e-6, 0.0);
+  KinematicLoop& loop = *owned;
   EXPECT_EQ(loop.controller.state(), State::kLost);
-  loop.run_for(o.lost_hold_s + 1e-3);
+  loop.run_for(ControllerOptions{}.lost_hold_s + 1e-3);
   EXPECT_EQ(loop.controller.state(), State::kArmed);
 }
 
