@@ -105,6 +105,14 @@ void BM_ControlStepCatching(benchmark::State& st) {
 void BM_ControlStepLocked(benchmark::State& st) {
   run(st, State::kLocked, lock::Strategy::kGuided2, 5e-6);
 }
+// The model strategy: pulse 1 (its batch holds the Newton plan on the suspension model, made at
+// the second passage's measurement) and the glide (the hold command from the model's state).
+void BM_ControlStepModelPulse1(benchmark::State& st) {
+  run(st, State::kPulse1, lock::Strategy::kModel, 5e-6);
+}
+void BM_ControlStepModelGlide(benchmark::State& st) {
+  run(st, State::kCoasting, lock::Strategy::kModel, 5e-6);
+}
 
 BENCHMARK(BM_ControlStepArmed)->Repetitions(5)->ReportAggregatesOnly(true);
 BENCHMARK(BM_ControlStepReturning)->Repetitions(5)->ReportAggregatesOnly(true);
@@ -112,5 +120,7 @@ BENCHMARK(BM_ControlStepPulse1)->Repetitions(5)->ReportAggregatesOnly(true);
 BENCHMARK(BM_ControlStepPulse2)->Repetitions(5)->ReportAggregatesOnly(true);
 BENCHMARK(BM_ControlStepCatching)->Repetitions(5)->ReportAggregatesOnly(true);
 BENCHMARK(BM_ControlStepLocked)->Repetitions(5)->ReportAggregatesOnly(true);
+BENCHMARK(BM_ControlStepModelPulse1)->Repetitions(5)->ReportAggregatesOnly(true);
+BENCHMARK(BM_ControlStepModelGlide)->Repetitions(5)->ReportAggregatesOnly(true);
 
 }  // namespace
