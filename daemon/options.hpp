@@ -24,7 +24,7 @@ struct DaemonOptions {
   std::string backend = "sim";  // device backend (rt::backend_names())
   bool arm_on_start = false;    // arm as soon as the loop runs (until the DDS commands land)
   lock::Strategy strategy = lock::Strategy::kModel;  // strategy armed on start
-  lock::Mode mode = lock::Mode::kLock;                 // mode armed on start
+  lock::Mode mode = lock::Mode::kLock;               // mode armed on start
   int seed = 1;                       // seed of the simulated backend [1]; [0, 2147483647]
   int ready_cycles = 2000;            // on-time blocks before READY=1 [blocks]; [1, 1e7]
   double heartbeat_timeout_s = 0.25;  // watchdog pings stop when the RT heartbeat stalls this

@@ -54,8 +54,7 @@ Terminal model_terminal(const ActuatedModel& m, const ModelPlanInput& in, double
                         double tau3_s) noexcept {
   const ActuatedState flip = m.propagate(in.start, in.u_before_m_s2, in.flip_delay_s);
   const double early = std::fmin(std::fmax(in.early_s, 0.0), tau2_s);
-  const ActuatedState mid1 =
-      early > 0.0 ? m.propagate(flip, in.u_pulse1_early_m_s2, early) : flip;
+  const ActuatedState mid1 = early > 0.0 ? m.propagate(flip, in.u_pulse1_early_m_s2, early) : flip;
   const ActuatedState end1 = m.propagate(mid1, in.u_pulse1_m_s2, tau2_s - early);
   const ActuatedState end2 = m.propagate(end1, -in.u_pulse1_m_s2, tau3_s);
   const double t = in.flip_delay_s + tau2_s + tau3_s;

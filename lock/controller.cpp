@@ -355,8 +355,8 @@ void Controller::plan_pulses(const Passage& p) noexcept {
   if (strategy_ == Strategy::kModel) {
     // The glide (terminal_margin), held for twice its planned length: a cavity that comes in
     // slower than planned is still held; after that the force is off.
-    segments_[3] = glide_s_ > 0.0 ? Segment{end2, end2 + 2.0 * glide_s_ * fs, glide_accel_, true}
-                                  : Segment{};
+    segments_[3] =
+        glide_s_ > 0.0 ? Segment{end2, end2 + 2.0 * glide_s_ * fs, glide_accel_, true} : Segment{};
     // Stronger pulses: pulse 1 gains the difference from the plan's first command on.
     segments_[4] = pulse_accel_ > o.a_act_m_s2
                        ? Segment{boost_start_, end1,

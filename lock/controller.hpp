@@ -145,21 +145,21 @@ class Controller {
   int n_segments_ = 0;
 
   // Kinematics of the attempt.
-  double v1_ = 0.0;               // first passage velocity (signed) [m/s]
-  double t1_ = 0.0;               // first crossing [sample, fractional]
-  double force_start1_ = 0.0;     // actuator time at which the tau1 force began [sample]
-  double sign1_ = 0.0;            // direction of the first departure (+1/-1)
-  double v2_ = 0.0;               // second passage velocity (signed) [m/s]
-  double t2_ = 0.0;               // second crossing [sample]
-  double flip_ = 0.0;             // actuator time at which pulse 1 began [sample]
-  int dir2_ = 0;                  // departure direction after the second passage (+1/-1)
-  double a0_ = 0.0;               // own acceleration for the plan [m/s^2]
-  double glide_s_ = 0.0;          // the model strategy's planned glide after tau3 [s]
-  double glide_accel_ = 0.0;      // its command besides the pendulum's cancellation [m/s^2]
-  double pulse_accel_ = 0.0;      // magnitude of pulses 1 and 2 [m/s^2] (a_act but for model)
-  double boost_start_ = 0.0;      // actuator time from which pulse 1 has pulse_accel_ [sample]
-  bool passage_pending_ = false;  // a crossing whose measurement is not complete yet
-  double damp_cross_ = 0.0;       // recovery: the last crossing, in actuator time [sample]
+  double v1_ = 0.0;                // first passage velocity (signed) [m/s]
+  double t1_ = 0.0;                // first crossing [sample, fractional]
+  double force_start1_ = 0.0;      // actuator time at which the tau1 force began [sample]
+  double sign1_ = 0.0;             // direction of the first departure (+1/-1)
+  double v2_ = 0.0;                // second passage velocity (signed) [m/s]
+  double t2_ = 0.0;                // second crossing [sample]
+  double flip_ = 0.0;              // actuator time at which pulse 1 began [sample]
+  int dir2_ = 0;                   // departure direction after the second passage (+1/-1)
+  double a0_ = 0.0;                // own acceleration for the plan [m/s^2]
+  double glide_s_ = 0.0;           // the model strategy's planned glide after tau3 [s]
+  double glide_accel_ = 0.0;       // its command besides the pendulum's cancellation [m/s^2]
+  double pulse_accel_ = 0.0;       // magnitude of pulses 1 and 2 [m/s^2] (a_act but for model)
+  double boost_start_ = 0.0;       // actuator time from which pulse 1 has pulse_accel_ [sample]
+  bool passage_pending_ = false;   // a crossing whose measurement is not complete yet
+  double damp_cross_ = 0.0;        // recovery: the last crossing, in actuator time [sample]
   bool dark_since_armed_ = false;  // the transmission was below engage_threshold since armed
 
   // The actuated chain (model strategy): the model and its state in actuator time, after every

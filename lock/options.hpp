@@ -46,9 +46,9 @@ struct ControllerOptions {
   // and at most the actuator's range; 0 (the default): the range, actuator_gain x output_limit.
   // tau1 keeps a_act: the second-passage velocity curve is fitted under it.
   double pulse_accel_m_s2 = 0.0;
-  double ratio = 0.1;                        // default D, terminal/initial speed ratio [1]
-  double max_speed_m_s = 15e-6;              // faster passages abort the attempt [m/s]
-  double max_sequence_s = 0.15;              // tau1 + tau2 + tau3 limit (extrapolation) [s]
+  double ratio = 0.1;            // default D, terminal/initial speed ratio [1]
+  double max_speed_m_s = 15e-6;  // faster passages abort the attempt [m/s]
+  double max_sequence_s = 0.15;  // tau1 + tau2 + tau3 limit (extrapolation) [s]
 
   // --- passage detection (Section 3) ----------------------------------------------------
   double passage_threshold = 0.03;     // window opens at T > this x T_max [1]

@@ -30,9 +30,9 @@ struct Command {
   std::uint32_t id = 0;  // correlation id, echoed in the CommandResult
   CommandKind kind = CommandKind::kDisarm;
   lock::Strategy strategy = lock::Strategy::kModel;  // kArm
-  lock::Mode mode = lock::Mode::kLock;                 // kArm
-  double ratio = 0.1;                                  // kArm: requested D [1]
-  lock::ControllerConfig config{};                     // kApplyConfig
+  lock::Mode mode = lock::Mode::kLock;               // kArm
+  double ratio = 0.1;                                // kArm: requested D [1]
+  lock::ControllerConfig config{};                   // kApplyConfig
 };
 
 struct CommandResult {

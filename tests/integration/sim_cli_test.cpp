@@ -112,9 +112,9 @@ TEST(GuidelockSimCli, CalibrateVelocityWritesALockSnippetGuidelockdAccepts) {
 // The robustness study runs the same controller, configured for the nominal plant, on a plant
 // changed by --plant; every cell holds the campaign's summary per strategy.
 TEST(GuidelockSimCli, RobustnessRunsTheNominalControllerOnAChangedPlant) {
-  const json j = run_json({"robustness", "--strategy", "guided2,model", "--locks", "3", "--plant",
-                           "pendulum_q=30", "--plant", "pendulum_hz*=1.1", "--no-progress",
-                           "--json"});
+  const json j =
+      run_json({"robustness", "--strategy", "guided2,model", "--locks", "3", "--plant",
+                "pendulum_q=30", "--plant", "pendulum_hz*=1.1", "--no-progress", "--json"});
   ASSERT_TRUE(j.contains("cells"));
   ASSERT_EQ(j["cells"].size(), 2u);
   EXPECT_EQ(j["cells"][0]["plant"], "nominal");
@@ -136,13 +136,15 @@ TEST(GuidelockSimCli, RobustnessRunsTheNominalControllerOnAChangedPlant) {
 }
 
 TEST(GuidelockSimCli, RobustnessRefusesABadPlantNamingWhatIsWrong) {
-  const auto unknown = run(kSim, {"robustness", "--plant", "pendulum_z=3"}, std::chrono::seconds(30));
+  const auto unknown =
+      run(kSim, {"robustness", "--plant", "pendulum_z=3"}, std::chrono::seconds(30));
   EXPECT_NE(unknown.code, 0);
   EXPECT_NE(unknown.err.find("'pendulum_z' is not a [sim] key"), std::string::npos) << unknown.err;
   const auto nan = run(kSim, {"robustness", "--plant", "pendulum_q=abc"}, std::chrono::seconds(30));
   EXPECT_NE(nan.code, 0);
   EXPECT_NE(nan.err.find("'abc' is not a number"), std::string::npos) << nan.err;
-  const auto range = run(kSim, {"robustness", "--plant", "pendulum_q=0.1"}, std::chrono::seconds(30));
+  const auto range =
+      run(kSim, {"robustness", "--plant", "pendulum_q=0.1"}, std::chrono::seconds(30));
   EXPECT_NE(range.code, 0);
   EXPECT_NE(range.err.find("pendulum_q"), std::string::npos) << range.err;
   EXPECT_NE(range.err.find("valid range [0.5, 1e+07]"), std::string::npos) << range.err;

@@ -206,9 +206,8 @@ TEST(ModelPlan, ReachesTheResonanceAtTheEndOfTheGlideWithStrongerPulses) {
         in.coast_s = t.coast_s;
         const double d2 = in.flip_delay_s;
         const double a_before = kAct + a0;
-        const PulsePlan guess =
-            plan_pulses_from(v0 * d2 + 0.5 * a_before * d2 * d2 - t.coast_m,
-                             v0 + a_before * d2, t.approach_m_s, a0, kPulse);
+        const PulsePlan guess = plan_pulses_from(v0 * d2 + 0.5 * a_before * d2 * d2 - t.coast_m,
+                                                 v0 + a_before * d2, t.approach_m_s, a0, kPulse);
         in.tau2_guess_s = guess.tau2_s;
         in.tau3_guess_s = guess.tau3_s;
         const ModelPlan plan = plan_with_model(m, in);

@@ -233,14 +233,13 @@ double arrival_ratio_with_margin(double d, double delta, double budget_s) {
   constexpr double v_true = 5e-6;
   const double v_hat = v_true * (1.0 + delta);
   const TerminalMargin t = terminal_margin(v_hat, d, kAct, budget_s);
-  const PulsePlan p =
-      plan_pulses_from(-t.coast_m, v_hat, t.approach_m_s, 0.0, kAct);
+  const PulsePlan p = plan_pulses_from(-t.coast_m, v_hat, t.approach_m_s, 0.0, kAct);
   EXPECT_TRUE(p.feasible);
   // Departure frame: x > 0 on the side the cavity left to, the resonance at x = 0.
   double x = 0.0, v = v_true;
   const auto piece = [&](double a, double t_s) {
-    // x(t) = x + v t - a t^2 / 2 comes back to 0 (moving towards it) at t = (v + sqrt(v^2 + 2 a x)) / a
-    // with speed sqrt(v^2 + 2 a x), for either sign of a; that crossing ends the motion.
+    // x(t) = x + v t - a t^2 / 2 comes back to 0 (moving towards it) at t = (v + sqrt(v^2 + 2 a x))
+    // / a with speed sqrt(v^2 + 2 a x), for either sign of a; that crossing ends the motion.
     const double disc = v * v + 2.0 * a * x;
     if (disc >= 0.0) {
       const double tc = (v + std::sqrt(disc)) / a;

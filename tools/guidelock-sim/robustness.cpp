@@ -55,24 +55,22 @@ std::vector<Cell> default_cells() {
 Change parse_change(const std::string& text) {
   const auto eq = text.find('=');
   if (eq == std::string::npos || eq == 0) {
-    throw std::invalid_argument(fmt::format(
-        "--plant '{}': expected KEY=VALUE or KEY*=FACTOR with a [sim] key", text));
+    throw std::invalid_argument(
+        fmt::format("--plant '{}': expected KEY=VALUE or KEY*=FACTOR with a [sim] key", text));
   }
   Change c;
   c.relative = text[eq - 1] == '*';
   c.key = text.substr(0, c.relative ? eq - 1 : eq);
   const std::string number = text.substr(eq + 1);
   if (find_param(sim::cavity_params(), c.key) == nullptr) {
-    throw std::invalid_argument(
-        fmt::format("--plant '{}': '{}' is not a [sim] key (see guidelockd --print-config)",
-                    text, c.key));
+    throw std::invalid_argument(fmt::format(
+        "--plant '{}': '{}' is not a [sim] key (see guidelockd --print-config)", text, c.key));
   }
   char* end = nullptr;
   errno = 0;
   c.value = std::strtod(number.c_str(), &end);
   if (number.empty() || end != number.c_str() + number.size() || errno != 0) {
-    throw std::invalid_argument(
-        fmt::format("--plant '{}': '{}' is not a number", text, number));
+    throw std::invalid_argument(fmt::format("--plant '{}': '{}' is not a number", text, number));
   }
   return c;
 }
@@ -155,8 +153,7 @@ Command add_robustness_command(CLI::App& app, const CommonOptions& common) {
     for (std::size_t i = 0; i < cells.size(); ++i) {
       const auto campaigns = run_campaigns<studies::LockTrial>(
           strategies, static_cast<std::size_t>(args->locks), args->common,
-          fmt::format("robustness {}", cells[i].name),
-          [&](lock::Strategy st, std::uint64_t seed) {
+          fmt::format("robustness {}", cells[i].name), [&](lock::Strategy st, std::uint64_t seed) {
             return studies::run_lock_trial(
                 setups[i], studies::LockOptions{st, args->ratio, args->max_time_s}, seed);
           });
@@ -179,11 +176,11 @@ Command add_robustness_command(CLI::App& app, const CommonOptions& common) {
             {"aborted", aborts_json(s.aborts)},
             {"wall_time_s", c.wall_time_s}};
         if (!args->common.json) {
-          std::cout << fmt::format("{:<16} {:<8} first attempt {:5.1f} %, mean attempts {:.2f}, "
-                                   "{} locks ({} timeouts)\n",
-                                   cells[i].name, lock::to_string(c.strategy),
-                                   100.0 * s.first_attempt_fraction, s.mean_attempts, s.locks,
-                                   s.n_timeout);
+          std::cout << fmt::format(
+              "{:<16} {:<8} first attempt {:5.1f} %, mean attempts {:.2f}, "
+              "{} locks ({} timeouts)\n",
+              cells[i].name, lock::to_string(c.strategy), 100.0 * s.first_attempt_fraction,
+              s.mean_attempts, s.locks, s.n_timeout);
         }
       }
       rows.push_back({{"plant", cells[i].name}, {"changes", changes}, {"strategies", by_strategy}});
