@@ -72,11 +72,13 @@ struct VelocityCurveFit {
   double max_abs_error = 0.0;  // largest |v_corrected / v_true - 1| there [1]
   std::vector<VelocityRow> rows;
 };
-// The range the daemon (on the sim backend) and calibrate-velocity fit the curves over: every
-// speed the controller accepts at its default max_speed. (A cubic over 0.2-20 um/s leaves
-// errors of +-0.6 % at 2-10 um/s, where most passages are; over this range about half that.)
-inline constexpr double kCurveMin_m_s = 0.5e-6;
-inline constexpr double kCurveMax_m_s = 15e-6;
+// The range the daemon (on the sim backend) and calibrate-velocity fit the curves over: from
+// the slowest passage that matters to twice the default max_speed. The cubic leaves errors of
+// up to about +-1 % at 2-10 um/s, where most passages are (1.6 % rms over the whole range, the
+// extremes dominating): well inside the model strategy's terminal margin of +-D/2 (5 % at
+// D = 0.1). Over 0.5-15 um/s it left +-0.7 %, which made no difference to the studies.
+inline constexpr double kCurveMin_m_s = 0.2e-6;
+inline constexpr double kCurveMax_m_s = 30e-6;
 inline constexpr int kCurveSpeeds = 16;
 inline constexpr int kCurveRepeats = 2;  // passages averaged per speed
 // The valid range of each coefficient ([lock] curve*_c*).
