@@ -106,19 +106,24 @@ TEST(Controller, Guided2DeceleratesToTheRequestedRatio) {
 
 // The model strategy on a plant its model describes: the kinematic cavity is a free mass with a
 // flat actuator, which the model is at a 0.01 Hz, Q 1e6 suspension with no coil pole. With exact
-// speeds it arrives where its plan says: at D/2, through the coast of its terminal margin.
+// speeds it arrives where its plan says: at D/2, through the glide of its terminal margin.
+ControllerOptions model_of_the_kinematic_plant(const sim::KinematicCavityOptions& c) {
+  ControllerOptions o = exact_options(c);
+  o.pendulum_hz = 0.01;
+  o.pendulum_q = 1e6;
+  o.actuator_pole_hz = 0.0;
+  return o;
+}
+
 TEST(Controller, ModelStrategyDeceleratesToTheRequestedRatioOnThePlantItModels) {
   for (double d : {0.1, 0.3}) {
     for (double a_phys : {-100e-6, 0.0, 100e-6}) {
       const auto c = exact_cavity(5e-6, a_phys);
-      ControllerOptions o = exact_options(c);
-      o.pendulum_hz = 0.01;
-      o.pendulum_q = 1e6;
-      o.actuator_pole_hz = 0.0;
+      const ControllerOptions o = model_of_the_kinematic_plant(c);
       const AttemptRecord r = one_attempt(c, o, Strategy::kModel, Mode::kDecel, d);
       ASSERT_EQ(r.outcome, Outcome::kDecelMeasured) << to_string(r.reason);
       EXPECT_EQ(r.strategy, Strategy::kModel);
-      // Its plan coasts in at D/2 (planner.hpp, terminal_margin): the sequence fits max_sequence.
+      // Its plan glides in at D/2 (planner.hpp, terminal_margin): the sequence fits max_sequence.
       EXPECT_NEAR(r.vd_m_s / r.v2_m_s, -0.5 * d, 0.005) << "D=" << d << " a=" << a_phys;
       // The own acceleration from the two passages and the return time, in the frame of the
       // departure from the second passage.
@@ -127,15 +132,13 @@ TEST(Controller, ModelStrategyDeceleratesToTheRequestedRatioOnThePlantItModels) 
   }
 }
 
-// A passage too fast for the full margin within max_sequence at a_act gets stronger pulses
-// (planner.hpp, pulse_acceleration) and still arrives at D/2, its sequence within the limit.
+// A fast passage, whose full margin would not fit max_sequence at a_act: the stronger pulses
+// after the second passage ([lock] pulse_accel, by default the actuator's range) shorten
+// tau2 and tau3, and it still arrives at D/2 within the limit.
 TEST(Controller, ModelStrategyShortensTheSequenceOfAFastPassageWithStrongerPulses) {
   for (double a_phys : {-50e-6, 0.0, 50e-6}) {
     const auto c = exact_cavity(11e-6, a_phys);
-    ControllerOptions o = exact_options(c);
-    o.pendulum_hz = 0.01;
-    o.pendulum_q = 1e6;
-    o.actuator_pole_hz = 0.0;
+    const ControllerOptions o = model_of_the_kinematic_plant(c);
     const AttemptRecord r = one_attempt(c, o, Strategy::kModel, Mode::kDecel, 0.1);
     ASSERT_EQ(r.outcome, Outcome::kDecelMeasured) << to_string(r.reason);
     const double speed = std::fabs(r.v2_m_s);
