@@ -36,7 +36,7 @@ enum class State : std::uint8_t {
   kCoasting,      // after tau3 with no force, waiting for the cavity to come back
   kCatching,      // servo on, waiting for the success criterion
   kLocked,        // servo holding the cavity on resonance
-  kLost,          // lock or catch lost; output zero for a moment, then re-armed
+  kLost,          // lock or catch lost without recovery (recover_timeout 0): zero, re-armed
   kResting,       // force released after a lock or a deceleration trial; re-arms when done
   kFault,         // output zero until reset
   // After a failed attempt that applied force, a lost lock or a failed catch: braking pulses at
