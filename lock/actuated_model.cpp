@@ -61,7 +61,7 @@ Terminal model_terminal(const ActuatedModel& m, const ModelPlanInput& in, double
   Terminal r;
   r.y_m = in.v_free_m_s * t + 0.5 * in.a_free_m_s2 * t * t + (end2.x_m - in.start.x_m);
   r.v_m_s = in.v_free_m_s + in.a_free_m_s2 * t + end2.v_m_s;
-  if (in.coast_s > 0.0) {
+  if (in.glide_s > 0.0) {
     // The glide: the hold command cancels the free and the pendulum's accelerations, so the
     // length moves at constant velocity, apart from the coil's tail: its force decays from the
     // end of pulse 2 to the hold command with time constant T = 1/wc, adding
@@ -70,8 +70,8 @@ Terminal model_terminal(const ActuatedModel& m, const ModelPlanInput& in, double
     const double u_hold = -in.a_free_m_s2 - m.suspension_acceleration(end2);
     const double tc = m.coil_time_constant_s();
     const double dv = (end2.f_m_s2 - u_hold) * tc;
-    const double settled = tc > 0.0 ? 1.0 - std::exp(-in.coast_s / tc) : 1.0;
-    r.y_m += r.v_m_s * in.coast_s + dv * (in.coast_s - tc * settled);
+    const double settled = tc > 0.0 ? 1.0 - std::exp(-in.glide_s / tc) : 1.0;
+    r.y_m += r.v_m_s * in.glide_s + dv * (in.glide_s - tc * settled);
     r.v_m_s += dv * settled;
   }
   return r;

@@ -97,7 +97,7 @@ struct ModelPlanInput {
   double early_s = 0.0;
   double u_pulse1_early_m_s2 = 0.0;
   double v_final_m_s = 0.0;   // requested velocity at the terminal crossing (lab frame)
-  double coast_s = 0.0;       // glide from the end of tau3 to that crossing (constant velocity)
+  double glide_s = 0.0;       // glide from the end of tau3 to that crossing (constant velocity)
   double tau2_guess_s = 0.0;  // starting point (the free-mass plan)
   double tau3_guess_s = 0.0;
 };

@@ -418,9 +418,9 @@ void Controller::plan_with_suspension(const Passage& p, double& tau2_s, double& 
   in.u_pulse1_m_s2 = segments_[1].accel_m_s2 * (a_pulse / o.a_act_m_s2);
   // The free-mass plan to that gate, as Newton's starting point.
   const PulsePlan guess =
-      plan_pulses_from(y_s - margin.coast_m, v_s, margin.approach_m_s, a0, a_pulse);
+      plan_pulses_from(y_s - margin.glide_m, v_s, margin.approach_m_s, a0, a_pulse);
   in.v_final_m_s = -dir * margin.aim * speed;
-  in.coast_s = margin.coast_s;
+  in.glide_s = margin.glide_s;
   in.tau2_guess_s = guess.tau2_s;
   in.tau3_guess_s = guess.tau3_s;
   const ModelPlan plan = plan_with_model(model_, in);
@@ -429,7 +429,7 @@ void Controller::plan_with_suspension(const Passage& p, double& tau2_s, double& 
   if (!guess.feasible || !plan.feasible) return abort_attempt(AbortReason::kPlanNotFinite);
   tau2_s = plan.tau2_s;
   tau3_s = plan.tau3_s;
-  glide_s_ = margin.coast_s;
+  glide_s_ = margin.glide_s;
   glide_accel_ = -a_free;
   pulse_accel_ = a_pulse;
   boost_start_ = now_act;

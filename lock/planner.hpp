@@ -129,8 +129,8 @@ inline PulsePlan plan_pulses_from(double y_s_m, double v_s_m_s, double v_final_m
 // the method's plan, aimed at D. Real-time safe.
 struct TerminalMargin {
   double aim = 0.0;           // w / |v0|: the arrival ratio planned for
-  double coast_s = 0.0;       // the glide, from the end of tau3 to the terminal crossing
-  double coast_m = 0.0;       // c: the distance from the resonance where tau3 ends
+  double glide_s = 0.0;       // the glide, from the end of tau3 to the terminal crossing
+  double glide_m = 0.0;       // c: the distance from the resonance where tau3 ends
   double approach_m_s = 0.0;  // w: the approach speed of the glide
   double margin = 0.0;        // m: the overestimate of the speed still absorbed
 };
@@ -142,15 +142,15 @@ inline TerminalMargin terminal_margin(double speed_m_s, double ratio, double a_a
     t.aim = ratio - m;
     t.margin = m;
     const double k = 2.0 * std::sqrt(0.5 + 0.5 * t.aim * t.aim) + 1.0 - t.aim;
-    t.coast_m = m * k * speed_m_s * speed_m_s / a_act_m_s2;
+    t.glide_m = m * k * speed_m_s * speed_m_s / a_act_m_s2;
     t.approach_m_s = t.aim * speed_m_s;
-    t.coast_s = m > 0.0 ? t.coast_m / t.approach_m_s : 0.0;
+    t.glide_s = m > 0.0 ? t.glide_m / t.approach_m_s : 0.0;
     return t;
   };
   // tau2 + tau3 + glide of the free-mass plan (a0 = 0) to that gate.
   const auto length = [=](const TerminalMargin& t) {
-    const PulsePlan p = plan_pulses_from(-t.coast_m, speed_m_s, t.approach_m_s, 0.0, a_act_m_s2);
-    return p.tau2_s + p.tau3_s + t.coast_s;
+    const PulsePlan p = plan_pulses_from(-t.glide_m, speed_m_s, t.approach_m_s, 0.0, a_act_m_s2);
+    return p.tau2_s + p.tau3_s + t.glide_s;
   };
   if (!(speed_m_s > 0.0) || !(ratio > 0.0) || !(a_act_m_s2 > 0.0)) return design(0.0);
   const TerminalMargin best = design(0.5 * ratio);

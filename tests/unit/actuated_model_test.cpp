@@ -198,15 +198,15 @@ TEST(ModelPlan, ReachesTheResonanceAtTheEndOfTheGlideWithStrongerPulses) {
         double unused = 0.0;
         ModelPlanInput in = input_for(Case{v0, a0, 0.1, p.f0_hz, p.q}, m, unused);
         const TerminalMargin t = terminal_margin(v0, 0.1, kPulse, 1.0);
-        ASSERT_GT(t.coast_s, 0.0);
+        ASSERT_GT(t.glide_s, 0.0);
         in.u_pulse1_early_m_s2 = -kAct;
         in.early_s = 30.0 / kFs;
         in.u_pulse1_m_s2 = -kPulse;
         in.v_final_m_s = -t.aim * v0;
-        in.coast_s = t.coast_s;
+        in.glide_s = t.glide_s;
         const double d2 = in.flip_delay_s;
         const double a_before = kAct + a0;
-        const PulsePlan guess = plan_pulses_from(v0 * d2 + 0.5 * a_before * d2 * d2 - t.coast_m,
+        const PulsePlan guess = plan_pulses_from(v0 * d2 + 0.5 * a_before * d2 * d2 - t.glide_m,
                                                  v0 + a_before * d2, t.approach_m_s, a0, kPulse);
         in.tau2_guess_s = guess.tau2_s;
         in.tau3_guess_s = guess.tau3_s;
@@ -220,7 +220,7 @@ TEST(ModelPlan, ReachesTheResonanceAtTheEndOfTheGlideWithStrongerPulses) {
         // At the glide's gate: short of the resonance (y > 0 on the departure side), coming in.
         EXPECT_GT(s.xf + (s.x - in.start.x_m), 0.0);
         EXPECT_LT(s.vf + s.v, 0.0);
-        s = rk4(s, p, 0.0, a0, t.coast_s, true);
+        s = rk4(s, p, 0.0, a0, t.glide_s, true);
         EXPECT_NEAR(s.xf + (s.x - in.start.x_m), 0.0, 1e-10)
             << "v0 " << v0 << " a0 " << a0 << " f0 " << p.f0_hz;
         EXPECT_NEAR(s.vf + s.v, in.v_final_m_s, 1e-3 * v0)

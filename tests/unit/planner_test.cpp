@@ -233,7 +233,7 @@ double arrival_ratio_with_margin(double d, double delta, double budget_s) {
   constexpr double v_true = 5e-6;
   const double v_hat = v_true * (1.0 + delta);
   const TerminalMargin t = terminal_margin(v_hat, d, kAct, budget_s);
-  const PulsePlan p = plan_pulses_from(-t.coast_m, v_hat, t.approach_m_s, 0.0, kAct);
+  const PulsePlan p = plan_pulses_from(-t.glide_m, v_hat, t.approach_m_s, 0.0, kAct);
   EXPECT_TRUE(p.feasible);
   // Departure frame: x > 0 on the side the cavity left to, the resonance at x = 0.
   double x = 0.0, v = v_true;
@@ -283,18 +283,18 @@ TEST(TerminalMargin, FitsItsCoastIntoTheBudgetOrFallsBackToTheMethodsPlan) {
   EXPECT_DOUBLE_EQ(full.margin, 0.05);
   EXPECT_DOUBLE_EQ(full.aim, 0.05);
   const PulsePlan pf = plan_pulses(v, 0.0, kAct, full.aim);
-  EXPECT_NEAR(full.coast_s, pf.tau2_s + pf.tau3_s, 1e-12);  // K |v0| / a_act
+  EXPECT_NEAR(full.glide_s, pf.tau2_s + pf.tau3_s, 1e-12);  // K |v0| / a_act
   for (const double budget : {0.09, 0.07, 0.055}) {
     const TerminalMargin t = terminal_margin(v, 0.1, kAct, budget);
     EXPECT_LT(t.margin, 0.05) << budget;
     EXPECT_NEAR(t.aim + t.margin, 0.1, 1e-12) << budget;
-    const PulsePlan p = plan_pulses_from(-t.coast_m, v, t.approach_m_s, 0.0, kAct);
-    EXPECT_NEAR(p.tau2_s + p.tau3_s + t.coast_s, budget, 1e-9) << budget;
+    const PulsePlan p = plan_pulses_from(-t.glide_m, v, t.approach_m_s, 0.0, kAct);
+    EXPECT_NEAR(p.tau2_s + p.tau3_s + t.glide_s, budget, 1e-9) << budget;
   }
   const TerminalMargin none = terminal_margin(v, 0.1, kAct, 0.01);
   EXPECT_EQ(none.margin, 0.0);
   EXPECT_EQ(none.aim, 0.1);
-  EXPECT_EQ(none.coast_s, 0.0);
+  EXPECT_EQ(none.glide_s, 0.0);
 }
 
 }  // namespace
