@@ -100,7 +100,7 @@ double Controller::update(double pdh_V, double trans_V) noexcept {
     case PassageDetector::Event::kNone:
       break;
   }
-  step_timers(trans_V);
+  step_timers(pdh_V, trans_V);
 
   double out = 0.0;
   if (servo_.engaged()) {
@@ -435,7 +435,17 @@ void Controller::plan_with_suspension(const Passage& p, double& tau2_s, double& 
   boost_start_ = now_act;
 }
 
-void Controller::step_timers(double trans_V) noexcept {
+// The servo's direction gate: the terminal passage comes back from the side the cavity left
+// into at the second passage, where the PDH signal (H times the length from the resonance, near
+// it) has the sign dir2_ sign(H). A transmission rising with the other sign is another passage:
+// a resonance approached from the far side (the sequence went astray, or a neighbouring free
+// spectral range); the servo is not switched on there, and the crossing, if it comes, ends the
+// attempt as an unexpected passage (on_crossing).
+bool Controller::on_return_side(double pdh_V) const noexcept {
+  return pdh_V * config_.options.pdh_gain_V_per_m * static_cast<double>(dir2_) > 0.0;
+}
+
+void Controller::step_timers(double pdh_V, double trans_V) noexcept {
   const ControllerOptions& o = config_.options;
   const double fs = o.sample_rate_hz;
   const double t_max = o.trans_max_V;
@@ -478,11 +488,11 @@ void Controller::step_timers(double trans_V) noexcept {
       // in the line's wings (its gate can be a few line widths out), so the servo waits for the
       // glide, or for a crossing (on_crossing) if the cavity does pass during pulse 2.
       if (mode_ == Mode::kLock && strategy_ != Strategy::kModel &&
-          trans_V > o.engage_threshold * t_max)
+          trans_V > o.engage_threshold * t_max && on_return_side(pdh_V))
         engage_servo();
       break;
     case State::kCoasting:
-      if (mode_ == Mode::kLock && trans_V > o.engage_threshold * t_max) {
+      if (mode_ == Mode::kLock && trans_V > o.engage_threshold * t_max && on_return_side(pdh_V)) {
         engage_servo();
       } else if (n_ > deadline_) {
         abort_attempt(passage_pending_ ? AbortReason::kMeasurementInvalid

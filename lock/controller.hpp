@@ -116,7 +116,8 @@ class Controller {
   void on_measured(const Passage& p) noexcept;
   void plan_pulses(const Passage& p) noexcept;
   void engage_servo() noexcept;
-  void step_timers(double trans_V) noexcept;
+  void step_timers(double pdh_V, double trans_V) noexcept;
+  bool on_return_side(double pdh_V) const noexcept;  // the servo's direction gate
 
   ControllerConfig config_;
   double dt_;

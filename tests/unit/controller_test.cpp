@@ -132,6 +132,20 @@ TEST(Controller, ModelStrategyDeceleratesToTheRequestedRatioOnThePlantItModels) 
   }
 }
 
+// The servo's timing gate: the model strategy's pulse 2 ends a few line widths out (the glide's
+// gate), where the transmission already rises above engage_threshold for a fast passage; the
+// servo waits for the glide (engaged during pulse 2 it fails the catch at 9 um/s).
+TEST(Controller, ModelStrategyEngagesTheServoOnlyAfterItsLastPulse) {
+  for (double v : {2e-6, 5e-6, 9e-6}) {
+    const auto c = exact_cavity(v, 0.0);
+    KinematicLoop* loop = nullptr;
+    const AttemptRecord r =
+        one_attempt(c, model_of_the_kinematic_plant(c), Strategy::kModel, Mode::kLock, 0.1, &loop);
+    ASSERT_EQ(r.outcome, Outcome::kLocked) << to_string(r.reason) << " v=" << v;
+    EXPECT_GE(r.t_engage_s, r.t_second_s + r.tau2_s + r.tau3_s) << "v=" << v;
+  }
+}
+
 // A fast passage, whose full margin would not fit max_sequence at a_act: the stronger pulses
 // after the second passage ([lock] pulse_accel, by default the actuator's range) shorten
 // tau2 and tau3, and it still arrives at D/2 within the limit.
@@ -383,12 +397,12 @@ TEST(Controller, DeclinesAtTheFirstPassageASequenceLongerThanTheExtrapolationHol
 
 // A 50 % velocity underestimate with a0 = 0 assumed (guided1): pulse 1 ends before the cavity
 // turns and pulse 2 pushes it further away (Section 7: the underestimate is beyond -D/(1+D)).
-AttemptRecord stopped_short(double terminal_timeout_s) {
+AttemptRecord stopped_short(double terminal_timeout_s, Mode mode = Mode::kDecel) {
   const auto c = exact_cavity(5e-6, 0.0);
   ControllerOptions o = exact_options(c);
   o.velocity_scale = 0.5;
   o.terminal_timeout_s = terminal_timeout_s;
-  return one_attempt(c, o, Strategy::kGuided1, Mode::kDecel, 0.1);
+  return one_attempt(c, o, Strategy::kGuided1, mode, 0.1);
 }
 
 TEST(Controller, TimesOutWhenTheCavityStopsShortOfTheResonance) {
@@ -399,6 +413,14 @@ TEST(Controller, DoesNotTakeTheNeighbouringResonanceForTheFinalPassage) {
   // Given time, the cavity pushed away reaches the next resonance, lambda/2 further on,
   // crossing it in the direction of its departure.
   EXPECT_EQ(stopped_short(1.0).reason, AbortReason::kUnexpectedPassage);
+}
+
+TEST(Controller, DoesNotEngageTheServoOnAResonanceApproachedFromTheFarSide) {
+  // In lock mode the transmission rises at that neighbouring resonance with the PDH signal of
+  // the far side: the direction gate keeps the servo off, and the crossing ends the attempt.
+  const AttemptRecord r = stopped_short(1.0, Mode::kLock);
+  EXPECT_EQ(r.reason, AbortReason::kUnexpectedPassage);
+  EXPECT_TRUE(std::isnan(r.t_engage_s)) << "engaged at " << r.t_engage_s << " s";
 }
 
 TEST(Controller, FailsTheCatchWhenTheCavityArrivesTooFast) {
