@@ -149,3 +149,29 @@ TEST(GuidelockSimCli, RobustnessRefusesABadPlantNamingWhatIsWrong) {
   EXPECT_NE(range.err.find("pendulum_q"), std::string::npos) << range.err;
   EXPECT_NE(range.err.find("valid range [0.5, 1e+07]"), std::string::npos) << range.err;
 }
+
+// The Monte Carlo's two error models side by side: the closed loop's sizes are measured on the
+// cavity (the free motion's acceleration, the estimator's scatter, its systematic errors with
+// and without the tau1 force); the paper's are Section 9's draws.
+TEST(GuidelockSimCli, MontecarloUsesTheClosedLoopErrorsUnlessAskedForThePapers) {
+  const json closed = run_json({"montecarlo", "--samples", "2000", "--json"});
+  EXPECT_EQ(closed["errors"], "closed-loop");
+  EXPECT_GT(closed["a0_sigma_m_s2"].get<double>(), 1e-6);
+  EXPECT_LT(closed["a0_sigma_m_s2"].get<double>(), 36e-6);
+  EXPECT_LT(closed["v_error_sigma"].get<double>(), 0.03);
+  EXPECT_TRUE(closed.contains("v_systematic_second"));
+  EXPECT_FALSE(closed.contains("a_error_sigma"));
+  const json paper = run_json({"montecarlo", "--samples", "2000", "--errors", "paper", "--json"});
+  EXPECT_EQ(paper["errors"], "paper");
+  EXPECT_DOUBLE_EQ(paper["a0_sigma_m_s2"].get<double>(), 36e-6);
+  EXPECT_DOUBLE_EQ(paper["v_error_sigma"].get<double>(), 0.03);
+  EXPECT_DOUBLE_EQ(paper["a_error_sigma"].get<double>(), 0.042);
+  // Given explicitly, a size is taken as given in either model.
+  const json given = run_json(
+      {"montecarlo", "--samples", "2000", "--a0-sigma", "20", "--v-error", "0.01", "--json"});
+  EXPECT_DOUBLE_EQ(given["a0_sigma_m_s2"].get<double>(), 20e-6);
+  EXPECT_DOUBLE_EQ(given["v_error_sigma"].get<double>(), 0.01);
+  const auto bad = run(kSim, {"montecarlo", "--errors", "mine"}, std::chrono::seconds(30));
+  EXPECT_NE(bad.code, 0);
+  EXPECT_NE(bad.err.find("--errors"), std::string::npos) << bad.err;
+}

@@ -137,6 +137,52 @@ TEST(MonteCarlo, DistributionIsAsymmetricWithTheOverestimatesInTheTail) {
   EXPECT_GT(over_above_2d, 10 * (under_above_2d + 1));
 }
 
+// The closed loop's error model (mc_study.hpp): with exact velocities the return time gives a0
+// exactly, whatever its spread, so every sample ends at D; the paper's independent acceleration
+// error spreads the same samples.
+TEST(MonteCarlo, ClosedLoopWithExactVelocitiesMeasuresTheOwnAccelerationExactly) {
+  McOptions o;
+  o.samples = 5000;
+  o.a0_sigma_m_s2 = 36e-6;
+  o.v_error_sigma = 0.0;
+  o.seed = 5;
+  o.errors = McErrors::kClosedLoop;
+  const McResult closed = monte_carlo(o);
+  EXPECT_EQ(closed.n_returned, o.samples);
+  EXPECT_NEAR(closed.p2_5, o.ratio, 1e-9);
+  EXPECT_NEAR(closed.p97_5, o.ratio, 1e-9);
+  o.errors = McErrors::kPaper;
+  const McResult paper = monte_carlo(o);
+  EXPECT_GT(paper.p97_5 - paper.p2_5, 0.01);
+}
+
+// A systematic error s1 of the first passage's velocity becomes the a0 error s1 (a_act + a0),
+// and s2 that of the plan's velocity: with a0 = 0 and no scatter every sample is the one
+// deceleration planned from v0 (1 + s2) and a0_est = s1 a_act.
+TEST(MonteCarlo, ClosedLoopTurnsTheFirstVelocityErrorIntoAnAccelerationErrorTimesAAct) {
+  McOptions o;
+  o.samples = 200;
+  o.a0_sigma_m_s2 = 0.0;
+  o.v_error_sigma = 0.0;
+  o.errors = McErrors::kClosedLoop;
+  for (const auto& [s1, s2] :
+       {std::pair{-0.02, 0.0}, std::pair{0.0, 0.01}, std::pair{0.01, 0.01}}) {
+    o.v_systematic = s1;
+    o.v_systematic2 = s2;
+    const McResult r = monte_carlo(o);
+    const Terminal t =
+        decelerate(o.v0_m_s, 0.0, o.v0_m_s * (1.0 + s2), s1 * o.a_act_m_s2, o.a_act_m_s2, o.ratio);
+    ASSERT_TRUE(t.returned) << s1 << " " << s2;
+    EXPECT_NEAR(r.median, std::fabs(t.ratio), 1e-12) << s1 << " " << s2;
+    EXPECT_EQ(r.n_returned, o.samples);
+  }
+  // The paper's draw with the same systematic error and no a0 has no acceleration error at all.
+  o.errors = McErrors::kPaper;
+  o.a_error_sigma = 0.042;
+  o.v_systematic = 0.0;
+  EXPECT_NEAR(monte_carlo(o).median, o.ratio, 1e-9);
+}
+
 TEST(MonteCarlo, SameSeedSameResult) {
   McOptions o;
   o.samples = 5000;

@@ -25,7 +25,9 @@ double first_return(double x, double v, double a, double t_max) noexcept {
   if (disc < 0.0) return kInf;
   const double sq = std::sqrt(disc);
   // Roots (-v -+ sq) / a; the return is where the velocity v + a t = -+sq is negative: -sq.
-  const double t = (-v - sq) / a;
+  // Coming in (v < 0) the same root is 2x / (sq - v), free of the cancellation of -v - sq when
+  // the cavity is a hair short of the resonance.
+  const double t = v < 0.0 ? 2.0 * x / (sq - v) : (-v - sq) / a;
   if (!(t > 0.0) || t > t_max) return kInf;
   return t;
 }
@@ -70,6 +72,12 @@ Terminal decelerate(double v0, double a0, double v0_est, double a0_est, double a
   }
   const double x2 = x1 + v1 * plan.tau3_s + 0.5 * a2 * plan.tau3_s * plan.tau3_s;
   const double v2 = v1 + a2 * plan.tau3_s;
+  // An exact plan reaches x = 0 as tau3 ends; rounding may put that root a hair past tau3.
+  if (x2 <= 0.0 && v2 < 0.0) {
+    out.returned = true;
+    out.ratio = v2 / v0;
+    return out;
+  }
   // Coasting under the own acceleration.
   t = first_return(x2, v2, a0, kInf);
   if (t < kInf) {
@@ -106,10 +114,19 @@ McResult monte_carlo(const McOptions& o) {
   for (int i = 0; i < o.samples; ++i) {
     // Always three draws per sample, so sample i does not depend on the outcomes before it.
     const double a0 = o.a0_sigma_m_s2 * sim::standard_normal(g);
-    const double ev = o.v_error_sigma * sim::standard_normal(g) + o.v_systematic;
-    const double ea = o.a_error_sigma * sim::standard_normal(g);
+    const double n1 = sim::standard_normal(g);
+    const double n2 = sim::standard_normal(g);
+    double ev = 0.0, a0_est = 0.0;
+    if (o.errors == McErrors::kClosedLoop) {
+      const double e1 = o.v_error_sigma * n1 + o.v_systematic;
+      ev = o.v_error_sigma * n2 + o.v_systematic2;
+      a0_est = a0 + e1 * (o.a_act_m_s2 + a0);
+    } else {
+      ev = o.v_error_sigma * n1 + o.v_systematic;
+      a0_est = a0 * (1.0 + o.a_error_sigma * n2);
+    }
     const Terminal t =
-        decelerate(o.v0_m_s, a0, o.v0_m_s * (1.0 + ev), a0 * (1.0 + ea), o.a_act_m_s2, o.ratio);
+        decelerate(o.v0_m_s, a0, o.v0_m_s * (1.0 + ev), a0_est, o.a_act_m_s2, o.ratio);
     if (!t.feasible) {
       ++r.n_infeasible;
       continue;

@@ -16,6 +16,16 @@
 // measured a0 itself. With these kinematics the ratio v_d / v0 depends on v0 only through s(v0):
 // every time scales with v0 and a0 enters as a0 / a_act.
 //
+// The closed loop's error model (McErrors::kClosedLoop, docs/method.md Section 9): the errors
+// guided2 really makes, on the free mass. The cavity leaves the first passage at v0 and returns
+// under a_act at v0 again; its velocity is measured twice by the same estimator, at the first
+// passage (no force: e_1 = e + s_1(v0)) and at the second (the tau1 force on: e_2 = e' + s_2(v0)),
+// e, e' ~ N(0, sigma_v^2) independent. The own acceleration is what the return time gives with
+// the first measurement, 2 v0 (1 + e_1) / tau1 - a_act with tau1 = 2 v0 / (a_act + a0) exact:
+//     a0_est = a0 + e_1 (a_act + a0),      v0_est = v0 (1 + e_2),
+// so an error of the velocity becomes an error of a0 a_act times larger, correlated with it;
+// a0 ~ N(0, sigma_a0^2) with the simulator's own spread. sigma_a does not enter.
+//
 // Pure: no I/O, seeded (sim::Xoshiro256ss and its normal deviates), reproducible bit for bit.
 #pragma once
 
@@ -23,6 +33,11 @@
 #include <vector>
 
 namespace gl::studies {
+
+enum class McErrors : std::uint8_t {
+  kPaper,       // Section 9's independent draws of the velocity and acceleration errors
+  kClosedLoop,  // the errors the closed loop makes (above)
+};
 
 struct Terminal {
   double ratio = 0.0;     // v_d / v0, signed in the departure frame: -D is the request [1]
@@ -47,6 +62,8 @@ struct McOptions {
   double v_error_sigma = 0.030;  // fractional velocity error [1]
   double a_error_sigma = 0.042;  // fractional acceleration error [1]
   double v_systematic = 0.0;     // systematic fractional velocity error at v0 [1]
+  McErrors errors = McErrors::kPaper;
+  double v_systematic2 = 0.0;  // closed loop: the same at the second passage (force on) [1]
   std::uint64_t seed = 1;
   double hist_max = 1.0;  // histogram of |v_d / v0| over [0, hist_max) ...
   int hist_bins = 100;    // ... in this many bins (beyond: the overflow counts)
@@ -60,7 +77,8 @@ struct McResult {
   int n_returned = 0;
   int n_no_return = 0;
   int n_infeasible = 0;
-  // Histogram split by the sign of the total velocity error (e_v + s).
+  // Histogram split by the sign of the total error of the plan's velocity (e_v + s; closed
+  // loop: e_2).
   std::vector<double> bin_edges;  // hist_bins + 1
   std::vector<int> counts_under;  // velocity underestimated (error < 0)
   std::vector<int> counts_over;   // overestimated (error >= 0)

@@ -12,6 +12,7 @@
 #include <fmt/format.h>
 #include <nlohmann/json.hpp>
 
+#include "sim/residual_study.hpp"
 #include "sim/velocity_study.hpp"
 #include "tools/guidelock-sim/campaign.hpp"
 #include "tools/guidelock-sim/commands.hpp"
@@ -35,7 +36,41 @@ struct McArgs {
   double a_error = 0.042;
   bool no_systematic = false;
   int systematic_points = 13;
+  std::string errors = "closed-loop";  // or "paper"
+  bool a0_sigma_given = false, v_error_given = false;
 };
+
+// The closed loop's own error sizes on this cavity (mc_study.hpp): the free motion's rms
+// acceleration (the residual study's record, 200 s) and the velocity estimator's scatter from
+// passage to passage (the sample standard deviation over four noise seeds of one sweep, pooled
+// over its speeds).
+double simulator_a0_sigma(const studies::StudySetup& setup, std::uint64_t seed) {
+  sim::ResidualStudyOptions r;
+  r.duration_s = 200.0;
+  return sim::residual_study(setup.cavity, seed, r).a_rms_m_s2;
+}
+
+double estimator_scatter(const studies::StudySetup& setup, const std::vector<double>& speeds,
+                         std::uint64_t seed) {
+  constexpr int kSeeds = 4;
+  std::vector<std::vector<double>> e(speeds.size());
+  for (int k = 0; k < kSeeds; ++k) {
+    const auto rows = sim::velocity_sweep(setup.cavity, setup.controller.options, speeds,
+                                          studies::trial_seed(seed, 1000 + k), 1);
+    for (std::size_t i = 0; i < rows.size(); ++i)
+      e[i].push_back(rows[i].v_corrected_m_s / rows[i].v_true_m_s - 1.0);
+  }
+  double ss = 0.0;
+  int dof = 0;
+  for (const auto& v : e) {
+    double m = 0.0;
+    for (double x : v) m += x;
+    m /= static_cast<double>(v.size());
+    for (double x : v) ss += (x - m) * (x - m);
+    dof += static_cast<int>(v.size()) - 1;
+  }
+  return dof > 0 ? std::sqrt(ss / dof) : 0.0;
+}
 
 nlohmann::json quantiles_json(const studies::McResult& r) {
   return {{"median_ratio", num(r.median)},
@@ -49,6 +84,13 @@ nlohmann::json quantiles_json(const studies::McResult& r) {
           {"n_infeasible", r.n_infeasible}};
 }
 
+// How the plan's acceleration error is made, for the figures' titles.
+std::string error_model_text(const studies::McOptions& o) {
+  if (o.errors == studies::McErrors::kClosedLoop)
+    return "closed loop: a_0 error = first velocity error x (a_{act} + a_0)";
+  return fmt::format("acceleration error {:.2g} % rms (Section 9)", o.a_error_sigma * 100);
+}
+
 std::string histogram_script(const studies::McResult& r, const McArgs& a, const std::string& path) {
   const auto& o = r.options;
   const double n = static_cast<double>(r.n_returned);
@@ -59,9 +101,10 @@ std::string histogram_script(const studies::McResult& r, const McArgs& a, const 
     << "set title \"Kinematic Monte Carlo, |v_0| = " << o.v0_m_s * 1e6
     << " {/Symbol m}m/s, D = " << o.ratio << ", " << o.samples << " samples, seed " << a.common.seed
     << "\\n"
-    << "a_0 ∼ N(0, (" << o.a0_sigma_m_s2 * 1e6 << " {/Symbol m}m/s^2)^2), velocity error "
-    << o.v_error_sigma * 100 << " % rms " << fmt::format("{:+.2f}", o.v_systematic * 100)
-    << " % systematic, acceleration error " << o.a_error_sigma * 100 << " % rms\"\n"
+    << "a_0 ∼ N(0, (" << fmt::format("{:.3g}", o.a0_sigma_m_s2 * 1e6)
+    << " {/Symbol m}m/s^2)^2), velocity error " << fmt::format("{:.2g}", o.v_error_sigma * 100)
+    << " % rms " << fmt::format("{:+.2f}", o.v_systematic * 100) << " % systematic, "
+    << error_model_text(o) << "\"\n"
     << "set key top right\nset xrange [0:" << o.hist_max << "]\nset yrange [0:*]\n"
     << "set arrow from " << o.ratio << ", graph 0 to " << o.ratio
     << ", graph 1 nohead dt 2 lc 'black'\n"
@@ -87,9 +130,9 @@ std::string sweep_script(const std::vector<studies::McResult>& rs, const McArgs&
     << "set xlabel 'initial speed |v_0| [{/Symbol m}m/s]'\n"
     << "set ylabel 'terminal speed |v_d| [{/Symbol m}m/s]'\n"
     << "set title \"Kinematic Monte Carlo against |v_0|, D = " << o.ratio << ", " << o.samples
-    << " samples per point, seed " << a.common.seed << "\\nvelocity error " << o.v_error_sigma * 100
-    << " % rms + the estimator's systematic error (" << a.common.calibration
-    << " calibration), acceleration error " << o.a_error_sigma * 100 << " %\"\n"
+    << " samples per point, seed " << a.common.seed << "\\nvelocity error "
+    << fmt::format("{:.2g}", o.v_error_sigma * 100) << " % rms + the estimator's systematic error ("
+    << a.common.calibration << " calibration), " << error_model_text(o) << "\"\n"
     << "set key top left box opaque\n"
     << "plot '-' using 1:2:3 with filledcurves lc '#c6dbef' title '95 % interval', "
     << "'-' using 1:2:3 with filledcurves lc '#6baed6' title '68 % interval', "
@@ -128,21 +171,33 @@ Command add_montecarlo_command(CLI::App& app, const CommonOptions& common) {
       ->capture_default_str();
   sub->add_option("--v-min", args->v_min_um_s, "sweep start [um/s]")->capture_default_str();
   sub->add_option("--v-max", args->v_max_um_s, "sweep end [um/s]")->capture_default_str();
-  sub->add_option("--a0-sigma", args->a0_sigma_um_s2, "own acceleration rms [um/s^2]")
-      ->check(CLI::Range(0.0, 1000.0))
+  sub->add_option("--errors", args->errors,
+                  "error model: closed-loop (the errors guided2 makes: a0 from the return time "
+                  "and the first velocity, the simulator's own spreads) or paper (Section 9's "
+                  "independent draws)")
+      ->check(CLI::IsMember({"closed-loop", "paper"}))
       ->capture_default_str();
-  sub->add_option("--v-error", args->v_error, "fractional velocity error rms [1]")
-      ->check(CLI::Range(0.0, 1.0))
-      ->capture_default_str();
-  sub->add_option("--a-error", args->a_error, "fractional acceleration error rms [1]")
+  sub->add_option("--a0-sigma", args->a0_sigma_um_s2,
+                  "own acceleration rms [um/s^2]; default: 36 (paper), the free motion's rms "
+                  "acceleration (closed-loop)")
+      ->check(CLI::Range(0.0, 1000.0));
+  sub->add_option("--v-error", args->v_error,
+                  "fractional velocity error rms [1]; default: 0.03 (paper), the estimator's "
+                  "scatter on this cavity (closed-loop)")
+      ->check(CLI::Range(0.0, 1.0));
+  sub->add_option("--a-error", args->a_error,
+                  "fractional acceleration error rms [1] (paper; the closed loop derives it)")
       ->check(CLI::Range(0.0, 1.0))
       ->capture_default_str();
   sub->add_flag("--no-systematic", args->no_systematic,
                 "leave out the estimator's systematic velocity error");
   add_campaign_options(sub, args->common);
 
-  auto run = [args, &common]() {
-    const McArgs& a = *args;
+  auto run = [args, &common, sub]() {
+    McArgs& a = *args;
+    const bool closed = a.errors == "closed-loop";
+    a.a0_sigma_given = sub->count("--a0-sigma") > 0;
+    a.v_error_given = sub->count("--v-error") > 0;
     if (!(a.v_min_um_s > 0.0 && a.v_max_um_s > a.v_min_um_s)) {
       throw std::invalid_argument("--v-min, --v-max: need 0 < v-min < v-max");
     }
@@ -151,15 +206,27 @@ Command add_montecarlo_command(CLI::App& app, const CommonOptions& common) {
                 : std::vector<double>{a.v0_um_s * 1e-6};
     // The estimator's systematic error over the v0 range, with the campaigns' calibration.
     nlohmann::json setup_j;
-    std::vector<sim::VelocityRow> rows;
-    if (!a.no_systematic) {
+    std::vector<sim::VelocityRow> rows, rows2;
+    double a0_sigma = a.a0_sigma_given ? a.a0_sigma_um_s2 * 1e-6 : 36e-6;
+    double v_error = a.v_error_given ? a.v_error : 0.030;
+    double a_act = 360e-6;
+    if (!a.no_systematic || closed) {
       const studies::StudySetup setup = campaign_setup(common.config_path, a.common);
       setup_j = setup_json(setup);
+      a_act = setup.controller.options.a_act_m_s2;
       const double lo = v0s.front(), hi = v0s.back();
       const auto speeds =
           lo == hi ? std::vector<double>{lo}
                    : sim::log_space(lo, hi, std::max(3, a.sweep ? a.systematic_points : 3));
-      rows = sim::velocity_sweep(setup.cavity, setup.controller.options, speeds, a.common.seed);
+      if (!a.no_systematic) {
+        rows = sim::velocity_sweep(setup.cavity, setup.controller.options, speeds, a.common.seed);
+        // The second passage happens with the tau1 force on.
+        if (closed)
+          rows2 = sim::velocity_sweep(setup.cavity, setup.controller.options, speeds, a.common.seed,
+                                      3, true, a_act);
+      }
+      if (closed && !a.a0_sigma_given) a0_sigma = simulator_a0_sigma(setup, a.common.seed);
+      if (closed && !a.v_error_given) v_error = estimator_scatter(setup, speeds, a.common.seed);
     }
     std::vector<studies::McResult> results;
     for (std::size_t i = 0; i < v0s.size(); ++i) {
@@ -167,10 +234,13 @@ Command add_montecarlo_command(CLI::App& app, const CommonOptions& common) {
       o.v0_m_s = v0s[i];
       o.ratio = a.ratio;
       o.samples = a.samples;
-      o.a0_sigma_m_s2 = a.a0_sigma_um_s2 * 1e-6;
-      o.v_error_sigma = a.v_error;
+      o.a_act_m_s2 = a_act;
+      o.a0_sigma_m_s2 = a0_sigma;
+      o.v_error_sigma = v_error;
       o.a_error_sigma = a.a_error;
+      o.errors = closed ? studies::McErrors::kClosedLoop : studies::McErrors::kPaper;
       o.v_systematic = rows.empty() ? 0.0 : sim::systematic_error(rows, v0s[i]);
+      o.v_systematic2 = rows2.empty() ? 0.0 : sim::systematic_error(rows2, v0s[i]);
       o.seed = studies::trial_seed(a.common.seed, i);
       results.push_back(studies::monte_carlo(o));
     }
@@ -180,9 +250,11 @@ Command add_montecarlo_command(CLI::App& app, const CommonOptions& common) {
     j["seed"] = a.common.seed;
     j["ratio"] = a.ratio;
     j["samples"] = a.samples;
-    j["a0_sigma_m_s2"] = a.a0_sigma_um_s2 * 1e-6;
-    j["v_error_sigma"] = a.v_error;
-    j["a_error_sigma"] = a.a_error;
+    j["errors"] = a.errors;
+    j["a_act_m_s2"] = a_act;
+    j["a0_sigma_m_s2"] = a0_sigma;
+    j["v_error_sigma"] = v_error;
+    if (!closed) j["a_error_sigma"] = a.a_error;
     j["systematic"] = !a.no_systematic;
     if (!a.no_systematic) {
       j["setup"] = setup_j;
@@ -194,6 +266,16 @@ Command add_montecarlo_command(CLI::App& app, const CommonOptions& common) {
                       {"t_peak_ratio", r.t_peak_ratio}});
       }
       j["systematic_rows"] = rj;
+      if (closed) {
+        nlohmann::json rj2 = nlohmann::json::array();
+        for (const auto& r : rows2) {
+          rj2.push_back({{"v_true_m_s", r.v_true_m_s},
+                         {"v_corrected_m_s", r.v_corrected_m_s},
+                         {"error", r.v_corrected_m_s / r.v_true_m_s - 1.0},
+                         {"t_peak_ratio", r.t_peak_ratio}});
+        }
+        j["systematic_rows_second"] = rj2;
+      }
     }
     if (a.sweep) {
       j["sweep"] = nlohmann::json::array();
@@ -201,6 +283,7 @@ Command add_montecarlo_command(CLI::App& app, const CommonOptions& common) {
         nlohmann::json p = quantiles_json(r);
         p["v0_m_s"] = r.options.v0_m_s;
         p["v_systematic"] = r.options.v_systematic;
+        if (closed) p["v_systematic_second"] = r.options.v_systematic2;
         p["median_speed_m_s"] = num(r.median * r.options.v0_m_s);
         j["sweep"].push_back(p);
       }
@@ -208,6 +291,7 @@ Command add_montecarlo_command(CLI::App& app, const CommonOptions& common) {
       const auto& r = results.front();
       j["v0_m_s"] = r.options.v0_m_s;
       j["v_systematic"] = r.options.v_systematic;
+      if (closed) j["v_systematic_second"] = r.options.v_systematic2;
       j.update(quantiles_json(r));
       j["histogram"] = {{"bin_edges", r.bin_edges},
                         {"under", r.counts_under},
