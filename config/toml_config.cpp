@@ -1,6 +1,9 @@
 // Parsing and message helpers of the configuration loader; see toml_config.hpp.
 #include "config/toml_config.hpp"
 
+#include <cerrno>
+#include <cstring>
+#include <filesystem>
 #include <fstream>
 #include <sstream>
 #include <stdexcept>
@@ -18,9 +21,26 @@ namespace {
 
 toml::table parse_file(const std::string& path) {
   // Opened here rather than by toml::parse_file so that a missing file gives an errno-style
-  // message instead of a parse error at 0:0.
+  // message instead of a parse error at 0:0. A directory opens as an empty stream on Linux
+  // (and a FIFO or device would block or never end): only a regular file is a configuration.
+  std::error_code ec;
+  const auto st = std::filesystem::status(path, ec);
+  if (ec) {
+    throw std::runtime_error(
+        fmt::format("{}: cannot open configuration file: {}", path, ec.message()));
+  }
+  if (st.type() != std::filesystem::file_type::regular) {
+    const char* what =
+        st.type() == std::filesystem::file_type::directory ? "a directory" : "a special file";
+    throw std::runtime_error(
+        fmt::format("{}: cannot open configuration file: {}, not a regular file", path, what));
+  }
+  errno = 0;
   std::ifstream in(path, std::ios::binary);
-  if (!in) throw std::runtime_error(fmt::format("{}: cannot open configuration file", path));
+  if (!in) {
+    throw std::runtime_error(fmt::format("{}: cannot open configuration file: {}", path,
+                                         errno != 0 ? std::strerror(errno) : "unknown error"));
+  }
   std::ostringstream text;
   text << in.rdbuf();
   if (in.bad()) throw std::runtime_error(fmt::format("{}: read error", path));

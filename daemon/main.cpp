@@ -66,7 +66,13 @@ int main(int argc, char** argv) {
   app.add_flag("--json", json, "--latency-test: one JSON object on one line");
   // Test hook for the watchdog test: stall the RT loop after SECONDS. Hidden (empty group).
   app.add_option("--test-stall-after", cli.test_stall_after_s)->group("");
-  CLI11_PARSE(app, argc, argv);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    // --help and --version exit 0; every usage error exits 2, as documented (CLI11's own
+    // codes are 105-114).
+    return app.exit(e) == 0 ? 0 : 2;
+  }
   if (!backend.empty()) cli.backend = backend;
   if (!cavity.empty()) cli.cavity = cavity;
   if (seed >= 0) cli.seed = seed;

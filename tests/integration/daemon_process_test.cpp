@@ -226,6 +226,26 @@ TEST(Guidelockd, CheckConfigAcceptsTheShippedConfiguration) {
   EXPECT_EQ(d.wait(), 0) << slurp(d.out);
 }
 
+// A directory is no configuration: refused by name with the reason, for --check-config and for
+// --config alike (it used to pass as an empty file and run on the defaults).
+TEST(Guidelockd, RefusesADirectoryAsItsConfiguration) {
+  TempDir dir;
+  Daemon check({"--check-config", dir.path.string()}, {}, dir.path);
+  EXPECT_EQ(check.wait(), 2);
+  const std::string out = slurp(check.out) + slurp(check.err);
+  EXPECT_NE(out.find("a directory, not a regular file"), std::string::npos) << out;
+  Daemon run({"--config", dir.path.string()}, {}, dir.path);
+  EXPECT_NE(run.wait(), 0);
+  const std::string err = slurp(run.out) + slurp(run.err);
+  EXPECT_NE(err.find("a directory, not a regular file"), std::string::npos) << err;
+}
+
+TEST(Guidelockd, ExitsTwoOnAUsageError) {
+  TempDir dir;
+  Daemon d({"--no-such-option"}, {}, dir.path);
+  EXPECT_EQ(d.wait(), 2);
+}
+
 TEST(Guidelockd, RefusesAnUnknownBackendAtStartUpWithANonZeroExit) {
   TempDir dir;
   Daemon d({"--backend", "nidaq"}, {}, dir.path);

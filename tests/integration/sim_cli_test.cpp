@@ -175,3 +175,19 @@ TEST(GuidelockSimCli, MontecarloUsesTheClosedLoopErrorsUnlessAskedForThePapers) 
   EXPECT_NE(bad.code, 0);
   EXPECT_NE(bad.err.find("--errors"), std::string::npos) << bad.err;
 }
+
+// A --plot path that cannot be written is refused before the study runs (gnuplot would write
+// the PNG to the terminal), and every usage error exits 2.
+TEST(GuidelockSimCli, RefusesAPlotPathItCannotWriteAndExitsTwoOnUsageErrors) {
+  const auto r =
+      run(kSim, {"lock", "--locks", "1", "--plot", "/nonexistent/x.png"}, std::chrono::seconds(30));
+  EXPECT_EQ(r.code, 2);
+  EXPECT_TRUE(r.out.empty()) << r.out.size() << " bytes on stdout";
+  EXPECT_NE(r.err.find("no directory /nonexistent"), std::string::npos) << r.err;
+  const auto dir = run(kSim, {"residual", "--json", "--plot", "/tmp"}, std::chrono::seconds(30));
+  EXPECT_EQ(dir.code, 2);
+  EXPECT_NE(dir.err.find("it is a directory"), std::string::npos) << dir.err;
+  EXPECT_EQ(run(kSim, {"lock", "--locks", "abc"}, std::chrono::seconds(30)).code, 2);
+  EXPECT_EQ(run(kSim, {"no-such-study"}, std::chrono::seconds(30)).code, 2);
+  EXPECT_EQ(run(kSim, {"lock", "--help"}, std::chrono::seconds(30)).code, 0);
+}

@@ -242,7 +242,22 @@ TEST(CheckConfig, NamesTheFileOnceAndThePositionOfASyntaxError) {
   EXPECT_EQ(errors[0].message.rfind("line 1, column 6: ", 0), 0U) << errors[0].message;
   errors = load_config_file("/nonexistent/guidelock.toml", c);
   ASSERT_EQ(errors.size(), 1U);
-  EXPECT_EQ(errors[0].message, "cannot open configuration file");
+  EXPECT_EQ(errors[0].message, "cannot open configuration file: No such file or directory");
+}
+
+// A directory opens as an empty stream: it must not pass for an empty configuration (which
+// --check-config would call valid and --config would run on the defaults).
+TEST(CheckConfig, RefusesAPathThatIsNotARegularFile) {
+  DaemonConfig c;
+  const std::string dir = ::testing::TempDir();
+  ConfigErrors errors = load_config_file(dir, c);
+  ASSERT_EQ(errors.size(), 1U);
+  EXPECT_EQ(errors[0].message, "cannot open configuration file: a directory, not a regular file");
+  EXPECT_EQ(check_config(dir), 2);
+  errors = load_config_file("/dev/null", c);
+  ASSERT_EQ(errors.size(), 1U);
+  EXPECT_EQ(errors[0].message,
+            "cannot open configuration file: a special file, not a regular file");
 }
 
 // On the dsk backend --check-config does not talk to the bridge, but it must check the servo at

@@ -193,7 +193,13 @@ int main(int argc, char** argv) {
   app.add_option("--stall", stall, "AT+DUR: the link sends and reads nothing");
   app.add_option("--disconnect", disconnect, "AT+DUR: close the pty; a new one after DUR");
   app.add_option("--wrong-version", wrong_version, "AT+DUR: frames carry protocol version 2");
-  CLI11_PARSE(app, argc, argv);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    // --help and --version exit 0; every usage error exits 2, as documented (CLI11's own
+    // codes are 105-114).
+    return app.exit(e) == 0 ? 0 : 2;
+  }
 
   try {
     gl::sim::CavityOptions sim;

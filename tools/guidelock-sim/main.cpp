@@ -26,7 +26,13 @@ int main(int argc, char** argv) {
   commands.push_back(gl::tools::add_montecarlo_command(app, common));
   commands.push_back(gl::tools::add_robustness_command(app, common));
 
-  CLI11_PARSE(app, argc, argv);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    // --help and --version exit 0; every usage error exits 2, as documented (CLI11's own
+    // codes are 105-114).
+    return app.exit(e) == 0 ? 0 : 2;
+  }
   try {
     for (const auto& c : commands) {
       if (c.app->parsed()) return c.run();

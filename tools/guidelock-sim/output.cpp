@@ -1,6 +1,11 @@
 #include "tools/guidelock-sim/output.hpp"
 
+#include <unistd.h>
+
+#include <cerrno>
 #include <cmath>
+#include <cstring>
+#include <filesystem>
 #include <sstream>
 #include <stdexcept>
 
@@ -9,11 +14,38 @@
 
 namespace gl::tools {
 
+// gnuplot writes its PNG to standard output when it cannot open the file: check the path before
+// a study runs, without creating anything (an existing file must be writable, or else its
+// directory).
+const CLI::Validator& writable_file() {
+  static const CLI::Validator v(
+      [](std::string& path) -> std::string {
+        namespace fs = std::filesystem;
+        std::error_code ec;
+        const fs::path p(path);
+        if (fs::exists(p, ec)) {
+          if (fs::is_directory(p, ec)) return "cannot write " + path + ": it is a directory";
+          if (::access(path.c_str(), W_OK) != 0)
+            return "cannot write " + path + ": " + std::strerror(errno);
+          return {};
+        }
+        const fs::path dir = p.has_parent_path() ? p.parent_path() : fs::path(".");
+        if (!fs::is_directory(dir, ec))
+          return "cannot write " + path + ": no directory " + dir.string();
+        if (::access(dir.c_str(), W_OK) != 0)
+          return "cannot write " + path + ": " + dir.string() + ": " + std::strerror(errno);
+        return {};
+      },
+      "PNG");
+  return v;
+}
+
 void add_campaign_options(CLI::App* sub, CampaignArgs& args) {
   sub->add_option("--seed", args.seed, "campaign seed (trial i runs with trial_seed(seed, i))")
       ->capture_default_str();
   sub->add_flag("--json", args.json, "print the full result as JSON (else a short summary)");
-  sub->add_option("--plot", args.plot_path, "also write a PNG figure (gnuplot)");
+  sub->add_option("--plot", args.plot_path, "also write a PNG figure (gnuplot)")
+      ->check(writable_file());
   sub->add_option("--threads", args.threads,
                   "worker threads, 0 = all cores (results do not "
                   "depend on it)")

@@ -27,6 +27,9 @@ struct CampaignArgs {
   bool no_progress = false;
 };
 
+// CLI11 check of a --plot path: its file (or else its directory) is writable.
+const CLI::Validator& writable_file();
+
 // --seed, --json, --plot, --threads, --calibration, --no-progress on `sub`.
 void add_campaign_options(CLI::App* sub, CampaignArgs& args);
 

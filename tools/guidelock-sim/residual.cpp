@@ -10,6 +10,7 @@
 #include "sim/residual_study.hpp"
 #include "tools/guidelock-sim/commands.hpp"
 #include "tools/guidelock-sim/common.hpp"
+#include "tools/guidelock-sim/output.hpp"
 
 namespace gl::tools {
 
@@ -61,7 +62,8 @@ Command add_residual_command(CLI::App& app, const CommonOptions& common) {
   sub->add_option("--seed", args->seed, "random seed")->capture_default_str();
   sub->add_flag("--json", args->json, "print the result as JSON (the only output format)")
       ->required();
-  sub->add_option("--plot", args->plot_path, "also write a PNG plot of R1 and R2 (gnuplot)");
+  sub->add_option("--plot", args->plot_path, "also write a PNG plot of R1 and R2 (gnuplot)")
+      ->check(writable_file());
 
   auto run = [args, &common]() {
     const gl::sim::CavityOptions o = load_sim_options(common.config_path);

@@ -14,6 +14,7 @@
 #include "sim/velocity_study.hpp"
 #include "tools/guidelock-sim/commands.hpp"
 #include "tools/guidelock-sim/common.hpp"
+#include "tools/guidelock-sim/output.hpp"
 
 namespace gl::tools {
 namespace {
@@ -90,7 +91,7 @@ Command add_velocity_sweep_command(CLI::App& app, const CommonOptions& common) {
       ->capture_default_str();
   sub->add_option("--seed", a->seed, "random seed (sensing noise)")->capture_default_str();
   sub->add_flag("--json", a->json, "JSON output");
-  sub->add_option("--plot", a->plot_path, "write a PNG plot (gnuplot)");
+  sub->add_option("--plot", a->plot_path, "write a PNG plot (gnuplot)")->check(writable_file());
   auto run = [a, &common]() {
     const auto cavity = load_sim_options(common.config_path);
     const auto lock = load_lock_options(common.config_path);
