@@ -84,6 +84,18 @@ nlohmann::json quantiles_json(const studies::McResult& r) {
           {"n_infeasible", r.n_infeasible}};
 }
 
+// The sweep behind the systematic errors, as the JSON reports it.
+nlohmann::json rows_json(const std::vector<sim::VelocityRow>& rows) {
+  nlohmann::json rj = nlohmann::json::array();
+  for (const auto& r : rows) {
+    rj.push_back({{"v_true_m_s", r.v_true_m_s},
+                  {"v_corrected_m_s", r.v_corrected_m_s},
+                  {"error", r.v_corrected_m_s / r.v_true_m_s - 1.0},
+                  {"t_peak_ratio", r.t_peak_ratio}});
+  }
+  return rj;
+}
+
 // How the plan's acceleration error is made, for the figures' titles.
 std::string error_model_text(const studies::McOptions& o) {
   if (o.errors == studies::McErrors::kClosedLoop)
@@ -258,24 +270,8 @@ Command add_montecarlo_command(CLI::App& app, const CommonOptions& common) {
     j["systematic"] = !a.no_systematic;
     if (!a.no_systematic) {
       j["setup"] = setup_j;
-      nlohmann::json rj = nlohmann::json::array();
-      for (const auto& r : rows) {
-        rj.push_back({{"v_true_m_s", r.v_true_m_s},
-                      {"v_corrected_m_s", r.v_corrected_m_s},
-                      {"error", r.v_corrected_m_s / r.v_true_m_s - 1.0},
-                      {"t_peak_ratio", r.t_peak_ratio}});
-      }
-      j["systematic_rows"] = rj;
-      if (closed) {
-        nlohmann::json rj2 = nlohmann::json::array();
-        for (const auto& r : rows2) {
-          rj2.push_back({{"v_true_m_s", r.v_true_m_s},
-                         {"v_corrected_m_s", r.v_corrected_m_s},
-                         {"error", r.v_corrected_m_s / r.v_true_m_s - 1.0},
-                         {"t_peak_ratio", r.t_peak_ratio}});
-        }
-        j["systematic_rows_second"] = rj2;
-      }
+      j["systematic_rows"] = rows_json(rows);
+      if (closed) j["systematic_rows_second"] = rows_json(rows2);
     }
     if (a.sweep) {
       j["sweep"] = nlohmann::json::array();
