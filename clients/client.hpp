@@ -26,6 +26,7 @@ enum Exit : int {
   kDdsError = 6,      // DDS could not be set up
   kNotPermitted = 7,  // DDS Security refused this participant the topic
   kRtStalled = 8,     // status: the daemon answers but its RT loop is stalled (Status.rt_alive)
+  kOutputError = 9,   // the output could not be written (telemetry --csv: a full disk, EIO)
 };
 
 struct Ack {

@@ -4,17 +4,20 @@
 //
 // Exit codes: 0 success, 2 usage error or unusable --secure files (nothing sent), 3 rejected by
 // the daemon, 4 timeout (daemon found, no answer in time), 5 no daemon for the cavity, 6 DDS
-// error, 7 not permitted by DDS Security (this identity's permissions do not grant the topic).
+// error, 7 not permitted by DDS Security (this identity's permissions do not grant the topic),
+// 8 (status) the RT loop is stalled, 9 the output could not be written (telemetry --csv).
 #include <fmt/format.h>
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
 #include <algorithm>
+#include <cerrno>
 #include <chrono>
 #include <cmath>
 #include <csignal>
 #include <cstdint>
 #include <cstdio>
+#include <cstring>
 #include <fstream>
 #include <iostream>
 #include <optional>
@@ -348,6 +351,10 @@ int cmd_events(const std::string& cavity, double timeout_s, const SecurityOption
   return Exit::kTimeout;
 }
 
+// Captures duration_s of controller time: from the first batch until the samples received
+// cover it (a wall-clock deadline alone ends a batch or two short, by the delivery latency).
+// --csv - writes the samples to standard output (the summary then goes to standard error); a
+// write error (a full disk) is reported and exits kOutputError.
 int cmd_telemetry(const std::string& cavity, double timeout_s, const SecurityOptions& security,
                   double duration_s, const std::string& csv_path, bool reliable) {
   gl::dds::Participant p(0, security);
@@ -358,49 +365,72 @@ int cmd_telemetry(const std::string& cavity, double timeout_s, const SecurityOpt
                  cavity.c_str(), timeout_s);
     return Exit::kNoDaemon;
   }
-  std::ofstream csv;
-  if (!csv_path.empty()) {
-    csv.open(csv_path);
-    if (!csv) {
-      std::fprintf(stderr, "guidelockctl telemetry: cannot write %s\n", csv_path.c_str());
+  const bool to_stdout = csv_path == "-";
+  std::ofstream file;
+  if (!csv_path.empty() && !to_stdout) {
+    errno = 0;
+    file.open(csv_path);
+    if (!file) {
+      std::fprintf(stderr, "guidelockctl telemetry: cannot write %s: %s\n", csv_path.c_str(),
+                   errno != 0 ? std::strerror(errno) : "cannot open");
       return Exit::kUsage;
     }
-    csv << "t_s,pdh_V,trans_V,out_V,state\n";
   }
+  std::ostream* csv = to_stdout ? &std::cout : (file.is_open() ? &file : nullptr);
+  if (csv) *csv << "t_s,pdh_V,trans_V,out_V,state\n";
   std::uint64_t batches = 0, samples = 0, gaps = 0;
   std::int64_t last_seq = -1;
-  double trans_max = 0.0, t_first = NAN, t_last = NAN;
-  const auto deadline = Clock::now() + to_ms(duration_s);
-  while (Clock::now() < deadline && !g_interrupted) {
+  double trans_max = 0.0, t_first = NAN, covered_s = 0.0;
+  // The wall-clock bound: the capture itself plus the timeout for the batches to arrive.
+  const auto deadline = Clock::now() + to_ms(duration_s + timeout_s);
+  const auto done = [&] { return std::isfinite(t_first) && covered_s >= duration_s - 1e-9; };
+  while (!done() && Clock::now() < deadline && !g_interrupted) {
     r.take_each(
         [&](const gl_msg_Telemetry& t, const dds_sample_info_t&) {
+          if (done()) return;  // the rest of this take lies beyond the capture
           ++batches;
           if (last_seq >= 0 && static_cast<std::int64_t>(t.seq) != last_seq + 1) ++gaps;
           last_seq = static_cast<std::int64_t>(t.seq);
           if (std::isnan(t_first)) t_first = t.t0_s;
-          for (std::uint32_t i = 0; i < t.pdh_V._length; ++i) {
+          for (std::uint32_t i = 0; i < t.pdh_V._length && !done(); ++i) {
             const double ti = t.t0_s + i * t.dt_s;
             trans_max = std::max(trans_max, static_cast<double>(t.trans_V._buffer[i]));
             if (csv) {
-              csv << fmt::format("{:.6f},{:.5g},{:.5g},{:.5g},{}\n", ti, t.pdh_V._buffer[i],
-                                 t.trans_V._buffer[i], t.out_V._buffer[i],
-                                 static_cast<int>(t.state._buffer[i]));
+              *csv << fmt::format("{:.6f},{:.5g},{:.5g},{:.5g},{}\n", ti, t.pdh_V._buffer[i],
+                                  t.trans_V._buffer[i], t.out_V._buffer[i],
+                                  static_cast<int>(t.state._buffer[i]));
             }
-            t_last = ti;
+            ++samples;
+            covered_s = ti + t.dt_s - t_first;
           }
-          samples += t.pdh_V._length;
         },
         256);
-    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    if (csv && !*csv) break;
+    if (!done()) std::this_thread::sleep_for(std::chrono::milliseconds(5));
   }
-  const double span = std::isfinite(t_first) ? t_last - t_first : 0.0;
-  std::printf(
-      "%s telemetry: %llu batches, %llu samples over %.3f s of controller time (%.0f "
-      "samples/s), %llu gaps in the batch sequence, max transmission %.3f V%s%s\n",
-      cavity.c_str(), static_cast<unsigned long long>(batches),
-      static_cast<unsigned long long>(samples), span,
-      span > 0 ? static_cast<double>(samples) / span : 0.0, static_cast<unsigned long long>(gaps),
-      trans_max, csv ? ", written to " : "", csv ? csv_path.c_str() : "");
+  if (csv) csv->flush();
+  if (csv && !*csv) {
+    std::fprintf(stderr, "guidelockctl telemetry: writing %s failed: %s\n",
+                 to_stdout ? "standard output" : csv_path.c_str(), std::strerror(errno));
+    return Exit::kOutputError;
+  }
+  if (file.is_open()) {
+    file.close();
+    if (!file) {
+      std::fprintf(stderr, "guidelockctl telemetry: writing %s failed: %s\n", csv_path.c_str(),
+                   std::strerror(errno));
+      return Exit::kOutputError;
+    }
+  }
+  std::fprintf(to_stdout ? stderr : stdout,
+               "%s telemetry: %llu batches, %llu samples over %.3f s of controller time (%.0f "
+               "samples/s), %llu gaps in the batch sequence, max transmission %.3f V%s%s\n",
+               cavity.c_str(), static_cast<unsigned long long>(batches),
+               static_cast<unsigned long long>(samples), covered_s,
+               covered_s > 0 ? static_cast<double>(samples) / covered_s : 0.0,
+               static_cast<unsigned long long>(gaps), trans_max,
+               csv_path.empty() ? "" : ", written to ",
+               csv_path.empty() ? "" : (to_stdout ? "standard output" : csv_path.c_str()));
   return batches > 0 ? Exit::kOk : Exit::kTimeout;
 }
 
@@ -414,7 +444,7 @@ int main(int argc, char** argv) {
       "guidelockctl: command and observe guidelockd over DDS.\n"
       "Exit codes: 0 ok, 2 usage or unusable --secure files (nothing sent), 3 rejected, "
       "4 timeout, 5 no daemon, 6 DDS error, 7 not permitted by DDS Security, 8 (status) the "
-      "daemon's RT loop is stalled."};
+      "daemon's RT loop is stalled, 9 the output could not be written (telemetry --csv)."};
   std::string cavity = "arm1";
   double timeout_s = 5.0;
   app.add_option("--cavity", cavity, "cavity name (the daemon's --cavity)")->capture_default_str();
@@ -465,8 +495,10 @@ int main(int argc, char** argv) {
   std::string csv_path;
   double tele_s = 1.0;
   auto* telemetry = app.add_subcommand("telemetry", "capture telemetry");
-  telemetry->add_option("--duration", tele_s, "seconds to capture")->capture_default_str();
-  telemetry->add_option("--csv", csv_path, "write the samples to this CSV file");
+  telemetry->add_option("--duration", tele_s, "seconds of controller time to capture, (0, 86400]")
+      ->check(CLI::Range(0.0, 86400.0) & CLI::PositiveNumber)
+      ->capture_default_str();
+  telemetry->add_option("--csv", csv_path, "write the samples to this CSV file (- for stdout)");
   telemetry->add_flag("--reliable", reliable, "reliable reader (sees every batch)");
 
   try {

@@ -11,6 +11,8 @@
 // Status (rt_alive) and in guidelockctl status's exit code.
 #include <gtest/gtest.h>
 #include <unistd.h>
+#include <algorithm>
+#include <filesystem>
 #include <nlohmann/json.hpp>
 
 #include <chrono>
@@ -268,6 +270,27 @@ TEST(Dds, TwoCavitiesOnOneDomainKeepTheirCommandsApart) {
   EXPECT_EQ(sb["state"], "idle");
   EXPECT_EQ(params_of(a.cavity)["revision"], 0);
   EXPECT_EQ(params_of(b.cavity)["revision"], 1);
+}
+
+// A capture covers the requested controller time exactly (a wall-clock deadline used to end a
+// batch short), `--csv -` is the CSV on standard output with the summary on standard error, a
+// write error is an error, and a duration that is not positive is a usage error.
+TEST(Dds, TelemetryCapturesTheRequestedTimeAndReportsWriteErrors) {
+  Daemon d(cavity_name("capture"));
+  ASSERT_EQ(status_of(d.cavity)["cavity"], d.cavity);
+  const auto r = ctl(d.cavity, {"telemetry", "--reliable", "--duration", "0.5", "--csv", "-"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  ASSERT_EQ(r.out.rfind("t_s,pdh_V,trans_V,out_V,state\n", 0), 0u) << r.out.substr(0, 200);
+  const auto lines = std::count(r.out.begin(), r.out.end(), '\n');
+  EXPECT_EQ(lines, 1 + 5000) << "0.5 s at 10 kHz; " << r.err;
+  EXPECT_NE(r.err.find("5000 samples over 0.500 s"), std::string::npos) << r.err;
+  EXPECT_FALSE(std::filesystem::exists("-")) << "wrote a file named '-'";
+  const auto full = ctl(d.cavity, {"telemetry", "--duration", "0.5", "--csv", "/dev/full"});
+  EXPECT_EQ(full.code, 9) << full.out << full.err;
+  EXPECT_NE(full.err.find("writing /dev/full failed: No space left on device"), std::string::npos)
+      << full.err;
+  EXPECT_EQ(ctl(d.cavity, {"telemetry", "--duration", "-1"}).code, 2);
+  EXPECT_EQ(ctl(d.cavity, {"telemetry", "--duration", "0"}).code, 2);
 }
 
 TEST(Dds, AReliableTelemetryReaderSeesEveryBatchAtTheNominalRate) {
