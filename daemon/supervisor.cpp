@@ -56,6 +56,7 @@ void Supervisor::poll(Clock::time_point now) {
   const rt::LoopStatus s = loop_.status();
   update_readiness(s, now);
   update_watchdog(now);
+  update_service_status(s);
   if (options_.test_stall_after_s >= 0.0 && !stall_requested_ &&
       now - started_ >= duration<double>(options_.test_stall_after_s)) {
     spdlog::warn("[{}] test hook: stalling the RT loop now (--test-stall-after {} s)",
@@ -104,7 +105,11 @@ void Supervisor::drain() {
   lock::AttemptRecord rec;
   while (rings.records.pop_outside_rt(rec)) {
     ++records_;
-    if (rec.outcome == lock::Outcome::kLocked) ++locks_;
+    if (rec.outcome == lock::Outcome::kLocked) {
+      ++locks_;
+      last_lock_ = rec;
+      have_lock_ = true;
+    }
     spdlog::info("{}", format_record(options_.cavity, rec));
     if (hooks_.on_record) hooks_.on_record(rec);
   }
@@ -207,11 +212,46 @@ void Supervisor::update_readiness(const rt::LoopStatus& s, Clock::time_point now
   const std::uint64_t good = s.cycles > s.overruns ? s.cycles - s.overruns : 0;
   if (!ready_ && good >= static_cast<std::uint64_t>(options_.ready_cycles)) {
     ready_ = true;
-    notifier_.send(fmt::format("READY=1\nSTATUS=cavity {} running, state {}", options_.cavity,
-                               lock::to_string(s.state)));
+    sd_status_ =
+        service_status(options_.cavity, s, have_lock_ ? &last_lock_ : nullptr, stalled_reported_);
+    notifier_.send("READY=1\nSTATUS=" + sd_status_);
     spdlog::info("[{}] ready: {} good blocks run", options_.cavity, options_.ready_cycles);
     if (hooks_.on_ready) hooks_.on_ready();
   }
+}
+
+// Every change of the service's state reaches systemd (after READY, which carries the first).
+void Supervisor::update_service_status(const rt::LoopStatus& s) {
+  if (!ready_) return;
+  std::string text =
+      service_status(options_.cavity, s, have_lock_ ? &last_lock_ : nullptr, stalled_reported_);
+  if (text == sd_status_) return;
+  sd_status_ = std::move(text);
+  notifier_.send("STATUS=" + sd_status_);
+}
+
+std::string service_status(const std::string& cavity, const rt::LoopStatus& s,
+                           const lock::AttemptRecord* last_lock, bool rt_stalled) {
+  if (rt_stalled) {
+    return fmt::format("cavity {}: RT LOOP STALLED (no heartbeat), state as it stalled: {}", cavity,
+                       lock::to_string(s.state));
+  }
+  if (s.state == lock::State::kFault) {
+    return fmt::format("cavity {}: FAULT {}: output held at zero until `guidelockctl reset`",
+                       cavity, lock::to_string(s.fault));
+  }
+  if (s.state == lock::State::kLocked && last_lock != nullptr) {
+    return fmt::format("cavity {}: locked (attempt {}, {:.2f} s from its first passage), {}",
+                       cavity, last_lock->attempt, last_lock->t_end_s - last_lock->t_start_s,
+                       lock::to_string(last_lock->strategy));
+  }
+  if (s.state == lock::State::kLocked) return fmt::format("cavity {}: locked", cavity);
+  if (!s.armed) {
+    return fmt::format("cavity {}: idle, not armed ({} locks, {} lock losses)", cavity,
+                       s.counters.locks, s.counters.lock_losses);
+  }
+  return fmt::format("cavity {}: acquiring ({}, {}), {} attempts so far", cavity,
+                     lock::to_string(s.strategy), lock::to_string(s.mode), s.counters.attempts);
 }
 
 void Supervisor::update_watchdog(Clock::time_point now) {

@@ -73,6 +73,7 @@ class Supervisor {
   void flush_backend(Clock::time_point now, bool force);
   void update_readiness(const rt::LoopStatus& s, Clock::time_point now);
   void update_watchdog(Clock::time_point now);
+  void update_service_status(const rt::LoopStatus& s);
   void log_status(const rt::LoopStatus& s) const;
 
   rt::Loop& loop_;
@@ -87,6 +88,9 @@ class Supervisor {
   Clock::time_point last_advance_;
   Clock::time_point next_ping_;
   bool stalled_reported_ = false;
+  std::string sd_status_;          // the STATUS= last sent
+  lock::AttemptRecord last_lock_;  // the latest locking attempt
+  bool have_lock_ = false;
   bool stall_requested_ = false;
   Clock::time_point next_status_;
 
@@ -109,5 +113,12 @@ class Supervisor {
 
 // One log line for an attempt record.
 std::string format_record(const std::string& cavity, const lock::AttemptRecord& r);
+
+// The service's one-line state for systemd (STATUS=, shown by `systemctl status`): the fault
+// loudly, the lock with the attempt that made it, acquisition with its attempt count, or idle.
+// `last_lock` is the latest locking attempt's record (nullptr if none); `rt_stalled` when the
+// RT heartbeat has stopped. Changes at most once per state class and attempt, not per sample.
+std::string service_status(const std::string& cavity, const rt::LoopStatus& s,
+                           const lock::AttemptRecord* last_lock, bool rt_stalled);
 
 }  // namespace gl::daemon

@@ -174,6 +174,25 @@ TEST(Guidelockd, PlaysSystemdReadyThenWatchdogPingsThatStopWhenTheRtLoopStalls) 
   EXPECT_NE(log.find("withholding watchdog pings"), std::string::npos) << log;
 }
 
+// systemd hears every change of the service's state, not only the one sent with READY: armed at
+// start, the daemon reports its acquisition and then its lock.
+TEST(Guidelockd, SendsTheServiceStatusToSystemdOnEveryChange) {
+  TempDir dir;
+  NotifySocket sock(dir.path / "notify.sock");
+  Daemon d({"--arm"}, {"NOTIFY_SOCKET=" + sock.path()}, dir.path);
+  std::vector<Message> msgs;
+  const auto give_up = d.started + std::chrono::seconds(60);  // a slow, busy machine
+  while (first(msgs, "STATUS=cavity arm1: locked (attempt ") < 0.0 && Clock::now() < give_up)
+    sock.collect(d.started, Clock::now() + std::chrono::milliseconds(500), msgs);
+  ::kill(d.pid, SIGTERM);
+  EXPECT_EQ(d.wait(), 0);
+  const std::string log = slurp(d.err);
+  const double ready = first(msgs, "READY=1");
+  ASSERT_GE(ready, 0.0) << log;
+  EXPECT_GE(first(msgs, "STATUS=cavity arm1: acquiring (model, lock)"), ready) << log;
+  EXPECT_GT(first(msgs, "STATUS=cavity arm1: locked (attempt "), ready) << log;
+}
+
 // SIGTERM (systemctl stop), and SIGHUP and SIGQUIT too (a closed terminal, ^\): each stops the
 // daemon with the output ramped to zero, never kills it with the actuator driven.
 TEST(Guidelockd, StopsCleanlyOnSigtermSighupAndSigquitWithTheOutputRampedToZero) {

@@ -166,5 +166,38 @@ TEST(Supervisor, DrainsAttemptRecordsAndFormatsThemWithOutcomeAndReason) {
   EXPECT_NE(line.find("tau1=- ms"), std::string::npos) << line;
 }
 
+// What `systemctl status guidelockd` shows: the fault loudly, the lock with its attempt, the
+// acquisition with its attempt count (not the state of every sample), idle, a stalled loop.
+TEST(Supervisor, ServiceStatusNamesTheFaultTheLockAndTheAcquisition) {
+  rt::LoopStatus s;
+  s.state = lock::State::kFault;
+  s.fault = lock::FaultCode::kOutputNotFinite;
+  EXPECT_EQ(service_status("arm1", s, nullptr, false),
+            "cavity arm1: FAULT " + std::string(lock::to_string(s.fault)) +
+                ": output held at zero until `guidelockctl reset`");
+  lock::AttemptRecord r;
+  r.attempt = 4;
+  r.strategy = lock::Strategy::kModel;
+  r.t_start_s = 10.0;
+  r.t_end_s = 10.3;
+  s.state = lock::State::kLocked;
+  s.armed = true;
+  EXPECT_EQ(service_status("arm1", s, &r, false),
+            "cavity arm1: locked (attempt 4, 0.30 s from its first passage), model");
+  s.state = lock::State::kPulse1;
+  s.counters.attempts = 5;
+  const std::string acquiring = service_status("arm1", s, &r, false);
+  EXPECT_EQ(acquiring, "cavity arm1: acquiring (model, lock), 5 attempts so far");
+  s.state = lock::State::kPulse2;  // another state of the same attempt: the same text
+  EXPECT_EQ(service_status("arm1", s, &r, false), acquiring);
+  s.armed = false;
+  s.state = lock::State::kIdle;
+  s.counters.locks = 2;
+  s.counters.lock_losses = 1;
+  EXPECT_EQ(service_status("arm1", s, nullptr, false),
+            "cavity arm1: idle, not armed (2 locks, 1 lock losses)");
+  EXPECT_NE(service_status("arm1", s, nullptr, true).find("RT LOOP STALLED"), std::string::npos);
+}
+
 }  // namespace
 }  // namespace gl::daemon
