@@ -1,10 +1,17 @@
 // guidelockd: the guided-lock control daemon. Reads like chrony's main(): logging, then the
 // chosen program (daemon, configuration check, latency test); setup errors are caught once here,
 // logged, and turned into a non-zero exit status.
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <cstdio>
 #include <cstdlib>
 #include <iostream>
+#include <iterator>
+#include <memory>
 #include <string_view>
 
+#include <spdlog/pattern_formatter.h>
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 #include <CLI/CLI.hpp>
@@ -13,11 +20,45 @@
 
 namespace {
 
-// stderr only; journald adds its own timestamps when it collects the stream.
+// True when standard error is the journal's stream: systemd sets JOURNAL_STREAM to its
+// "device:inode" (systemd.exec(5)); a service whose stderr was redirected elsewhere keeps the
+// variable, so the stream itself is compared.
+bool stderr_is_journal() {
+  const char* js = std::getenv("JOURNAL_STREAM");
+  if (js == nullptr) return false;
+  unsigned long long dev = 0, ino = 0;
+  if (std::sscanf(js, "%llu:%llu", &dev, &ino) != 2) return false;
+  struct stat st {};
+  if (::fstat(STDERR_FILENO, &st) != 0) return false;
+  return static_cast<unsigned long long>(st.st_dev) == dev &&
+         static_cast<unsigned long long>(st.st_ino) == ino;
+}
+
+// The journal's priority prefix (sd-daemon(3): "<3>" is LOG_ERR), which journald strips and
+// keeps as the line's PRIORITY, so that `journalctl -p err -u guidelockd` finds the errors. The
+// lines stay on the stream (in order with anything else the process writes, and kept when
+// journald restarts), with no library call on the logging path.
+class JournalPriority final : public spdlog::custom_flag_formatter {
+ public:
+  void format(const spdlog::details::log_msg& msg, const std::tm&,
+              spdlog::memory_buf_t& dest) override {
+    static constexpr std::string_view kPrefix[] = {"<7>", "<7>", "<6>", "<4>", "<3>", "<2>", "<6>"};
+    const auto i = static_cast<std::size_t>(msg.level);
+    const std::string_view p = i < std::size(kPrefix) ? kPrefix[i] : "<6>";
+    dest.append(p.data(), p.data() + p.size());
+  }
+  std::unique_ptr<custom_flag_formatter> clone() const override {
+    return std::make_unique<JournalPriority>();
+  }
+};
+
+// stderr only. Under journald: the priority prefix, no timestamp (the journal adds its own).
 void init_logging() {
   auto logger = spdlog::stderr_color_mt("guidelockd");
-  if (std::getenv("JOURNAL_STREAM") != nullptr) {
-    logger->set_pattern("[%l] %v");
+  if (stderr_is_journal()) {
+    auto f = std::make_unique<spdlog::pattern_formatter>();
+    f->add_flag<JournalPriority>('*').set_pattern("%*[%l] %v");
+    logger->set_formatter(std::move(f));
   } else {
     logger->set_pattern("%Y-%m-%d %H:%M:%S.%e [%^%l%$] %v");
   }

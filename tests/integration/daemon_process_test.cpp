@@ -224,6 +224,34 @@ TEST(Guidelockd, AnUnknownLogLevelIsReportedAndErrorsStillPrinted) {
   EXPECT_NE(log.find("missing.toml"), std::string::npos) << log;
 }
 
+// Under journald (JOURNAL_STREAM names the stderr stream) every line carries the journal's
+// priority prefix, so `journalctl -p err` finds the errors; a JOURNAL_STREAM that names another
+// stream (stderr redirected) leaves the plain, timestamped lines.
+TEST(Guidelockd, LogsWithJournalPrioritiesWhenStderrIsTheJournal) {
+  TempDir dir;
+  const fs::path err = dir.path / "stderr.txt";
+  std::ofstream(err).flush();
+  struct stat st {};
+  ASSERT_EQ(::stat(err.c_str(), &st), 0);
+  const std::string stream =
+      "JOURNAL_STREAM=" + std::to_string(st.st_dev) + ":" + std::to_string(st.st_ino);
+  Daemon d({"--config", (dir.path / "missing.toml").string()}, {stream}, dir.path);
+  EXPECT_EQ(d.wait(), 1);
+  const std::string log = slurp(d.err);
+  // A configuration that cannot be read is critical (LOG_CRIT, <2>); every line has a prefix.
+  EXPECT_EQ(log.rfind("<2>[critical] configuration has 1 error(s)", 0), 0u) << log;
+  std::istringstream lines(log);
+  for (std::string line; std::getline(lines, line);) {
+    EXPECT_TRUE(line.size() > 3 && line[0] == '<' && line[2] == '>') << line;
+  }
+  Daemon other({"--config", (dir.path / "missing.toml").string()}, {"JOURNAL_STREAM=1:2"},
+               dir.path);
+  EXPECT_EQ(other.wait(), 1);
+  const std::string plain = slurp(other.err);
+  EXPECT_EQ(plain.find("<2>"), std::string::npos) << plain;
+  EXPECT_NE(plain.find("[critical] configuration has 1 error(s)"), std::string::npos) << plain;
+}
+
 TEST(Guidelockd, CheckConfigPrintsEveryErrorWithKeyAndRangeAndExitsTwo) {
   TempDir dir;
   const fs::path bad = dir.path / "bad.toml";
