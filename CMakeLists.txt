@@ -1,6 +1,7 @@
 cmake_minimum_required(VERSION 3.25)
 # C is enabled for idlc's generated sources (DDS topic types).
 project(guidelock VERSION 0.1.0 LANGUAGES C CXX)
+include(GNUInstallDirs)  # install paths relative to the prefix (sbin, bin; daemon/ for the unit)
 
 set(CMAKE_CXX_STANDARD 20)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)

@@ -5,7 +5,7 @@ target_link_libraries(gl_client PUBLIC gl_idl fmt::fmt)
 
 add_executable(guidelockctl guidelockctl.cpp)
 target_link_libraries(guidelockctl PRIVATE gl_client CLI11::CLI11 nlohmann_json::nlohmann_json)
-install(TARGETS guidelockctl RUNTIME DESTINATION bin)
+install(TARGETS guidelockctl RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 
 # The client's local checks (no participant).
 gl_add_test(NAME client_tests

@@ -1,6 +1,5 @@
 # daemon/: guidelockd, a thin executable over gl_daemon (start-up, configuration, supervisor,
 # systemd notification), so the pieces are testable without the binary.
-include(GNUInstallDirs)
 
 add_library(gl_daemon
   app.cpp
@@ -26,31 +25,52 @@ if(TARGET daemon_tests)
   target_compile_definitions(daemon_tests PRIVATE GL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 endif()
 
-# systemd/: the unit and the default configuration, installed with the binary.
-set(GUIDELOCK_CONFIG_DIR "/etc/guidelock" CACHE PATH "Where the default configuration is installed")
-set(GUIDELOCK_SYSTEMD_UNIT_DIR "${CMAKE_INSTALL_PREFIX}/lib/systemd/system" CACHE PATH
-    "Where guidelockd.service is installed")
-set(GUIDELOCK_UNIT_EXEC "${CMAKE_INSTALL_FULL_SBINDIR}/guidelockd")
-set(GUIDELOCK_UNIT_CONFIG "${GUIDELOCK_CONFIG_DIR}/guidelock.toml")
-configure_file(${PROJECT_SOURCE_DIR}/systemd/guidelockd.service.in
-               ${CMAKE_CURRENT_BINARY_DIR}/guidelockd.service @ONLY)
-install(FILES ${CMAKE_CURRENT_BINARY_DIR}/guidelockd.service
-        DESTINATION ${GUIDELOCK_SYSTEMD_UNIT_DIR})
-# The configuration is the commissioners' once installed: a reinstall leaves an existing
-# guidelock.toml alone and puts the shipped one next to it as guidelock.toml.dist.
-install(FILES ${PROJECT_SOURCE_DIR}/systemd/guidelock.toml DESTINATION ${GUIDELOCK_CONFIG_DIR}
-        RENAME guidelock.toml.dist)
+# systemd/: the unit and the default configuration, installed with the binary. Every path follows
+# the prefix of the install itself (cmake --install build --prefix P, or CMAKE_INSTALL_PREFIX),
+# so they are worked out when installing, not when configuring:
+#   binary         P/sbin/guidelockd                       (CMAKE_INSTALL_SBINDIR)
+#   unit           P/lib/systemd/system/guidelockd.service (GUIDELOCK_INSTALL_UNIT_DIR overrides)
+#   configuration  P/etc/guidelock/, /etc/guidelock/ for P = /usr   (GUIDELOCK_INSTALL_CONFIG_DIR overrides)
+# with the unit's ExecStart and --config naming those. Packagers add DESTDIR, which moves the
+# files but not the paths written into the unit.
+set(GUIDELOCK_INSTALL_CONFIG_DIR "" CACHE PATH
+    "Where the default configuration is installed (empty: from the install prefix)")
+set(GUIDELOCK_INSTALL_UNIT_DIR "" CACHE PATH
+    "Where guidelockd.service is installed (empty: PREFIX/lib/systemd/system)")
 install(CODE "
-  set(cfg \"\$ENV{DESTDIR}${GUIDELOCK_CONFIG_DIR}/guidelock.toml\")
+  set(prefix \"\${CMAKE_INSTALL_PREFIX}\")
+  set(config_dir \"${GUIDELOCK_INSTALL_CONFIG_DIR}\")
+  if(NOT config_dir)
+    if(prefix STREQUAL \"/usr\")
+      set(config_dir \"/etc/guidelock\")
+    else()
+      set(config_dir \"\${prefix}/etc/guidelock\")
+    endif()
+  endif()
+  set(unit_dir \"${GUIDELOCK_INSTALL_UNIT_DIR}\")
+  if(NOT unit_dir)
+    set(unit_dir \"\${prefix}/lib/systemd/system\")
+  endif()
+  set(GUIDELOCK_UNIT_EXEC \"\${prefix}/${CMAKE_INSTALL_SBINDIR}/guidelockd\")
+  set(GUIDELOCK_UNIT_CONFIG \"\${config_dir}/guidelock.toml\")
+  configure_file(\"${PROJECT_SOURCE_DIR}/systemd/guidelockd.service.in\"
+                 \"${CMAKE_CURRENT_BINARY_DIR}/install-unit/guidelockd.service\" @ONLY)
+  file(INSTALL \"${CMAKE_CURRENT_BINARY_DIR}/install-unit/guidelockd.service\"
+       DESTINATION \"\${unit_dir}\")
+  # The configuration is the commissioners' once installed: a reinstall leaves an existing
+  # guidelock.toml alone and puts the shipped one next to it as guidelock.toml.dist.
+  file(INSTALL \"${PROJECT_SOURCE_DIR}/systemd/guidelock.toml\" DESTINATION \"\${config_dir}\"
+       RENAME guidelock.toml.dist)
+  set(cfg \"\$ENV{DESTDIR}\${config_dir}/guidelock.toml\")
   if(NOT EXISTS \"\${cfg}\")
-    message(STATUS \"Installing: \${cfg}\")
-    file(COPY_FILE \"${PROJECT_SOURCE_DIR}/systemd/guidelock.toml\" \"\${cfg}\")
+    file(INSTALL \"${PROJECT_SOURCE_DIR}/systemd/guidelock.toml\" DESTINATION \"\${config_dir}\")
   else()
     message(STATUS \"Keeping: \${cfg} (the shipped one is guidelock.toml.dist)\")
-  endif()")
-# The network DDS configuration of docs/security.md, next to it.
-install(FILES ${PROJECT_SOURCE_DIR}/config/cyclonedds-network.xml
-        DESTINATION ${GUIDELOCK_CONFIG_DIR})
+  endif()
+  # The network DDS configuration of docs/security.md, next to it.
+  file(INSTALL \"${PROJECT_SOURCE_DIR}/config/cyclonedds-network.xml\"
+       DESTINATION \"\${config_dir}\")
+")
 
 # The same unit pointing at the build tree, for `systemd-analyze verify` (it checks ExecStart).
 set(GUIDELOCK_UNIT_EXEC "$<TARGET_FILE:guidelockd>")
@@ -70,6 +90,8 @@ if(TARGET daemon_process_tests)
 endif()
 
 if(GUIDELOCK_BUILD_TESTS)
+  add_test(NAME install_into_a_prefix
+           COMMAND bash ${PROJECT_SOURCE_DIR}/tests/integration/install_test.sh ${PROJECT_BINARY_DIR})
   add_test(NAME systemd_unit_verifies
            COMMAND bash ${PROJECT_SOURCE_DIR}/tests/integration/systemd_verify.sh
                    ${CMAKE_CURRENT_BINARY_DIR}/test-unit/guidelockd.service)

@@ -9,7 +9,7 @@ add_executable(guidelock-bridge-emu main.cpp)
 # gl_daemon: --print-lock-config derives the calibration exactly as guidelockd does.
 target_link_libraries(guidelock-bridge-emu PRIVATE gl_bridge_emu gl_daemon gl_config CLI11::CLI11
                                                    fmt::fmt)
-install(TARGETS guidelock-bridge-emu RUNTIME DESTINATION bin)
+install(TARGETS guidelock-bridge-emu RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 
 gl_add_test(NAME bridge_emu_tests
   SOURCES ${PROJECT_SOURCE_DIR}/tests/unit/bridge_emu_test.cpp

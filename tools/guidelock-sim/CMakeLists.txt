@@ -23,7 +23,7 @@ target_link_libraries(gl_studies PUBLIC gl_sim gl_lock gl_rt gl_config gl_daemon
 
 add_executable(guidelock-sim main.cpp)
 target_link_libraries(guidelock-sim PRIVATE gl_studies)
-install(TARGETS guidelock-sim RUNTIME DESTINATION bin)
+install(TARGETS guidelock-sim RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 
 gl_add_test(NAME studies_tests
   SOURCES ${PROJECT_SOURCE_DIR}/tests/unit/studies_montecarlo_test.cpp

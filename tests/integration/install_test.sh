@@ -1,0 +1,46 @@
+#!/usr/bin/env bash
+# cmake --install into a temporary prefix, then as a packager does (DESTDIR with prefix /usr):
+# every file lands under the prefix (or DESTDIR), the unit's ExecStart and --config name the
+# installed binary and configuration, the installed unit passes systemd-analyze verify, and a
+# reinstall keeps a configuration the commissioners have edited.
+set -euo pipefail
+build="$1"
+here=$(cd "$(dirname "$0")" && pwd)
+tmp=$(mktemp -d /tmp/gl-install-test.XXXXXX)
+trap 'rm -rf "$tmp"' EXIT
+fail() { echo "install_test: $*" >&2; exit 1; }
+
+prefix="$tmp/prefix"
+out=$(cmake --install "$build" --prefix "$prefix" 2>&1) || fail "cmake --install failed: $out"
+outside=$(printf '%s\n' "$out" | sed -n 's/^-- \(Installing\|Up-to-date\): //p' | grep -v "^$prefix/" || true)
+[ -z "$outside" ] || fail "installed outside the prefix $prefix:"$'\n'"$outside"
+unit="$prefix/lib/systemd/system/guidelockd.service"
+[ -f "$unit" ] || fail "no unit at $unit"
+exec_line=$(grep '^ExecStart=' "$unit")
+[ "$exec_line" = "ExecStart=$prefix/sbin/guidelockd --config $prefix/etc/guidelock/guidelock.toml" ] ||
+  fail "unexpected $exec_line"
+[ -x "$prefix/sbin/guidelockd" ] || fail "no $prefix/sbin/guidelockd"
+for f in guidelock.toml guidelock.toml.dist cyclonedds-network.xml; do
+  [ -f "$prefix/etc/guidelock/$f" ] || fail "no $prefix/etc/guidelock/$f"
+done
+for b in guidelockctl guidelock-sim guidelock-pki guidelock-bridge-emu; do
+  [ -x "$prefix/bin/$b" ] || fail "no $prefix/bin/$b"
+done
+"$prefix/sbin/guidelockd" --check-config "$prefix/etc/guidelock/guidelock.toml" >/dev/null ||
+  fail "the installed configuration does not check"
+bash "$here/systemd_verify.sh" "$unit"
+
+# A reinstall keeps an edited configuration.
+echo "# edited" >> "$prefix/etc/guidelock/guidelock.toml"
+cmake --install "$build" --prefix "$prefix" >/dev/null
+tail -n 1 "$prefix/etc/guidelock/guidelock.toml" | grep -q '^# edited$' ||
+  fail "a reinstall replaced the edited guidelock.toml"
+
+# A packager: DESTDIR moves the files, the unit names the final paths.
+dest="$tmp/dest"
+DESTDIR="$dest" cmake --install "$build" --prefix /usr >/dev/null
+[ -x "$dest/usr/sbin/guidelockd" ] || fail "DESTDIR: no $dest/usr/sbin/guidelockd"
+[ -f "$dest/etc/guidelock/guidelock.toml" ] || fail "DESTDIR: no $dest/etc/guidelock/guidelock.toml"
+grep -qx 'ExecStart=/usr/sbin/guidelockd --config /etc/guidelock/guidelock.toml' \
+  "$dest/usr/lib/systemd/system/guidelockd.service" || fail "DESTDIR: the unit names the wrong paths"
+echo "install_test: ok ($prefix, DESTDIR=$dest with prefix /usr)"
