@@ -52,6 +52,8 @@ json status_json(const gl_msg_Status& s) {
   }
   return json{
       {"cavity", s.cavity},
+      {"host", s.host},
+      {"pid", s.pid},
       {"rt_alive", s.rt_alive},
       {"rt_stalled_s", s.rt_stalled_s},
       {"state", s.state},
@@ -191,6 +193,7 @@ int cmd_status(const std::string& cavity, double timeout_s, const SecurityOption
   bool got = false;
   bool alive = true;
   bool rt_alive = true;  // of the latest Status
+  bool warned_two = false;
   const auto stamp = [&] { return std::chrono::duration<double>(Clock::now() - start).count(); };
   while (Clock::now() < deadline && !g_interrupted) {
     r.take_each([&](const gl_msg_Status& s, const dds_sample_info_t&) {
@@ -217,6 +220,15 @@ int cmd_status(const std::string& cavity, double timeout_s, const SecurityOption
         std::cout << status_line(s) << std::endl;
       }
     });
+    // Two daemons on one cavity write the same Status instance, which would read as one
+    // flapping daemon: say so (each daemon's log reports the other too).
+    if (got && r.matched_writers() > 1 && !warned_two) {
+      std::fprintf(stderr,
+                   "guidelockctl status: %d guidelockd publish cavity '%s' (two daemons serve "
+                   "it; see `status --json` host and pid, stop one)\n",
+                   r.matched_writers(), cavity.c_str());
+      warned_two = true;
+    }
     if (got && !watch) return rt_alive ? Exit::kOk : Exit::kRtStalled;
     if (watch) {
       dds_liveliness_changed_status_t lc{};

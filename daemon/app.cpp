@@ -4,6 +4,7 @@
 
 #include <chrono>
 #include <csignal>
+#include <optional>
 #include <thread>
 
 #include <fmt/format.h>
@@ -14,6 +15,7 @@
 #include "daemon/dds_bridge.hpp"
 #include "daemon/notify.hpp"
 #include "daemon/supervisor.hpp"
+#include "idl/dds.hpp"
 #include "rt/factory.hpp"
 #include "rt/sim/sim_backend.hpp"
 #include "rt/thread_setup.hpp"
@@ -209,9 +211,52 @@ void install_stop_signals() {
 
 bool stop_requested() noexcept { return g_stop != 0; }
 
+// One daemon per cavity: before anything drives the actuator, listen for [daemon] peer_check for
+// the Status of a guidelockd already serving this cavity on the domain (transient-local, so a
+// running one's latest Status arrives as soon as it is discovered). Found: refuse, naming it.
+// Two daemons started within peer_check of each other can both miss the other; the DDS bridge
+// then reports the second Status writer (DdsBridge::poll) loudly.
+int refuse_if_served(const DaemonConfig& c) {
+  if (!(c.daemon.peer_check_s > 0.0)) return 0;
+  dds::Participant p(0, c.dds_security);
+  std::optional<dds::Reader<gl_msg_Status>> reader;
+  try {
+    reader.emplace(p, c.daemon.cavity, dds::Profile::kStatus);
+  } catch (const dds::Error& e) {
+    if (e.code() != DDS_RETCODE_NOT_ALLOWED_BY_SECURITY) throw;
+    // Permissions signed before the daemon subscribed to Status (guidelock-pki grants it now).
+    spdlog::warn(
+        "[{}] cannot check for another guidelockd serving this cavity: the daemon's DDS "
+        "permissions do not grant subscribing to guidelock_Status (re-sign them with "
+        "guidelock-pki); starting without the check",
+        c.daemon.cavity);
+    return 0;
+  }
+  auto& r = *reader;
+  const auto deadline = std::chrono::steady_clock::now() +
+                        std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+                            std::chrono::duration<double>(c.daemon.peer_check_s));
+  std::string found;
+  while (found.empty() && std::chrono::steady_clock::now() < deadline) {
+    r.take_each([&](const gl_msg_Status& s, const dds_sample_info_t&) {
+      if (c.daemon.cavity != s.cavity) return;
+      found = fmt::format(
+          "cavity '{}' is already served by guidelockd pid {} on host {} (state {}, up {:.0f} s, "
+          "backend {}); stop that one first, or give this one another --cavity",
+          c.daemon.cavity, s.pid, s.host[0] != '\0' ? s.host : "?", s.state, s.uptime_s, s.backend);
+    });
+    if (found.empty()) std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  if (found.empty()) return 0;
+  spdlog::critical("{}", found);
+  return kExitCavityServed;
+}
+
 int run_daemon(const CliOptions& cli) {
-  // Configuration and backend, then the loop.
-  Runtime r = build_runtime(load_daemon_config(cli));
+  // Configuration, the check for another daemon of this cavity, backend, then the loop.
+  DaemonConfig config = load_daemon_config(cli);
+  if (const int rc = refuse_if_served(config); rc != 0) return rc;
+  Runtime r = build_runtime(std::move(config));
   const DaemonConfig& c = r.config;
   spdlog::info(
       "[{}] backend {}, {} samples per block at {:g} Hz, output latency {} samples, "

@@ -40,6 +40,9 @@ class ConfigException : public std::runtime_error {
 // Throws ConfigException.
 DaemonConfig load_daemon_config(const CliOptions& cli);
 
+// guidelockd's exit status when another guidelockd already serves its cavity (run_daemon).
+inline constexpr int kExitCavityServed = 3;
+
 // What start-up builds; members are declared in start-up order, so destruction is the reverse.
 struct Runtime {
   DaemonConfig config;

@@ -1,5 +1,7 @@
 #include "daemon/dds_bridge.hpp"
 
+#include <unistd.h>
+
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
@@ -235,6 +237,17 @@ DdsBridge::DdsBridge(rt::Loop& loop, const DaemonConfig& config,
   const int decimation = std::max(1, config.loop.telemetry_decimation);
   frame_dt_s_ = decimation / running.options.sample_rate_hz;
   started_ = Clock::now();
+  try {
+    peers_.emplace(participant_, options_.cavity, dds::Profile::kStatus);
+  } catch (const dds::Error& e) {
+    if (e.code() != DDS_RETCODE_NOT_ALLOWED_BY_SECURITY) throw;
+    spdlog::warn(
+        "[{}] the daemon's DDS permissions do not grant subscribing to guidelock_Status: a second "
+        "daemon on this cavity will not be reported (re-sign them with guidelock-pki)",
+        options_.cavity);
+  }
+  char host[256] = {};
+  if (::gethostname(host, sizeof host - 1) == 0) host_ = host;
   spdlog::info("dds: cavity {} on domain 0, partition {}, {}{}", options_.cavity, options_.cavity,
                dds::effective_config_source(),
                options_.security.enabled
@@ -561,6 +574,7 @@ void DdsBridge::poll(Clock::time_point now) {
     next_status_ =
         now + std::chrono::microseconds(static_cast<std::int64_t>(1e6 / options_.status_rate_hz));
   }
+  check_peers(now);
   bool dirty;
   {
     std::lock_guard<std::mutex> g(mutex_);
@@ -569,9 +583,28 @@ void DdsBridge::poll(Clock::time_point now) {
   if (dirty) publish_parameters();
 }
 
+// Another daemon publishing this cavity's Status: logged as an error, at most every 10 s, for
+// as long as it lasts (the operator must stop one; clients would see two daemons).
+void DdsBridge::check_peers(Clock::time_point now) {
+  const auto pid = static_cast<std::uint32_t>(::getpid());
+  if (!peers_) return;
+  std::string other;
+  peers_->take_each([&](const gl_msg_Status& s, const dds_sample_info_t&) {
+    if (s.pid != pid || host_ != s.host)
+      other = fmt::format("pid {} on host {}", s.pid, s.host[0] != '\0' ? s.host : "?");
+  });
+  if (other.empty() || now < next_peer_report_) return;
+  spdlog::error(
+      "[{}] another guidelockd ({}) also serves cavity {}: both answer its commands; stop one",
+      options_.cavity, other, options_.cavity);
+  next_peer_report_ = now + std::chrono::seconds(10);
+}
+
 void DdsBridge::publish_status(const rt::LoopStatus& s) {
   gl_msg_Status st{};
   dds::set_string(st.cavity, options_.cavity);
+  dds::set_string(st.host, host_);
+  st.pid = static_cast<std::uint32_t>(::getpid());
   dds::set_string(st.state, lock::to_string(s.state));
   dds::set_string(st.strategy, lock::to_string(s.strategy));
   dds::set_string(st.mode, lock::to_string(s.mode));

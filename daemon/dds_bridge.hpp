@@ -15,6 +15,7 @@
 #include <deque>
 #include <map>
 #include <mutex>
+#include <optional>
 #include <string>
 #include <thread>
 #include <vector>
@@ -101,6 +102,7 @@ class DdsBridge {
            const std::string& reason, lock::State state, std::uint32_t revision);
   bool duplicate(const std::string& client, std::uint64_t correlation);
   void publish_status(const rt::LoopStatus& s);
+  void check_peers(std::chrono::steady_clock::time_point now);
   void publish_parameters();
   void count(dds_return_t rc);
 
@@ -113,6 +115,10 @@ class DdsBridge {
   dds::Writer<gl_msg_Telemetry> telemetry_;
   dds::Writer<gl_msg_LockEvent> events_;
   dds::Writer<gl_msg_Status> status_;
+  // Every Status of this cavity, ours and any other daemon's: two daemons that started within
+  // [daemon] peer_check of each other both missed the other; this finds them (check_peers).
+  std::optional<dds::Reader<gl_msg_Status>> peers_;  // absent if DDS Security does not grant it
+  std::chrono::steady_clock::time_point next_peer_report_{};
   dds::Writer<gl_msg_Parameters> parameters_;
   dds::Writer<gl_msg_CommandAck> acks_;
   dds::Reader<gl_msg_Command> commands_reader_;
@@ -144,6 +150,7 @@ class DdsBridge {
   std::uint64_t telemetry_seq_ = 0;
   double frame_dt_s_ = 0.0;
 
+  std::string host_;  // gethostname(), published in Status
   std::chrono::steady_clock::time_point started_;
   // The RT thread's page faults when the loop became ready (baseline of Status' count).
   std::uint64_t faults_at_ready_ = 0;

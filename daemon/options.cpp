@@ -29,6 +29,10 @@ const std::array kParams = {
       &O::status_rate_hz, 2.0, 100.0},
     P{"telemetry_batch", "frames", "telemetry frames per DDS Telemetry sample", &O::telemetry_batch,
       1, static_cast<double>(gl_msg_MAX_TELEMETRY_FRAMES)},
+    P{"peer_check", "s",
+      "at start, listen this long for a guidelockd already serving the cavity (then refuse to "
+      "start, exit 3); 0 = no check",
+      &O::peer_check_s, 0.0, 30.0},
 };
 
 const std::array kStrings = {

@@ -34,6 +34,9 @@ struct DaemonOptions {
   double status_rate_hz = 5.0;        // DDS Status published this often, besides on every
                                       // change [Hz]; [2, 100] (readers' deadline is 1 s)
   int telemetry_batch = 100;          // telemetry frames per DDS Telemetry sample; [1, 1000]
+  double peer_check_s = 1.5;          // at start, listen this long for a guidelockd already
+                                      // serving the cavity (then refuse, exit 3) [s]; [0, 30],
+                                      // 0 = no check
 };
 
 // Numeric and boolean keys of [daemon] (through the generic loader).

@@ -92,9 +92,16 @@ struct Daemon {
   pid_t pid = -1;
   fs::path out, err;
   Clock::time_point started;
+  // A cavity of its own: ctest runs these tests in parallel, and a second daemon for a cavity
+  // already served on the domain refuses to start.
+  std::string cavity;
 
-  Daemon(const std::vector<std::string>& args, const std::vector<std::string>& env,
+  Daemon(const std::vector<std::string>& given, const std::vector<std::string>& env,
          const fs::path& dir) {
+    static int counter = 0;
+    cavity = "p" + std::to_string(::getpid()) + "-" + std::to_string(counter++);
+    std::vector<std::string> args{"--cavity", cavity};
+    args.insert(args.end(), given.begin(), given.end());
     out = dir / "stdout.txt";
     err = dir / "stderr.txt";
     std::vector<std::string> envs(env);
@@ -150,7 +157,11 @@ TEST(Guidelockd, PlaysSystemdReadyThenWatchdogPingsThatStopWhenTheRtLoopStalls) 
   TempDir dir;
   NotifySocket sock(dir.path / "notify.sock");
   constexpr double kStallAfter = 2.0;  // [s] after the supervisor starts
-  Daemon d({"--test-stall-after", std::to_string(kStallAfter)},
+  // The windows below count from the process's start: no peer check (it listens 1.5 s for
+  // another daemon of the cavity before anything starts; there is none here).
+  const fs::path cfg = dir.path / "no-peer-check.toml";
+  std::ofstream(cfg) << "[daemon]\npeer_check = 0\n";
+  Daemon d({"--config", cfg.string(), "--test-stall-after", std::to_string(kStallAfter)},
            {"NOTIFY_SOCKET=" + sock.path(), "WATCHDOG_USEC=200000"}, dir.path);
   std::vector<Message> msgs;
   sock.collect(d.started, d.started + std::chrono::milliseconds(4500), msgs);
@@ -182,15 +193,16 @@ TEST(Guidelockd, SendsTheServiceStatusToSystemdOnEveryChange) {
   Daemon d({"--arm"}, {"NOTIFY_SOCKET=" + sock.path()}, dir.path);
   std::vector<Message> msgs;
   const auto give_up = d.started + std::chrono::seconds(60);  // a slow, busy machine
-  while (first(msgs, "STATUS=cavity arm1: locked (attempt ") < 0.0 && Clock::now() < give_up)
+  const std::string prefix = "STATUS=cavity " + d.cavity + ": ";
+  while (first(msgs, prefix + "locked (attempt ") < 0.0 && Clock::now() < give_up)
     sock.collect(d.started, Clock::now() + std::chrono::milliseconds(500), msgs);
   ::kill(d.pid, SIGTERM);
   EXPECT_EQ(d.wait(), 0);
   const std::string log = slurp(d.err);
   const double ready = first(msgs, "READY=1");
   ASSERT_GE(ready, 0.0) << log;
-  EXPECT_GE(first(msgs, "STATUS=cavity arm1: acquiring (model, lock)"), ready) << log;
-  EXPECT_GT(first(msgs, "STATUS=cavity arm1: locked (attempt "), ready) << log;
+  EXPECT_GE(first(msgs, prefix + "acquiring (model, lock)"), ready) << log;
+  EXPECT_GT(first(msgs, prefix + "locked (attempt "), ready) << log;
 }
 
 // SIGTERM (systemctl stop), and SIGHUP and SIGQUIT too (a closed terminal, ^\): each stops the
@@ -201,7 +213,9 @@ TEST(Guidelockd, StopsCleanlyOnSigtermSighupAndSigquitWithTheOutputRampedToZero)
     NotifySocket sock(dir.path / "notify.sock");
     Daemon d({"--arm"}, {"NOTIFY_SOCKET=" + sock.path()}, dir.path);
     std::vector<Message> msgs;
-    sock.collect(d.started, d.started + std::chrono::milliseconds(1500), msgs);
+    const auto give_up = d.started + std::chrono::seconds(30);  // a slow, busy machine
+    while (first(msgs, "READY=1") < 0.0 && Clock::now() < give_up)
+      sock.collect(d.started, Clock::now() + std::chrono::milliseconds(200), msgs);
     ASSERT_GE(first(msgs, "READY=1"), 0.0) << slurp(d.err);
     ::kill(d.pid, sig);
     EXPECT_EQ(d.wait(), 0) << "signal " << sig;

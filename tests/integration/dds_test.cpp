@@ -293,6 +293,46 @@ TEST(Dds, TelemetryCapturesTheRequestedTimeAndReportsWriteErrors) {
   EXPECT_EQ(ctl(d.cavity, {"telemetry", "--duration", "0"}).code, 2);
 }
 
+// One daemon per cavity: a second guidelockd for a cavity already served on the domain refuses
+// to start (exit 3), naming the running one found over DDS; the first goes on serving it.
+TEST(Dds, ASecondDaemonForAServedCavityRefusesToStartNamingTheFirst) {
+  Daemon a(cavity_name("twice"));
+  const json s = status_of(a.cavity);
+  ASSERT_EQ(s["pid"].get<int>(), a.p->pid()) << s.dump();
+  EXPECT_FALSE(s["host"].get<std::string>().empty());
+  const auto second = run(kDaemon, {"--cavity", a.cavity, "--arm"}, 60s);
+  EXPECT_EQ(second.code, 3) << second.err;
+  const std::string named = "already served by guidelockd pid " + std::to_string(a.p->pid());
+  EXPECT_NE(second.err.find(named), std::string::npos) << second.err;
+  // The first was not touched: not armed by the second's --arm, still the one answering.
+  const json after = status_of(a.cavity);
+  EXPECT_FALSE(after["armed"].get<bool>()) << after.dump();
+  EXPECT_EQ(after["pid"].get<int>(), a.p->pid());
+}
+
+// Two daemons that miss each other at start (here the second does not check) are reported:
+// each logs the other as an error, and a client says that two publish the cavity.
+TEST(Dds, TwoDaemonsOnOneCavityAreReportedByBothAndByTheClient) {
+  const std::string cfg = "/tmp/gl-dds-test-" + std::to_string(getpid()) + "-nocheck.toml";
+  std::ofstream(cfg) << "[daemon]\npeer_check = 0\n";
+  Daemon a(cavity_name("pair"));
+  ASSERT_EQ(status_of(a.cavity)["pid"].get<int>(), a.p->pid());
+  Daemon b(a.cavity, 2, {"--config", cfg});
+  const auto deadline = std::chrono::steady_clock::now() + 30s;
+  const auto reported = [&](const Daemon& d) {
+    return d.p->err().find("also serves cavity " + a.cavity) != std::string::npos;
+  };
+  while (!(reported(a) && reported(b)) && std::chrono::steady_clock::now() < deadline)
+    std::this_thread::sleep_for(100ms);
+  EXPECT_TRUE(reported(a)) << a.p->err();
+  EXPECT_TRUE(reported(b)) << b.p->err();
+  EXPECT_NE(a.p->err().find("pid " + std::to_string(b.p->pid())), std::string::npos);
+  const auto r = ctl(a.cavity, {"status"});
+  EXPECT_NE(r.err.find("2 guidelockd publish cavity '" + a.cavity + "'"), std::string::npos)
+      << r.err;
+  std::remove(cfg.c_str());
+}
+
 TEST(Dds, AReliableTelemetryReaderSeesEveryBatchAtTheNominalRate) {
   Daemon d(cavity_name("tele"));
   ASSERT_EQ(status_of(d.cavity)["cavity"], d.cavity);
