@@ -243,7 +243,8 @@ int refuse_if_served(const DaemonConfig& c) {
       found = fmt::format(
           "cavity '{}' is already served by guidelockd pid {} on host {} (state {}, up {:.0f} s, "
           "backend {}); stop that one first, or give this one another --cavity",
-          c.daemon.cavity, s.pid, s.host[0] != '\0' ? s.host : "?", s.state, s.uptime_s, s.backend);
+          c.daemon.cavity, s.pid, printable(s.host), printable(s.state), s.uptime_s,
+          printable(s.backend));
     });
     if (found.empty()) std::this_thread::sleep_for(std::chrono::milliseconds(20));
   }

@@ -583,6 +583,14 @@ void DdsBridge::poll(Clock::time_point now) {
   if (dirty) publish_parameters();
 }
 
+std::string printable(std::string_view text) {
+  std::string out(text);
+  for (char& ch : out) {
+    if (static_cast<unsigned char>(ch) < 0x20 || ch == 0x7f) ch = '?';
+  }
+  return out.empty() ? "?" : out;
+}
+
 // Another daemon publishing this cavity's Status: logged as an error, at most every 10 s, for
 // as long as it lasts (the operator must stop one; clients would see two daemons).
 void DdsBridge::check_peers(Clock::time_point now) {
@@ -591,7 +599,7 @@ void DdsBridge::check_peers(Clock::time_point now) {
   std::string other;
   peers_->take_each([&](const gl_msg_Status& s, const dds_sample_info_t&) {
     if (s.pid != pid || host_ != s.host)
-      other = fmt::format("pid {} on host {}", s.pid, s.host[0] != '\0' ? s.host : "?");
+      other = fmt::format("pid {} on host {}", s.pid, printable(s.host));
   });
   if (other.empty() || now < next_peer_report_) return;
   spdlog::error(

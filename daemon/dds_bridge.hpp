@@ -17,6 +17,7 @@
 #include <mutex>
 #include <optional>
 #include <string>
+#include <string_view>
 #include <thread>
 #include <vector>
 
@@ -28,6 +29,10 @@
 #include "rt/thread_setup.hpp"
 
 namespace gl::daemon {
+
+// A string from a remote peer, fit for one log line: control characters (a newline would forge
+// a line) become '?', and an empty one reads "?".
+std::string printable(std::string_view text);
 
 struct DdsBridgeOptions {
   std::string cavity = "arm1";

@@ -3,6 +3,7 @@
 // of good blocks; WATCHDOG=1 pings are sent at half the watchdog timeout while the RT heartbeat
 // advances and withheld once it stalls (time injected, no sleeping); attempt records are drained
 // and formatted.
+#include "daemon/dds_bridge.hpp"
 #include "daemon/supervisor.hpp"
 
 #include <sys/socket.h>
@@ -197,6 +198,14 @@ TEST(Supervisor, ServiceStatusNamesTheFaultTheLockAndTheAcquisition) {
   EXPECT_EQ(service_status("arm1", s, nullptr, false),
             "cavity arm1: idle, not armed (2 locks, 1 lock losses)");
   EXPECT_NE(service_status("arm1", s, nullptr, true).find("RT LOOP STALLED"), std::string::npos);
+}
+
+// A peer's strings reach the log as one line each: a newline in a host name forges no line.
+TEST(Supervisor, PeerStringsAreMadePrintableForTheLog) {
+  EXPECT_EQ(printable("vm"), "vm");
+  EXPECT_EQ(printable("vm\n2026-12-17 [info] FORGED"), "vm?2026-12-17 [info] FORGED");
+  EXPECT_EQ(printable(std::string("a\0b", 3)), "a?b");
+  EXPECT_EQ(printable(""), "?");
 }
 
 }  // namespace
