@@ -594,8 +594,8 @@ std::string printable(std::string_view text) {
 // Another daemon publishing this cavity's Status: logged as an error, at most every 10 s, for
 // as long as it lasts (the operator must stop one; clients would see two daemons).
 void DdsBridge::check_peers(Clock::time_point now) {
-  const auto pid = static_cast<std::uint32_t>(::getpid());
   if (!peers_) return;
+  const auto pid = static_cast<std::uint32_t>(::getpid());
   std::string other;
   peers_->take_each([&](const gl_msg_Status& s, const dds_sample_info_t&) {
     if (s.pid != pid || host_ != s.host)

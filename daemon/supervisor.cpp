@@ -108,7 +108,6 @@ void Supervisor::drain() {
     if (rec.outcome == lock::Outcome::kLocked) {
       ++locks_;
       last_lock_ = rec;
-      have_lock_ = true;
     }
     spdlog::info("{}", format_record(options_.cavity, rec));
     if (hooks_.on_record) hooks_.on_record(rec);
@@ -213,7 +212,7 @@ void Supervisor::update_readiness(const rt::LoopStatus& s, Clock::time_point now
   if (!ready_ && good >= static_cast<std::uint64_t>(options_.ready_cycles)) {
     ready_ = true;
     sd_status_ =
-        service_status(options_.cavity, s, have_lock_ ? &last_lock_ : nullptr, stalled_reported_);
+        service_status(options_.cavity, s, last_lock_ ? &*last_lock_ : nullptr, stalled_reported_);
     notifier_.send("READY=1\nSTATUS=" + sd_status_);
     spdlog::info("[{}] ready: {} good blocks run", options_.cavity, options_.ready_cycles);
     if (hooks_.on_ready) hooks_.on_ready();
@@ -224,7 +223,7 @@ void Supervisor::update_readiness(const rt::LoopStatus& s, Clock::time_point now
 void Supervisor::update_service_status(const rt::LoopStatus& s) {
   if (!ready_) return;
   std::string text =
-      service_status(options_.cavity, s, have_lock_ ? &last_lock_ : nullptr, stalled_reported_);
+      service_status(options_.cavity, s, last_lock_ ? &*last_lock_ : nullptr, stalled_reported_);
   if (text == sd_status_) return;
   sd_status_ = std::move(text);
   notifier_.send("STATUS=" + sd_status_);

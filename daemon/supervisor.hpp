@@ -11,6 +11,7 @@
 #include <chrono>
 #include <cstdint>
 #include <functional>
+#include <optional>
 #include <string>
 
 #include "daemon/notify.hpp"
@@ -88,9 +89,8 @@ class Supervisor {
   Clock::time_point last_advance_;
   Clock::time_point next_ping_;
   bool stalled_reported_ = false;
-  std::string sd_status_;          // the STATUS= last sent
-  lock::AttemptRecord last_lock_;  // the latest locking attempt
-  bool have_lock_ = false;
+  std::string sd_status_;                         // the STATUS= last sent
+  std::optional<lock::AttemptRecord> last_lock_;  // the latest locking attempt
   bool stall_requested_ = false;
   Clock::time_point next_status_;
 
