@@ -183,25 +183,27 @@ void derive_from_backend(DaemonConfig& c, const rt::Backend& backend) {
       c.velocity_calibrated = true;
       c.velocity_calibration_rms = fit.rms_error;
     }
-    // The model strategy's curves: first passages at constant speed, second passages under the
-    // tau1 force (a_act along the motion), unless [lock] gives them.
-    const auto fit_curve = [&](const char* prefix, double accel, double* c0, double* c1, double* c2,
-                               double* c3) {
-      for (const char* k : {"_c0", "_c1", "_c2", "_c3"}) {
-        if (c.lock_key_given(std::string(prefix) + k)) return;
+    double curve_error = 0.0;  // the larger of the fitted curves' largest residuals
+    // The model strategy's curves, for passages under the force the controller applies at them
+    // (sim::first_passage_force, second_passage_force), unless [lock] gives one of their keys.
+    const auto fit_curve = [&](const char* prefix, sim::PassageForce force, auto set) {
+      for (int k = 0; k < lock::VelocityCurve::kTerms; ++k) {
+        if (c.lock_key_given(fmt::format("{}_c{}", prefix, k))) return;
+      }
+      for (const char* end : {"_t_lo", "_t_hi"}) {
+        if (c.lock_key_given(std::string(prefix) + end)) return;
       }
       const sim::VelocityCurveFit f = sim::calibrate_velocity_curve(
           c.sim, c.lock, sim::kCurveMin_m_s, sim::kCurveMax_m_s, sim::kCurveSpeeds,
-          static_cast<std::uint64_t>(c.daemon.seed) + 2, accel);
-      *c0 = f.curve.c[0];
-      *c1 = f.curve.c[1];
-      *c2 = f.curve.c[2];
-      *c3 = f.curve.c[3];
+          static_cast<std::uint64_t>(c.daemon.seed) + 2, force);
+      set(c.lock, f.curve);
+      curve_error = std::max(curve_error, f.max_abs_error);
     };
-    fit_curve("curve1", 0.0, &c.lock.curve1_c0, &c.lock.curve1_c1, &c.lock.curve1_c2,
-              &c.lock.curve1_c3);
-    fit_curve("curve2", c.lock.a_act_m_s2, &c.lock.curve2_c0, &c.lock.curve2_c1, &c.lock.curve2_c2,
-              &c.lock.curve2_c3);
+    fit_curve("curve1", sim::first_passage_force(c.lock), lock::set_first_passage_curve);
+    fit_curve("curve2", sim::second_passage_force(c.lock), lock::set_second_passage_curve);
+    // The error the gain measurement weighs one velocity estimate with: the curves' own.
+    if (curve_error > 0.0 && !c.lock_key_given("velocity_error"))
+      c.lock.velocity_error = std::clamp(curve_error, 1e-4, 0.2);
   }
 }
 

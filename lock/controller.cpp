@@ -160,15 +160,15 @@ double Controller::crossing_lag_samples(double v_m_s) const noexcept {
 }
 
 // The paper's methods use the gamma law; the model strategy its per-cavity curves, the second
-// for the second passage, which happens with the tau1 force on.
+// for the second passage, which happens with the tau1 force on (the gamma law where a curve is
+// not calibrated).
 double Controller::estimate_velocity(const Passage& p) const noexcept {
   const ControllerOptions& o = config_.options;
   if (strategy_ == Strategy::kModel) {
     const VelocityCurve curve =
-        state_ == State::kPulse1
-            ? VelocityCurve{{o.curve2_c0, o.curve2_c1, o.curve2_c2, o.curve2_c3}}
-            : VelocityCurve{{o.curve1_c0, o.curve1_c1, o.curve1_c2, o.curve1_c3}};
-    return curve.estimate(p.slope_V_per_s, p.t_peak_V, o.pdh_gain_V_per_m, o.trans_max_V);
+        state_ == State::kPulse1 ? second_passage_curve(o) : first_passage_curve(o);
+    if (curve.calibrated())
+      return curve.estimate(p.slope_V_per_s, p.t_peak_V, o.pdh_gain_V_per_m, o.trans_max_V);
   }
   const VelocityCalibration cal{o.pdh_gain_V_per_m, o.trans_max_V, o.gamma, o.velocity_scale};
   return cal.estimate(p.slope_V_per_s, p.t_peak_V);
@@ -271,6 +271,7 @@ void Controller::on_measured(const Passage& p) noexcept {
       act1_ = actuated_at(t1_);
       record_.t_start_s = t1_ * dt_;
       enter(State::kReturning);
+      if (strategy_ == Strategy::kModel) boost_return();
       const double expected_s = 2.0 * std::fabs(v) / o.a_act_m_s2;
       deadline_ = static_cast<std::int64_t>(t1_) +
                   samples(o.return_timeout_factor * expected_s, o.sample_rate_hz);
@@ -378,11 +379,16 @@ void Controller::plan_pulses(const Passage& p) noexcept {
 void Controller::plan_with_suspension(const Passage& p, double& tau2_s, double& tau3_s) noexcept {
   const ControllerOptions& o = config_.options;
   const double tau1 = (t2_ - t1_) * dt_;
-  const ActuatedState act2 = actuated_at(t2_);
-  const double v_free1 = v1_ - act1_.v_m_s;
+  const ActuatedState act2_nominal = actuated_at(t2_);
+  const double g = actuator_gain_ratio(act2_nominal);
+  gain_ratio_ = g;
+  record_.gain_ratio = g;
+  const ActuatedState act1 = scaled(act1_, g);
+  const ActuatedState act2 = scaled(act2_nominal, g);
+  const double v_free1 = v1_ - act1.v_m_s;
   const double v_free2_measured = v2_ - act2.v_m_s;
   const double a_free = (v_free2_measured - v_free1) / tau1;
-  const double v_free2 = -(act2.x_m - act1_.x_m) / tau1 + 0.5 * (v_free2_measured - v_free1);
+  const double v_free2 = -(act2.x_m - act1.x_m) / tau1 + 0.5 * (v_free2_measured - v_free1);
   const double dir = static_cast<double>(p.direction);
   const double a0 = a_free * dir;  // along the departure from the second passage
   record_.a0_m_s2 = a0;
@@ -392,14 +398,15 @@ void Controller::plan_with_suspension(const Passage& p, double& tau2_s, double& 
   const double speed = std::fabs(v_free2 + act2.v_m_s);
 
   const double d2 = (flip_ - t2_) * dt_;
-  const double a_before = o.a_act_m_s2 + a0;
+  const double a_before = g * o.a_act_m_s2 + a0;
   const double y_s = speed * d2 + 0.5 * a_before * d2 * d2;
   const double v_s = speed + a_before * d2;
+  // The plan works in the accelerations the actuator really gives: every command times g.
   ModelPlanInput in;
   in.start = act2;
   in.v_free_m_s = v_free2;
   in.a_free_m_s2 = a_free;
-  in.u_before_m_s2 = segments_[0].accel_m_s2;
+  in.u_before_m_s2 = g * segments_[0].accel_m_s2;
   in.flip_delay_s = d2;
   // The terminal margin (planner.hpp, terminal_margin): tau3 ends short of the resonance and
   // the cavity glides in, so that an overestimate of the speed up to the margin still arrives
@@ -410,15 +417,15 @@ void Controller::plan_with_suspension(const Passage& p, double& tau2_s, double& 
   // to the speed, does not depend on it.
   const double budget = o.max_sequence_s - tau1 - d2;
   const double a_pulse = model_pulse_accel();
-  const TerminalMargin margin = terminal_margin(speed, ratio_, a_pulse, budget);
+  const TerminalMargin margin = terminal_margin(speed, ratio_, g * a_pulse, budget);
   // Pulse 1 has acted at a_act since the flip; from this sample's command on it has a_pulse.
   const double now_act = static_cast<double>(n_ + o.output_latency_samples);
-  in.u_pulse1_early_m_s2 = segments_[1].accel_m_s2;
+  in.u_pulse1_early_m_s2 = g * segments_[1].accel_m_s2;
   in.early_s = (now_act - flip_) * dt_;
-  in.u_pulse1_m_s2 = segments_[1].accel_m_s2 * (a_pulse / o.a_act_m_s2);
+  in.u_pulse1_m_s2 = g * segments_[1].accel_m_s2 * (a_pulse / o.a_act_m_s2);
   // The free-mass plan to that gate, as Newton's starting point.
   const PulsePlan guess =
-      plan_pulses_from(y_s - margin.glide_m, v_s, margin.approach_m_s, a0, a_pulse);
+      plan_pulses_from(y_s - margin.glide_m, v_s, margin.approach_m_s, a0, g * a_pulse);
   in.v_final_m_s = -dir * margin.aim * speed;
   in.glide_s = margin.glide_s;
   in.tau2_guess_s = guess.tau2_s;
@@ -430,7 +437,7 @@ void Controller::plan_with_suspension(const Passage& p, double& tau2_s, double& 
   tau2_s = plan.tau2_s;
   tau3_s = plan.tau3_s;
   glide_s_ = margin.glide_s;
-  glide_accel_ = -a_free;
+  glide_accel_ = -a_free / g;  // a command: the actuator gives g times it
   pulse_accel_ = a_pulse;
   boost_start_ = now_act;
 }
@@ -573,6 +580,46 @@ void Controller::commit_attempt() noexcept {
   record_.attempt = static_cast<std::uint32_t>(counters_.attempts);
 }
 
+// The model strategy's return (docs/method.md, Section 11): once the first passage is measured,
+// the tau1 force is raised to pulse_accel until the predicted turning point; the cavity comes
+// back under a_act. A return under two force levels tells the actuator's gain apart from the
+// free acceleration (actuator_gain_ratio), which a return under one constant force cannot.
+void Controller::boost_return() noexcept {
+  const ControllerOptions& o = config_.options;
+  const double a_pulse = model_pulse_accel();
+  if (!(a_pulse > o.a_act_m_s2)) return;
+  const double now_act = static_cast<double>(n_ + o.output_latency_samples);
+  const double v_left = std::fabs(v1_) - o.a_act_m_s2 * (now_act - force_start1_) * dt_;
+  if (!(v_left > 0.0)) return;
+  const double end = now_act + v_left / a_pulse * o.sample_rate_hz;
+  segments_[1] = {now_act, end, -sign1_ * (a_pulse - o.a_act_m_s2)};
+  n_segments_ = 2;
+}
+
+// The actuator's gain relative to the configured one, from the return (docs/method.md, Section 11).
+// The length is at the same resonance at both passages and the free motion has a constant
+// acceleration over tau1, so its displacement is tau1 (V1 + V2) / 2 with V_i = v_i - g v_act(t_i),
+// and it cancels g times the modelled actuated displacement:
+//     g (dx_act - tau1 (v_act1 + v_act2) / 2) = -tau1 (v1 + v2) / 2.
+// Under one constant force the bracket vanishes (the trapezoid is exact for constant
+// acceleration); the boosted return makes it about 0.55 |v1| tau1 / 2. The measurement's
+// variance (from velocity_error) and the prior's (actuator_gain_error around 1) are combined as
+// two Gaussian estimates; the result is clamped to 1 +- 3 actuator_gain_error.
+double Controller::actuator_gain_ratio(const ActuatedState& act2) const noexcept {
+  const ControllerOptions& o = config_.options;
+  const double sp = o.actuator_gain_error;
+  if (!(sp > 0.0)) return 1.0;
+  const double tau1 = (t2_ - t1_) * dt_;
+  const double den = (act2.x_m - act1_.x_m) - 0.5 * tau1 * (act1_.v_m_s + act2.v_m_s);
+  const double num = -0.5 * tau1 * (v1_ + v2_);
+  if (!(std::fabs(den) > 0.0) || !std::isfinite(num)) return 1.0;
+  const double measured = num / den;
+  const double sm = 0.5 * tau1 * o.velocity_error * std::hypot(v1_, v2_) / std::fabs(den);
+  const double w = sp * sp / (sp * sp + sm * sm);
+  const double g = 1.0 + w * (measured - 1.0);
+  return std::clamp(g, 1.0 - 3.0 * sp, 1.0 + 3.0 * sp);
+}
+
 double Controller::model_pulse_accel() const noexcept {
   const ControllerOptions& o = config_.options;
   return o.pulse_accel_m_s2 > 0.0 ? o.pulse_accel_m_s2
@@ -580,11 +627,21 @@ double Controller::model_pulse_accel() const noexcept {
 }
 
 // tau1 + tau2 + tau3 of the free-mass plan with a0 = 0 for a passage at `speed`: about
-// 4 speed / a_act, the length of the sequence the passage would start (with the model
-// strategy's stronger pulses, 2 speed / a_act + 2.3 speed / pulse_accel).
+// 4 speed / a_act, the length of the sequence the passage would start. The model strategy's
+// return is boosted to pulse_accel until the turning point (boost_return): tau1 is then
+// speed / a_pulse + speed / sqrt(a_pulse a_act), and the cavity comes back at speed
+// sqrt(a_act / a_pulse), which its stronger pulses stop in about 2.3 times that over a_pulse.
 double Controller::predicted_sequence_s(double speed_m_s) const noexcept {
   const ControllerOptions& o = config_.options;
   const double a_act = o.a_act_m_s2;
+  if (strategy_ == Strategy::kModel) {
+    const double a_pulse = model_pulse_accel();
+    if (a_pulse > a_act) {
+      const double back = speed_m_s * std::sqrt(a_act / a_pulse);
+      const PulsePlan plan = lock::plan_pulses(back, 0.0, a_pulse, ratio_);
+      return speed_m_s / a_pulse + back / a_act + plan.tau2_s + plan.tau3_s;
+    }
+  }
   const double a_pulse = strategy_ == Strategy::kModel ? model_pulse_accel() : a_act;
   const PulsePlan plan = lock::plan_pulses(speed_m_s, 0.0, a_pulse, ratio_);
   return 2.0 * speed_m_s / a_act + plan.tau2_s + plan.tau3_s;

@@ -31,21 +31,47 @@ const std::array kParams = {
     P{"pendulum_q", "1", "suspension quality factor (model strategy); above 0.5", &O::pendulum_q,
       0.51, 1e7},
     P{"curve1_c0", "1", "first-passage velocity curve: constant term (model strategy)",
-      &O::curve1_c0, -50.0, 50.0},
-    P{"curve1_c1", "1", "first-passage velocity curve: coefficient of ln(T_pk/T_max)",
-      &O::curve1_c1, -50.0, 50.0},
-    P{"curve1_c2", "1", "first-passage velocity curve: coefficient of ln(T_pk/T_max)^2",
-      &O::curve1_c2, -50.0, 50.0},
-    P{"curve1_c3", "1", "first-passage velocity curve: coefficient of ln(T_pk/T_max)^3",
-      &O::curve1_c3, -50.0, 50.0},
-    P{"curve2_c0", "1", "second-passage (force on) velocity curve: constant term", &O::curve2_c0,
-      -50.0, 50.0},
-    P{"curve2_c1", "1", "second-passage velocity curve: coefficient of ln(T_pk/T_max)",
-      &O::curve2_c1, -50.0, 50.0},
-    P{"curve2_c2", "1", "second-passage velocity curve: coefficient of ln(T_pk/T_max)^2",
-      &O::curve2_c2, -50.0, 50.0},
-    P{"curve2_c3", "1", "second-passage velocity curve: coefficient of ln(T_pk/T_max)^3",
-      &O::curve2_c3, -50.0, 50.0},
+      &O::curve1_c0, -1000.0, 1000.0},
+    P{"curve1_c1", "1", "first-passage velocity curve: coefficient of t = ln(-ln(T_pk/T_max))",
+      &O::curve1_c1, -1000.0, 1000.0},
+    P{"curve1_c2", "1", "first-passage velocity curve: coefficient of t^2", &O::curve1_c2, -1000.0,
+      1000.0},
+    P{"curve1_c3", "1", "first-passage velocity curve: coefficient of t^3", &O::curve1_c3, -1000.0,
+      1000.0},
+    P{"curve1_c4", "1", "first-passage velocity curve: coefficient of t^4", &O::curve1_c4, -1000.0,
+      1000.0},
+    P{"curve1_c5", "1", "first-passage velocity curve: coefficient of t^5", &O::curve1_c5, -1000.0,
+      1000.0},
+    P{"curve1_c6", "1", "first-passage velocity curve: coefficient of t^6", &O::curve1_c6, -1000.0,
+      1000.0},
+    P{"curve1_c7", "1", "first-passage velocity curve: coefficient of t^7", &O::curve1_c7, -1000.0,
+      1000.0},
+    P{"curve1_t_lo", "1",
+      "first-passage velocity curve: lower end of its range of t; t_hi <= t_lo: no curve",
+      &O::curve1_t_lo, -30.0, 5.0},
+    P{"curve1_t_hi", "1", "first-passage velocity curve: upper end of its range of t",
+      &O::curve1_t_hi, -30.0, 5.0},
+    P{"curve2_c0", "1", "second-passage velocity curve: constant term (model strategy)",
+      &O::curve2_c0, -1000.0, 1000.0},
+    P{"curve2_c1", "1", "second-passage velocity curve: coefficient of t = ln(-ln(T_pk/T_max))",
+      &O::curve2_c1, -1000.0, 1000.0},
+    P{"curve2_c2", "1", "second-passage velocity curve: coefficient of t^2", &O::curve2_c2, -1000.0,
+      1000.0},
+    P{"curve2_c3", "1", "second-passage velocity curve: coefficient of t^3", &O::curve2_c3, -1000.0,
+      1000.0},
+    P{"curve2_c4", "1", "second-passage velocity curve: coefficient of t^4", &O::curve2_c4, -1000.0,
+      1000.0},
+    P{"curve2_c5", "1", "second-passage velocity curve: coefficient of t^5", &O::curve2_c5, -1000.0,
+      1000.0},
+    P{"curve2_c6", "1", "second-passage velocity curve: coefficient of t^6", &O::curve2_c6, -1000.0,
+      1000.0},
+    P{"curve2_c7", "1", "second-passage velocity curve: coefficient of t^7", &O::curve2_c7, -1000.0,
+      1000.0},
+    P{"curve2_t_lo", "1",
+      "second-passage velocity curve: lower end of its range of t; t_hi <= t_lo: no curve",
+      &O::curve2_t_lo, -30.0, 5.0},
+    P{"curve2_t_hi", "1", "second-passage velocity curve: upper end of its range of t",
+      &O::curve2_t_hi, -30.0, 5.0},
     P{"crossing_lag", "s", "lag of the seen PDH zero crossing behind the resonance at 1 um/s",
       &O::crossing_lag_s, 0.0, 5e-3},
     P{"crossing_lag_slope", "s", "change of crossing_lag per decade of passage speed",
@@ -58,6 +84,14 @@ const std::array kParams = {
       "model strategy: tau2 and tau3 pulse magnitude, from a_act to the actuator's range; 0 = "
       "the range",
       &O::pulse_accel_m_s2, 0.0, 1.0},
+    P{"actuator_gain_error", "1",
+      "model strategy: relative rms error of the configured actuator gain, which every return "
+      "measures against it; 0 = trust it",
+      &O::actuator_gain_error, 0.0, 0.3},
+    P{"velocity_error", "1",
+      "model strategy: relative rms error of one velocity estimate of the curves "
+      "(calibrate-velocity)",
+      &O::velocity_error, 1e-4, 0.2},
     P{"ratio", "1", "default requested terminal speed ratio D", &O::ratio, 0.0, 1.0},
     P{"max_speed", "m/s", "passages faster than this abort the attempt", &O::max_speed_m_s, 1e-8,
       1e-3},
@@ -107,6 +141,21 @@ ConfigErrors validate(const ControllerOptions& o) {
   check_ranges(o, controller_params(), errors);
   if (!errors.empty()) return errors;  // relations are meaningless on out-of-range values
 
+  // Coefficients without a range would be ignored (no curve): a configuration written for
+  // another curve format, or half a calibrate-velocity snippet.
+  for (const auto& [name, curve] : {std::pair{"curve1", first_passage_curve(o)},
+                                    std::pair{"curve2", second_passage_curve(o)}}) {
+    bool any = false;
+    for (const double c : curve.c) any = any || c != 0.0;
+    if (any && !curve.calibrated()) {
+      errors.push_back(
+          {fmt::format("{}_t_hi", name),
+           fmt::format("{:g} is not above {}_t_lo = {:g}, but {}_c* are set: a curve needs the "
+                       "range of t = ln(-ln(T_pk/T_max)) it was fitted over (calibrate-velocity "
+                       "writes both)",
+                       curve.t_hi, name, curve.t_lo, name)});
+    }
+  }
   if (std::fabs(o.pdh_gain_V_per_m) < 1e3) {
     errors.push_back({"pdh_gain", fmt::format("{:g} V/m is too small; |pdh_gain| must be at "
                                               "least 1e3 V/m (its sign is the PDH sign)",
@@ -160,6 +209,49 @@ ConfigErrors validate(const ControllerOptions& o) {
                                                    o.catch_timeout_s, o.success_time_s)});
   }
   return errors;
+}
+
+namespace {
+
+// The members of each curve's coefficients, c0 to c7.
+constexpr std::array<double ControllerOptions::*, VelocityCurve::kTerms> kCurve1 = {
+    &ControllerOptions::curve1_c0, &ControllerOptions::curve1_c1, &ControllerOptions::curve1_c2,
+    &ControllerOptions::curve1_c3, &ControllerOptions::curve1_c4, &ControllerOptions::curve1_c5,
+    &ControllerOptions::curve1_c6, &ControllerOptions::curve1_c7};
+constexpr std::array<double ControllerOptions::*, VelocityCurve::kTerms> kCurve2 = {
+    &ControllerOptions::curve2_c0, &ControllerOptions::curve2_c1, &ControllerOptions::curve2_c2,
+    &ControllerOptions::curve2_c3, &ControllerOptions::curve2_c4, &ControllerOptions::curve2_c5,
+    &ControllerOptions::curve2_c6, &ControllerOptions::curve2_c7};
+
+VelocityCurve curve_of(const ControllerOptions& o, const auto& members,
+                       double ControllerOptions::*lo, double ControllerOptions::*hi) noexcept {
+  VelocityCurve c;
+  for (int k = 0; k < VelocityCurve::kTerms; ++k) c.c[k] = o.*members[static_cast<std::size_t>(k)];
+  c.t_lo = o.*lo;
+  c.t_hi = o.*hi;
+  return c;
+}
+
+void set_curve(ControllerOptions& o, const auto& members, double ControllerOptions::*lo,
+               double ControllerOptions::*hi, const VelocityCurve& c) noexcept {
+  for (int k = 0; k < VelocityCurve::kTerms; ++k) o.*members[static_cast<std::size_t>(k)] = c.c[k];
+  o.*lo = c.t_lo;
+  o.*hi = c.t_hi;
+}
+
+}  // namespace
+
+VelocityCurve first_passage_curve(const ControllerOptions& o) noexcept {
+  return curve_of(o, kCurve1, &ControllerOptions::curve1_t_lo, &ControllerOptions::curve1_t_hi);
+}
+VelocityCurve second_passage_curve(const ControllerOptions& o) noexcept {
+  return curve_of(o, kCurve2, &ControllerOptions::curve2_t_lo, &ControllerOptions::curve2_t_hi);
+}
+void set_first_passage_curve(ControllerOptions& o, const VelocityCurve& c) noexcept {
+  set_curve(o, kCurve1, &ControllerOptions::curve1_t_lo, &ControllerOptions::curve1_t_hi, c);
+}
+void set_second_passage_curve(ControllerOptions& o, const VelocityCurve& c) noexcept {
+  set_curve(o, kCurve2, &ControllerOptions::curve2_t_lo, &ControllerOptions::curve2_t_hi, c);
 }
 
 }  // namespace gl::lock

@@ -6,6 +6,7 @@
 #include <span>
 
 #include "lock/param_table.hpp"
+#include "lock/planner.hpp"
 #include "lock/types.hpp"
 
 namespace gl::lock {
@@ -27,11 +28,16 @@ struct ControllerOptions {
   double pendulum_hz = 1.0;
   double pendulum_q = 10.0;
   // The model strategy's velocity curves (planner.hpp, VelocityCurve): ln(v / v_slope) =
-  // c0 + c1 x + c2 x^2 + c3 x^3, x = ln(T_pk / T_max), for first passages (no force) and second
-  // passages (the tau1 force on); fitted by calibrate-velocity, and at start-up on the sim
-  // backend. Each in [-50, 50]; the defaults are the method's gamma = 1.4, scale 1.
-  double curve1_c0 = 0.0, curve1_c1 = -1.4, curve1_c2 = 0.0, curve1_c3 = 0.0;
-  double curve2_c0 = 0.0, curve2_c1 = -1.4, curve2_c2 = 0.0, curve2_c3 = 0.0;
+  // c0 + c1 t + ... + c7 t^7, t = ln(-ln(T_pk / T_max)) clamped to [t_lo, t_hi], for first
+  // passages and second passages (each under the force the controller applies there); fitted by
+  // calibrate-velocity, and at start-up on the sim backend. Coefficients in [-1000, 1000], the
+  // range in [-30, 5]; an empty range (the default) means no curve: the gamma law above.
+  double curve1_c0 = 0.0, curve1_c1 = 0.0, curve1_c2 = 0.0, curve1_c3 = 0.0;
+  double curve1_c4 = 0.0, curve1_c5 = 0.0, curve1_c6 = 0.0, curve1_c7 = 0.0;
+  double curve1_t_lo = 0.0, curve1_t_hi = 0.0;
+  double curve2_c0 = 0.0, curve2_c1 = 0.0, curve2_c2 = 0.0, curve2_c3 = 0.0;
+  double curve2_c4 = 0.0, curve2_c5 = 0.0, curve2_c6 = 0.0, curve2_c7 = 0.0;
+  double curve2_t_lo = 0.0, curve2_t_hi = 0.0;
   // How late the PDH zero crossing is seen after the true resonance (the field's build-up),
   // as a function of the passage speed: lag = crossing_lag + crossing_lag_slope log10(|v| /
   // 1 um/s), clamped to [0, 5 ms]; measured (calibrate-velocity) [s], [s per decade].
@@ -44,8 +50,17 @@ struct ControllerOptions {
   double a_act_m_s2 = 360e-6;                // pulse acceleration magnitude [m/s^2]
   // The model strategy's pulses after the second passage (tau2, tau3) [m/s^2], at least a_act
   // and at most the actuator's range; 0 (the default): the range, actuator_gain x output_limit.
-  // tau1 keeps a_act: the second-passage velocity curve is fitted under it.
+  // tau1 returns under a_act: the second-passage velocity curve is fitted under it (from the
+  // first passage's measurement to the predicted turning point it has pulse_accel, so that the
+  // return measures the actuator's gain).
   double pulse_accel_m_s2 = 0.0;
+  // The model strategy measures the actuator's gain on every return (docs/method.md, Section
+  // 11), weighing the measurement against the configured gain by their errors: the relative rms
+  // error of the configured actuator gain [1], [0, 0.3], 0 = trust it, measure nothing; and the
+  // relative rms error of one velocity estimate of the curves [1], [1e-4, 0.2] (calibrate-velocity
+  // reports their largest residual, which the sim backend derives it as).
+  double actuator_gain_error = 0.1;
+  double velocity_error = 0.01;
   double ratio = 0.1;            // default D, terminal/initial speed ratio [1]
   double max_speed_m_s = 15e-6;  // faster passages abort the attempt [m/s]
   double max_sequence_s = 0.15;  // tau1 + tau2 + tau3 limit (extrapolation) [s]
@@ -77,5 +92,11 @@ std::span<const Param<ControllerOptions>> controller_params();
 
 // Every error in `o`: ranges of each field and the relations between fields.
 ConfigErrors validate(const ControllerOptions& o);
+
+// The model strategy's two velocity curves as the estimator uses them, and back.
+VelocityCurve first_passage_curve(const ControllerOptions& o) noexcept;
+VelocityCurve second_passage_curve(const ControllerOptions& o) noexcept;
+void set_first_passage_curve(ControllerOptions& o, const VelocityCurve& c) noexcept;
+void set_second_passage_curve(ControllerOptions& o, const VelocityCurve& c) noexcept;
 
 }  // namespace gl::lock

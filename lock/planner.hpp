@@ -24,17 +24,32 @@ struct VelocityCalibration {
 };
 
 // The per-cavity velocity curve of the model strategy: the same measured quantities, with the
-// correction a cubic in x = ln(T_pk / T_max) instead of one power law,
-//   v = (1/H) dS/dt exp(c0 + c1 x + c2 x^2 + c3 x^3),
-// fitted on simulated (or measured) constant-speed passages over 0.2-20 um/s, once for first
-// passages (no force) and once for second passages (the tau1 force on). c = {ln scale, -gamma,
-// 0, 0} is the method's law exactly.
+// correction a polynomial of degree 7 in t = ln(-ln(T_pk / T_max)) instead of one power law,
+//   v = (1/H) dS/dt exp(c0 + c1 t + ... + c7 t^7),
+// fitted on simulated (or measured) passages over 0.2-30 um/s, once for first passages and once
+// for second ones, each under the force the controller applies there; t is clamped to the
+// fitted range [t_lo, t_hi] (a polynomial is not continued beyond its data). The variable t
+// stretches the slow end, where T_pk/T_max approaches 1 and the correction changes fastest: on
+// the default cavity a cubic in ln(T_pk/T_max) left errors of up to 2.3 % at the speeds most
+// passages have, degree 7 in it 0.4 % (and 1.7 % under the tau1 force), degree 7 in t 0.07 %
+// and 0.16 % (docs/method.md, Section 11). An empty range (t_hi <= t_lo, the defaults) means
+// no curve: the estimator then uses the method's gamma law.
 struct VelocityCurve {
-  double c[4] = {0.0, -1.4, 0.0, 0.0};
+  static constexpr int kTerms = 8;  // a polynomial of degree 7
+  double c[kTerms] = {};
+  double t_lo = 0.0, t_hi = 0.0;
 
+  bool calibrated() const noexcept { return t_hi > t_lo; }
+  static double variable(double t_peak_ratio) noexcept {
+    // T_pk/T_max >= 1 (the slowest passages, with noise) is the slow end of the range.
+    const double r = std::fmin(t_peak_ratio, 1.0 - 1e-12);
+    return std::log(-std::log(r));
+  }
   double correction(double t_peak_ratio) const noexcept {
-    const double x = std::log(t_peak_ratio);
-    return std::exp(c[0] + x * (c[1] + x * (c[2] + x * c[3])));
+    const double t = std::fmin(std::fmax(variable(t_peak_ratio), t_lo), t_hi);
+    double y = c[kTerms - 1];
+    for (int k = kTerms - 2; k >= 0; --k) y = c[k] + t * y;  // Horner
+    return std::exp(y);
   }
   // Signed velocity [m/s] from the PDH slope [V/s], the peak power [V], H and T_max.
   double estimate(double slope_V_per_s, double t_peak_V, double pdh_gain_V_per_m,

@@ -120,6 +120,8 @@ struct AttemptRecord {
   double t_peak_ratio1 = kNaN;  // T_pk / T_max at the first passage
   double t_peak_ratio2 = kNaN;  // T_pk / T_max at the second passage
   double a0_m_s2 = kNaN;        // own acceleration used by the plan (0 for guided1)
+  double gain_ratio = kNaN;     // actuator gain over the configured one, as the plan took it
+                                // from the return (model strategy) [1]
   double tau1_s = kNaN;         // return time, first to second passage
   double tau2_s = kNaN;         // first pulse duration as planned
   double tau3_s = kNaN;         // second pulse duration as planned

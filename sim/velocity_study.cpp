@@ -22,13 +22,16 @@ struct Measured {
   bool ok = false;
 };
 
-// One passage through the resonance at x = 0 at speed v > 0, under a constant acceleration
-// a >= 0 along the motion (0: constant speed). It starts 30 line widths before the resonance,
-// or at the turning point when that is closer (a slow passage under force).
+// One passage through the resonance at x = 0 at speed v > 0 under `force` (PassageForce): the
+// force before the crossing is imposed as the free motion's constant acceleration, the change
+// at the crossing goes through the DAC, coil driver and suspension. It starts 30 line widths
+// before the resonance, or at the turning point when that is closer (a slow passage under
+// force).
 Measured one_passage(const PreparedCavity& pc, const lock::ControllerOptions& cal, double v,
-                     std::uint64_t seed, double a = 0.0) {
+                     std::uint64_t seed, const PassageForce& force) {
   const CavityOptions& co = pc.options;
   Cavity cav(pc, seed);
+  const double a = force.before_m_s2;
   const double linewidth = co.wavelength_m / (2.0 * co.finesse);
   const double d = 30.0 * linewidth;
   // Start time ts < 0 relative to the crossing: x(ts) = v ts + a ts^2 / 2 = -d, or -v / a.
@@ -37,14 +40,28 @@ Measured one_passage(const PreparedCavity& pc, const lock::ControllerOptions& ca
   cav.set_imposed_motion({v * ts + 0.5 * a * ts * ts, v + a * ts, a});
   cav.settle_optics();
   lock::PassageDetector det(lock::detector_options(cal));
+  // The code that makes the step of the force at the crossing (the motion is positive).
+  const double step_m_s2 = force.after_m_s2 - force.before_m_s2;
+  std::int16_t step_code = 0;
+  if (step_m_s2 != 0.0) {
+    const double code =
+        std::round(step_m_s2 / cal.actuator_gain_m_s2_per_V * cav.dac_codes_per_volt());
+    step_code = static_cast<std::int16_t>(std::clamp(code, -32768.0, 32767.0));
+  }
   const double fs = co.sample_rate_hz;
   const double t_cross = -ts;
   const auto n_max = static_cast<std::int64_t>((2.0 * t_cross + 0.01) * fs);
   const double volts = cav.adc_volts_per_code();
   double x_prev = cav.truth().x_total_m;
   double t_true = -1.0;  // true crossing [frame index, fractional]
+  // The step's code is given from this step on. The loop gives the command of frame n to the
+  // step of frame n + L - 1 (rt::SimBackend: one block later), and a step's code acts from the
+  // next sample: from sample n + L, where the controller's segments start.
+  std::int64_t force_from = INT64_MAX;
+  std::int16_t code = 0;
   for (std::int64_t n = 0; n < n_max; ++n) {
-    const AdcFrame f = cav.step(0);
+    if (n >= force_from) code = step_code;
+    const AdcFrame f = cav.step(code);
     // Frame n shows the cavity as it is after step n (truth() at the same moment).
     const double x = cav.truth().x_total_m;
     if (t_true < 0.0 && x_prev < 0.0 && x >= 0.0) {
@@ -52,7 +69,9 @@ Measured one_passage(const PreparedCavity& pc, const lock::ControllerOptions& ca
     }
     x_prev = x;
     const auto e = det.update(n, f.pdh * volts, f.trans * volts);
-    if (e == lock::PassageDetector::Event::kMeasured && t_true >= 0.0) {
+    if (e == lock::PassageDetector::Event::kCrossing) {
+      force_from = n + cal.output_latency_samples - 1;
+    } else if (e == lock::PassageDetector::Event::kMeasured && t_true >= 0.0) {
       return {det.passage().slope_V_per_s, det.passage().t_peak_V,
               (det.passage().t_cross - t_true) / fs, true};
     }
@@ -74,7 +93,7 @@ std::vector<double> log_space(double a, double b, int n) {
 std::vector<VelocityRow> velocity_sweep(const CavityOptions& cavity,
                                         const lock::ControllerOptions& calibration,
                                         const std::vector<double>& speeds_m_s, std::uint64_t seed,
-                                        int repeats, bool use_analytic, double accel_m_s2) {
+                                        int repeats, bool use_analytic, PassageForce force) {
   lock::ControllerOptions cal = calibration;
   if (use_analytic) {
     const Cavity probe(cavity, seed);
@@ -93,7 +112,7 @@ std::vector<VelocityRow> velocity_sweep(const CavityOptions& cavity,
     int good = 0;
     for (int k = 0; k < repeats; ++k) {
       const Measured m =
-          one_passage(prepared, cal, v, seed + 1000 * i + static_cast<unsigned>(k), accel_m_s2);
+          one_passage(prepared, cal, v, seed + 1000 * i + static_cast<unsigned>(k), force);
       if (!m.ok) continue;
       row.v_slope_m_s += raw.estimate(m.slope_V_per_s, m.t_peak_V);
       row.v_corrected_m_s += corrected.estimate(m.slope_V_per_s, m.t_peak_V);
@@ -174,23 +193,45 @@ VelocityFit calibrate_velocity(const CavityOptions& cavity, const lock::Controll
 
 namespace {
 
-// Least squares of y = sum_k c_k x^k, k < degree + 1, by the normal equations.
-std::array<double, 4> poly_fit(const std::vector<double>& x, const std::vector<double>& y,
-                               int degree) {
+// Least squares of y = sum_k c_k x^k, k < degree + 1, by a QR decomposition of the
+// Vandermonde matrix (the normal equations would square its condition number).
+lock::VelocityCurve poly_fit(const std::vector<double>& x, const std::vector<double>& y,
+                             int degree) {
   const int m = degree + 1;
-  Eigen::MatrixXd a = Eigen::MatrixXd::Zero(m, m);
-  Eigen::VectorXd b = Eigen::VectorXd::Zero(m);
-  for (std::size_t i = 0; i < x.size(); ++i) {
+  const auto n = static_cast<Eigen::Index>(x.size());
+  Eigen::MatrixXd a(n, m);
+  Eigen::VectorXd b(n);
+  for (Eigen::Index i = 0; i < n; ++i) {
     double pi = 1.0;
-    Eigen::VectorXd p(m);
-    for (int k = 0; k < m; ++k, pi *= x[i]) p(k) = pi;
-    a += p * p.transpose();
-    b += y[i] * p;
+    for (int k = 0; k < m; ++k, pi *= x[static_cast<std::size_t>(i)]) a(i, k) = pi;
+    b(i) = y[static_cast<std::size_t>(i)];
   }
-  const Eigen::VectorXd c = a.ldlt().solve(b);
-  std::array<double, 4> out{};
-  for (int k = 0; k < m; ++k) out[static_cast<std::size_t>(k)] = c(k);
+  const Eigen::VectorXd c = a.colPivHouseholderQr().solve(b);
+  lock::VelocityCurve out;
+  for (int k = 0; k < lock::VelocityCurve::kTerms; ++k) out.c[k] = k < m ? c(k) : 0.0;
   return out;
+}
+
+// True if the estimate grows with the speed along the sweep, between its rows too: there the
+// measured ln v_slope and ln(T_pk/T_max) are interpolated linearly (a polynomial of high degree
+// can wiggle between the points it was fitted to).
+bool monotone(const lock::VelocityCurve& curve, const std::vector<VelocityRow>& raw) {
+  constexpr int kSubsteps = 16;
+  double prev = -INFINITY;
+  for (std::size_t i = 0; i < raw.size(); ++i) {
+    const int steps = i == 0 ? 1 : kSubsteps;
+    for (int j = 1; j <= steps; ++j) {
+      const double f = static_cast<double>(j) / steps;
+      const VelocityRow& b = raw[i];
+      const VelocityRow& a = i == 0 ? b : raw[i - 1];
+      const double ls = std::log(a.v_slope_m_s) + f * (std::log(b.v_slope_m_s / a.v_slope_m_s));
+      const double lr = std::log(a.t_peak_ratio) + f * std::log(b.t_peak_ratio / a.t_peak_ratio);
+      const double v = std::exp(ls) * curve.correction(std::exp(lr));
+      if (!(v > prev)) return false;
+      prev = v;
+    }
+  }
+  return true;
 }
 
 }  // namespace
@@ -198,7 +239,7 @@ std::array<double, 4> poly_fit(const std::vector<double>& x, const std::vector<d
 VelocityCurveFit calibrate_velocity_curve(const CavityOptions& cavity,
                                           const lock::ControllerOptions& base, double v_min_m_s,
                                           double v_max_m_s, int n_speeds, std::uint64_t seed,
-                                          double accel_m_s2) {
+                                          PassageForce force) {
   if (!(v_min_m_s > 0.0 && v_max_m_s > v_min_m_s && n_speeds >= 5)) {
     throw std::invalid_argument("velocity curve: need 0 < v_min < v_max and >= 5 speeds");
   }
@@ -206,34 +247,36 @@ VelocityCurveFit calibrate_velocity_curve(const CavityOptions& cavity,
   lock::ControllerOptions raw_cal = base;
   raw_cal.gamma = 0.0;
   raw_cal.velocity_scale = 1.0;
-  const auto raw = velocity_sweep(cavity, raw_cal, speeds, seed, kCurveRepeats, true, accel_m_s2);
+  const auto raw = velocity_sweep(cavity, raw_cal, speeds, seed, kCurveRepeats, true, force);
   std::vector<double> x, y;
   for (const auto& r : raw) {
-    x.push_back(std::log(r.t_peak_ratio));
+    x.push_back(lock::VelocityCurve::variable(r.t_peak_ratio));
     y.push_back(std::log(r.v_true_m_s / r.v_slope_m_s));
   }
+  const auto [lo_it, hi_it] = std::minmax_element(x.begin(), x.end());
+  // A cavity whose T_pk/T_max never changes over the sweep (a low finesse) gets a range of
+  // nearly no width rather than an empty one, which would mean "no curve".
+  const double t_lo = *lo_it, t_hi = std::max(*hi_it, *lo_it + 1e-6);
   VelocityCurveFit fit;
-  // The cubic, or the highest degree below it whose curve is monotone over the sweep (the
+  // Degree 7, or the highest degree below it whose curve is monotone over the sweep (the
   // estimate must grow with the speed) and whose coefficients are in their valid range (a
   // cavity whose passages barely change T_pk, e.g. a low finesse, leaves the higher terms
-  // undetermined); degree 1 is the method's gamma law, degree 0 a scale alone.
-  for (int degree = 3; degree >= 0; --degree) {
-    const auto c = poly_fit(x, y, degree);
+  // undetermined); degree 0 is a scale alone.
+  for (int degree = lock::VelocityCurve::kTerms - 1; degree >= 0; --degree) {
+    if (static_cast<std::size_t>(degree) + 2 > raw.size()) continue;  // keep one spare point
+    lock::VelocityCurve curve = poly_fit(x, y, degree);
+    curve.t_lo = t_lo;
+    curve.t_hi = t_hi;
     bool in_range = true;
-    for (const double ck : c) in_range = in_range && std::fabs(ck) <= kCurveCoefficientLimit;
-    if (!in_range) continue;
-    lock::VelocityCurve curve;
-    for (int k = 0; k < 4; ++k) curve.c[k] = c[static_cast<std::size_t>(k)];
+    for (const double ck : curve.c) in_range = in_range && std::fabs(ck) <= kCurveCoefficientLimit;
+    if (!in_range || !monotone(curve, raw)) continue;
     fit.curve = curve;
     fit.degree = degree;
     fit.rows.clear();
-    bool monotone = true;
     double ss = 0.0, worst = 0.0;
     for (const auto& r : raw) {
       VelocityRow row = r;
       row.v_corrected_m_s = r.v_slope_m_s * curve.correction(r.t_peak_ratio);
-      if (!fit.rows.empty() && !(row.v_corrected_m_s > fit.rows.back().v_corrected_m_s))
-        monotone = false;
       const double e = row.v_corrected_m_s / row.v_true_m_s - 1.0;
       ss += e * e;
       worst = std::max(worst, std::fabs(e));
@@ -241,7 +284,7 @@ VelocityCurveFit calibrate_velocity_curve(const CavityOptions& cavity,
     }
     fit.rms_error = std::sqrt(ss / static_cast<double>(raw.size()));
     fit.max_abs_error = worst;
-    if (monotone) return fit;
+    return fit;
   }
   throw std::runtime_error(
       "velocity curve: no monotone fit over the sweep (is the range "

@@ -26,17 +26,39 @@ struct VelocityRow {
   double lag_s = 0.0;            // detected minus true crossing time (field build-up) [s]
 };
 
-// Constant-speed passages through the simulated cavity at each speed (positive direction,
-// starting 30 line widths away with the optics settled), each the mean of `repeats` passages
-// with independent noise. `calibration` supplies H, T_max, gamma, scale and the detector
-// settings; H and T_max are taken from the cavity's analytic responses when `use_analytic`.
-// With accel_m_s2 > 0 the passages happen under that constant acceleration along the motion, as
-// a second passage does with the tau1 force on.
+// The force a passage sees, along its motion: `before_m_s2` up to the crossing, and from the
+// moment the controller's reaction to the detected crossing reaches the actuator (the detector's
+// kCrossing sample plus output_latency_samples, as lock::Controller schedules it) `after_m_s2`,
+// the step between the two going through the simulated coil driver and suspension. The guided
+// lock's passages are not at constant speed: the tau1 force starts at the first crossing, and
+// the second crossing flips it. On the default cavity the transmission's peak comes before
+// that force reaches the mirror (the crossing is seen 70-240 us late, and the command needs
+// output_latency_samples more), and the curves change by less than 0.01 %; a cavity with a
+// longer storage time would feel it, so the calibration reproduces what the controller does.
+struct PassageForce {
+  double before_m_s2 = 0.0;
+  double after_m_s2 = 0.0;
+};
+// What the controller applies at its first passage (no force, then the tau1 force a_act against
+// the motion) and at its second (the tau1 force along the motion, flipped against it).
+inline PassageForce first_passage_force(const lock::ControllerOptions& o) noexcept {
+  return {0.0, -o.a_act_m_s2};
+}
+inline PassageForce second_passage_force(const lock::ControllerOptions& o) noexcept {
+  return {o.a_act_m_s2, -o.a_act_m_s2};
+}
+
+// Passages through the simulated cavity at each speed (positive direction, starting 30 line
+// widths away with the optics settled), each the mean of `repeats` passages with independent
+// noise. `calibration` supplies H, T_max, gamma, scale, the detector settings and, for a force
+// that changes at the crossing, the output latency and the actuator gain; H and T_max are taken
+// from the cavity's analytic responses when `use_analytic`. The default force is none: passages
+// at constant speed.
 std::vector<VelocityRow> velocity_sweep(const CavityOptions& cavity,
                                         const lock::ControllerOptions& calibration,
                                         const std::vector<double>& speeds_m_s, std::uint64_t seed,
                                         int repeats = 3, bool use_analytic = true,
-                                        double accel_m_s2 = 0.0);
+                                        PassageForce force = {});
 
 struct VelocityFit {
   double gamma = 0.0;
@@ -61,32 +83,32 @@ VelocityFit calibrate_velocity(const CavityOptions& cavity, const lock::Controll
                                std::uint64_t seed);
 
 // The model strategy's velocity curve (lock::VelocityCurve): ln(v_true / v_slope) fitted as a
-// cubic in ln(T_pk / T_max) on passages at n_speeds log-spaced speeds in [v_min, v_max], under
-// accel_m_s2 along the motion (0 for first passages, a_act for second ones). Falls back to a
-// lower degree when the cubic's estimate is not monotone in the speed over the sweep; throws
-// when no degree is.
+// polynomial of degree 7 in t = ln(-ln(T_pk / T_max)) over the sweep's range of t on passages at
+// n_speeds log-spaced speeds in [v_min, v_max], under `force` (first_passage_force() for the first
+// passages, second_passage_force() for the second). Falls back to a lower degree when the estimate
+// is not monotone in the speed over the sweep (between its points too) or a coefficient leaves its
+// range; throws when no degree is.
 struct VelocityCurveFit {
   lock::VelocityCurve curve;
-  int degree = 3;
+  int degree = 7;
   double rms_error = 0.0;      // rms of v_corrected / v_true - 1 over the sweep [1]
   double max_abs_error = 0.0;  // largest |v_corrected / v_true - 1| there [1]
   std::vector<VelocityRow> rows;
 };
 // The range the daemon (on the sim backend) and calibrate-velocity fit the curves over: from
-// the slowest passage that matters to twice the default max_speed. The cubic leaves errors of
-// up to about +-1 % at 2-10 um/s, where most passages are (1.6 % rms over the whole range, the
-// extremes dominating): well inside the model strategy's terminal margin of +-D/2 (5 % at
-// D = 0.1). Over 0.5-15 um/s it left +-0.7 %, which made no difference to the studies.
+// the slowest passage that matters to twice the default max_speed, at 32 speeds. On the default
+// cavity the curves leave 0.07 % (first passages) and 0.16 % (second) at most, where a cubic in
+// ln(T_pk/T_max) left 2.3 % at the speeds most passages have (docs/method.md, Section 11).
 inline constexpr double kCurveMin_m_s = 0.2e-6;
 inline constexpr double kCurveMax_m_s = 30e-6;
-inline constexpr int kCurveSpeeds = 16;
+inline constexpr int kCurveSpeeds = 32;
 inline constexpr int kCurveRepeats = 2;  // passages averaged per speed
 // The valid range of each coefficient ([lock] curve*_c*).
-inline constexpr double kCurveCoefficientLimit = 50.0;
+inline constexpr double kCurveCoefficientLimit = 1000.0;
 VelocityCurveFit calibrate_velocity_curve(const CavityOptions& cavity,
                                           const lock::ControllerOptions& base, double v_min_m_s,
                                           double v_max_m_s, int n_speeds, std::uint64_t seed,
-                                          double accel_m_s2);
+                                          PassageForce force);
 
 // Fractional systematic error v_corrected / v_true - 1 at `speed_m_s`, interpolated in log
 // speed between the rows (clamped to the end rows).

@@ -164,6 +164,51 @@ TEST(Controller, ModelStrategyShortensTheSequenceOfAFastPassageWithStrongerPulse
   }
 }
 
+// The actuator's gain, measured on the return (docs/method.md, Section 11, item 6): the plant's
+// actuator is g times what the controller is configured for. With exact speeds (velocity_error
+// at its floor) the return under two force levels gives g, and the plan scaled by it arrives at
+// D/2 as on the nominal plant, whatever the free acceleration.
+TEST(Controller, ModelStrategyMeasuresTheActuatorsGainOnItsReturn) {
+  for (double g : {0.95, 1.0, 1.05}) {
+    for (double a_phys : {-50e-6, 0.0, 50e-6}) {
+      const auto nominal = exact_cavity(5e-6, a_phys);
+      ControllerOptions o = model_of_the_kinematic_plant(nominal);
+      o.velocity_error = 1e-4;
+      auto plant = nominal;
+      plant.actuator_gain_m_s2_per_V *= g;
+      const AttemptRecord r = one_attempt(plant, o, Strategy::kModel, Mode::kDecel, 0.1);
+      ASSERT_EQ(r.outcome, Outcome::kDecelMeasured) << to_string(r.reason) << " g=" << g;
+      EXPECT_NEAR(r.gain_ratio, g, 2e-3) << "g=" << g << " a=" << a_phys;
+      EXPECT_NEAR(r.vd_m_s / r.v2_m_s, -0.05, 0.005) << "g=" << g << " a=" << a_phys;
+      EXPECT_NEAR(r.a0_m_s2, std::copysign(1.0, r.v2_m_s) * a_phys, 2e-3 * kAct) << "g=" << g;
+    }
+  }
+}
+
+// Without the measurement (actuator_gain_error = 0: the configured gain is trusted) a plant 5 %
+// stronger takes the gain error for a free acceleration and misses the aim by about eps
+// (|v0| + v_d + a_act T) / |v0|; a measurement weighed down by a large velocity_error stays near
+// the configuration.
+TEST(Controller, ModelStrategyTrustsTheConfiguredGainWhenToldTo) {
+  const auto nominal = exact_cavity(5e-6, 0.0);
+  auto plant = nominal;
+  plant.actuator_gain_m_s2_per_V *= 1.05;
+  ControllerOptions o = model_of_the_kinematic_plant(nominal);
+  o.actuator_gain_error = 0.0;
+  const AttemptRecord trusted = one_attempt(plant, o, Strategy::kModel, Mode::kDecel, 0.1);
+  EXPECT_EQ(trusted.gain_ratio, 1.0);
+  if (trusted.outcome == Outcome::kDecelMeasured) {
+    EXPECT_GT(std::fabs(trusted.vd_m_s / trusted.v2_m_s + 0.05), 0.02);
+  } else {
+    EXPECT_EQ(trusted.reason, AbortReason::kNoTerminalPassage);  // stopped short
+  }
+  o.actuator_gain_error = 0.1;
+  o.velocity_error = 0.2;  // a measurement ~0.5 rms against a prior of 0.1
+  const AttemptRecord weighed = one_attempt(plant, o, Strategy::kModel, Mode::kDecel, 0.1);
+  EXPECT_GT(weighed.gain_ratio, 1.0);
+  EXPECT_LT(weighed.gain_ratio, 1.005);
+}
+
 // Recovery (Section 12): plain acquisition at a 6 um/s passage fails its catch (the servo
 // cannot stop it within the line), and the servo's kick leaves the length moving. The
 // controller then brakes every passage faster than recover_speed (a pulse against the

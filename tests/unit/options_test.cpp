@@ -61,6 +61,20 @@ TEST(ControllerOptions, ChecksRelationsBetweenFields) {
   EXPECT_TRUE(keys.count("passage_exit"));
 }
 
+// Velocity-curve coefficients without the range they were fitted over would be ignored (an
+// empty range is no curve): refused, naming the range and what writes it.
+TEST(ControllerOptions, RefusesCurveCoefficientsWithoutTheirRange) {
+  ControllerOptions o;
+  o.curve2_c1 = -1.4;  // a cubic of the old format, in ln(T_pk/T_max)
+  const auto errors = validate(o);
+  ASSERT_EQ(errors.size(), 1u);
+  EXPECT_EQ(errors[0].key, "curve2_t_hi");
+  EXPECT_NE(errors[0].message.find("calibrate-velocity"), std::string::npos) << errors[0].message;
+  o.curve2_t_lo = -4.0;
+  o.curve2_t_hi = 0.4;
+  EXPECT_TRUE(validate(o).empty());
+}
+
 TEST(ControllerOptions, PrepareRefusesAnInvalidSetListingEveryError) {
   ControllerOptions o;
   o.ratio = 2.0;

@@ -218,6 +218,29 @@ TEST(VelocityCalibration, AppliesTheTransmittedPowerCorrection) {
   (void)kMicro;
 }
 
+// The model strategy's curve: exp of a polynomial in t = ln(-ln(T_pk/T_max)), t clamped to the
+// fitted range; an empty range is no curve.
+TEST(VelocityCurve, IsThePolynomialInItsVariableClampedToItsRange) {
+  VelocityCurve c;
+  EXPECT_FALSE(c.calibrated());
+  c.c[0] = 0.1;
+  c.c[1] = -0.2;
+  c.c[7] = 0.01;
+  c.t_lo = -3.0;
+  c.t_hi = 0.5;
+  ASSERT_TRUE(c.calibrated());
+  const double r = 0.6;
+  const double t = std::log(-std::log(r));
+  EXPECT_NEAR(c.correction(r), std::exp(0.1 - 0.2 * t + 0.01 * std::pow(t, 7)), 1e-14);
+  const double slope = 2e10 * 3e-6;
+  EXPECT_NEAR(c.estimate(slope, 8.0 * r, 2e10, 8.0), 3e-6 * c.correction(r), 1e-18);
+  // Beyond the range: the value at its end. T_pk >= T_max is the slow end.
+  const auto at = [&](double tt) { return std::exp(0.1 - 0.2 * tt + 0.01 * std::pow(tt, 7)); };
+  EXPECT_NEAR(c.correction(std::exp(-std::exp(2.0))), at(0.5), 1e-14);
+  EXPECT_NEAR(c.correction(0.999999), at(-3.0), 1e-14);
+  EXPECT_NEAR(c.correction(1.2), at(-3.0), 1e-14);
+}
+
 }  // namespace
 }  // namespace gl::lock
 

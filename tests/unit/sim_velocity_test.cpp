@@ -68,6 +68,26 @@ TEST(VelocityStudy, CalibrationImprovesLinearityOnTheSimulatedCavity) {
   EXPECT_LT(fit.max_abs_error, 0.5 * raw_max) << "seed " << kSeed;
 }
 
+// The model strategy's curves, fitted on one sweep, measure passages of another (other speeds,
+// other noise) under the same force within 0.2 % over 0.5-15 um/s (0.14 % at most on the default
+// cavity, where a cubic in ln(T_pk/T_max) was off by up to 2.2 % for first passages and 2.6 %
+// for second ones).
+TEST(VelocityStudy, CurvesMeasureOtherPassagesWithinTwoTenthsOfAPercent) {
+  const lock::ControllerOptions o = raw_estimator();
+  for (const PassageForce force : {first_passage_force(o), second_passage_force(o)}) {
+    const VelocityCurveFit fit = calibrate_velocity_curve(
+        CavityOptions{}, o, kCurveMin_m_s, kCurveMax_m_s, kCurveSpeeds, kSeed, force);
+    EXPECT_EQ(fit.degree, 7);
+    const auto rows = velocity_sweep(CavityOptions{}, o, log_space(0.53e-6, 14.7e-6, 13),
+                                     kSeed + 11, 1, true, force);
+    for (const auto& r : rows) {
+      const double v = r.v_slope_m_s * fit.curve.correction(r.t_peak_ratio);
+      EXPECT_NEAR(v / r.v_true_m_s, 1.0, 2e-3)
+          << r.v_true_m_s * 1e6 << " um/s, force after " << force.after_m_s2;
+    }
+  }
+}
+
 TEST(VelocityStudy, InterpolatesTheSystematicErrorInLogSpeed) {
   std::vector<VelocityRow> rows(2);
   rows[0] = {1e-6, 0, 1.1e-6, 1};                         // +10 %

@@ -221,7 +221,10 @@ DecelTrial run_decel_trial(const StudySetup& setup, const DecelOptions& options,
   const auto* c1 = truth.nearest(m.t_start_s * fs, dir1, window);
   const auto* c2 = truth.nearest(m.t_second_s * fs, dir2, window);
   const auto* cd = truth.last_before(m.t_end_s * fs, -dir2);
-  if (c1 != nullptr) out.lag1_s = (m.t_start_s * fs - c1->t_sample) / fs;
+  if (c1 != nullptr) {
+    out.v1_true_m_s = c1->v_m_s;
+    out.lag1_s = (m.t_start_s * fs - c1->t_sample) / fs;
+  }
   if (c2 != nullptr) {
     out.v0_true_m_s = c2->v_m_s;
     out.lag2_s = (m.t_second_s * fs - c2->t_sample) / fs;

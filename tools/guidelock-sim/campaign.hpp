@@ -98,6 +98,7 @@ struct DecelTrial {
   // The simulator's truth at the passages of the measured attempt, in the same sign convention
   // as the record (signed velocities; a0 in the plan's frame, positive along the departure
   // from the second passage, as lock::plan_pulses uses it).
+  double v1_true_m_s = lock::AttemptRecord::kNaN;   // velocity at the first passage
   double v0_true_m_s = lock::AttemptRecord::kNaN;   // velocity at the second passage
   double vd_true_m_s = lock::AttemptRecord::kNaN;   // velocity at the terminal passage
   double a0_true_m_s2 = lock::AttemptRecord::kNaN;  // own acceleration, mean over tau1

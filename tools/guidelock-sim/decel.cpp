@@ -54,6 +54,7 @@ nlohmann::json trial_json(const studies::DecelTrial& t) {
                       {"sim_time_s", t.sim_time_s}, {"aborted", aborts_json(t.aborts)}};
   if (!t.measured) return j;
   j.update({{"v1_m_s", num(r.v1_m_s)},
+            {"v1_true_m_s", num(t.v1_true_m_s)},
             {"v0_m_s", num(r.v2_m_s)},
             {"vd_m_s", num(r.vd_m_s)},
             {"ratio", num(t.ratio())},
@@ -61,6 +62,7 @@ nlohmann::json trial_json(const studies::DecelTrial& t) {
             {"vd_true_m_s", num(t.vd_true_m_s)},
             {"ratio_true", num(t.ratio_true())},
             {"a0_m_s2", num(r.a0_m_s2)},
+            {"gain_ratio", num(r.gain_ratio)},
             {"a0_true_m_s2", num(t.a0_true_m_s2)},
             {"lag1_s", num(t.lag1_s)},
             {"lag2_s", num(t.lag2_s)},
@@ -154,6 +156,7 @@ Command add_decel_command(CLI::App& app, const CommonOptions& common) {
       ->check(CLI::Range(1.0, 1e5))
       ->capture_default_str();
   add_campaign_options(sub, args->common);
+  add_plant_option(sub, args->common);
 
   auto run = [args, &common]() {
     const auto strategies = parse_strategies(args->strategy);
@@ -173,6 +176,7 @@ Command add_decel_command(CLI::App& app, const CommonOptions& common) {
     j["threads"] =
         studies::worker_count(args->common.threads, static_cast<std::size_t>(args->trials));
     j["setup"] = setup_json(setup);
+    if (!args->common.plant.empty()) j["plant"] = args->common.plant;
     report_campaigns(campaigns, std::move(j), args->common, campaign_json, print_text,
                      [&](const std::vector<Campaign>& cs) {
                        return plot_script(cs, *args, args->common.plot_path);

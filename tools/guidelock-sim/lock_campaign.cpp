@@ -145,6 +145,7 @@ Command add_lock_command(CLI::App& app, const CommonOptions& common) {
       ->check(CLI::Range(1.0, 1e5))
       ->capture_default_str();
   add_campaign_options(sub, args->common);
+  add_plant_option(sub, args->common);
 
   auto run = [args, &common]() {
     const auto strategies = parse_strategies(args->strategy);
@@ -164,6 +165,7 @@ Command add_lock_command(CLI::App& app, const CommonOptions& common) {
     j["threads"] =
         studies::worker_count(args->common.threads, static_cast<std::size_t>(args->locks));
     j["setup"] = setup_json(setup);
+    if (!args->common.plant.empty()) j["plant"] = args->common.plant;
     report_campaigns(campaigns, std::move(j), args->common, campaign_json, print_text,
                      [&](const std::vector<Campaign>& cs) {
                        return plot_script(cs, *args, args->common.plot_path);

@@ -231,11 +231,15 @@ Command add_montecarlo_command(CLI::App& app, const CommonOptions& common) {
           lo == hi ? std::vector<double>{lo}
                    : sim::log_space(lo, hi, std::max(3, a.sweep ? a.systematic_points : 3));
       if (!a.no_systematic) {
-        rows = sim::velocity_sweep(setup.cavity, setup.controller.options, speeds, a.common.seed);
-        // The second passage happens with the tau1 force on.
+        // The closed loop's passages happen under its forces: the tau1 force starts at the
+        // first crossing and flips at the second (sim::PassageForce).
+        const lock::ControllerOptions& o = setup.controller.options;
+        rows = closed ? sim::velocity_sweep(setup.cavity, o, speeds, a.common.seed, 3, true,
+                                            sim::first_passage_force(o))
+                      : sim::velocity_sweep(setup.cavity, o, speeds, a.common.seed);
         if (closed)
-          rows2 = sim::velocity_sweep(setup.cavity, setup.controller.options, speeds, a.common.seed,
-                                      3, true, a_act);
+          rows2 = sim::velocity_sweep(setup.cavity, o, speeds, a.common.seed, 3, true,
+                                      sim::second_passage_force(o));
       }
       if (closed && !a.a0_sigma_given) a0_sigma = simulator_a0_sigma(setup, a.common.seed);
       if (closed && !a.v_error_given) v_error = estimator_scatter(setup, speeds, a.common.seed);

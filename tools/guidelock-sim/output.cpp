@@ -62,17 +62,72 @@ void add_campaign_options(CLI::App* sub, CampaignArgs& args) {
 studies::StudySetup campaign_setup(const std::string& config_path, const CampaignArgs& args) {
   studies::SetupOptions o;
   o.calibration = parse_calibration(args.calibration);
+  std::vector<PlantChange> changes;
+  for (const auto& t : args.plant) changes.push_back(parse_plant_change(t));
   // The whole guidelockd configuration: the study runs what the daemon would run with it.
   daemon::DaemonConfig c;
   if (!config_path.empty()) {
     const ConfigErrors errors = daemon::load_config_file(config_path, c);
     if (!errors.empty()) throw std::runtime_error(config_path + ": " + join_errors(errors));
   }
-  return studies::make_setup(c, o);
+  studies::StudySetup s = studies::make_setup(c, o);
+  if (!changes.empty()) s.cavity = changed_plant(s.cavity, changes, "--plant");
+  return s;
+}
+
+PlantChange parse_plant_change(const std::string& text) {
+  const auto eq = text.find('=');
+  if (eq == std::string::npos || eq == 0) {
+    throw std::invalid_argument(
+        fmt::format("--plant '{}': expected KEY=VALUE or KEY*=FACTOR with a [sim] key", text));
+  }
+  PlantChange c;
+  c.relative = text[eq - 1] == '*';
+  c.key = text.substr(0, c.relative ? eq - 1 : eq);
+  const std::string number = text.substr(eq + 1);
+  if (find_param(sim::cavity_params(), c.key) == nullptr) {
+    throw std::invalid_argument(fmt::format(
+        "--plant '{}': '{}' is not a [sim] key (see guidelockd --print-config)", text, c.key));
+  }
+  char* end = nullptr;
+  errno = 0;
+  c.value = std::strtod(number.c_str(), &end);
+  if (number.empty() || end != number.c_str() + number.size() || errno != 0) {
+    throw std::invalid_argument(fmt::format("--plant '{}': '{}' is not a number", text, number));
+  }
+  return c;
+}
+
+sim::CavityOptions changed_plant(const sim::CavityOptions& nominal,
+                                 const std::vector<PlantChange>& changes, const std::string& name) {
+  sim::CavityOptions o = nominal;
+  for (const PlantChange& c : changes) {
+    const auto* p = find_param(sim::cavity_params(), c.key);
+    const double value = c.relative ? get_param(nominal, *p) * c.value : c.value;
+    if (auto e = set_param(o, *p, value)) {
+      throw std::invalid_argument(fmt::format("plant '{}': {}: {}", name, e->key, e->message));
+    }
+  }
+  const ConfigErrors errors = sim::validate(o);
+  if (!errors.empty()) {
+    throw std::invalid_argument(fmt::format("plant '{}': {}", name, join_errors(errors)));
+  }
+  return o;
+}
+
+void add_plant_option(CLI::App* sub, CampaignArgs& args) {
+  sub->add_option("--plant", args.plant,
+                  "run on a plant set apart from the controller's model: [sim] KEY=VALUE or "
+                  "KEY*=FACTOR (repeatable); the controller stays configured for the plant "
+                  "without them");
 }
 
 nlohmann::json num(double v) {
   return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr);
+}
+
+nlohmann::json curve_json(const lock::VelocityCurve& c) {
+  return {{"c", c.c}, {"t_range", {c.t_lo, c.t_hi}}};
 }
 
 nlohmann::json setup_json(const studies::StudySetup& s) {
@@ -96,8 +151,8 @@ nlohmann::json setup_json(const studies::StudySetup& s) {
                      {"pendulum_hz", c.pendulum_hz},
                      {"pendulum_q", c.pendulum_q},
                      {"actuator_pole_hz", c.actuator_pole_hz},
-                     {"curve1", {c.curve1_c0, c.curve1_c1, c.curve1_c2, c.curve1_c3}},
-                     {"curve2", {c.curve2_c0, c.curve2_c1, c.curve2_c2, c.curve2_c3}},
+                     {"curve1", curve_json(lock::first_passage_curve(c))},
+                     {"curve2", curve_json(lock::second_passage_curve(c))},
                      {"max_speed_m_s", c.max_speed_m_s},
                      {"max_sequence_s", c.max_sequence_s},
                      {"engage_threshold", c.engage_threshold},

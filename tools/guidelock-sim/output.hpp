@@ -25,7 +25,29 @@ struct CampaignArgs {
   int threads = 0;
   std::string calibration = "fit";
   bool no_progress = false;
+  // [sim] changes of the plant the trials run on, the controller configured for the plant
+  // without them (decel and lock --plant; robustness has its grid).
+  std::vector<std::string> plant;
 };
+
+// One change of the plant: a [sim] key and the factor it is multiplied by (relative to the
+// nominal plant) or the value it is set to.
+struct PlantChange {
+  std::string key;
+  double value = 0.0;
+  bool relative = false;  // value multiplies the nominal
+};
+
+// "KEY=VALUE" or "KEY*=FACTOR" -> a change of the [sim] key; throws std::invalid_argument naming
+// what is wrong.
+PlantChange parse_plant_change(const std::string& text);
+
+// The nominal plant with the changes, validated; throws std::invalid_argument naming `name`.
+sim::CavityOptions changed_plant(const sim::CavityOptions& nominal,
+                                 const std::vector<PlantChange>& changes, const std::string& name);
+
+// --plant KEY=VALUE|KEY*=FACTOR (repeatable) into args.plant.
+void add_plant_option(CLI::App* sub, CampaignArgs& args);
 
 // CLI11 check of a --plot path: its file (or else its directory) is writable.
 const CLI::Validator& writable_file();
@@ -34,7 +56,8 @@ const CLI::Validator& writable_file();
 void add_campaign_options(CLI::App* sub, CampaignArgs& args);
 
 // The setup for `args` from the guidelockd configuration file `config_path` (all sections;
-// empty: defaults), see studies::make_setup.
+// empty: defaults), see studies::make_setup; with args.plant, the plant changed after the
+// controller was configured for it.
 studies::StudySetup campaign_setup(const std::string& config_path, const CampaignArgs& args);
 
 // NaN and infinity are not JSON: null instead.

@@ -23,17 +23,9 @@
 namespace gl::tools {
 namespace {
 
-// One plant: [sim] keys and the factor each is multiplied by (relative to the nominal plant)
-// or the value it is set to.
-struct Change {
-  std::string key;
-  double value = 0.0;
-  bool relative = false;  // value multiplies the nominal
-};
-
 struct Cell {
   std::string name;
-  std::vector<Change> changes;
+  std::vector<PlantChange> changes;
 };
 
 // The grid: pendulum frequency +-10 %, Q 5 and 30, actuator strength +-5 %, seismic level
@@ -48,48 +40,6 @@ std::vector<Cell> default_cells() {
           {"a_act x1.05", {{"actuator_N_per_V", 1.05, true}}},
           {"seismic x0.5", {{"seismic_velocity_rms_m_s", 0.5, true}}},
           {"seismic x2", {{"seismic_velocity_rms_m_s", 2.0, true}}}};
-}
-
-// "KEY=VALUE" or "KEY*=FACTOR" -> a change of the [sim] key; throws std::invalid_argument naming
-// what is wrong.
-Change parse_change(const std::string& text) {
-  const auto eq = text.find('=');
-  if (eq == std::string::npos || eq == 0) {
-    throw std::invalid_argument(
-        fmt::format("--plant '{}': expected KEY=VALUE or KEY*=FACTOR with a [sim] key", text));
-  }
-  Change c;
-  c.relative = text[eq - 1] == '*';
-  c.key = text.substr(0, c.relative ? eq - 1 : eq);
-  const std::string number = text.substr(eq + 1);
-  if (find_param(sim::cavity_params(), c.key) == nullptr) {
-    throw std::invalid_argument(fmt::format(
-        "--plant '{}': '{}' is not a [sim] key (see guidelockd --print-config)", text, c.key));
-  }
-  char* end = nullptr;
-  errno = 0;
-  c.value = std::strtod(number.c_str(), &end);
-  if (number.empty() || end != number.c_str() + number.size() || errno != 0) {
-    throw std::invalid_argument(fmt::format("--plant '{}': '{}' is not a number", text, number));
-  }
-  return c;
-}
-
-// The nominal plant with the cell's changes, validated; throws std::invalid_argument.
-sim::CavityOptions plant_for(const sim::CavityOptions& nominal, const Cell& cell) {
-  sim::CavityOptions o = nominal;
-  for (const Change& c : cell.changes) {
-    const auto* p = find_param(sim::cavity_params(), c.key);
-    const double value = c.relative ? get_param(nominal, *p) * c.value : c.value;
-    if (auto e = set_param(o, *p, value)) {
-      throw std::invalid_argument(fmt::format("plant '{}': {}: {}", cell.name, e->key, e->message));
-    }
-  }
-  const ConfigErrors errors = sim::validate(o);
-  if (!errors.empty()) {
-    throw std::invalid_argument(fmt::format("plant '{}': {}", cell.name, join_errors(errors)));
-  }
-  return o;
 }
 
 struct RobustnessArgs {
@@ -136,7 +86,7 @@ Command add_robustness_command(CLI::App& app, const CommonOptions& common) {
     } else {
       Cell custom{"", {}};
       for (const auto& t : args->plant) {
-        custom.changes.push_back(parse_change(t));
+        custom.changes.push_back(parse_plant_change(t));
         custom.name += (custom.name.empty() ? "" : ", ") + t;
       }
       cells = {{"nominal", {}}, custom};
@@ -146,7 +96,8 @@ Command add_robustness_command(CLI::App& app, const CommonOptions& common) {
     std::vector<studies::StudySetup> setups;
     for (const Cell& c : cells) {
       studies::StudySetup s = nominal;
-      s.cavity = plant_for(nominal.cavity, c);  // every plant checked before anything runs
+      s.cavity = changed_plant(nominal.cavity, c.changes,
+                               c.name);  // every plant checked before anything runs
       setups.push_back(std::move(s));
     }
     nlohmann::json rows = nlohmann::json::array();
@@ -158,7 +109,7 @@ Command add_robustness_command(CLI::App& app, const CommonOptions& common) {
                 setups[i], studies::LockOptions{st, args->ratio, args->max_time_s}, seed);
           });
       nlohmann::json changes = nlohmann::json::object();
-      for (const Change& c : cells[i].changes) {
+      for (const PlantChange& c : cells[i].changes) {
         const auto* p = find_param(sim::cavity_params(), c.key);
         changes[c.key] = get_param(setups[i].cavity, *p);
       }

@@ -136,28 +136,41 @@ Command add_calibrate_velocity_command(CLI::App& app, const CommonOptions& commo
     const auto cavity = load_sim_options(common.config_path);
     const auto lock = load_lock_options(common.config_path);
     const auto fit = sim::calibrate_velocity(cavity, lock, a->v_min, a->v_max, a->speeds, a->seed);
-    // The model strategy's curves, for first passages and for second ones under the tau1 force.
-    const auto curve1 = sim::calibrate_velocity_curve(
-        cavity, lock, sim::kCurveMin_m_s, sim::kCurveMax_m_s, sim::kCurveSpeeds, a->seed, 0.0);
-    const auto curve2 =
-        sim::calibrate_velocity_curve(cavity, lock, sim::kCurveMin_m_s, sim::kCurveMax_m_s,
-                                      sim::kCurveSpeeds, a->seed, lock.a_act_m_s2);
+    // The model strategy's curves, for first passages and for second ones, under the forces
+    // the controller applies there: through the actuator and the loop's latency as guidelockd
+    // derives them for this configuration.
+    const lock::ControllerOptions derived =
+        campaign_setup(common.config_path, CampaignArgs{}).controller.options;
+    const auto curve1 = sim::calibrate_velocity_curve(cavity, derived, sim::kCurveMin_m_s,
+                                                      sim::kCurveMax_m_s, sim::kCurveSpeeds,
+                                                      a->seed, sim::first_passage_force(derived));
+    const auto curve2 = sim::calibrate_velocity_curve(cavity, derived, sim::kCurveMin_m_s,
+                                                      sim::kCurveMax_m_s, sim::kCurveSpeeds,
+                                                      a->seed, sim::second_passage_force(derived));
     const auto curve_keys = [](const char* name, const sim::VelocityCurveFit& f) {
-      return fmt::format("{0}_c0 = {1:.6g}\n{0}_c1 = {2:.6g}\n{0}_c2 = {3:.6g}\n{0}_c3 = {4:.6g}\n",
-                         name, f.curve.c[0], f.curve.c[1], f.curve.c[2], f.curve.c[3]);
+      std::string keys;
+      for (int k = 0; k < lock::VelocityCurve::kTerms; ++k)
+        keys += fmt::format("{}_c{} = {:.9g}\n", name, k, f.curve.c[k]);
+      return keys + fmt::format("{0}_t_lo = {1:.9g}\n{0}_t_hi = {2:.9g}\n", name, f.curve.t_lo,
+                                f.curve.t_hi);
     };
+    // What the actuator's gain measurement weighs one velocity estimate with (as guidelockd
+    // derives it on the sim backend): the curves' largest residual.
+    const double velocity_error =
+        std::clamp(std::max(curve1.max_abs_error, curve2.max_abs_error), 1e-4, 0.2);
     const std::string snippet = fmt::format(
         "# Velocity estimator calibration (guidelock-sim calibrate-velocity --v-min {:g} "
         "--v-max {:g} --speeds {} --seed {})\n# rms error {:.2f} %, largest {:.2f} % over the "
         "fitted range\n[lock]\ngamma = {:.4f}\nvelocity_scale = {:.4f}\ncrossing_lag = "
         "{:.4g}\ncrossing_lag_slope = {:.4g}\n"
-        "# The model strategy's velocity curves over {:g}-{:g} um/s: rms error {:.2f} % (first "
-        "passages), {:.2f} % (second, a_act = {:g} m/s^2 on)\n{}{}",
+        "# The model strategy's velocity curves over {:g}-{:g} um/s: rms error {:.3f} % (first "
+        "passages), {:.3f} % (second, a_act = {:g} m/s^2 on); largest {:.3f} %\n{}{}"
+        "velocity_error = {:.3g}\n",
         a->v_min, a->v_max, a->speeds, a->seed, 100 * fit.rms_error, 100 * fit.max_abs_error,
         fit.gamma, fit.scale, fit.crossing_lag_s, fit.crossing_lag_slope_s,
         sim::kCurveMin_m_s * 1e6, sim::kCurveMax_m_s * 1e6, 100 * curve1.rms_error,
-        100 * curve2.rms_error, lock.a_act_m_s2, curve_keys("curve1", curve1),
-        curve_keys("curve2", curve2));
+        100 * curve2.rms_error, derived.a_act_m_s2, 100 * velocity_error,
+        curve_keys("curve1", curve1), curve_keys("curve2", curve2), velocity_error);
     if (a->json) {
       std::cout << nlohmann::json{{"gamma", fit.gamma},
                                   {"velocity_scale", fit.scale},
@@ -167,11 +180,15 @@ Command add_calibrate_velocity_command(CLI::App& app, const CommonOptions& commo
                                   {"crossing_lag_slope_s", fit.crossing_lag_slope_s},
                                   {"curve1",
                                    {{"c", curve1.curve.c},
+                                    {"t_range", {curve1.curve.t_lo, curve1.curve.t_hi}},
                                     {"rms_error", curve1.rms_error},
+                                    {"max_abs_error", curve1.max_abs_error},
                                     {"degree", curve1.degree}}},
                                   {"curve2",
                                    {{"c", curve2.curve.c},
+                                    {"t_range", {curve2.curve.t_lo, curve2.curve.t_hi}},
                                     {"rms_error", curve2.rms_error},
+                                    {"max_abs_error", curve2.max_abs_error},
                                     {"degree", curve2.degree}}},
                                   {"rows", rows_json(fit.rows)}}
                        .dump(2)
