@@ -4,6 +4,7 @@
 
 #include <fmt/format.h>
 
+#include <algorithm>
 #include <charconv>
 #include <cmath>
 #include <random>
@@ -127,6 +128,14 @@ CommandOutcome Client::send(const CommandSpec& spec, std::chrono::milliseconds t
   }
   const auto n = static_cast<std::uint32_t>(settings.size());
   c.settings = {n, n, settings.data(), false};
+  // What remains of the wait after discovery is what the command gets.
+  const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(
+      deadline - std::chrono::steady_clock::now());
+  const auto valid_until =
+      spec.valid_until.value_or(command_deadline(std::chrono::system_clock::now(), left));
+  c.valid_until_ns = static_cast<std::uint64_t>(std::max<std::int64_t>(
+      1, std::chrono::duration_cast<std::chrono::nanoseconds>(valid_until.time_since_epoch())
+             .count()));
 
   const auto sent = std::chrono::steady_clock::now();
   const dds_return_t rc = commands_.write(c);
@@ -153,14 +162,26 @@ CommandOutcome Client::send(const CommandSpec& spec, std::chrono::milliseconds t
   }
   if (!out.final) {
     out.exit = kTimeout;
-    out.message = fmt::format("no answer from cavity '{}' within {:.1f} s{}", cavity_,
-                              std::chrono::duration<double>(timeout).count(),
-                              out.accepted ? " (the command was accepted, not completed)" : "");
+    out.message = out.accepted
+                      ? fmt::format(
+                            "no answer from cavity '{}' within {:.1f} s: the command was accepted "
+                            "but its completion was not seen; check `guidelockctl status`",
+                            cavity_, std::chrono::duration<double>(timeout).count())
+                      : fmt::format(
+                            "no answer from cavity '{}' within {:.1f} s; the daemon will not "
+                            "execute this command after its deadline, which has passed",
+                            cavity_, std::chrono::duration<double>(timeout).count());
   } else if (out.final->status == gl_msg_REJECTED) {
     out.exit = kRejected;
     out.message = "rejected: " + out.final->reason;
   }
   return out;
+}
+
+std::chrono::system_clock::time_point command_deadline(std::chrono::system_clock::time_point sent,
+                                                       std::chrono::milliseconds timeout) {
+  const auto margin = std::min<std::chrono::milliseconds>(timeout / 5, std::chrono::seconds(1));
+  return sent + timeout - margin;
 }
 
 std::string command_fit_error(const CommandSpec& spec) {

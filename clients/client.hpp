@@ -42,7 +42,16 @@ struct CommandSpec {
   std::string mode;                                      // ARM
   double ratio = NAN;                                    // ARM; NaN: the daemon's default
   std::vector<std::pair<std::string, double>> settings;  // SET_PARAMETERS
+  // The deadline the command carries (Command.valid_until_ns); by default the client's own,
+  // set by send() from its timeout.
+  std::optional<std::chrono::system_clock::time_point> valid_until;
 };
+
+// The deadline send() gives a command it waits `timeout` for: the daemon executes nothing
+// after it, and it comes early enough (a fifth of the wait, at most 1 s) that an acceptance
+// just before it still reaches the client.
+std::chrono::system_clock::time_point command_deadline(std::chrono::system_clock::time_point sent,
+                                                       std::chrono::milliseconds timeout);
 
 struct CommandOutcome {
   int exit = kOk;

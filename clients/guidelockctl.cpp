@@ -3,7 +3,8 @@
 //   guidelockctl [--cavity NAME] [--timeout S] [--secure DIR] COMMAND ...
 //
 // Exit codes: 0 success, 2 usage error or unusable --secure files (nothing sent), 3 rejected by
-// the daemon, 4 timeout (daemon found, no answer in time), 5 no daemon for the cavity, 6 DDS
+// the daemon, 4 timeout (daemon found, no answer in time; the command carried a deadline before
+// it, after which the daemon does not execute it), 5 no daemon for the cavity, 6 DDS
 // error, 7 not permitted by DDS Security (this identity's permissions do not grant the topic),
 // 8 (status) the RT loop is stalled, 9 the output could not be written (telemetry --csv).
 #include <fmt/format.h>

@@ -5,6 +5,7 @@
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <cstring>
 #include <filesystem>
@@ -352,6 +353,22 @@ void DdsBridge::handle(const gl_msg_Command& c) {
     ack(client, c.correlation, gl_msg_REJECTED, why, status.state, status.config_revision);
   };
 
+  // The client's deadline (see the IDL): past it, the client has given up and reported a
+  // timeout; executing the command now would act behind its back.
+  const auto expired = [&]() -> std::optional<std::string> {
+    if (c.valid_until_ns == 0) return std::nullopt;
+    const auto now = std::chrono::duration_cast<std::chrono::nanoseconds>(
+                         std::chrono::system_clock::now().time_since_epoch())
+                         .count();
+    const auto late = static_cast<double>(now) - static_cast<double>(c.valid_until_ns);
+    if (!(late > 0.0)) return std::nullopt;
+    return fmt::format(
+        "expired: taken {:.3f} s after the deadline the client set; nothing was done (the client "
+        "stopped waiting at its deadline; across hosts the deadline assumes clocks that agree)",
+        late * 1e-9);
+  };
+  if (const auto why = expired()) return reject(*why);
+
   rt::Command cmd;
   cmd.id = next_id_++;
   Pending p;
@@ -432,6 +449,7 @@ void DdsBridge::handle(const gl_msg_Command& c) {
         }
       }
       if (!errors.empty()) return reject("nothing was changed: " + join_errors(errors));
+      if (const auto why = expired()) return reject(*why);  // settling can take 200 ms
       cmd.kind = rt::CommandKind::kApplyConfig;
       p.has_config = true;
       p.lock_options = l;

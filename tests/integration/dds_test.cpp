@@ -380,6 +380,29 @@ TEST(Dds, ARepeatedCorrelationIdIsAcknowledgedButNotExecutedTwice) {
   EXPECT_DOUBLE_EQ(p["parameters"]["ratio"]["value"].get<double>(), 0.2);
 }
 
+// A command the daemon takes after the deadline its client set (the client gave up waiting and
+// told its user so) is rejected as expired and not executed; the client's own deadline leaves
+// an ordinary command all the time it needs.
+TEST(Dds, ACommandPastItsClientsDeadlineIsRejectedAndNotExecuted) {
+  Daemon d(cavity_name("expired"));
+  gl::client::Client client(d.cavity, "late-client");
+  gl::client::CommandSpec set;
+  set.kind = gl_msg_SET_PARAMETERS;
+  set.settings = {{"ratio", 0.25}};
+  set.valid_until = std::chrono::system_clock::now() - 2s;
+  const auto late = client.send(set, 10s);
+  ASSERT_TRUE(late.final.has_value()) << late.message;
+  EXPECT_EQ(late.final->status, gl_msg_REJECTED);
+  EXPECT_NE(late.final->reason.find("expired"), std::string::npos) << late.final->reason;
+  EXPECT_NE(late.final->reason.find("nothing was done"), std::string::npos) << late.final->reason;
+  const json before = params_of(d.cavity);
+  EXPECT_NE(before["parameters"]["ratio"]["value"].get<double>(), 0.25) << before.dump();
+  set.valid_until.reset();  // the client's own deadline: 10 s less a second from now
+  const auto ok = client.send(set, 10s);
+  ASSERT_EQ(ok.exit, 0) << ok.message;
+  EXPECT_DOUBLE_EQ(params_of(d.cavity)["parameters"]["ratio"]["value"].get<double>(), 0.25);
+}
+
 // Two sets written back to back (as two commissioners might): both reach the command thread
 // together, and the second must be built on the first, not on the revision both saw.
 TEST(Dds, TwoSetsInFlightAreBothApplied) {

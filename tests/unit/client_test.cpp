@@ -86,3 +86,17 @@ TEST(ClientCavityName, OnlyWhatTheDaemonAcceptsAndTheTopicKeyHolds) {
 }
 
 }  // namespace
+
+namespace {
+
+// The deadline a command carries comes before the client stops waiting: by a fifth of the wait,
+// at most a second, so an acceptance just before it still arrives in time.
+TEST(ClientCommandDeadline, ComesBeforeTheClientStopsWaiting) {
+  using namespace std::chrono_literals;
+  const std::chrono::system_clock::time_point t0{std::chrono::seconds(1'000'000)};
+  EXPECT_EQ(gl::client::command_deadline(t0, 5000ms), t0 + 4000ms);
+  EXPECT_EQ(gl::client::command_deadline(t0, 1000ms), t0 + 800ms);
+  EXPECT_EQ(gl::client::command_deadline(t0, 60000ms), t0 + 59000ms);
+}
+
+}  // namespace
