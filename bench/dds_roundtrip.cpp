@@ -39,6 +39,7 @@
 #include <nlohmann/json.hpp>
 
 #include "clients/client.hpp"
+#include "config/version.hpp"
 #include "tests/integration/support/process.hpp"
 
 namespace {
@@ -191,8 +192,16 @@ int main(int argc, char** argv) {
         return 2;
       }
       g_rt_cpu = cpu;
+    } else if (a == "--version") {
+      std::cout << gl::version_line("dds-roundtrip") << "\n";
+      return 0;
+    } else if (a == "--help" || a == "-h") {
+      std::cout << "dds-roundtrip: command round trips and telemetry rates against a guidelockd it "
+                   "starts (default: the one built alongside); prints one JSON object\n"
+                   "usage: dds-roundtrip [--rt-cpu N (-1: no pinning)] [--version] [GUIDELOCKD]\n";
+      return 0;
     } else if (a.rfind("--", 0) == 0) {
-      std::cerr << "usage: dds-roundtrip [--rt-cpu N (-1: no pinning)] [GUIDELOCKD]\n";
+      std::cerr << "usage: dds-roundtrip [--rt-cpu N (-1: no pinning)] [--version] [GUIDELOCKD]\n";
       return 2;
     } else {
       daemon = a;

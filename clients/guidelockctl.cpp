@@ -26,6 +26,7 @@
 #include <thread>
 
 #include "clients/client.hpp"
+#include "config/version.hpp"
 
 namespace {
 
@@ -55,6 +56,7 @@ json status_json(const gl_msg_Status& s) {
       {"cavity", s.cavity},
       {"host", s.host},
       {"pid", s.pid},
+      {"version", s.version},
       {"rt_alive", s.rt_alive},
       {"rt_stalled_s", s.rt_stalled_s},
       {"state", s.state},
@@ -106,12 +108,14 @@ std::string status_line(const gl_msg_Status& s) {
   return stalled + fmt::format(
                        "{}: {}{} strategy {} D={:g} mode {} | attempts {} locks {} losses {} | "
                        "loop p99 {:.1f} "
-                       "us max {:.1f} us, overruns {}, missed {} | backend {} ({}) | rev {}",
+                       "us max {:.1f} us, overruns {}, missed {} | backend {} ({}) | rev {} | "
+                       "guidelockd {}",
                        s.cavity, s.state,
                        s.safe_state ? " (safe state, fault " + std::string(s.fault) + ")" : "",
                        s.strategy, s.ratio, s.mode, s.attempts, s.locks, s.lock_losses,
                        s.loop.wake_latency_p99_us, s.loop.wake_latency_max_us, s.loop.overruns,
-                       s.loop.missed_blocks, s.backend, s.backend_health, s.param_revision);
+                       s.loop.missed_blocks, s.backend, s.backend_health, s.param_revision,
+                       s.version[0] ? s.version : "of unknown version");
 }
 
 json event_json(const gl_msg_LockEvent& e) {
@@ -458,6 +462,7 @@ int main(int argc, char** argv) {
       "Exit codes: 0 ok, 2 usage or unusable --secure files (nothing sent), 3 rejected, "
       "4 timeout, 5 no daemon, 6 DDS error, 7 not permitted by DDS Security, 8 (status) the "
       "daemon's RT loop is stalled, 9 the output could not be written (telemetry --csv)."};
+  app.set_version_flag("--version", gl::version_line("guidelockctl"));
   std::string cavity = "arm1";
   double timeout_s = 5.0;
   app.add_option("--cavity", cavity, "cavity name (the daemon's --cavity)")->capture_default_str();

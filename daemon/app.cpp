@@ -1,4 +1,5 @@
 #include "daemon/app.hpp"
+#include "config/version.hpp"
 
 #include <signal.h>
 
@@ -254,6 +255,7 @@ int refuse_if_served(const DaemonConfig& c) {
 }
 
 int run_daemon(const CliOptions& cli) {
+  spdlog::info("{} starting (pid {})", version_line("guidelockd"), ::getpid());
   // Configuration, the check for another daemon of this cavity, backend, then the loop.
   DaemonConfig config = load_daemon_config(cli);
   if (const int rc = refuse_if_served(config); rc != 0) return rc;

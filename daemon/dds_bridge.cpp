@@ -1,4 +1,5 @@
 #include "daemon/dds_bridge.hpp"
+#include "config/version.hpp"
 
 #include <unistd.h>
 
@@ -631,6 +632,7 @@ void DdsBridge::publish_status(const rt::LoopStatus& s) {
   dds::set_string(st.cavity, options_.cavity);
   dds::set_string(st.host, host_);
   st.pid = static_cast<std::uint32_t>(::getpid());
+  dds::set_string(st.version, fmt::format("{} (git {})", version(), git_revision()));
   dds::set_string(st.state, lock::to_string(s.state));
   dds::set_string(st.strategy, lock::to_string(s.strategy));
   dds::set_string(st.mode, lock::to_string(s.mode));

@@ -16,6 +16,7 @@
 #include <spdlog/spdlog.h>
 #include <CLI/CLI.hpp>
 
+#include "config/version.hpp"
 #include "daemon/app.hpp"
 
 namespace {
@@ -83,6 +84,7 @@ int main(int argc, char** argv) {
   init_logging();
 
   CLI::App app{"guidelockd: guided lock acquisition of a suspended optical cavity"};
+  app.set_version_flag("--version", gl::version_line("guidelockd"));
   gl::daemon::CliOptions cli;
   std::string check_path;
   double latency_s = 0.0;

@@ -380,6 +380,24 @@ TEST(Dds, ARepeatedCorrelationIdIsAcknowledgedButNotExecutedTwice) {
   EXPECT_DOUBLE_EQ(p["parameters"]["ratio"]["value"].get<double>(), 0.2);
 }
 
+// Every program says what it is (--version) and the daemon's Status carries the same version,
+// so an operator can tell which build serves a cavity. The git revision is whatever this build
+// was made from; it is checked for its shape, not for a value.
+TEST(Dds, TheDaemonAndItsClientNameTheirVersionAndTheStatusCarriesIt) {
+  const auto daemon_version = run(kDaemon, {"--version"}, 10s);
+  ASSERT_EQ(daemon_version.code, 0) << daemon_version.err;
+  const std::string prefix = "guidelockd ";
+  ASSERT_EQ(daemon_version.out.rfind(prefix, 0), 0u) << daemon_version.out;
+  const std::string version =
+      daemon_version.out.substr(prefix.size(), daemon_version.out.find('\n') - prefix.size());
+  EXPECT_NE(version.find(" (git "), std::string::npos) << version;
+  const auto ctl_version = run(kCtl, {"--version"}, 10s);
+  ASSERT_EQ(ctl_version.code, 0) << ctl_version.err;
+  EXPECT_EQ(ctl_version.out, "guidelockctl " + version + "\n");
+  Daemon d(cavity_name("version"));
+  EXPECT_EQ(status_of(d.cavity)["version"], version);
+}
+
 // A command the daemon takes after the deadline its client set (the client gave up waiting and
 // told its user so) is rejected as expired and not executed; the client's own deadline leaves
 // an ordinary command all the time it needs.

@@ -8,6 +8,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <regex>
 #include <string>
 #include <vector>
 
@@ -87,6 +88,13 @@ TEST(GuidelockSimCli, VelocitySweepCoversPointTwoToTwelveMicronsPerSecond) {
   EXPECT_LT(fast["t_peak_ratio"].get<double>(), rows.front()["t_peak_ratio"].get<double>());
 }
 
+TEST(GuidelockSimCli, VersionNamesTheProgramTheReleaseAndTheRevision) {
+  const auto r = run(kSim, {"--version"}, std::chrono::seconds(10));
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_TRUE(std::regex_match(r.out, std::regex(R"(guidelock-sim \d+\.\d+\.\d+ \(git \S+\)\n)")))
+      << r.out;
+}
+
 TEST(GuidelockSimCli, CalibrateVelocityWritesALockSnippetGuidelockdAccepts) {
   const std::string snippet = temp_path("calibration.toml");
   const auto r = run(kSim, {"calibrate-velocity", "--speeds", "8", "--output", snippet},
@@ -100,6 +108,10 @@ TEST(GuidelockSimCli, CalibrateVelocityWritesALockSnippetGuidelockdAccepts) {
   char gamma[32];
   std::snprintf(gamma, sizeof gamma, "gamma = %.4f", fit["gamma"].get<double>());
   EXPECT_NE(text.find(gamma), std::string::npos) << text;
+  // The model strategy's curves come whole (coefficients and the range they hold over) with
+  // the accuracy the actuator's gain measurement weighs them by.
+  for (const char* key : {"curve1_c7 = ", "curve1_t_lo = ", "curve2_t_hi = ", "velocity_error = "})
+    EXPECT_NE(text.find(key), std::string::npos) << key << " in\n" << text;
   // The daemon reads it as a configuration file (the whole check, servo design included).
   const auto check = run(kDaemon, {"--check-config", snippet}, std::chrono::seconds(60));
   EXPECT_EQ(check.code, 0) << check.out << check.err;

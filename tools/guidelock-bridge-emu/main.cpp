@@ -43,6 +43,7 @@
 #include <CLI/CLI.hpp>
 
 #include "config/toml_config.hpp"
+#include "config/version.hpp"
 #include "daemon/config.hpp"
 #include "rt/clock.hpp"
 #include "rt/sim/sim_backend.hpp"
@@ -164,6 +165,7 @@ void print_lock_config(const gl::sim::CavityOptions& sim, int seed) {
 
 int main(int argc, char** argv) {
   CLI::App app{"guidelock-bridge-emu: the DSK6713IF bridge, emulated over a pty"};
+  app.set_version_flag("--version", gl::version_line("guidelock-bridge-emu"));
   std::string config_path, device, link;
   int seed = 1;
   double duration = 0.0;

@@ -6,10 +6,12 @@
 
 #include <CLI/CLI.hpp>
 
+#include "config/version.hpp"
 #include "tools/guidelock-sim/commands.hpp"
 
 int main(int argc, char** argv) {
   CLI::App app{"guidelock-sim: studies on the simulated suspended cavity"};
+  app.set_version_flag("--version", gl::version_line("guidelock-sim"));
   gl::tools::CommonOptions common;
   app.add_option("--config", common.config_path,
                  "guidelockd configuration file (TOML); the studies read its [sim], [lock], "
