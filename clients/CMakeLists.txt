@@ -4,7 +4,7 @@ target_include_directories(gl_client PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(gl_client PUBLIC gl_idl gl_version fmt::fmt)
 
 add_executable(guidelockctl guidelockctl.cpp)
-target_link_libraries(guidelockctl PRIVATE gl_client CLI11::CLI11 nlohmann_json::nlohmann_json)
+target_link_libraries(guidelockctl PRIVATE gl_client gl_lock CLI11::CLI11 nlohmann_json::nlohmann_json)
 install(TARGETS guidelockctl RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 
 # The client's local checks (no participant).

@@ -27,6 +27,7 @@
 
 #include "clients/client.hpp"
 #include "config/version.hpp"
+#include "lock/types.hpp"
 
 namespace {
 
@@ -138,7 +139,14 @@ json event_json(const gl_msg_LockEvent& e) {
               {"t_start_s", number(e.t_start_s)},
               {"t_second_s", number(e.t_second_s)},
               {"t_engage_s", number(e.t_engage_s)},
-              {"t_end_s", number(e.t_end_s)}};
+              {"t_end_s", number(e.t_end_s)},
+              {"gain_ratio", number(e.gain_ratio)}};
+}
+
+// One value of an attempt record, scaled and formatted, or "-" where the attempt did not get
+// that far (NaN in the record).
+std::string value_or_dash(double v, double scale, const char* spec) {
+  return std::isfinite(v) ? fmt::format(fmt::runtime(spec), v * scale) : std::string("-");
 }
 
 std::string event_line(const gl_msg_LockEvent& e) {
@@ -148,13 +156,28 @@ std::string event_line(const gl_msg_LockEvent& e) {
                               e.ratio, e.outcome);
   const std::string outcome(e.outcome);
   if (outcome == "aborted" || outcome == "declined") s += fmt::format(" ({})", e.reason);
+  // The ratio achieved, |v_d / v2|, next to the D requested.
+  const double achieved = std::fabs(e.vd_m_s / e.v2_m_s);
   s += fmt::format(
-      " | v1 {:+.2f} um/s v2 {:+.2f} um/s a0 {:+.1f} um/s^2 | tau1 {:.1f} ms tau2 "
-      "{:.1f} ms tau3 {:.1f} ms | vd {:+.3f} um/s",
-      e.v1_m_s * 1e6, e.v2_m_s * 1e6, e.a0_m_s2 * 1e6, e.tau1_s * 1e3, e.tau2_s * 1e3,
-      e.tau3_s * 1e3, e.vd_m_s * 1e6);
+      " | v1 {} um/s v2 {} um/s a0 {} um/s^2 | tau1 {} ms tau2 {} ms tau3 {} ms | vd {} um/s "
+      "(|vd/v2| {} for D={:g})",
+      value_or_dash(e.v1_m_s, 1e6, "{:+.2f}"), value_or_dash(e.v2_m_s, 1e6, "{:+.2f}"),
+      value_or_dash(e.a0_m_s2, 1e6, "{:+.1f}"), value_or_dash(e.tau1_s, 1e3, "{:.1f}"),
+      value_or_dash(e.tau2_s, 1e3, "{:.1f}"), value_or_dash(e.tau3_s, 1e3, "{:.1f}"),
+      value_or_dash(e.vd_m_s, 1e6, "{:+.3f}"), value_or_dash(achieved, 1.0, "{:.3f}"), e.ratio);
+  if (std::isfinite(e.gain_ratio)) s += fmt::format(" | gain {:.3f}", e.gain_ratio);
   return s;
 }
+
+// What `events` prints, for its --help.
+constexpr const char* kEventLegend =
+    "Each line: the attempt (a passage declined before a sequence started has none), strategy, "
+    "mode, requested D and outcome (with the reason of an abort); v1, v2: velocities measured at "
+    "the first and second passages; a0: the free acceleration the plan used (along the departure "
+    "from the second passage); tau1: first to second passage; tau2, tau3: the two pulses as "
+    "planned; vd: the velocity at the terminal passage (decel mode), with |vd/v2| against D; "
+    "gain: the actuator's gain over the configured one as the model strategy measured it. '-': "
+    "the attempt ended before that value was known.";
 
 using gl::dds::SecurityOptions;
 
@@ -413,9 +436,10 @@ int cmd_telemetry(const std::string& cavity, double timeout_s, const SecurityOpt
             const double ti = t.t0_s + i * t.dt_s;
             trans_max = std::max(trans_max, static_cast<double>(t.trans_V._buffer[i]));
             if (csv) {
-              *csv << fmt::format("{:.6f},{:.5g},{:.5g},{:.5g},{}\n", ti, t.pdh_V._buffer[i],
-                                  t.trans_V._buffer[i], t.out_V._buffer[i],
-                                  static_cast<int>(t.state._buffer[i]));
+              *csv << fmt::format(
+                  "{:.6f},{:.5g},{:.5g},{:.5g},{}\n", ti, t.pdh_V._buffer[i], t.trans_V._buffer[i],
+                  t.out_V._buffer[i],
+                  gl::lock::to_string(static_cast<gl::lock::State>(t.state._buffer[i])));
             }
             ++samples;
             covered_s = ti + t.dt_s - t_first;
@@ -508,6 +532,7 @@ int main(int argc, char** argv) {
   auto* events = app.add_subcommand(
       "events", fmt::format("print the attempt records (the daemon keeps the last {})",
                             gl::dds::kLockEventHistory));
+  events->footer(kEventLegend);
   events->add_flag("--json", as_json, "JSON lines, one per attempt");
   events->add_flag("--follow", follow, "keep printing new attempts");
   std::string csv_path;

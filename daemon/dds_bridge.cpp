@@ -536,6 +536,7 @@ void DdsBridge::on_record(const lock::AttemptRecord& r) {
   e.t_second_s = r.t_second_s;
   e.t_engage_s = r.t_engage_s;
   e.t_end_s = r.t_end_s;
+  e.gain_ratio = r.gain_ratio;
   count(events_.write(e));
 }
 

@@ -125,6 +125,12 @@ TEST(Dds, ArmLeadsToALockEventAndALockedStatus) {
   const int counted = s["attempts"].get<int>() - (running ? 1 : 0);
   ASSERT_LT(counted, 100);
   for (int a = 1; a <= counted; ++a) EXPECT_TRUE(seen.count(a)) << "no record of attempt " << a;
+  // The text form is for people: a value the attempt never reached is "-", not "nan", and the
+  // ratio achieved stands next to the D requested.
+  const auto text = ctl(d.cavity, {"events"});
+  ASSERT_EQ(text.code, 0) << text.err;
+  EXPECT_EQ(text.out.find("nan"), std::string::npos) << text.out;
+  EXPECT_NE(text.out.find("for D=0.1)"), std::string::npos) << text.out;
   // Nothing was lost between the RT loop and DDS on the way (and Status says so).
   for (const char* key : {"records_dropped", "log_dropped", "results_dropped"}) {
     ASSERT_TRUE(s["loop"].contains(key)) << key << " missing: " << s.dump();
@@ -281,6 +287,10 @@ TEST(Dds, TelemetryCapturesTheRequestedTimeAndReportsWriteErrors) {
   const auto r = ctl(d.cavity, {"telemetry", "--reliable", "--duration", "0.5", "--csv", "-"});
   ASSERT_EQ(r.code, 0) << r.err;
   ASSERT_EQ(r.out.rfind("t_s,pdh_V,trans_V,out_V,state\n", 0), 0u) << r.out.substr(0, 200);
+  // The state by name (an idle daemon), not lock::State's index.
+  const auto row = r.out.find('\n') + 1;
+  const std::string first_row = r.out.substr(row, r.out.find('\n', row) + 1 - row);
+  EXPECT_NE(first_row.find(",idle\n"), std::string::npos) << first_row;
   const auto lines = std::count(r.out.begin(), r.out.end(), '\n');
   EXPECT_EQ(lines, 1 + 5000) << "0.5 s at 10 kHz; " << r.err;
   EXPECT_NE(r.err.find("5000 samples over 0.500 s"), std::string::npos) << r.err;
