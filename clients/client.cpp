@@ -219,13 +219,33 @@ std::optional<std::pair<std::string, double>> parse_setting(const std::string& t
   }
   const std::string key = text.substr(0, eq);
   const std::string value = text.substr(eq + 1);
+  // Booleans as the configuration file writes them (the topic carries numbers).
+  if (value == "true" || value == "false") return std::make_pair(key, value == "true" ? 1.0 : 0.0);
   double v = 0.0;
   const auto [ptr, ec] = std::from_chars(value.data(), value.data() + value.size(), v);
   if (ec != std::errc() || ptr != value.data() + value.size() || !std::isfinite(v)) {
-    error = "'" + value + "' (for " + key + ") is not a finite number";
+    error = "'" + value + "' (for " + key + ") is not a finite number, true or false";
     return std::nullopt;
   }
   return std::make_pair(key, v);
+}
+
+std::string duplicate_setting_error(const std::vector<std::pair<std::string, double>>& settings) {
+  const auto bare = [](std::string_view k) {
+    for (const std::string_view p : {"lock.", "servo."}) {
+      if (k.starts_with(p)) return k.substr(p.size());
+    }
+    return k;
+  };
+  for (std::size_t i = 0; i < settings.size(); ++i) {
+    for (std::size_t j = 0; j < i; ++j) {
+      if (bare(settings[i].first) == bare(settings[j].first)) {
+        return fmt::format("'{}' is given twice ('{}' and '{}'); give each parameter once",
+                           bare(settings[i].first), settings[j].first, settings[i].first);
+      }
+    }
+  }
+  return {};
 }
 
 }  // namespace gl::client

@@ -105,6 +105,9 @@ std::string client_id_for(std::string_view host);
 // checks it first and sends nothing (kUsage) rather than truncating a key or failing in DDS.
 std::string command_fit_error(const CommandSpec& spec);
 
+// A set that names one parameter twice ("ratio=0.1 lock.ratio=0.2"): an error text, or empty.
+std::string duplicate_setting_error(const std::vector<std::pair<std::string, double>>& settings);
+
 // Parses "key=value" (value a number, SI units); nullopt with `error` set otherwise.
 std::optional<std::pair<std::string, double>> parse_setting(const std::string& text,
                                                             std::string& error);

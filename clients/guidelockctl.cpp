@@ -588,6 +588,10 @@ int main(int argc, char** argv) {
         }
         s.settings.push_back(*kv);
       }
+      if (const std::string dup = gl::client::duplicate_setting_error(s.settings); !dup.empty()) {
+        std::fprintf(stderr, "guidelockctl set: %s (nothing was sent)\n", dup.c_str());
+        return Exit::kUsage;
+      }
       return run_command(cavity, timeout_s, security, s, "set");
     }
     if (params->parsed()) return cmd_params(cavity, timeout_s, security, as_json);

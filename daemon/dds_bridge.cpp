@@ -190,12 +190,25 @@ ConfigErrors apply_settings(const std::vector<std::pair<std::string, double>>& s
   ConfigErrors errors;
   lock::ControllerOptions l = lock_options;
   lock::ServoOptions s = servo_options;
+  std::vector<std::pair<const void*, std::string>> seen;  // the rows set so far, as named
   for (const auto& [name, value] : settings) {
     const std::string_view bare = strip_prefix(strip_prefix(name, "lock."), "servo.");
     const bool want_servo = name.rfind("servo.", 0) == 0;
     const bool want_lock = name.rfind("lock.", 0) == 0;
     const auto* lp = want_servo ? nullptr : find_param(lock::controller_params(), bare);
     const auto* sp = want_lock ? nullptr : find_param(lock::servo_params(), bare);
+    const void* row = lp != nullptr ? static_cast<const void*>(lp) : static_cast<const void*>(sp);
+    if (row != nullptr) {
+      const auto twice =
+          std::find_if(seen.begin(), seen.end(), [row](const auto& r) { return r.first == row; });
+      if (twice != seen.end()) {
+        errors.push_back({name, fmt::format("given twice in one set (also as '{}'); give each "
+                                            "parameter once",
+                                            twice->second)});
+        continue;
+      }
+      seen.emplace_back(row, name);
+    }
     if (lp != nullptr) {
       if (auto e = set_param(l, *lp, value)) errors.push_back(*e);
     } else if (sp != nullptr) {

@@ -154,12 +154,28 @@ TEST(Dds, RejectsBadCommandsWithTheReasonAndChangesNothing) {
 
   // Errors beyond the acknowledgement's 256 characters: cut, saying where the rest is, with
   // the fact that nothing changed first.
-  std::vector<std::string> many = {"set"};
-  for (int i = 0; i < 12; ++i) many.push_back("ratio=" + std::to_string(2 + i));
+  const std::vector<std::string> many = {"set",
+                                         "ratio=2",
+                                         "a_act=1",
+                                         "pulse_accel=5",
+                                         "max_speed=1",
+                                         "max_sequence=100",
+                                         "pendulum=1000",
+                                         "pendulum_q=0.1",
+                                         "output_limit=100",
+                                         "actuator_gain=5",
+                                         "crossing_lag=1",
+                                         "curve1_c0=5000",
+                                         "curve2_c0=5000"};
   r = ctl(d.cavity, many);
   EXPECT_EQ(r.code, 3);
   EXPECT_NE(r.err.find("rejected: nothing was changed: ratio"), std::string::npos) << r.err;
   EXPECT_NE(r.err.find("(the rest in guidelockd's log)"), std::string::npos) << r.err;
+
+  // One parameter twice in a set: refused before anything is sent.
+  r = ctl(d.cavity, {"set", "ratio=0.2", "lock.ratio=0.3"});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.err.find("'ratio' is given twice"), std::string::npos) << r.err;
 
   r = ctl(d.cavity, {"set", "ratio=2"});
   EXPECT_EQ(r.code, 3);

@@ -25,7 +25,10 @@ TEST(ClientParseSetting, AcceptsKeyEqualsAFiniteNumberOnly) {
     EXPECT_FALSE(error.empty()) << bad;
   }
   parse_setting("ratio=fast", error);
-  EXPECT_EQ(error, "'fast' (for ratio) is not a finite number");
+  EXPECT_EQ(error, "'fast' (for ratio) is not a finite number, true or false");
+  // Booleans as the configuration file writes them.
+  EXPECT_EQ(parse_setting("anti_windup=false", error)->second, 0.0);
+  EXPECT_EQ(parse_setting("anti_windup=true", error)->second, 1.0);
 }
 
 TEST(ClientCommandFit, ACommandWithinTheTopicBoundsFits) {
@@ -97,6 +100,17 @@ TEST(ClientCommandDeadline, ComesBeforeTheClientStopsWaiting) {
   EXPECT_EQ(gl::client::command_deadline(t0, 5000ms), t0 + 4000ms);
   EXPECT_EQ(gl::client::command_deadline(t0, 1000ms), t0 + 800ms);
   EXPECT_EQ(gl::client::command_deadline(t0, 60000ms), t0 + 59000ms);
+}
+
+}  // namespace
+
+namespace {
+
+TEST(ClientSetting, AParameterGivenTwiceIsAnErrorNamingBoth) {
+  using gl::client::duplicate_setting_error;
+  EXPECT_EQ(duplicate_setting_error({{"ratio", 0.1}, {"a_act", 3e-4}}), "");
+  EXPECT_EQ(duplicate_setting_error({{"ratio", 0.1}, {"lock.ratio", 0.2}}),
+            "'ratio' is given twice ('ratio' and 'lock.ratio'); give each parameter once");
 }
 
 }  // namespace

@@ -19,6 +19,7 @@
 
 #include "config/toml_config.hpp"
 #include "daemon/app.hpp"
+#include "daemon/dds_bridge.hpp"
 #include "daemon/options.hpp"
 #include "idl/guidelock.h"
 #include "idl/security.hpp"
@@ -350,6 +351,29 @@ TEST(DdsTopics, EveryParameterFitsTheParametersAndCommandTopics) {
   };
   check(lock_rows);
   check(servo_rows);
+}
+
+}  // namespace
+}  // namespace gl::daemon
+
+namespace gl::daemon {
+namespace {
+
+// A set applies as a whole or not at all; one that names a parameter twice (under one name or
+// with its section prefix) is refused, naming both, and changes nothing. Booleans come as 0/1.
+TEST(ApplySettings, RefusesAParameterGivenTwiceAndChangesNothing) {
+  lock::ControllerOptions l;
+  lock::ServoOptions s;
+  const double ratio = l.ratio;
+  ConfigErrors e = apply_settings({{"ratio", 0.2}, {"lock.ratio", 0.3}}, l, s);
+  ASSERT_EQ(e.size(), 1u);
+  EXPECT_EQ(e[0].key, "lock.ratio");
+  EXPECT_NE(e[0].message.find("also as 'ratio'"), std::string::npos) << e[0].message;
+  EXPECT_EQ(l.ratio, ratio);
+  e = apply_settings({{"ratio", 0.2}, {"anti_windup", 0.0}}, l, s);
+  EXPECT_TRUE(e.empty()) << join_errors(e);
+  EXPECT_EQ(l.ratio, 0.2);
+  EXPECT_FALSE(s.anti_windup);
 }
 
 }  // namespace
