@@ -49,6 +49,7 @@ std::string client_id_for(std::string_view host) {
 Client::Client(std::string cavity, std::string client_id, const dds::SecurityOptions& security)
     : cavity_(std::move(cavity)),
       id_(client_id.empty() ? default_client_id() : checked_client_id(std::move(client_id))),
+      secure_(security.enabled),
       participant_(0, security),
       commands_(participant_, cavity_, dds::Profile::kCommand),
       acks_(participant_, cavity_, dds::Profile::kCommandAck),
@@ -109,8 +110,11 @@ CommandOutcome Client::send(const CommandSpec& spec, std::chrono::milliseconds t
   if (!wait_for_daemon(timeout)) {
     out.exit = kNoDaemon;
     out.message =
-        fmt::format("no guidelockd for cavity '{}' answered within {:.1f} s ({})", cavity_,
-                    std::chrono::duration<double>(timeout).count(), dds::effective_config_source());
+        fmt::format("no guidelockd for cavity '{}' answered within {:.1f} s ({}){}", cavity_,
+                    std::chrono::duration<double>(timeout).count(), dds::effective_config_source(),
+                    secure_ ? ""
+                            : "; if it runs with DDS Security, this client needs --secure DIR "
+                              "(docs/security.md)");
     return out;
   }
   gl_msg_Command c{};

@@ -88,6 +88,7 @@ class Client {
 
   std::string cavity_;
   std::string id_;
+  bool secure_ = false;  // DDS Security on (the no-daemon message hints at it when off)
   dds::Participant participant_;
   dds::Writer<gl_msg_Command> commands_;
   dds::Reader<gl_msg_CommandAck> acks_;

@@ -181,6 +181,14 @@ constexpr const char* kEventLegend =
 
 using gl::dds::SecurityOptions;
 
+// Why no daemon may have been found, for the message: a daemon with DDS Security on is invisible
+// to a client without it (its discovery is protected).
+std::string no_daemon_hint(const SecurityOptions& security) {
+  return security.enabled ? std::string()
+                          : "; if it runs with DDS Security, this client needs --secure DIR "
+                            "(docs/security.md)";
+}
+
 int run_command(const std::string& cavity, double timeout_s, const SecurityOptions& security,
                 const gl::client::CommandSpec& spec, const char* what) {
   gl::client::Client client(cavity, {}, security);
@@ -212,8 +220,8 @@ int cmd_status(const std::string& cavity, double timeout_s, const SecurityOption
   gl::dds::Participant p(0, security);
   gl::dds::Reader<gl_msg_Status> r(p, cavity, gl::dds::Profile::kStatus);
   if (!wait_for_writer(r, timeout_s)) {
-    std::fprintf(stderr, "guidelockctl status: no guidelockd for cavity '%s' within %.1f s\n",
-                 cavity.c_str(), timeout_s);
+    std::fprintf(stderr, "guidelockctl status: no guidelockd for cavity '%s' within %.1f s%s\n",
+                 cavity.c_str(), timeout_s, no_daemon_hint(security).c_str());
     return Exit::kNoDaemon;
   }
   const auto start = Clock::now();
@@ -292,8 +300,8 @@ int cmd_params(const std::string& cavity, double timeout_s, const SecurityOption
   gl::dds::Participant p(0, security);
   gl::dds::Reader<gl_msg_Parameters> r(p, cavity, gl::dds::Profile::kParameters);
   if (!wait_for_writer(r, timeout_s)) {
-    std::fprintf(stderr, "guidelockctl params: no guidelockd for cavity '%s' within %.1f s\n",
-                 cavity.c_str(), timeout_s);
+    std::fprintf(stderr, "guidelockctl params: no guidelockd for cavity '%s' within %.1f s%s\n",
+                 cavity.c_str(), timeout_s, no_daemon_hint(security).c_str());
     return Exit::kNoDaemon;
   }
   const auto deadline = Clock::now() + to_ms(timeout_s);
@@ -332,8 +340,8 @@ int cmd_events(const std::string& cavity, double timeout_s, const SecurityOption
   gl::dds::Participant p(0, security);
   gl::dds::Reader<gl_msg_LockEvent> r(p, cavity, gl::dds::Profile::kLockEvent);
   if (!wait_for_writer(r, timeout_s)) {
-    std::fprintf(stderr, "guidelockctl events: no guidelockd for cavity '%s' within %.1f s\n",
-                 cavity.c_str(), timeout_s);
+    std::fprintf(stderr, "guidelockctl events: no guidelockd for cavity '%s' within %.1f s%s\n",
+                 cavity.c_str(), timeout_s, no_daemon_hint(security).c_str());
     return Exit::kNoDaemon;
   }
   std::uint64_t newest = 0;  // the latest attempt printed
@@ -401,8 +409,8 @@ int cmd_telemetry(const std::string& cavity, double timeout_s, const SecurityOpt
   gl::dds::Reader<gl_msg_Telemetry> r(
       p, cavity, reliable ? gl::dds::Profile::kTelemetryReliable : gl::dds::Profile::kTelemetry);
   if (!wait_for_writer(r, timeout_s)) {
-    std::fprintf(stderr, "guidelockctl telemetry: no guidelockd for cavity '%s' within %.1f s\n",
-                 cavity.c_str(), timeout_s);
+    std::fprintf(stderr, "guidelockctl telemetry: no guidelockd for cavity '%s' within %.1f s%s\n",
+                 cavity.c_str(), timeout_s, no_daemon_hint(security).c_str());
     return Exit::kNoDaemon;
   }
   const bool to_stdout = csv_path == "-";

@@ -226,8 +226,13 @@ TEST_F(Security, OperatorCommandsObserverIsRefusedUnauthenticatedFindsNothing) {
   r = ctl({"--secure", path("pki/observer"), "params", "--json"});
   EXPECT_EQ(r.code, 0) << r.err;
 
+  // Without --secure the secured daemon is invisible; the message says what may be missing.
   r = ctl({"status"}, 2.0);
   EXPECT_EQ(r.code, gl::client::kNoDaemon) << r.out << r.err;
+  EXPECT_NE(r.err.find("needs --secure DIR"), std::string::npos) << r.err;
+  r = ctl({"disarm"}, 2.0);
+  EXPECT_EQ(r.code, gl::client::kNoDaemon) << r.out << r.err;
+  EXPECT_NE(r.err.find("needs --secure DIR"), std::string::npos) << r.err;
   d.signal(SIGTERM);
   EXPECT_EQ(d.wait_exit(10s), 0) << d.err();
 }
