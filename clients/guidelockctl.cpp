@@ -8,7 +8,9 @@
 // error, 7 not permitted by DDS Security (this identity's permissions do not grant the topic),
 // 8 (status) the RT loop is stalled, 9 the output could not be written (telemetry --csv).
 #include <fmt/format.h>
+
 #include <CLI/CLI.hpp>
+#include <ctime>
 #include <nlohmann/json.hpp>
 
 #include <algorithm>
@@ -215,45 +217,84 @@ bool wait_for_writer(gl::dds::Reader<T>& r, double timeout_s) {
   return true;
 }
 
+// Wall-clock time for the watch lines, UTC with milliseconds ("2026-12-17T21:58:01.123Z").
+std::string utc_now() {
+  const auto now = std::chrono::system_clock::now();
+  const auto ms = std::chrono::duration_cast<std::chrono::milliseconds>(now.time_since_epoch());
+  const std::time_t secs = std::chrono::system_clock::to_time_t(now);
+  std::tm tm{};
+  gmtime_r(&secs, &tm);
+  char buf[32];
+  std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%S", &tm);
+  return fmt::format("{}.{:03d}Z", buf, static_cast<int>(ms.count() % 1000));
+}
+
+// What a watcher is told about: the state and what an operator acts on, not the loop's
+// latency figures, clocks and the backend's running counts, which change with every Status
+// (the backend's health text counts only once it is not ok: then it says what is wrong).
+std::string status_change_key(const gl_msg_Status& s) {
+  return fmt::format("{}|{}|{}|{}|{}|{:g}|{}|{}|{}|{}|{}|{}|{}|{}|{}|{}|{}", s.state, s.safe_state,
+                     s.fault, s.strategy, s.mode, s.ratio, s.armed, s.locked, s.attempts, s.locks,
+                     s.lock_losses, s.faults, s.backend_ok, s.backend_link_up,
+                     s.backend_ok ? "" : s.backend_health, s.param_revision, s.rt_alive);
+}
+
 int cmd_status(const std::string& cavity, double timeout_s, const SecurityOptions& security,
                bool as_json, bool watch, double duration_s) {
   gl::dds::Participant p(0, security);
   gl::dds::Reader<gl_msg_Status> r(p, cavity, gl::dds::Profile::kStatus);
-  if (!wait_for_writer(r, timeout_s)) {
-    std::fprintf(stderr, "guidelockctl status: no guidelockd for cavity '%s' within %.1f s%s\n",
-                 cavity.c_str(), timeout_s, no_daemon_hint(security).c_str());
-    return Exit::kNoDaemon;
-  }
   const auto start = Clock::now();
   const auto deadline = start + to_ms(watch ? duration_s : timeout_s);
+  const auto stamp = [&] { return std::chrono::duration<double>(Clock::now() - start).count(); };
+  // A watch line: "TIME CAVITY: TEXT", or a JSON event with the same time.
+  const auto event = [&](const char* name, const std::string& text) {
+    if (as_json) {
+      std::cout
+          << json{{"event", name}, {"cavity", cavity}, {"time", utc_now()}, {"t_s", stamp()}}.dump()
+          << std::endl;
+    } else {
+      std::cout << utc_now() << " " << cavity << ": " << text << std::endl;
+    }
+  };
+  // A watcher may be started before the daemon: it waits (for the whole --duration) and says so.
+  if (!wait_for_writer(r, watch ? std::min(timeout_s, duration_s) : timeout_s)) {
+    if (!watch) {
+      std::fprintf(stderr, "guidelockctl status: no guidelockd for cavity '%s' within %.1f s%s\n",
+                   cavity.c_str(), timeout_s, no_daemon_hint(security).c_str());
+      return Exit::kNoDaemon;
+    }
+    event("waiting", "no guidelockd yet; waiting for one" + no_daemon_hint(security));
+    while (r.matched_writers() < 1 && Clock::now() < deadline && !g_interrupted) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+    if (r.matched_writers() < 1) return Exit::kNoDaemon;
+  }
   bool got = false;
   bool alive = true;
   bool rt_alive = true;  // of the latest Status
   bool warned_two = false;
-  const auto stamp = [&] { return std::chrono::duration<double>(Clock::now() - start).count(); };
+  std::string last_key;
   while (Clock::now() < deadline && !g_interrupted) {
     r.take_each([&](const gl_msg_Status& s, const dds_sample_info_t&) {
       got = true;
       if (watch && s.rt_alive != rt_alive) {
-        if (as_json) {
-          std::cout << json{{"event", s.rt_alive ? "rt_resumed" : "rt_stalled"},
-                            {"cavity", cavity},
-                            {"t_s", stamp()}}
-                           .dump()
-                    << std::endl;
-        } else {
-          std::cout << cavity
-                    << (s.rt_alive ? ": RT loop running again" : ": RT loop stalled (heartbeat)")
-                    << std::endl;
-        }
+        event(s.rt_alive ? "rt_resumed" : "rt_stalled",
+              s.rt_alive ? "RT loop running again" : "RT loop stalled (heartbeat)");
       }
       rt_alive = s.rt_alive;
+      // --watch prints a Status when something an operator acts on changed.
+      const std::string key = status_change_key(s);
+      if (watch && key == last_key) return;
+      last_key = key;
       if (as_json) {
         json j = status_json(s);
-        if (watch) j["t_s"] = stamp();
+        if (watch) {
+          j["time"] = utc_now();
+          j["t_s"] = stamp();
+        }
         std::cout << j.dump() << std::endl;
       } else {
-        std::cout << status_line(s) << std::endl;
+        std::cout << (watch ? utc_now() + " " : std::string()) << status_line(s) << std::endl;
       }
     });
     // Two daemons on one cavity write the same Status instance, which would read as one
@@ -273,16 +314,8 @@ int cmd_status(const std::string& cavity, double timeout_s, const SecurityOption
       const bool now_alive = lc.alive_count > 0;
       if (now_alive != alive) {
         alive = now_alive;
-        if (as_json) {
-          std::cout << json{{"event", alive ? "back" : "gone"},
-                            {"cavity", cavity},
-                            {"t_s", stamp()}}
-                           .dump()
-                    << std::endl;
-        } else {
-          std::cout << cavity << (alive ? ": daemon back" : ": daemon gone (liveliness lost)")
-                    << std::endl;
-        }
+        event(alive ? "back" : "gone", alive ? "daemon back" : "daemon gone (liveliness lost)");
+        if (alive) last_key.clear();  // the first Status after a return is printed whole
       }
     }
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
@@ -534,7 +567,10 @@ int main(int argc, char** argv) {
   params->add_flag("--json", as_json, "JSON output");
   auto* status = app.add_subcommand("status", "print the daemon's status");
   status->add_flag("--json", as_json, "JSON output (one object per line with --watch)");
-  status->add_flag("--watch", watch, "keep printing; report a daemon that goes away");
+  status->add_flag("--watch", watch,
+                   "keep watching: print the status when it changes (state, counters, fault, "
+                   "backend, parameters), with UTC time stamps; wait for a daemon that is not "
+                   "up yet; report one that goes away and comes back");
   status->add_option("--duration", duration_s, "with --watch: stop after this many seconds")
       ->default_val(1e9);
   auto* events = app.add_subcommand(

@@ -261,6 +261,40 @@ TEST(Dds, ReportsAKilledDaemonGoneWithinTwoSecondsAndFindsItAgain) {
   EXPECT_TRUE(back) << watch.out();
 }
 
+// status --watch started before the daemon waits for it and says so; it then prints a Status
+// when something an operator acts on changes (here: a parameter set), not every publication,
+// each with its UTC time.
+TEST(Dds, StatusWatchWaitsForTheDaemonAndPrintsOnChangeWithTimes) {
+  const std::string cavity = cavity_name("watch");
+  Process watch(kCtl, {"--cavity", cavity, "--timeout", "1", "status", "--watch", "--json",
+                       "--duration", "60"});
+  std::this_thread::sleep_for(1500ms);
+  Daemon d(cavity);
+  ASSERT_EQ(status_of(d.cavity)["cavity"], d.cavity);
+  std::this_thread::sleep_for(3s);  // Status is published many times over this
+  ASSERT_EQ(ctl(d.cavity, {"set", "ratio=0.3"}).code, 0);
+  int statuses = 0;
+  bool waiting = false, changed = false;
+  const auto deadline = std::chrono::steady_clock::now() + 10s;
+  while (!changed && std::chrono::steady_clock::now() < deadline) {
+    std::this_thread::sleep_for(100ms);
+    statuses = 0;
+    for (const auto& e : json_lines(watch.out())) {
+      if (e.value("event", "") == "waiting") waiting = true;
+      if (!e.contains("state")) continue;
+      ++statuses;
+      EXPECT_TRUE(e.contains("time")) << e.dump();
+      if (e["param_revision"] == 1) changed = true;
+    }
+  }
+  watch.signal(SIGTERM);
+  EXPECT_TRUE(waiting) << watch.out();
+  EXPECT_TRUE(changed) << watch.out();
+  // The first Status, the set's (a state or counter may change once more on the way).
+  EXPECT_GE(statuses, 2) << watch.out();
+  EXPECT_LE(statuses, 4) << watch.out();
+}
+
 // The process and its DDS threads stay alive when only the RT loop stalls (the test hook
 // freezes it): Status must say so rather than go on reporting the state it froze in.
 TEST(Dds, AStalledRtLoopShowsInStatusAndInTheExitCode) {
