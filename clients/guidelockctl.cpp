@@ -60,6 +60,7 @@ json status_json(const gl_msg_Status& s) {
       {"host", s.host},
       {"pid", s.pid},
       {"version", s.version},
+      {"boot", s.boot},
       {"rt_alive", s.rt_alive},
       {"rt_stalled_s", s.rt_stalled_s},
       {"state", s.state},
@@ -123,6 +124,7 @@ std::string status_line(const gl_msg_Status& s) {
 
 json event_json(const gl_msg_LockEvent& e) {
   return json{{"cavity", e.cavity},
+              {"boot", e.boot},
               {"attempt", e.attempt},
               {"strategy", e.strategy},
               {"mode", e.mode},
@@ -153,9 +155,13 @@ std::string value_or_dash(double v, double scale, const char* spec) {
 
 std::string event_line(const gl_msg_LockEvent& e) {
   // A declined passage started no sequence: it has no attempt number (0).
+  // Attempt numbers restart with the daemon; the run's boot id (its first 8 digits) tells them
+  // apart across restarts.
+  const std::string boot = std::string(e.boot).substr(0, 8);
   const std::string what = e.attempt == 0 ? "passage" : fmt::format("attempt {}", e.attempt);
-  std::string s = fmt::format("{} {} ({} {}, D={:g}): {}", e.cavity, what, e.strategy, e.mode,
-                              e.ratio, e.outcome);
+  const std::string run = boot.empty() ? std::string() : fmt::format(" [run {}]", boot);
+  std::string s = fmt::format("{} {}{} ({} {}, D={:g}): {}", e.cavity, what, run, e.strategy,
+                              e.mode, e.ratio, e.outcome);
   const std::string outcome(e.outcome);
   if (outcome == "aborted" || outcome == "declined") s += fmt::format(" ({})", e.reason);
   // The ratio achieved, |v_d / v2|, next to the D requested.
@@ -173,7 +179,8 @@ std::string event_line(const gl_msg_LockEvent& e) {
 
 // What `events` prints, for its --help.
 constexpr const char* kEventLegend =
-    "Each line: the attempt (a passage declined before a sequence started has none), strategy, "
+    "Each line: the attempt (a passage declined before a sequence started has none) and the "
+    "daemon run it belongs to (numbers restart with the daemon), strategy, "
     "mode, requested D and outcome (with the reason of an abort); v1, v2: velocities measured at "
     "the first and second passages; a0: the free acceleration the plan used (along the departure "
     "from the second passage); tau1: first to second passage; tau2, tau3: the two pulses as "
@@ -372,10 +379,20 @@ int cmd_events(const std::string& cavity, double timeout_s, const SecurityOption
                bool as_json, bool follow) {
   gl::dds::Participant p(0, security);
   gl::dds::Reader<gl_msg_LockEvent> r(p, cavity, gl::dds::Profile::kLockEvent);
+  // --follow waits for a daemon that is not up yet, and says when it goes and comes back (on
+  // standard error, so that the records on standard output stay one per line).
+  const auto notice = [&](const std::string& text) {
+    std::fprintf(stderr, "%s %s: %s\n", utc_now().c_str(), cavity.c_str(), text.c_str());
+  };
+  bool waited = false;  // the daemon was not there at first
   if (!wait_for_writer(r, timeout_s)) {
-    std::fprintf(stderr, "guidelockctl events: no guidelockd for cavity '%s' within %.1f s%s\n",
-                 cavity.c_str(), timeout_s, no_daemon_hint(security).c_str());
-    return Exit::kNoDaemon;
+    waited = true;
+    if (!follow) {
+      std::fprintf(stderr, "guidelockctl events: no guidelockd for cavity '%s' within %.1f s%s\n",
+                   cavity.c_str(), timeout_s, no_daemon_hint(security).c_str());
+      return Exit::kNoDaemon;
+    }
+    notice("no guidelockd yet; waiting for one" + no_daemon_hint(security));
   }
   std::uint64_t newest = 0;  // the latest attempt printed
   const auto print_new = [&] {
@@ -385,8 +402,22 @@ int cmd_events(const std::string& cavity, double timeout_s, const SecurityOption
     });
   };
   if (follow) {
+    // The daemon's liveliness is Status's (its lease is short: a gone daemon shows within 2 s).
+    gl::dds::Reader<gl_msg_Status> status(p, cavity, gl::dds::Profile::kStatus);
+    bool seen = false, alive = false;
     while (!g_interrupted) {
       print_new();
+      dds_liveliness_changed_status_t lc{};
+      gl::dds::check(dds_get_liveliness_changed_status(status.get(), &lc),
+                     "dds_get_liveliness_changed_status");
+      const bool now_alive = lc.alive_count > 0;
+      if (now_alive && !seen) {
+        seen = alive = true;
+        if (waited) notice("daemon up");
+      } else if (seen && now_alive != alive) {
+        alive = now_alive;
+        notice(alive ? "daemon back" : "daemon gone (liveliness lost)");
+      }
       std::this_thread::sleep_for(std::chrono::milliseconds(10));
     }
     return Exit::kOk;

@@ -10,6 +10,7 @@
 #include <cmath>
 #include <cstring>
 #include <filesystem>
+#include <random>
 #include <thread>
 
 namespace gl::daemon {
@@ -263,6 +264,10 @@ DdsBridge::DdsBridge(rt::Loop& loop, const DaemonConfig& config,
   }
   char host[256] = {};
   if (::gethostname(host, sizeof host - 1) == 0) host_ = host;
+  {
+    std::random_device rd;
+    boot_ = fmt::format("{:08x}{:08x}", rd(), rd());
+  }
   spdlog::info("dds: cavity {} on domain 0, partition {}, {}{}", options_.cavity, options_.cavity,
                dds::effective_config_source(),
                options_.security.enabled
@@ -550,6 +555,7 @@ void DdsBridge::on_record(const lock::AttemptRecord& r) {
   e.t_engage_s = r.t_engage_s;
   e.t_end_s = r.t_end_s;
   e.gain_ratio = r.gain_ratio;
+  dds::set_string(e.boot, boot_);
   count(events_.write(e));
 }
 
@@ -647,6 +653,7 @@ void DdsBridge::publish_status(const rt::LoopStatus& s) {
   dds::set_string(st.host, host_);
   st.pid = static_cast<std::uint32_t>(::getpid());
   dds::set_string(st.version, fmt::format("{} (git {})", version(), git_revision()));
+  dds::set_string(st.boot, boot_);
   dds::set_string(st.state, lock::to_string(s.state));
   dds::set_string(st.strategy, lock::to_string(s.strategy));
   dds::set_string(st.mode, lock::to_string(s.mode));

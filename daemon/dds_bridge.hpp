@@ -156,6 +156,7 @@ class DdsBridge {
   double frame_dt_s_ = 0.0;
 
   std::string host_;  // gethostname(), published in Status
+  std::string boot_;  // this run's random id, in Status and every LockEvent
   std::chrono::steady_clock::time_point started_;
   // The RT thread's page faults when the loop became ready (baseline of Status' count).
   std::uint64_t faults_at_ready_ = 0;

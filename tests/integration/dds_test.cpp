@@ -295,6 +295,39 @@ TEST(Dds, StatusWatchWaitsForTheDaemonAndPrintsOnChangeWithTimes) {
   EXPECT_LE(statuses, 4) << watch.out();
 }
 
+// events --follow started before the daemon waits for it, says when it is up and when it goes;
+// every record carries the daemon run's boot id (attempt numbers restart with the daemon).
+TEST(Dds, EventsFollowWaitsForTheDaemonAndRecordsCarryItsBootId) {
+  const std::string cavity = cavity_name("follow");
+  Process follow(kCtl, {"--cavity", cavity, "--timeout", "1", "events", "--follow", "--json"});
+  std::this_thread::sleep_for(1500ms);
+  Daemon d(cavity);
+  const json s = status_of(d.cavity);
+  const std::string boot = s.value("boot", "");
+  ASSERT_EQ(boot.size(), 16u) << s.dump();
+  ASSERT_EQ(ctl(d.cavity, {"arm", "--strategy", "model"}).code, 0);
+  bool recorded = false;
+  const auto deadline = std::chrono::steady_clock::now() + 60s;
+  while (!recorded && std::chrono::steady_clock::now() < deadline) {
+    std::this_thread::sleep_for(200ms);
+    for (const auto& e : json_lines(follow.out())) {
+      if (e.value("boot", "") == boot && e["attempt"].get<int>() >= 1) recorded = true;
+    }
+  }
+  EXPECT_TRUE(recorded) << follow.out();
+  EXPECT_NE(follow.err().find("waiting for one"), std::string::npos) << follow.err();
+  EXPECT_NE(follow.err().find("daemon up"), std::string::npos) << follow.err();
+  d.p->signal(SIGKILL);
+  d.p->wait_exit(5s);
+  const auto killed = std::chrono::steady_clock::now();
+  while (follow.err().find("daemon gone") == std::string::npos &&
+         std::chrono::steady_clock::now() - killed < 10s) {
+    std::this_thread::sleep_for(100ms);
+  }
+  follow.signal(SIGTERM);
+  EXPECT_NE(follow.err().find("daemon gone"), std::string::npos) << follow.err();
+}
+
 // The process and its DDS threads stay alive when only the RT loop stalls (the test hook
 // freezes it): Status must say so rather than go on reporting the state it froze in.
 TEST(Dds, AStalledRtLoopShowsInStatusAndInTheExitCode) {
