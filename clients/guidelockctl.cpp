@@ -247,7 +247,7 @@ std::string status_change_key(const gl_msg_Status& s) {
 }
 
 int cmd_status(const std::string& cavity, double timeout_s, const SecurityOptions& security,
-               bool as_json, bool watch, double duration_s) {
+               bool as_json, bool watch, bool every, double duration_s) {
   gl::dds::Participant p(0, security);
   gl::dds::Reader<gl_msg_Status> r(p, cavity, gl::dds::Profile::kStatus);
   const auto start = Clock::now();
@@ -291,7 +291,7 @@ int cmd_status(const std::string& cavity, double timeout_s, const SecurityOption
       rt_alive = s.rt_alive;
       // --watch prints a Status when something an operator acts on changed.
       const std::string key = status_change_key(s);
-      if (watch && key == last_key) return;
+      if (watch && !every && key == last_key) return;
       last_key = key;
       if (as_json) {
         json j = status_json(s);
@@ -602,6 +602,10 @@ int main(int argc, char** argv) {
                    "keep watching: print the status when it changes (state, counters, fault, "
                    "backend, parameters), with UTC time stamps; wait for a daemon that is not "
                    "up yet; report one that goes away and comes back");
+  bool every = false;
+  status->add_flag("--every", every,
+                   "with --watch: print every Status the daemon publishes (several a second), "
+                   "not only changes (for monitoring scripts)");
   status->add_option("--duration", duration_s, "with --watch: stop after this many seconds")
       ->default_val(1e9);
   auto* events = app.add_subcommand(
@@ -671,7 +675,7 @@ int main(int argc, char** argv) {
     }
     if (params->parsed()) return cmd_params(cavity, timeout_s, security, as_json);
     if (status->parsed())
-      return cmd_status(cavity, timeout_s, security, as_json, watch, duration_s);
+      return cmd_status(cavity, timeout_s, security, as_json, watch, every, duration_s);
     if (events->parsed()) return cmd_events(cavity, timeout_s, security, as_json, follow);
     if (telemetry->parsed())
       return cmd_telemetry(cavity, timeout_s, security, tele_s, csv_path, reliable);

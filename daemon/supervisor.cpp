@@ -6,8 +6,18 @@
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
 
+#include <cstring>
+
 namespace gl::daemon {
 namespace {
+
+// The backend's own account of its last failure, for the log line: " (the device hung up ...:
+// Input/output error)", or nothing when the backend does not say.
+std::string backend_cause(const rt::BackendHealth& h) {
+  if (h.last_cause == nullptr) return {};
+  if (h.last_cause_errno == 0) return fmt::format(" ({})", h.last_cause);
+  return fmt::format(" ({}: {})", h.last_cause, std::strerror(h.last_cause_errno));
+}
 
 using std::chrono::duration;
 using std::chrono::duration_cast;
@@ -149,8 +159,9 @@ void Supervisor::log_event(const rt::LogEvent& e) {
       // A flaky link fails and recovers many times a second: the first failure is logged at
       // once, the rest summed into one line per second at most (flush_backend).
       if (Clock::now() >= next_backend_log_) {
-        spdlog::error("[{}] t={:.4f} s backend error: {}", c, t,
-                      rt::to_string(static_cast<rt::BackendStatus>(e.a)));
+        spdlog::error("[{}] t={:.4f} s backend error: {}{}", c, t,
+                      rt::to_string(static_cast<rt::BackendStatus>(e.a)),
+                      backend_cause(loop_.backend().health()));
         next_backend_log_ = Clock::now() + std::chrono::seconds(1);
       } else {
         ++backend_runs_pending_;
@@ -175,10 +186,10 @@ void Supervisor::flush_backend(Clock::time_point now, bool force) {
     return;
   if (backend_runs_pending_ > 0) {
     spdlog::error(
-        "[{}] backend: {} more failure(s) (last: {}); {} failed block(s) in all since "
+        "[{}] backend: {} more failure(s) (last: {}{}); {} failed block(s) in all since "
         "the last report",
         options_.cavity, backend_runs_pending_, rt::to_string(backend_last_error_),
-        backend_failed_pending_);
+        backend_cause(loop_.backend().health()), backend_failed_pending_);
   } else {
     spdlog::warn(
         "[{}] backend working again after {} failed block(s); a fault stays latched "

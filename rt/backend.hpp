@@ -55,6 +55,10 @@ struct BackendHealth {
   std::uint64_t blocks_written = 0;
   std::uint64_t errors = 0;  // reads or writes that returned other than kOk
   BackendStatus last_error = BackendStatus::kOk;
+  // Why the device last failed, for the log: a fixed sentence (a string literal; nullptr when
+  // the backend does not say) and the errno that came with it (0: none).
+  const char* last_cause = nullptr;
+  int last_cause_errno = 0;
   bool link_up = true;  // false while a device backend has lost its device
 
   // The backend's own counters (CRC errors, sequence gaps, reconnects...), by name, for Status.

@@ -381,7 +381,13 @@ BackendStatus DskBackend::fail(BackendStatus s) noexcept {
   return s;
 }
 
-void DskBackend::release_link() noexcept {
+void DskBackend::note_cause(const char* why, int err) noexcept {
+  cause_errno_.store(err, std::memory_order_relaxed);
+  cause_.store(why, std::memory_order_release);
+}
+
+void DskBackend::release_link(const char* why, int err) noexcept {
+  note_cause(why, err);
   bump(c_.link_losses);
   have_adc_ = false;
   have_rx_seq_ = false;
@@ -412,7 +418,7 @@ bool DskBackend::flush_tx() noexcept {
 
 bool DskBackend::send_frame(std::span<const std::uint8_t> frame) noexcept {
   if (!flush_tx()) {
-    release_link();
+    release_link("writing to the device failed", errno);
     return false;
   }
   if (tx_begin_ > 0) {
@@ -422,12 +428,13 @@ bool DskBackend::send_frame(std::span<const std::uint8_t> frame) noexcept {
   }
   if (tx_.size() - tx_end_ < frame.size()) {
     bump(c_.tx_overflows);  // the link does not drain what the stream needs
+    note_cause("the device does not take the output as fast as it is sent: transmit buffer full");
     return false;
   }
   std::memcpy(tx_.data() + tx_end_, frame.data(), frame.size());
   tx_end_ += frame.size();
   if (!flush_tx()) {
-    release_link();
+    release_link("writing to the device failed", errno);
     return false;
   }
   return true;
@@ -442,6 +449,7 @@ BackendStatus DskBackend::start() noexcept {
   if (link_.load(std::memory_order_acquire) == Link::kUp) {
     have_adc_ = false;
     if (!send_config(dsk::kConfigStart)) {
+      note_cause("sending the start configuration to the bridge failed");
       return fail(BackendStatus::kDeviceError);
     }
   }
@@ -491,6 +499,7 @@ BackendStatus DskBackend::wait_for_adc(std::span<AdcFrame> frames) noexcept {
     const dsk::ParseEvent ev = parser_.next(f);
     if (ev == dsk::ParseEvent::kVersionMismatch) {
       pending_error_ = true;  // the bridge was replaced or reflashed: nothing it says is ours
+      note_cause("a frame of another protocol version: the bridge was replaced or reflashed");
       continue;
     }
     if (ev == dsk::ParseEvent::kCrcError || ev == dsk::ParseEvent::kBadHeader) {
@@ -502,6 +511,7 @@ BackendStatus DskBackend::wait_for_adc(std::span<AdcFrame> frames) noexcept {
       if (have_rx_seq_ && f.header.seq != static_cast<std::uint16_t>(last_seq_ + 1)) {
         bump(c_.sequence_gaps);
         pending_error_ = true;
+        note_cause("a frame from the bridge was lost: sequence gap");
       }
       have_rx_seq_ = true;
       last_seq_ = f.header.seq;
@@ -509,12 +519,14 @@ BackendStatus DskBackend::wait_for_adc(std::span<AdcFrame> frames) noexcept {
         case dsk::FrameType::kAdc: {
           if (!dsk::decode_adc(f.payload, frames)) {
             pending_error_ = true;  // a block of another size: not the configured stream
+            note_cause("an ADC block of another size than the configured block_size");
             continue;
           }
           const std::uint64_t index = f.header.sample_index;
           if (have_adc_ && index != last_index_ + static_cast<std::uint64_t>(block_size_)) {
             bump(c_.index_gaps);
             pending_error_ = true;
+            note_cause("ADC blocks were lost: the sample index jumped");
           }
           have_adc_ = true;
           last_index_ = index;
@@ -528,7 +540,7 @@ BackendStatus DskBackend::wait_for_adc(std::span<AdcFrame> frames) noexcept {
           if (have_adc_ && dsk::decode_hello(f.payload, h) &&
               (h.flags & dsk::kHelloStreaming) == 0) {
             // The bridge stopped streaming (it restarted): handshake again.
-            release_link();
+            release_link("the bridge restarted: HELLO without streaming; handshaking again");
             return BackendStatus::kDeviceError;
           }
           continue;
@@ -558,9 +570,13 @@ BackendStatus DskBackend::wait_for_adc(std::span<AdcFrame> frames) noexcept {
             case dsk::ErrorCode::kDacTimeout:
               bump(c_.dac_timeouts);  // the bridge zeroed the output: the loop must know
               pending_error_ = true;
+              note_cause("the bridge's DAC timed out: no output came in time, and it zeroed it");
               break;
             default:  // overflow (ADC data lost), version, early DAC, refused configuration
               pending_error_ = true;
+              note_cause(
+                  "the bridge reported an error: ADC overflow, version, early DAC or refused "
+                  "configuration; see the bridge_errors counter");
               break;
           }
           continue;
@@ -580,7 +596,8 @@ BackendStatus DskBackend::wait_for_adc(std::span<AdcFrame> frames) noexcept {
       if (timeout_since_ns_ < 0) {
         timeout_since_ns_ = now;
       } else if (now - timeout_since_ns_ >= to_ns(options_.lost_after_s)) {
-        release_link();  // silent for too long: reopen, the bridge may have been power-cycled
+        // Silent for too long: reopen, the bridge may have been power-cycled.
+        release_link("no frame from the bridge for lost_after; reopening the device");
       }
       return BackendStatus::kTimeout;
     }
@@ -589,20 +606,24 @@ BackendStatus DskBackend::wait_for_adc(std::span<AdcFrame> frames) noexcept {
     const int r = ::ppoll(&pfd, 1, &wait, nullptr);
     if (r < 0) {
       if (errno == EINTR) continue;
-      release_link();
+      release_link("ppoll on the device failed", errno);
       return BackendStatus::kDeviceError;
     }
     if (r == 0) continue;
     if ((pfd.revents & POLLIN) == 0) {  // POLLHUP, POLLERR, POLLNVAL: the device went away
-      release_link();
+      release_link((pfd.revents & POLLHUP) != 0 ? "the device hung up: unplugged or closed"
+                                                : "the device reported an error: POLLERR");
       return BackendStatus::kDeviceError;
     }
     const std::span<std::uint8_t> area = parser_.write_area();
     const ssize_t n = ::read(fd_, area.data(), area.size());
     if (n > 0) {
       parser_.commit(static_cast<std::size_t>(n));
-    } else if (n == 0 || (errno != EAGAIN && errno != EINTR)) {
-      release_link();
+    } else if (n == 0) {
+      release_link("end of file on the device: it was closed");
+      return BackendStatus::kDeviceError;
+    } else if (errno != EAGAIN && errno != EINTR) {
+      release_link("reading from the device failed", errno);
       return BackendStatus::kDeviceError;
     }
   }
@@ -630,6 +651,8 @@ BackendHealth DskBackend::health() const noexcept {
   h.errors = get(c_.errors);
   h.last_error = c_.last_error.load(std::memory_order_relaxed);
   h.link_up = link_.load(std::memory_order_acquire) == Link::kUp;
+  h.last_cause = cause_.load(std::memory_order_acquire);
+  h.last_cause_errno = cause_errno_.load(std::memory_order_relaxed);
   h.add("crc_errors", get(c_.crc_errors));
   h.add("bad_headers", get(c_.bad_headers));
   h.add("version_mismatches", get(c_.version_mismatches));

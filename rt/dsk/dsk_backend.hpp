@@ -96,8 +96,10 @@ class DskBackend final : public Backend {
 
   void connect_or_throw(bool start_stream);  // link thread / setup: open + handshake
   void link_thread_main();
-  void release_link() noexcept;  // RT: give the fd back to the link thread
+  // RT: give the fd back to the link thread; `why` (a string literal) and errno say why.
+  void release_link(const char* why, int err = 0) noexcept;
   BackendStatus fail(BackendStatus s) noexcept;
+  void note_cause(const char* why, int err = 0) noexcept;  // RT: for health().last_cause
   bool flush_tx() noexcept;
   bool send_frame(std::span<const std::uint8_t> frame) noexcept;
   dsk::Config make_config(std::uint8_t command) const noexcept;
@@ -133,6 +135,8 @@ class DskBackend final : public Backend {
 
   // Link thread.
   std::atomic<Link> link_{Link::kDown};
+  std::atomic<const char*> cause_{nullptr};  // the last failure's cause (a string literal)
+  std::atomic<int> cause_errno_{0};
   std::atomic<bool> want_stream_{false};
   std::atomic<bool> quit_{false};
   std::mutex mutex_;  // link thread's sleep only; never taken by the RT thread

@@ -120,7 +120,7 @@ for _ in $(seq 50); do [ -e "$work/bridge" ] && break; sleep 0.05; done
 
 "$daemon" --config "$work/guidelock.toml" >"$work/daemon.log" 2>&1 &
 daemon_pid=$!
-"$ctl" --cavity "$cavity" --timeout 20 status --watch --json >"$work/status.jsonl" 2>"$work/watch.err" &
+"$ctl" --cavity "$cavity" --timeout 20 status --watch --every --json >"$work/status.jsonl" 2>"$work/watch.err" &
 watch_pid=$!
 wait_for 15 '.backend.name == "dsk" and .backend.link_up' || fail "no status from guidelockd on dsk"
 
@@ -175,6 +175,16 @@ else
     wrong-version) c=$(counter version_mismatches) ; name=version_mismatches ;;
   esac
   [ "$c" -ge 1 ] || fail "counter $name is $c after the fault: $(status | jq -c .backend)"
+  # The log says why the device failed, not only that it did.
+  case "$scenario" in
+    disconnect) cause='backend error: device_error \((the device hung up|end of file|reading from the device failed)' ;;
+    stall) cause='(no frame from the bridge for lost_after|DAC timed out|ADC blocks were lost|sequence gap)' ;;
+    *) cause='' ;;
+  esac
+  if [ -n "$cause" ]; then
+    for _ in $(seq 40); do grep -Eq "$cause" "$work/daemon.log" && break; sleep 0.05; done
+    grep -Eq "$cause" "$work/daemon.log" || fail "the log does not name the cause ($cause)"
+  fi
   # Recovery: the link comes back (reconnecting if it had to), reset clears the fault.
   sleep 2.5
   wait_for 10 '.backend.link_up' || fail "link not up again: $(status | jq -c .backend)"
