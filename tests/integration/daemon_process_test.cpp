@@ -252,8 +252,11 @@ TEST(Guidelockd, LogsWithJournalPrioritiesWhenStderrIsTheJournal) {
   Daemon d({"--config", (dir.path / "missing.toml").string()}, {stream}, dir.path);
   EXPECT_EQ(d.wait(), 1);
   const std::string log = slurp(d.err);
-  // A configuration that cannot be read is critical (LOG_CRIT, <2>); every line has a prefix.
-  EXPECT_EQ(log.rfind("<2>[critical] configuration has 1 error(s)", 0), 0u) << log;
+  // The start-up line names the build (info, <6>); a configuration that cannot be read is
+  // critical (LOG_CRIT, <2>); every line has a prefix.
+  EXPECT_EQ(log.rfind("<6>[info] guidelockd ", 0), 0u) << log;
+  EXPECT_NE(log.find(" starting (pid "), std::string::npos) << log;
+  EXPECT_NE(log.find("\n<2>[critical] configuration has 1 error(s)"), std::string::npos) << log;
   std::istringstream lines(log);
   for (std::string line; std::getline(lines, line);) {
     EXPECT_TRUE(line.size() > 3 && line[0] == '<' && line[2] == '>') << line;
