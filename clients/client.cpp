@@ -109,12 +109,9 @@ CommandOutcome Client::send(const CommandSpec& spec, std::chrono::milliseconds t
   const auto deadline = t0 + timeout;
   if (!wait_for_daemon(timeout)) {
     out.exit = kNoDaemon;
-    out.message =
-        fmt::format("no guidelockd for cavity '{}' answered within {:.1f} s ({}){}", cavity_,
-                    std::chrono::duration<double>(timeout).count(), dds::effective_config_source(),
-                    secure_ ? ""
-                            : "; if it runs with DDS Security, this client needs --secure DIR "
-                              "(docs/security.md)");
+    out.message = fmt::format("no guidelockd for cavity '{}' answered within {:.1f} s ({}){}",
+                              cavity_, std::chrono::duration<double>(timeout).count(),
+                              dds::effective_config_source(), no_daemon_hint(secure_));
     return out;
   }
   gl_msg_Command c{};
@@ -232,6 +229,12 @@ std::optional<std::pair<std::string, double>> parse_setting(const std::string& t
     return std::nullopt;
   }
   return std::make_pair(key, v);
+}
+
+std::string no_daemon_hint(bool secured) {
+  return secured ? std::string()
+                 : "; if it runs with DDS Security, this client needs --secure DIR "
+                   "(docs/security.md)";
 }
 
 std::string duplicate_setting_error(const std::vector<std::pair<std::string, double>>& settings) {

@@ -106,6 +106,10 @@ std::string client_id_for(std::string_view host);
 // checks it first and sends nothing (kUsage) rather than truncating a key or failing in DDS.
 std::string command_fit_error(const CommandSpec& spec);
 
+// Why a client may have found no daemon, for its message: a daemon with DDS Security on is
+// invisible to a client without it (protected discovery). Empty for a secured client.
+std::string no_daemon_hint(bool secured);
+
 // A set that names one parameter twice ("ratio=0.1 lock.ratio=0.2"): an error text, or empty.
 std::string duplicate_setting_error(const std::vector<std::pair<std::string, double>>& settings);
 

@@ -190,12 +190,8 @@ constexpr const char* kEventLegend =
 
 using gl::dds::SecurityOptions;
 
-// Why no daemon may have been found, for the message: a daemon with DDS Security on is invisible
-// to a client without it (its discovery is protected).
 std::string no_daemon_hint(const SecurityOptions& security) {
-  return security.enabled ? std::string()
-                          : "; if it runs with DDS Security, this client needs --secure DIR "
-                            "(docs/security.md)";
+  return gl::client::no_daemon_hint(security.enabled);
 }
 
 int run_command(const std::string& cavity, double timeout_s, const SecurityOptions& security,

@@ -381,7 +381,6 @@ void Controller::plan_with_suspension(const Passage& p, double& tau2_s, double& 
   const double tau1 = (t2_ - t1_) * dt_;
   const ActuatedState act2_nominal = actuated_at(t2_);
   const double g = actuator_gain_ratio(act2_nominal);
-  gain_ratio_ = g;
   record_.gain_ratio = g;
   const ActuatedState act1 = scaled(act1_, g);
   const ActuatedState act2 = scaled(act2_nominal, g);

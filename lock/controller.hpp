@@ -163,7 +163,6 @@ class Controller {
   double glide_s_ = 0.0;           // the model strategy's planned glide after tau3 [s]
   double glide_accel_ = 0.0;       // its command besides the pendulum's cancellation [m/s^2]
   double pulse_accel_ = 0.0;       // magnitude of pulses 1 and 2 [m/s^2] (a_act but for model)
-  double gain_ratio_ = 1.0;        // the actuator's gain over the configured one (model) [1]
   double boost_start_ = 0.0;       // actuator time from which pulse 1 has pulse_accel_ [sample]
   bool passage_pending_ = false;   // a crossing whose measurement is not complete yet
   double damp_cross_ = 0.0;        // recovery: the last crossing, in actuator time [sample]
