@@ -154,7 +154,16 @@ void Loop::account(const Schedule::Step& step) noexcept {
   missed_ += static_cast<std::uint64_t>(step.missed);
   ++reanchors_;
   log(LogCode::kMissedBlocks, step.missed, static_cast<std::int64_t>(missed_));
-  if (step.missed > options_.missed_block_limit) enter_safe_state(lock::FaultCode::kOverrun);
+  if (step.missed <= options_.missed_block_limit) return;
+  // A loop that was driving the mirror (armed, pulsing, catching, locked, damping...) cannot
+  // trust what it measured or planned across the stall: safe state, latched fault. One that
+  // sat idle with zero output lost nothing: the stall is counted and logged, no fault.
+  const bool idle = controller_.state() == lock::State::kIdle && !last_block_drove_;
+  if (idle && !safe_) {
+    log(LogCode::kIdleStall, step.missed);
+    return;
+  }
+  enter_safe_state(lock::FaultCode::kOverrun);
 }
 
 void Loop::run(const std::atomic<bool>& stop) noexcept {
@@ -235,6 +244,7 @@ void Loop::cycle() noexcept {
   }
 
   const int decimation = options_.telemetry_decimation;
+  bool drove = false;
   for (std::size_t i = 0; i < adc_.size(); ++i) {
     const double pdh_V = adc_[i].pdh * volts_per_code_;
     const double trans_V = adc_[i].trans * volts_per_code_;
@@ -245,6 +255,7 @@ void Loop::cycle() noexcept {
       out_V *= output_scale_;
     }
     dac_[i] = to_code(out_V, codes_per_volt_);
+    drove |= dac_[i] != 0;
 
     if (decimation > 0 || sample_hook_) {
       const TelemetryFrame f{controller_.sample_index(), pdh_V, trans_V, out_V,
@@ -262,6 +273,8 @@ void Loop::cycle() noexcept {
       last_state_ = s;
     }
   }
+
+  last_block_drove_ = drove;
 
   const BackendStatus ws = backend_.write_block(dac_, gap_policy());
   if (ws != BackendStatus::kOk) {

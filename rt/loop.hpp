@@ -144,6 +144,7 @@ class Loop {
   bool started_ = false;
   bool safe_ = false;
   lock::State last_state_ = lock::State::kIdle;
+  bool last_block_drove_ = false;  // the last block wrote a non-zero code to the DAC
   std::int64_t decimation_phase_ = 0;
 
   // Stop ramp: output scale steps down by ramp_step_ per sample once ramping_.

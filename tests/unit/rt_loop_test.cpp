@@ -272,7 +272,7 @@ TEST(RtThread, PacesBlocksOnTheAbsoluteGridWithoutPrivileges) {
   EXPECT_NE(tid, 0);
 }
 
-TEST(RtThread, AStallBeyondTheMissedBlockLimitEntersTheSafeState) {
+TEST(RtThread, AStallBeyondTheMissedBlockLimitWhileArmedEntersTheSafeState) {
   ScriptedBackend backend;
   backend.record_writes = false;
   backend.stall_block = 20;
@@ -280,6 +280,12 @@ TEST(RtThread, AStallBeyondTheMissedBlockLimitEntersTheSafeState) {
   LoopOptions o = unprivileged();
   o.missed_block_limit = 10;
   auto loop = std::make_unique<Loop>(o, default_config(), backend);
+  Command arm;
+  arm.id = 1;
+  arm.kind = CommandKind::kArm;
+  arm.strategy = lock::Strategy::kGuided2;
+  arm.ratio = 0.1;
+  ASSERT_TRUE(loop->rings().commands.push_to_rt(arm));
   run_on_rt_thread(*loop, std::chrono::milliseconds(30));
   const LoopStatus s = loop->status();
   EXPECT_TRUE(s.safe_state);
@@ -289,6 +295,31 @@ TEST(RtThread, AStallBeyondTheMissedBlockLimitEntersTheSafeState) {
   LogEvent e;
   while (loop->rings().log.pop_outside_rt(e)) saw_missed |= e.code == LogCode::kMissedBlocks;
   EXPECT_TRUE(saw_missed);
+}
+
+TEST(RtThread, AStallWhileIdleWithZeroOutputIsCountedButLatchesNoFault) {
+  // Nothing armed, nothing driven: the stall cost no measurement and no force, so it must not
+  // leave the daemon in fault until an operator resets it.
+  ScriptedBackend backend;
+  backend.record_writes = false;
+  backend.stall_block = 20;
+  backend.stall_ns = 5'000'000;  // 5 ms: 50 blocks
+  LoopOptions o = unprivileged();
+  o.missed_block_limit = 10;
+  auto loop = std::make_unique<Loop>(o, default_config(), backend);
+  run_on_rt_thread(*loop, std::chrono::milliseconds(30));
+  const LoopStatus s = loop->status();
+  EXPECT_FALSE(s.safe_state);
+  EXPECT_EQ(s.fault, lock::FaultCode::kNone);
+  EXPECT_EQ(s.state, lock::State::kIdle);
+  EXPECT_GE(s.missed_blocks, 40U);
+  EXPECT_GE(s.overruns, 1U);
+  bool saw_idle_stall = false;
+  LogEvent e;
+  while (loop->rings().log.pop_outside_rt(e)) {
+    saw_idle_stall |= e.code == LogCode::kIdleStall && e.a >= 40;
+  }
+  EXPECT_TRUE(saw_idle_stall);
 }
 
 TEST(RtThread, ExecTimeOnADevicePacedLoopLeavesOutTheWaitForTheDevice) {
