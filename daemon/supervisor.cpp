@@ -151,6 +151,11 @@ void Supervisor::log_event(const rt::LogEvent& e) {
       missed_pending_ += static_cast<std::uint64_t>(e.a);
       missed_total_ = static_cast<std::uint64_t>(e.b);
       break;
+    case rt::LogCode::kIdleStall:
+      // Counted with the missed blocks (flush_missed); said once per report that no fault
+      // followed, so that an operator reading "missed" does not look for one.
+      ++idle_stalls_pending_;
+      break;
     case rt::LogCode::kSafeState:
       spdlog::error("[{}] t={:.4f} s SAFE STATE: output forced to zero, state fault ({})", c, t,
                     lock::to_string(static_cast<lock::FaultCode>(e.a)));
@@ -206,8 +211,14 @@ void Supervisor::flush_missed(Clock::time_point now, bool force) {
   if (missed_stalls_ == 0 || (!force && now < next_missed_log_)) return;
   spdlog::warn(
       "[{}] missed {} blocks in {} stall(s) since the last report ({} in total); time "
-      "grid re-anchored",
-      options_.cavity, missed_pending_, missed_stalls_, missed_total_);
+      "grid re-anchored{}",
+      options_.cavity, missed_pending_, missed_stalls_, missed_total_,
+      idle_stalls_pending_ > 0
+          ? fmt::format("; {} of them beyond missed_block_limit while idle with zero output: "
+                        "counted, no fault",
+                        idle_stalls_pending_)
+          : std::string());
+  idle_stalls_pending_ = 0;
   missed_stalls_ = 0;
   missed_pending_ = 0;
   next_missed_log_ = now + std::chrono::seconds(1);

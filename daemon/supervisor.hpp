@@ -94,8 +94,9 @@ class Supervisor {
   bool stall_requested_ = false;
   Clock::time_point next_status_;
 
-  std::uint64_t missed_stalls_ = 0;   // re-anchors not yet logged
-  std::uint64_t missed_pending_ = 0;  // their missed blocks
+  std::uint64_t missed_stalls_ = 0;        // re-anchors not yet logged
+  std::uint64_t idle_stalls_pending_ = 0;  // of those, beyond the limit while idle (no fault)
+  std::uint64_t missed_pending_ = 0;       // their missed blocks
   std::uint64_t missed_total_ = 0;
   Clock::time_point next_missed_log_{};
   // Backend failures summed between log lines (flush_backend).
