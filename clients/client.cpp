@@ -14,9 +14,8 @@
 namespace gl::client {
 namespace {
 
-// Command.client and CommandAck.client are string<64>: an id longer than that would come back
-// truncated in the acks and never match.
-constexpr std::size_t kMaxClientId = sizeof(gl_msg_Command{}.client) - 1;
+// CommandAck.client is string<64>: an id longer than that could not be answered.
+constexpr std::size_t kMaxClientId = dds::kMaxClientId;
 
 std::string default_client_id() {
   char host[256] = {0};
@@ -33,7 +32,7 @@ std::string checked_client_id(std::string id) {
 }
 
 Ack to_ack(const gl_msg_CommandAck& a) {
-  return Ack{a.status, a.reason, a.state, a.param_revision};
+  return Ack{a.result, a.reason, a.state, a.param_revision};
 }
 
 }  // namespace
@@ -114,17 +113,18 @@ CommandOutcome Client::send(const CommandSpec& spec, std::chrono::milliseconds t
                               dds::effective_config_source(), no_daemon_hint(secure_));
     return out;
   }
+  // The topic's strings are unbounded (char*): they point into these for the write.
   gl_msg_Command c{};
-  dds::set_string(c.cavity, cavity_);
-  dds::set_string(c.client, id_);
+  c.cavity = const_cast<char*>(cavity_.c_str());
+  c.client = const_cast<char*>(id_.c_str());
   c.correlation = correlation ? *correlation : next_correlation_++;
   c.kind = spec.kind;
-  dds::set_string(c.strategy, spec.strategy);
-  dds::set_string(c.mode, spec.mode);
+  c.strategy = const_cast<char*>(spec.strategy.c_str());
+  c.mode = const_cast<char*>(spec.mode.c_str());
   c.ratio = spec.ratio;
   std::vector<gl_msg_Setting> settings(spec.settings.size());
   for (std::size_t i = 0; i < spec.settings.size(); ++i) {
-    dds::set_string(settings[i].name, spec.settings[i].first);
+    settings[i].name = const_cast<char*>(spec.settings[i].first.c_str());
     settings[i].value = spec.settings[i].second;
   }
   const auto n = static_cast<std::uint32_t>(settings.size());
@@ -186,10 +186,9 @@ std::chrono::system_clock::time_point command_deadline(std::chrono::system_clock
 }
 
 std::string command_fit_error(const CommandSpec& spec) {
-  // A bounded IDL string of N characters is char[N + 1].
-  constexpr std::size_t kKey = sizeof(gl_msg_Setting{}.name) - 1;
-  constexpr std::size_t kStrategy = sizeof(gl_msg_Command{}.strategy) - 1;
-  constexpr std::size_t kMode = sizeof(gl_msg_Command{}.mode) - 1;
+  // The daemon's limits (see the IDL), checked here so that nothing is sent that it refuses
+  // for its size; strategy and mode names are the daemon's to judge.
+  constexpr std::size_t kKey = dds::kMaxSettingName;
   if (spec.settings.size() > gl_msg_MAX_SETTINGS) {
     return fmt::format("{} settings in one set; one command holds at most {}", spec.settings.size(),
                        gl_msg_MAX_SETTINGS);
@@ -198,15 +197,6 @@ std::string command_fit_error(const CommandSpec& spec) {
     if (key.size() > kKey) {
       return fmt::format("'{}' is not a parameter: keys are at most {} characters", key, kKey);
     }
-  }
-  if (spec.strategy.size() > kStrategy) {
-    return fmt::format(
-        "strategy '{}' is longer than {} characters; valid: none, guided1, guided2, model",
-        spec.strategy, kStrategy);
-  }
-  if (spec.mode.size() > kMode) {
-    return fmt::format("mode '{}' is longer than {} characters; valid: lock, decel", spec.mode,
-                       kMode);
   }
   return {};
 }

@@ -32,5 +32,12 @@
         <Peer Address="${GUIDELOCK_DDS_PEER:?set GUIDELOCK_DDS_PEER to the other guidelock host}"/>
       </Peers>
     </Discovery>
+    <!-- The largest sample accepted or sent: a Command's strings are unbounded (so that an
+         over-long value is answered with a reason), and this bounds what one can cost. The
+         largest guidelock sample, a full Telemetry batch, is about 13 kB. Larger samples are
+         dropped with a warning in the log. -->
+    <Internal>
+      <MaxSampleSize>1MiB</MaxSampleSize>
+    </Internal>
   </Domain>
 </CycloneDDS>

@@ -5,6 +5,7 @@ add_library(gl_daemon
   app.cpp
   config.cpp
   dds_bridge.cpp
+  log.cpp
   notify.cpp
   options.cpp
   supervisor.cpp
@@ -20,6 +21,8 @@ install(TARGETS guidelockd RUNTIME DESTINATION ${CMAKE_INSTALL_SBINDIR})
 gl_add_test(NAME daemon_tests
   SOURCES ${PROJECT_SOURCE_DIR}/tests/unit/daemon_config_test.cpp
           ${PROJECT_SOURCE_DIR}/tests/unit/daemon_supervisor_test.cpp
+          ${PROJECT_SOURCE_DIR}/tests/unit/daemon_client_table_test.cpp
+          ${PROJECT_SOURCE_DIR}/tests/unit/daemon_log_test.cpp
   LIBS gl_daemon)
 if(TARGET daemon_tests)
   target_compile_definitions(daemon_tests PRIVATE GL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

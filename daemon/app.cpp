@@ -14,6 +14,7 @@
 
 #include "config/toml_config.hpp"
 #include "daemon/dds_bridge.hpp"
+#include "daemon/log.hpp"
 #include "daemon/notify.hpp"
 #include "daemon/supervisor.hpp"
 #include "idl/dds.hpp"
@@ -228,7 +229,7 @@ int refuse_if_served(const DaemonConfig& c) {
     // Permissions signed before the daemon subscribed to Status (guidelock-pki grants it now).
     spdlog::warn(
         "[{}] cannot check for another guidelockd serving this cavity: the daemon's DDS "
-        "permissions do not grant subscribing to guidelock_Status (re-sign them with "
+        "permissions do not grant subscribing to guidelock_v2_Status (re-sign them with "
         "guidelock-pki); starting without the check",
         c.daemon.cavity);
     return 0;
@@ -256,6 +257,8 @@ int refuse_if_served(const DaemonConfig& c) {
 
 int run_daemon(const CliOptions& cli) {
   spdlog::info("{} starting (pid {})", version_line("guidelockd"), ::getpid());
+  // Cyclone's own warnings (samples it could not read, ...) into this log, escaped and limited.
+  DdsLogSink dds_log;
   // Configuration, the check for another daemon of this cavity, backend, then the loop.
   DaemonConfig config = load_daemon_config(cli);
   if (const int rc = refuse_if_served(config); rc != 0) return rc;
@@ -297,13 +300,21 @@ int run_daemon(const CliOptions& cli) {
   bo.telemetry_batch = c.daemon.telemetry_batch;
   bo.rt_tid = r.thread->tid();
   bo.security = c.dds_security;
+  bo.max_clients = c.daemon.max_clients;
+  bo.duplicate_window = c.daemon.duplicate_window;
+  bo.ack_history = c.daemon.ack_history;
+  bo.ack_replay = c.daemon.ack_replay;
+  bo.command_queue = c.daemon.command_queue;
   DdsBridge bridge(*r.loop, c, r.loop->controller().config(), bo);
   SupervisorOptions so = supervisor_options(c, cli);
   so.drain_results = false;  // the bridge's command thread answers the commands' results
   Supervisor::Hooks hooks;
   hooks.on_record = [&](const lock::AttemptRecord& rec) { bridge.on_record(rec); };
   hooks.on_telemetry = [&](const rt::TelemetryFrame& f) { bridge.on_telemetry(f); };
-  hooks.on_poll = [&](Supervisor::Clock::time_point now) { bridge.poll(now); };
+  hooks.on_poll = [&](Supervisor::Clock::time_point now) {
+    bridge.poll(now);
+    dds_log.flush(now);
+  };
   hooks.on_ready = [&] { bridge.set_ready(); };
   Supervisor supervisor(*r.loop, notifier, so, hooks);
   bridge.start();

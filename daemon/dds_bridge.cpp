@@ -1,5 +1,6 @@
 #include "daemon/dds_bridge.hpp"
 #include "config/version.hpp"
+#include "idl/wire.hpp"
 
 #include <unistd.h>
 
@@ -117,6 +118,30 @@ std::string refusal(gl_msg_CommandKind kind, const rt::CommandResult& r, lock::F
       }
   }
   return "refused";
+}
+
+// The acks' QoS: the profile's, with the daemon's bounds. history keeps ack_history per client
+// for reliable readers that lag; durability_service replays the last ack_replay per client to a
+// reader that joins (every guidelockctl call is one), so a join costs max_clients * ack_replay
+// samples at most, whatever the history.
+void ack_qos(dds::Qos& q, const DdsBridgeOptions& o) {
+  dds::apply_profile(q.get(), dds::Profile::kCommandAck, true);
+  dds_qset_history(q.get(), DDS_HISTORY_KEEP_LAST, o.ack_history);
+  dds_qset_durability_service(q.get(), 0, DDS_HISTORY_KEEP_LAST, o.ack_replay, DDS_LENGTH_UNLIMITED,
+                              DDS_LENGTH_UNLIMITED, DDS_LENGTH_UNLIMITED);
+}
+
+// The commands' reader: keep-all up to command_queue samples; beyond, reliable writers wait
+// (their max_blocking_time, then TIMEOUT) instead of the daemon's memory growing.
+void command_qos(dds::Qos& q, const DdsBridgeOptions& o) {
+  dds::apply_profile(q.get(), dds::Profile::kCommand, false);
+  dds_qset_resource_limits(q.get(), o.command_queue, DDS_LENGTH_UNLIMITED, DDS_LENGTH_UNLIMITED);
+}
+
+dds::Qos make_qos(void (*fill)(dds::Qos&, const DdsBridgeOptions&), const DdsBridgeOptions& o) {
+  dds::Qos q;
+  fill(q, o);
+  return q;
 }
 
 }  // namespace
@@ -238,12 +263,14 @@ DdsBridge::DdsBridge(rt::Loop& loop, const DaemonConfig& config,
       events_(participant_, options_.cavity, dds::Profile::kLockEvent),
       status_(participant_, options_.cavity, dds::Profile::kStatus),
       parameters_(participant_, options_.cavity, dds::Profile::kParameters),
-      acks_(participant_, options_.cavity, dds::Profile::kCommandAck),
-      commands_reader_(participant_, options_.cavity, dds::Profile::kCommand),
+      acks_(participant_, options_.cavity, make_qos(ack_qos, options_)),
+      commands_reader_(participant_, options_.cavity, make_qos(command_qos, options_)),
       waitset_(participant_),
       lock_options_(running.options),
       servo_options_(running.servo.options),
-      revision_(running.revision) {
+      revision_(running.revision),
+      clients_(static_cast<std::size_t>(options_.max_clients),
+               static_cast<std::size_t>(options_.duplicate_window)) {
   waitset_.attach_reader(commands_reader_.get());
   const auto batch = static_cast<std::size_t>(options_.telemetry_batch);
   pdh_.reserve(batch);
@@ -258,7 +285,8 @@ DdsBridge::DdsBridge(rt::Loop& loop, const DaemonConfig& config,
   } catch (const dds::Error& e) {
     if (e.code() != DDS_RETCODE_NOT_ALLOWED_BY_SECURITY) throw;
     spdlog::warn(
-        "[{}] the daemon's DDS permissions do not grant subscribing to guidelock_Status: a second "
+        "[{}] the daemon's DDS permissions do not grant subscribing to guidelock_v2_Status: a "
+        "second "
         "daemon on this cavity will not be reported (re-sign them with guidelock-pki)",
         options_.cavity);
   }
@@ -306,26 +334,34 @@ void DdsBridge::command_thread() {
       // applies commands between 100 us blocks); otherwise wake for new commands only.
       waitset_.wait(pending_.empty() ? std::chrono::microseconds(1000)
                                      : std::chrono::microseconds(50));
-      commands_reader_.take_each(
-          [this](const gl_msg_Command& c, const dds_sample_info_t&) { handle(c); });
+      commands_reader_.take_each_with_bytes([this](const gl_msg_Command& c,
+                                                   std::span<const unsigned char> wire,
+                                                   const dds_sample_info_t&) { handle(c, wire); });
     } catch (const std::exception& e) {
       spdlog::error("dds: command handling: {}", e.what());
     }
     rt::CommandResult r;
     while (loop_.rings().results.pop_outside_rt(r)) handle_result(r);
+    const auto now = Clock::now();
+    log_rejected_.flush(now);
+    log_done_.flush(now);
+    log_refused_.flush(now);
+    log_unanswerable_.flush(now);
+  }
+  for (LogLimiter* l : {&log_rejected_, &log_done_, &log_refused_, &log_unanswerable_}) {
+    l->flush(Clock::now(), true);
   }
 }
 
 bool DdsBridge::duplicate(const std::string& client, std::uint64_t correlation) {
-  auto& seen = answered_[client];
-  for (const auto& a : seen) {
-    if (a.correlation == correlation) {
-      const rt::LoopStatus s = loop_.status();
-      ack(client, correlation, a.status, a.reason, s.state, s.config_revision);
-      return true;
-    }
-  }
-  return false;
+  const auto* a = clients_.find(client, correlation);
+  if (a == nullptr) return false;
+  const rt::LoopStatus s = loop_.status();
+  // ack() records the answer again: copy it out of the table first.
+  const gl_msg_AckStatus status = a->status;
+  const std::string reason = a->reason;
+  ack(client, correlation, status, reason, s.state, s.config_revision);
+  return true;
 }
 
 void DdsBridge::ack(const std::string& client, std::uint64_t correlation, gl_msg_AckStatus status,
@@ -334,7 +370,7 @@ void DdsBridge::ack(const std::string& client, std::uint64_t correlation, gl_msg
   dds::set_string(a.cavity, options_.cavity);
   dds::set_string(a.client, client);
   a.correlation = correlation;
-  a.status = status;
+  a.result = status;
   // The reason is string<256>: a longer one (many errors in one set) is cut with a pointer to
   // the daemon's log, which has it whole.
   constexpr std::size_t kReason = sizeof(a.reason) - 1;
@@ -347,30 +383,58 @@ void DdsBridge::ack(const std::string& client, std::uint64_t correlation, gl_msg
   dds::set_string(a.state, lock::to_string(state));
   a.param_revision = revision;
   count(acks_.write(a));
-  // Remember the final answer (or ACCEPTED until the final one replaces it).
-  auto& seen = answered_[client];
-  for (auto& s : seen) {
-    if (s.correlation == correlation) {
-      s.status = status;
-      s.reason = reason;
-      return;
-    }
+  // Remember the final answer (or ACCEPTED until the final one replaces it). The client the
+  // table forgets to make room is unregistered: its instance and acks leave the writer.
+  if (const auto evicted = clients_.record(client, correlation, status, reason)) {
+    gl_msg_CommandAck key{};
+    dds::set_string(key.cavity, options_.cavity);
+    dds::set_string(key.client, *evicted);
+    count(acks_.unregister(key));
   }
-  seen.push_back({correlation, status, reason});
-  if (seen.size() > 64) seen.pop_front();
 }
 
-void DdsBridge::handle(const gl_msg_Command& c) {
+void DdsBridge::handle(const gl_msg_Command& c, std::span<const unsigned char> wire) {
   ++commands_;
-  if (options_.cavity != c.cavity) return;  // another cavity's (the partition keeps them apart)
-  const std::string client = c.client;
+  const std::string_view cavity = c.cavity != nullptr ? c.cavity : "";
+  const std::string_view client_id = c.client != nullptr ? c.client : "";
+  // What cannot be answered is logged: an ack is keyed by (cavity, client), and one that does
+  // not name the command's sender exactly would be an answer to someone else.
+  const dds::WireFinding wire_check = dds::check_command_strings(wire);
+  const auto unanswerable = [&](const std::string& why) {
+    ++unanswerable_;
+    log_unanswerable_.log(
+        spdlog::level::warn,
+        fmt::format("dds: a {} command (client {}, cavity {}) was not executed "
+                    "and cannot be answered: {}",
+                    kind_name(c.kind), printable(client_id, 64), printable(cavity, 32), why));
+  };
+  if (wire_check.check == dds::WireCheck::kNul &&
+      (wire_check.member == "cavity" || wire_check.member == "client")) {
+    return unanswerable(wire_check.member + " has a NUL byte inside it");
+  }
+  if (cavity != options_.cavity) {
+    // Not this daemon's: the partition keeps other cavities' commands away, so this one was
+    // misaddressed (or forged). Said in the log, at most once a second.
+    return unanswerable(
+        fmt::format("it names another cavity than {} (sent in its partition)", options_.cavity));
+  }
+  if (client_id.empty() || client_id.size() > dds::kMaxClientId) {
+    return unanswerable(fmt::format("a client id is 1 to {} characters (it has {})",
+                                    dds::kMaxClientId, client_id.size()));
+  }
+  const std::string client(client_id);
   if (duplicate(client, c.correlation)) return;
 
   const rt::LoopStatus status = loop_.status();
   const auto reject = [&](const std::string& why) {
-    spdlog::warn("dds: {} from {} rejected: {}", kind_name(c.kind), client, why);
+    log_rejected_.log(spdlog::level::warn,
+                      fmt::format("dds: {} from {} rejected: {}", kind_name(c.kind),
+                                  printable(client), printable(why, 1000)));
     ack(client, c.correlation, gl_msg_REJECTED, why, status.state, status.config_revision);
   };
+  if (wire_check.check == dds::WireCheck::kNul) {
+    return reject(wire_check.member + " has a NUL byte inside it; nothing was done");
+  }
 
   // The client's deadline (see the IDL): past it, the client has given up and reported a
   // timeout; executing the command now would act behind its back.
@@ -398,14 +462,15 @@ void DdsBridge::handle(const gl_msg_Command& c) {
   switch (c.kind) {
     case gl_msg_ARM: {
       cmd.kind = rt::CommandKind::kArm;
-      const std::string strategy = c.strategy[0] ? c.strategy : "model";
-      const std::string mode = c.mode[0] ? c.mode : "lock";
+      const std::string_view strategy = c.strategy != nullptr && *c.strategy ? c.strategy : "model";
+      const std::string_view mode = c.mode != nullptr && *c.mode ? c.mode : "lock";
       const auto s = lock::parse_strategy(strategy);
       const auto m = lock::parse_mode(mode);
-      if (!s)
-        return reject("strategy '" + strategy +
-                      "' is not valid; valid: none, guided1, guided2, model");
-      if (!m) return reject("mode '" + mode + "' is not valid; valid: lock, decel");
+      if (!s) {
+        return reject("strategy " + printable(strategy, 40) +
+                      " is not valid; valid: none, guided1, guided2, model");
+      }
+      if (!m) return reject("mode " + printable(mode, 40) + " is not valid; valid: lock, decel");
       std::lock_guard<std::mutex> g(mutex_);
       const double ratio = std::isnan(c.ratio) ? lock_options_.ratio : c.ratio;
       if (!(ratio >= 0.0 && ratio <= 1.0)) {
@@ -432,9 +497,21 @@ void DdsBridge::handle(const gl_msg_Command& c) {
       cmd.kind = rt::CommandKind::kRelease;
       break;
     case gl_msg_SET_PARAMETERS: {
+      if (c.settings._length > gl_msg_MAX_SETTINGS) {
+        return reject(
+            fmt::format("set: {} settings in one command; at most {}; nothing was changed",
+                        c.settings._length, gl_msg_MAX_SETTINGS));
+      }
       std::vector<std::pair<std::string, double>> settings;
       for (std::uint32_t i = 0; i < c.settings._length; ++i) {
-        settings.emplace_back(c.settings._buffer[i].name, c.settings._buffer[i].value);
+        const std::string_view name =
+            c.settings._buffer[i].name != nullptr ? c.settings._buffer[i].name : "";
+        if (name.size() > dds::kMaxSettingName) {
+          return reject(fmt::format(
+              "set: {} is not a parameter: names are at most {} characters; nothing was changed",
+              printable(name, 48), dds::kMaxSettingName));
+        }
+        settings.emplace_back(name, c.settings._buffer[i].value);
       }
       if (settings.empty()) return reject("set: no parameters given");
       // A set is built on the parameters in force: an earlier set still on its way to the loop
@@ -520,12 +597,14 @@ void DdsBridge::handle_result(const rt::CommandResult& r) {
       revision_ = r.config_revision;
       parameters_dirty_ = true;
     }
-    spdlog::info("dds: {} from {} completed (state {})", kind_name(p.kind), p.client,
-                 lock::to_string(r.state));
+    log_done_.log(spdlog::level::info,
+                  fmt::format("dds: {} from {} completed (state {})", kind_name(p.kind),
+                              printable(p.client), lock::to_string(r.state)));
     ack(p.client, p.correlation, gl_msg_COMPLETED, "", r.state, r.config_revision);
   } else {
     const std::string why = refusal(p.kind, r, loop_.status().fault);
-    spdlog::warn("dds: {} from {} refused: {}", kind_name(p.kind), p.client, why);
+    log_refused_.log(spdlog::level::warn, fmt::format("dds: {} from {} refused: {}",
+                                                      kind_name(p.kind), printable(p.client), why));
     ack(p.client, p.correlation, gl_msg_REJECTED, why, r.state, r.config_revision);
   }
 }
@@ -620,14 +699,6 @@ void DdsBridge::poll(Clock::time_point now) {
     dirty = parameters_dirty_;
   }
   if (dirty) publish_parameters();
-}
-
-std::string printable(std::string_view text) {
-  std::string out(text);
-  for (char& ch : out) {
-    if (static_cast<unsigned char>(ch) < 0x20 || ch == 0x7f) ch = '?';
-  }
-  return out.empty() ? "?" : out;
 }
 
 // Another daemon publishing this cavity's Status: logged as an error, at most every 10 s, for

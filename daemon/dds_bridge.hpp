@@ -16,6 +16,7 @@
 #include <map>
 #include <mutex>
 #include <optional>
+#include <span>
 #include <string>
 #include <string_view>
 #include <thread>
@@ -23,16 +24,14 @@
 
 #include <toml++/toml.h>
 
+#include "daemon/client_table.hpp"
+#include "daemon/log.hpp"
 #include "daemon/options.hpp"
 #include "idl/dds.hpp"
 #include "rt/loop.hpp"
 #include "rt/thread_setup.hpp"
 
 namespace gl::daemon {
-
-// A string from a remote peer, fit for one log line: control characters (a newline would forge
-// a line) become '?', and an empty one reads "?".
-std::string printable(std::string_view text);
 
 struct DdsBridgeOptions {
   std::string cavity = "arm1";
@@ -41,6 +40,12 @@ struct DdsBridgeOptions {
   double heartbeat_timeout_s = 0.25;  // Status.rt_alive false after the heartbeat stalls this long
   int telemetry_batch = 100;          // frames per Telemetry sample [1, 1000]
   dds::SecurityOptions security;      // DDS Security (off by default)
+  // Bounds on what clients create ([daemon] keys of the same names, daemon/options.hpp).
+  int max_clients = 64;
+  int duplicate_window = 256;
+  int ack_history = 256;
+  int ack_replay = 4;
+  int command_queue = 1024;
 };
 
 // The [dds] section of the configuration file (`node`; `file` is its path, against whose
@@ -87,6 +92,8 @@ class DdsBridge {
   // Counters for the summary and tests.
   std::uint64_t commands_received() const noexcept { return commands_; }
   std::uint64_t write_errors() const noexcept { return write_errors_; }
+  // Commands that could not be answered (no usable client id or cavity): logged only.
+  std::uint64_t commands_unanswerable() const noexcept { return unanswerable_; }
 
  private:
   struct Pending {
@@ -99,7 +106,7 @@ class DdsBridge {
   };
 
   void command_thread();
-  void handle(const gl_msg_Command& c);
+  void handle(const gl_msg_Command& c, std::span<const unsigned char> wire);
   void handle_result(const rt::CommandResult& r);
   // Answers the loop's results until no parameter set is pending; false after `timeout`.
   bool settle_pending_sets(std::chrono::microseconds timeout);
@@ -139,13 +146,15 @@ class DdsBridge {
 
   std::uint32_t next_id_ = 1;
   std::map<std::uint32_t, Pending> pending_;  // by rt::Command id
-  // Recent (client, correlation) pairs and the last ack sent, to answer duplicates.
-  struct Answered {
-    std::uint64_t correlation;
-    gl_msg_AckStatus status;
-    std::string reason;
-  };
-  std::map<std::string, std::deque<Answered>> answered_;
+  // Recent (client, correlation) pairs and the last ack sent, to answer duplicates; bounded
+  // (options_.max_clients, duplicate_window): a forgotten client's ack instance is unregistered.
+  ClientTable<gl_msg_AckStatus> clients_;
+  // Command thread's log lines, at most one a second of each kind (the rest summed).
+  LogLimiter log_rejected_{"rejected commands"};
+  LogLimiter log_done_{"completed commands"};
+  LogLimiter log_refused_{"commands refused by the control loop"};
+  LogLimiter log_unanswerable_{"unanswerable commands"};
+  std::atomic<std::uint64_t> unanswerable_{0};
 
   // Telemetry batch being filled (supervisor thread).
   std::vector<float> pdh_, trans_, out_;

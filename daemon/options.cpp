@@ -33,6 +33,20 @@ const std::array kParams = {
       "at start, listen this long for a guidelockd already serving the cavity (then refuse to "
       "start, exit 3); 0 = no check",
       &O::peer_check_s, 0.0, 30.0},
+    P{"max_clients", "clients",
+      "clients remembered (their recent commands, their ack instance); the least recently heard "
+      "from is forgotten first",
+      &O::max_clients, 1, 100000},
+    P{"duplicate_window", "commands",
+      "commands remembered per client: a repeated one is answered again, not executed again",
+      &O::duplicate_window, 1, 100000},
+    P{"ack_history", "acks", "acks kept per client for a reliable reader that lags",
+      &O::ack_history, 1, 100000},
+    P{"ack_replay", "acks", "acks per client replayed to a reader that joins late", &O::ack_replay,
+      1, 1000},
+    P{"command_queue", "commands",
+      "commands DDS holds for the daemon before a sending client has to wait", &O::command_queue,
+      16, 1e6},
 };
 
 const std::array kStrings = {
@@ -104,6 +118,11 @@ std::span<const StringParam<rt::LoopOptions>> loop_string_params() { return kLoo
 ConfigErrors validate(const DaemonOptions& o) {
   ConfigErrors errors;
   check_ranges(o, daemon_params(), errors);
+  if (errors.empty() && o.ack_replay > o.ack_history) {
+    errors.push_back({"ack_replay", fmt::format("{} is more than ack_history ({}): a reader can "
+                                                "be replayed only what is kept",
+                                                o.ack_replay, o.ack_history)});
+  }
   for (const auto& s : daemon_string_params()) {
     O copy = o;
     if (!s.set(copy, s.get(o))) {

@@ -37,6 +37,12 @@ struct DaemonOptions {
   double peer_check_s = 1.5;          // at start, listen this long for a guidelockd already
                                       // serving the cavity (then refuse, exit 3) [s]; [0, 30],
                                       // 0 = no check
+  // Bounds on the state remote clients create (see the IDL's Command and CommandAck).
+  int max_clients = 64;        // clients remembered, least recently heard from out; [1, 100000]
+  int duplicate_window = 256;  // commands remembered per client for duplicates; [1, 100000]
+  int ack_history = 256;       // acks kept per client for a reader that lags; [1, 100000]
+  int ack_replay = 4;          // acks per client replayed to a reader that joins; [1, 1000]
+  int command_queue = 1024;    // commands DDS holds for the daemon before writers wait; [16, 1e6]
 };
 
 // Numeric and boolean keys of [daemon] (through the generic loader).

@@ -6,8 +6,12 @@
 #pragma once
 
 #include <dds/dds.h>
+#include <dds/ddsi/ddsi_serdata.h>
 
 #include <chrono>
+#include <cstddef>
+#include <cstdint>
+#include <span>
 #include <stdexcept>
 #include <string>
 #include <string_view>
@@ -73,9 +77,13 @@ class Entity {
 class Qos {
  public:
   Qos() : q_(dds_create_qos()) {}
+  Qos(Qos&& o) noexcept : q_(std::exchange(o.q_, nullptr)) {}
   Qos(const Qos&) = delete;
   Qos& operator=(const Qos&) = delete;
-  ~Qos() { dds_delete_qos(q_); }
+  Qos& operator=(Qos&&) = delete;
+  ~Qos() {
+    if (q_ != nullptr) dds_delete_qos(q_);
+  }
   dds_qos_t* get() const noexcept { return q_; }
 
  private:
@@ -91,12 +99,15 @@ struct TopicTraits;
     static constexpr const char* name = NAME;                               \
     static const dds_topic_descriptor_t* descriptor() { return &T##_desc; } \
   };
-GL_DDS_TOPIC(gl_msg_Telemetry, "guidelock_Telemetry")
-GL_DDS_TOPIC(gl_msg_LockEvent, "guidelock_LockEvent")
-GL_DDS_TOPIC(gl_msg_Status, "guidelock_Status")
-GL_DDS_TOPIC(gl_msg_Parameters, "guidelock_Parameters")
-GL_DDS_TOPIC(gl_msg_Command, "guidelock_Command")
-GL_DDS_TOPIC(gl_msg_CommandAck, "guidelock_CommandAck")
+// The protocol version is part of every name (see the IDL): peers of another version never match.
+static_assert(gl_msg_PROTOCOL_VERSION == 2, "rename the topics below with the new version");
+#define GL_DDS_TOPIC_PREFIX "guidelock_v2_"
+GL_DDS_TOPIC(gl_msg_Telemetry, GL_DDS_TOPIC_PREFIX "Telemetry")
+GL_DDS_TOPIC(gl_msg_LockEvent, GL_DDS_TOPIC_PREFIX "LockEvent")
+GL_DDS_TOPIC(gl_msg_Status, GL_DDS_TOPIC_PREFIX "Status")
+GL_DDS_TOPIC(gl_msg_Parameters, GL_DDS_TOPIC_PREFIX "Parameters")
+GL_DDS_TOPIC(gl_msg_Command, GL_DDS_TOPIC_PREFIX "Command")
+GL_DDS_TOPIC(gl_msg_CommandAck, GL_DDS_TOPIC_PREFIX "CommandAck")
 #undef GL_DDS_TOPIC
 
 // QoS of each topic (writer and reader sides match these).
@@ -151,13 +162,16 @@ class Writer {
   Writer(Participant& p, const std::string& partition, Profile profile) {
     Qos q;
     apply_profile(q.get(), profile, true);
-    const dds_entity_t w =
-        dds_create_writer(p.publisher(partition), p.topic<T>(), q.get(), nullptr);
-    check(w, std::string("dds_create_writer(") + TopicTraits<T>::name + ")");
-    w_ = Entity(w);
+    create(p, partition, q);
   }
+  // With a QoS of the caller's (a profile with bounds of its own, e.g. the daemon's acks).
+  Writer(Participant& p, const std::string& partition, const Qos& q) { create(p, partition, q); }
+
   // Returns the DDS code (DDS_RETCODE_OK, or e.g. TIMEOUT when reliable readers lag).
   dds_return_t write(const T& sample) noexcept { return dds_write(w_.get(), &sample); }
+  // Ends the instance `key` names (its key members): readers see it unregistered and the
+  // writer drops its history.
+  dds_return_t unregister(const T& key) noexcept { return dds_unregister_instance(w_.get(), &key); }
   dds_entity_t get() const noexcept { return w_.get(); }
   int matched_readers() const {
     dds_publication_matched_status_t st{};
@@ -166,6 +180,13 @@ class Writer {
   }
 
  private:
+  void create(Participant& p, const std::string& partition, const Qos& q) {
+    const dds_entity_t w =
+        dds_create_writer(p.publisher(partition), p.topic<T>(), q.get(), nullptr);
+    check(w, std::string("dds_create_writer(") + TopicTraits<T>::name + ")");
+    w_ = Entity(w);
+  }
+
   Entity w_;
 };
 
@@ -175,11 +196,9 @@ class Reader {
   Reader(Participant& p, const std::string& partition, Profile profile) {
     Qos q;
     apply_profile(q.get(), profile, false);
-    const dds_entity_t r =
-        dds_create_reader(p.subscriber(partition), p.topic<T>(), q.get(), nullptr);
-    check(r, std::string("dds_create_reader(") + TopicTraits<T>::name + ")");
-    r_ = Entity(r);
+    create(p, partition, q);
   }
+  Reader(Participant& p, const std::string& partition, const Qos& q) { create(p, partition, q); }
 
   // Takes up to `max` valid samples (dispose/unregister notifications are skipped) into `out`
   // (appended, copied out of the loan). Returns the number taken, or a negative DDS code.
@@ -201,6 +220,36 @@ class Reader {
     return valid;
   }
 
+  // As take_each, with the sample's serialized bytes (encapsulation header first) beside the
+  // sample: fn(const T&, std::span<const unsigned char>, const dds_sample_info_t&). For what
+  // the C mapping loses (see idl/wire.hpp). The sample is freed after fn returns.
+  template <class Fn>
+  int take_each_with_bytes(Fn&& fn, int max = 64) {
+    std::vector<ddsi_serdata*> data(static_cast<std::size_t>(max), nullptr);
+    std::vector<dds_sample_info_t> infos(static_cast<std::size_t>(max));
+    const dds_return_t n =
+        dds_takecdr(r_.get(), data.data(), static_cast<uint32_t>(max), infos.data(), DDS_ANY_STATE);
+    if (n < 0) return n;
+    int valid = 0;
+    for (int i = 0; i < n; ++i) {
+      ddsi_serdata* d = data[static_cast<std::size_t>(i)];
+      const dds_sample_info_t& info = infos[static_cast<std::size_t>(i)];
+      if (info.valid_data) {
+        const std::uint32_t size = ddsi_serdata_size(d);
+        bytes_.resize(size);
+        ddsi_serdata_to_ser(d, 0, size, bytes_.data());
+        T sample{};
+        if (ddsi_serdata_to_sample(d, &sample, nullptr, nullptr)) {
+          fn(static_cast<const T&>(sample), std::span<const unsigned char>(bytes_), info);
+          ++valid;
+        }
+        dds_sample_free(&sample, TopicTraits<T>::descriptor(), DDS_FREE_CONTENTS);
+      }
+      ddsi_serdata_unref(d);
+    }
+    return valid;
+  }
+
   dds_entity_t get() const noexcept { return r_.get(); }
   int matched_writers() const {
     dds_subscription_matched_status_t st{};
@@ -210,7 +259,15 @@ class Reader {
   }
 
  private:
+  void create(Participant& p, const std::string& partition, const Qos& q) {
+    const dds_entity_t r =
+        dds_create_reader(p.subscriber(partition), p.topic<T>(), q.get(), nullptr);
+    check(r, std::string("dds_create_reader(") + TopicTraits<T>::name + ")");
+    r_ = Entity(r);
+  }
+
   Entity r_;
+  std::vector<unsigned char> bytes_;
 };
 
 // Waits on a set of entities' read conditions (and a guard to wake it); not real-time code.
@@ -227,6 +284,12 @@ class WaitSet {
   Entity guard_;
   std::vector<Entity> conditions_;
 };
+
+// The daemon's limits on a Command's unbounded strings (see the IDL): the bounds of the topics
+// the values end up in.
+inline constexpr std::size_t kMaxCavityName = sizeof(gl_msg_Status{}.cavity) - 1;
+inline constexpr std::size_t kMaxClientId = sizeof(gl_msg_CommandAck{}.client) - 1;
+inline constexpr std::size_t kMaxSettingName = sizeof(gl_msg_Parameter{}.name) - 1;
 
 // Copies a string into a bounded IDL string member (char[N]), truncating.
 template <std::size_t N>

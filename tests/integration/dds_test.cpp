@@ -530,13 +530,15 @@ TEST(Dds, TwoSetsInFlightAreBothApplied) {
   ASSERT_GE(w.matched_readers(), 1);
   const auto write_set = [&](const char* client_id, const char* key, double value) {
     gl_msg_Command c{};
-    gl::dds::set_string(c.cavity, d.cavity);
-    gl::dds::set_string(c.client, client_id);
+    c.cavity = const_cast<char*>(d.cavity.c_str());
+    c.client = const_cast<char*>(client_id);
     c.correlation = 1;
     c.kind = gl_msg_SET_PARAMETERS;
     c.ratio = NAN;
+    c.strategy = const_cast<char*>("");
+    c.mode = const_cast<char*>("");
     gl_msg_Setting s{};
-    gl::dds::set_string(s.name, key);
+    s.name = const_cast<char*>(key);
     s.value = value;
     c.settings = {1, 1, &s, false};
     ASSERT_GE(w.write(c), 0);

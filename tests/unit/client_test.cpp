@@ -58,21 +58,12 @@ TEST(ClientCommandFit, TooManySettingsOrTooLongAKeyIsRefusedWithTheLimit) {
   k.settings.emplace_back(key, 1.0);
   EXPECT_EQ(command_fit_error(k),
             "'" + key + "' is not a parameter: keys are at most 40 characters");
-
-  CommandSpec arm;
-  arm.kind = gl_msg_ARM;
-  arm.strategy = "guided2-with-a-long-name";
-  EXPECT_NE(command_fit_error(arm).find("strategy 'guided2-with-a-long-name' is longer than 16"),
-            std::string::npos);
-  arm.strategy.clear();
-  arm.mode = "deceleration";
-  EXPECT_NE(command_fit_error(arm).find("mode 'deceleration' is longer than 8"), std::string::npos);
 }
 
 TEST(ClientId, FitsTheTopicWhateverTheHostNameAndALongerGivenIdIsRefused) {
   const std::string host(100, 'h');
   const std::string id = gl::client::client_id_for(host);
-  EXPECT_LE(id.size(), sizeof(gl_msg_Command{}.client) - 1);
+  EXPECT_LE(id.size(), gl::dds::kMaxClientId);
   EXPECT_EQ(id.rfind("hhhh", 0), 0U) << id;
   const std::string short_id = gl::client::client_id_for("ctl");
   EXPECT_EQ(short_id.rfind("ctl-", 0), 0U) << short_id;

@@ -345,7 +345,7 @@ TEST(DdsTopics, EveryParameterFitsTheParametersAndCommandTopics) {
     for (const auto& p : rows) {
       const std::string_view key = p.key, unit = p.unit;
       EXPECT_LT(key.size(), sizeof(gl_msg_Parameter{}.name)) << key;
-      EXPECT_LT(key.size(), sizeof(gl_msg_Setting{}.name)) << key;
+      EXPECT_LE(key.size(), gl::dds::kMaxSettingName) << key;
       EXPECT_LT(unit.size(), sizeof(gl_msg_Parameter{}.unit)) << key << " [" << unit << "]";
     }
   };

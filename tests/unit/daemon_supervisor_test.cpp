@@ -203,9 +203,12 @@ TEST(Supervisor, ServiceStatusNamesTheFaultTheLockAndTheAcquisition) {
 // A peer's strings reach the log as one line each: a newline in a host name forges no line.
 TEST(Supervisor, PeerStringsAreMadePrintableForTheLog) {
   EXPECT_EQ(printable("vm"), "vm");
-  EXPECT_EQ(printable("vm\n2026-12-17 [info] FORGED"), "vm?2026-12-17 [info] FORGED");
-  EXPECT_EQ(printable(std::string("a\0b", 3)), "a?b");
-  EXPECT_EQ(printable(""), "?");
+  EXPECT_EQ(printable("vm\n2026-12-17 [info] FORGED"), "vm\\x0a2026-12-17 [info] FORGED");
+  EXPECT_EQ(printable(std::string("a\0b", 3)), "a\\x00b");
+  EXPECT_EQ(printable("C:\\x"), "C:\\\\x") << "a backslash cannot fake an escape";
+  EXPECT_EQ(printable("\x1b[2J"), "\\x1b[2J");
+  EXPECT_EQ(printable(""), "\"\"");
+  EXPECT_EQ(printable(std::string(100, 'x'), 10), std::string(10, 'x') + " (and 90 more bytes)");
 }
 
 }  // namespace
