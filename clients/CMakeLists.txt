@@ -59,3 +59,8 @@ if(GUIDELOCK_BUILD_TESTS)
       ENVIRONMENT "CYCLONEDDS_URI=file://${PROJECT_SOURCE_DIR}/config/cyclonedds-loopback.xml")
   endforeach()
 endif()
+
+# A client on another vendor's DDS (Fast DDS), built from the same IDL.
+if(GUIDELOCK_BUILD_TESTS)
+  add_subdirectory(${PROJECT_SOURCE_DIR}/tests/interop ${CMAKE_CURRENT_BINARY_DIR}/interop)
+endif()

@@ -404,7 +404,7 @@ void DdsBridge::handle(const gl_msg_Command& c, std::span<const unsigned char> w
     ++unanswerable_;
     log_unanswerable_.log(
         spdlog::level::warn,
-        fmt::format("dds: a {} command (client {}, cavity {}) was not executed "
+        fmt::format("dds: command {} (client {}, cavity {}) was not executed "
                     "and cannot be answered: {}",
                     kind_name(c.kind), printable(client_id, 64), printable(cavity, 32), why));
   };

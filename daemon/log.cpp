@@ -51,7 +51,8 @@ void LogLimiter::flush(Clock::time_point now, bool force) {
 void LogLimiter::flush_locked(Clock::time_point now) {
   if (pending_ == 0) return;
   const double span = std::chrono::duration<double>(period_).count();
-  spdlog::log(pending_level_, "{} more {} in the last {:.1f} s (only one a second is logged); the "
+  spdlog::log(pending_level_,
+              "{} more {} in the last {:.1f} s (only one a second is logged); the "
               "last: {}",
               pending_, kind_, span, last_);
   pending_ = 0;
@@ -77,8 +78,8 @@ void dds_log_write(void* arg, const dds_log_data_t* d) {
   std::string_view msg(d->message, d->size);
   while (!msg.empty() && (msg.back() == '\n' || msg.back() == ' ')) msg.remove_suffix(1);
   if (msg.empty()) return;
-  const auto level = (d->priority & (DDS_LC_ERROR | DDS_LC_FATAL)) != 0 ? spdlog::level::err
-                                                                         : spdlog::level::warn;
+  const auto level =
+      (d->priority & (DDS_LC_ERROR | DDS_LC_FATAL)) != 0 ? spdlog::level::err : spdlog::level::warn;
   // Cyclone's text names the topic and type of a sample it could not read; it never reached
   // the daemon, so no ack can answer it (see the IDL's Command).
   limiter->log(level, "dds (Cyclone): " + printable(msg, 400));
@@ -93,6 +94,8 @@ DdsLogSink::DdsLogSink() {
 
 DdsLogSink::~DdsLogSink() { dds_set_log_sink(nullptr, nullptr); }
 
-void DdsLogSink::flush(LogLimiter::Clock::time_point now, bool force) { limiter_.flush(now, force); }
+void DdsLogSink::flush(LogLimiter::Clock::time_point now, bool force) {
+  limiter_.flush(now, force);
+}
 
 }  // namespace gl::daemon

@@ -37,12 +37,11 @@ std::vector<unsigned char> serialized(const gl_msg_Command& c, dds_data_represen
   EXPECT_EQ(w.write(c), DDS_RETCODE_OK);
   std::vector<unsigned char> out;
   for (int i = 0; i < 500 && out.empty(); ++i) {
-    r.take_each_with_bytes(
-        [&](const gl_msg_Command& got, std::span<const unsigned char> bytes,
-            const dds_sample_info_t&) {
-          EXPECT_STREQ(got.strategy, c.strategy);
-          out.assign(bytes.begin(), bytes.end());
-        });
+    r.take_each_with_bytes([&](const gl_msg_Command& got, std::span<const unsigned char> bytes,
+                               const dds_sample_info_t&) {
+      EXPECT_STREQ(got.strategy, c.strategy);
+      out.assign(bytes.begin(), bytes.end());
+    });
     if (out.empty()) std::this_thread::sleep_for(10ms);
   }
   return out;
