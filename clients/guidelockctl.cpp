@@ -83,6 +83,7 @@ json status_json(const gl_msg_Status& s) {
         {"wake_latency_p99_us", s.loop.wake_latency_p99_us},
         {"wake_latency_p999_us", s.loop.wake_latency_p999_us},
         {"wake_latency_max_us", s.loop.wake_latency_max_us},
+        {"exec_time_p50_us", s.loop.exec_time_p50_us},
         {"exec_time_p99_us", s.loop.exec_time_p99_us},
         {"exec_time_max_us", s.loop.exec_time_max_us},
         {"cycles", s.loop.cycles},

@@ -120,10 +120,9 @@ std::string refusal(gl_msg_CommandKind kind, const rt::CommandResult& r, lock::F
   return "refused";
 }
 
-// The acks' QoS: the profile's, with the daemon's bounds. history keeps ack_history per client
-// for reliable readers that lag; durability_service replays the last ack_replay per client to a
-// reader that joins (every guidelockctl call is one), so a join costs max_clients * ack_replay
-// samples at most, whatever the history.
+// The acks' QoS: the profile's, with the daemon's bounds (one instance per cavity, see the IDL).
+// history keeps the ack_history most recent for reliable readers that lag; durability_service
+// replays the ack_replay most recent to a reader that joins (every guidelockctl call is one).
 void ack_qos(dds::Qos& q, const DdsBridgeOptions& o) {
   dds::apply_profile(q.get(), dds::Profile::kCommandAck, true);
   dds_qset_history(q.get(), DDS_HISTORY_KEEP_LAST, o.ack_history);
@@ -383,14 +382,9 @@ void DdsBridge::ack(const std::string& client, std::uint64_t correlation, gl_msg
   dds::set_string(a.state, lock::to_string(state));
   a.param_revision = revision;
   count(acks_.write(a));
-  // Remember the final answer (or ACCEPTED until the final one replaces it). The client the
-  // table forgets to make room is unregistered: its instance and acks leave the writer.
-  if (const auto evicted = clients_.record(client, correlation, status, reason)) {
-    gl_msg_CommandAck key{};
-    dds::set_string(key.cavity, options_.cavity);
-    dds::set_string(key.client, *evicted);
-    count(acks_.unregister(key));
-  }
+  // Remember the final answer (or ACCEPTED until the final one replaces it); the table forgets
+  // the least recently heard from client to make room for a new one.
+  clients_.record(client, correlation, status, reason);
 }
 
 void DdsBridge::handle(const gl_msg_Command& c, std::span<const unsigned char> wire) {
@@ -756,6 +750,7 @@ void DdsBridge::publish_status(const rt::LoopStatus& s) {
   st.loop.wake_latency_p999_us = wake.p999_us;
   st.loop.wake_latency_max_us = wake.max_us;
   st.loop.exec_time_p99_us = exec.p99_us;
+  st.loop.exec_time_p50_us = exec.p50_us;
   st.loop.exec_time_max_us = exec.max_us;
   st.loop.cycles = s.cycles;
   st.loop.overruns = s.overruns;

@@ -43,8 +43,8 @@ struct DdsBridgeOptions {
   // Bounds on what clients create ([daemon] keys of the same names, daemon/options.hpp).
   int max_clients = 64;
   int duplicate_window = 256;
-  int ack_history = 256;
-  int ack_replay = 4;
+  int ack_history = 1024;
+  int ack_replay = 64;
   int command_queue = 1024;
 };
 
@@ -147,7 +147,7 @@ class DdsBridge {
   std::uint32_t next_id_ = 1;
   std::map<std::uint32_t, Pending> pending_;  // by rt::Command id
   // Recent (client, correlation) pairs and the last ack sent, to answer duplicates; bounded
-  // (options_.max_clients, duplicate_window): a forgotten client's ack instance is unregistered.
+  // (options_.max_clients, duplicate_window).
   ClientTable<gl_msg_AckStatus> clients_;
   // Command thread's log lines, at most one a second of each kind (the rest summed).
   LogLimiter log_rejected_{"rejected commands"};

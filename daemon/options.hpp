@@ -40,8 +40,8 @@ struct DaemonOptions {
   // Bounds on the state remote clients create (see the IDL's Command and CommandAck).
   int max_clients = 64;        // clients remembered, least recently heard from out; [1, 100000]
   int duplicate_window = 256;  // commands remembered per client for duplicates; [1, 100000]
-  int ack_history = 256;       // acks kept per client for a reader that lags; [1, 100000]
-  int ack_replay = 4;          // acks per client replayed to a reader that joins; [1, 1000]
+  int ack_history = 1024;      // most recent acks kept for a reader that lags; [1, 100000]
+  int ack_replay = 64;         // most recent acks replayed to a reader that joins; [1, 10000]
   int command_queue = 1024;    // commands DDS holds for the daemon before writers wait; [16, 1e6]
 };
 

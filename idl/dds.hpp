@@ -118,11 +118,11 @@ enum class Profile {
   kStatus,             // reliable, transient-local, keep-last 1, deadline + liveliness
   kParameters,         // reliable, transient-local, keep-last 1
   kCommand,            // reliable, keep-all (bounded blocking on the client)
-  kCommandAck,         // reliable, transient-local, keep-last kAckHistory per (cavity, client)
+  kCommandAck,         // reliable, transient-local, keep-last kAckHistory (one instance per cavity)
 };
 
 inline constexpr int kLockEventHistory = 100;
-inline constexpr int kAckHistory = 32;
+inline constexpr int kAckHistory = 1024;  // the reader side (the daemon's: [daemon] ack_history)
 inline constexpr double kStatusDeadlineS = 1.0;   // published at >= 2 Hz
 inline constexpr double kLivelinessLeaseS = 1.0;  // automatic liveliness
 
@@ -169,9 +169,6 @@ class Writer {
 
   // Returns the DDS code (DDS_RETCODE_OK, or e.g. TIMEOUT when reliable readers lag).
   dds_return_t write(const T& sample) noexcept { return dds_write(w_.get(), &sample); }
-  // Ends the instance `key` names (its key members): readers see it unregistered and the
-  // writer drops its history.
-  dds_return_t unregister(const T& key) noexcept { return dds_unregister_instance(w_.get(), &key); }
   dds_entity_t get() const noexcept { return w_.get(); }
   int matched_readers() const {
     dds_publication_matched_status_t st{};

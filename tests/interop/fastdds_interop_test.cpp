@@ -4,6 +4,10 @@
 // its limits, NULs inside strings, an unknown kind, a truncated older Command, a client id that
 // would forge a log line) are answered with a reason or refused in the daemon's log, never
 // executed.
+#include <fastdds/rtps/transport/UDPv4TransportDescriptor.h>
+#include <fastrtps/utils/IPLocator.h>
+#include <gtest/gtest.h>
+#include <unistd.h>
 #include <fastdds/dds/domain/DomainParticipant.hpp>
 #include <fastdds/dds/domain/DomainParticipantFactory.hpp>
 #include <fastdds/dds/publisher/DataWriter.hpp>
@@ -14,10 +18,6 @@
 #include <fastdds/dds/topic/Topic.hpp>
 #include <fastdds/dds/topic/TopicDataType.hpp>
 #include <fastdds/dds/topic/TypeSupport.hpp>
-#include <fastdds/rtps/transport/UDPv4TransportDescriptor.h>
-#include <fastrtps/utils/IPLocator.h>
-#include <gtest/gtest.h>
-#include <unistd.h>
 
 #include <chrono>
 #include <cmath>
@@ -105,7 +105,9 @@ class RawCommandType : public TopicDataType {
   }
   bool deserialize(eprosima::fastrtps::rtps::SerializedPayload_t*, void*) override { return false; }
   std::function<uint32_t()> getSerializedSizeProvider(void* data) override {
-    return [data] { return static_cast<uint32_t>(static_cast<std::vector<unsigned char>*>(data)->size()); };
+    return [data] {
+      return static_cast<uint32_t>(static_cast<std::vector<unsigned char>*>(data)->size());
+    };
   }
   void* createData() override { return new std::vector<unsigned char>(); }
   void deleteData(void* data) override { delete static_cast<std::vector<unsigned char>*>(data); }
@@ -237,8 +239,8 @@ struct Daemon {
   std::unique_ptr<Process> p;
   explicit Daemon(const std::string& tag)
       : cavity("t" + std::to_string(getpid()) + "-fd-" + tag),
-        p(std::make_unique<Process>(GL_GUIDELOCKD, std::vector<std::string>{
-                                                       "--cavity", cavity, "--seed", "1"})) {}
+        p(std::make_unique<Process>(GL_GUIDELOCKD,
+                                    std::vector<std::string>{"--cavity", cavity, "--seed", "1"})) {}
   ~Daemon() {
     p->signal(SIGTERM);
     p->wait_exit(10s);
@@ -332,7 +334,8 @@ TEST(FastDds, ReadsStatusTelemetryParametersAndLockEvents) {
       peer.reader<gl::msg::TelemetryPubSubType>("Telemetry", reader_qos(false, false, 256));
   auto* params =
       peer.reader<gl::msg::ParametersPubSubType>("Parameters", reader_qos(true, true, 1));
-  auto* events = peer.reader<gl::msg::LockEventPubSubType>("LockEvent", reader_qos(true, true, 100));
+  auto* events =
+      peer.reader<gl::msg::LockEventPubSubType>("LockEvent", reader_qos(true, true, 100));
   ASSERT_TRUE(status && telemetry && params && events);
 
   const auto s = take_one<gl::msg::Status>(status, 20s);
@@ -356,7 +359,8 @@ TEST(FastDds, ReadsStatusTelemetryParametersAndLockEvents) {
   ASSERT_TRUE(p);
   EXPECT_GT(p->items().size(), 50U);
   bool has_ratio = false;
-  for (const auto& it : p->items()) has_ratio |= it.name().to_string() == "ratio" && it.value() == 0.1;
+  for (const auto& it : p->items())
+    has_ratio |= it.name().to_string() == "ratio" && it.value() == 0.1;
   EXPECT_TRUE(has_ratio);
 
   // An attempt record after an arm from this client: every topic read.
@@ -471,8 +475,9 @@ TEST(FastDds, CommandsOutsideTheLimitsAreRejectedWithTheReasonAndNothingIsDone) 
   raw_rejected(raw_command(d.cavity, "fastdds-hostile", k, 0, std::string("guided2\0xyz", 11)), k,
                "strategy has a NUL byte inside it");
   k = cmd.next_correlation();
-  raw_rejected(raw_command(d.cavity, "fastdds-hostile", k, 3, "", {"ratio", std::string("kp\0x", 4)}),
-               k, "settings[1].name has a NUL byte inside it");
+  raw_rejected(
+      raw_command(d.cavity, "fastdds-hostile", k, 3, "", {"ratio", std::string("kp\0x", 4)}), k,
+      "settings[1].name has a NUL byte inside it");
 }
 
 TEST(FastDds, UnanswerableCommandsAreRefusedInTheLogAndNeverExecuted) {
@@ -502,7 +507,8 @@ TEST(FastDds, UnanswerableCommandsAreRefusedInTheLogAndNeverExecuted) {
   // An unknown kind cannot even be read by Cyclone: its log says so, in the daemon's log.
   c = cmd.base(static_cast<gl::msg::CommandKind>(99));
   EXPECT_FALSE(cmd.send(c, 1500ms));
-  EXPECT_TRUE(d.logged("deserialization guidelock_v2_Command/gl::msg::Command failed")) << d.p->err();
+  EXPECT_TRUE(d.logged("deserialization guidelock_v2_Command/gl::msg::Command failed"))
+      << d.p->err();
 
   // An older, shorter Command (nothing after kind), written as raw bytes under the Command's
   // type name: unreadable, so never an arm with D = 0.
@@ -518,7 +524,8 @@ TEST(FastDds, UnanswerableCommandsAreRefusedInTheLogAndNeverExecuted) {
     const auto count = [&] {
       const std::string err = d.p->err();
       std::size_t n = 0;
-      for (auto at = err.find("deserialization guidelock_v2_Command/gl::msg::Command failed"); at != std::string::npos;
+      for (auto at = err.find("deserialization guidelock_v2_Command/gl::msg::Command failed");
+           at != std::string::npos;
            at = err.find("deserialization guidelock_v2_Command/gl::msg::Command failed", at + 1)) {
         ++n;
       }
