@@ -34,3 +34,19 @@ target_compile_definitions(dds-roundtrip PRIVATE
   GL_LOOPBACK_XML="${PROJECT_SOURCE_DIR}/config/cyclonedds-loopback.xml"
   GL_GUIDELOCK_PKI="${PROJECT_SOURCE_DIR}/tools/guidelock-pki/guidelock-pki")
 add_dependencies(dds-roundtrip guidelockd)
+
+# soak MINUTES [--json] [--check]: the daemon under a control room's load for MINUTES (operator
+# cycling it, reliable readers, 100 commands/s from many ids, clients joining and leaving).
+add_executable(soak soak.cpp)
+target_link_libraries(soak PRIVATE gl_client nlohmann_json::nlohmann_json)
+target_compile_definitions(soak PRIVATE
+  GL_GUIDELOCKD="$<TARGET_FILE:guidelockd>"
+  GL_LOOPBACK_XML="${PROJECT_SOURCE_DIR}/config/cyclonedds-loopback.xml")
+target_include_directories(soak PRIVATE ${PROJECT_SOURCE_DIR})
+add_dependencies(soak guidelockd)
+if(GUIDELOCK_BUILD_TESTS)
+  # One minute of it in make test; the 30-minute run is reported in the notes (README).
+  add_test(NAME soak_one_minute COMMAND soak 1 --check)
+  set_tests_properties(soak_one_minute PROPERTIES TIMEOUT 300
+    ENVIRONMENT "CYCLONEDDS_URI=file://${PROJECT_SOURCE_DIR}/config/cyclonedds-loopback.xml")
+endif()

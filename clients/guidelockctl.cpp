@@ -203,9 +203,11 @@ int run_command(const std::string& cavity, double timeout_s, const SecurityOptio
     std::fprintf(stderr, "guidelockctl %s: %s\n", what, out.message.c_str());
     return out.exit;
   }
-  std::printf("%s: %s (state %s, parameters revision %u) in %.1f ms\n", cavity.c_str(), what,
+  // A completed command may carry a remark ("nothing to change: ..."): said after the result.
+  std::printf("%s: %s (state %s, parameters revision %u) in %.1f ms%s%s\n", cavity.c_str(), what,
               out.final->state.c_str(), out.final->param_revision,
-              std::chrono::duration<double, std::milli>(out.to_final).count());
+              std::chrono::duration<double, std::milli>(out.to_final).count(),
+              out.final->reason.empty() ? "" : "; ", out.final->reason.c_str());
   return Exit::kOk;
 }
 

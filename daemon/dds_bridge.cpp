@@ -65,6 +65,17 @@ std::string unknown_parameter(std::string_view key) {
                            lock::controller_params().size() + lock::servo_params().size());
 }
 
+// Whether two option sets agree on every row of `table` (bit for bit: a set to the value in
+// force changes nothing).
+template <class O, class Table>
+bool same_values(const O& a, const O& b, const Table& table) {
+  for (const auto& p : table) {
+    const double x = get_param(a, p), y = get_param(b, p);
+    if (std::memcmp(&x, &y, sizeof x) != 0) return false;
+  }
+  return true;
+}
+
 const char* kind_name(gl_msg_CommandKind k) {
   switch (k) {
     case gl_msg_ARM:
@@ -525,7 +536,20 @@ void DdsBridge::handle(const gl_msg_Command& c, std::span<const unsigned char> w
         s = servo_options_;
         revision = revision_;
       }
+      const lock::ControllerOptions l_in_force = l;
+      const lock::ServoOptions s_in_force = s;
       ConfigErrors errors = apply_settings(settings, l, s);
+      // Every value given is the one in force: nothing to apply, so nothing is disturbed (an
+      // applied set aborts an attempt in progress, whose plan was made with the old values).
+      if (errors.empty() && same_values(l, l_in_force, lock::controller_params()) &&
+          same_values(s, s_in_force, lock::servo_params())) {
+        log_done_.log(spdlog::level::info,
+                      fmt::format("dds: set from {} changed nothing (revision {})",
+                                  printable(client), revision));
+        return ack(client, c.correlation, gl_msg_COMPLETED,
+                   "nothing to change: every value given is the one in force", status.state,
+                   revision);
+      }
       if (errors.empty()) {
         for (auto& e : rt::check_consistency(loop_options_, loop_.backend_info(), l)) {
           errors.push_back(e);

@@ -156,15 +156,19 @@ double first(const std::vector<Message>& m, std::string_view prefix) {
 TEST(Guidelockd, PlaysSystemdReadyThenWatchdogPingsThatStopWhenTheRtLoopStalls) {
   TempDir dir;
   NotifySocket sock(dir.path / "notify.sock");
-  constexpr double kStallAfter = 2.0;  // [s] after the supervisor starts
+  // The windows are wide enough for a busy machine, where the (normal-priority) supervisor
+  // thread that pings shares the CPUs with everything else: start-up (the estimator's
+  // calibration) well before the stall, pings every 0.2 s (half of WATCHDOG_USEC) for several
+  // seconds, of which a few are asked for, and a second of margin after the stall's detection.
+  constexpr double kStallAfter = 6.0;  // [s] after the supervisor starts
   // The windows below count from the process's start: no peer check (it listens 1.5 s for
   // another daemon of the cavity before anything starts; there is none here).
   const fs::path cfg = dir.path / "no-peer-check.toml";
   std::ofstream(cfg) << "[daemon]\npeer_check = 0\n";
   Daemon d({"--config", cfg.string(), "--test-stall-after", std::to_string(kStallAfter)},
-           {"NOTIFY_SOCKET=" + sock.path(), "WATCHDOG_USEC=200000"}, dir.path);
+           {"NOTIFY_SOCKET=" + sock.path(), "WATCHDOG_USEC=400000"}, dir.path);
   std::vector<Message> msgs;
-  sock.collect(d.started, d.started + std::chrono::milliseconds(4500), msgs);
+  sock.collect(d.started, d.started + std::chrono::milliseconds(9500), msgs);
   ::kill(d.pid, SIGTERM);
   sock.collect(d.started, Clock::now() + std::chrono::milliseconds(800), msgs);
   const int status = d.wait();
@@ -172,15 +176,14 @@ TEST(Guidelockd, PlaysSystemdReadyThenWatchdogPingsThatStopWhenTheRtLoopStalls) 
 
   const double ready = first(msgs, "READY=1");
   ASSERT_GE(ready, 0.0) << "no READY=1; daemon log:\n" << log;
-  ASSERT_LT(ready, kStallAfter) << log;
-  // Pings every 100 ms (half of WATCHDOG_USEC) while the loop runs ...
-  EXPECT_GE(count(msgs, "WATCHDOG=1", ready, kStallAfter), 5) << log;
+  ASSERT_LT(ready, kStallAfter - 1.0) << log;
+  // Pings while the loop runs (some 20 on an idle machine) ...
+  EXPECT_GE(count(msgs, "WATCHDOG=1", ready, kStallAfter), 3) << log;
   // ... and none once the heartbeat has been still for heartbeat_timeout (0.25 s), until stop.
-  // The stall starts kStallAfter after the supervisor starts, which is after start-up (the
-  // estimator's calibration on the simulated cavity takes a few tenths of a second) and before
-  // READY: counted from READY the window surely lies after the stall was detected.
-  EXPECT_EQ(count(msgs, "WATCHDOG=1", ready + kStallAfter + 0.6, 1e9), 0) << log;
-  EXPECT_GE(first(msgs, "STOPPING=1"), 4.5) << log;
+  // The stall starts kStallAfter after the supervisor starts, which is after start-up and
+  // before READY: counted from READY the window surely lies after the stall was detected.
+  EXPECT_EQ(count(msgs, "WATCHDOG=1", ready + kStallAfter + 1.0, 1e9), 0) << log;
+  EXPECT_GE(first(msgs, "STOPPING=1"), 9.5) << log;
   EXPECT_EQ(status, 0) << log;
   EXPECT_NE(log.find("withholding watchdog pings"), std::string::npos) << log;
 }

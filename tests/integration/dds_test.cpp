@@ -479,6 +479,30 @@ TEST(Dds, ARepeatedCorrelationIdIsAcknowledgedButNotExecutedTwice) {
   EXPECT_DOUBLE_EQ(p["parameters"]["ratio"]["value"].get<double>(), 0.2);
 }
 
+// A set that gives every parameter the value it has changes nothing, so it is not applied: no
+// new revision, and no attempt in progress is aborted (an applied set aborts one, since its
+// plan was made with the old values). A set that changes something is applied.
+TEST(Dds, ASetToTheValuesInForceChangesNothingAndDisturbsNothing) {
+  Daemon d(cavity_name("noop"));
+  gl::client::Client client(d.cavity, "noop-client");
+  gl::client::CommandSpec same;
+  same.kind = gl_msg_SET_PARAMETERS;
+  same.settings = {
+      {"ratio", 0.1},
+      {"lock.a_act", params_of(d.cavity)["parameters"]["a_act"]["value"].get<double>()}};
+  const auto a = client.send(same, 10s);
+  ASSERT_EQ(a.exit, 0) << a.message;
+  EXPECT_EQ(a.final->status, gl_msg_COMPLETED);
+  EXPECT_EQ(a.final->param_revision, 0u);
+  EXPECT_NE(a.final->reason.find("nothing to change"), std::string::npos) << a.final->reason;
+  EXPECT_EQ(params_of(d.cavity)["revision"], 0);
+  gl::client::CommandSpec changed = same;
+  changed.settings = {{"ratio", 0.2}};
+  const auto b = client.send(changed, 10s);
+  ASSERT_EQ(b.exit, 0) << b.message;
+  EXPECT_EQ(b.final->param_revision, 1u);
+}
+
 // Every program says what it is (--version) and the daemon's Status carries the same version,
 // so an operator can tell which build serves a cavity. The git revision is whatever this build
 // was made from; it is checked for its shape, not for a value.

@@ -54,7 +54,9 @@ TEST(ClientTable, StaysWithinItsBoundsWhateverTheNumberOfClients) {
   for (int i = 0; i < 100000; ++i) {
     const auto evicted = t.record("client-" + std::to_string(i), 7, Ack::kCompleted, "");
     EXPECT_EQ(evicted.has_value(), i >= 16);
-    if (evicted) EXPECT_EQ(*evicted, "client-" + std::to_string(i - 16));
+    if (evicted) {
+      EXPECT_EQ(*evicted, "client-" + std::to_string(i - 16));
+    }
   }
   EXPECT_EQ(t.clients(), 16U);
 }
