@@ -1,11 +1,12 @@
 // bench/soak MINUTES [--json] [--check]: guidelockd on the simulated backend in real time for
 // MINUTES, under everything a control room does to it at once:
-//   - an operator cycling it: arm, lock, hold 2 s, release (it rests and re-arms by itself);
+//   - an operator cycling it: arm, lock, hold 2 s, release (it rests 2 s and re-arms by itself),
+//     and while it rests a parameter set that the loop applies (rest, 2 s or 2.5 s);
 //   - a reliable telemetry reader and a LockEvent follower, which must lose nothing;
 //   - 100 commands/s from 500 client ids (far more than the daemon's max_clients, so its
-//     client table turns over all the time): parameter sets, valid (ratio to its own value)
-//     and invalid (out of range, unknown key), and arms with an unknown strategy; every one
-//     must be answered;
+//     client table turns over all the time): parameter sets that change nothing (ratio to its
+//     own value: answered without reaching the loop) or are invalid (out of range, unknown
+//     key), and arms with an unknown strategy; every one must be answered;
 //   - a client joining and leaving every 2 s (a participant of its own: reads Status and
 //     Parameters, sends one command, goes).
 // It reports locks, attempt records lost, telemetry batches lost (sequence gaps) and samples
@@ -164,7 +165,7 @@ int main(int argc, char** argv) {
   }
   gl::dds::Participant& part = op.participant();
   gl::dds::Reader<gl_msg_Status> status_reader(part, cavity, gl::dds::Profile::kStatus);
-  std::atomic<bool> stop{false};           // the load, the joins and the operator stop
+  std::atomic<bool> stop{false};            // the load, the joins and the operator stop
   std::atomic<bool> stop_observing{false};  // then the readers, once the last answers are in
   Seen seen;
   std::mutex status_mutex;
@@ -188,9 +189,14 @@ int main(int argc, char** argv) {
             ++seen.batches;
             if (last_seq && t.seq != *last_seq + 1) seen.batch_gaps += t.seq - *last_seq - 1;
             last_seq = t.seq;
-            // 20 controller samples per frame (200 kHz to 10 kHz).
-            if (next_sample >= 0 && t.first_sample != next_sample) ++seen.sample_gaps;
-            next_sample = t.first_sample + static_cast<std::int64_t>(t.pdh_V._length) * 20;
+            // Controller samples per frame: dt_s over the controller's sample interval (t0_s is
+            // first_sample's time).
+            if (t.first_sample > 0 && t.t0_s > 0.0) {
+              const auto per_frame = static_cast<std::int64_t>(
+                  std::llround(t.dt_s * static_cast<double>(t.first_sample) / t.t0_s));
+              if (next_sample >= 0 && t.first_sample != next_sample) ++seen.sample_gaps;
+              next_sample = t.first_sample + static_cast<std::int64_t>(t.pdh_V._length) * per_frame;
+            }
           },
           256);
       events.take_each([&](const gl_msg_LockEvent& e, const dds_sample_info_t&) {
@@ -307,7 +313,8 @@ int main(int argc, char** argv) {
 
   // The operator's cycle, and the daemon's memory and descriptors once a second.
   std::vector<Sample> samples;
-  std::uint64_t arms = 0, releases = 0;
+  std::uint64_t arms = 0, releases = 0, applied_sets = 0;
+  bool rest_toggle = false;
   Clock::time_point locked_since{};
   std::optional<gl_msg_Status> first_status;
   while (Clock::now() - t_start < duration) {
@@ -332,14 +339,24 @@ int main(int argc, char** argv) {
         if (op.send(rel, 10s).final) ++releases;
         locked_since = {};
       }
+    } else if (state == "resting") {
+      locked_since = {};
+      gl::client::CommandSpec rest;
+      rest.kind = gl_msg_SET_PARAMETERS;
+      rest_toggle = !rest_toggle;
+      rest.settings = {{"rest", rest_toggle ? 2.5 : 2.0}};
+      const auto out = op.send(rest, 10s);
+      if (out.final && out.final->status == gl_msg_COMPLETED) ++applied_sets;
     } else {
       locked_since = {};
     }
   }
-  // Stop the load, let the last answers and records arrive, then read the end state.
+  // Stop the load and the operator's cycle (a disarm ends an attempt in progress, whose record
+  // then goes out), let the last answers and records arrive, then read the end state.
   stop.store(true);
   loader.join();
   joiner.join();
+  op.send(gl::client::CommandSpec{}, 10s);
   std::this_thread::sleep_for(2s);
   const auto end_status = latest_status();
   std::this_thread::sleep_for(1s);  // the records Status counted are on their way
@@ -357,13 +374,14 @@ int main(int argc, char** argv) {
   }
   std::uint64_t attempts_status = end_status ? end_status->attempts : 0;
   std::uint64_t locks_status = end_status ? end_status->locks : 0;
-  std::size_t attempts_seen = 0;
+  // Every attempt Status counted (1..attempts) must have had its record seen.
+  std::uint64_t records_lost = 0;
   {
     std::lock_guard<std::mutex> g(seen.mutex);
-    attempts_seen = seen.attempts.size();
+    for (std::uint64_t a = 1; a <= attempts_status; ++a) {
+      if (seen.attempts.count(static_cast<std::uint32_t>(a)) == 0) ++records_lost;
+    }
   }
-  const std::uint64_t records_lost =
-      attempts_status > attempts_seen ? attempts_status - attempts_seen : 0;
   std::uint64_t unanswered = 0;
   std::vector<double> rtt;
   {
@@ -381,6 +399,7 @@ int main(int argc, char** argv) {
       {"attempts", attempts_status},
       {"arms", arms},
       {"releases", releases},
+      {"parameter_sets_applied", applied_sets},
       {"lock_events_seen", seen.events.load()},
       {"lock_event_records_lost", records_lost},
       {"telemetry_batches", seen.batches.load()},
@@ -392,11 +411,16 @@ int main(int argc, char** argv) {
       {"commands_rejected", load.rejected},
       {"acks_lost", unanswered},
       {"command_roundtrip_ms",
-       {{"p50", percentile(rtt, 0.5)}, {"p99", percentile(rtt, 0.99)}, {"max", percentile(rtt, 1.0)}}},
+       {{"p50", percentile(rtt, 0.5)},
+        {"p99", percentile(rtt, 0.99)},
+        {"max", percentile(rtt, 1.0)}}},
       {"clients_joined", joins.load()},
       {"client_joins_unanswered", join_failures.load()},
-      {"rss_kib", {{"baseline_t_s", base.t_s}, {"baseline", base.rss_kib}, {"end", end.rss_kib},
-                   {"growth_after_baseline", rss_growth}}},
+      {"rss_kib",
+       {{"baseline_t_s", base.t_s},
+        {"baseline", base.rss_kib},
+        {"end", end.rss_kib},
+        {"growth_after_baseline", rss_growth}}},
       {"open_fds", {{"baseline", base.fds}, {"end", end.fds}}},
       {"rss_kib_every_10_s", rss_trace},
       {"overruns", end_status ? end_status->loop.overruns : 0},
@@ -414,7 +438,8 @@ int main(int argc, char** argv) {
     std::printf("%s\n", j.dump(2).c_str());
   } else {
     std::printf(
-        "soak %.1f min: %llu locks in %llu attempts (%llu arms, %llu releases)\n"
+        "soak %.1f min: %llu locks in %llu attempts (%llu arms, %llu releases, %llu parameter "
+        "sets applied)\n"
         "  lock events seen %llu, records lost %llu\n"
         "  telemetry batches %llu, lost %llu, sample gaps %llu (daemon dropped %llu frames)\n"
         "  commands sent %llu, answered %llu (%llu rejected as meant), unanswered %llu; round "
@@ -425,7 +450,7 @@ int main(int argc, char** argv) {
         "  goals (nothing lost, RSS < +1 MiB after the baseline%s, no fd growth): %s\n",
         minutes, static_cast<unsigned long long>(locks_status),
         static_cast<unsigned long long>(attempts_status), static_cast<unsigned long long>(arms),
-        static_cast<unsigned long long>(releases),
+        static_cast<unsigned long long>(releases), static_cast<unsigned long long>(applied_sets),
         static_cast<unsigned long long>(seen.events.load()),
         static_cast<unsigned long long>(records_lost),
         static_cast<unsigned long long>(seen.batches.load()),
@@ -433,9 +458,9 @@ int main(int argc, char** argv) {
         static_cast<unsigned long long>(seen.sample_gaps.load()),
         static_cast<unsigned long long>(end_status ? end_status->loop.telemetry_dropped : 0),
         static_cast<unsigned long long>(load.sent), static_cast<unsigned long long>(load.answered),
-        static_cast<unsigned long long>(load.rejected),
-        static_cast<unsigned long long>(unanswered), percentile(rtt, 0.5), percentile(rtt, 0.99),
-        percentile(rtt, 1.0), static_cast<unsigned long long>(joins.load()),
+        static_cast<unsigned long long>(load.rejected), static_cast<unsigned long long>(unanswered),
+        percentile(rtt, 0.5), percentile(rtt, 0.99), percentile(rtt, 1.0),
+        static_cast<unsigned long long>(joins.load()),
         static_cast<unsigned long long>(join_failures.load()),
         static_cast<unsigned long long>(base.rss_kib), base.t_s,
         static_cast<unsigned long long>(end.rss_kib), rss_growth, base.fds, end.fds,

@@ -146,10 +146,22 @@ CommandOutcome Client::send(const CommandSpec& spec, std::chrono::milliseconds t
     return out;
   }
   // ACCEPTED comes first when the daemon queued the command; a rejection at validation comes
-  // alone. Either way the final answer ends the wait.
+  // alone. Either way the final answer ends the wait. With no answer at all after a second,
+  // the same (client, correlation) is written again, each second until the deadline: the
+  // daemon may have answered before it matched this client's ack reader, with more answers
+  // to others since than it replays to a new reader (a flood); a repeated command is answered
+  // again and never executed twice (the daemon's duplicate window).
+  auto resend_at = sent + std::chrono::seconds(1);
   while (!out.final) {
-    std::optional<Ack> a = wait_ack(c.correlation, deadline);
-    if (!a) break;
+    const auto until = out.accepted ? deadline : std::min(deadline, resend_at);
+    std::optional<Ack> a = wait_ack(c.correlation, until);
+    if (!a) {
+      if (out.accepted || std::chrono::steady_clock::now() >= deadline) break;
+      if (commands_.write(c) < 0) break;
+      ++out.resends;
+      resend_at = std::chrono::steady_clock::now() + std::chrono::seconds(1);
+      continue;
+    }
     const auto elapsed = std::chrono::steady_clock::now() - sent;
     if (a->status == gl_msg_ACCEPTED) {
       if (!out.accepted) {

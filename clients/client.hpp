@@ -59,6 +59,7 @@ struct CommandOutcome {
   std::optional<Ack> final;     // COMPLETED or REJECTED
   std::chrono::nanoseconds to_accepted{0};
   std::chrono::nanoseconds to_final{0};
+  int resends = 0;      // the command written again for want of any answer (see send())
   std::string message;  // for the user when exit != kOk
 };
 

@@ -33,11 +33,12 @@
       </Peers>
     </Discovery>
     <!-- The largest sample accepted or sent: a Command's strings are unbounded (so that an
-         over-long value is answered with a reason), and this bounds what one can cost. The
-         largest guidelock sample, a full Telemetry batch, is about 13 kB. Larger samples are
-         dropped with a warning in the log. -->
+         over-long value is answered with a reason), and this bounds what one can cost (with
+         the daemon's [daemon] command_queue, 256: 16 MiB at most waiting for it). The largest
+         guidelock samples, a full Telemetry batch or Parameters, are about 13 kB; the largest
+         valid Command about 4 kB. Larger samples are dropped with a warning in the log. -->
     <Internal>
-      <MaxSampleSize>1MiB</MaxSampleSize>
+      <MaxSampleSize>64KiB</MaxSampleSize>
     </Internal>
   </Domain>
 </CycloneDDS>

@@ -346,7 +346,14 @@ void DdsBridge::command_thread() {
                                      : std::chrono::microseconds(50));
       commands_reader_.take_each_with_bytes([this](const gl_msg_Command& c,
                                                    std::span<const unsigned char> wire,
-                                                   const dds_sample_info_t&) { handle(c, wire); });
+                                                   const dds_sample_info_t&) {
+        // One command's failure is that command's: the rest of the batch is still handled.
+        try {
+          handle(c, wire);
+        } catch (const std::exception& e) {
+          spdlog::error("dds: command handling: {}", e.what());
+        }
+      });
     } catch (const std::exception& e) {
       spdlog::error("dds: command handling: {}", e.what());
     }
@@ -355,10 +362,12 @@ void DdsBridge::command_thread() {
     const auto now = Clock::now();
     log_rejected_.flush(now);
     log_done_.flush(now);
+    log_noop_.flush(now);
     log_refused_.flush(now);
     log_unanswerable_.flush(now);
   }
-  for (LogLimiter* l : {&log_rejected_, &log_done_, &log_refused_, &log_unanswerable_}) {
+  for (LogLimiter* l :
+       {&log_rejected_, &log_done_, &log_noop_, &log_refused_, &log_unanswerable_}) {
     l->flush(Clock::now(), true);
   }
 }
@@ -393,9 +402,10 @@ void DdsBridge::ack(const std::string& client, std::uint64_t correlation, gl_msg
   dds::set_string(a.state, lock::to_string(state));
   a.param_revision = revision;
   count(acks_.write(a));
-  // Remember the final answer (or ACCEPTED until the final one replaces it); the table forgets
-  // the least recently heard from client to make room for a new one.
-  clients_.record(client, correlation, status, reason);
+  // Remember the final answer (or ACCEPTED until the final one replaces it), as sent: at most
+  // 255 characters, so that what a client can make the daemon remember stays small. The table
+  // forgets the least recently heard from client to make room for a new one.
+  clients_.record(client, correlation, status, a.reason);
 }
 
 void DdsBridge::handle(const gl_msg_Command& c, std::span<const unsigned char> wire) {
@@ -417,6 +427,11 @@ void DdsBridge::handle(const gl_msg_Command& c, std::span<const unsigned char> w
       (wire_check.member == "cavity" || wire_check.member == "client")) {
     return unanswerable(wire_check.member + " has a NUL byte inside it");
   }
+  // Not expected once Cyclone has read the sample; if it happens (a change of the type that
+  // idl/wire.cpp does not follow), strings cannot be checked, so nothing is executed.
+  if (wire_check.check == dds::WireCheck::kMalformed) {
+    return unanswerable("its serialized form does not walk as a Command (idl/wire.cpp)");
+  }
   if (cavity != options_.cavity) {
     // Not this daemon's: the partition keeps other cavities' commands away, so this one was
     // misaddressed (or forged). Said in the log, at most once a second.
@@ -434,7 +449,7 @@ void DdsBridge::handle(const gl_msg_Command& c, std::span<const unsigned char> w
   const auto reject = [&](const std::string& why) {
     log_rejected_.log(spdlog::level::warn,
                       fmt::format("dds: {} from {} rejected: {}", kind_name(c.kind),
-                                  printable(client), printable(why, 1000)));
+                                  printable(client), printable_line(why)));
     ack(client, c.correlation, gl_msg_REJECTED, why, status.state, status.config_revision);
   };
   if (wire_check.check == dds::WireCheck::kNul) {
@@ -543,7 +558,7 @@ void DdsBridge::handle(const gl_msg_Command& c, std::span<const unsigned char> w
       // applied set aborts an attempt in progress, whose plan was made with the old values).
       if (errors.empty() && same_values(l, l_in_force, lock::controller_params()) &&
           same_values(s, s_in_force, lock::servo_params())) {
-        log_done_.log(spdlog::level::info,
+        log_noop_.log(spdlog::level::info,
                       fmt::format("dds: set from {} changed nothing (revision {})",
                                   printable(client), revision));
         return ack(client, c.correlation, gl_msg_COMPLETED,

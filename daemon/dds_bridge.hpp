@@ -45,7 +45,7 @@ struct DdsBridgeOptions {
   int duplicate_window = 256;
   int ack_history = 1024;
   int ack_replay = 64;
-  int command_queue = 1024;
+  int command_queue = 256;
 };
 
 // The [dds] section of the configuration file (`node`; `file` is its path, against whose
@@ -152,6 +152,7 @@ class DdsBridge {
   // Command thread's log lines, at most one a second of each kind (the rest summed).
   LogLimiter log_rejected_{"rejected commands"};
   LogLimiter log_done_{"completed commands"};
+  LogLimiter log_noop_{"sets that changed nothing"};  // apart: they cannot hide real ones
   LogLimiter log_refused_{"commands refused by the control loop"};
   LogLimiter log_unanswerable_{"unanswerable commands"};
   std::atomic<std::uint64_t> unanswerable_{0};

@@ -24,6 +24,21 @@ std::string printable(std::string_view text, std::size_t max) {
   return out;
 }
 
+std::string printable_line(std::string_view text, std::size_t max) {
+  std::string out;
+  const std::size_t n = text.size() < max ? text.size() : max;
+  for (std::size_t i = 0; i < n; ++i) {
+    const auto c = static_cast<unsigned char>(text[i]);
+    if (c < 0x20 || c >= 0x7f) {
+      out += fmt::format("\\x{:02x}", c);
+    } else {
+      out += static_cast<char>(c);
+    }
+  }
+  if (text.size() > n) out += fmt::format(" (and {} more bytes)", text.size() - n);
+  return out;
+}
+
 LogLimiter::LogLimiter(std::string kind, std::chrono::milliseconds period)
     : kind_(std::move(kind)), period_(period) {}
 

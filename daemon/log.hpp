@@ -21,6 +21,11 @@ namespace gl::daemon {
 // string reads "" (the two quotes, so that it is seen).
 std::string printable(std::string_view text, std::size_t max = 80);
 
+// For a line of the daemon's own that may hold a peer's strings, some of them escaped already
+// by printable(): control and non-ASCII bytes become \xNN, a backslash stays as it is (so that
+// an escape already made reads the same, and none is doubled). At most `max` bytes.
+std::string printable_line(std::string_view text, std::size_t max = 1000);
+
 // Lines of one kind, at most one per period: the first goes out at once; the rest are counted
 // and summed by flush() into one line ("N more <kind> in the last 1.0 s; the last: ...").
 // Thread-safe.

@@ -42,7 +42,7 @@ struct DaemonOptions {
   int duplicate_window = 256;  // commands remembered per client for duplicates; [1, 100000]
   int ack_history = 1024;      // most recent acks kept for a reader that lags; [1, 100000]
   int ack_replay = 64;         // most recent acks replayed to a reader that joins; [1, 10000]
-  int command_queue = 1024;    // commands DDS holds for the daemon before writers wait; [16, 1e6]
+  int command_queue = 256;     // commands DDS holds for the daemon before writers wait; [16, 1e6]
 };
 
 // Numeric and boolean keys of [daemon] (through the generic loader).

@@ -227,6 +227,22 @@ class Reader {
     const dds_return_t n =
         dds_takecdr(r_.get(), data.data(), static_cast<uint32_t>(max), infos.data(), DDS_ANY_STATE);
     if (n < 0) return n;
+    // Every reference taken is released, and every sample's contents freed, even when fn
+    // throws (the rest of the batch is then released unread).
+    struct Refs {
+      std::vector<ddsi_serdata*>& d;
+      int n;
+      ~Refs() {
+        for (int i = 0; i < n; ++i) {
+          if (d[static_cast<std::size_t>(i)] != nullptr)
+            ddsi_serdata_unref(d[static_cast<std::size_t>(i)]);
+        }
+      }
+    } refs{data, n};
+    struct Contents {
+      T sample{};
+      ~Contents() { dds_sample_free(&sample, TopicTraits<T>::descriptor(), DDS_FREE_CONTENTS); }
+    };
     int valid = 0;
     for (int i = 0; i < n; ++i) {
       ddsi_serdata* d = data[static_cast<std::size_t>(i)];
@@ -235,14 +251,14 @@ class Reader {
         const std::uint32_t size = ddsi_serdata_size(d);
         bytes_.resize(size);
         ddsi_serdata_to_ser(d, 0, size, bytes_.data());
-        T sample{};
-        if (ddsi_serdata_to_sample(d, &sample, nullptr, nullptr)) {
-          fn(static_cast<const T&>(sample), std::span<const unsigned char>(bytes_), info);
+        Contents c;
+        if (ddsi_serdata_to_sample(d, &c.sample, nullptr, nullptr)) {
+          fn(static_cast<const T&>(c.sample), std::span<const unsigned char>(bytes_), info);
           ++valid;
+        } else {
+          ++unreadable_;
         }
-        dds_sample_free(&sample, TopicTraits<T>::descriptor(), DDS_FREE_CONTENTS);
       }
-      ddsi_serdata_unref(d);
     }
     return valid;
   }
@@ -265,6 +281,11 @@ class Reader {
 
   Entity r_;
   std::vector<unsigned char> bytes_;
+  std::uint64_t unreadable_ = 0;
+
+ public:
+  // Samples take_each_with_bytes() could not turn into a T (not expected: Cyclone checked them).
+  std::uint64_t unreadable() const noexcept { return unreadable_; }
 };
 
 // Waits on a set of entities' read conditions (and a guard to wake it); not real-time code.

@@ -144,7 +144,7 @@ void Loop::finish_stop() noexcept {
   publish();
 }
 
-void Loop::account(const Schedule::Step& step) noexcept {
+void Loop::account(const Schedule::Step& step, bool idle_before) noexcept {
   if (step.late_blocks == 0) return;
   ++overruns_;
   if (step.missed == 0) {
@@ -157,8 +157,10 @@ void Loop::account(const Schedule::Step& step) noexcept {
   if (step.missed <= options_.missed_block_limit) return;
   // A loop that was driving the mirror (armed, pulsing, catching, locked, damping...) cannot
   // trust what it measured or planned across the stall: safe state, latched fault. One that
-  // sat idle with zero output lost nothing: the stall is counted and logged, no fault.
-  const bool idle = controller_.state() == lock::State::kIdle && !last_block_drove_;
+  // sat idle with zero output lost nothing: the stall is counted and logged, no fault. The
+  // stall lies between the block before it and the one just run (which applied the commands
+  // queued meanwhile): idle means idle with zero output in both.
+  const bool idle = idle_before && controller_.state() == lock::State::kIdle && !last_block_drove_;
   if (idle && !safe_) {
     log(LogCode::kIdleStall, step.missed);
     return;
@@ -213,11 +215,12 @@ void Loop::run(const std::atomic<bool>& stop) noexcept {
     } else {
       wake = now_ns();
     }
+    const bool idle_before = controller_.state() == lock::State::kIdle && !last_block_drove_;
     cycle();
     const std::int64_t end = now_ns();
     last_exec_ns_ = end - wake - (clocking == Clocking::kBackend ? last_read_ns_ : 0);
     exec_hist_.record(last_exec_ns_);
-    if (clocking == Clocking::kRealTime) account(schedule.after_block(end));
+    if (clocking == Clocking::kRealTime) account(schedule.after_block(end), idle_before);
     publish();
   }
   finish_stop();

@@ -128,7 +128,7 @@ class Loop {
   void publish() noexcept;
   bool ensure_started() noexcept;
   void finish_stop() noexcept;
-  void account(const Schedule::Step& step) noexcept;
+  void account(const Schedule::Step& step, bool idle_before) noexcept;
 
   LoopOptions options_;
   Backend& backend_;

@@ -479,6 +479,52 @@ TEST(Dds, ARepeatedCorrelationIdIsAcknowledgedButNotExecutedTwice) {
   EXPECT_DOUBLE_EQ(p["parameters"]["ratio"]["value"].get<double>(), 0.2);
 }
 
+// A burst: one client writes 500 commands without waiting for any answer. Its reliable ack
+// reader gets every final answer (the daemon keeps ack_history, 1024, for a reader that lags;
+// with 32 per client, 11-61 % of a burst's final acks were lost).
+TEST(Dds, AReliableReaderGetsEveryFinalAckOfABurst) {
+  Daemon d(cavity_name("burst"));
+  gl::client::Client client(d.cavity, "burst-client");
+  ASSERT_TRUE(client.wait_for_daemon(20s));
+  gl::dds::Writer<gl_msg_Command> w(client.participant(), d.cavity, gl::dds::Profile::kCommand);
+  gl::dds::Reader<gl_msg_CommandAck> acks(client.participant(), d.cavity,
+                                          gl::dds::Profile::kCommandAck);
+  const auto matched_until = std::chrono::steady_clock::now() + 20s;
+  while ((w.matched_readers() < 1 || acks.matched_writers() < 1) &&
+         std::chrono::steady_clock::now() < matched_until) {
+    std::this_thread::sleep_for(5ms);
+  }
+  ASSERT_GE(w.matched_readers(), 1);
+  std::this_thread::sleep_for(500ms);  // the daemon's side of the match too
+  constexpr std::uint64_t kBurst = 500;
+  for (std::uint64_t i = 1; i <= kBurst; ++i) {
+    gl_msg_Command c{};
+    c.cavity = const_cast<char*>(d.cavity.c_str());
+    c.client = const_cast<char*>("burst-writer");
+    c.correlation = i;
+    c.kind = i % 2 == 0 ? gl_msg_ABORT : gl_msg_ARM;  // rejected at once, or by the loop
+    c.strategy = const_cast<char*>(i % 2 == 0 ? "" : "burst");
+    c.mode = const_cast<char*>("");
+    c.ratio = NAN;
+    dds_return_t rc;
+    while ((rc = w.write(c)) == DDS_RETCODE_TIMEOUT) {
+    }
+    ASSERT_EQ(rc, DDS_RETCODE_OK);
+  }
+  std::set<std::uint64_t> answered;
+  const auto until = std::chrono::steady_clock::now() + 60s;
+  while (answered.size() < kBurst && std::chrono::steady_clock::now() < until) {
+    acks.take_each(
+        [&](const gl_msg_CommandAck& a, const dds_sample_info_t&) {
+          if (std::string_view(a.client) == "burst-writer" && a.result != gl_msg_ACCEPTED)
+            answered.insert(a.correlation);
+        },
+        256);
+    std::this_thread::sleep_for(5ms);
+  }
+  EXPECT_EQ(answered.size(), kBurst);
+}
+
 // A set that gives every parameter the value it has changes nothing, so it is not applied: no
 // new revision, and no attempt in progress is aborted (an applied set aborts one, since its
 // plan was made with the old values). A set that changes something is applied.
