@@ -352,17 +352,25 @@ int cmd_params(const std::string& cavity, double timeout_s, const SecurityOption
         json items = json::object();
         for (std::uint32_t i = 0; i < m.items._length; ++i) {
           const auto& it = m.items._buffer[i];
-          items[it.name] = {
-              {"value", it.value}, {"unit", it.unit}, {"min", it.min}, {"max", it.max}};
+          items[it.name] = {{"value", it.value},   {"unit", it.unit},
+                            {"min", it.min},       {"max", it.max},
+                            {"source", it.source}, {"description", it.description}};
         }
         std::cout
             << json{{"cavity", m.cavity}, {"revision", m.revision}, {"parameters", items}}.dump(2)
             << std::endl;
       } else {
-        std::printf("%s parameters, revision %u\n", m.cavity, m.revision);
+        // One line per parameter (grep-able): name, value, unit, valid range, where the value
+        // comes from, what it is.
+        std::printf(
+            "%s parameters, revision %u (source: default, file, derived from the "
+            "backend, calibrated at start, or set)\n",
+            m.cavity, m.revision);
         for (std::uint32_t i = 0; i < m.items._length; ++i) {
           const auto& it = m.items._buffer[i];
-          std::printf("  %-24s %-14g %-10s [%g, %g]\n", it.name, it.value, it.unit, it.min, it.max);
+          const std::string range = fmt::format("[{:g}, {:g}]", it.min, it.max);
+          std::printf("  %-24s %-14g %-8s %-22s %-10s %s\n", it.name, it.value, it.unit,
+                      range.c_str(), it.source, it.description);
         }
       }
     });

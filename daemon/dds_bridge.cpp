@@ -65,6 +65,59 @@ std::string unknown_parameter(std::string_view key) {
                            lock::controller_params().size() + lock::servo_params().size());
 }
 
+// Whether derive_from_backend() fitted `key` (not given in [lock]) on the simulated cavity at
+// start: the estimator's gamma and scale (neither given), its crossing lag (neither of those
+// given either), a velocity curve (none of its keys given), and velocity_error with them.
+bool calibrated_key(std::string_view key, const DaemonConfig& c) {
+  if (key == "gamma" || key == "velocity_scale") return c.velocity_calibrated;
+  if (key == "crossing_lag" || key == "crossing_lag_slope") {
+    return c.velocity_calibrated && !c.lock_key_given("crossing_lag") &&
+           !c.lock_key_given("crossing_lag_slope");
+  }
+  for (const std::string_view prefix : {"curve1_", "curve2_"}) {
+    if (!key.starts_with(prefix)) continue;
+    for (const auto& p : lock::controller_params()) {
+      if (p.key.starts_with(prefix) && c.lock_key_given(p.key)) return false;
+    }
+    return true;
+  }
+  return key == "velocity_error";
+}
+
+// The keys derive_from_backend() takes from the backend when [lock] does not give them: the
+// rate and latency from any backend, the optics and mechanics from the simulated cavity.
+bool derived_key(std::string_view key, bool sim) {
+  if (key == "sample_rate_hz" || key == "output_latency_samples") return true;
+  return sim && (key == "pdh_gain" || key == "trans_max" || key == "actuator_gain" ||
+                 key == "cavity_pole" || key == "actuator_pole" || key == "pendulum" ||
+                 key == "pendulum_q");
+}
+
+// Where each value of the running configuration comes from (Parameter.source).
+std::map<std::string, std::string, std::less<>> parameter_sources(const DaemonConfig& config,
+                                                                  const lock::ControllerConfig& c) {
+  std::map<std::string, std::string, std::less<>> out;
+  const bool sim = config.daemon.backend == "sim";
+  for (const auto& p : lock::controller_params()) {
+    std::string source = "default";
+    if (config.lock_key_given(p.key)) {
+      source = "file";
+    } else if (derived_key(p.key, sim)) {
+      source = "derived";
+    } else if (sim && calibrated_key(p.key, config)) {
+      source = "calibrated";
+    }
+    out.emplace(std::string(p.key), source);
+  }
+  // The servo's keys are never derived: a value other than the built-in one is the file's.
+  static const lock::ServoOptions servo_defaults{};
+  for (const auto& p : lock::servo_params()) {
+    const double v = get_param(c.servo.options, p), d = get_param(servo_defaults, p);
+    out.emplace(std::string(p.key), std::memcmp(&v, &d, sizeof v) != 0 ? "file" : "default");
+  }
+  return out;
+}
+
 // Whether two option sets agree on every row of `table` (bit for bit: a set to the value in
 // force changes nothing).
 template <class O, class Table>
@@ -281,6 +334,7 @@ DdsBridge::DdsBridge(rt::Loop& loop, const DaemonConfig& config,
       revision_(running.revision),
       clients_(static_cast<std::size_t>(options_.max_clients),
                static_cast<std::size_t>(options_.duplicate_window)) {
+  sources_ = parameter_sources(config, running);
   waitset_.attach_reader(commands_reader_.get());
   const auto batch = static_cast<std::size_t>(options_.telemetry_batch);
   pdh_.reserve(batch);
@@ -625,6 +679,15 @@ void DdsBridge::handle_result(const rt::CommandResult& r) {
   if (r.status == lock::CommandStatus::kOk) {
     if (p.has_config) {
       std::lock_guard<std::mutex> g(mutex_);
+      // The values this set changed are the set's from now on.
+      for (const auto& row : lock::controller_params()) {
+        const double a = get_param(lock_options_, row), b = get_param(p.lock_options, row);
+        if (std::memcmp(&a, &b, sizeof a) != 0) sources_[std::string(row.key)] = "set";
+      }
+      for (const auto& row : lock::servo_params()) {
+        const double a = get_param(servo_options_, row), b = get_param(p.servo_options, row);
+        if (std::memcmp(&a, &b, sizeof a) != 0) sources_[std::string(row.key)] = "set";
+      }
       lock_options_ = p.lock_options;
       servo_options_ = p.servo_options;
       revision_ = r.config_revision;
@@ -842,7 +905,7 @@ void DdsBridge::publish_parameters() {
   {
     std::lock_guard<std::mutex> g(mutex_);
     // One item per row of each table: the same rows that validate and apply `set`.
-    const auto add = [&items](const auto& options, const auto& table) {
+    const auto add = [&](const auto& options, const auto& table) {
       for (const auto& p : table) {
         gl_msg_Parameter it{};
         dds::set_string(it.name, p.key);
@@ -850,6 +913,9 @@ void DdsBridge::publish_parameters() {
         dds::set_string(it.unit, p.unit);
         it.min = p.min;
         it.max = p.max;
+        const auto src = sources_.find(p.key);
+        dds::set_string(it.source, src != sources_.end() ? src->second : "default");
+        dds::set_string(it.description, p.doc);
         items.push_back(it);
       }
     };

@@ -143,6 +143,8 @@ class DdsBridge {
   lock::ServoOptions servo_options_;
   std::uint32_t revision_ = 0;
   bool parameters_dirty_ = true;
+  // Where each parameter's value comes from (Parameter.source), by key; under mutex_.
+  std::map<std::string, std::string, std::less<>> sources_;
 
   std::uint32_t next_id_ = 1;
   std::map<std::uint32_t, Pending> pending_;  // by rt::Command id

@@ -525,6 +525,43 @@ TEST(Dds, AReliableReaderGetsEveryFinalAckOfABurst) {
   EXPECT_EQ(answered.size(), kBurst);
 }
 
+// `params` says where each value comes from and what it is.
+TEST(Dds, ParamsSayWhereEachValueComesFromAndWhatItIs) {
+  const std::string cfg = "/tmp/gl-params-source-" + std::to_string(getpid()) + ".toml";
+  std::ofstream(cfg) << "[lock]\nratio = 0.15\n";
+  Daemon d(cavity_name("source"), 1, {"--config", cfg});
+  json p = params_of(d.cavity)["parameters"];
+  ASSERT_FALSE(p.empty());
+  for (const auto& [key, row] : p.items()) {
+    EXPECT_FALSE(row["description"].get<std::string>().empty()) << key;
+  }
+  EXPECT_EQ(p["ratio"]["source"], "file");
+  EXPECT_EQ(p["sample_rate_hz"]["source"], "derived");  // the backend's rate
+  EXPECT_EQ(p["pdh_gain"]["source"], "derived");        // the simulated cavity's optics
+  EXPECT_EQ(p["gamma"]["source"], "calibrated");        // fitted at start
+  EXPECT_EQ(p["curve1_c0"]["source"], "calibrated");
+  EXPECT_EQ(p["ugf_hz"]["source"], "default");
+  EXPECT_EQ(p["max_sequence"]["source"], "default");
+  const auto set = ctl(d.cavity, {"set", "ratio=0.2"});
+  ASSERT_EQ(set.code, 0) << set.err;
+  p = params_of(d.cavity)["parameters"];
+  EXPECT_EQ(p["ratio"]["source"], "set");
+  EXPECT_EQ(p["max_sequence"]["source"], "default");
+  const auto text = ctl(d.cavity, {"params"});
+  ASSERT_EQ(text.code, 0) << text.err;
+  std::istringstream lines(text.out);
+  bool found = false;
+  for (std::string line; std::getline(lines, line);) {
+    if (line.rfind("  ratio ", 0) == 0) {
+      found = true;
+      EXPECT_NE(line.find(" set "), std::string::npos) << line;
+      EXPECT_NE(line.find("terminal speed ratio"), std::string::npos) << line;
+    }
+  }
+  EXPECT_TRUE(found) << text.out;
+  std::remove(cfg.c_str());
+}
+
 // A set that gives every parameter the value it has changes nothing, so it is not applied: no
 // new revision, and no attempt in progress is aborted (an applied set aborts one, since its
 // plan was made with the old values). A set that changes something is applied.
