@@ -3,12 +3,18 @@
 # rt-latency SECONDS: the RT loop against cyclictest (a script; needs guidelockd, not Google
 # Benchmark, so it is generated before the early return).
 if(TARGET guidelockd)
+  set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS rt_latency.sh.in)
   file(READ ${CMAKE_CURRENT_SOURCE_DIR}/rt_latency.sh.in GL_RT_LATENCY_SCRIPT)
   string(REPLACE "@GUIDELOCKD@" "$<TARGET_FILE:guidelockd>" GL_RT_LATENCY_SCRIPT
          "${GL_RT_LATENCY_SCRIPT}")
   file(GENERATE OUTPUT ${CMAKE_CURRENT_BINARY_DIR}/rt-latency CONTENT "${GL_RT_LATENCY_SCRIPT}"
        FILE_PERMISSIONS OWNER_READ OWNER_WRITE OWNER_EXECUTE GROUP_READ GROUP_EXECUTE WORLD_READ
                         WORLD_EXECUTE)
+  if(GUIDELOCK_BUILD_TESTS)
+    # It names itself with the daemon's version line (what guidelockd --version says).
+    add_test(NAME rt_latency_version
+             COMMAND bash -c "v=$(${CMAKE_CURRENT_BINARY_DIR}/rt-latency --version) && d=$($<TARGET_FILE:guidelockd> --version) && [ \"$v\" = \"rt-latency \${d#guidelockd }\" ] || { echo \"rt-latency --version: '$v' (guidelockd: '$d')\"; exit 1; }")
+  endif()
 endif()
 if(NOT GUIDELOCK_BUILD_BENCH)
   return()

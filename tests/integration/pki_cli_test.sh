@@ -19,4 +19,8 @@ grep -q "20261399000000Z' is not a valid date" "$work/err" || fail "error text: 
 ca_end=$(date -u -d "$(openssl x509 -in "$work/far/ca/identity_ca.pem" -noout -enddate | cut -d= -f2)" +%s)
 id_end=$(date -u -d "$(openssl x509 -in "$work/far/daemon/cert.pem" -noout -enddate | cut -d= -f2)" +%s)
 [ "$ca_end" -ge "$id_end" ] || fail "the identity CA ends before the identity it signs"
+# --version names the project version of the tree it belongs to.
+project_version=$(sed -n 's/^project(guidelock VERSION \([0-9.]*\).*/\1/p' "$1/CMakeLists.txt")
+[ "$("$pki" --version)" = "guidelock-pki $project_version" ] ||
+  fail "--version says '$("$pki" --version)', the project is $project_version"
 echo "pki_cli_test: ok"
