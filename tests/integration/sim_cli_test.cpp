@@ -88,6 +88,22 @@ TEST(GuidelockSimCli, VelocitySweepCoversPointTwoToTwelveMicronsPerSecond) {
   EXPECT_LT(fast["t_peak_ratio"].get<double>(), rows.front()["t_peak_ratio"].get<double>());
 }
 
+// Speeds on the command line are in um/s for every subcommand (montecarlo's --v0 too).
+TEST(GuidelockSimCli, SpeedsOnTheCommandLineAreInMicronsPerSecond) {
+  const json j =
+      run_json({"velocity-sweep", "--v-min", "1", "--v-max", "4", "--speeds", "3", "--json"});
+  ASSERT_EQ(j["rows"].size(), 3U) << j.dump();
+  EXPECT_NEAR(j["rows"].front()["v_true_m_s"].get<double>(), 1e-6, 1e-12);
+  EXPECT_NEAR(j["rows"].back()["v_true_m_s"].get<double>(), 4e-6, 1e-12);
+  const auto bad =
+      run(kSim, {"velocity-sweep", "--v-min", "4", "--v-max", "1"}, std::chrono::seconds(30));
+  EXPECT_EQ(bad.code, 2);
+  EXPECT_NE(bad.err.find("--v-min 4 um/s must be below --v-max 1 um/s"), std::string::npos)
+      << bad.err;
+  const auto help = run(kSim, {"velocity-sweep", "--help"}, std::chrono::seconds(10));
+  EXPECT_NE(help.out.find("slowest speed [um/s]"), std::string::npos) << help.out;
+}
+
 TEST(GuidelockSimCli, VersionNamesTheProgramTheReleaseAndTheRevision) {
   const auto r = run(kSim, {"--version"}, std::chrono::seconds(10));
   ASSERT_EQ(r.code, 0) << r.err;

@@ -62,8 +62,9 @@ std::string sweep_plot(const std::vector<sim::VelocityRow>& rows, const std::str
   return s.str();
 }
 
+// Speeds on the command line are in um/s, as everywhere in guidelock-sim (montecarlo's too).
 struct SweepArgs {
-  double v_min = 0.2e-6, v_max = 12e-6;
+  double v_min_um_s = 0.2, v_max_um_s = 12.0;
   int speeds = 20;
   std::uint64_t seed = 1;
   bool json = false;
@@ -71,7 +72,7 @@ struct SweepArgs {
 };
 
 struct CalibrateArgs {
-  double v_min = 0.5e-6, v_max = 10e-6;
+  double v_min_um_s = 0.5, v_max_um_s = 10.0;
   int speeds = 16;
   std::uint64_t seed = 1;
   bool json = false;
@@ -84,8 +85,12 @@ Command add_velocity_sweep_command(CLI::App& app, const CommonOptions& common) {
   auto a = std::make_shared<SweepArgs>();
   CLI::App* sub = app.add_subcommand(
       "velocity-sweep", "raw and corrected velocity estimates of constant-speed passages");
-  sub->add_option("--v-min", a->v_min, "slowest speed [m/s]")->capture_default_str();
-  sub->add_option("--v-max", a->v_max, "fastest speed [m/s]")->capture_default_str();
+  sub->add_option("--v-min", a->v_min_um_s, "slowest speed [um/s]")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  sub->add_option("--v-max", a->v_max_um_s, "fastest speed [um/s]")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
   sub->add_option("--speeds", a->speeds, "number of speeds (log-spaced)")
       ->check(CLI::Range(2, 200))
       ->capture_default_str();
@@ -95,8 +100,15 @@ Command add_velocity_sweep_command(CLI::App& app, const CommonOptions& common) {
   auto run = [a, &common]() {
     const auto cavity = load_sim_options(common.config_path);
     const auto lock = load_lock_options(common.config_path);
-    const auto rows =
-        sim::velocity_sweep(cavity, lock, sim::log_space(a->v_min, a->v_max, a->speeds), a->seed);
+    if (!(a->v_min_um_s < a->v_max_um_s)) {
+      std::cerr << fmt::format(
+          "guidelock-sim velocity-sweep: --v-min {:g} um/s must be below --v-max {:g} um/s\n",
+          a->v_min_um_s, a->v_max_um_s);
+      return 2;
+    }
+    const auto rows = sim::velocity_sweep(
+        cavity, lock, sim::log_space(a->v_min_um_s * 1e-6, a->v_max_um_s * 1e-6, a->speeds),
+        a->seed);
     if (a->json) {
       std::cout << nlohmann::json{{"seed", a->seed},
                                   {"gamma", lock.gamma},
@@ -123,8 +135,12 @@ Command add_calibrate_velocity_command(CLI::App& app, const CommonOptions& commo
       "calibrate-velocity",
       "fit gamma and the scale of the velocity estimator over a speed range; write a [lock] "
       "snippet");
-  sub->add_option("--v-min", a->v_min, "slowest speed of the fit [m/s]")->capture_default_str();
-  sub->add_option("--v-max", a->v_max, "fastest speed of the fit [m/s]")->capture_default_str();
+  sub->add_option("--v-min", a->v_min_um_s, "slowest speed of the fit [um/s]")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  sub->add_option("--v-max", a->v_max_um_s, "fastest speed of the fit [um/s]")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
   sub->add_option("--speeds", a->speeds, "number of speeds (log-spaced)")
       ->check(CLI::Range(3, 200))
       ->capture_default_str();
@@ -135,7 +151,14 @@ Command add_calibrate_velocity_command(CLI::App& app, const CommonOptions& commo
   auto run = [a, &common]() {
     const auto cavity = load_sim_options(common.config_path);
     const auto lock = load_lock_options(common.config_path);
-    const auto fit = sim::calibrate_velocity(cavity, lock, a->v_min, a->v_max, a->speeds, a->seed);
+    if (!(a->v_min_um_s < a->v_max_um_s)) {
+      std::cerr << fmt::format(
+          "guidelock-sim calibrate-velocity: --v-min {:g} um/s must be below --v-max {:g} um/s\n",
+          a->v_min_um_s, a->v_max_um_s);
+      return 2;
+    }
+    const auto fit = sim::calibrate_velocity(cavity, lock, a->v_min_um_s * 1e-6,
+                                             a->v_max_um_s * 1e-6, a->speeds, a->seed);
     // The model strategy's curves, for first passages and for second ones, under the forces
     // the controller applies there: through the actuator and the loop's latency as guidelockd
     // derives them for this configuration.
@@ -166,8 +189,8 @@ Command add_calibrate_velocity_command(CLI::App& app, const CommonOptions& commo
         "# The model strategy's velocity curves over {:g}-{:g} um/s: rms error {:.3f} % (first "
         "passages), {:.3f} % (second, a_act = {:g} m/s^2 on); largest {:.3f} %\n{}{}"
         "velocity_error = {:.3g}\n",
-        a->v_min, a->v_max, a->speeds, a->seed, 100 * fit.rms_error, 100 * fit.max_abs_error,
-        fit.gamma, fit.scale, fit.crossing_lag_s, fit.crossing_lag_slope_s,
+        a->v_min_um_s, a->v_max_um_s, a->speeds, a->seed, 100 * fit.rms_error,
+        100 * fit.max_abs_error, fit.gamma, fit.scale, fit.crossing_lag_s, fit.crossing_lag_slope_s,
         sim::kCurveMin_m_s * 1e6, sim::kCurveMax_m_s * 1e6, 100 * curve1.rms_error,
         100 * curve2.rms_error, derived.a_act_m_s2, 100 * velocity_error,
         curve_keys("curve1", curve1), curve_keys("curve2", curve2), velocity_error);
