@@ -104,6 +104,20 @@ TEST(GuidelockSimCli, SpeedsOnTheCommandLineAreInMicronsPerSecond) {
   EXPECT_NE(help.out.find("slowest speed [um/s]"), std::string::npos) << help.out;
 }
 
+// Every problem of a configuration file on a line of its own, after how many there are.
+TEST(GuidelockSimCli, AConfigurationsProblemsComeOnePerLine) {
+  const std::string cfg = temp_path("bad.toml");
+  std::ofstream(cfg) << "[sim]\nlength_m = -1\n[lock]\nratio = 7\n";
+  const auto r = run(kSim, {"--config", cfg, "lock", "--locks", "1"}, std::chrono::seconds(60));
+  EXPECT_NE(r.code, 0);
+  EXPECT_NE(r.err.find(cfg + ": 2 problems\n"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("\n  lock.ratio: 7 is out of range; valid range [0, 1] (at line 4)"),
+            std::string::npos)
+      << r.err;
+  EXPECT_NE(r.err.find("\n  sim.length_m: -1 is out of range"), std::string::npos) << r.err;
+  fs::remove(cfg);
+}
+
 TEST(GuidelockSimCli, VersionNamesTheProgramTheReleaseAndTheRevision) {
   const auto r = run(kSim, {"--version"}, std::chrono::seconds(10));
   ASSERT_EQ(r.code, 0) << r.err;

@@ -8,6 +8,14 @@
 
 namespace gl::tools {
 
+std::string config_file_error(const std::string& path, const gl::ConfigErrors& errors) {
+  std::string out =
+      path +
+      (errors.size() == 1 ? ": 1 problem" : ": " + std::to_string(errors.size()) + " problems");
+  for (const auto& e : errors) out += "\n  " + e.key + ": " + e.message;
+  return out;
+}
+
 gl::sim::CavityOptions load_sim_options(const std::string& config_path) {
   gl::sim::CavityOptions o;
   if (config_path.empty()) return o;
@@ -20,7 +28,7 @@ gl::sim::CavityOptions load_sim_options(const std::string& config_path) {
       errors.push_back(std::move(e));
     }
   }
-  if (!errors.empty()) throw std::runtime_error(config_path + ": " + gl::join_errors(errors));
+  if (!errors.empty()) throw std::runtime_error(config_file_error(config_path, errors));
   return o;
 }
 
@@ -36,7 +44,7 @@ gl::lock::ControllerOptions load_lock_options(const std::string& config_path) {
       errors.push_back(std::move(e));
     }
   }
-  if (!errors.empty()) throw std::runtime_error(config_path + ": " + gl::join_errors(errors));
+  if (!errors.empty()) throw std::runtime_error(config_file_error(config_path, errors));
   return o;
 }
 

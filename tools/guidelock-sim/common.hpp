@@ -9,6 +9,10 @@
 
 namespace gl::tools {
 
+// "PATH: N problems" and one problem per line after it ("  key: what is wrong and what is
+// valid"), for an exception's message.
+std::string config_file_error(const std::string& path, const gl::ConfigErrors& errors);
+
 // Defaults, overridden by the [sim] section of `config_path` when it is not empty. Throws
 // std::runtime_error listing every configuration error.
 gl::sim::CavityOptions load_sim_options(const std::string& config_path);

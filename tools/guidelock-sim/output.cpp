@@ -68,7 +68,7 @@ studies::StudySetup campaign_setup(const std::string& config_path, const Campaig
   daemon::DaemonConfig c;
   if (!config_path.empty()) {
     const ConfigErrors errors = daemon::load_config_file(config_path, c);
-    if (!errors.empty()) throw std::runtime_error(config_path + ": " + join_errors(errors));
+    if (!errors.empty()) throw std::runtime_error(config_file_error(config_path, errors));
   }
   studies::StudySetup s = studies::make_setup(c, o);
   if (!changes.empty()) s.cavity = changed_plant(s.cavity, changes, "--plant");
