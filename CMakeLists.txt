@@ -63,3 +63,47 @@ foreach(dir ${GUIDELOCK_COMPONENTS})
     add_subdirectory(${dir})
   endif()
 endforeach()
+
+# Man pages, made from the programs' own --help and --version by help2man (scripts/man-pages),
+# and the bash completion (clients/completion/guidelock.bash), which asks the programs too.
+include(GNUInstallDirs)
+find_program(HELP2MAN help2man)
+if(HELP2MAN AND TARGET guidelockd AND TARGET guidelockctl AND TARGET guidelock-sim
+   AND TARGET guidelock-bridge-emu)
+  set(GL_MAN ${PROJECT_BINARY_DIR}/man)
+  set(GL_MAN_SCRIPT ${PROJECT_SOURCE_DIR}/scripts/man-pages)
+  add_custom_command(OUTPUT ${GL_MAN}/guidelockd.8
+    COMMAND bash ${GL_MAN_SCRIPT} ${GL_MAN} $<TARGET_FILE:guidelockd> 8
+            "the guided-lock control daemon of a suspended optical cavity"
+    DEPENDS guidelockd ${GL_MAN_SCRIPT})
+  add_custom_command(OUTPUT ${GL_MAN}/guidelockctl.1
+    COMMAND bash ${GL_MAN_SCRIPT} ${GL_MAN} $<TARGET_FILE:guidelockctl> 1
+            "command and observe guidelockd over DDS"
+            arm disarm abort release reset set params status events telemetry
+    DEPENDS guidelockctl ${GL_MAN_SCRIPT})
+  add_custom_command(OUTPUT ${GL_MAN}/guidelock-sim.1
+    COMMAND bash ${GL_MAN_SCRIPT} ${GL_MAN} $<TARGET_FILE:guidelock-sim> 1
+            "the studies of the guided lock on the simulated cavity"
+            residual velocity-sweep calibrate-velocity decel lock montecarlo robustness
+    DEPENDS guidelock-sim ${GL_MAN_SCRIPT})
+  add_custom_command(OUTPUT ${GL_MAN}/guidelock-bridge-emu.1
+    COMMAND bash ${GL_MAN_SCRIPT} ${GL_MAN} $<TARGET_FILE:guidelock-bridge-emu> 1
+            "plays the DSK6713IF serial bridge on a pty"
+    DEPENDS guidelock-bridge-emu ${GL_MAN_SCRIPT})
+  add_custom_target(man ALL DEPENDS ${GL_MAN}/guidelockd.8 ${GL_MAN}/guidelockctl.1
+                                    ${GL_MAN}/guidelock-sim.1 ${GL_MAN}/guidelock-bridge-emu.1)
+  install(FILES ${GL_MAN}/guidelockd.8 DESTINATION ${CMAKE_INSTALL_MANDIR}/man8)
+  install(FILES ${GL_MAN}/guidelockctl.1 ${GL_MAN}/guidelock-sim.1 ${GL_MAN}/guidelock-bridge-emu.1
+          DESTINATION ${CMAKE_INSTALL_MANDIR}/man1)
+else()
+  message(STATUS "help2man not found: no man pages (scripts/install-deps installs it)")
+endif()
+foreach(name guidelockctl guidelockd guidelock-sim guidelock-bridge-emu)
+  install(FILES ${PROJECT_SOURCE_DIR}/clients/completion/guidelock.bash
+          DESTINATION ${CMAKE_INSTALL_DATADIR}/bash-completion/completions RENAME ${name})
+endforeach()
+if(GUIDELOCK_BUILD_TESTS AND TARGET guidelockctl AND TARGET guidelock-sim)
+  add_test(NAME bash_completion
+           COMMAND bash ${PROJECT_SOURCE_DIR}/tests/integration/completion_test.sh
+                   ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR})
+endif()

@@ -1,6 +1,6 @@
 // bench/dds-roundtrip: command-to-ack round trip through guidelockd next to ddsperf's ping on
 // the same machine in the same run, and the RT loop's wake latency with telemetry on and off.
-// Prints one JSON object:
+// Prints a summary, or with --json one JSON object:
 //   command_roundtrip_us {p50, p99}     write of a Command to its COMPLETED ack (>= 1000 disarms)
 //   command_accepted_us {p50, p99}      write to the ACCEPTED ack (validated and queued)
 //   ddsperf_ping_us {p50, p99}          ddsperf ping/pong round trip (medians of its 1 s lines)
@@ -178,6 +178,7 @@ DaemonRun run_daemon(const std::string& daemon, const std::string& cavity,
 int main(int argc, char** argv) {
   // dds-roundtrip [--rt-cpu N] [GUIDELOCKD]
   std::string daemon = GL_GUIDELOCKD;
+  bool as_json = false;
   g_rt_cpu = static_cast<int>(sysconf(_SC_NPROCESSORS_ONLN)) - 1;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
@@ -192,16 +193,21 @@ int main(int argc, char** argv) {
         return 2;
       }
       g_rt_cpu = cpu;
+    } else if (a == "--json") {
+      as_json = true;
     } else if (a == "--version") {
       std::cout << gl::version_line("dds-roundtrip") << "\n";
       return 0;
     } else if (a == "--help" || a == "-h") {
       std::cout << "dds-roundtrip: command round trips and telemetry rates against a guidelockd it "
-                   "starts (default: the one built alongside); prints one JSON object\n"
-                   "usage: dds-roundtrip [--rt-cpu N (-1: no pinning)] [--version] [GUIDELOCKD]\n";
+                   "starts (default: the one built alongside); prints a summary, or with --json "
+                   "one JSON object (its keys: the header of bench/dds_roundtrip.cpp)\n"
+                   "usage: dds-roundtrip [--json] [--rt-cpu N (-1: no pinning)] [--version] "
+                   "[GUIDELOCKD]\n";
       return 0;
     } else if (a.rfind("--", 0) == 0) {
-      std::cerr << "usage: dds-roundtrip [--rt-cpu N (-1: no pinning)] [--version] [GUIDELOCKD]\n";
+      std::cerr << "usage: dds-roundtrip [--json] [--rt-cpu N (-1: no pinning)] [--version] "
+                   "[GUIDELOCKD]\n";
       return 2;
     } else {
       daemon = a;
@@ -269,7 +275,27 @@ int main(int argc, char** argv) {
         {"secure_telemetry_batches_read", sec.telemetry_batches},
         {"rt_cpu", g_rt_cpu},
     };
-    std::cout << out.dump() << std::endl;
+    if (as_json) {
+      std::cout << out.dump() << std::endl;
+      return 0;
+    }
+    const auto us = [&](const char* key, const char* q) { return out[key][q].get<double>(); };
+    std::printf(
+        "command round trip (write to COMPLETED, %zu disarms): p50 %.0f us, p99 %.0f us; to "
+        "ACCEPTED p50 %.0f us\n"
+        "ddsperf ping/pong round trip on this machine now:      p50 %.0f us, p99 %.0f us\n"
+        "a new client's discovery (participant to matched):     %.0f ms (median of %d)\n"
+        "RT loop wake latency p99: telemetry on %.1f us, off %.1f us (medians of %d runs each), "
+        "with 1000 commands %.1f us (RT thread on CPU %d)\n"
+        "with DDS Security: round trip p50 %.0f us, p99 %.0f us; discovery %.0f ms; loop p99 "
+        "%.1f us\n",
+        on.roundtrip_us.size(), us("command_roundtrip_us", "p50"),
+        us("command_roundtrip_us", "p99"), us("command_accepted_us", "p50"),
+        ping.value("p50", NAN), ping.value("p99", NAN), out["discovery_ms"].get<double>(),
+        kDiscoveryTrials, out["loop_p99_us"]["telemetry_on"].get<double>(),
+        out["loop_p99_us"]["telemetry_off"].get<double>(), kLoopPairs, on.loop_p99_us, g_rt_cpu,
+        us("secure_command_roundtrip_us", "p50"), us("secure_command_roundtrip_us", "p99"),
+        out["secure_discovery_ms"].get<double>(), sec.loop_p99_us);
     return 0;
   } catch (const std::exception& e) {
     std::cerr << "dds-roundtrip: " << e.what() << "\n";
