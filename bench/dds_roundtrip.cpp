@@ -290,9 +290,9 @@ int main(int argc, char** argv) {
         "with DDS Security: round trip p50 %.0f us, p99 %.0f us; discovery %.0f ms; loop p99 "
         "%.1f us\n",
         on.roundtrip_us.size(), us("command_roundtrip_us", "p50"),
-        us("command_roundtrip_us", "p99"), us("command_accepted_us", "p50"),
-        ping.value("p50", NAN), ping.value("p99", NAN), out["discovery_ms"].get<double>(),
-        kDiscoveryTrials, out["loop_p99_us"]["telemetry_on"].get<double>(),
+        us("command_roundtrip_us", "p99"), us("command_accepted_us", "p50"), ping.value("p50", NAN),
+        ping.value("p99", NAN), out["discovery_ms"].get<double>(), kDiscoveryTrials,
+        out["loop_p99_us"]["telemetry_on"].get<double>(),
         out["loop_p99_us"]["telemetry_off"].get<double>(), kLoopPairs, on.loop_p99_us, g_rt_cpu,
         us("secure_command_roundtrip_us", "p50"), us("secure_command_roundtrip_us", "p99"),
         out["secure_discovery_ms"].get<double>(), sec.loop_p99_us);

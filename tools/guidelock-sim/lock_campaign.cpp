@@ -98,8 +98,8 @@ std::string plot_script(const std::vector<Campaign>& cs, const LockArgs& a,
     s << (i ? ", " : "") << "'-' using 1:2 with boxes lc '"
       << colors[static_cast<int>(cs[i].strategy) % 4] << "' title '"
       << lock::to_string(cs[i].strategy)
-      << fmt::format(" (mean {:.2f}, first {:.0f} %)'", sm.mean_attempts,
-                     100.0 * sm.first_attempt_fraction);
+      << fmt::format(" (median {:g}, mean {:.2f}, first attempt {:.0f} %)'", sm.median_attempts,
+                     sm.mean_attempts, 100.0 * sm.first_attempt_fraction);
   }
   s << "\n";
   for (std::size_t i = 0; i < cs.size(); ++i) {

@@ -33,7 +33,7 @@ std::string plot_script(const gl::sim::ResidualStudyResult& r, const std::string
   std::ostringstream s;
   s << "set terminal pngcairo size 900,600 enhanced\n"
     << "set output '" << path << "'\n"
-    << "set logscale xy\nset grid\n"
+    << "set logscale xy\nset grid\nset format y '10^{%L}'\nset format x '10^{%L}'\n"
     << "set xlabel 'extrapolation interval {/Symbol D}t [s]'\n"
     << "set ylabel 'normalised velocity residual R_k [1]'\n"
     << "set title 'Extrapolation residuals of the free motion (" << duration_s << " s, seed "
@@ -41,7 +41,8 @@ std::string plot_script(const gl::sim::ResidualStudyResult& r, const std::string
     << "set key top left\nset yrange [1e-5:10]\n"
     << "plot '-' using 1:2 with lines lw 2 title 'R_1 (constant velocity)', "
        "'-' using 1:2 with lines lw 2 title 'R_2 (constant acceleration)', "
-       "1 with lines dt 2 lc 'black' title 'R = 1', 0.1 with lines dt 3 lc 'gray' title 'R = "
+       "1 with lines dt 2 lc 'black' title 'R = 1', 0.1 with lines dt 4 lw 2 lc '#d62728' title 'R "
+       "= "
        "0.1'\n";
   for (std::size_t i = 0; i < r.dt_s.size(); ++i) s << r.dt_s[i] << ' ' << r.r1[i] << '\n';
   s << "e\n";
