@@ -551,7 +551,16 @@ int cmd_telemetry(const std::string& cavity, double timeout_s, const SecurityOpt
                static_cast<unsigned long long>(gaps), trans_max,
                csv_path.empty() ? "" : ", written to ",
                csv_path.empty() ? "" : (to_stdout ? "standard output" : csv_path.c_str()));
-  return batches > 0 ? Exit::kOk : Exit::kTimeout;
+  if (batches == 0) return Exit::kTimeout;
+  if (!done() && !g_interrupted) {
+    // The wall-clock bound passed first: the daemon stopped sending, or sent too slowly.
+    std::fprintf(stderr,
+                 "guidelockctl telemetry: the capture is short: %.3f s of the %.3f s asked "
+                 "for arrived within %.1f s (--duration + --timeout)\n",
+                 covered_s, duration_s, duration_s + timeout_s);
+    return Exit::kTimeout;
+  }
+  return Exit::kOk;
 }
 
 }  // namespace

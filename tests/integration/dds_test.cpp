@@ -562,6 +562,16 @@ TEST(Dds, ParamsSayWhereEachValueComesFromAndWhatItIs) {
   std::remove(cfg.c_str());
 }
 
+// A capture the daemon stops feeding (its RT loop stalls) is short, and says so: exit 4, not 0.
+TEST(Dds, AShortTelemetryCaptureSaysSoAndExitsWithTimeout) {
+  Daemon d(cavity_name("short"), 1, {"--test-stall-after", "3"});
+  ASSERT_EQ(status_of(d.cavity)["cavity"], d.cavity);
+  const auto r = ctl(d.cavity, {"telemetry", "--duration", "8"}, 2.0);
+  EXPECT_EQ(r.code, 4) << r.out << r.err;
+  EXPECT_NE(r.err.find("the capture is short"), std::string::npos) << r.err;
+  EXPECT_NE(r.out.find(" batches, "), std::string::npos) << "the summary is still printed";
+}
+
 // A set that gives every parameter the value it has changes nothing, so it is not applied: no
 // new revision, and no attempt in progress is aborted (an applied set aborts one, since its
 // plan was made with the old values). A set that changes something is applied.
