@@ -12,6 +12,11 @@ if(TARGET guidelockd)
                         WORLD_EXECUTE)
   if(GUIDELOCK_BUILD_TESTS)
     # It names itself with the daemon's version line (what guidelockd --version says).
+    # Its summary and its JSON, from a one-second run (the figures are not judged here: that
+    # is what the program is for). cyclictest needs the RT privileges: skipped without root.
+    add_test(NAME rt_latency_output
+             COMMAND bash -c "[ $(id -u) -eq 0 ] || exit 77; s=$(${CMAKE_CURRENT_BINARY_DIR}/rt-latency 1) && grep -q '^  guidelockd RT loop wake latency: p50 ' <<<\"$s\" && grep -q '^  cyclictest, same settings: ' <<<\"$s\" && j=$(${CMAKE_CURRENT_BINARY_DIR}/rt-latency 1 --json) && jq -e '.cyclictest.p99 >= 0 and (.goals | has(\"p99\"))' >/dev/null <<<\"$j\" || { echo \"summary: $s\"; echo \"json: $j\"; exit 1; }")
+    set_tests_properties(rt_latency_output PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 120)
     add_test(NAME rt_latency_version
              COMMAND bash -c "v=$(${CMAKE_CURRENT_BINARY_DIR}/rt-latency --version) && d=$($<TARGET_FILE:guidelockd> --version) && [ \"$v\" = \"rt-latency \${d#guidelockd }\" ] || { echo \"rt-latency --version: '$v' (guidelockd: '$d')\"; exit 1; }")
   endif()
