@@ -38,6 +38,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "bench/percentile.hpp"
 #include "clients/client.hpp"
 #include "config/version.hpp"
 #include "tests/integration/support/process.hpp"
@@ -48,12 +49,7 @@ using namespace std::chrono_literals;
 using gl::testing::Process;
 using json = nlohmann::json;
 
-double percentile(std::vector<double> v, double p) {
-  if (v.empty()) return NAN;
-  std::sort(v.begin(), v.end());
-  const auto i = static_cast<std::size_t>(p * static_cast<double>(v.size() - 1) + 0.5);
-  return v[std::min(i, v.size() - 1)];
-}
+using gl::bench::percentile;
 
 // ddsperf's per-second lines: "... size 12 mean 14.2us min 10.9us 50% 12.0us 90% ... 99% 42us".
 json ddsperf_baseline(double seconds) {

@@ -39,6 +39,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "bench/percentile.hpp"
 #include "clients/client.hpp"
 #include "config/version.hpp"
 #include "tests/integration/support/process.hpp"
@@ -50,12 +51,7 @@ using Clock = std::chrono::steady_clock;
 using gl::testing::Process;
 using json = nlohmann::json;
 
-double percentile(std::vector<double> v, double p) {
-  if (v.empty()) return NAN;
-  std::sort(v.begin(), v.end());
-  const auto i = static_cast<std::size_t>(p * static_cast<double>(v.size() - 1) + 0.5);
-  return v[std::min(i, v.size() - 1)];
-}
+using gl::bench::percentile;
 
 std::uint64_t rss_kib(pid_t pid) {
   std::ifstream in("/proc/" + std::to_string(pid) + "/status");

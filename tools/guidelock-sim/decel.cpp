@@ -142,7 +142,7 @@ Command add_decel_command(CLI::App& app, const CommonOptions& common) {
   auto args = std::make_shared<DecelArgs>();
   CLI::App* sub = app.add_subcommand(
       "decel", "deceleration test: guided deceleration, terminal velocity at the next passage");
-  sub->add_option("--ratio", args->ratio, "requested terminal ratio D")
+  sub->add_option("--ratio", args->ratio, "requested terminal speed ratio D = |v_d| / |v0| [1]")
       ->check(CLI::Range(0.0, 1.0))
       ->capture_default_str();
   sub->add_option("--trials", args->trials, "trials per strategy")

@@ -137,7 +137,8 @@ Command add_lock_command(CLI::App& app, const CommonOptions& common) {
   sub->add_option("--locks", args->locks, "locks per strategy")
       ->check(CLI::Range(1, 1000000))
       ->capture_default_str();
-  sub->add_option("--ratio", args->ratio, "requested terminal ratio D (guided strategies)")
+  sub->add_option("--ratio", args->ratio,
+                  "requested terminal speed ratio D = |v_d| / |v0| [1] (guided strategies)")
       ->check(CLI::Range(0.0, 1.0))
       ->capture_default_str();
   sub->add_option("--max-time", args->max_time_s,

@@ -171,7 +171,7 @@ Command add_montecarlo_command(CLI::App& app, const CommonOptions& common) {
   sub->add_option("--v0", args->v0_um_s, "true initial speed [um/s]")
       ->check(CLI::Range(1e-4, 100.0))
       ->capture_default_str();
-  sub->add_option("--ratio", args->ratio, "requested terminal ratio D")
+  sub->add_option("--ratio", args->ratio, "requested terminal speed ratio D = |v_d| / |v0| [1]")
       ->check(CLI::Range(0.0, 1.0))
       ->capture_default_str();
   sub->add_option("--samples", args->samples, "samples per v0")

@@ -64,7 +64,7 @@ Command add_robustness_command(CLI::App& app, const CommonOptions& common) {
   sub->add_option("--locks", args->locks, "locks per strategy and plant")
       ->check(CLI::Range(1, 1000000))
       ->capture_default_str();
-  sub->add_option("--ratio", args->ratio, "requested terminal ratio D")
+  sub->add_option("--ratio", args->ratio, "requested terminal speed ratio D = |v_d| / |v0| [1]")
       ->check(CLI::Range(0.0, 1.0))
       ->capture_default_str();
   sub->add_option("--max-time", args->max_time_s, "simulated time limit of one lock [s]")
