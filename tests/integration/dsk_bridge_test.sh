@@ -158,9 +158,18 @@ if [ "$scenario" = lock ]; then
   echo "[$scenario] locked by attempt $(jq -s -c "map(select($record)) | first | .attempt" "$work/events.jsonl");" \
     "1 s later: $(status | jq -c '{state,attempts,locks,lock_losses,late_dac:.backend.counters.bridge_late_dac}')"
 else
-  # Before the fault: running, no fault.
+  # Before the fault: running, no fault. The status is read first, the emulator's announcement
+  # after: a fault with no announcement yet is one before any injection. On a busy machine the
+  # start-up can take until the injection itself (at 3 s of the stream): then the state cannot
+  # be told apart from the injected fault, and the check is said to be skipped.
   sleep 1
-  [ "$(field .state)" != fault ] || fail "fault before any fault was injected: $(status | jq -c .)"
+  before=$(status)
+  if grep -q "^fault .* on" "$work/emu.out"; then
+    echo "[$scenario] the fault had started before the check (a slow start-up): not checked" >&2
+  else
+    [ "$(jq -r .state <<<"$before")" != fault ] ||
+      fail "fault before any fault was injected: $(jq -c . <<<"$before")"
+  fi
   # The emulator announces the fault window on stdout; the fault must be reported (state
   # fault, output forced to zero) within 1 s of it.
   for _ in $(seq 200); do grep -q "^fault .* on" "$work/emu.out" && break; sleep 0.05; done
