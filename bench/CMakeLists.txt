@@ -1,5 +1,18 @@
 # bench/: Google Benchmark programs. Figures come from here, never from timed unit tests.
 # One executable, guidelock-bench; add sources to GUIDELOCK_BENCH_SOURCES.
+# console-bench: guidelock-console's goals in a real browser (sample-to-pixel latency, frames
+# per second, the console's CPU, the daemon's loop with and without it); prints JSON.
+if(TARGET guidelock-console)
+  file(GENERATE OUTPUT ${CMAKE_CURRENT_BINARY_DIR}/console-bench
+       CONTENT "#!/usr/bin/env bash
+# console-bench: the live console's goals, measured in Debian's chromium (see tests/console/).
+export CYCLONEDDS_URI=\${CYCLONEDDS_URI:-file://${PROJECT_SOURCE_DIR}/config/cyclonedds-loopback.xml}
+exec node ${PROJECT_SOURCE_DIR}/tests/console/console_browser_test.mjs $<TARGET_FILE:guidelockd> \\
+  $<TARGET_FILE:guidelockctl> $<TARGET_FILE:guidelock-console> ${PROJECT_SOURCE_DIR}/clients/console/web --bench \"$@\"
+"
+       FILE_PERMISSIONS OWNER_READ OWNER_WRITE OWNER_EXECUTE GROUP_READ GROUP_EXECUTE WORLD_READ
+                        WORLD_EXECUTE)
+endif()
 # rt-latency SECONDS: the RT loop against cyclictest (a script; needs guidelockd, not Google
 # Benchmark, so it is generated before the early return).
 if(TARGET guidelockd)

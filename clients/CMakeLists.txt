@@ -1,7 +1,7 @@
 # clients/: guidelockctl and the client library the benchmarks share.
-add_library(gl_client client.cpp)
+add_library(gl_client client.cpp messages_json.cpp)
 target_include_directories(gl_client PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(gl_client PUBLIC gl_idl gl_version fmt::fmt)
+target_link_libraries(gl_client PUBLIC gl_idl gl_version fmt::fmt nlohmann_json::nlohmann_json)
 
 add_executable(guidelockctl guidelockctl.cpp)
 target_link_libraries(guidelockctl PRIVATE gl_client gl_lock CLI11::CLI11 nlohmann_json::nlohmann_json)
@@ -63,4 +63,56 @@ endif()
 # A client on another vendor's DDS (Fast DDS), built from the same IDL.
 if(GUIDELOCK_BUILD_TESTS)
   add_subdirectory(${PROJECT_SOURCE_DIR}/tests/interop ${CMAKE_CURRENT_BINARY_DIR}/interop)
+endif()
+
+# guidelock-console: the live console in the browser and /metrics (clients/console/).
+find_package(prometheus-cpp CONFIG REQUIRED COMPONENTS core)
+set(GL_CONSOLE_WEB ${CMAKE_CURRENT_SOURCE_DIR}/console/web)
+set(GL_UPLOT ${GL_CONSOLE_WEB}/node_modules/uplot/dist)
+if(NOT EXISTS ${GL_UPLOT}/uPlot.iife.min.js)
+  message(FATAL_ERROR "uPlot is missing (${GL_UPLOT}): run scripts/install-deps (make build does)")
+endif()
+# path=url=content type, separated by |; text types are served as UTF-8.
+set(GL_CONSOLE_ASSETS "${GL_CONSOLE_WEB}/index.html=/=text/html|\
+${GL_CONSOLE_WEB}/console.js=/static/console.js=text/javascript|\
+${GL_CONSOLE_WEB}/console.css=/static/console.css=text/css|\
+${GL_UPLOT}/uPlot.iife.min.js=/static/uPlot.iife.min.js=text/javascript|\
+${GL_UPLOT}/uPlot.min.css=/static/uPlot.min.css=text/css")
+set(GL_CONSOLE_ASSET_FILES ${GL_CONSOLE_WEB}/index.html ${GL_CONSOLE_WEB}/console.js
+  ${GL_CONSOLE_WEB}/console.css ${GL_UPLOT}/uPlot.iife.min.js ${GL_UPLOT}/uPlot.min.css)
+add_custom_command(
+  OUTPUT ${CMAKE_CURRENT_BINARY_DIR}/console_assets.cpp
+  COMMAND ${CMAKE_COMMAND} "-DFILES=${GL_CONSOLE_ASSETS}"
+          -DOUT=${CMAKE_CURRENT_BINARY_DIR}/console_assets.cpp
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/console/embed.cmake
+  VERBATIM
+  DEPENDS ${GL_CONSOLE_ASSET_FILES} ${CMAKE_CURRENT_SOURCE_DIR}/console/embed.cmake
+  COMMENT "Embedding the console's page")
+
+add_library(gl_console_core console/trace_store.cpp console/model.cpp console/views.cpp
+  console/metrics.cpp console/server.cpp ${CMAKE_CURRENT_BINARY_DIR}/console_assets.cpp)
+target_link_libraries(gl_console_core PUBLIC gl_client prometheus-cpp::core Threads::Threads)
+
+add_executable(guidelock-console console/main.cpp)
+target_link_libraries(guidelock-console PRIVATE gl_console_core CLI11::CLI11)
+install(TARGETS guidelock-console RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+
+gl_add_test(NAME console_tests
+  SOURCES ${PROJECT_SOURCE_DIR}/tests/unit/console_test.cpp
+  LIBS gl_console_core)
+
+# The console in a real browser (Debian's chromium driven by puppeteer-core), and its /metrics
+# read by a Prometheus parser and cross-checked with guidelockctl status --json.
+if(GUIDELOCK_BUILD_TESTS)
+  add_test(NAME console_browser
+           COMMAND node ${PROJECT_SOURCE_DIR}/tests/console/console_browser_test.mjs
+                   $<TARGET_FILE:guidelockd> $<TARGET_FILE:guidelockctl>
+                   $<TARGET_FILE:guidelock-console> ${GL_CONSOLE_WEB}
+                   --screenshot ${CMAKE_CURRENT_BINARY_DIR}/console.png)
+  add_test(NAME console_metrics
+           COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/console/metrics_test.py
+                   $<TARGET_FILE:guidelockd> $<TARGET_FILE:guidelockctl>
+                   $<TARGET_FILE:guidelock-console>)
+  set_tests_properties(console_browser console_metrics PROPERTIES TIMEOUT 300
+    ENVIRONMENT "CYCLONEDDS_URI=file://${PROJECT_SOURCE_DIR}/config/cyclonedds-loopback.xml")
 endif()

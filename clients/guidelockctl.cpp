@@ -28,6 +28,7 @@
 #include <thread>
 
 #include "clients/client.hpp"
+#include "clients/messages_json.hpp"
 #include "config/version.hpp"
 #include "lock/types.hpp"
 
@@ -40,69 +41,11 @@ using json = nlohmann::json;
 volatile std::sig_atomic_t g_interrupted = 0;
 void on_signal(int) { g_interrupted = 1; }
 
+using gl::client::event_json;
+using gl::client::status_json;
+
 std::chrono::milliseconds to_ms(double s) {
   return std::chrono::milliseconds(static_cast<long>(std::llround(s * 1000.0)));
-}
-
-json number(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
-
-json status_json(const gl_msg_Status& s) {
-  json aborts = json::object();
-  for (std::uint32_t i = 0; i < s.aborts._length; ++i) {
-    aborts[s.aborts._buffer[i].reason] = s.aborts._buffer[i].count;
-  }
-  json backend_counters = json::object();
-  for (std::uint32_t i = 0; i < s.backend_counters._length; ++i) {
-    backend_counters[s.backend_counters._buffer[i].reason] = s.backend_counters._buffer[i].count;
-  }
-  return json{
-      {"cavity", s.cavity},
-      {"host", s.host},
-      {"pid", s.pid},
-      {"version", s.version},
-      {"boot", s.boot},
-      {"rt_alive", s.rt_alive},
-      {"rt_stalled_s", s.rt_stalled_s},
-      {"state", s.state},
-      {"strategy", s.strategy},
-      {"mode", s.mode},
-      {"armed", s.armed},
-      {"locked", s.locked},
-      {"safe_state", s.safe_state},
-      {"fault", s.fault},
-      {"ratio", number(s.ratio)},
-      {"param_revision", s.param_revision},
-      {"attempts", s.attempts},
-      {"locks", s.locks},
-      {"decel_trials", s.decel_trials},
-      {"lock_losses", s.lock_losses},
-      {"faults", s.faults},
-      {"aborts", aborts},
-      {"loop",
-       {{"wake_latency_p50_us", s.loop.wake_latency_p50_us},
-        {"wake_latency_p99_us", s.loop.wake_latency_p99_us},
-        {"wake_latency_p999_us", s.loop.wake_latency_p999_us},
-        {"wake_latency_max_us", s.loop.wake_latency_max_us},
-        {"exec_time_p50_us", s.loop.exec_time_p50_us},
-        {"exec_time_p99_us", s.loop.exec_time_p99_us},
-        {"exec_time_max_us", s.loop.exec_time_max_us},
-        {"cycles", s.loop.cycles},
-        {"overruns", s.loop.overruns},
-        {"missed_blocks", s.loop.missed_blocks},
-        {"rt_page_faults", s.loop.rt_page_faults},
-        {"telemetry_dropped", s.loop.telemetry_dropped},
-        {"records_dropped", s.loop.records_dropped},
-        {"log_dropped", s.loop.log_dropped},
-        {"results_dropped", s.loop.results_dropped}}},
-      {"backend",
-       {{"name", s.backend},
-        {"ok", s.backend_ok},
-        {"health", s.backend_health},
-        {"link_up", s.backend_link_up},
-        {"counters", backend_counters}}},
-      {"controller_time_s", s.controller_time_s},
-      {"uptime_s", s.uptime_s},
-  };
 }
 
 std::string status_line(const gl_msg_Status& s) {
@@ -121,31 +64,6 @@ std::string status_line(const gl_msg_Status& s) {
                        s.loop.wake_latency_p99_us, s.loop.wake_latency_max_us, s.loop.overruns,
                        s.loop.missed_blocks, s.backend, s.backend_health, s.param_revision,
                        s.version[0] ? s.version : "of unknown version");
-}
-
-json event_json(const gl_msg_LockEvent& e) {
-  return json{{"cavity", e.cavity},
-              {"boot", e.boot},
-              {"attempt", e.attempt},
-              {"strategy", e.strategy},
-              {"mode", e.mode},
-              {"outcome", e.outcome},
-              {"reason", e.reason},
-              {"ratio", number(e.ratio)},
-              {"v1_m_s", number(e.v1_m_s)},
-              {"v2_m_s", number(e.v2_m_s)},
-              {"t_peak_ratio1", number(e.t_peak_ratio1)},
-              {"t_peak_ratio2", number(e.t_peak_ratio2)},
-              {"a0_m_s2", number(e.a0_m_s2)},
-              {"tau1_s", number(e.tau1_s)},
-              {"tau2_s", number(e.tau2_s)},
-              {"tau3_s", number(e.tau3_s)},
-              {"vd_m_s", number(e.vd_m_s)},
-              {"t_start_s", number(e.t_start_s)},
-              {"t_second_s", number(e.t_second_s)},
-              {"t_engage_s", number(e.t_engage_s)},
-              {"t_end_s", number(e.t_end_s)},
-              {"gain_ratio", number(e.gain_ratio)}};
 }
 
 // One value of an attempt record, scaled and formatted, or "-" where the attempt did not get

@@ -1,0 +1,218 @@
+#include "clients/console/views.hpp"
+
+#include <fmt/format.h>
+
+#include <cmath>
+#include <vector>
+
+namespace gl::console {
+
+using json = nlohmann::json;
+
+namespace {
+
+std::string range_error(std::string_view key, double v, double lo, double hi) {
+  return fmt::format("\"{}\" is {:g}; valid: {:g} to {:g}", key, v, lo, hi);
+}
+
+// A number member of `j`, or an error naming it.
+std::optional<double> number_of(const json& j, const char* key, std::string& error) {
+  const auto it = j.find(key);
+  if (it == j.end() || !it->is_number()) {
+    error = fmt::format("\"{}\" is missing or not a number", key);
+    return std::nullopt;
+  }
+  return it->get<double>();
+}
+
+void append_number(std::string& out, float v) {
+  if (std::isfinite(v)) {
+    fmt::format_to(std::back_inserter(out), "{:.5g}", v);
+  } else {
+    out += "null";
+  }
+}
+
+// "name":[...] of one member of each bucket.
+template <class Get>
+void append_array(std::string& out, std::string_view name, const std::vector<Bucket>& b, Get get) {
+  fmt::format_to(std::back_inserter(out), ",\"{}\":[", name);
+  for (std::size_t i = 0; i < b.size(); ++i) {
+    if (i > 0) out += ',';
+    get(out, b[i]);
+  }
+  out += ']';
+}
+
+void append_buckets(std::string& out, const std::vector<Bucket>& b) {
+  append_array(out, "t", b, [](std::string& o, const Bucket& x) {
+    fmt::format_to(std::back_inserter(o), "{:.6f}", x.t_s);
+  });
+  append_array(out, "pdh_min", b,
+               [](std::string& o, const Bucket& x) { append_number(o, x.pdh_min); });
+  append_array(out, "pdh_max", b,
+               [](std::string& o, const Bucket& x) { append_number(o, x.pdh_max); });
+  append_array(out, "trans_min", b,
+               [](std::string& o, const Bucket& x) { append_number(o, x.trans_min); });
+  append_array(out, "trans_max", b,
+               [](std::string& o, const Bucket& x) { append_number(o, x.trans_max); });
+  append_array(out, "out_min", b,
+               [](std::string& o, const Bucket& x) { append_number(o, x.out_min); });
+  append_array(out, "out_max", b,
+               [](std::string& o, const Bucket& x) { append_number(o, x.out_max); });
+  append_array(out, "state", b, [](std::string& o, const Bucket& x) {
+    fmt::format_to(std::back_inserter(o), "{}", x.state);
+  });
+}
+
+double age_s(const std::optional<Clock::time_point>& t, Clock::time_point now) {
+  return t ? std::chrono::duration<double>(now - *t).count() : -1.0;
+}
+
+}  // namespace
+
+std::string apply_page_message(std::string_view text, View& v, std::optional<RangeRequest>& range) {
+  range.reset();
+  if (text.size() > kMaxPageMessage) {
+    return fmt::format("message of {} bytes; at most {}", text.size(), kMaxPageMessage);
+  }
+  const json j = json::parse(text, nullptr, false);
+  if (j.is_discarded() || !j.is_object()) return "not a JSON object";
+  const auto type = j.find("type");
+  if (type == j.end() || !type->is_string()) return "\"type\" is missing; valid: view, range";
+  std::string error;
+  if (*type == "view") {
+    const auto span = number_of(j, "span_s", error);
+    if (!span) return error;
+    const auto width = number_of(j, "width_px", error);
+    if (!width) return error;
+    if (!(*span >= kMinSpan && *span <= kMaxSpan))
+      return range_error("span_s", *span, kMinSpan, kMaxSpan);
+    if (!(*width >= kMinWidth && *width <= kMaxWidth)) {
+      return range_error("width_px", *width, kMinWidth, kMaxWidth);
+    }
+    v.span_s = *span;
+    v.width_px = static_cast<int>(*width);
+    return {};
+  }
+  if (*type == "range") {
+    RangeRequest r;
+    const auto id = number_of(j, "id", error);
+    if (!id) return error;
+    const auto cavity = j.find("cavity");
+    if (cavity == j.end() || !cavity->is_string()) return "\"cavity\" is missing or not a string";
+    const auto t0 = number_of(j, "t0_s", error);
+    if (!t0) return error;
+    const auto t1 = number_of(j, "t1_s", error);
+    if (!t1) return error;
+    const auto width = number_of(j, "width_px", error);
+    if (!width) return error;
+    if (!(*width >= kMinWidth && *width <= kMaxWidth)) {
+      return range_error("width_px", *width, kMinWidth, kMaxWidth);
+    }
+    if (!(std::isfinite(*t0) && std::isfinite(*t1) && *t1 > *t0)) {
+      return "\"t0_s\" and \"t1_s\" must be finite with t0_s < t1_s";
+    }
+    if (*t1 - *t0 > kMaxSpan + 1.0) {
+      return range_error("t1_s - t0_s", *t1 - *t0, 0.0, kMaxSpan + 1.0);
+    }
+    r.id = static_cast<std::uint64_t>(std::max(0.0, *id));
+    r.cavity = cavity->get<std::string>();
+    r.t0_s = *t0;
+    r.t1_s = *t1;
+    r.width_px = static_cast<int>(*width);
+    range = std::move(r);
+    return {};
+  }
+  return fmt::format("unknown \"type\" {}; valid: view, range", type->dump());
+}
+
+std::string tick_message(const Model& m, View& v, Clock::time_point now, std::int64_t wall_ms) {
+  std::string out;
+  out.reserve(4096);
+  fmt::format_to(std::back_inserter(out),
+                 "{{\"type\":\"tick\",\"wall_ms\":{},\"refused\":{},\"cavities\":[", wall_ms,
+                 m.cavities_refused());
+  bool first_cavity = true;
+  std::vector<Bucket> buckets;
+  for (const auto& [name, c] : m.cavities()) {
+    View::Stream& s = v.streams[name];
+    if (!first_cavity) out += ',';
+    first_cavity = false;
+    json head = {{"name", name},
+                 {"liveness", to_string(m.liveness(c, now))},
+                 {"status_age_s", age_s(c.status_rx, now)},
+                 {"telemetry_age_s", age_s(c.telemetry_rx, now)},
+                 {"batches", c.batches},
+                 {"batches_lost", c.batches_lost},
+                 {"written_ms", c.newest_written_ns / 1000000}};
+    if (c.status_version != s.status_version && !c.status.is_null()) {
+      head["status"] = c.status;
+      s.status_version = c.status_version;
+    }
+    if (c.params_version != s.params_version && !c.params.is_null()) {
+      head["params"] = c.params;
+      s.params_version = c.params_version;
+    }
+    // New attempt records (those that fell out of the bounded list are gone).
+    const std::uint64_t oldest = c.events_seen - c.events.size();
+    if (s.next_event < oldest) s.next_event = oldest;
+    if (s.next_event < c.events_seen) {
+      json events = json::array();
+      for (std::uint64_t i = s.next_event; i < c.events_seen; ++i)
+        events.push_back(c.events[i - oldest]);
+      head["events"] = std::move(events);
+      s.next_event = c.events_seen;
+    }
+    std::string text = head.dump();
+    text.pop_back();  // the closing brace: the trace follows
+    out += text;
+
+    const auto last = c.trace.last_t();
+    const double w = v.span_s / v.width_px;
+    if (last) {
+      const std::int64_t k1 = TraceStore::bucket_of(*last, w);  // buckets before it are complete
+      const auto per_span = static_cast<std::int64_t>(std::ceil(v.span_s / w)) + 1;
+      bool reset = false;
+      if (!s.started || s.epoch != c.trace_epoch || s.w_s != w || k1 - s.next_k > per_span ||
+          s.next_k > k1) {
+        reset = true;
+        s.started = true;
+        s.epoch = c.trace_epoch;
+        s.w_s = w;
+        s.next_k = std::max(TraceStore::bucket_of(*c.trace.first_t(), w), k1 - per_span);
+      }
+      buckets.clear();
+      c.trace.envelope(s.next_k, k1, w, buckets);
+      s.next_k = k1;
+      fmt::format_to(std::back_inserter(out), ",\"trace\":{{\"w_s\":{:.9g},\"reset\":{}", w, reset);
+      append_buckets(out, buckets);
+      out += '}';
+    }
+    out += '}';
+  }
+  out += "]}";
+  return out;
+}
+
+std::string range_message(const Model& m, const RangeRequest& r) {
+  std::string out;
+  fmt::format_to(std::back_inserter(out), "{{\"type\":\"range\",\"id\":{},\"cavity\":{}", r.id,
+                 json(r.cavity).dump());
+  const auto it = m.cavities().find(r.cavity);
+  if (it == m.cavities().end()) {
+    out += ",\"error\":\"not a cavity this console follows\"}";
+    return out;
+  }
+  const double w = (r.t1_s - r.t0_s) / r.width_px;
+  std::vector<Bucket> buckets;
+  it->second.trace.envelope(TraceStore::bucket_of(r.t0_s, w), TraceStore::bucket_of(r.t1_s, w) + 1,
+                            w, buckets);
+  fmt::format_to(std::back_inserter(out), ",\"t0_s\":{:.6f},\"t1_s\":{:.6f},\"w_s\":{:.9g}", r.t0_s,
+                 r.t1_s, w);
+  append_buckets(out, buckets);
+  out += '}';
+  return out;
+}
+
+}  // namespace gl::console

@@ -1,0 +1,464 @@
+// guidelock-console's page: one tile per cavity, fed by the console's WebSocket (/ws). The
+// messages are described in clients/console/views.hpp. Plain JS and uPlot, nothing fetched
+// from anywhere but the console.
+"use strict";
+
+const STATES = ["idle", "armed", "first_passage", "returning", "pulse1", "pulse2", "coasting",
+  "catching", "locked", "lost", "resting", "fault", "damping"];
+const STATE_COLOURS = ["#9e9e9e", "#1e88e5", "#fb8c00", "#f4511e", "#e53935", "#8e24aa",
+  "#6d4c41", "#fdd835", "#2e7d32", "#b71c1c", "#81c784", "#d50000", "#5e35b1"];
+const CHANNELS = [
+  { key: "pdh", label: "PDH [V]", colour: "#1565c0" },
+  { key: "trans", label: "trans. [V]", colour: "#2e7d32" },
+  { key: "out", label: "output [V]", colour: "#c62828" },
+];
+
+const params = new URLSearchParams(location.search);
+const token = params.get("token") || "";
+const tiles = new Map();  // cavity name -> tile
+let spanS = Number(document.getElementById("span").value);
+let paused = false;
+let zoomed = false;
+let socket = null;
+let lastMessage = 0;
+let allowCommands = false;
+let rangeId = 0;
+
+// What the browser test and anyone curious can read: frames drawn, the latency from the
+// daemon's write of the newest batch to its frame on screen, and each tile's counts.
+const stats = { ticks: 0, frames: 0, latencies: [], cavities: {} };
+window.glConsole = stats;
+
+function fmt(v, digits = 3) {
+  if (v === null || v === undefined || Number.isNaN(v)) return "-";
+  if (typeof v !== "number") return String(v);
+  return Math.abs(v) >= 1e5 || (Math.abs(v) < 1e-3 && v !== 0) ? v.toExponential(2) : v.toPrecision(digits);
+}
+const um = (v) => (v === null || v === undefined ? null : v * 1e6);
+const ms = (v) => (v === null || v === undefined ? null : v * 1e3);
+
+function plotWidth() {
+  return Math.max(300, Math.min(2400, document.getElementById("cavities").clientWidth - 40));
+}
+
+function makeChart(parent, ch, tile, withBand) {
+  const opts = {
+    width: plotWidth(),
+    height: 150,
+    legend: { show: false },
+    cursor: { sync: { key: "gl-" + tile.name }, drag: { x: true, y: false } },
+    scales: { x: { time: false } },
+    axes: [{ label: "controller time [s]", size: 36 }, { label: ch.label, size: 70 }],
+    series: [
+      { label: "t [s]", value: (u, v) => (v === null ? "-" : v.toFixed(6)) },
+      { label: "max", stroke: ch.colour, width: 1, points: { show: false } },
+      { label: "min", stroke: ch.colour, width: 1, points: { show: false } },
+    ],
+    bands: [{ series: [1, 2], fill: ch.colour + "55" }],
+    hooks: {
+      setSelect: [(u) => {
+        if (u.select.width < 3) return;
+        const t0 = u.posToVal(u.select.left, "x");
+        const t1 = u.posToVal(u.select.left + u.select.width, "x");
+        u.setSelect({ left: 0, width: 0, top: 0, height: 0 }, false);
+        requestRange(tile, t0, t1);
+      }],
+      draw: withBand ? [(u) => drawStateBand(u, tile)] : [],
+    },
+  };
+  return new uPlot(opts, [[], [], []], parent);
+}
+
+// The controller's state as a coloured band along the top of the PDH plot.
+function drawStateBand(u, tile) {
+  const d = tile.shown;
+  if (!d || d.t.length === 0) return;
+  const ctx = u.ctx;
+  const top = u.bbox.top;
+  const h = Math.max(6, Math.round(8 * devicePixelRatio));
+  const right = u.bbox.left + u.bbox.width;
+  ctx.save();
+  for (let i = 0; i < d.t.length; i++) {
+    const x0 = Math.max(u.bbox.left, u.valToPos(d.t[i], "x", true));
+    const x1 = i + 1 < d.t.length ? u.valToPos(d.t[i + 1], "x", true) : right;
+    if (x1 < u.bbox.left || x0 > right) continue;
+    ctx.fillStyle = STATE_COLOURS[d.state[i]] || "#000";
+    ctx.fillRect(x0, top, Math.max(1, Math.min(x1, right) - x0), h);
+  }
+  ctx.restore();
+}
+
+function emptyTrace() {
+  return { t: [], pdh_min: [], pdh_max: [], trans_min: [], trans_max: [], out_min: [], out_max: [], state: [] };
+}
+const TRACE_KEYS = Object.keys(emptyTrace());
+
+function tileFor(name) {
+  if (tiles.has(name)) return tiles.get(name);
+  document.getElementById("none")?.remove();
+  const node = document.getElementById("tile").content.firstElementChild.cloneNode(true);
+  node.dataset.cavity = name;
+  document.getElementById("cavities").appendChild(node);
+  const tile = {
+    name, node, trace: emptyTrace(), shown: null, dirty: false, events: [], status: null,
+    newestWritten: 0, lastLock: 0, sinceLock: 0, histogram: new Map(), points: [],
+  };
+  node.querySelector(".name").textContent = name;
+  const legend = document.createElement("div");
+  legend.className = "legend-states";
+  STATES.forEach((s, i) => {
+    const span = document.createElement("span");
+    span.style.background = STATE_COLOURS[i];
+    span.textContent = s;
+    legend.appendChild(span);
+  });
+  const traces = node.querySelector(".traces");
+  traces.appendChild(legend);
+  tile.charts = CHANNELS.map((ch, i) => makeChart(traces, ch, tile, i === 0));
+  if (allowCommands) setUpCommands(tile);
+  tiles.set(name, tile);
+  drawHistogram(tile);
+  drawScatter(tile);
+  stats.cavities[name] = { rows: 0, points: 0, liveness: "waiting", state: "", frames: 0, lastT: null };
+  return tile;
+}
+
+function setUpCommands(tile) {
+  const box = tile.node.querySelector(".commands");
+  box.hidden = false;
+  box.querySelectorAll("button").forEach((b) => {
+    b.addEventListener("click", () => sendCommand(tile, b.dataset.kind));
+  });
+}
+
+async function sendCommand(tile, kind) {
+  const box = tile.node.querySelector(".commands");
+  const body = { cavity: tile.name, kind };
+  if (kind === "arm") {
+    body.strategy = box.querySelector(".strategy").value;
+    body.mode = box.querySelector(".cmode").value;
+    const r = box.querySelector(".ratio").value;
+    if (r !== "") body.ratio = Number(r);
+  }
+  const ack = box.querySelector(".ack");
+  ack.className = "ack";
+  ack.textContent = kind + ": sent";
+  try {
+    const res = await fetch("/api/command", {
+      method: "POST",
+      headers: { "Content-Type": "application/json", "X-Guidelock-Token": token },
+      body: JSON.stringify(body),
+    });
+    const answer = await res.json();
+    showAck(tile, answer);
+  } catch (e) {
+    ack.className = "ack error";
+    ack.textContent = kind + ": " + e;
+  }
+}
+
+function showAck(tile, a) {
+  const ack = tile.node.querySelector(".ack");
+  ack.className = "ack " + (a.result || "");
+  ack.textContent = `${a.kind || "command"}: ${a.result}${a.reason ? " (" + a.reason + ")" : ""}` +
+    (a.state ? `, state ${a.state}` : "");
+}
+
+function fact(dl, key, label, value, cls) {
+  let row = dl.querySelector(`[data-key="${key}"]`);
+  if (!row) {
+    row = document.createElement("div");
+    row.dataset.key = key;
+    row.innerHTML = "<dt></dt><dd></dd>";
+    row.firstChild.textContent = label;
+    dl.appendChild(row);
+  }
+  row.lastChild.textContent = value;
+  row.lastChild.className = cls || "";
+}
+
+function showStatus(tile, s) {
+  tile.status = s;
+  const n = tile.node;
+  const st = n.querySelector(".badge.state");
+  st.textContent = s.state;
+  st.style.background = STATE_COLOURS[STATES.indexOf(s.state)] || "#ccd";
+  st.style.color = "#fff";
+  n.dataset.state = s.state;
+  n.querySelector(".summary").textContent =
+    `${s.strategy}, D = ${fmt(s.ratio, 2)}, ${s.mode}${s.armed ? ", armed" : ""}${s.locked ? ", LOCKED" : ""}`;
+  const dl = n.querySelector(".facts");
+  const aborts = Object.entries(s.aborts || {}).filter(([, v]) => v > 0).map(([k, v]) => `${k} ${v}`).join(", ");
+  fact(dl, "attempts", "attempts", s.attempts);
+  fact(dl, "locks", "locks", s.locks);
+  fact(dl, "losses", "lock losses", s.lock_losses);
+  fact(dl, "decel", "decel trials", s.decel_trials);
+  fact(dl, "faults", "faults", s.faults);
+  fact(dl, "aborts", "aborts", aborts || "none");
+  fact(dl, "p99", "wake latency p99/max", `${fmt(s.loop.wake_latency_p99_us)} / ${fmt(s.loop.wake_latency_max_us)} µs`);
+  fact(dl, "exec", "work per block p99", `${fmt(s.loop.exec_time_p99_us)} µs`);
+  fact(dl, "overruns", "overruns / missed", `${s.loop.overruns} / ${s.loop.missed_blocks}`);
+  fact(dl, "tdrop", "telemetry dropped", s.loop.telemetry_dropped);
+  fact(dl, "backend", "backend", `${s.backend.name}: ${s.backend.health}`, s.backend.ok ? "" : "bad");
+  fact(dl, "rev", "parameter revision", s.param_revision);
+  fact(dl, "uptime", "uptime", `${fmt(s.uptime_s, 4)} s`);
+  fact(dl, "version", "guidelockd", s.version);
+  tile.fault = s.safe_state || s.state === "fault" ? s.fault : null;
+  stats.cavities[tile.name].state = s.state;
+}
+
+function showLiveness(tile, c) {
+  const n = tile.node;
+  const live = n.querySelector(".badge.liveness");
+  live.textContent = c.liveness === "alive" ? "alive" :
+    c.liveness === "gone" ? `GONE (no status for ${fmt(c.status_age_s, 2)} s)` :
+      c.liveness === "stalled" ? "STALLED" : c.liveness;
+  live.className = "badge liveness " + c.liveness;
+  n.dataset.liveness = c.liveness;
+  n.classList.toggle("gone", c.liveness === "gone");
+  n.classList.toggle("stalled", c.liveness === "stalled");
+  n.classList.toggle("fault", !!tile.fault);
+  const banner = n.querySelector(".banner");
+  let text = null, cls = "banner";
+  if (c.liveness === "gone") text = `guidelockd for ${tile.name} is gone: no Status for ${fmt(c.status_age_s, 2)} s`;
+  else if (c.liveness === "stalled") { text = "RT loop stalled: telemetry stopped"; cls += " stalled"; }
+  else if (tile.fault) text = `FAULT: ${tile.fault} (output held at zero; reset to leave)`;
+  banner.hidden = text === null;
+  if (text !== null) banner.textContent = text;
+  banner.className = cls;
+  stats.cavities[tile.name].liveness = c.liveness;
+}
+
+function addEvents(tile, events) {
+  const body = tile.node.querySelector(".attempts tbody");
+  for (const e of events) {
+    if (e.attempt === 0) continue;  // a declined passage: no attempt
+    const tr = document.createElement("tr");
+    tr.className = e.outcome;
+    const achieved = e.vd_m_s !== null && e.v1_m_s ? Math.abs(e.vd_m_s / e.v1_m_s) : null;
+    const cells = [e.attempt, e.strategy, e.outcome, e.reason === "none" ? "" : e.reason, fmt(e.ratio, 2),
+      fmt(um(e.v1_m_s)), fmt(um(e.v2_m_s)), fmt(um(e.a0_m_s2)), fmt(ms(e.tau1_s)), fmt(ms(e.tau2_s)),
+      fmt(ms(e.tau3_s)), fmt(um(e.vd_m_s)), fmt(achieved, 2)];
+    for (const c of cells) {
+      const td = document.createElement("td");
+      td.textContent = c;
+      tr.appendChild(td);
+    }
+    body.insertBefore(tr, body.firstChild);
+    while (body.children.length > 200) body.removeChild(body.lastChild);
+    if (e.mode === "lock") {
+      tile.sinceLock += 1;
+      if (e.outcome === "locked") {
+        tile.histogram.set(tile.sinceLock, (tile.histogram.get(tile.sinceLock) || 0) + 1);
+        tile.sinceLock = 0;
+      }
+    }
+    if (e.vd_m_s !== null && e.v1_m_s !== null) {
+      tile.points.push({ v0: Math.abs(e.v1_m_s) * 1e6, vd: e.vd_m_s * 1e6, ok: e.outcome === "locked" || e.outcome === "decel_measured" });
+      if (tile.points.length > 2000) tile.points.shift();
+    }
+    stats.cavities[tile.name].rows += 1;
+  }
+  stats.cavities[tile.name].points = tile.points.length;
+  drawHistogram(tile);
+  drawScatter(tile);
+}
+
+function axesBox(ctx, w, h) {
+  ctx.clearRect(0, 0, w, h);
+  ctx.strokeStyle = "#889";
+  ctx.strokeRect(40.5, 8.5, w - 50, h - 36);
+  ctx.fillStyle = "#334";
+  ctx.font = "11px system-ui";
+  return { x0: 40, y0: 8, w: w - 50, h: h - 36 };
+}
+
+function drawHistogram(tile) {
+  const c = tile.node.querySelector(".histogram");
+  const ctx = c.getContext("2d");
+  const b = axesBox(ctx, c.width, c.height);
+  const keys = [...tile.histogram.keys()];
+  if (keys.length === 0) { ctx.fillText("no lock yet", b.x0 + 10, b.y0 + 20); return; }
+  const maxK = Math.max(...keys), maxN = Math.max(...tile.histogram.values());
+  const bw = b.w / maxK;
+  ctx.fillStyle = "#1e88e5";
+  for (const [k, n] of tile.histogram) {
+    const bh = (n / maxN) * (b.h - 4);
+    ctx.fillRect(b.x0 + (k - 1) * bw + 1, b.y0 + b.h - bh, Math.max(1, bw - 2), bh);
+  }
+  ctx.fillStyle = "#334";
+  ctx.fillText("1", b.x0 + bw / 2 - 3, b.y0 + b.h + 12);
+  ctx.fillText(String(maxK), b.x0 + b.w - bw / 2 - 3, b.y0 + b.h + 12);
+  ctx.fillText(String(maxN), 4, b.y0 + 10);
+  ctx.fillText("attempts until a lock", b.x0 + b.w / 2 - 50, b.y0 + b.h + 24);
+}
+
+function drawScatter(tile) {
+  const c = tile.node.querySelector(".scatter");
+  const ctx = c.getContext("2d");
+  const b = axesBox(ctx, c.width, c.height);
+  if (tile.points.length === 0) { ctx.fillText("no attempt yet", b.x0 + 10, b.y0 + 20); return; }
+  const maxV0 = Math.max(...tile.points.map((p) => p.v0)) * 1.05 || 1;
+  const vds = tile.points.map((p) => p.vd);
+  const lo = Math.min(0, ...vds), hi = Math.max(0, ...vds);
+  const span = hi - lo || 1;
+  const y = (v) => b.y0 + b.h - ((v - lo) / span) * b.h;
+  ctx.strokeStyle = "#ccd";
+  ctx.beginPath(); ctx.moveTo(b.x0, y(0)); ctx.lineTo(b.x0 + b.w, y(0)); ctx.stroke();
+  for (const p of tile.points) {
+    ctx.fillStyle = p.ok ? "#2e7d32" : "#c62828";
+    ctx.fillRect(b.x0 + (p.v0 / maxV0) * b.w - 2, y(p.vd) - 2, 4, 4);
+  }
+  ctx.fillStyle = "#334";
+  ctx.fillText(fmt(hi), 2, b.y0 + 10);
+  ctx.fillText(fmt(lo), 2, b.y0 + b.h);
+  ctx.fillText(fmt(maxV0), b.x0 + b.w - 30, b.y0 + b.h + 12);
+  ctx.fillText("|v0| (first passage)", b.x0 + b.w / 2 - 45, b.y0 + b.h + 24);
+}
+
+function appendTrace(tile, tr) {
+  if (tr.reset) tile.trace = emptyTrace();
+  for (const k of TRACE_KEYS) {
+    const src = tr[k];
+    const dst = tile.trace[k];
+    for (let i = 0; i < src.length; i++) dst.push(src[i]);
+  }
+  // Keep the span (and a little) only.
+  const t = tile.trace.t;
+  if (t.length > 0) {
+    const cut = t[t.length - 1] - spanS * 1.05;
+    let n = 0;
+    while (n < t.length && t[n] < cut) n++;
+    if (n > 0) for (const k of TRACE_KEYS) tile.trace[k].splice(0, n);
+  }
+  if (tr.t.length > 0) tile.dirty = true;
+}
+
+function onTick(m) {
+  stats.ticks += 1;
+  for (const c of m.cavities) {
+    const tile = tileFor(c.name);
+    if (c.status) showStatus(tile, c.status);
+    showLiveness(tile, c);
+    if (c.events) addEvents(tile, c.events);
+    if (c.trace) appendTrace(tile, c.trace);
+    if (c.written_ms > tile.newestWritten && c.trace && c.trace.t.length > 0) {
+      tile.newestWritten = c.written_ms;
+    }
+  }
+  document.getElementById("mode").textContent = m.refused ? `${m.refused} more cavities not followed (--max-cavities)` : "";
+}
+
+function render() {
+  requestAnimationFrame(render);
+  if (Date.now() - lastMessage > 1000 && socket && socket.readyState === WebSocket.OPEN) {
+    setLink("stalled", "console silent for " + ((Date.now() - lastMessage) / 1000).toFixed(1) + " s");
+  }
+  if (paused) return;
+  for (const tile of tiles.values()) {
+    if (!tile.dirty) continue;
+    tile.dirty = false;
+    show(tile, tile.trace);
+    const t = tile.trace.t;
+    if (t.length > 0) {
+      const hi = t[t.length - 1];
+      for (const ch of tile.charts) ch.setScale("x", { min: hi - spanS, max: hi });
+      stats.cavities[tile.name].lastT = hi;
+    }
+    stats.frames += 1;
+    stats.cavities[tile.name].frames += 1;
+    if (tile.newestWritten > 0) {
+      stats.latencies.push(Date.now() - tile.newestWritten);
+      if (stats.latencies.length > 2000) stats.latencies.shift();
+    }
+  }
+}
+
+function show(tile, d) {
+  tile.shown = d;
+  CHANNELS.forEach((ch, i) => {
+    tile.charts[i].setData([d.t, d[ch.key + "_max"], d[ch.key + "_min"]], false);
+  });
+}
+
+function requestRange(tile, t0, t1) {
+  if (!socket || socket.readyState !== WebSocket.OPEN) return;
+  setPaused(true);
+  zoomed = true;
+  document.getElementById("live").hidden = false;
+  rangeId += 1;
+  socket.send(JSON.stringify({ type: "range", id: rangeId, cavity: tile.name, t0_s: t0, t1_s: t1, width_px: plotWidth() }));
+}
+
+function onRange(m) {
+  if (m.error || m.id !== rangeId) return;
+  const tile = tiles.get(m.cavity);
+  if (!tile) return;
+  show(tile, m);
+  for (const ch of tile.charts) ch.setScale("x", { min: m.t0_s, max: m.t1_s });
+}
+
+function setPaused(p) {
+  paused = p;
+  document.getElementById("pause").textContent = p ? "resume" : "pause";
+  if (!p) {
+    zoomed = false;
+    document.getElementById("live").hidden = true;
+    for (const tile of tiles.values()) tile.dirty = true;
+  }
+}
+
+function sendView() {
+  if (socket && socket.readyState === WebSocket.OPEN) {
+    socket.send(JSON.stringify({ type: "view", span_s: spanS, width_px: plotWidth() }));
+  }
+}
+
+function setLink(cls, text) {
+  const el = document.getElementById("link");
+  el.className = "badge " + cls;
+  el.textContent = text;
+}
+
+function connect() {
+  const ws = new WebSocket(`ws://${location.host}/ws`);
+  socket = ws;
+  ws.onopen = () => { setLink("alive", "connected"); lastMessage = Date.now(); sendView(); };
+  ws.onmessage = (ev) => {
+    lastMessage = Date.now();
+    const m = JSON.parse(ev.data);
+    if (m.type === "tick") { setLink("alive", "connected"); onTick(m); }
+    else if (m.type === "range") onRange(m);
+    else if (m.type === "ack") { const t = tiles.get(m.ack.cavity); if (t) showAck(t, m.ack); }
+  };
+  ws.onclose = (ev) => {
+    setLink("gone", "console connection lost" + (ev.reason ? ": " + ev.reason : "") + "; retrying");
+    setTimeout(connect, 1000);
+  };
+}
+
+async function start() {
+  try {
+    const st = await (await fetch("/api/state")).json();
+    allowCommands = st.allow_commands && token !== "";
+    if (st.allow_commands && token === "") {
+      document.getElementById("mode").textContent = "commands need the URL with ?token= that the console printed";
+    }
+  } catch (e) { /* the socket will say */ }
+  document.getElementById("span").addEventListener("change", (e) => {
+    spanS = Number(e.target.value);
+    for (const tile of tiles.values()) tile.trace = emptyTrace();
+    setPaused(false);
+    sendView();
+  });
+  document.getElementById("pause").addEventListener("click", () => setPaused(!paused));
+  document.getElementById("live").addEventListener("click", () => setPaused(false));
+  window.addEventListener("resize", () => {
+    for (const tile of tiles.values()) for (const ch of tile.charts) ch.setSize({ width: plotWidth(), height: 150 });
+    sendView();
+  });
+  connect();
+  requestAnimationFrame(render);
+}
+
+start();
