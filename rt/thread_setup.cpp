@@ -34,7 +34,12 @@ long page_size() {
 Grant lock_memory() {
   Grant g{true, false, {}};
   // Keep freed memory in the heap and never use mmap for large blocks, so what is prefaulted and
-  // locked now serves later allocations without new page faults.
+  // locked now serves later allocations without new page faults. One arena for every thread:
+  // otherwise each thread that allocates (DDS's, the supervisor's) gets an arena of its own,
+  // which the prefault does not reach and which, locked, only ever grows: the daemon's RSS
+  // crept up by about 3 MiB over its first minutes of heavy DDS traffic (bench/soak). Only
+  // non-RT threads allocate, so sharing one lock costs the loop nothing.
+  mallopt(M_ARENA_MAX, 1);
   mallopt(M_TRIM_THRESHOLD, -1);
   mallopt(M_MMAP_MAX, 0);
   if (mlockall(MCL_CURRENT | MCL_FUTURE) != 0) {

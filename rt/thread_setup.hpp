@@ -22,7 +22,8 @@ struct Grant {
 };
 
 // Process-wide: mlockall(MCL_CURRENT | MCL_FUTURE) and malloc tuned never to return memory to
-// the kernel (so freed heap stays resident and locked).
+// the kernel (so freed heap stays resident and locked), with one arena for every thread (so the
+// prefaulted heap serves them all).
 Grant lock_memory();
 
 // Process-wide: allocates `bytes`, touches every page, frees it; with lock_memory() the pages
