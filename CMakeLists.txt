@@ -69,7 +69,7 @@ endforeach()
 include(GNUInstallDirs)
 find_program(HELP2MAN help2man)
 if(HELP2MAN AND TARGET guidelockd AND TARGET guidelockctl AND TARGET guidelock-sim
-   AND TARGET guidelock-bridge-emu)
+   AND TARGET guidelock-bridge-emu AND TARGET guidelock-console)
   set(GL_MAN ${PROJECT_BINARY_DIR}/man)
   set(GL_MAN_SCRIPT ${PROJECT_SOURCE_DIR}/scripts/man-pages)
   add_custom_command(OUTPUT ${GL_MAN}/guidelockd.8
@@ -90,15 +90,21 @@ if(HELP2MAN AND TARGET guidelockd AND TARGET guidelockctl AND TARGET guidelock-s
     COMMAND bash ${GL_MAN_SCRIPT} ${GL_MAN} $<TARGET_FILE:guidelock-bridge-emu> 1
             "plays the DSK6713IF serial bridge on a pty"
     DEPENDS guidelock-bridge-emu ${GL_MAN_SCRIPT})
+  add_custom_command(OUTPUT ${GL_MAN}/guidelock-console.1
+    COMMAND bash ${GL_MAN_SCRIPT} ${GL_MAN} $<TARGET_FILE:guidelock-console> 1
+            "the live console in the browser and Prometheus metrics for guidelockd"
+    DEPENDS guidelock-console ${GL_MAN_SCRIPT})
   add_custom_target(man ALL DEPENDS ${GL_MAN}/guidelockd.8 ${GL_MAN}/guidelockctl.1
-                                    ${GL_MAN}/guidelock-sim.1 ${GL_MAN}/guidelock-bridge-emu.1)
+                                    ${GL_MAN}/guidelock-sim.1 ${GL_MAN}/guidelock-bridge-emu.1
+                                    ${GL_MAN}/guidelock-console.1)
   install(FILES ${GL_MAN}/guidelockd.8 DESTINATION ${CMAKE_INSTALL_MANDIR}/man8)
   install(FILES ${GL_MAN}/guidelockctl.1 ${GL_MAN}/guidelock-sim.1 ${GL_MAN}/guidelock-bridge-emu.1
+                ${GL_MAN}/guidelock-console.1
           DESTINATION ${CMAKE_INSTALL_MANDIR}/man1)
 else()
   message(STATUS "help2man not found: no man pages (scripts/install-deps installs it)")
 endif()
-foreach(name guidelockctl guidelockd guidelock-sim guidelock-bridge-emu)
+foreach(name guidelockctl guidelockd guidelock-sim guidelock-bridge-emu guidelock-console)
   install(FILES ${PROJECT_SOURCE_DIR}/clients/completion/guidelock.bash
           DESTINATION ${CMAKE_INSTALL_DATADIR}/bash-completion/completions RENAME ${name})
 endforeach()

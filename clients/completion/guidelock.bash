@@ -1,7 +1,7 @@
-# bash completion for guidelockctl, guidelockd, guidelock-sim and guidelock-bridge-emu (installed
-# under each name in share/bash-completion/completions). It asks the program itself: the
-# subcommands and options from its --help, the choices of an option from the {a,b,c} its help
-# shows, so that it never falls behind the program.
+# bash completion for guidelockctl, guidelockd, guidelock-sim, guidelock-bridge-emu and
+# guidelock-console (installed under each name in share/bash-completion/completions). It asks
+# the program itself: the subcommands and options from its --help, the choices of an option
+# from the {a,b,c} its help shows, so that it never falls behind the program.
 _guidelock_cli11() {
   local cur=${COMP_WORDS[COMP_CWORD]} prev=${COMP_WORDS[COMP_CWORD-1]} prog=${COMP_WORDS[0]}
   local subs sub="" i help
@@ -34,4 +34,4 @@ _guidelock_cli11() {
     mapfile -t COMPREPLY < <(compgen -f -- "$cur")
   fi
 }
-complete -F _guidelock_cli11 guidelockctl guidelockd guidelock-sim guidelock-bridge-emu
+complete -F _guidelock_cli11 guidelockctl guidelockd guidelock-sim guidelock-bridge-emu guidelock-console

@@ -23,17 +23,18 @@ exec_line=$(grep '^ExecStart=' "$unit")
 for f in guidelock.toml guidelock.toml.dist cyclonedds-network.xml; do
   [ -f "$prefix/etc/guidelock/$f" ] || fail "no $prefix/etc/guidelock/$f"
 done
-for b in guidelockctl guidelock-sim guidelock-pki guidelock-bridge-emu; do
+for b in guidelockctl guidelock-sim guidelock-pki guidelock-bridge-emu guidelock-console; do
   [ -x "$prefix/bin/$b" ] || fail "no $prefix/bin/$b"
 done
-for m in man8/guidelockd.8 man1/guidelockctl.1 man1/guidelock-sim.1 man1/guidelock-bridge-emu.1; do
+for m in man8/guidelockd.8 man1/guidelockctl.1 man1/guidelock-sim.1 man1/guidelock-bridge-emu.1 \
+  man1/guidelock-console.1; do
   [ -f "$prefix/share/man/$m" ] || fail "no man page $prefix/share/man/$m"
   # (grep reads a variable, not a pipe: with pipefail, grep -q's early exit fails the pipe)
   grep -q '^NAME' <<<"$(man -l "$prefix/share/man/$m" 2>/dev/null)" || fail "$m does not render"
 done
 grep -q -- '--strategy' <<<"$(man -l "$prefix/share/man/man1/guidelockctl.1" 2>/dev/null)" ||
   fail "guidelockctl.1 lacks its subcommands' options"
-for c in guidelockctl guidelockd guidelock-sim guidelock-bridge-emu; do
+for c in guidelockctl guidelockd guidelock-sim guidelock-bridge-emu guidelock-console; do
   [ -f "$prefix/share/bash-completion/completions/$c" ] || fail "no bash completion for $c"
 done
 "$prefix/sbin/guidelockd" --check-config "$prefix/etc/guidelock/guidelock.toml" >/dev/null ||

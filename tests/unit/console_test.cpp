@@ -63,7 +63,9 @@ TEST(TraceStore, ASingleSamplePulseSurvivesEveryBucketWidth) {
         EXPECT_EQ(x.pdh_max, 0.1F);
       }
       // The pulse's bucket holds the baseline too unless it is narrower than a sample interval.
-      if (x.pdh_max != 5.0F || w > 1.5 * dt) EXPECT_EQ(x.pdh_min, 0.1F) << "w " << w;
+      if (x.pdh_max != 5.0F || w > 1.5 * dt) {
+        EXPECT_EQ(x.pdh_min, 0.1F) << "w " << w;
+      }
       ++buckets_seen;
     }
     EXPECT_EQ(with_pulse, 1) << "w " << w;
