@@ -95,6 +95,7 @@ struct Server::Impl : std::enable_shared_from_this<Server::Impl> {
   tcp::acceptor acceptor;
   asio::steady_timer timer;
   std::vector<std::string> origins;
+  std::vector<std::string> hosts;  // the Host headers accepted (empty: any)
   std::set<std::shared_ptr<WsSession>> pages;
   std::size_t connections = 0;
   Counters counters;
@@ -257,8 +258,27 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
     keep_alive_ = req.keep_alive();
     const std::string target(req.target());
     const std::string path = target.substr(0, target.find('?'));
+    const auto& hosts = server_->hosts;
+    if (!hosts.empty() &&
+        std::find(hosts.begin(), hosts.end(), std::string(req[http::field::host])) == hosts.end()) {
+      keep_alive_ = false;
+      return write(text(http::status::forbidden,
+                        fmt::format("Host \"{}\" is not this console; open {}/\n",
+                                    std::string(req[http::field::host]).substr(0, 100),
+                                    server_->origins.front())));
+    }
     if (websocket::is_upgrade(req)) {
       if (path != "/ws") return write(text(http::status::not_found, "WebSockets are at /ws\n"));
+      // A browser says where the page that opens the socket came from: only the console's own
+      // pages may read its stream (a client without an Origin is not a browser page).
+      const auto origin = req.find(http::field::origin);
+      if (origin != req.end() &&
+          std::find(server_->origins.begin(), server_->origins.end(),
+                    std::string(origin->value())) == server_->origins.end()) {
+        return write(text(http::status::forbidden,
+                          fmt::format("origin \"{}\" is not this console's\n",
+                                      std::string(origin->value()).substr(0, 100))));
+      }
       if (server_->pages.size() >= server_->options.max_pages) {
         ++server_->counters.pages_refused;
         return write(text(http::status::service_unavailable,
@@ -491,7 +511,12 @@ Server::Server(asio::io_context& io, Model& model, ServerOptions o, CommandSink*
   const std::string host = bound.address().is_v6() ? "[" + bound.address().to_string() + "]"
                                                    : bound.address().to_string();
   s.origins.push_back("http://" + host + ":" + port);
-  if (bound.address().is_loopback()) s.origins.push_back("http://localhost:" + port);
+  if (bound.address().is_loopback()) {
+    s.origins.push_back("http://localhost:" + port);
+    // On loopback, only requests addressed to it: a web page whose name an attacker re-points
+    // at 127.0.0.1 (DNS rebinding) sends its own name as Host, and is refused.
+    s.hosts = {host + ":" + port, "localhost:" + port};
+  }
 }
 
 Server::~Server() { stop(); }

@@ -12,6 +12,7 @@ import shutil
 import subprocess
 import sys
 import time
+import urllib.error
 import urllib.request
 
 from prometheus_client.parser import text_string_to_metric_families
@@ -136,6 +137,25 @@ try:
     else:
         print("note: promtool not installed (Debian's prometheus): its lint was not run",
               file=sys.stderr)
+
+    # Requests addressed to another name (DNS rebinding) and sockets opened by another site's
+    # page are refused.
+    host_port = url.split("/")[2]
+    req = urllib.request.Request(url + "api/state", headers={"Host": "evil.example:" + host_port.split(":")[1]})
+    try:
+        urllib.request.urlopen(req, timeout=10)
+        code = 200
+    except urllib.error.HTTPError as e:
+        code = e.code
+    check(code == 403, f"a request with another Host is refused ({code})")
+    import socket
+    with socket.create_connection(tuple([host_port.split(":")[0], int(host_port.split(":")[1])]), 10) as sock:
+        sock.sendall((f"GET /ws HTTP/1.1\r\nHost: {host_port}\r\nUpgrade: websocket\r\n"
+                      "Connection: Upgrade\r\nSec-WebSocket-Version: 13\r\n"
+                      "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n"
+                      "Origin: http://evil.example\r\n\r\n").encode())
+        first = sock.recv(200).decode(errors="replace").split("\r\n")[0]
+    check(first.startswith("HTTP/1.1 403"), f"a WebSocket from another origin is refused ({first})")
 
     # A daemon that is killed: guidelock_up goes to 0.
     procs[0].kill()
