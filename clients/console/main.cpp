@@ -83,12 +83,14 @@ class DdsReaders {
           n += s->status.take_each([&](const gl_msg_Status& st,
                                        const dds_sample_info_t&) { model_.ingest_status(st, now); },
                                    8);
-          n += s->events.take_each(
-              [&](const gl_msg_LockEvent& e, const dds_sample_info_t&) { model_.ingest_event(e); },
-              16);
-          n += s->params.take_each([&](const gl_msg_Parameters& p,
-                                       const dds_sample_info_t&) { model_.ingest_parameters(p); },
-                                   4);
+          n += s->events.take_each([&](const gl_msg_LockEvent& e,
+                                       const dds_sample_info_t&) { model_.ingest_event(e, now); },
+                                   16);
+          n += s->params.take_each(
+              [&](const gl_msg_Parameters& p, const dds_sample_info_t&) {
+                model_.ingest_parameters(p, now);
+              },
+              4);
         }
       }
     }

@@ -22,20 +22,38 @@ std::string_view to_string(Liveness l) noexcept {
 }
 
 Model::Model(ModelOptions o) : options_(std::move(o)) {
-  for (const std::string& name : options_.follow) find_or_add(name);
+  for (const std::string& name : options_.follow) find_or_add(name, Clock::now());
 }
 
-Cavity* Model::find_or_add(std::string_view name) {
-  if (auto it = cavities_.find(name); it != cavities_.end()) return &it->second;
+Cavity* Model::find_or_add(std::string_view name, Clock::time_point now) {
+  if (auto it = cavities_.find(name); it != cavities_.end()) {
+    it->second.seen = std::max(it->second.seen, now);
+    return &it->second;
+  }
   const bool listed =
       std::find(options_.follow.begin(), options_.follow.end(), name) != options_.follow.end();
-  if (!listed && (!options_.follow.empty() || cavities_.size() >= options_.max_cavities)) {
+  if (!listed && !options_.follow.empty()) {
     ++refused_;
     return nullptr;
+  }
+  if (!listed && cavities_.size() >= options_.max_cavities) {
+    // Discovering: the one heard from least recently makes room if it has been quiet for
+    // forget_s (a daemon gone for good, a test's cavity); otherwise this one is refused.
+    auto oldest = cavities_.begin();
+    for (auto it = cavities_.begin(); it != cavities_.end(); ++it) {
+      if (it->second.seen < oldest->second.seen) oldest = it;
+    }
+    if (oldest == cavities_.end() ||
+        std::chrono::duration<double>(now - oldest->second.seen).count() < options_.forget_s) {
+      ++refused_;
+      return nullptr;
+    }
+    cavities_.erase(oldest);
   }
   const auto capacity = static_cast<std::size_t>(
       std::max(1.0, std::ceil(options_.trace_seconds * options_.telemetry_rate_hz)));
   auto [it, added] = cavities_.try_emplace(std::string(name), std::string(name), capacity);
+  it->second.seen = now;
   return &it->second;
 }
 
@@ -45,7 +63,7 @@ Cavity* Model::find(std::string_view name) {
 }
 
 void Model::ingest_status(const gl_msg_Status& s, Clock::time_point now) {
-  Cavity* c = find_or_add(s.cavity);
+  Cavity* c = find_or_add(s.cavity, now);
   if (c == nullptr) return;
   c->status = client::status_json(s);
   c->status["exec_time_p50_us"] = s.loop.exec_time_p50_us;
@@ -56,8 +74,14 @@ void Model::ingest_status(const gl_msg_Status& s, Clock::time_point now) {
 
 void Model::ingest_telemetry(const gl_msg_Telemetry& t, std::int64_t written_ns,
                              Clock::time_point now) {
-  Cavity* c = find_or_add(t.cavity);
+  Cavity* c = find_or_add(t.cavity, now);
   if (c == nullptr) return;
+  // Times the page must be able to plot: a peer's NaN or infinite time base is refused.
+  if (!std::isfinite(t.t0_s) || !std::isfinite(t.dt_s) || !(t.dt_s > 0.0) ||
+      std::fabs(t.t0_s) > 1e12) {
+    ++c->batches_refused;
+    return;
+  }
   const std::uint32_t n = std::min({t.pdh_V._length, t.trans_V._length, t.out_V._length});
   // A new daemon run numbers its batches from 0 again; its controller time restarts too.
   if (c->last_seq && t.seq > *c->last_seq + 1) c->batches_lost += t.seq - *c->last_seq - 1;
@@ -75,8 +99,8 @@ void Model::ingest_telemetry(const gl_msg_Telemetry& t, std::int64_t written_ns,
   c->samples += n;
 }
 
-void Model::ingest_event(const gl_msg_LockEvent& e) {
-  Cavity* c = find_or_add(e.cavity);
+void Model::ingest_event(const gl_msg_LockEvent& e, Clock::time_point now) {
+  Cavity* c = find_or_add(e.cavity, now);
   if (c == nullptr) return;
   nlohmann::json j = client::event_json(e);
   j["seq"] = c->events_seen++;
@@ -84,8 +108,8 @@ void Model::ingest_event(const gl_msg_LockEvent& e) {
   while (c->events.size() > options_.max_events) c->events.pop_front();
 }
 
-void Model::ingest_parameters(const gl_msg_Parameters& p) {
-  Cavity* c = find_or_add(p.cavity);
+void Model::ingest_parameters(const gl_msg_Parameters& p, Clock::time_point now) {
+  Cavity* c = find_or_add(p.cavity, now);
   if (c == nullptr) return;
   nlohmann::json items = nlohmann::json::array();
   for (std::uint32_t i = 0; i < p.items._length; ++i) {

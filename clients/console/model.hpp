@@ -25,7 +25,8 @@ using Clock = std::chrono::steady_clock;
 
 struct ModelOptions {
   std::vector<std::string> follow;  // cavities to follow; empty: every one discovered
-  std::size_t max_cavities = 16;    // discovered beyond this are counted, not followed
+  std::size_t max_cavities = 16;    // discovered beyond this are counted, not followed...
+  double forget_s = 60.0;           // ...unless one not heard from for this long makes room
   double trace_seconds = 30.0;      // telemetry kept per cavity (the longest span)
   double telemetry_rate_hz = 10e3;  // to size the trace store: trace_seconds * this samples
   std::size_t max_events = 1000;    // attempt records kept per cavity
@@ -51,6 +52,8 @@ struct Cavity {
   std::deque<nlohmann::json> events;  // event_json() of the last max_events records
   std::uint64_t events_seen = 0;      // the sequence number of the next record
   std::optional<Clock::time_point> status_rx, telemetry_rx;
+  Clock::time_point seen;             // the last sample of any topic (or when the cavity was added)
+  std::uint64_t batches_refused = 0;  // Telemetry with a non-finite or non-positive time base
   std::int64_t newest_written_ns = 0;  // the newest Telemetry batch's source time (CLOCK_REALTIME)
   std::uint64_t batches = 0;
   std::uint64_t batches_lost = 0;  // sequence gaps within one daemon run
@@ -69,17 +72,18 @@ class Model {
   // `written_ns` the writer's source time stamp.
   void ingest_status(const gl_msg_Status& s, Clock::time_point now);
   void ingest_telemetry(const gl_msg_Telemetry& t, std::int64_t written_ns, Clock::time_point now);
-  void ingest_event(const gl_msg_LockEvent& e);
-  void ingest_parameters(const gl_msg_Parameters& p);
+  void ingest_event(const gl_msg_LockEvent& e, Clock::time_point now);
+  void ingest_parameters(const gl_msg_Parameters& p, Clock::time_point now);
 
   // The cavity, or nullptr when it is not followed (not in --cavity, or over max_cavities).
   Cavity* find(std::string_view name);
+  bool follows(std::string_view name) const { return cavities_.find(name) != cavities_.end(); }
   const std::map<std::string, Cavity, std::less<>>& cavities() const noexcept { return cavities_; }
   std::uint64_t cavities_refused() const noexcept { return refused_; }
   Liveness liveness(const Cavity& c, Clock::time_point now) const;
 
  private:
-  Cavity* find_or_add(std::string_view name);
+  Cavity* find_or_add(std::string_view name, Clock::time_point now);
 
   ModelOptions options_;
   std::mutex mutex_;

@@ -97,11 +97,20 @@ struct Server::Impl : std::enable_shared_from_this<Server::Impl> {
   std::vector<std::string> origins;
   std::vector<std::string> hosts;  // the Host headers accepted (empty: any)
   std::set<std::shared_ptr<WsSession>> pages;
+  std::size_t pending_pages = 0;  // WebSocket handshakes under way (they count as pages)
   std::size_t connections = 0;
+  bool any_address = false;  // bound to 0.0.0.0 or ::: the page's origin is its Host
+
+  // Whether a browser page from `origin` may use the console, given the request's Host.
+  bool origin_ok(const std::string& origin, const std::string& host) const {
+    if (std::find(origins.begin(), origins.end(), origin) != origins.end()) return true;
+    return any_address && !host.empty() && origin == "http://" + host;
+  }
   Counters counters;
   bool stopped = false;
 
   void accept();
+  void accept_later();
   void tick();
   void broadcast(const std::string& text);
   std::string state_json();
@@ -119,7 +128,9 @@ class WsSession : public std::enable_shared_from_this<WsSession> {
   void start(http::request<Body> req) {
     ws_.set_option(websocket::stream_base::timeout::suggested(beast::role_type::server));
     ws_.read_message_max(kMaxPageMessage);
+    ++server_->pending_pages;
     ws_.async_accept(req, [self = shared_from_this()](beast::error_code ec) {
+      --self->server_->pending_pages;
       if (ec) return self->finish();
       self->server_->pages.insert(self);
       self->read();
@@ -166,7 +177,7 @@ class WsSession : public std::enable_shared_from_this<WsSession> {
     if (!error.empty()) return refuse(error);
     if (range) {
       if (queue_.size() >= server_->options.max_page_backlog) {
-        send(json{{"type", "range"}, {"id", range->id}, {"error", "busy: try again"}}.dump());
+        send(to_text(json{{"type", "range"}, {"id", range->id}, {"error", "busy: try again"}}));
       } else {
         std::string answer;
         {
@@ -279,7 +290,7 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
                           fmt::format("origin \"{}\" is not this console's\n",
                                       std::string(origin->value()).substr(0, 100))));
       }
-      if (server_->pages.size() >= server_->options.max_pages) {
+      if (server_->pages.size() + server_->pending_pages >= server_->options.max_pages) {
         ++server_->counters.pages_refused;
         return write(text(http::status::service_unavailable,
                           fmt::format("too many pages open: this console serves at most {} at "
@@ -341,14 +352,18 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
         server_->pages.size(), c.pages_refused, c.commands, c.commands_refused);
   }
 
+  Response json_reply(http::status st, const char* result, const std::string& reason) {
+    return text(st, to_text(json{{"result", result}, {"reason", reason}}) + "\n",
+                "application/json");
+  }
+
   void command(Request req) {
     if (req.method() != http::verb::post) {
       return write(text(http::status::method_not_allowed, "/api/command takes POST\n"));
     }
-    auto refuse = [&](std::string why) {
+    auto refuse = [&](const std::string& why) {
       ++server_->counters.commands_refused;
-      write(text(http::status::forbidden,
-                 json{{"result", "refused"}, {"reason", why}}.dump() + "\n", "application/json"));
+      write(json_reply(http::status::forbidden, "refused", why));
     };
     if (!server_->options.allow_commands || server_->commands == nullptr) {
       return refuse("commands are off: start guidelock-console with --allow-commands");
@@ -359,49 +374,42 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
     }
     const auto origin = req.find(http::field::origin);
     const std::string o = origin == req.end() ? std::string() : std::string(origin->value());
-    if (std::find(server_->origins.begin(), server_->origins.end(), o) == server_->origins.end()) {
+    if (!server_->origin_ok(o, std::string(req[http::field::host]))) {
       return refuse(fmt::format("origin \"{}\" is not this console's ({})", o.substr(0, 100),
                                 fmt::join(server_->origins, ", ")));
     }
     CommandRequest r;
     if (const std::string e = parse_command_request(req.body(), r); !e.empty()) {
-      return write(text(http::status::bad_request,
-                        json{{"result", "bad_request"}, {"reason", e}}.dump() + "\n",
-                        "application/json"));
+      return write(json_reply(http::status::bad_request, "bad_request", e));
     }
     {
       std::lock_guard<std::mutex> g(server_->model.mutex());
-      if (server_->model.find(r.cavity) == nullptr) {
-        return write(text(http::status::bad_request,
-                          json{{"result", "bad_request"},
-                               {"reason", fmt::format("\"{}\" is not a cavity this console "
-                                                      "follows",
-                                                      r.cavity.substr(0, 40))}}
-                                  .dump() +
-                              "\n",
-                          "application/json"));
+      if (!server_->model.follows(r.cavity)) {
+        return write(json_reply(
+            http::status::bad_request, "bad_request",
+            fmt::format("\"{}\" is not a cavity this console follows", r.cavity.substr(0, 40))));
       }
     }
-    auto self = shared_from_this();
+    // The answer comes on the command worker's thread; everything after it runs on the server's
+    // (the session, and its last reference, move into the posted handler). `io` outlives the
+    // worker (main destroys the worker first).
     asio::io_context& io = server_->io;
     std::weak_ptr<Server::Impl> server = server_;
-    const bool taken = server_->commands->submit(r, [self, &io, server, r](json answer) {
-      asio::post(io, [self, server, r, answer = std::move(answer)]() mutable {
-        answer["cavity"] = r.cavity;
-        answer["kind"] = r.kind;
-        if (auto s = server.lock()) {
-          ++s->counters.commands;
-          s->broadcast(json{{"type", "ack"}, {"ack", answer}}.dump());
-        }
-        self->write(self->text(http::status::ok, answer.dump() + "\n", "application/json"));
-      });
-    });
+    const bool taken = server_->commands->submit(
+        r, [self = shared_from_this(), &io, server, r](json answer) mutable {
+          asio::post(io, [self = std::move(self), server, r, answer = std::move(answer)]() mutable {
+            answer["cavity"] = r.cavity;
+            answer["kind"] = r.kind;
+            if (auto s = server.lock()) {
+              ++s->counters.commands;
+              s->broadcast(to_text(json{{"type", "ack"}, {"ack", answer}}));
+            }
+            self->write(self->text(http::status::ok, to_text(answer) + "\n", "application/json"));
+          });
+        });
     if (!taken) {
-      write(text(
-          http::status::service_unavailable,
-          json{{"result", "busy"}, {"reason", "commands are queued already; try again"}}.dump() +
-              "\n",
-          "application/json"));
+      write(json_reply(http::status::service_unavailable, "busy",
+                       "commands are queued already; try again"));
     }
   }
 
@@ -434,21 +442,26 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
 }  // namespace
 
 void Server::Impl::accept() {
-  acceptor.async_accept(asio::make_strand(io),
-                        [self = shared_from_this()](beast::error_code ec, tcp::socket socket) {
-                          if (self->stopped) return;
-                          if (!ec) {
-                            if (self->connections >= self->options.max_connections) {
-                              ++self->counters.connections_refused;
-                              beast::error_code ignored;
-                              socket.close(ignored);
-                            } else {
-                              ++self->connections;
-                              std::make_shared<HttpSession>(self, std::move(socket))->start();
-                            }
-                          }
-                          self->accept();
-                        });
+  acceptor.async_accept([self = shared_from_this()](beast::error_code ec, tcp::socket socket) {
+    if (self->stopped) return;
+    if (ec) return self->accept_later();  // out of descriptors, say: try again soon, not now
+    if (self->connections >= self->options.max_connections) {
+      ++self->counters.connections_refused;
+      beast::error_code ignored;
+      socket.close(ignored);
+    } else {
+      ++self->connections;
+      std::make_shared<HttpSession>(self, std::move(socket))->start();
+    }
+    self->accept();
+  });
+}
+
+void Server::Impl::accept_later() {
+  auto t = std::make_shared<asio::steady_timer>(io, std::chrono::milliseconds(100));
+  t->async_wait([self = shared_from_this(), t](beast::error_code) {
+    if (!self->stopped) self->accept();
+  });
 }
 
 void Server::Impl::tick() {
@@ -481,11 +494,10 @@ std::string Server::Impl::state_json() {
                           {"batches_lost", c.batches_lost}});
     }
   }
-  return json{{"allow_commands", options.allow_commands},
-              {"pages", pages.size()},
-              {"max_pages", options.max_pages},
-              {"cavities", std::move(cavities)}}
-      .dump();
+  return to_text(json{{"allow_commands", options.allow_commands},
+                      {"pages", pages.size()},
+                      {"max_pages", options.max_pages},
+                      {"cavities", std::move(cavities)}});
 }
 
 Server::Server(asio::io_context& io, Model& model, ServerOptions o, CommandSink* commands)
@@ -511,6 +523,7 @@ Server::Server(asio::io_context& io, Model& model, ServerOptions o, CommandSink*
   const std::string host = bound.address().is_v6() ? "[" + bound.address().to_string() + "]"
                                                    : bound.address().to_string();
   s.origins.push_back("http://" + host + ":" + port);
+  s.any_address = bound.address().is_unspecified();
   if (bound.address().is_loopback()) {
     s.origins.push_back("http://localhost:" + port);
     // On loopback, only requests addressed to it: a web page whose name an attacker re-points

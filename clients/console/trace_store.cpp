@@ -6,11 +6,12 @@
 
 namespace gl::console {
 
-TraceStore::TraceStore(std::size_t capacity) : buf_(capacity) {
+TraceStore::TraceStore(std::size_t capacity) : capacity_(capacity) {
   if (capacity == 0) throw std::invalid_argument("TraceStore: capacity must be at least 1");
 }
 
 bool TraceStore::append(const TraceSample& s) {
+  if (buf_.empty()) buf_.resize(capacity_);
   bool cleared = false;
   if (size_ > 0 && s.t_s < at(size_ - 1).t_s) {
     clear();

@@ -31,6 +31,7 @@ struct Bucket {
 
 class TraceStore {
  public:
+  // Holds at most `capacity` samples; the memory is taken at the first one.
   explicit TraceStore(std::size_t capacity);
 
   // Appends one sample; a sample earlier than the last one (a daemon that restarted, whose
@@ -39,7 +40,7 @@ class TraceStore {
   void clear() noexcept;
 
   std::size_t size() const noexcept { return size_; }
-  std::size_t capacity() const noexcept { return buf_.size(); }
+  std::size_t capacity() const noexcept { return capacity_; }
   std::optional<double> first_t() const noexcept;
   std::optional<double> last_t() const noexcept;
 
@@ -53,8 +54,9 @@ class TraceStore {
   const TraceSample& at(std::size_t i) const noexcept;  // i-th oldest
   std::size_t lower_bound(double t_s) const noexcept;   // first i with at(i).t_s >= t_s
 
-  std::vector<TraceSample> buf_;
-  std::size_t head_ = 0;  // where the next sample goes
+  std::size_t capacity_;
+  std::vector<TraceSample> buf_;  // allocated at the first sample
+  std::size_t head_ = 0;          // where the next sample goes
   std::size_t size_ = 0;
 };
 

@@ -71,6 +71,10 @@ double age_s(const std::optional<Clock::time_point>& t, Clock::time_point now) {
 
 }  // namespace
 
+std::string to_text(const json& j) {
+  return j.dump(-1, ' ', false, json::error_handler_t::replace);
+}
+
 std::string apply_page_message(std::string_view text, View& v, std::optional<RangeRequest>& range) {
   range.reset();
   if (text.size() > kMaxPageMessage) {
@@ -93,12 +97,17 @@ std::string apply_page_message(std::string_view text, View& v, std::optional<Ran
     }
     v.span_s = *span;
     v.width_px = static_cast<int>(*width);
+    // The page clears its traces on a view change: each stream starts again with a reset.
+    for (auto& [name, stream] : v.streams) stream.started = false;
     return {};
   }
   if (*type == "range") {
     RangeRequest r;
     const auto id = number_of(j, "id", error);
     if (!id) return error;
+    if (!(*id >= 0 && *id <= 9007199254740992.0 && std::floor(*id) == *id)) {
+      return "\"id\" must be an integer from 0 to 2^53";
+    }
     const auto cavity = j.find("cavity");
     if (cavity == j.end() || !cavity->is_string()) return "\"cavity\" is missing or not a string";
     const auto t0 = number_of(j, "t0_s", error);
@@ -116,7 +125,10 @@ std::string apply_page_message(std::string_view text, View& v, std::optional<Ran
     if (*t1 - *t0 > kMaxSpan + 1.0) {
       return range_error("t1_s - t0_s", *t1 - *t0, 0.0, kMaxSpan + 1.0);
     }
-    r.id = static_cast<std::uint64_t>(std::max(0.0, *id));
+    if (std::fabs(*t0) > 1e12 || std::fabs(*t1) > 1e12) {
+      return "\"t0_s\" and \"t1_s\" must be within 1e12 s";  // bucket indices stay in range
+    }
+    r.id = static_cast<std::uint64_t>(*id);
     r.cavity = cavity->get<std::string>();
     r.t0_s = *t0;
     r.t1_s = *t1;
@@ -124,7 +136,7 @@ std::string apply_page_message(std::string_view text, View& v, std::optional<Ran
     range = std::move(r);
     return {};
   }
-  return fmt::format("unknown \"type\" {}; valid: view, range", type->dump());
+  return fmt::format("unknown \"type\" {}; valid: view, range", to_text(*type));
 }
 
 std::string tick_message(const Model& m, View& v, Clock::time_point now, std::int64_t wall_ms) {
@@ -164,7 +176,7 @@ std::string tick_message(const Model& m, View& v, Clock::time_point now, std::in
       head["events"] = std::move(events);
       s.next_event = c.events_seen;
     }
-    std::string text = head.dump();
+    std::string text = to_text(head);
     text.pop_back();  // the closing brace: the trace follows
     out += text;
 
@@ -198,7 +210,7 @@ std::string tick_message(const Model& m, View& v, Clock::time_point now, std::in
 std::string range_message(const Model& m, const RangeRequest& r) {
   std::string out;
   fmt::format_to(std::back_inserter(out), "{{\"type\":\"range\",\"id\":{},\"cavity\":{}", r.id,
-                 json(r.cavity).dump());
+                 to_text(json(r.cavity)));
   const auto it = m.cavities().find(r.cavity);
   if (it == m.cavities().end()) {
     out += ",\"error\":\"not a cavity this console follows\"}";

@@ -54,6 +54,10 @@ struct View {
   std::map<std::string, Stream, std::less<>> streams;
 };
 
+// JSON text of `j`, any invalid UTF-8 in its strings replaced (strings from DDS peers and
+// request headers are bytes; a byte-count cut can end mid-character): never throws for that.
+std::string to_text(const nlohmann::json& j);
+
 // Applies a page's message: a view change updates `v`, a range request is returned in `range`.
 // Returns an error (what was wrong, what is valid) for anything malformed; `v` is then unchanged.
 std::string apply_page_message(std::string_view text, View& v, std::optional<RangeRequest>& range);

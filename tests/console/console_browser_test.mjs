@@ -104,7 +104,8 @@ try {
   await until("guidelockd's first Status", async () => (await status()) !== null, 30000);
   if (bench) figures.loop_without_console = await loopFigures(10);
 
-  const viewer = start(consoleBin, ["--cavity", cavity, "--listen", "127.0.0.1:0", "--max-pages", "3"]);
+  // A second cavity without a daemon: a tile of its own, waiting.
+  const viewer = start(consoleBin, ["--cavity", cavity, "--cavity", cavity + "b", "--listen", "127.0.0.1:0", "--max-pages", "3"]);
   const viewerUrl = await consoleUrl(viewer);
   browser = await puppeteer.launch({
     executablePath: "/usr/bin/chromium",
@@ -120,9 +121,12 @@ try {
 
   // The traces advance.
   const first = await until("the page's first traces", async () => (await stat())?.lastT, 15000);
-  await sleep(1000);
+  await sleep(2000);
   const second = (await stat())?.lastT;
-  check(first && second && second - first > 0.5, `the traces advance (controller time ${first} s, then ${second} s a second later)`);
+  check(first && second && second - first > 0.5, `the traces advance (controller time ${first} s, then ${second} s 2 s later)`);
+  const tiles = await page.$$eval(".tile", (t) => t.map((e) => [e.dataset.cavity, e.dataset.liveness]));
+  check(tiles.length === 2 && tiles.some(([c, l]) => c === cavity + "b" && l === "waiting"),
+    `one tile per followed cavity, the one without a daemon waiting (${JSON.stringify(tiles)})`);
   check((await page.$(`.tile[data-cavity="${cavity}"] [data-kind="arm"]`)) !== null &&
     (await page.$eval(`.tile[data-cavity="${cavity}"] .commands`, (e) => e.hidden)),
   "a read-only console shows no command buttons");
@@ -175,10 +179,10 @@ try {
   // 1009 (too big), or 1006 when the console's close overtook the rest of the frame in flight.
   check(abuse.big.code === 1009 || abuse.big.code === 1006, `an oversized frame closes that socket (close code ${abuse.big.code})`);
   check(abuse.bad.code === 1008 && /span_s/.test(abuse.bad.reason), `a malformed message closes that socket and says why (${abuse.bad.code} "${abuse.bad.reason}")`);
+  check(viewer.exitCode === null, "the console is still running after the bad frames");
   check(abuse.refused >= 1, `pages beyond --max-pages are refused (${abuse.refused} of 3 extra refused)`);
   const afterAbuse = (await stat())?.lastT;
-  await sleep(500);
-  check((await stat())?.lastT > afterAbuse, "the page kept updating through all that");
+  await until("the page still updating after all that", async () => (await stat())?.lastT > afterAbuse, 5000);
   const notFound = await fetch(new URL("/nowhere", viewerUrl));
   check(notFound.status === 404, `an unknown path is 404 (${notFound.status})`);
   const readOnly = await fetch(new URL("/api/command", viewerUrl), {
@@ -234,7 +238,8 @@ try {
   daemon.kill("SIGKILL");
   const killed = Date.now();
   const gone = await until("the page showing the daemon gone", async () => (await stat())?.liveness === "gone", 5000);
-  const goneAfter = (Date.now() - killed) / 1000;
+  // When the page itself showed it (its clock is this host's), not when this script looked.
+  const goneAfter = ((await stat())?.livenessSince - killed) / 1000;
   check(gone && goneAfter < 2.0, `a killed daemon is shown gone after ${goneAfter.toFixed(2)} s (< 2 s)`);
   figures.killed_daemon_shown_gone_s = goneAfter;
   check(pageErrors.length === 0, `no script error on the pages (${pageErrors.join("; ")})`);

@@ -76,8 +76,11 @@ try:
         time.sleep(0.5)
         text = metrics_text()
         after = status()
-        if before["attempts"] == after["attempts"] and before["state"] == after["state"]:
+        if before and after and before["attempts"] == after["attempts"] and \
+                before["state"] == after["state"]:
             break
+    if not (before and after):
+        raise SystemExit("FAILED: status --json did not answer")
     check(content_types == {"text/plain; version=0.0.4; charset=utf-8"},
           f"the exposition's content type ({content_types})")
     families = {f.name: f for f in text_string_to_metric_families(text)}
@@ -118,7 +121,7 @@ try:
               f"{name}_total {v} within [{before['loop'][key]}, {after['loop'][key]}]")
     for reason, n in after["aborts"].items():
         v = counter("guidelock_aborts", cavity=cavity, reason=reason)
-        check(v is not None and before["aborts"][reason] <= v <= n,
+        check(v is not None and before["aborts"].get(reason, 0) <= v <= n,
               f"guidelock_aborts_total{{reason=\"{reason}\"}} {v}")
     p99 = value("guidelock_loop_wake_latency_p99_seconds", **c)
     check(p99 is not None and p99 > 0 and p99 < 1, f"wake latency p99 {p99} s, in seconds")

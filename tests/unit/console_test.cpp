@@ -179,12 +179,46 @@ TEST(Model, CountsTelemetryGapsAndRestartsTheTraceWithANewDaemonRun) {
   EXPECT_EQ(c.newest_written_ns, 4);
 }
 
+TEST(Model, RefusesTelemetryWhoseTimesCannotBePlotted) {
+  ModelOptions o;
+  o.trace_seconds = 1.0;
+  Model m(o);
+  const auto now = Clock::now();
+  TelemetryBatch nan("c", 0, NAN, 10);
+  TelemetryBatch inf("c", 1, 1.0, 10);
+  inf.msg.dt_s = INFINITY;
+  TelemetryBatch zero("c", 2, 1.0, 10);
+  zero.msg.dt_s = 0.0;
+  for (auto* b : {&nan, &inf, &zero}) m.ingest_telemetry(b->msg, 1, now);
+  const Cavity& c = *m.find("c");
+  EXPECT_EQ(c.batches_refused, 3U);
+  EXPECT_EQ(c.trace.size(), 0U);
+}
+
+TEST(Model, ADiscoveredCavityQuietForForgetSecondsMakesRoomForANewOne) {
+  ModelOptions o;
+  o.trace_seconds = 0.1;
+  o.max_cavities = 2;
+  o.forget_s = 60.0;
+  Model m(o);
+  const auto t0 = Clock::now();
+  m.ingest_status(status_of("old", "idle", 0), t0);
+  m.ingest_status(status_of("busy", "idle", 0), t0 + std::chrono::seconds(50));
+  m.ingest_status(status_of("new1", "idle", 0), t0 + std::chrono::seconds(59));
+  EXPECT_EQ(m.find("new1"), nullptr);  // "old" is quiet for 59 s only
+  m.ingest_status(status_of("new2", "idle", 0), t0 + std::chrono::seconds(61));
+  EXPECT_NE(m.find("new2"), nullptr);
+  EXPECT_EQ(m.find("old"), nullptr);
+  EXPECT_NE(m.find("busy"), nullptr);
+  EXPECT_EQ(m.cavities_refused(), 1U);
+}
+
 TEST(Model, KeepsTheLastMaxEventsRecords) {
   ModelOptions o;
   o.trace_seconds = 0.1;
   o.max_events = 5;
   Model m(o);
-  for (std::uint32_t i = 1; i <= 12; ++i) m.ingest_event(event_of("c", i, "aborted"));
+  for (std::uint32_t i = 1; i <= 12; ++i) m.ingest_event(event_of("c", i, "aborted"), Clock::now());
   const Cavity& c = *m.find("c");
   EXPECT_EQ(c.events.size(), 5U);
   EXPECT_EQ(c.events.front()["attempt"], 8);
@@ -235,6 +269,14 @@ TEST(PageMessages, AViewSetsSpanAndWidthAndBadOnesSayWhatIsValid) {
   EXPECT_THAT(apply_page_message(
                   R"({"type":"range","id":7,"cavity":"c","t0_s":2,"t1_s":1,"width_px":500})", v, r),
               testing::HasSubstr("t0_s < t1_s"));
+  EXPECT_THAT(
+      apply_page_message(
+          R"({"type":"range","id":1e300,"cavity":"c","t0_s":1,"t1_s":2,"width_px":500})", v, r),
+      testing::HasSubstr("integer from 0 to 2^53"));
+  EXPECT_THAT(
+      apply_page_message(
+          R"({"type":"range","id":1,"cavity":"c","t0_s":1e300,"t1_s":1e300,"width_px":500})", v, r),
+      testing::HasSubstr("must be"));
 }
 
 // The buckets a page receives over successive ticks are the envelope of the whole trace, each
@@ -279,7 +321,7 @@ TEST(PageMessages, TickCarriesStatusOnceAndEachRecordOnce) {
   View v;
   const auto now = Clock::now();
   m.ingest_status(status_of("c", "armed", 1), now);
-  m.ingest_event(event_of("c", 1, "aborted"));
+  m.ingest_event(event_of("c", 1, "aborted"), now);
   json j = json::parse(tick_message(m, v, now, 0));
   EXPECT_EQ(j["cavities"][0]["status"]["state"], "armed");
   EXPECT_EQ(j["cavities"][0]["events"].size(), 1U);
@@ -287,6 +329,41 @@ TEST(PageMessages, TickCarriesStatusOnceAndEachRecordOnce) {
   EXPECT_FALSE(j["cavities"][0].contains("status"));
   EXPECT_FALSE(j["cavities"][0].contains("events"));
   EXPECT_EQ(j["cavities"][0]["liveness"], "stalled");  // Status, but no Telemetry yet
+}
+
+// Strings from DDS are bytes: a cut in the middle of a UTF-8 character (or a peer's garbage)
+// must still give the page valid JSON, not an exception.
+TEST(PageMessages, InvalidUtf8FromAPeerStillGivesValidJson) {
+  ModelOptions o;
+  o.trace_seconds = 0.1;
+  Model m(o);
+  View v;
+  const auto now = Clock::now();
+  gl_msg_Status s = status_of("c", "idle", 0);
+  std::strncpy(s.backend_health, "ok \xc3", sizeof s.backend_health - 1);  // a cut "\xc3\xa9"
+  m.ingest_status(s, now);
+  std::string text;
+  ASSERT_NO_THROW(text = tick_message(m, v, now, 0));
+  const json j = json::parse(text, nullptr, false);
+  ASSERT_FALSE(j.is_discarded()) << text;
+  EXPECT_THAT(j["cavities"][0]["status"]["backend"]["health"].get<std::string>(),
+              testing::StartsWith("ok "));
+}
+
+TEST(PageMessages, AViewChangeRestartsEveryTraceStreamWithAReset) {
+  ModelOptions o;
+  o.trace_seconds = 1.0;
+  Model m(o);
+  View v;
+  std::optional<RangeRequest> r;
+  const auto now = Clock::now();
+  m.ingest_telemetry(TelemetryBatch("c", 0, 1.0, 100).msg, 1, now);
+  EXPECT_EQ(json::parse(tick_message(m, v, now, 0))["cavities"][0]["trace"]["reset"], true);
+  m.ingest_telemetry(TelemetryBatch("c", 1, 1.01, 100).msg, 1, now);
+  EXPECT_EQ(json::parse(tick_message(m, v, now, 0))["cavities"][0]["trace"]["reset"], false);
+  // The same view again (the page cleared its traces, say for a span changed and back).
+  ASSERT_EQ(apply_page_message(R"({"type":"view","span_s":10,"width_px":1000})", v, r), "");
+  EXPECT_EQ(json::parse(tick_message(m, v, now, 0))["cavities"][0]["trace"]["reset"], true);
 }
 
 TEST(CommandRequests, AreCheckedBeforeAnythingIsSent) {

@@ -61,7 +61,7 @@ function makeChart(parent, ch, tile, withBand) {
         const t0 = u.posToVal(u.select.left, "x");
         const t1 = u.posToVal(u.select.left + u.select.width, "x");
         u.setSelect({ left: 0, width: 0, top: 0, height: 0 }, false);
-        requestRange(tile, t0, t1);
+        if (Number.isFinite(t0) && Number.isFinite(t1) && t1 > t0) requestRange(tile, t0, t1);
       }],
       draw: withBand ? [(u) => drawStateBand(u, tile)] : [],
     },
@@ -226,7 +226,20 @@ function showLiveness(tile, c) {
   banner.hidden = text === null;
   if (text !== null) banner.textContent = text;
   banner.className = cls;
+  if (stats.cavities[tile.name].liveness !== c.liveness) stats.cavities[tile.name].livenessSince = Date.now();
   stats.cavities[tile.name].liveness = c.liveness;
+}
+
+function resetAttempts(tile) {
+  tile.node.querySelector(".attempts tbody").replaceChildren();
+  tile.histogram = new Map();
+  tile.points = [];
+  tile.sinceLock = 0;
+  tile.boot = null;
+  stats.cavities[tile.name].rows = 0;
+  stats.cavities[tile.name].points = 0;
+  drawHistogram(tile);
+  drawScatter(tile);
 }
 
 function addEvents(tile, events) {
@@ -246,6 +259,7 @@ function addEvents(tile, events) {
     }
     body.insertBefore(tr, body.firstChild);
     while (body.children.length > 200) body.removeChild(body.lastChild);
+    if (e.boot !== tile.boot) { tile.boot = e.boot; tile.sinceLock = 0; }  // a new daemon run
     if (e.mode === "lock") {
       tile.sinceLock += 1;
       if (e.outcome === "locked") {
@@ -391,15 +405,23 @@ function requestRange(tile, t0, t1) {
 }
 
 function onRange(m) {
-  if (m.error || m.id !== rangeId) return;
+  if (!zoomed || m.error || m.id !== rangeId) return;
   const tile = tiles.get(m.cavity);
   if (!tile) return;
   show(tile, m);
   for (const ch of tile.charts) ch.setScale("x", { min: m.t0_s, max: m.t1_s });
 }
 
+function copyTrace(d) {
+  const c = {};
+  for (const k of TRACE_KEYS) c[k] = d[k].slice();
+  return c;
+}
+
 function setPaused(p) {
   paused = p;
+  // What is on screen stays as it was while the live trace goes on filling.
+  if (p) for (const tile of tiles.values()) if (tile.shown === tile.trace) tile.shown = copyTrace(tile.trace);
   document.getElementById("pause").textContent = p ? "resume" : "pause";
   if (!p) {
     zoomed = false;
@@ -423,7 +445,13 @@ function setLink(cls, text) {
 function connect() {
   const ws = new WebSocket(`ws://${location.host}/ws`);
   socket = ws;
-  ws.onopen = () => { setLink("alive", "connected"); lastMessage = Date.now(); sendView(); };
+  ws.onopen = () => {
+    setLink("alive", "connected");
+    lastMessage = Date.now();
+    // The console sends every record it keeps to a new connection: start the tables afresh.
+    for (const tile of tiles.values()) resetAttempts(tile);
+    sendView();
+  };
   ws.onmessage = (ev) => {
     lastMessage = Date.now();
     const m = JSON.parse(ev.data);
