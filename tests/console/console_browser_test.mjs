@@ -151,7 +151,9 @@ try {
     figures.frames_per_s = (f1 - f0) / dt;
     figures.console_cpu_percent_of_one_core = (100 * (cpuSeconds(viewer.pid) - cpu0)) / dt;
     figures.newest_batch_write_to_frame_ms = { p50: quantile(lat, 0.5), p99: quantile(lat, 0.99), max: Math.max(...lat) };
-    figures.batch_span_ms = 10;  // 100 samples at 10 kHz: the oldest sample of a batch is this much older
+    // The oldest sample of a batch is older than its write by at most the batch (100 samples at
+    // 10 kHz) and the daemon's supervisor poll (5 ms) that publishes it.
+    figures.sample_to_frame_upper_ms = { p50: quantile(lat, 0.5) + 15, p99: quantile(lat, 0.99) + 15 };
   }
 
   // Bad input closes that page's socket only; too many pages are refused with a reason.
