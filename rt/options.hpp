@@ -32,7 +32,9 @@ struct LoopOptions {
   int rt_priority = 80;          // SCHED_FIFO priority of the RT thread, 0 = normal; [0, 99]
   int cpu = -1;                  // CPU the RT thread is pinned to, -1 = any; [-1, 1023]
   bool lock_memory = true;       // mlockall(MCL_CURRENT | MCL_FUTURE) before starting
-  int prefault_heap_kib = 8192;  // heap touched and kept (malloc trim off) [KiB]; [0, 1048576]
+  // Heap touched and kept (malloc trim off) [KiB]; [0, 1048576]. It must cover the daemon's
+  // high-water heap, DDS included (bench/soak: past 8 MiB when a reliable reader lags).
+  int prefault_heap_kib = 16384;
   int prefault_stack_kib = 256;  // RT thread stack touched at start [KiB]; [0, 4096]
   bool hold_dma_latency = true;  // hold /dev/cpu_dma_latency at 0 us while running
 };
