@@ -1,6 +1,7 @@
 // guidelockd: the guided-lock control daemon. Reads like chrony's main(): logging, then the
 // chosen program (daemon, configuration check, latency test); setup errors are caught once here,
 // logged, and turned into a non-zero exit status.
+#include <malloc.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -81,6 +82,10 @@ void init_logging() {
 }  // namespace
 
 int main(int argc, char** argv) {
+  // One malloc arena for every thread, from the first one on: a thread started before the RT
+  // set-up (the peer check's DDS threads) would otherwise leave an arena of its own behind,
+  // which later threads reuse and which the heap prefault does not cover (rt/thread_setup.cpp).
+  mallopt(M_ARENA_MAX, 1);
   init_logging();
 
   CLI::App app{"guidelockd: guided lock acquisition of a suspended optical cavity"};
