@@ -29,9 +29,9 @@ struct LoopOptions {
   double ramp_down_s = 20e-3;     // output ramped to zero over this on stop [s]; [0, 10]
 
   // --- the real-time thread ---------------------------------------------------------------
-  int rt_priority = 80;          // SCHED_FIFO priority of the RT thread, 0 = normal; [0, 99]
-  int cpu = -1;                  // CPU the RT thread is pinned to, -1 = any; [-1, 1023]
-  bool lock_memory = true;       // mlockall(MCL_CURRENT | MCL_FUTURE) before starting
+  int rt_priority = 80;     // SCHED_FIFO priority of the RT thread, 0 = normal; [0, 99]
+  int cpu = -1;             // CPU the RT thread is pinned to, -1 = any; [-1, 1023]
+  bool lock_memory = true;  // mlockall(MCL_CURRENT | MCL_FUTURE) before starting
   // Heap touched and kept (malloc trim off) [KiB]; [0, 1048576]. It must cover the daemon's
   // high-water heap, DDS included (bench/soak: past 8 MiB when a reliable reader lags).
   int prefault_heap_kib = 16384;
