@@ -184,9 +184,11 @@ else
     wrong-version) c=$(counter version_mismatches) ; name=version_mismatches ;;
   esac
   [ "$c" -ge 1 ] || fail "counter $name is $c after the fault: $(status | jq -c .backend)"
-  # The log says why the device failed, not only that it did.
+  # The log says why the device failed, not only that it did. A closed pty shows on whichever
+  # side touches it first: the read (hang-up, end of file, EIO) or, on a busy machine, the
+  # write of the next DAC block (EIO).
   case "$scenario" in
-    disconnect) cause='backend error: device_error \((the device hung up|end of file|reading from the device failed)' ;;
+    disconnect) cause='backend error: device_error \((the device hung up|end of file|reading from the device failed|writing to the device failed)' ;;
     stall) cause='(no frame from the bridge for lost_after|DAC timed out|ADC blocks were lost|sequence gap)' ;;
     *) cause='' ;;
   esac
