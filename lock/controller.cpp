@@ -82,6 +82,7 @@ Controller::Controller(const ControllerConfig& config)
 // --- per sample ---------------------------------------------------------------------------
 
 double Controller::update(double pdh_V, double trans_V) noexcept {
+  marks_ = 0;
   if (!std::isfinite(pdh_V) || !std::isfinite(trans_V)) {
     if (state_ != State::kFault) fault(FaultCode::kInputNotFinite);
     track(0.0);
@@ -92,9 +93,11 @@ double Controller::update(double pdh_V, double trans_V) noexcept {
 
   switch (detector_.update(n_, pdh_V, trans_V)) {
     case PassageDetector::Event::kCrossing:
+      marks_ |= mark::kCrossing;
       on_crossing(detector_.passage());
       break;
     case PassageDetector::Event::kMeasured:
+      marks_ |= mark::kMeasured;
       on_measured(detector_.passage());
       break;
     case PassageDetector::Event::kNone:
@@ -107,6 +110,7 @@ double Controller::update(double pdh_V, double trans_V) noexcept {
     out = servo_.update(pdh_V);
   } else if (n_segments_ > 0) {
     const double limit = config_.options.output_limit_V;
+    if (force_edge_in_command()) marks_ |= mark::kForceEdge;
     out = std::fmax(-limit,
                     std::fmin(limit, scheduled_accel() / config_.options.actuator_gain_m_s2_per_V));
   }
@@ -148,6 +152,18 @@ double Controller::scheduled_accel() const noexcept {
     a += overlap * (s.hold ? s.accel_m_s2 - model_.suspension_acceleration(act_) : s.accel_m_s2);
   }
   return a;
+}
+
+bool Controller::force_edge_in_command() const noexcept {
+  const double t0 = static_cast<double>(n_ + config_.options.output_latency_samples);
+  const double t1 = t0 + 1.0;
+  const auto inside = [&](double t) { return t >= t0 && t < t1; };
+  for (int i = 0; i < n_segments_; ++i) {
+    const Segment& s = segments_[i];
+    if (s.end <= s.start) continue;  // an unused slot
+    if (inside(s.start) || (s.end < kForever && inside(s.end))) return true;
+  }
+  return false;
 }
 
 // The true crossing came earlier than the PDH zero shows it: the intracavity field lags the
@@ -650,6 +666,7 @@ void Controller::finish(Outcome outcome, AbortReason reason) noexcept {
   record_.outcome = outcome;
   record_.reason = reason;
   record_.t_end_s = time_s();
+  marks_ |= mark::kRecord;
   if (!records_.push(record_)) ++counters_.records_dropped;
 }
 
@@ -726,6 +743,7 @@ void Controller::clear_force() noexcept { n_segments_ = 0; }
 void Controller::engage_servo() noexcept {
   clear_force();
   servo_.engage();
+  marks_ |= mark::kServoOn;
   record_.t_engage_s = time_s();
   good_since_ = -1;
   low_since_ = -1;

@@ -71,6 +71,8 @@ class Controller {
   std::int64_t sample_index() const noexcept { return n_; }
   double time_s() const noexcept { return static_cast<double>(n_) * dt_; }
   double last_output_V() const noexcept { return last_output_V_; }
+  // What the last update() did: mark:: bits (crossing, measurement, force edge, servo, record).
+  std::uint8_t marks() const noexcept { return marks_; }
   const Servo& servo() const noexcept { return servo_; }
   // The record of the attempt in progress (valid while in_attempt(state())).
   const AttemptRecord& current_record() const noexcept { return record_; }
@@ -103,6 +105,7 @@ class Controller {
   void end_recovery() noexcept;
   void clear_force() noexcept;
   double scheduled_accel() const noexcept;
+  bool force_edge_in_command() const noexcept;  // a segment boundary in this sample's interval
   double estimate_velocity(const Passage& p) const noexcept;
   double crossing_lag_samples(double v_m_s) const noexcept;
 
@@ -184,6 +187,7 @@ class Controller {
   ActuatedState act1_{};        // at the first passage of the attempt (t1_)
 
   double last_output_V_ = 0.0;
+  std::uint8_t marks_ = 0;
 };
 
 }  // namespace gl::lock

@@ -105,6 +105,20 @@ constexpr bool in_attempt(State s) noexcept {
          s == State::kPulse2 || s == State::kCoasting || s == State::kCatching;
 }
 
+// What the controller did at one sample (Controller::marks()), as bits: the markers of a
+// full-rate snapshot, so that a recording shows what the controller saw and decided, not only
+// the signals.
+namespace mark {
+inline constexpr std::uint8_t kCrossing = 1 << 0;  // the passage detector saw a PDH zero crossing
+inline constexpr std::uint8_t kMeasured = 1 << 1;  // ... and finished measuring that passage
+// A planned force segment (the tau1 force, a pulse, a glide, a damping pulse) starts or ends
+// within the interval this sample's command acts over: the pulse edges of the plan.
+inline constexpr std::uint8_t kForceEdge = 1 << 2;
+inline constexpr std::uint8_t kServoOn = 1 << 3;  // the servo was engaged
+inline constexpr std::uint8_t kRecord = 1 << 4;   // an attempt (or declined passage) ended
+inline constexpr std::uint8_t kAll = 0x1f;
+}  // namespace mark
+
 // Everything the control core records about one attempt. Times are controller time [s] since
 // the controller started (sample index / sample rate); NaN where a quantity was not reached.
 struct AttemptRecord {
