@@ -78,7 +78,8 @@ Loop::Loop(const LoopOptions& options, const lock::ControllerConfig& config, Bac
       adc_(static_cast<std::size_t>(options_.block_size)),
       dac_(static_cast<std::size_t>(options_.block_size), 0),
       volts_per_code_(info_.adc_volts_per_code),
-      codes_per_volt_(info_.dac_codes_per_volt) {
+      codes_per_volt_(info_.dac_codes_per_volt),
+      history_(options_.history_samples, options_.block_size) {
   // Full scales of 16-bit converters between 10 mV and 1 kV: anything else is a unit mix-up
   // or a broken device report (an infinite or tiny scale would saturate every command).
   const double adc_fs_V = 32768.0 * volts_per_code_;
@@ -247,10 +248,12 @@ void Loop::cycle() noexcept {
   }
 
   const int decimation = options_.telemetry_decimation;
+  const bool keep_history = history_.enabled();
   bool drove = false;
   for (std::size_t i = 0; i < adc_.size(); ++i) {
     const double pdh_V = adc_[i].pdh * volts_per_code_;
     const double trans_V = adc_[i].trans * volts_per_code_;
+    const std::int64_t n = controller_.sample_index();
     double out_V = controller_.update(pdh_V, trans_V);
     if (safe_) out_V = 0.0;
     if (ramping_) {
@@ -259,23 +262,46 @@ void Loop::cycle() noexcept {
     }
     dac_[i] = to_code(out_V, codes_per_volt_);
     drove |= dac_[i] != 0;
+    const lock::State s = controller_.state();
 
-    if (decimation > 0 || sample_hook_) {
-      const TelemetryFrame f{controller_.sample_index(), pdh_V, trans_V, out_V,
-                             controller_.state()};
-      if (decimation > 0 && ++decimation_phase_ >= decimation) {
+    if (keep_history) {
+      history_.put(
+          n, FullRateSample{static_cast<float>(pdh_V), static_cast<float>(trans_V),
+                            static_cast<float>(out_V), static_cast<std::uint8_t>(s),
+                            controller_.marks(), safe_ ? FullRateSample::kSafe : std::uint16_t{0}});
+    }
+    if (decimation > 0) {
+      const double v[3] = {pdh_V, trans_V, out_V};
+      Window& w = window_;
+      if (decimation_phase_ == 0) {
+        for (int k = 0; k < 3; ++k) w.sum[k] = w.min[k] = w.max[k] = v[k];
+      } else {
+        for (int k = 0; k < 3; ++k) {
+          w.sum[k] += v[k];
+          w.min[k] = std::min(w.min[k], v[k]);
+          w.max[k] = std::max(w.max[k], v[k]);
+        }
+      }
+      if (++decimation_phase_ >= decimation) {
         decimation_phase_ = 0;
+        const double inv = 1.0 / decimation;
+        TelemetryFrame f{n,        w.sum[0] * inv, w.sum[1] * inv, w.sum[2] * inv,
+                         s,        w.min[0],       w.max[0],       w.min[1],
+                         w.max[1], w.min[2],       w.max[2]};
         rings_.telemetry.push_from_rt(f);
       }
-      if (sample_hook_) sample_hook_(f);
     }
-    const lock::State s = controller_.state();
+    if (sample_hook_) {
+      sample_hook_(TelemetryFrame{n, pdh_V, trans_V, out_V, s, pdh_V, pdh_V, trans_V, trans_V,
+                                  out_V, out_V});
+    }
     if (s != last_state_) {
       log(LogCode::kStateChanged, static_cast<std::int64_t>(last_state_),
           static_cast<std::int64_t>(s));
       last_state_ = s;
     }
   }
+  if (keep_history) history_.publish(controller_.sample_index());
 
   last_block_drove_ = drove;
 

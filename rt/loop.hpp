@@ -30,6 +30,7 @@
 #include "rt/histogram.hpp"
 #include "rt/messages.hpp"
 #include "rt/options.hpp"
+#include "rt/sample_history.hpp"
 #include "rt/schedule.hpp"
 #include "rt/seqlock.hpp"
 #include "rt/spsc_ring.hpp"
@@ -96,6 +97,8 @@ class Loop {
   const BackendInfo& backend_info() const noexcept { return info_; }
   const LoopOptions& options() const noexcept { return options_; }
   LoopRings& rings() noexcept { return rings_; }
+  // The full-rate history (LoopOptions::history_samples; disabled when 0). Any thread reads it.
+  const SampleHistory& history() const noexcept { return history_; }
 
   // Any thread.
   LoopStatus status() const noexcept { return status_.load(); }
@@ -146,6 +149,13 @@ class Loop {
   lock::State last_state_ = lock::State::kIdle;
   bool last_block_drove_ = false;  // the last block wrote a non-zero code to the DAC
   std::int64_t decimation_phase_ = 0;
+  // The telemetry window being summed (mean, extremes of every channel).
+  struct Window {
+    double sum[3] = {0.0, 0.0, 0.0};
+    double min[3] = {0.0, 0.0, 0.0};
+    double max[3] = {0.0, 0.0, 0.0};
+  } window_;
+  SampleHistory history_;
 
   // Stop ramp: output scale steps down by ramp_step_ per sample once ramping_.
   bool ramping_ = false;

@@ -46,12 +46,23 @@ struct CommandResult {
 
 // --- out: telemetry, log events --------------------------------------------------------------
 
+// One decimated frame: the mean, minimum and maximum of every channel over the frame's window
+// of `telemetry_decimation` samples, which ends with `sample`. The mean is the anti-aliasing
+// (a boxcar, half a window of delay); the extremes keep what the mean smooths away, so that a
+// pulse as short as one sample still shows in the stream. A per-sample frame (the studies'
+// sample hook) has min = mean = max.
 struct TelemetryFrame {
-  std::int64_t sample = 0;  // controller sample index
+  std::int64_t sample = 0;  // controller sample index of the window's last sample
   double pdh_V = 0.0;
   double trans_V = 0.0;
   double out_V = 0.0;  // command written to the DAC (after the stop ramp, before quantisation)
-  lock::State state = lock::State::kIdle;
+  lock::State state = lock::State::kIdle;  // at the window's last sample
+  double pdh_min_V = 0.0;
+  double pdh_max_V = 0.0;
+  double trans_min_V = 0.0;
+  double trans_max_V = 0.0;
+  double out_min_V = 0.0;
+  double out_max_V = 0.0;
 };
 
 // Events the RT thread reports; formatted into log lines by the non-RT side (daemon/).

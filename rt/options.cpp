@@ -1,5 +1,7 @@
 #include "rt/options.hpp"
 
+#include <fmt/format.h>
+
 #include <array>
 
 namespace gl::rt {
@@ -37,6 +39,15 @@ std::span<const Param<LoopOptions>> loop_params() { return kParams; }
 ConfigErrors validate(const LoopOptions& o) {
   ConfigErrors errors;
   check_ranges(o, loop_params(), errors);
+  if (o.history_samples < 0 || o.history_samples > (std::int64_t{1} << 26)) {
+    errors.push_back({"history_samples", fmt::format("{} samples is out of range; valid: [0, {}]",
+                                                     o.history_samples, std::int64_t{1} << 26)});
+  }
+  if (o.history_samples > 0 && o.history_samples < 4 * static_cast<std::int64_t>(o.block_size)) {
+    errors.push_back({"history_samples",
+                      fmt::format("{} samples is shorter than 4 blocks of {}; at least {} (or 0)",
+                                  o.history_samples, o.block_size, 4 * o.block_size)});
+  }
   return errors;
 }
 

@@ -27,6 +27,9 @@ struct LoopOptions {
   int telemetry_decimation = 20;  // one telemetry frame every this many samples (20: 10 kHz at
                                   // 200 kHz), 0 = none; [0, 1e6]
   double ramp_down_s = 20e-3;     // output ramped to zero over this on stop [s]; [0, 10]
+  // Full-rate samples kept for snapshots (rt/sample_history.hpp), 0 = none; [0, 2^26]. Not a
+  // [loop] key: guidelockd derives it from its [snapshot] window, a study sets it directly.
+  std::int64_t history_samples = 0;
 
   // --- the real-time thread ---------------------------------------------------------------
   int rt_priority = 80;     // SCHED_FIFO priority of the RT thread, 0 = normal; [0, 99]

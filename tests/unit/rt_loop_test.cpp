@@ -88,6 +88,40 @@ TEST(Loop, PublishesOneTelemetryFrameEveryDecimationSamplesInVolts) {
   EXPECT_EQ(f.state, lock::State::kIdle);
 }
 
+// A 20 us pulse (4 samples) inside one frame's window: keeping every 20th sample would miss it;
+// the frame's mean holds a fifth of it and its maximum all of it. Frames end their windows.
+TEST(Loop, ATwentyMicrosecondPulseShowsInItsFramesExtremes) {
+  ScriptedBackend backend;
+  backend.sequence.assign(400, AdcFrame{-50, 100});
+  for (int k = 205; k < 209; ++k) backend.sequence[k] = AdcFrame{3000, 20000};
+  LoopOptions o = unprivileged();
+  o.telemetry_decimation = 20;
+  auto loop = std::make_unique<Loop>(o, default_config(), backend);
+  loop->run_blocks(20);  // 400 samples, 20 frames
+  const double v = testing::kVoltsPerCode;
+  std::vector<TelemetryFrame> frames;
+  TelemetryFrame f;
+  while (loop->rings().telemetry.pop_outside_rt(f)) frames.push_back(f);
+  ASSERT_EQ(frames.size(), 20U);
+  for (std::size_t i = 0; i < frames.size(); ++i) {
+    const TelemetryFrame& x = frames[i];
+    EXPECT_EQ(x.sample, static_cast<std::int64_t>(20 * i + 19)) << "the window's last sample";
+    if (i == 10) {  // samples 200..219
+      EXPECT_NEAR(x.trans_max_V, 20000 * v, 1e-12);
+      EXPECT_NEAR(x.trans_min_V, 100 * v, 1e-12);
+      EXPECT_NEAR(x.trans_V, (16 * 100 + 4 * 20000) / 20.0 * v, 1e-12);
+      EXPECT_NEAR(x.pdh_max_V, 3000 * v, 1e-12);
+      EXPECT_NEAR(x.pdh_min_V, -50 * v, 1e-12);
+    } else {
+      EXPECT_NEAR(x.trans_max_V, 100 * v, 1e-12) << i;
+      EXPECT_NEAR(x.trans_min_V, 100 * v, 1e-12) << i;
+      EXPECT_NEAR(x.trans_V, 100 * v, 1e-12) << i;
+    }
+    EXPECT_EQ(x.out_min_V, 0.0);
+    EXPECT_EQ(x.out_max_V, 0.0);
+  }
+}
+
 TEST(Loop, AppliesCommandsBetweenBlocksAndAcknowledgesThemWithTheirId) {
   ScriptedBackend backend;
   auto loop = std::make_unique<Loop>(unprivileged(), default_config(), backend);

@@ -19,7 +19,8 @@ inline constexpr double kCodesPerVolt = 32768.0 / 10.0;
 
 class ScriptedBackend final : public Backend {
  public:
-  AdcFrame frame{};                       // returned for every sample
+  AdcFrame frame{};                       // returned for every sample...
+  std::vector<AdcFrame> sequence;         // ...unless this is given: sample k gets [k % size]
   double volts_per_code = kVoltsPerCode;  // the converter scales info() reports
   double codes_per_volt = kCodesPerVolt;
   std::int64_t stall_block = -1;  // read_block() of this block sleeps stall_ns
@@ -49,7 +50,11 @@ class ScriptedBackend final : public Backend {
       timespec ts{0, static_cast<long>(read_wait_ns)};
       nanosleep(&ts, nullptr);
     }
-    for (auto& f : frames) f = frame;
+    for (auto& f : frames) {
+      f = sequence.empty() ? frame
+                           : sequence[static_cast<std::size_t>(samples_read_ % sequence.size())];
+      ++samples_read_;
+    }
     return blocks_read_ - 1 == fail_block ? BackendStatus::kDeviceError : BackendStatus::kOk;
   }
   BackendStatus write_block(std::span<const std::int16_t> dac, GapPolicy gap) noexcept override {
@@ -68,6 +73,7 @@ class ScriptedBackend final : public Backend {
  private:
   int block_size_ = 0;
   std::int64_t blocks_read_ = 0;
+  std::int64_t samples_read_ = 0;
 };
 
 // The kinematic cavity in lockstep: the block written at cycle k drives the cavity during the
