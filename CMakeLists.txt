@@ -57,7 +57,7 @@ endfunction()
 
 # Libraries, one per folder; each declares its own tests next to it. A subset can be built
 # with -DGUIDELOCK_COMPONENTS="lock;sim" (dependencies first).
-set(GUIDELOCK_COMPONENTS "lock;sim;config;idl;rt;daemon;clients;tools;bench" CACHE STRING "Folders to build")
+set(GUIDELOCK_COMPONENTS "lock;sim;config;idl;rt;snapshot;daemon;clients;tools;bench" CACHE STRING "Folders to build")
 foreach(dir ${GUIDELOCK_COMPONENTS})
   if(EXISTS ${PROJECT_SOURCE_DIR}/${dir}/CMakeLists.txt)
     add_subdirectory(${dir})

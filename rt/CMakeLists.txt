@@ -49,9 +49,10 @@ endif()
 # Its own executable: it interposes malloc and friends, which the sanitizers' own allocator
 # also does (the two cannot coexist), so sanitizer builds leave it out.
 if(NOT GUIDELOCK_SANITIZE AND NOT GUIDELOCK_TSAN)
+  # (gl_snapshot comes later in the folder order: linked by name, resolved at generation.)
   gl_add_test(NAME rt_allocation_tests
     SOURCES ${PROJECT_SOURCE_DIR}/tests/unit/rt_allocation_test.cpp
-    LIBS gl_rt)
+    LIBS gl_rt gl_snapshot)
 endif()
 
 gl_add_test(NAME rt_acquisition_tests

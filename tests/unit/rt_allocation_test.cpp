@@ -18,16 +18,34 @@
 #include "rt/loop.hpp"
 #include "rt/rt_thread.hpp"
 #include "rt/sim/sim_backend.hpp"
+#include "rt/thread_setup.hpp"
+#include "snapshot/taker.hpp"
 #include "tests/unit/support/fast_bridge.hpp"
+
+#include <sys/syscall.h>
+#include <unistd.h>
+
+#include <filesystem>
 
 namespace {
 
 std::atomic<bool> g_counting{false};
 std::atomic<std::uint64_t> g_allocations{0};
 thread_local bool t_counting = false;  // count this thread only (other threads may allocate)
+// With g_counting: count only the thread of this id, when set (the RT thread, while another
+// thread that allocates runs beside it).
+std::atomic<pid_t> g_only_tid{0};
+thread_local pid_t t_tid = 0;
 
 void count() noexcept {
-  if (g_counting.load(std::memory_order_relaxed) || t_counting) {
+  if (g_counting.load(std::memory_order_relaxed)) {
+    const pid_t only = g_only_tid.load(std::memory_order_relaxed);
+    if (only != 0) {
+      if (t_tid == 0) t_tid = static_cast<pid_t>(::syscall(SYS_gettid));
+      if (t_tid != only) return;
+    }
+    g_allocations.fetch_add(1, std::memory_order_relaxed);
+  } else if (t_counting) {
     g_allocations.fetch_add(1, std::memory_order_relaxed);
   }
 }
@@ -79,10 +97,11 @@ struct Rig {
   std::unique_ptr<Loop> loop;
 };
 
-Rig make_rig(Pacing pacing) {
+Rig make_rig(Pacing pacing, std::int64_t history_samples = 0) {
   Rig r;
   r.backend = std::make_unique<SimBackend>(sim::CavityOptions{}, kSeed);
   LoopOptions lo;
+  lo.history_samples = history_samples;
   lo.pacing = pacing;
   lo.rt_priority = 0;
   lo.lock_memory = false;
@@ -168,6 +187,57 @@ TEST(RealTimePath, TheRtThreadAllocatesNothingAfterReady) {
   thread.request_stop();
   thread.join();
   EXPECT_EQ(g_allocations.load(), 0U) << "seed " << kSeed;
+}
+
+// Snapshots on: the RT thread keeps the full-rate history while another thread takes snapshots
+// of a continuous stream of events (a request every 5 ms, besides every attempt's end), copying
+// windows out of the history and writing HDF5 files. Counted on the RT thread alone: no
+// allocation, and no voluntary context switch (it never waited for anything: free-run pacing
+// has no sleep, so a wait could only be a lock or a blocking call).
+TEST(RealTimePath, TheRtThreadNeitherAllocatesNorWaitsWhileSnapshotsAreTaken) {
+  snapshot::TakerOptions to;
+  to.pre_s = 0.01;
+  to.post_s = 0.005;
+  to.max_pending = 1000;
+  const auto dir = std::filesystem::temp_directory_path() /
+                   ("gl-rt-alloc-snapshots-" + std::to_string(::getpid()));
+  to.store = {dir.string(), 50, 1LL << 30};
+  Rig r = make_rig(Pacing::kFreeRun, snapshot::history_samples(to, 200000.0));
+  snapshot::Taker taker(r.loop->history(), r.loop->backend_info().sample_rate_hz, to);
+  RtThread thread(*r.loop);
+  thread.start();
+  while (r.loop->heartbeat() < static_cast<std::uint64_t>(kWarmupBlocks)) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  }
+  const pid_t rt = thread.tid();
+  const ThreadCounters before = read_thread_counters(rt);
+  g_allocations = 0;
+  g_only_tid = rt;
+  g_counting = true;
+  const std::uint64_t target = r.loop->heartbeat() + kCountedBlocks;
+  std::uint64_t requests = 0, written = 0;
+  while (r.loop->heartbeat() < target) {
+    snapshot::Event e;
+    e.sample = r.loop->history().end();
+    if (!taker.add(e)) ++requests;
+    lock::AttemptRecord rec;
+    while (r.loop->rings().records.pop_outside_rt(rec)) {
+      if (auto a = taker.event_for(rec)) taker.add(std::move(*a));
+    }
+    for (const auto& d : taker.poll()) written += d.ok ? 1 : 0;
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  g_counting = false;
+  g_only_tid = 0;
+  const ThreadCounters after = read_thread_counters(rt);
+  thread.request_stop();
+  thread.join();
+  std::filesystem::remove_all(dir);
+  EXPECT_EQ(g_allocations.load(), 0U) << "seed " << kSeed;
+  ASSERT_TRUE(before.valid && after.valid);
+  EXPECT_EQ(after.voluntary_switches, before.voluntary_switches) << "the RT thread waited";
+  EXPECT_GT(requests, 10U);
+  EXPECT_GT(written, 10U) << "the snapshots were not taken: nothing was measured";
 }
 
 // The dsk backend's RT calls over a real pty, fed at full speed by a fake bridge thread (which
