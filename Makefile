@@ -21,8 +21,12 @@ configure: deps
 build: configure
 	@cmake --build $(BUILD) -j $(JOBS) -- --no-print-directory
 
+# The tests' daemons write their snapshots to the temporary directory (no snapshot_dir given):
+# one of the build's own, emptied before each run and removed after a run that passed.
 test: build format-check
-	@cd $(BUILD) && ctest --output-on-failure -j $(JOBS) --timeout 600
+	@rm -rf $(BUILD)/test-tmp && mkdir -p $(BUILD)/test-tmp
+	@cd $(BUILD) && TMPDIR=$(abspath $(BUILD))/test-tmp ctest --output-on-failure -j $(JOBS) --timeout 600
+	@rm -rf $(BUILD)/test-tmp
 
 demo: build
 	@bash scripts/demo $(BUILD)

@@ -97,6 +97,7 @@ gl_msg_Command command(const std::string& cavity, const std::string& client, std
   c.kind = kind;
   c.strategy = const_cast<char*>(strategy);
   c.mode = const_cast<char*>("");
+  c.snapshot = const_cast<char*>("");
   c.ratio = NAN;
   c.settings = {n_settings, n_settings, settings, false};
   return c;

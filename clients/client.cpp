@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <charconv>
 #include <cmath>
+#include <cstring>
 #include <random>
 #include <stdexcept>
 #include <thread>
@@ -129,6 +130,7 @@ CommandOutcome Client::send(const CommandSpec& spec, std::chrono::milliseconds t
   }
   const auto n = static_cast<std::uint32_t>(settings.size());
   c.settings = {n, n, settings.data(), false};
+  c.snapshot = const_cast<char*>(spec.snapshot.c_str());
   // What remains of the wait after discovery is what the command gets.
   const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(
       deadline - std::chrono::steady_clock::now());
@@ -255,6 +257,71 @@ std::string duplicate_setting_error(const std::vector<std::pair<std::string, dou
     }
   }
   return {};
+}
+
+FetchOutcome fetch_snapshot(Client& client, const std::string& id,
+                            std::chrono::milliseconds timeout) {
+  using Clock = std::chrono::steady_clock;
+  FetchOutcome out;
+  const auto t0 = Clock::now();
+  const auto deadline = t0 + timeout;
+  dds::Reader<gl_msg_SnapshotData> data(client.participant(), client.cavity(),
+                                        dds::Profile::kSnapshotData);
+  // Volatile: pieces written before this reader matched the daemon's writer would not reach it.
+  while (data.matched_writers() < 1) {
+    if (Clock::now() >= deadline) {
+      out.exit = kNoDaemon;
+      out.message = fmt::format("no guidelockd for cavity '{}' offers snapshots within {:.1f} s",
+                                client.cavity(), std::chrono::duration<double>(timeout).count());
+      return out;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  std::random_device rd;
+  const std::uint64_t correlation = (std::uint64_t{rd()} << 32 | rd()) | 1;
+  CommandSpec spec;
+  spec.kind = gl_msg_FETCH_SNAPSHOT;
+  spec.snapshot = id;
+  std::uint64_t total = 0;
+  bool sized = false;
+  std::uint64_t covered = 0;
+  const auto take = [&] {
+    data.take_each(
+        [&](const gl_msg_SnapshotData& d, const dds_sample_info_t&) {
+          if (d.correlation != correlation || client.id() != d.client || id != d.id) return;
+          if (!sized) {
+            total = d.total;
+            sized = true;
+            out.bytes.assign(static_cast<std::size_t>(total), 0);
+          }
+          if (d.total != total || d.offset + d.data._length > total) return;
+          std::memcpy(out.bytes.data() + d.offset, d.data._buffer, d.data._length);
+          covered += d.data._length;
+          ++out.pieces;
+        },
+        256);
+  };
+  const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - Clock::now());
+  const CommandOutcome sent = client.send(spec, left, correlation);
+  if (sent.exit != kOk) {
+    out.exit = sent.exit;
+    out.message = sent.message;
+    return out;
+  }
+  // COMPLETED comes after the last piece was written; the pieces travel on a topic of their
+  // own, so the last ones may still be on their way.
+  while (!(sized && covered >= total) && Clock::now() < deadline + std::chrono::seconds(2)) {
+    take();
+    if (!(sized && covered >= total)) std::this_thread::sleep_for(std::chrono::milliseconds(2));
+  }
+  out.elapsed = Clock::now() - t0;
+  if (!sized || covered < total) {
+    out.exit = kTimeout;
+    out.message = fmt::format("the daemon said it sent {} ({}), but {} of {} bytes arrived", id,
+                              sent.final ? sent.final->reason : "", covered, total);
+    out.bytes.clear();
+  }
+  return out;
 }
 
 }  // namespace gl::client

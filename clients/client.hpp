@@ -42,6 +42,7 @@ struct CommandSpec {
   std::string mode;                                      // ARM
   double ratio = NAN;                                    // ARM; NaN: the daemon's default
   std::vector<std::pair<std::string, double>> settings;  // SET_PARAMETERS
+  std::string snapshot;                                  // FETCH_SNAPSHOT: the id
   // The deadline the command carries (Command.valid_until_ns); by default the client's own,
   // set by send() from its timeout.
   std::optional<std::chrono::system_clock::time_point> valid_until;
@@ -97,6 +98,22 @@ class Client {
   std::uint64_t next_correlation_;
   std::vector<std::pair<std::uint64_t, Ack>> early_;  // acks taken, not yet consumed
 };
+
+// A snapshot file fetched from the daemon (FETCH_SNAPSHOT): its bytes, as the daemon's
+// SnapshotData pieces carried them, and the final ack.
+struct FetchOutcome {
+  int exit = kOk;
+  std::string message;               // for the user when exit != kOk
+  std::vector<unsigned char> bytes;  // the whole file when exit == kOk
+  std::size_t pieces = 0;
+  std::chrono::nanoseconds elapsed{0};
+};
+
+// Fetches snapshot `id` through `client`: subscribes to SnapshotData first (it is volatile),
+// sends FETCH_SNAPSHOT, and collects the pieces addressed to that command until they cover the
+// file. kTimeout when they do not arrive within `timeout`; kRejected with the daemon's reason.
+FetchOutcome fetch_snapshot(Client& client, const std::string& id,
+                            std::chrono::milliseconds timeout);
 
 // The default client id on `host`: host-pid-rand, the host name shortened so that the id fits
 // the topic's 64 characters (a longer id would come back truncated in the acks, never matching).

@@ -31,6 +31,7 @@
 #include "clients/messages_json.hpp"
 #include "config/version.hpp"
 #include "lock/types.hpp"
+#include "snapshot/snapshot.hpp"
 
 namespace {
 
@@ -414,7 +415,11 @@ int cmd_telemetry(const std::string& cavity, double timeout_s, const SecurityOpt
     }
   }
   std::ostream* csv = to_stdout ? &std::cout : (file.is_open() ? &file : nullptr);
-  if (csv) *csv << "t_s,pdh_V,trans_V,out_V,state\n";
+  // The means over each frame's window, the state at its end, and the window's extremes.
+  if (csv) {
+    *csv << "t_s,pdh_V,trans_V,out_V,state,pdh_min_V,pdh_max_V,trans_min_V,trans_max_V,out_min_V,"
+            "out_max_V\n";
+  }
   std::uint64_t batches = 0, samples = 0, gaps = 0;
   std::int64_t last_seq = -1;
   double trans_max = 0.0, t_first = NAN, covered_s = 0.0;
@@ -433,10 +438,15 @@ int cmd_telemetry(const std::string& cavity, double timeout_s, const SecurityOpt
             const double ti = t.t0_s + i * t.dt_s;
             trans_max = std::max(trans_max, static_cast<double>(t.trans_V._buffer[i]));
             if (csv) {
+              const auto at = [&](const auto& seq) {
+                return i < seq._length ? static_cast<double>(seq._buffer[i]) : NAN;
+              };
               *csv << fmt::format(
-                  "{:.6f},{:.5g},{:.5g},{:.5g},{}\n", ti, t.pdh_V._buffer[i], t.trans_V._buffer[i],
-                  t.out_V._buffer[i],
-                  gl::lock::to_string(static_cast<gl::lock::State>(t.state._buffer[i])));
+                  "{:.6f},{:.5g},{:.5g},{:.5g},{},{:.5g},{:.5g},{:.5g},{:.5g},{:.5g},{:.5g}\n", ti,
+                  t.pdh_V._buffer[i], t.trans_V._buffer[i], t.out_V._buffer[i],
+                  gl::lock::to_string(static_cast<gl::lock::State>(t.state._buffer[i])),
+                  at(t.pdh_min_V), at(t.pdh_max_V), at(t.trans_min_V), at(t.trans_max_V),
+                  at(t.out_min_V), at(t.out_max_V));
             }
             ++samples;
             covered_s = ti + t.dt_s - t_first;
@@ -477,6 +487,109 @@ int cmd_telemetry(const std::string& cavity, double timeout_s, const SecurityOpt
                  "for arrived within %.1f s (--duration + --timeout)\n",
                  covered_s, duration_s, duration_s + timeout_s);
     return Exit::kTimeout;
+  }
+  return Exit::kOk;
+}
+
+// snapshot: the daemon takes one now; COMPLETED names it once the window after now is on disk.
+int cmd_snapshot(const std::string& cavity, double timeout_s, const SecurityOptions& security) {
+  gl::client::Client client(cavity, {}, security);
+  gl::client::CommandSpec spec;
+  spec.kind = gl_msg_SNAPSHOT;
+  const auto out = client.send(spec, to_ms(timeout_s));
+  if (out.exit != Exit::kOk) {
+    std::fprintf(stderr, "guidelockctl snapshot: %s\n", out.message.c_str());
+    return out.exit;
+  }
+  std::printf(
+      "%s: snapshot %s written in %.0f ms (guidelockctl snapshot get ID --out FILE.h5 "
+      "fetches it)\n",
+      cavity.c_str(), out.final->reason.c_str(),
+      std::chrono::duration<double, std::milli>(out.to_final).count());
+  return Exit::kOk;
+}
+
+int cmd_snapshots(const std::string& cavity, double timeout_s, const SecurityOptions& security,
+                  bool as_json) {
+  gl::dds::Participant p(0, security);
+  gl::dds::Reader<gl_msg_SnapshotList> r(p, cavity, gl::dds::Profile::kSnapshotList);
+  if (!wait_for_writer(r, timeout_s)) {
+    std::fprintf(stderr, "guidelockctl snapshots: no guidelockd for cavity '%s' within %.1f s%s\n",
+                 cavity.c_str(), timeout_s, no_daemon_hint(security).c_str());
+    return Exit::kNoDaemon;
+  }
+  const auto deadline = Clock::now() + to_ms(timeout_s);
+  while (Clock::now() < deadline && !g_interrupted) {
+    bool got = false;
+    r.take_each([&](const gl_msg_SnapshotList& m, const dds_sample_info_t&) {
+      got = true;
+      if (as_json) {
+        json items = json::array();
+        for (std::uint32_t i = 0; i < m.items._length; ++i) {
+          const auto& it = m.items._buffer[i];
+          items.push_back({{"id", it.id}, {"trigger", it.trigger}, {"bytes", it.bytes}});
+        }
+        std::cout << json{{"cavity", m.cavity}, {"directory", m.directory}, {"taken", m.taken},
+                          {"lost", m.lost},     {"failed", m.failed},       {"refused", m.refused},
+                          {"snapshots", items}}
+                         .dump(2)
+                  << std::endl;
+        return;
+      }
+      std::printf(
+          "%s snapshots in %s (on the daemon's host), oldest first: %u file(s); since "
+          "start %llu written, %llu lost, %llu failed, %llu refused\n",
+          m.cavity, m.directory, m.items._length, static_cast<unsigned long long>(m.taken),
+          static_cast<unsigned long long>(m.lost), static_cast<unsigned long long>(m.failed),
+          static_cast<unsigned long long>(m.refused));
+      for (std::uint32_t i = 0; i < m.items._length; ++i) {
+        const auto& it = m.items._buffer[i];
+        std::printf("  %-56s %-10s %8.2f MiB\n", it.id, it.trigger,
+                    static_cast<double>(it.bytes) / (1 << 20));
+      }
+    });
+    if (got) return Exit::kOk;
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  std::fprintf(stderr, "guidelockctl snapshots: no list from '%s' within %.1f s\n", cavity.c_str(),
+               timeout_s);
+  return Exit::kTimeout;
+}
+
+// snapshot get ID --out FILE: the file, written whole (a part file renamed), then opened with
+// the HDF5 library to say what it holds.
+int cmd_snapshot_get(const std::string& cavity, double timeout_s, const SecurityOptions& security,
+                     const std::string& id, const std::string& out_path) {
+  gl::client::Client client(cavity, {}, security);
+  const auto got = gl::client::fetch_snapshot(client, id, to_ms(timeout_s));
+  if (got.exit != Exit::kOk) {
+    std::fprintf(stderr, "guidelockctl snapshot get: %s\n", got.message.c_str());
+    return got.exit;
+  }
+  const std::string part = out_path + ".part";
+  std::FILE* f = std::fopen(part.c_str(), "wb");
+  bool ok = f != nullptr;
+  if (ok) ok = std::fwrite(got.bytes.data(), 1, got.bytes.size(), f) == got.bytes.size();
+  if (f != nullptr && std::fclose(f) != 0) ok = false;
+  if (!ok || std::rename(part.c_str(), out_path.c_str()) != 0) {
+    std::fprintf(stderr, "guidelockctl snapshot get: writing %s failed: %s\n", out_path.c_str(),
+                 std::strerror(errno));
+    std::remove(part.c_str());
+    return Exit::kOutputError;
+  }
+  try {
+    const gl::snapshot::Snapshot s = gl::snapshot::read_hdf5(out_path);
+    std::printf(
+        "%s: %s -> %s (%zu bytes in %zu pieces, %.0f ms): %s, %s, %zu samples at %g Hz "
+        "from t = %.4f s, event at %.4f s\n",
+        cavity.c_str(), id.c_str(), out_path.c_str(), got.bytes.size(), got.pieces,
+        std::chrono::duration<double, std::milli>(got.elapsed).count(),
+        std::string(gl::snapshot::to_string(s.trigger)).c_str(), s.note.c_str(), s.size(),
+        s.sample_rate_hz, s.t0_s(), s.trigger_time_s());
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "guidelockctl snapshot get: %s arrived but does not read back: %s\n",
+                 out_path.c_str(), e.what());
+    return Exit::kOutputError;
   }
   return Exit::kOk;
 }
@@ -557,6 +670,17 @@ int main(int argc, char** argv) {
   telemetry->add_option("--csv", csv_path, "write the samples to this CSV file (- for stdout)");
   telemetry->add_flag("--reliable", reliable, "reliable reader (sees every batch)");
 
+  auto* snap = app.add_subcommand(
+      "snapshot",
+      "take a full-rate snapshot now (the daemon writes it [daemon] snapshot_post later); "
+      "`snapshot get ID --out FILE.h5` fetches one");
+  std::string snap_id, snap_out;
+  auto* snap_get = snap->add_subcommand("get", "fetch a snapshot file from the daemon");
+  snap_get->add_option("id", snap_id, "the snapshot's id (guidelockctl snapshots)")->required();
+  snap_get->add_option("--out", snap_out, "the HDF5 file to write")->required();
+  auto* snaps = app.add_subcommand("snapshots", "list the daemon's snapshot files");
+  snaps->add_flag("--json", as_json, "JSON output");
+
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -613,6 +737,9 @@ int main(int argc, char** argv) {
     if (events->parsed()) return cmd_events(cavity, timeout_s, security, as_json, follow);
     if (telemetry->parsed())
       return cmd_telemetry(cavity, timeout_s, security, tele_s, csv_path, reliable);
+    if (snap_get->parsed()) return cmd_snapshot_get(cavity, timeout_s, security, snap_id, snap_out);
+    if (snap->parsed()) return cmd_snapshot(cavity, timeout_s, security);
+    if (snaps->parsed()) return cmd_snapshots(cavity, timeout_s, security, as_json);
   } catch (const gl::dds::SecurityError& e) {
     std::fprintf(stderr, "guidelockctl: %s (nothing was sent)\n", e.what());
     return Exit::kUsage;

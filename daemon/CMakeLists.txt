@@ -8,10 +8,11 @@ add_library(gl_daemon
   log.cpp
   notify.cpp
   options.cpp
+  snapshots.cpp
   supervisor.cpp
 )
 target_include_directories(gl_daemon PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(gl_daemon PUBLIC gl_rt gl_config gl_version gl_idl spdlog::spdlog nlohmann_json::nlohmann_json
+target_link_libraries(gl_daemon PUBLIC gl_rt gl_snapshot gl_config gl_version gl_idl spdlog::spdlog nlohmann_json::nlohmann_json
                                        tomlplusplus::tomlplusplus)
 
 add_executable(guidelockd main.cpp)

@@ -3,8 +3,10 @@
 
 #include <signal.h>
 
+#include <algorithm>
 #include <chrono>
 #include <csignal>
+#include <mutex>
 #include <optional>
 #include <thread>
 
@@ -16,6 +18,7 @@
 #include "daemon/dds_bridge.hpp"
 #include "daemon/log.hpp"
 #include "daemon/notify.hpp"
+#include "daemon/snapshots.hpp"
 #include "daemon/supervisor.hpp"
 #include "idl/dds.hpp"
 #include "rt/factory.hpp"
@@ -127,6 +130,11 @@ Runtime build_runtime(DaemonConfig config) {
   }
   r.backend->configure(r.config.loop.block_size);
   derive_from_backend(r.config, *r.backend);
+  // The full-rate history the snapshots' window needs (none when they are off).
+  r.config.loop.history_samples = r.config.daemon.snapshots
+                                      ? snapshot::history_samples(snapshot_options(r.config.daemon),
+                                                                  r.backend->info().sample_rate_hz)
+                                      : 0;
   ConfigErrors errors = validate_config(r.config, r.backend->info());
   if (!errors.empty()) throw ConfigException(std::move(errors));
   r.loop = std::make_unique<rt::Loop>(r.config.loop, prepare_controller(r.config), *r.backend);
@@ -229,7 +237,7 @@ int refuse_if_served(const DaemonConfig& c) {
     // Permissions signed before the daemon subscribed to Status (guidelock-pki grants it now).
     spdlog::warn(
         "[{}] cannot check for another guidelockd serving this cavity: the daemon's DDS "
-        "permissions do not grant subscribing to guidelock_v2_Status (re-sign them with "
+        "permissions do not grant subscribing to guidelock_v3_Status (re-sign them with "
         "guidelock-pki); starting without the check",
         c.daemon.cavity);
     return 0;
@@ -305,11 +313,34 @@ int run_daemon(const CliOptions& cli) {
   bo.ack_history = c.daemon.ack_history;
   bo.ack_replay = c.daemon.ack_replay;
   bo.command_queue = c.daemon.command_queue;
+  bo.snapshot_fetches = c.daemon.snapshot_fetches;
   DdsBridge bridge(*r.loop, c, r.loop->controller().config(), bo);
+  std::unique_ptr<SnapshotService> snapshots;
+  if (c.daemon.snapshots) {
+    snapshots = std::make_unique<SnapshotService>(
+        *r.loop, snapshot_options(c.daemon), [&bridge] { return bridge.snapshot_context(); },
+        [&bridge](const snapshot::Done& d) { bridge.on_snapshot_done(d); });
+    bridge.attach_snapshots(snapshots.get());
+    spdlog::info(
+        "[{}] snapshots: {} s before and {} s after each event ({} attempts{}{}), in {} "
+        "(at most {} files, {} MiB)",
+        c.daemon.cavity, c.daemon.snapshot_pre_s, c.daemon.snapshot_post_s,
+        c.daemon.snapshot_attempts, c.daemon.snapshot_lock_loss ? ", lock losses" : "",
+        c.daemon.snapshot_fault ? ", faults" : "", snapshots->directory(),
+        c.daemon.snapshot_max_files, c.daemon.snapshot_max_mib);
+  } else {
+    spdlog::info("[{}] snapshots: off ([daemon] snapshots = false)", c.daemon.cavity);
+  }
   SupervisorOptions so = supervisor_options(c, cli);
   so.drain_results = false;  // the bridge's command thread answers the commands' results
   Supervisor::Hooks hooks;
-  hooks.on_record = [&](const lock::AttemptRecord& rec) { bridge.on_record(rec); };
+  hooks.on_record = [&](const lock::AttemptRecord& rec) {
+    bridge.on_record(rec);
+    if (snapshots) snapshots->on_record(rec);
+  };
+  hooks.on_log = [&](const rt::LogEvent& e) {
+    if (snapshots) snapshots->on_log(e);
+  };
   hooks.on_telemetry = [&](const rt::TelemetryFrame& f) { bridge.on_telemetry(f); };
   hooks.on_poll = [&](Supervisor::Clock::time_point now) {
     bridge.poll(now);
@@ -317,11 +348,13 @@ int run_daemon(const CliOptions& cli) {
   };
   hooks.on_ready = [&] { bridge.set_ready(); };
   Supervisor supervisor(*r.loop, notifier, so, hooks);
+  if (snapshots) snapshots->start();
   bridge.start();
   supervisor.run(*r.thread, [] { return stop_requested(); });
 
   // Tear-down in reverse.
   bridge.stop();
+  if (snapshots) snapshots->stop();
   notifier.send("STOPPING=1");
   spdlog::info("[{}] stopping: ramping the output to zero", c.daemon.cavity);
   r.thread->request_stop();
@@ -343,7 +376,31 @@ int run_latency_test(const CliOptions& cli, double seconds, bool json) {
   Notifier notifier;  // no systemd here
   SupervisorOptions so = supervisor_options(c, cli);
   so.status_interval_s = 0.0;
-  Supervisor supervisor(*r.loop, notifier, so);
+  // Snapshots as the daemon takes them (its attempts), and one requested every 0.1 s besides,
+  // so that the snapshot thread copies and writes throughout the measurement.
+  std::mutex done_mutex;
+  std::vector<double> delays;
+  std::unique_ptr<SnapshotService> snapshots;
+  Supervisor::Hooks hooks;
+  if (c.daemon.snapshots) {
+    snapshots = std::make_unique<SnapshotService>(
+        *r.loop, snapshot_options(c.daemon),
+        [&c] {
+          snapshot::Context ctx;
+          ctx.cavity = c.daemon.cavity;
+          ctx.backend = c.daemon.backend;
+          ctx.version = version_line("guidelockd");
+          return ctx;
+        },
+        [&](const snapshot::Done& d) {
+          std::lock_guard<std::mutex> g(done_mutex);
+          if (d.ok) delays.push_back(d.delay_s);
+        });
+    hooks.on_record = [&](const lock::AttemptRecord& rec) { snapshots->on_record(rec); };
+    hooks.on_log = [&](const rt::LogEvent& e) { snapshots->on_log(e); };
+    snapshots->start();
+  }
+  Supervisor supervisor(*r.loop, notifier, so, hooks);
 
   using Clock = Supervisor::Clock;
   const auto poll_until = [&](auto done) {
@@ -360,7 +417,15 @@ int run_latency_test(const CliOptions& cli, double seconds, bool json) {
   const rt::ThreadCounters before = rt::read_thread_counters(r.thread->tid());
   const auto t_end = Clock::now() + std::chrono::duration_cast<Clock::duration>(
                                         std::chrono::duration<double>(seconds));
-  poll_until([&] { return Clock::now() >= t_end; });
+  auto next_request = Clock::now();
+  std::uint64_t requested = 0;
+  poll_until([&] {
+    if (snapshots && Clock::now() >= next_request) {
+      if (!snapshots->request(0)) ++requested;
+      next_request += std::chrono::milliseconds(100);
+    }
+    return Clock::now() >= t_end;
+  });
   const rt::ThreadCounters after = rt::read_thread_counters(r.thread->tid());
   const rt::Percentiles wake = r.loop->wake_latency().percentiles();
   const rt::Percentiles exec = r.loop->exec_time().percentiles();
@@ -369,6 +434,27 @@ int run_latency_test(const CliOptions& cli, double seconds, bool json) {
   r.thread->request_stop();
   r.thread->join();
   supervisor.poll(Clock::now());
+  nlohmann::json snapshot_json = nullptr;
+  if (snapshots) {
+    snapshots->stop();
+    const snapshot::TakerCounters sc = snapshots->counters();
+    std::lock_guard<std::mutex> g(done_mutex);
+    std::sort(delays.begin(), delays.end());
+    const auto q = [&](double p) {
+      return delays.empty()
+                 ? 0.0
+                 : delays[std::min(delays.size() - 1, static_cast<std::size_t>(
+                                                          p * static_cast<double>(delays.size())))];
+    };
+    snapshot_json = {{"requested", requested},
+                     {"taken", sc.taken},
+                     {"lost", sc.lost},
+                     {"failed", sc.failed},
+                     {"refused", sc.refused},
+                     {"delay_p50_s", q(0.5)},
+                     {"delay_max_s", delays.empty() ? 0.0 : delays.back()},
+                     {"directory", snapshots->directory()}};
+  }
 
   const auto pct = [](const rt::Percentiles& p) {
     return nlohmann::json{{"p50", p.p50_us},
@@ -394,6 +480,7 @@ int run_latency_test(const CliOptions& cli, double seconds, bool json) {
       {"rt_page_faults",
        (after.minor_faults + after.major_faults) - (before.minor_faults + before.major_faults)},
       {"rt_involuntary_switches", after.involuntary_switches - before.involuntary_switches},
+      {"snapshots", snapshot_json},
       {"rt_setup",
        {{"memory_lock", rep.memory_lock.granted},
         {"sched_fifo", rep.priority.granted},

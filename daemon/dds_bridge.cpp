@@ -1,5 +1,6 @@
 #include "daemon/dds_bridge.hpp"
 #include "config/version.hpp"
+#include "daemon/snapshots.hpp"
 #include "idl/wire.hpp"
 
 #include <unistd.h>
@@ -9,6 +10,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <filesystem>
 #include <random>
@@ -143,6 +145,10 @@ const char* kind_name(gl_msg_CommandKind k) {
       return "reset";
     case gl_msg_RELEASE:
       return "release";
+    case gl_msg_SNAPSHOT:
+      return "snapshot";
+    case gl_msg_FETCH_SNAPSHOT:
+      return "fetch_snapshot";
   }
   return "unknown";
 }
@@ -327,6 +333,8 @@ DdsBridge::DdsBridge(rt::Loop& loop, const DaemonConfig& config,
       status_(participant_, options_.cavity, dds::Profile::kStatus),
       parameters_(participant_, options_.cavity, dds::Profile::kParameters),
       acks_(participant_, options_.cavity, make_qos(ack_qos, options_)),
+      snapshot_list_(participant_, options_.cavity, dds::Profile::kSnapshotList),
+      snapshot_data_(participant_, options_.cavity, dds::Profile::kSnapshotData),
       commands_reader_(participant_, options_.cavity, make_qos(command_qos, options_)),
       waitset_(participant_),
       lock_options_(running.options),
@@ -341,6 +349,8 @@ DdsBridge::DdsBridge(rt::Loop& loop, const DaemonConfig& config,
   trans_.reserve(batch);
   out_.reserve(batch);
   state_.reserve(batch);
+  for (auto* v : {&pdh_min_, &pdh_max_, &trans_min_, &trans_max_, &out_min_, &out_max_})
+    v->reserve(batch);
   const int decimation = std::max(1, config.loop.telemetry_decimation);
   frame_dt_s_ = decimation / running.options.sample_rate_hz;
   started_ = Clock::now();
@@ -349,7 +359,7 @@ DdsBridge::DdsBridge(rt::Loop& loop, const DaemonConfig& config,
   } catch (const dds::Error& e) {
     if (e.code() != DDS_RETCODE_NOT_ALLOWED_BY_SECURITY) throw;
     spdlog::warn(
-        "[{}] the daemon's DDS permissions do not grant subscribing to guidelock_v2_Status: a "
+        "[{}] the daemon's DDS permissions do not grant subscribing to guidelock_v3_Status: a "
         "second "
         "daemon on this cavity will not be reported (re-sign them with guidelock-pki)",
         options_.cavity);
@@ -372,13 +382,17 @@ DdsBridge::~DdsBridge() { stop(); }
 void DdsBridge::start() {
   publish_parameters();
   publish_status(loop_.status());
+  publish_snapshot_list();
   thread_ = std::thread([this] { command_thread(); });
+  fetch_thread_ = std::thread([this] { fetch_thread(); });
 }
 
 void DdsBridge::stop() {
   stop_.store(true);
   waitset_.wake();
+  fetch_wake_.notify_all();
   if (thread_.joinable()) thread_.join();
+  if (fetch_thread_.joinable()) fetch_thread_.join();
 }
 
 void DdsBridge::count(dds_return_t rc) {
@@ -413,6 +427,7 @@ void DdsBridge::command_thread() {
     }
     rt::CommandResult r;
     while (loop_.rings().results.pop_outside_rt(r)) handle_result(r);
+    answer_async();
     const auto now = Clock::now();
     log_rejected_.flush(now);
     log_done_.flush(now);
@@ -639,10 +654,14 @@ void DdsBridge::handle(const gl_msg_Command& c, std::span<const unsigned char> w
       p.servo_options = s;
       break;
     }
+    case gl_msg_SNAPSHOT:
+    case gl_msg_FETCH_SNAPSHOT:
+      // Not for the RT loop: the snapshot and fetch threads answer these.
+      return handle_snapshot(c, client, status);
     default:
       return reject(
           fmt::format("unknown command kind {}; valid: ARM, DISARM, ABORT, "
-                      "SET_PARAMETERS, RESET_FAULT, RELEASE",
+                      "SET_PARAMETERS, RESET_FAULT, RELEASE, SNAPSHOT, FETCH_SNAPSHOT",
                       static_cast<int>(c.kind)));
   }
 
@@ -752,10 +771,16 @@ void DdsBridge::on_telemetry(const rt::TelemetryFrame& f) {
     t.trans_V = {n, n, trans_.data(), false};
     t.out_V = {n, n, out_.data(), false};
     t.state = {n, n, state_.data(), false};
+    t.pdh_min_V = {n, n, pdh_min_.data(), false};
+    t.pdh_max_V = {n, n, pdh_max_.data(), false};
+    t.trans_min_V = {n, n, trans_min_.data(), false};
+    t.trans_max_V = {n, n, trans_max_.data(), false};
+    t.out_min_V = {n, n, out_min_.data(), false};
+    t.out_max_V = {n, n, out_max_.data(), false};
     if (n > 0) count(telemetry_.write(t));
-    pdh_.clear();
-    trans_.clear();
-    out_.clear();
+    for (auto* v : {&pdh_, &trans_, &out_, &pdh_min_, &pdh_max_, &trans_min_, &trans_max_,
+                    &out_min_, &out_max_})
+      v->clear();
     state_.clear();
   }
   if (pdh_.empty()) batch_first_ = f.sample;
@@ -763,6 +788,12 @@ void DdsBridge::on_telemetry(const rt::TelemetryFrame& f) {
   trans_.push_back(static_cast<float>(f.trans_V));
   out_.push_back(static_cast<float>(f.out_V));
   state_.push_back(static_cast<std::uint8_t>(f.state));
+  pdh_min_.push_back(static_cast<float>(f.pdh_min_V));
+  pdh_max_.push_back(static_cast<float>(f.pdh_max_V));
+  trans_min_.push_back(static_cast<float>(f.trans_min_V));
+  trans_max_.push_back(static_cast<float>(f.trans_max_V));
+  out_min_.push_back(static_cast<float>(f.out_min_V));
+  out_max_.push_back(static_cast<float>(f.out_max_V));
   last_frame_sample_ = f.sample;
 }
 
@@ -795,6 +826,12 @@ void DdsBridge::poll(Clock::time_point now) {
     dirty = parameters_dirty_;
   }
   if (dirty) publish_parameters();
+  // The list on every change, and every 10 s besides (files removed by hand show then).
+  if (snapshots_ != nullptr &&
+      (snapshot_list_dirty_.exchange(false) || now >= next_snapshot_list_)) {
+    publish_snapshot_list();
+    next_snapshot_list_ = now + std::chrono::seconds(10);
+  }
 }
 
 // Another daemon publishing this cavity's Status: logged as an error, at most every 10 s, for
@@ -930,6 +967,212 @@ void DdsBridge::publish_parameters() {
   const auto n = static_cast<std::uint32_t>(items.size());
   msg.items = {n, n, items.data(), false};
   count(parameters_.write(msg));
+}
+
+// --- snapshots -----------------------------------------------------------------------------
+
+snapshot::Context DdsBridge::snapshot_context() {
+  snapshot::Context c;
+  c.cavity = options_.cavity;
+  c.backend = backend_name_;
+  c.version = version_line("guidelockd");
+  c.boot = boot_;
+  c.source = "guidelockd";
+  std::lock_guard<std::mutex> g(mutex_);
+  c.param_revision = revision_;
+  const auto add = [&](const char* prefix, const auto& options, const auto& table) {
+    for (const auto& p : table) {
+      const auto src = sources_.find(p.key);
+      c.parameters.push_back({fmt::format("{}.{}", prefix, p.key), get_param(options, p),
+                              std::string(p.unit),
+                              src != sources_.end() ? src->second : std::string("default")});
+    }
+  };
+  add("lock", lock_options_, lock::controller_params());
+  add("servo", servo_options_, lock::servo_params());
+  return c;
+}
+
+void DdsBridge::handle_snapshot(const gl_msg_Command& c, const std::string& client,
+                                const rt::LoopStatus& status) {
+  const auto reject = [&](const std::string& why) {
+    log_rejected_.log(spdlog::level::warn,
+                      fmt::format("dds: {} from {} rejected: {}", kind_name(c.kind),
+                                  printable(client), printable_line(why)));
+    ack(client, c.correlation, gl_msg_REJECTED, why, status.state, status.config_revision);
+  };
+  if (snapshots_ == nullptr) {
+    return reject(fmt::format("{}: snapshots are off on this daemon ([daemon] snapshots = false)",
+                              kind_name(c.kind)));
+  }
+  Pending who;
+  who.client = client;
+  who.correlation = c.correlation;
+  who.kind = c.kind;
+  if (c.kind == gl_msg_SNAPSHOT) {
+    const std::uint64_t tag = next_id_++;
+    if (auto why = snapshots_->request(tag)) return reject("snapshot: " + *why);
+    snapshot_requests_[tag] = std::move(who);
+    return ack(client, c.correlation, gl_msg_ACCEPTED, "", status.state, status.config_revision);
+  }
+  const std::string_view id = c.snapshot != nullptr ? c.snapshot : "";
+  if (!snapshot::Store::valid_id(id)) {
+    return reject(
+        fmt::format("fetch_snapshot: {} is not a snapshot id (1 to 96 characters of "
+                    "A-Z a-z 0-9 . _ -; guidelockctl snapshots lists them)",
+                    printable(id, 100)));
+  }
+  const std::string path = snapshots_->find(std::string(id));
+  if (path.empty()) {
+    return reject(
+        fmt::format("fetch_snapshot: no snapshot {} (removed, or never taken; "
+                    "guidelockctl snapshots lists them)",
+                    id));
+  }
+  {
+    std::lock_guard<std::mutex> g(async_mutex_);
+    if (static_cast<int>(fetches_.size()) >= options_.snapshot_fetches) {
+      return reject(
+          fmt::format("fetch_snapshot: {} fetches are in progress already ([daemon] "
+                      "snapshot_fetches); try again",
+                      fetches_.size()));
+    }
+    fetches_.push_back({who, std::string(id), path});
+  }
+  fetch_wake_.notify_all();
+  ack(client, c.correlation, gl_msg_ACCEPTED, "", status.state, status.config_revision);
+}
+
+void DdsBridge::on_snapshot_done(const snapshot::Done& d) {
+  snapshot_list_dirty_.store(true);
+  if (d.trigger != snapshot::Trigger::kRequest || d.tag == 0) return;
+  AsyncAnswer a;
+  a.tag = d.tag;
+  a.ok = d.ok;
+  a.reason = d.ok ? fmt::format("{} ({} bytes, {} samples, on disk {:.3f} s after the event)", d.id,
+                                d.bytes, d.samples, d.delay_s)
+                  : "snapshot: " + d.error;
+  std::lock_guard<std::mutex> g(async_mutex_);
+  answers_.push_back(std::move(a));
+}
+
+void DdsBridge::answer_async() {
+  std::vector<AsyncAnswer> answers;
+  {
+    std::lock_guard<std::mutex> g(async_mutex_);
+    if (answers_.empty()) return;
+    answers.swap(answers_);
+  }
+  const rt::LoopStatus s = loop_.status();
+  for (auto& a : answers) {
+    Pending who = std::move(a.who);
+    if (a.tag != 0) {
+      const auto it = snapshot_requests_.find(a.tag);
+      if (it == snapshot_requests_.end()) continue;
+      who = std::move(it->second);
+      snapshot_requests_.erase(it);
+    }
+    log_done_.log(a.ok ? spdlog::level::info : spdlog::level::warn,
+                  fmt::format("dds: {} from {} {}: {}", kind_name(who.kind), printable(who.client),
+                              a.ok ? "completed" : "failed", printable_line(a.reason)));
+    ack(who.client, who.correlation, a.ok ? gl_msg_COMPLETED : gl_msg_REJECTED, a.reason, s.state,
+        s.config_revision);
+  }
+}
+
+// The fetch thread: one fetch at a time, the file in pieces of MAX_SNAPSHOT_CHUNK bytes. A
+// reader that stops taking them makes write() wait (kSnapshotDataBlockS at most): the fetch
+// fails then, and nothing else waits for it.
+void DdsBridge::fetch_thread() {
+  std::vector<unsigned char> bytes;
+  for (;;) {
+    Fetch f;
+    {
+      std::unique_lock<std::mutex> g(async_mutex_);
+      fetch_wake_.wait(g, [&] { return stop_.load() || !fetches_.empty(); });
+      if (stop_.load()) return;
+      f = fetches_.front();
+    }
+    AsyncAnswer a;
+    a.who = f.who;
+    std::FILE* file = std::fopen(f.path.c_str(), "rb");
+    bytes.clear();
+    if (file != nullptr) {
+      unsigned char buf[1 << 16];
+      std::size_t n = 0;
+      while ((n = std::fread(buf, 1, sizeof buf, file)) > 0)
+        bytes.insert(bytes.end(), buf, buf + n);
+      const bool error = std::ferror(file) != 0;
+      std::fclose(file);
+      if (error) file = nullptr;
+    }
+    if (file == nullptr) {
+      a.reason =
+          fmt::format("fetch_snapshot: {} could not be read: {}", f.id, std::strerror(errno));
+    } else {
+      gl_msg_SnapshotData d{};
+      dds::set_string(d.cavity, options_.cavity);
+      dds::set_string(d.client, f.who.client);
+      d.correlation = f.who.correlation;
+      dds::set_string(d.id, f.id);
+      d.total = bytes.size();
+      std::size_t pieces = 0;
+      dds_return_t rc = DDS_RETCODE_OK;
+      for (std::size_t off = 0; off < bytes.size() && rc == DDS_RETCODE_OK && !stop_.load();
+           off += gl_msg_MAX_SNAPSHOT_CHUNK) {
+        const auto n = static_cast<std::uint32_t>(
+            std::min<std::size_t>(gl_msg_MAX_SNAPSHOT_CHUNK, bytes.size() - off));
+        d.offset = off;
+        d.data = {n, n, bytes.data() + off, false};
+        rc = snapshot_data_.write(d);
+        ++pieces;
+      }
+      if (rc == DDS_RETCODE_OK && !stop_.load()) {
+        a.ok = true;
+        a.reason = fmt::format("{}: {} bytes sent in {} piece(s)", f.id, bytes.size(), pieces);
+      } else {
+        a.reason =
+            fmt::format("fetch_snapshot: sending {} failed after {} piece(s): {}", f.id, pieces,
+                        stop_.load() ? "the daemon is stopping" : dds_strretcode(rc));
+      }
+    }
+    std::lock_guard<std::mutex> g(async_mutex_);
+    fetches_.pop_front();
+    answers_.push_back(std::move(a));
+  }
+}
+
+void DdsBridge::publish_snapshot_list() {
+  gl_msg_SnapshotList msg{};
+  dds::set_string(msg.cavity, options_.cavity);
+  std::vector<snapshot::Entry> entries;
+  if (snapshots_ != nullptr) {
+    dds::set_string(msg.directory, snapshots_->directory());
+    entries = snapshots_->list();
+    const snapshot::TakerCounters c = snapshots_->counters();
+    msg.taken = c.taken;
+    msg.lost = c.lost;
+    msg.failed = c.failed;
+    msg.refused = c.refused;
+  }
+  // The newest MAX_SNAPSHOT_LIST (the directory may hold more, put there by hand).
+  if (entries.size() > gl_msg_MAX_SNAPSHOT_LIST)
+    entries.erase(entries.begin(), entries.end() - gl_msg_MAX_SNAPSHOT_LIST);
+  std::vector<gl_msg_SnapshotInfo> items(entries.size());
+  for (std::size_t i = 0; i < entries.size(); ++i) {
+    dds::set_string(items[i].id, entries[i].id);
+    std::string trigger = "unknown";
+    for (const auto t : {snapshot::Trigger::kAttempt, snapshot::Trigger::kLockLoss,
+                         snapshot::Trigger::kFault, snapshot::Trigger::kRequest}) {
+      if (entries[i].id.find(fmt::format("Z-{}", snapshot::to_string(t))) != std::string::npos)
+        trigger = std::string(snapshot::to_string(t));
+    }
+    dds::set_string(items[i].trigger, trigger);
+    items[i].bytes = static_cast<std::uint64_t>(entries[i].bytes);
+  }
+  const auto n = static_cast<std::uint32_t>(items.size());
+  msg.items = {n, n, items.data(), false};
+  count(snapshot_list_.write(msg));
 }
 
 }  // namespace gl::daemon

@@ -11,6 +11,7 @@
 
 #include <atomic>
 #include <chrono>
+#include <condition_variable>
 #include <cstdint>
 #include <deque>
 #include <map>
@@ -30,6 +31,7 @@
 #include "idl/dds.hpp"
 #include "rt/loop.hpp"
 #include "rt/thread_setup.hpp"
+#include "snapshot/taker.hpp"
 
 namespace gl::daemon {
 
@@ -46,7 +48,10 @@ struct DdsBridgeOptions {
   int ack_history = 1024;
   int ack_replay = 64;
   int command_queue = 256;
+  int snapshot_fetches = 4;  // [daemon] snapshot_fetches
 };
+
+class SnapshotService;
 
 // The [dds] section of the configuration file (`node`; `file` is its path, against whose
 // directory relative paths are resolved):
@@ -80,8 +85,17 @@ class DdsBridge {
             DdsBridgeOptions options);
   ~DdsBridge();  // stops the command thread
 
+  // The daemon's snapshots (absent: [daemon] snapshots = false, SNAPSHOT and FETCH_SNAPSHOT
+  // are rejected saying so). Before start(); `service` outlives the bridge's threads.
+  void attach_snapshots(SnapshotService* service) noexcept { snapshots_ = service; }
+
   void start();  // the command thread; publishes the initial Parameters and Status
   void stop();
+
+  // The snapshot thread: a snapshot was written, lost or failed (SnapshotService's on_done).
+  void on_snapshot_done(const snapshot::Done& d);
+  // The parameter set in force, as a snapshot records it (any thread).
+  snapshot::Context snapshot_context();
 
   // Supervisor thread.
   void on_record(const lock::AttemptRecord& r);
@@ -106,6 +120,12 @@ class DdsBridge {
   };
 
   void command_thread();
+  void fetch_thread();
+  // Answers what the snapshot and fetch threads finished (command thread).
+  void answer_async();
+  void handle_snapshot(const gl_msg_Command& c, const std::string& client,
+                       const rt::LoopStatus& status);
+  void publish_snapshot_list();
   void handle(const gl_msg_Command& c, std::span<const unsigned char> wire);
   void handle_result(const rt::CommandResult& r);
   // Answers the loop's results until no parameter set is pending; false after `timeout`.
@@ -133,6 +153,8 @@ class DdsBridge {
   std::chrono::steady_clock::time_point next_peer_report_{};
   dds::Writer<gl_msg_Parameters> parameters_;
   dds::Writer<gl_msg_CommandAck> acks_;
+  dds::Writer<gl_msg_SnapshotList> snapshot_list_;
+  dds::Writer<gl_msg_SnapshotData> snapshot_data_;
   dds::Reader<gl_msg_Command> commands_reader_;
   dds::WaitSet waitset_;
 
@@ -159,8 +181,32 @@ class DdsBridge {
   LogLimiter log_unanswerable_{"unanswerable commands"};
   std::atomic<std::uint64_t> unanswerable_{0};
 
-  // Telemetry batch being filled (supervisor thread).
+  // Snapshots: requests waiting for their file (by tag: a command id), fetches waiting for the
+  // fetch thread, and the answers the two threads hand back to the command thread.
+  SnapshotService* snapshots_ = nullptr;
+  std::map<std::uint64_t, Pending> snapshot_requests_;  // command thread
+  struct Fetch {
+    Pending who;
+    std::string id;
+    std::string path;
+  };
+  struct AsyncAnswer {
+    std::uint64_t tag = 0;  // a snapshot request's, or 0 with who set (a fetch)
+    Pending who;
+    bool ok = false;
+    std::string reason;
+  };
+  std::mutex async_mutex_;
+  std::condition_variable fetch_wake_;
+  std::deque<Fetch> fetches_;         // bounded: options_.snapshot_fetches
+  std::vector<AsyncAnswer> answers_;  // bounded by the requests and fetches admitted
+  std::atomic<bool> snapshot_list_dirty_{true};
+  std::chrono::steady_clock::time_point next_snapshot_list_{};
+  std::thread fetch_thread_;
+
+  // Telemetry batch being filled (supervisor thread): mean, min and max of each channel.
   std::vector<float> pdh_, trans_, out_;
+  std::vector<float> pdh_min_, pdh_max_, trans_min_, trans_max_, out_min_, out_max_;
   std::vector<std::uint8_t> state_;
   std::int64_t batch_first_ = 0;
   std::int64_t last_frame_sample_ = -1;

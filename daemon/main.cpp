@@ -109,7 +109,9 @@ int main(int argc, char** argv) {
   app.add_option("--check-config", check_path,
                  "check FILE, print every error with its key and valid range; exit 2 on errors");
   app.add_option("--latency-test", latency_s,
-                 "run the RT loop for SECONDS and print its timing statistics")
+                 "run the RT loop for SECONDS and print its timing statistics (with [daemon] "
+                 "snapshots on, it takes the daemon's snapshots and requests one every 0.1 s "
+                 "besides, so that the snapshot thread works throughout)")
       ->check(CLI::Range(0.1, 86400.0));
   app.add_flag("--json", json, "--latency-test: one JSON object on one line");
   // Test hook for the watchdog test: stall the RT loop after SECONDS. Hidden (empty group).

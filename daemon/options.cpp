@@ -7,6 +7,7 @@
 
 #include "idl/dds.hpp"
 #include "rt/factory.hpp"
+#include "snapshot/taker.hpp"
 
 namespace gl::daemon {
 namespace {
@@ -47,6 +48,26 @@ const std::array kParams = {
     P{"command_queue", "commands",
       "commands DDS holds for the daemon before a sending client has to wait", &O::command_queue,
       16, 1e6},
+    P{"snapshots", "", "full-rate snapshots of attempts, lock losses, faults and requests",
+      &O::snapshots, 0, 1},
+    P{"snapshot_pre", "s", "snapshot window before its event", &O::snapshot_pre_s, 0.001, 10.0},
+    P{"snapshot_post", "s", "snapshot window after its event", &O::snapshot_post_s, 0.001, 5.0},
+    P{"snapshot_lock_loss", "", "a snapshot of every lock loss", &O::snapshot_lock_loss, 0, 1},
+    P{"snapshot_fault", "", "a snapshot of every fault", &O::snapshot_fault, 0, 1},
+    P{"snapshot_max_files", "files", "snapshot files kept; the oldest is removed first",
+      &O::snapshot_max_files, 1, 10000},
+    P{"snapshot_max_mib", "MiB",
+      "total size of the snapshot files kept; the oldest is removed first (the newest is always "
+      "kept)",
+      &O::snapshot_max_mib, 1, 1048576},
+    P{"snapshot_max_pending", "events",
+      "events waiting for their snapshot window; more are refused (counted, logged)",
+      &O::snapshot_max_pending, 1, 1000},
+    P{"snapshot_compression", "", "deflate level of the snapshot files, 0 = none",
+      &O::snapshot_compression, 0, 9},
+    P{"snapshot_fetches", "fetches",
+      "snapshot fetches over DDS in progress at once; more are rejected", &O::snapshot_fetches, 1,
+      64},
 };
 
 const std::array kStrings = {
@@ -81,6 +102,23 @@ const std::array kStrings = {
         return true;
       },
       [](const O& o) { return std::string(lock::to_string(o.mode)); }},
+    S{"snapshot_attempts", "which attempts' ends make a snapshot", "all, failed or none",
+      [](O& o, std::string_view v) {
+        if (!snapshot::parse_attempt_filter(v)) return false;
+        o.snapshot_attempts = std::string(v);
+        return true;
+      },
+      [](const O& o) { return o.snapshot_attempts; }},
+    S{"snapshot_dir",
+      "directory of the snapshot files; empty: $STATE_DIRECTORY/snapshots/CAVITY under systemd, "
+      "else $TMPDIR/guidelock-snapshots/CAVITY",
+      "a directory path, or empty",
+      [](O& o, std::string_view v) {
+        if (v.find('\0') != std::string_view::npos) return false;
+        o.snapshot_dir = std::string(v);
+        return true;
+      },
+      [](const O& o) { return o.snapshot_dir; }},
 };
 
 const std::array kLoopStrings = {

@@ -43,6 +43,22 @@ struct DaemonOptions {
   int ack_history = 1024;      // most recent acks kept for a reader that lags; [1, 100000]
   int ack_replay = 64;         // most recent acks replayed to a reader that joins; [1, 10000]
   int command_queue = 256;     // commands DDS holds for the daemon before writers wait; [16, 1e6]
+
+  // Full-rate snapshots (docs/snapshots.md): the window around every attempt's end, lock loss,
+  // fault and request, one HDF5 file each.
+  bool snapshots = true;
+  double snapshot_pre_s = 1.0;            // window before the event [s]; [0.001, 10]
+  double snapshot_post_s = 0.2;           // window after the event [s]; [0.001, 5]
+  std::string snapshot_attempts = "all";  // which attempts' ends: all, failed or none
+  bool snapshot_lock_loss = true;
+  bool snapshot_fault = true;
+  std::string snapshot_dir;        // empty: $STATE_DIRECTORY/snapshots/CAVITY under systemd,
+                                   // else $TMPDIR (or /tmp)/guidelock-snapshots/CAVITY
+  int snapshot_max_files = 100;    // files kept, the oldest removed first; [1, 10000]
+  int snapshot_max_mib = 1024;     // their total size [MiB]; [1, 1048576]
+  int snapshot_max_pending = 128;  // events waiting for their window; [1, 1000]
+  int snapshot_compression = 0;    // deflate level of the files, 0 = none; [0, 9]
+  int snapshot_fetches = 4;        // fetches over DDS in progress at once; [1, 64]
 };
 
 // Numeric and boolean keys of [daemon] (through the generic loader).

@@ -103,7 +103,10 @@ void Supervisor::run(const rt::RtThread& thread, const std::function<bool()>& st
 void Supervisor::drain() {
   auto& rings = loop_.rings();
   rt::LogEvent e;
-  while (rings.log.pop_outside_rt(e)) log_event(e);
+  while (rings.log.pop_outside_rt(e)) {
+    log_event(e);
+    if (hooks_.on_log) hooks_.on_log(e);
+  }
   rt::CommandResult r;
   while (options_.drain_results && rings.results.pop_outside_rt(r)) {
     const auto level =

@@ -38,6 +38,7 @@ class Supervisor {
     std::function<void(const lock::AttemptRecord&)> on_record;
     std::function<void(const rt::CommandResult&)> on_result;
     std::function<void(const rt::TelemetryFrame&)> on_telemetry;
+    std::function<void(const rt::LogEvent&)> on_log;  // every log event, after it is logged
     std::function<void()> on_ready;
     std::function<void(Clock::time_point)> on_poll;  // after each pass (status publishing)
   };

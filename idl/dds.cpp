@@ -1,5 +1,8 @@
 #include "idl/dds.hpp"
 
+#include <map>
+#include <mutex>
+
 #include <cstdlib>
 
 #include "idl/embedded_config.hpp"
@@ -84,6 +87,24 @@ void apply_profile(dds_qos_t* q, Profile p, bool writer) {
                                     DDS_LENGTH_UNLIMITED, DDS_LENGTH_UNLIMITED);
       }
       break;
+    case Profile::kSnapshotList:
+      dds_qset_reliability(q, DDS_RELIABILITY_RELIABLE, seconds(0.1));
+      dds_qset_durability(q, DDS_DURABILITY_TRANSIENT_LOCAL);
+      dds_qset_history(q, DDS_HISTORY_KEEP_LAST, 1);
+      break;
+    case Profile::kSnapshotData:
+      // Keep-all on both sides: a piece is never replaced by the next one. The writer's history
+      // is bounded, so a reader that does not keep up makes write() wait, at most
+      // kSnapshotDataBlockS, after which the fetch is abandoned (the daemon's fetch thread, never
+      // the RT loop or the command thread).
+      dds_qset_reliability(q, DDS_RELIABILITY_RELIABLE, seconds(kSnapshotDataBlockS));
+      dds_qset_history(q, DDS_HISTORY_KEEP_ALL, 0);
+      dds_qset_durability(q, DDS_DURABILITY_VOLATILE);
+      if (writer) {
+        dds_qset_resource_limits(q, kSnapshotDataInFlight, DDS_LENGTH_UNLIMITED,
+                                 DDS_LENGTH_UNLIMITED);
+      }
+      break;
   }
 }
 
@@ -92,11 +113,19 @@ Participant::Participant(dds_domainid_t domain, const SecurityOptions& security)
   const char* uri = std::getenv("CYCLONEDDS_URI");
   if (uri == nullptr || *uri == '\0') {
     // Never let Cyclone pick an interface by itself: without an explicit configuration the
-    // domain is created from the embedded loopback-only one.
-    const dds_entity_t d = dds_create_domain(domain, embedded_loopback_config());
-    // PRECONDITION_NOT_MET: the domain already exists in this process (created the same way).
-    if (d < 0 && d != DDS_RETCODE_PRECONDITION_NOT_MET) check(d, "dds_create_domain");
-    if (d > 0) domain_entity_ = Entity(d);
+    // domain is created from the embedded loopback-only one, once per process and domain, and
+    // kept for the process's life. (Owned by the participant that happened to be first, it was
+    // deleted with it, and with it every other participant of the domain in the process: the
+    // handles of a client's still running threads became invalid.)
+    static std::mutex m;
+    static std::map<dds_domainid_t, dds_entity_t> created;
+    const std::lock_guard<std::mutex> g(m);
+    if (created.find(domain) == created.end()) {
+      const dds_entity_t d = dds_create_domain(domain, embedded_loopback_config());
+      // PRECONDITION_NOT_MET: the domain already exists in this process (created the same way).
+      if (d < 0 && d != DDS_RETCODE_PRECONDITION_NOT_MET) check(d, "dds_create_domain");
+      created[domain] = d;
+    }
   }
   Qos qos;
   if (security.enabled) apply_security(qos.get(), security.files);

@@ -100,14 +100,16 @@ struct TopicTraits;
     static const dds_topic_descriptor_t* descriptor() { return &T##_desc; } \
   };
 // The protocol version is part of every name (see the IDL): peers of another version never match.
-static_assert(gl_msg_PROTOCOL_VERSION == 2, "rename the topics below with the new version");
-#define GL_DDS_TOPIC_PREFIX "guidelock_v2_"
+static_assert(gl_msg_PROTOCOL_VERSION == 3, "rename the topics below with the new version");
+#define GL_DDS_TOPIC_PREFIX "guidelock_v3_"
 GL_DDS_TOPIC(gl_msg_Telemetry, GL_DDS_TOPIC_PREFIX "Telemetry")
 GL_DDS_TOPIC(gl_msg_LockEvent, GL_DDS_TOPIC_PREFIX "LockEvent")
 GL_DDS_TOPIC(gl_msg_Status, GL_DDS_TOPIC_PREFIX "Status")
 GL_DDS_TOPIC(gl_msg_Parameters, GL_DDS_TOPIC_PREFIX "Parameters")
 GL_DDS_TOPIC(gl_msg_Command, GL_DDS_TOPIC_PREFIX "Command")
 GL_DDS_TOPIC(gl_msg_CommandAck, GL_DDS_TOPIC_PREFIX "CommandAck")
+GL_DDS_TOPIC(gl_msg_SnapshotList, GL_DDS_TOPIC_PREFIX "SnapshotList")
+GL_DDS_TOPIC(gl_msg_SnapshotData, GL_DDS_TOPIC_PREFIX "SnapshotData")
 #undef GL_DDS_TOPIC
 
 // QoS of each topic (writer and reader sides match these).
@@ -119,10 +121,17 @@ enum class Profile {
   kParameters,         // reliable, transient-local, keep-last 1
   kCommand,            // reliable, keep-all (bounded blocking on the client)
   kCommandAck,         // reliable, transient-local, keep-last kAckHistory (one instance per cavity)
+  kSnapshotList,       // reliable, transient-local, keep-last 1
+  kSnapshotData,       // reliable, volatile, keep-all; the writer blocks (bounded) on a slow reader
 };
 
 inline constexpr int kLockEventHistory = 100;
-inline constexpr int kAckHistory = 1024;  // the reader side (the daemon's: [daemon] ack_history)
+inline constexpr int kAckHistory = 1024;
+// Pieces of a fetch the writer holds unacknowledged before write() waits (up to
+// kSnapshotDataBlockS, then the fetch fails): 3.75 MiB in flight.
+inline constexpr int kSnapshotDataInFlight = 64;
+inline constexpr double kSnapshotDataBlockS =
+    5.0;  // the reader side (the daemon's: [daemon] ack_history)
 inline constexpr double kStatusDeadlineS = 1.0;   // published at >= 2 Hz
 inline constexpr double kLivelinessLeaseS = 1.0;  // automatic liveliness
 
@@ -151,7 +160,6 @@ class Participant {
   }
 
  private:
-  Entity domain_entity_;
   Entity participant_;
   dds_domainid_t domain_;
 };

@@ -102,6 +102,7 @@ WireFinding check_command_strings(std::span<const unsigned char> serialized) {
     if (!w.skip8()) return malformed;  // value
   }
   if (!w.skip8()) return malformed;  // valid_until_ns
+  if (auto f = str("snapshot")) return *f;
   return {};
 }
 

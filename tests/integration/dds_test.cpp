@@ -17,6 +17,7 @@
 
 #include <chrono>
 #include <cmath>
+#include <cstdio>
 #include <fstream>
 #include <memory>
 #include <set>
@@ -371,11 +372,15 @@ TEST(Dds, TelemetryCapturesTheRequestedTimeAndReportsWriteErrors) {
   ASSERT_EQ(status_of(d.cavity)["cavity"], d.cavity);
   const auto r = ctl(d.cavity, {"telemetry", "--reliable", "--duration", "0.5", "--csv", "-"});
   ASSERT_EQ(r.code, 0) << r.err;
-  ASSERT_EQ(r.out.rfind("t_s,pdh_V,trans_V,out_V,state\n", 0), 0u) << r.out.substr(0, 200);
+  ASSERT_EQ(r.out.rfind("t_s,pdh_V,trans_V,out_V,state,pdh_min_V,pdh_max_V,trans_min_V,trans_max_V,"
+                        "out_min_V,out_max_V\n",
+                        0),
+            0u)
+      << r.out.substr(0, 200);
   // The state by name (an idle daemon), not lock::State's index.
   const auto row = r.out.find('\n') + 1;
   const std::string first_row = r.out.substr(row, r.out.find('\n', row) + 1 - row);
-  EXPECT_NE(first_row.find(",idle\n"), std::string::npos) << first_row;
+  EXPECT_NE(first_row.find(",idle,"), std::string::npos) << first_row;
   const auto lines = std::count(r.out.begin(), r.out.end(), '\n');
   EXPECT_EQ(lines, 1 + 5000) << "0.5 s at 10 kHz; " << r.err;
   EXPECT_NE(r.err.find("5000 samples over 0.500 s"), std::string::npos) << r.err;
@@ -505,6 +510,7 @@ TEST(Dds, AReliableReaderGetsEveryFinalAckOfABurst) {
     c.kind = i % 2 == 0 ? gl_msg_ABORT : gl_msg_ARM;  // rejected at once, or by the loop
     c.strategy = const_cast<char*>(i % 2 == 0 ? "" : "burst");
     c.mode = const_cast<char*>("");
+    c.snapshot = const_cast<char*>("");
     c.ratio = NAN;
     dds_return_t rc;
     while ((rc = w.write(c)) == DDS_RETCODE_TIMEOUT) {
@@ -660,6 +666,7 @@ TEST(Dds, TwoSetsInFlightAreBothApplied) {
     c.ratio = NAN;
     c.strategy = const_cast<char*>("");
     c.mode = const_cast<char*>("");
+    c.snapshot = const_cast<char*>("");
     gl_msg_Setting s{};
     s.name = const_cast<char*>(key);
     s.value = value;
@@ -729,6 +736,7 @@ TEST(Dds, AHundredThousandClientIdsCostBoundedMemoryAndNoTimeToTheNextClient) {
       c.kind = gl_msg_ARM;
       c.strategy = const_cast<char*>("flood");
       c.mode = const_cast<char*>("");
+      c.snapshot = const_cast<char*>("");
       c.ratio = NAN;
       // The daemon holds command_queue commands; beyond, the writer waits (TIMEOUT: again).
       dds_return_t rc;
@@ -752,6 +760,7 @@ TEST(Dds, AHundredThousandClientIdsCostBoundedMemoryAndNoTimeToTheNextClient) {
     c.kind = gl_msg_ABORT;
     c.strategy = const_cast<char*>("");
     c.mode = const_cast<char*>("");
+    c.snapshot = const_cast<char*>("");
     c.ratio = NAN;
     dds_return_t rc;
     while ((rc = w.write(c)) == DDS_RETCODE_TIMEOUT) {
@@ -795,3 +804,163 @@ TEST(Dds, AHundredThousandClientIdsCostBoundedMemoryAndNoTimeToTheNextClient) {
 }
 
 }  // namespace
+
+namespace {
+
+// A configuration whose snapshots go to a directory of the test's own, with a short window so
+// that a request is answered quickly; removed at the end.
+struct SnapshotRig {
+  std::filesystem::path dir;
+  std::filesystem::path config;
+  explicit SnapshotRig(const std::string& tag, const std::string& extra = {}) {
+    dir = std::filesystem::temp_directory_path() / ("gl-dds-snapshots-" + cavity_name(tag));
+    std::filesystem::remove_all(dir);
+    std::filesystem::create_directories(dir);
+    config = dir / "guidelock.toml";
+    std::ofstream f(config);
+    f << "[daemon]\nsnapshot_dir = \"" << (dir / "files").string()
+      << "\"\nsnapshot_pre = 0.05\nsnapshot_post = 0.02\n"
+      << extra;
+  }
+  ~SnapshotRig() {
+    std::error_code ec;
+    std::filesystem::remove_all(dir, ec);
+  }
+  std::vector<std::string> args() const { return {"--config", config.string()}; }
+};
+
+json snapshots_of(const std::string& cavity) {
+  const auto r = ctl(cavity, {"snapshots", "--json"});
+  EXPECT_EQ(r.code, 0) << r.err;
+  return r.code == 0 ? json::parse(r.out) : json();
+}
+
+std::string read_file(const std::filesystem::path& p) {
+  std::ifstream f(p, std::ios::binary);
+  return std::string(std::istreambuf_iterator<char>(f), std::istreambuf_iterator<char>());
+}
+
+}  // namespace
+
+// guidelockctl snapshot takes one (its id printed once the file is written), snapshots lists
+// it, and snapshot get fetches it over DDS byte for byte as the daemon wrote it.
+TEST(Dds, ARequestedSnapshotIsWrittenListedAndFetchedWhole) {
+  SnapshotRig rig("snap");
+  Daemon d(cavity_name("snap"), 1, rig.args());
+  ASSERT_EQ(status_of(d.cavity)["cavity"], d.cavity);
+  const auto r = ctl(d.cavity, {"snapshot"});
+  ASSERT_EQ(r.code, 0) << r.out << r.err;
+  const auto at = r.out.find(d.cavity + "-");
+  ASSERT_NE(at, std::string::npos) << r.out;
+  const std::string id = r.out.substr(at, r.out.find(' ', at) - at);
+  EXPECT_NE(id.find("-request"), std::string::npos) << id;
+
+  const json list = snapshots_of(d.cavity);
+  ASSERT_TRUE(list["snapshots"].is_array()) << list.dump();
+  bool listed = false;
+  for (const auto& s : list["snapshots"]) listed |= s["id"] == id && s["trigger"] == "request";
+  EXPECT_TRUE(listed) << list.dump();
+  EXPECT_GE(list["taken"].get<int>(), 1);
+  EXPECT_EQ(list["lost"].get<int>(), 0);
+
+  const auto out = rig.dir / "fetched.h5";
+  const auto g = ctl(d.cavity, {"snapshot", "get", id, "--out", out.string()});
+  ASSERT_EQ(g.code, 0) << g.out << g.err;
+  EXPECT_NE(g.out.find("request"), std::string::npos) << g.out;
+  const std::string original = read_file(rig.dir / "files" / (id + ".h5"));
+  ASSERT_GT(original.size(), 14000u) << "0.07 s of 16-byte samples and more";
+  EXPECT_EQ(read_file(out), original) << "the fetched file differs from the daemon's";
+}
+
+TEST(Dds, FetchingASnapshotThatIsNotThereIsRejectedWithTheReason) {
+  SnapshotRig rig("nosnap");
+  Daemon d(cavity_name("nosnap"), 1, rig.args());
+  ASSERT_EQ(status_of(d.cavity)["cavity"], d.cavity);
+  const auto out = (rig.dir / "x.h5").string();
+  const auto missing =
+      ctl(d.cavity, {"snapshot", "get", "arm1-19700101T000000.000Z-request", "--out", out});
+  EXPECT_EQ(missing.code, 3) << missing.out << missing.err;
+  EXPECT_NE(missing.err.find("no snapshot"), std::string::npos) << missing.err;
+  const auto bad = ctl(d.cavity, {"snapshot", "get", "../../etc/passwd", "--out", out});
+  EXPECT_EQ(bad.code, 3) << bad.out << bad.err;
+  EXPECT_NE(bad.err.find("is not a snapshot id"), std::string::npos) << bad.err;
+  EXPECT_FALSE(std::filesystem::exists(out));
+}
+
+TEST(Dds, SnapshotsOffAreRejectedSayingSo) {
+  SnapshotRig rig("snapoff", "snapshots = false\n");
+  Daemon d(cavity_name("snapoff"), 1, rig.args());
+  ASSERT_EQ(status_of(d.cavity)["cavity"], d.cavity);
+  const auto r = ctl(d.cavity, {"snapshot"});
+  EXPECT_EQ(r.code, 3) << r.out << r.err;
+  EXPECT_NE(r.err.find("snapshots are off"), std::string::npos) << r.err;
+}
+
+// Requests in a burst, from clients of their own at once: every one answered with a file of its
+// own, none refused or lost.
+TEST(Dds, ABurstOfSnapshotRequestsIsAnsweredWithAFileEach) {
+  SnapshotRig rig("burst");
+  Daemon d(cavity_name("burst"), 1, rig.args());
+  ASSERT_EQ(status_of(d.cavity)["cavity"], d.cavity);
+  constexpr int kRequests = 20;
+  std::vector<std::string> ids(kRequests);
+  // The clients first (each its own participant, made one after the other), then the commands
+  // from all of them at once.
+  std::vector<std::unique_ptr<gl::client::Client>> clients;
+  for (int i = 0; i < kRequests; ++i) {
+    clients.push_back(std::make_unique<gl::client::Client>(d.cavity));
+    ASSERT_TRUE(clients.back()->wait_for_daemon(20s));
+  }
+  std::vector<std::thread> threads;
+  for (int i = 0; i < kRequests; ++i) {
+    threads.emplace_back([&, i] {
+      try {
+        gl::client::CommandSpec spec;
+        spec.kind = gl_msg_SNAPSHOT;
+        const auto out = clients[i]->send(spec, 20s);
+        if (out.exit == gl::client::kOk) {
+          ids[i] = out.final->reason.substr(0, out.final->reason.find(' '));
+        } else {
+          ids[i] = "";
+        }
+      } catch (const std::exception& e) {
+        ids[i] = "";
+        std::fprintf(stderr, "client %d: %s\n", i, e.what());
+      }
+    });
+  }
+  for (auto& t : threads) t.join();
+  std::set<std::string> distinct;
+  for (const auto& id : ids) {
+    EXPECT_FALSE(id.empty());
+    distinct.insert(id);
+  }
+  EXPECT_EQ(distinct.size(), static_cast<std::size_t>(kRequests));
+  for (const auto& id : distinct) {
+    EXPECT_TRUE(std::filesystem::exists(rig.dir / "files" / (id + ".h5"))) << id;
+  }
+  const json list = snapshots_of(d.cavity);
+  EXPECT_EQ(list["refused"].get<int>(), 0) << list.dump();
+  EXPECT_EQ(list["lost"].get<int>(), 0) << list.dump();
+  EXPECT_EQ(list["failed"].get<int>(), 0) << list.dump();
+}
+
+// An armed daemon snapshots its attempts by itself: the list shows one with its attempt number.
+TEST(Dds, AnArmedDaemonSnapshotsItsAttempts) {
+  SnapshotRig rig("snapatt");
+  auto args = rig.args();
+  args.push_back("--arm");
+  Daemon d(cavity_name("snapatt"), 3, args);
+  ASSERT_EQ(status_of(d.cavity)["cavity"], d.cavity);
+  const auto deadline = std::chrono::steady_clock::now() + 60s;
+  std::string found;
+  while (found.empty() && std::chrono::steady_clock::now() < deadline) {
+    const json list = snapshots_of(d.cavity);
+    for (const auto& s : list["snapshots"]) {
+      if (s["trigger"] == "attempt") found = s["id"];
+    }
+    if (found.empty()) std::this_thread::sleep_for(500ms);
+  }
+  ASSERT_FALSE(found.empty()) << "no attempt snapshot within 60 s";
+  EXPECT_NE(found.find("-attempt-a"), std::string::npos) << found;
+}

@@ -415,6 +415,20 @@ TEST(FastDds, SendsEveryCommandAndGetsEachAnswered) {
     EXPECT_FALSE(a->reason().to_string().empty());
     EXPECT_EQ(a->state().to_string(), "idle");
   }
+
+  // A snapshot: COMPLETED once the file is written, naming it; fetching one that is not there
+  // is answered with the reason.
+  a = cmd.send(cmd.base(gl::msg::SNAPSHOT));
+  ASSERT_TRUE(a);
+  EXPECT_EQ(a->result(), gl::msg::COMPLETED) << a->reason().to_string();
+  EXPECT_NE(a->reason().to_string().find("-request"), std::string::npos) << a->reason().to_string();
+  auto fetch = cmd.base(gl::msg::FETCH_SNAPSHOT);
+  fetch.snapshot("not-there");
+  a = cmd.send(fetch);
+  ASSERT_TRUE(a);
+  EXPECT_EQ(a->result(), gl::msg::REJECTED);
+  EXPECT_NE(a->reason().to_string().find("no snapshot not-there"), std::string::npos)
+      << a->reason().to_string();
 }
 
 TEST(FastDds, CommandsOutsideTheLimitsAreRejectedWithTheReasonAndNothingIsDone) {
@@ -507,7 +521,7 @@ TEST(FastDds, UnanswerableCommandsAreRefusedInTheLogAndNeverExecuted) {
   // An unknown kind cannot even be read by Cyclone: its log says so, in the daemon's log.
   c = cmd.base(static_cast<gl::msg::CommandKind>(99));
   EXPECT_FALSE(cmd.send(c, 1500ms));
-  EXPECT_TRUE(d.logged("deserialization guidelock_v2_Command/gl::msg::Command failed"))
+  EXPECT_TRUE(d.logged("deserialization guidelock_v3_Command/gl::msg::Command failed"))
       << d.p->err();
 
   // An older, shorter Command (nothing after kind), written as raw bytes under the Command's
@@ -524,9 +538,9 @@ TEST(FastDds, UnanswerableCommandsAreRefusedInTheLogAndNeverExecuted) {
     const auto count = [&] {
       const std::string err = d.p->err();
       std::size_t n = 0;
-      for (auto at = err.find("deserialization guidelock_v2_Command/gl::msg::Command failed");
+      for (auto at = err.find("deserialization guidelock_v3_Command/gl::msg::Command failed");
            at != std::string::npos;
-           at = err.find("deserialization guidelock_v2_Command/gl::msg::Command failed", at + 1)) {
+           at = err.find("deserialization guidelock_v3_Command/gl::msg::Command failed", at + 1)) {
         ++n;
       }
       return n;

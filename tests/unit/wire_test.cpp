@@ -6,7 +6,9 @@
 
 #include <chrono>
 #include <cmath>
+#include <cstdlib>
 #include <cstring>
+#include <memory>
 #include <string>
 #include <thread>
 #include <vector>
@@ -75,6 +77,7 @@ class CommandWire : public ::testing::TestWithParam<dds_data_representation_id_t
                            {const_cast<char*>("kp_gainQ"), 2.0}};
     c.settings = {3, 3, s, false};
     c.valid_until_ns = 123456789;
+    c.snapshot = const_cast<char*>("arm1-snapQ");
     return serialized(c, GetParam());
   }
 };
@@ -97,7 +100,8 @@ TEST_P(CommandWire, ANulInsideAnyStringIsFoundAndNamed) {
                {"console", std::string_view("con\0ole", 7), "client"},
                {"d2xyz", std::string_view("d2\0yz", 5), "strategy"},
                {"decel", std::string_view("de\0el", 5), "mode"},
-               {"kp_gainQ", std::string_view("kp_gain\0", 8), "settings[2].name"}};
+               {"kp_gainQ", std::string_view("kp_gain\0", 8), "settings[2].name"},
+               {"snapQ", std::string_view("sn\0pQ", 5), "snapshot"}};
   for (const auto& k : cases) {
     auto b = bytes();
     patch(b, k.from, k.to);
@@ -117,6 +121,28 @@ INSTANTIATE_TEST_SUITE_P(Encodings, CommandWire,
 TEST(CommandWire, AnUnknownEncodingIsNotWalked) {
   const unsigned char pl_cdr[] = {0x00, 0x03, 0, 0, 1, 0, 0, 0};
   EXPECT_EQ(check_command_strings(pl_cdr).check, WireCheck::kMalformed);
+}
+
+}  // namespace
+}  // namespace gl::dds
+
+namespace gl::dds {
+namespace {
+
+// Without CYCLONEDDS_URI the domain comes from the embedded configuration, created once for the
+// process: the participant that happened to be first no longer takes it (and every other
+// participant of the process) with it when it goes.
+TEST(Participant, OutlivesTheParticipantThatWasFirst) {
+  unsetenv("CYCLONEDDS_URI");
+  auto first = std::make_unique<Participant>();
+  Participant second;
+  first.reset();
+  Writer<gl_msg_Status> w(second, "wire-test", Profile::kStatus);
+  gl_msg_Status s{};
+  set_string(s.cavity, "wire-test");
+  EXPECT_EQ(w.write(s), DDS_RETCODE_OK);
+  Participant third;  // and the domain is still there for a new one
+  EXPECT_GT(third.get(), 0);
 }
 
 }  // namespace
