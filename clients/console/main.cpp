@@ -20,7 +20,9 @@
 #include "clients/client.hpp"
 #include "clients/console/model.hpp"
 #include "clients/console/server.hpp"
+#include "clients/console/views.hpp"
 #include "config/version.hpp"
+#include "snapshot/snapshot.hpp"
 
 namespace {
 
@@ -44,6 +46,7 @@ class DdsReaders {
       waitset_.attach_reader(r->telemetry.get());
       waitset_.attach_reader(r->events.get());
       waitset_.attach_reader(r->params.get());
+      waitset_.attach_reader(r->snapshots.get());
       sets_.push_back(std::move(r));
     }
     thread_ = std::thread([this] { run(); });
@@ -60,11 +63,13 @@ class DdsReaders {
         : status(p, partition, gl::dds::Profile::kStatus),
           telemetry(p, partition, gl::dds::Profile::kTelemetry),
           events(p, partition, gl::dds::Profile::kLockEvent),
-          params(p, partition, gl::dds::Profile::kParameters) {}
+          params(p, partition, gl::dds::Profile::kParameters),
+          snapshots(p, partition, gl::dds::Profile::kSnapshotList) {}
     gl::dds::Reader<gl_msg_Status> status;
     gl::dds::Reader<gl_msg_Telemetry> telemetry;
     gl::dds::Reader<gl_msg_LockEvent> events;
     gl::dds::Reader<gl_msg_Parameters> params;
+    gl::dds::Reader<gl_msg_SnapshotList> snapshots;
   };
 
   void run() {
@@ -89,6 +94,11 @@ class DdsReaders {
           n += s->params.take_each(
               [&](const gl_msg_Parameters& p, const dds_sample_info_t&) {
                 model_.ingest_parameters(p, now);
+              },
+              4);
+          n += s->snapshots.take_each(
+              [&](const gl_msg_SnapshotList& l, const dds_sample_info_t&) {
+                model_.ingest_snapshot_list(l, now);
               },
               4);
         }
@@ -197,6 +207,79 @@ class DdsCommands : public gl::console::CommandSink {
   std::thread thread_;
 };
 
+// Fetches each followed cavity's newest snapshot (FETCH_SNAPSHOT, the one command a read-only
+// console sends: it changes nothing on the daemon) and puts its reduced view into the model for
+// the pages. One fetch at a time; a cavity whose newest snapshot was fetched (or failed) waits
+// for the next one.
+class SnapshotFetcher {
+ public:
+  SnapshotFetcher(Model& model, std::string client_id, gl::dds::SecurityOptions security)
+      : model_(model), client_id_(std::move(client_id)), security_(std::move(security)) {
+    thread_ = std::thread([this] { run(); });
+  }
+  ~SnapshotFetcher() {
+    {
+      std::lock_guard<std::mutex> g(mutex_);
+      stop_ = true;
+    }
+    cv_.notify_all();
+    thread_.join();
+  }
+
+ private:
+  static constexpr int kColumns = 800;
+
+  void run() {
+    for (;;) {
+      {
+        std::unique_lock<std::mutex> g(mutex_);
+        if (cv_.wait_for(g, std::chrono::milliseconds(300), [&] { return stop_; })) return;
+      }
+      std::string cavity, id;
+      {
+        std::lock_guard<std::mutex> g(model_.mutex());
+        for (auto& [name, c] : model_.cavities()) {
+          if (!c.newest_snapshot.empty() && c.newest_snapshot != c.fetched_snapshot) {
+            cavity = name;
+            id = c.newest_snapshot;
+            model_.find(name)->fetched_snapshot = id;
+            break;
+          }
+        }
+      }
+      if (!id.empty()) fetch(cavity, id);
+    }
+  }
+
+  void fetch(const std::string& cavity, const std::string& id) {
+    json view;
+    try {
+      auto& c = clients_[cavity];
+      if (!c) c = std::make_unique<gl::client::Client>(cavity, client_id_, security_);
+      const auto got = gl::client::fetch_snapshot(*c, id, std::chrono::seconds(10));
+      if (got.exit != gl::client::kOk) throw std::runtime_error(got.message);
+      view = gl::console::snapshot_view(gl::snapshot::read_hdf5_image(got.bytes, id), kColumns);
+      view["fetch_ms"] = std::chrono::duration<double, std::milli>(got.elapsed).count();
+    } catch (const std::exception& e) {
+      view = {{"id", id}, {"error", e.what()}};
+    }
+    std::lock_guard<std::mutex> g(model_.mutex());
+    if (auto* c = model_.find(cavity)) {
+      c->snapshot = std::move(view);
+      ++c->snapshot_version;
+    }
+  }
+
+  Model& model_;
+  std::string client_id_;
+  gl::dds::SecurityOptions security_;
+  std::map<std::string, std::unique_ptr<gl::client::Client>> clients_;
+  std::mutex mutex_;
+  std::condition_variable cv_;
+  bool stop_ = false;
+  std::thread thread_;
+};
+
 std::string random_token() {
   std::random_device rd;
   std::string t;
@@ -266,6 +349,10 @@ int main(int argc, char** argv) {
   app.add_option("--stale", mo.stale_s, "seconds without a Status before a daemon is shown gone")
       ->check(CLI::Range(0.2, 60.0))
       ->capture_default_str();
+  bool no_snapshots = false;
+  app.add_flag("--no-snapshots", no_snapshots,
+               "do not fetch the cavities' newest snapshots (by default the console fetches each "
+               "new one, FETCH_SNAPSHOT, and shows it beside the live traces)");
   std::string secure_dir;
   app.add_option("--secure", secure_dir,
                  "DDS Security: a role directory made by guidelock-pki (an operator's, for "
@@ -305,6 +392,7 @@ int main(int argc, char** argv) {
   Model model(mo);
   std::unique_ptr<DdsCommands> commands;
   std::unique_ptr<DdsReaders> readers;
+  std::unique_ptr<SnapshotFetcher> fetcher;
   std::unique_ptr<gl::console::Server> server;
   try {
     if (allow_commands) {
@@ -315,6 +403,12 @@ int main(int argc, char** argv) {
     }
     server = std::make_unique<gl::console::Server>(io, model, so, commands.get());
     readers = std::make_unique<DdsReaders>(model, cavities, security);
+    if (!no_snapshots) {
+      char host[256] = {0};
+      gethostname(host, sizeof host - 1);
+      fetcher = std::make_unique<SnapshotFetcher>(
+          model, gl::client::client_id_for(std::string("console-snap-") + host), security);
+    }
   } catch (const std::exception& e) {
     std::fprintf(stderr, "guidelock-console: %s\n", e.what());
     return 6;
@@ -338,6 +432,7 @@ int main(int argc, char** argv) {
     io.stop();
   });
   io.run();
+  fetcher.reset();
   readers.reset();
   commands.reset();
   return 0;

@@ -1,4 +1,5 @@
 #include "clients/console/metrics.hpp"
+#include "lock/types.hpp"
 
 #include <fmt/format.h>
 
@@ -17,10 +18,6 @@ using prometheus::ClientMetric;
 using prometheus::MetricFamily;
 using prometheus::MetricType;
 using json = nlohmann::json;
-
-constexpr std::array<const char*, 13> kStates = {
-    "idle",     "armed",  "first_passage", "returning", "pulse1", "pulse2", "coasting",
-    "catching", "locked", "lost",          "resting",   "fault",  "damping"};
 
 // The families in the order they are first added, each filled across cavities.
 class Families {
@@ -95,7 +92,9 @@ std::vector<MetricFamily> cavity_metrics(const Model& m, Clock::time_point now) 
     f.add("guidelock_rt_alive", "1 while the daemon's RT loop runs (its heartbeat advances)", G,
           cav, flag(s, "rt_alive"));
     const std::string state = text(s, "state");
-    for (const char* st : kStates) {
+    // Every state the control core has (lock::State, in its order), one of them 1.
+    for (int k = 0; k <= static_cast<int>(lock::State::kDamping); ++k) {
+      const std::string st(lock::to_string(static_cast<lock::State>(k)));
       f.add("guidelock_state", "the controller's state (1 for the current one)", G,
             with("state", st), state == st ? 1 : 0);
     }

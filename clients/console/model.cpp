@@ -89,12 +89,21 @@ void Model::ingest_telemetry(const gl_msg_Telemetry& t, std::int64_t written_ns,
   ++c->batches;
   c->telemetry_rx = now;
   c->newest_written_ns = std::max(c->newest_written_ns, written_ns);
+  // The extremes of each frame's window, when the batch carries them whole.
+  const auto extreme = [n](const auto& seq, std::uint32_t i) {
+    return seq._length >= n ? seq._buffer[i] : TraceSample::kNone;
+  };
   for (std::uint32_t i = 0; i < n; ++i) {
     const std::uint8_t state = i < t.state._length ? t.state._buffer[i] : 0;
-    if (c->trace.append(TraceSample{t.t0_s + t.dt_s * i, t.pdh_V._buffer[i], t.trans_V._buffer[i],
-                                    t.out_V._buffer[i], state})) {
-      ++c->trace_epoch;
-    }
+    TraceSample s{t.t0_s + t.dt_s * i, t.pdh_V._buffer[i], t.trans_V._buffer[i], t.out_V._buffer[i],
+                  state};
+    s.pdh_min = extreme(t.pdh_min_V, i);
+    s.pdh_max = extreme(t.pdh_max_V, i);
+    s.trans_min = extreme(t.trans_min_V, i);
+    s.trans_max = extreme(t.trans_max_V, i);
+    s.out_min = extreme(t.out_min_V, i);
+    s.out_max = extreme(t.out_max_V, i);
+    if (c->trace.append(s)) ++c->trace_epoch;
   }
   c->samples += n;
 }
@@ -134,6 +143,14 @@ Liveness Model::liveness(const Cavity& c, Clock::time_point now) const {
   if (!c.rt_alive) return Liveness::kStalled;
   if (!c.telemetry_rx || age(*c.telemetry_rx) > options_.stalled_s) return Liveness::kStalled;
   return Liveness::kAlive;
+}
+
+void Model::ingest_snapshot_list(const gl_msg_SnapshotList& l, Clock::time_point now) {
+  Cavity* c = find_or_add(l.cavity, now);
+  if (c == nullptr) return;
+  c->seen = now;
+  c->snapshots_listed = l.items._length;
+  c->newest_snapshot = l.items._length > 0 ? l.items._buffer[l.items._length - 1].id : "";
 }
 
 }  // namespace gl::console

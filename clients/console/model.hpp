@@ -59,6 +59,13 @@ struct Cavity {
   std::uint64_t batches_lost = 0;  // sequence gaps within one daemon run
   std::optional<std::uint64_t> last_seq;
   std::uint64_t samples = 0;
+  // Snapshots: the daemon's newest (SnapshotList), and the one fetched and reduced for the page
+  // (snapshot_view(); null before one), with what became of the latest fetch.
+  std::string newest_snapshot;
+  std::uint64_t snapshots_listed = 0;
+  std::string fetched_snapshot;  // the id last fetched (or tried)
+  nlohmann::json snapshot;
+  std::uint64_t snapshot_version = 0;
 };
 
 class Model {
@@ -74,6 +81,7 @@ class Model {
   void ingest_telemetry(const gl_msg_Telemetry& t, std::int64_t written_ns, Clock::time_point now);
   void ingest_event(const gl_msg_LockEvent& e, Clock::time_point now);
   void ingest_parameters(const gl_msg_Parameters& p, Clock::time_point now);
+  void ingest_snapshot_list(const gl_msg_SnapshotList& l, Clock::time_point now);
 
   // The cavity, or nullptr when it is not followed (not in --cavity, or over max_cavities).
   Cavity* find(std::string_view name);

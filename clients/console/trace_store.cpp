@@ -70,18 +70,21 @@ void TraceStore::envelope(std::int64_t k0, std::int64_t k1, double w_s,
     const std::int64_t k = bucket_of(s.t_s, w_s);
     if (k < k0) continue;
     if (k >= k1) break;
+    const auto lo = [](float extreme, float mean) { return std::isnan(extreme) ? mean : extreme; };
+    const float p0 = lo(s.pdh_min, s.pdh_V), p1 = lo(s.pdh_max, s.pdh_V);
+    const float t0 = lo(s.trans_min, s.trans_V), t1 = lo(s.trans_max, s.trans_V);
+    const float o0 = lo(s.out_min, s.out_V), o1 = lo(s.out_max, s.out_V);
     if (out.size() == first || out.back().k != k) {
-      out.push_back(
-          Bucket{k, s.t_s, s.pdh_V, s.pdh_V, s.trans_V, s.trans_V, s.out_V, s.out_V, s.state});
+      out.push_back(Bucket{k, s.t_s, p0, p1, t0, t1, o0, o1, s.state});
       continue;
     }
     Bucket& b = out.back();
-    b.pdh_min = std::min(b.pdh_min, s.pdh_V);
-    b.pdh_max = std::max(b.pdh_max, s.pdh_V);
-    b.trans_min = std::min(b.trans_min, s.trans_V);
-    b.trans_max = std::max(b.trans_max, s.trans_V);
-    b.out_min = std::min(b.out_min, s.out_V);
-    b.out_max = std::max(b.out_max, s.out_V);
+    b.pdh_min = std::min(b.pdh_min, p0);
+    b.pdh_max = std::max(b.pdh_max, p1);
+    b.trans_min = std::min(b.trans_min, t0);
+    b.trans_max = std::max(b.trans_max, t1);
+    b.out_min = std::min(b.out_min, o0);
+    b.out_max = std::max(b.out_max, o1);
     b.state = s.state;
   }
 }

@@ -1,7 +1,8 @@
-// The console's memory of one cavity's telemetry: the last `capacity` samples (30 s at 10 kHz by
+// The console's memory of one cavity's telemetry: the last `capacity` frames (30 s at 10 kHz by
 // default), and min/max envelopes of them over buckets of any width, so that a plot decimated to
-// its pixels still shows every sample's extremes (a 20 us pulse in a 30 s span is one pixel
-// column tall, not gone). Pure: no threads, clocks or I/O.
+// its pixels still shows every sample's extremes: each frame carries the extremes of the 200 kHz
+// samples of its window, so a 20 us pulse in a 30 s span is one pixel column tall, not gone. Pure:
+// no threads, clocks or I/O.
 #pragma once
 
 #include <cstddef>
@@ -11,12 +12,18 @@
 
 namespace gl::console {
 
+// One telemetry frame: the means over its window and, when the daemon sent them, the window's
+// extremes (NaN: not sent, the mean stands for both), which the envelopes are made of.
 struct TraceSample {
   double t_s;  // controller time
   float pdh_V;
   float trans_V;
   float out_V;
   std::uint8_t state;  // lock::State
+  float pdh_min = kNone, pdh_max = kNone;
+  float trans_min = kNone, trans_max = kNone;
+  float out_min = kNone, out_max = kNone;
+  static constexpr float kNone = __builtin_nanf("");
 };
 
 // The extremes of the samples in one bucket [k w, (k + 1) w).

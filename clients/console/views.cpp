@@ -1,7 +1,9 @@
 #include "clients/console/views.hpp"
+#include "clients/messages_json.hpp"
 
 #include <fmt/format.h>
 
+#include <algorithm>
 #include <cmath>
 #include <vector>
 
@@ -166,6 +168,10 @@ std::string tick_message(const Model& m, View& v, Clock::time_point now, std::in
       head["params"] = c.params;
       s.params_version = c.params_version;
     }
+    if (c.snapshot_version != s.snapshot_version && !c.snapshot.is_null()) {
+      head["snapshot"] = c.snapshot;
+      s.snapshot_version = c.snapshot_version;
+    }
     // New attempt records (those that fell out of the bounded list are gone).
     const std::uint64_t oldest = c.events_seen - c.events.size();
     if (s.next_event < oldest) s.next_event = oldest;
@@ -224,6 +230,82 @@ std::string range_message(const Model& m, const RangeRequest& r) {
                  r.t1_s, w);
   append_buckets(out, buckets);
   out += '}';
+  return out;
+}
+
+json snapshot_view(const snapshot::Snapshot& s, int columns) {
+  const std::size_t n = s.size();
+  const std::size_t cols = std::max<std::size_t>(1, std::min<std::size_t>(n, std::max(columns, 1)));
+  const double ms_per_sample = 1e3 / s.sample_rate_hz;
+  const auto t_ms = [&](std::size_t i) {
+    return static_cast<double>(s.first_sample + static_cast<std::int64_t>(i) - s.trigger_sample) *
+           ms_per_sample;
+  };
+  json t = json::array();
+  json ch[6] = {json::array(), json::array(), json::array(),
+                json::array(), json::array(), json::array()};
+  const std::vector<float>* data[3] = {&s.pdh_V, &s.trans_V, &s.out_V};
+  json marks = {{"force_edge", json::array()},
+                {"crossing", json::array()},
+                {"servo_on", json::array()},
+                {"record", json::array()}};
+  const std::pair<const char*, std::uint8_t> kinds[] = {{"force_edge", lock::mark::kForceEdge},
+                                                        {"crossing", lock::mark::kCrossing},
+                                                        {"servo_on", lock::mark::kServoOn},
+                                                        {"record", lock::mark::kRecord}};
+  for (std::size_t c = 0; c < cols && n > 0; ++c) {
+    const std::size_t i0 = c * n / cols, i1 = std::max(i0 + 1, (c + 1) * n / cols);
+    t.push_back(t_ms(i0));
+    for (int k = 0; k < 3; ++k) {
+      float lo = (*data[k])[i0], hi = lo;
+      for (std::size_t i = i0; i < i1 && i < n; ++i) {
+        lo = std::min(lo, (*data[k])[i]);
+        hi = std::max(hi, (*data[k])[i]);
+      }
+      ch[2 * k].push_back(lo);
+      ch[2 * k + 1].push_back(hi);
+    }
+    std::uint8_t seen = 0;
+    for (std::size_t i = i0; i < i1 && i < n; ++i) seen |= s.marks[i];
+    for (const auto& [name, bit] : kinds) {
+      if (seen & bit) {
+        // The first such sample of the column, to the sample.
+        for (std::size_t i = i0; i < i1 && i < n; ++i) {
+          if (s.marks[i] & bit) {
+            marks[name].push_back(t_ms(i));
+            break;
+          }
+        }
+      }
+    }
+  }
+  json out = {{"id", s.id},
+              {"trigger", std::string(snapshot::to_string(s.trigger))},
+              {"note", s.note},
+              {"samples", n},
+              {"rate_hz", s.sample_rate_hz},
+              {"created_utc", s.created_utc},
+              {"t_ms", std::move(t)},
+              {"pdh_min", std::move(ch[0])},
+              {"pdh_max", std::move(ch[1])},
+              {"trans_min", std::move(ch[2])},
+              {"trans_max", std::move(ch[3])},
+              {"out_min", std::move(ch[4])},
+              {"out_max", std::move(ch[5])},
+              {"marks", std::move(marks)}};
+  if (s.record) {
+    const lock::AttemptRecord& r = *s.record;
+    out["record"] = {{"attempt", r.attempt},
+                     {"strategy", std::string(lock::to_string(r.strategy))},
+                     {"outcome", std::string(lock::to_string(r.outcome))},
+                     {"reason", std::string(lock::to_string(r.reason))},
+                     {"v1_m_s", client::json_number(r.v1_m_s)},
+                     {"v2_m_s", client::json_number(r.v2_m_s)},
+                     {"tau1_s", client::json_number(r.tau1_s)},
+                     {"tau2_s", client::json_number(r.tau2_s)},
+                     {"tau3_s", client::json_number(r.tau3_s)},
+                     {"vd_m_s", client::json_number(r.vd_m_s)}};
+  }
   return out;
 }
 

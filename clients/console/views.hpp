@@ -11,7 +11,8 @@
 //                           when they changed, new attempt records, and the trace buckets
 //                           completed since the last tick ("trace": {"w_s", "reset", "t",
 //                           "pdh_min", "pdh_max", "trans_min", "trans_max", "out_min",
-//                           "out_max", "state"})
+//                           "out_max", "state"}), and the newest snapshot when it changed
+//                           ("snapshot": snapshot_view(), or {"id", "error"})
 //   {"type": "range", "id": N, ...}   the answer to a range request
 //   {"type": "ack", ...}    a command's answer (commands go over HTTP POST /api/command)
 // Anything else from the page, or a value out of its range, closes that page's connection with
@@ -25,6 +26,7 @@
 #include <string_view>
 
 #include "clients/console/model.hpp"
+#include "snapshot/snapshot.hpp"
 
 namespace gl::console {
 
@@ -48,7 +50,7 @@ struct View {
     double w_s = 0;
     std::int64_t next_k = 0;  // the first bucket not yet sent
     std::uint64_t epoch = 0;
-    std::uint64_t status_version = 0, params_version = 0;
+    std::uint64_t status_version = 0, params_version = 0, snapshot_version = 0;
     std::uint64_t next_event = 0;  // the sequence number of the first record not yet sent
   };
   std::map<std::string, Stream, std::less<>> streams;
@@ -68,5 +70,11 @@ std::string tick_message(const Model& m, View& v, Clock::time_point now, std::in
 
 // The answer to a range request (model locked by the caller).
 std::string range_message(const Model& m, const RangeRequest& r);
+
+// A snapshot as the page draws it (a tick's "snapshot"): its id, trigger, note and attempt
+// record, the three channels reduced to `columns` min/max pairs ("t_ms" from the event, the
+// column's first sample), and the controller's marks as times ("marks": {"force_edge",
+// "crossing", "servo_on", "record"}, each at most one per column).
+nlohmann::json snapshot_view(const snapshot::Snapshot& s, int columns);
 
 }  // namespace gl::console

@@ -138,6 +138,11 @@ try {
   await until("a row in the attempts table", async () =>
     (await page.$$eval(`.tile[data-cavity="${cavity}"] .attempts tbody tr`, (r) => r.length)) > 0, 10000);
   await until("a point in the v_d scatter", async () => (await stat())?.points > 0, 10000);
+  // The locking attempt's full-rate snapshot, fetched by the console and drawn beside the traces.
+  const snap = await until("the page showing the newest snapshot", async () => (await stat())?.snapshot, 20000);
+  const snapText = await page.$eval(`.tile[data-cavity="${cavity}"] .snapshot`, (e) => (e.hidden ? "" : e.textContent));
+  check(/-attempt-a\d+/.test(snap || "") && snapText.includes(snap) && !/could not be fetched/.test(snapText),
+    `the newest snapshot is shown beside the traces (${snap}: ${snapText.slice(0, 120)})`);
 
   if (bench) {
     // The goals, with one page on 10 kHz telemetry.

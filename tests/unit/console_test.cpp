@@ -331,6 +331,77 @@ TEST(PageMessages, TickCarriesStatusOnceAndEachRecordOnce) {
   EXPECT_EQ(j["cavities"][0]["liveness"], "stalled");  // Status, but no Telemetry yet
 }
 
+// The daemon's frames carry the extremes of their windows: a pulse the frame means smooth away
+// is in the envelope all the same.
+TEST(TraceStore, TheEnvelopeIsMadeOfTheFramesExtremesWhenTheyAreSent) {
+  TraceStore s(1000);
+  for (int i = 0; i < 100; ++i) {
+    TraceSample f = sample(i * 1e-4, 0.1F);
+    f.out_V = 0.0F;
+    f.out_min = 0.0F;
+    f.out_max = i == 42 ? 3.0F : 0.0F;  // one 5 us sample at 3 V: a mean of 0.15 V
+    if (i == 42) f.out_V = 0.15F;
+    s.append(f);
+  }
+  std::vector<Bucket> b;
+  s.envelope(0, 1, 1.0, b);  // everything in one bucket
+  ASSERT_EQ(b.size(), 1U);
+  EXPECT_EQ(b[0].out_max, 3.0F);
+  EXPECT_EQ(b[0].out_min, 0.0F);
+  EXPECT_EQ(b[0].pdh_max, 0.1F) << "a frame without extremes stands for them with its mean";
+}
+
+gl::snapshot::Snapshot snapshot_with_pulse() {
+  gl::snapshot::Snapshot s;
+  s.id = "c-20261221T000000.000Z-attempt-a2";
+  s.trigger = gl::snapshot::Trigger::kAttempt;
+  s.note = "attempt 2 aborted (catch_failed)";
+  s.sample_rate_hz = 200000.0;
+  s.first_sample = 1000;
+  s.trigger_sample = 1000 + 8000;
+  for (int i = 0; i < 10000; ++i) {
+    s.pdh_V.push_back(0.0F);
+    s.trans_V.push_back(0.5F);
+    s.out_V.push_back(i == 4321 ? 2.0F : 0.0F);
+    s.state.push_back(0);
+    s.marks.push_back(i == 4321 ? gl::lock::mark::kForceEdge : 0);
+    s.safe.push_back(0);
+  }
+  gl::lock::AttemptRecord r;
+  r.attempt = 2;
+  r.outcome = gl::lock::Outcome::kAborted;
+  s.record = r;
+  return s;
+}
+
+// The page's view of a snapshot: every column's extremes (the one-sample pulse in one of 100
+// columns), the marks at their sample's time from the event, the record.
+TEST(SnapshotView, KeepsEverySamplesExtremesAndTheMarksToTheSample) {
+  const json v = snapshot_view(snapshot_with_pulse(), 100);
+  ASSERT_EQ(v["t_ms"].size(), 100U);
+  EXPECT_DOUBLE_EQ(v["t_ms"][0].get<double>(), -8000 / 200.0);  // -40 ms
+  int with_pulse = 0;
+  for (std::size_t c = 0; c < 100; ++c) with_pulse += v["out_max"][c].get<double>() == 2.0;
+  EXPECT_EQ(with_pulse, 1);
+  ASSERT_EQ(v["marks"]["force_edge"].size(), 1U);
+  EXPECT_DOUBLE_EQ(v["marks"]["force_edge"][0].get<double>(), (4321 - 8000) / 200.0);
+  EXPECT_EQ(v["record"]["attempt"], 2);
+  EXPECT_EQ(v["record"]["outcome"], "aborted");
+}
+
+TEST(PageMessages, TickCarriesANewSnapshotOnce) {
+  Model m(ModelOptions{});
+  View v;
+  const auto now = Clock::now();
+  m.ingest_status(status_of("c", "armed", 1), now);
+  m.find("c")->snapshot = snapshot_view(snapshot_with_pulse(), 50);
+  ++m.find("c")->snapshot_version;
+  json j = json::parse(tick_message(m, v, now, 0));
+  EXPECT_EQ(j["cavities"][0]["snapshot"]["id"], "c-20261221T000000.000Z-attempt-a2");
+  j = json::parse(tick_message(m, v, now, 0));
+  EXPECT_FALSE(j["cavities"][0].contains("snapshot"));
+}
+
 // Strings from DDS are bytes: a cut in the middle of a UTF-8 character (or a peer's garbage)
 // must still give the page valid JSON, not an exception.
 TEST(PageMessages, InvalidUtf8FromAPeerStillGivesValidJson) {

@@ -356,6 +356,7 @@ function onTick(m) {
     showLiveness(tile, c);
     if (c.events) addEvents(tile, c.events);
     if (c.trace) appendTrace(tile, c.trace);
+    if (c.snapshot) showSnapshot(tile, c.snapshot);
     if (c.written_ms > tile.newestWritten && c.trace && c.trace.t.length > 0) {
       tile.newestWritten = c.written_ms;
     }
@@ -392,6 +393,74 @@ function show(tile, d) {
   tile.shown = d;
   CHANNELS.forEach((ch, i) => {
     tile.charts[i].setData([d.t, d[ch.key + "_max"], d[ch.key + "_min"]], false);
+  });
+}
+
+// The newest full-rate snapshot (a tick's "snapshot"): the three channels as min/max bands
+// against the time from the event, the controller's marks as vertical lines.
+const MARKS = [
+  { key: "force_edge", colour: "#d62728", dash: [] },
+  { key: "crossing", colour: "#1f77b4", dash: [4, 3] },
+  { key: "servo_on", colour: "#2ca02c", dash: [] },
+  { key: "record", colour: "#000000", dash: [2, 3] },
+];
+
+function drawMarks(u, snap) {
+  const ctx = u.ctx;
+  ctx.save();
+  ctx.lineWidth = Math.max(1, devicePixelRatio);
+  for (const m of MARKS) {
+    ctx.strokeStyle = m.colour;
+    ctx.setLineDash(m.dash.map((d) => d * devicePixelRatio));
+    for (const t of snap.marks[m.key] || []) {
+      const x = u.valToPos(t, "x", true);
+      if (x < u.bbox.left || x > u.bbox.left + u.bbox.width) continue;
+      ctx.beginPath();
+      ctx.moveTo(x, u.bbox.top);
+      ctx.lineTo(x, u.bbox.top + u.bbox.height);
+      ctx.stroke();
+    }
+  }
+  ctx.restore();
+}
+
+function showSnapshot(tile, snap) {
+  const box = tile.node.querySelector(".snapshot");
+  box.hidden = false;
+  box.querySelector(".snapid").textContent = snap.id;
+  const note = box.querySelector(".snapnote");
+  stats.cavities[tile.name].snapshot = snap.id;
+  if (snap.error) {
+    note.textContent = "could not be fetched: " + snap.error;
+    note.classList.add("error");
+    return;
+  }
+  note.classList.remove("error");
+  const r = snap.record;
+  note.textContent = `${snap.trigger}: ${snap.note} | ${snap.samples} samples at ${fmt(snap.rate_hz / 1e3, 3)} kHz` +
+    (r ? ` | v1 ${fmt(um(r.v1_m_s))} v2 ${fmt(um(r.v2_m_s))} um/s, tau1 ${fmt(ms(r.tau1_s))} tau2 ${fmt(ms(r.tau2_s))} tau3 ${fmt(ms(r.tau3_s))} ms, vd ${fmt(um(r.vd_m_s))} um/s` : "") +
+    " | red: force edges, blue: PDH crossings, green: servo on, black: attempt end";
+  const plots = box.querySelector(".snapplots");
+  tile.snap = snap;
+  if (!tile.snapCharts) {
+    tile.snapCharts = CHANNELS.map((ch) => new uPlot({
+      width: plotWidth(),
+      height: 110,
+      legend: { show: false },
+      cursor: { sync: { key: "gl-snap-" + tile.name } },
+      scales: { x: { time: false } },
+      axes: [{ label: "time from the event [ms]", size: 36 }, { label: ch.label, size: 70 }],
+      series: [
+        { label: "t [ms]" },
+        { label: "max", stroke: ch.colour, width: 1, points: { show: false } },
+        { label: "min", stroke: ch.colour, width: 1, points: { show: false } },
+      ],
+      bands: [{ series: [1, 2], fill: ch.colour + "55" }],
+      hooks: { draw: [(u) => { if (tile.snap && !tile.snap.error) drawMarks(u, tile.snap); }] },
+    }, [[], [], []], plots));
+  }
+  CHANNELS.forEach((ch, i) => {
+    tile.snapCharts[i].setData([snap.t_ms, snap[ch.key + "_max"], snap[ch.key + "_min"]]);
   });
 }
 
