@@ -61,7 +61,7 @@ TEST(TrialSeed, DistinctForNeighbouringIndicesAndBases) {
 }
 
 TEST(Campaign, ResultDoesNotDependOnThreadCount) {
-  const DecelOptions o{lock::Strategy::kGuided2, 0.1, 20.0};
+  const DecelOptions o{lock::Strategy::kGuided2, 0.1, 20.0, {}};
   const auto one = decel_campaign(default_setup(), o, 4, 1);
   const auto two = decel_campaign(default_setup(), o, 4, 2);
   ASSERT_EQ(one.size(), two.size());
@@ -77,7 +77,8 @@ TEST(Campaign, ResultDoesNotDependOnThreadCount) {
 TEST(Decel, TruthAgreesWithTheDaemonsMeasurementAtTheTerminalPassage) {
   // The truth is read at the simulator's own crossing: the daemon's estimate must agree with
   // it to the estimator's accuracy (its calibration sweep), so the clocks line up.
-  const auto trials = decel_campaign(default_setup(), {lock::Strategy::kGuided2, 0.3, 20.0}, 4, 0);
+  const auto trials =
+      decel_campaign(default_setup(), {lock::Strategy::kGuided2, 0.3, 20.0, {}}, 4, 0);
   for (const auto& t : trials) {
     ASSERT_TRUE(t.measured) << "seed " << t.seed;
     ASSERT_TRUE(std::isfinite(t.vd_true_m_s)) << "seed " << t.seed;
@@ -101,7 +102,7 @@ TEST(Decel, Guided2ReturnsNearMinusDWhenTheEstimatorIsNearlyExact) {
   so.fit_v_max_m_s = 8e-6;
   const StudySetup setup = make_setup(cavity, so);
   const double d = 0.3;
-  const auto trials = decel_campaign(setup, {lock::Strategy::kGuided2, d, 30.0}, 8, 0);
+  const auto trials = decel_campaign(setup, {lock::Strategy::kGuided2, d, 30.0, {}}, 8, 0);
   std::vector<double> ratios;
   double worst_over = 0.0, worst_under = 0.0;
   for (const auto& t : trials) {
@@ -125,9 +126,10 @@ TEST(Decel, Guided2ReturnsNearMinusDWhenTheEstimatorIsNearlyExact) {
 
 TEST(Lock, NoneSucceedsFarLessOftenThanGuided2) {
   const std::size_t n = 12;
-  const auto none = summarize(lock_campaign(default_setup(), {lock::Strategy::kNone, 0.1, 120}, n));
+  const auto none =
+      summarize(lock_campaign(default_setup(), {lock::Strategy::kNone, 0.1, 120, {}}, n));
   const auto g2 =
-      summarize(lock_campaign(default_setup(), {lock::Strategy::kGuided2, 0.1, 120}, n));
+      summarize(lock_campaign(default_setup(), {lock::Strategy::kGuided2, 0.1, 120, {}}, n));
   ASSERT_EQ(none.locks, n) << "seed " << kSeed;
   ASSERT_EQ(g2.locks, n) << "seed " << kSeed;
   // Capture probability of plain acquisition (see the top of the file), plus three binomial

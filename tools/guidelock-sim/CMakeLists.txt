@@ -15,10 +15,11 @@ add_library(gl_studies
   montecarlo.cpp
   robustness.cpp
   output.cpp
+  plot_snapshot.cpp
 )
 target_include_directories(gl_studies PUBLIC ${PROJECT_SOURCE_DIR})
 # gl_daemon: the campaigns configure the controller as guidelockd does (derive_from_backend).
-target_link_libraries(gl_studies PUBLIC gl_sim gl_lock gl_rt gl_config gl_version gl_daemon CLI11::CLI11
+target_link_libraries(gl_studies PUBLIC gl_sim gl_lock gl_rt gl_snapshot gl_config gl_version gl_daemon CLI11::CLI11
                                         nlohmann_json::nlohmann_json fmt::fmt Threads::Threads)
 
 add_executable(guidelock-sim main.cpp)

@@ -5,11 +5,13 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <optional>
 #include <stdexcept>
 #include <utility>
 
 #include <fmt/format.h>
 
+#include "config/version.hpp"
 #include "daemon/config.hpp"
 #include "rt/loop.hpp"
 #include "rt/sim/sim_backend.hpp"
@@ -119,6 +121,84 @@ std::int64_t max_blocks(const StudySetup& s, double max_time_s) {
       std::ceil(max_time_s * s.controller.options.sample_rate_hz / s.loop.block_size));
 }
 
+// A trial's snapshots (StudySnapshots): the loop's history, a taker fed with the trial's
+// records, and the blocks run after the trial's end until the last window is complete.
+class TrialSnapshots {
+ public:
+  // The loop options the trial's loop must be built with (history on when snapshots are).
+  static rt::LoopOptions loop_options(const StudySetup& s, const StudySnapshots& o) {
+    rt::LoopOptions lo = s.loop;
+    if (!o.dir.empty()) {
+      lo.history_samples =
+          snapshot::history_samples(taker_options(o, ""), s.controller.options.sample_rate_hz);
+    }
+    return lo;
+  }
+
+  TrialSnapshots(const StudySetup& s, const StudySnapshots& o, rt::Loop& loop,
+                 lock::Strategy strategy, std::uint64_t seed)
+      : loop_(loop) {
+    if (o.dir.empty()) return;
+    taker_.emplace(loop.history(), s.controller.options.sample_rate_hz,
+                   taker_options(o, fmt::format("{}-seed{}", lock::to_string(strategy), seed)));
+    context_.cavity = "sim";
+    context_.backend = "sim";
+    context_.version = version_line("guidelock-sim");
+    context_.source = "guidelock-sim";
+    context_.param_revision = s.controller.revision;
+    for (const auto& p : lock::controller_params())
+      context_.parameters.push_back({fmt::format("lock.{}", p.key),
+                                     get_param(s.controller.options, p), std::string(p.unit),
+                                     "study"});
+    for (const auto& p : lock::servo_params())
+      context_.parameters.push_back({fmt::format("servo.{}", p.key),
+                                     get_param(s.controller.servo.options, p), std::string(p.unit),
+                                     "study"});
+  }
+
+  void on_record(const lock::AttemptRecord& r) {
+    if (!taker_) return;
+    if (auto e = taker_->event_for(r)) {
+      e->context = context_;
+      taker_->add(std::move(*e));
+    }
+  }
+  void poll() {
+    if (taker_) check(taker_->poll());
+  }
+  // After the trial: the blocks that complete the last windows (the results are taken already).
+  void finish() {
+    if (!taker_) return;
+    for (int i = 0; i < 100000 && taker_->pending() > 0; ++i) {
+      if (loop_.run_blocks(kChunkBlocks) == 0) break;
+      poll();
+    }
+  }
+
+ private:
+  static snapshot::TakerOptions taker_options(const StudySnapshots& o, std::string prefix) {
+    snapshot::TakerOptions t;
+    t.attempts = o.which;
+    t.lock_loss = false;
+    t.fault = false;
+    t.store.dir = o.dir;
+    t.store.max_files = 1000000;
+    t.store.max_bytes = std::int64_t{1} << 40;
+    t.store.remove_parts = false;  // the other trials write there at the same time
+    t.id_prefix = std::move(prefix);
+    return t;
+  }
+  static void check(const std::vector<snapshot::Done>& done) {
+    for (const auto& d : done) {
+      if (!d.ok) throw std::runtime_error("snapshot " + d.id + ": " + d.error);
+    }
+  }
+
+  rt::Loop& loop_;
+  std::optional<snapshot::Taker> taker_;
+  snapshot::Context context_;
+};
+
 }  // namespace
 
 StudySetup make_setup(const sim::CavityOptions& cavity, const SetupOptions& options) {
@@ -188,7 +268,8 @@ DecelTrial run_decel_trial(const StudySetup& setup, const DecelOptions& options,
   TruthCrossings truth(setup.cavity.wavelength_m / 8.0, 1.0 / fs);
   backend.set_step_observer(
       [&truth](const sim::Truth& t, const rt::AdcFrame&, std::int16_t) { truth.observe(t); });
-  rt::Loop loop(setup.loop, setup.controller, backend);
+  rt::Loop loop(TrialSnapshots::loop_options(setup, options.snapshots), setup.controller, backend);
+  TrialSnapshots snapshots(setup, options.snapshots, loop, options.strategy, seed);
   arm(loop, options.strategy, options.ratio, lock::Mode::kDecel);
 
   const std::int64_t limit = max_blocks(setup, options.max_time_s);
@@ -196,7 +277,9 @@ DecelTrial run_decel_trial(const StudySetup& setup, const DecelOptions& options,
   lock::AttemptRecord r;
   while (!out.measured && blocks < limit) {
     blocks += loop.run_blocks(std::min(kChunkBlocks, limit - blocks));
+    snapshots.poll();
     while (!out.measured && loop.rings().records.pop_outside_rt(r)) {
+      snapshots.on_record(r);
       if (r.outcome == lock::Outcome::kDeclined) {
         ++out.declined[static_cast<std::size_t>(r.reason)];
         continue;
@@ -211,7 +294,10 @@ DecelTrial run_decel_trial(const StudySetup& setup, const DecelOptions& options,
     }
   }
   out.sim_time_s = static_cast<double>(blocks * setup.loop.block_size) / fs;
-  if (!out.measured) return out;
+  if (!out.measured) {
+    snapshots.finish();
+    return out;
+  }
 
   // Truth at the measured attempt's passages (see TruthCrossings for the clock).
   const lock::AttemptRecord& m = out.record;
@@ -235,6 +321,7 @@ DecelTrial run_decel_trial(const StudySetup& setup, const DecelOptions& options,
         (c2->own_impulse - c1->own_impulse) * fs / (c2->t_sample - c1->t_sample);
     out.a0_true_m_s2 = mean_own * dir2;  // positive along the departure from the 2nd passage
   }
+  snapshots.finish();  // after the truth: its crossings are the trial's, not these blocks'
   return out;
 }
 
@@ -276,7 +363,8 @@ LockTrial run_lock_trial(const StudySetup& setup, const LockOptions& options, st
   LockTrial out;
   out.seed = seed;
   rt::SimBackend backend(setup.cavity, seed);
-  rt::Loop loop(setup.loop, setup.controller, backend);
+  rt::Loop loop(TrialSnapshots::loop_options(setup, options.snapshots), setup.controller, backend);
+  TrialSnapshots snapshots(setup, options.snapshots, loop, options.strategy, seed);
   arm(loop, options.strategy, options.ratio, lock::Mode::kLock);
   const double fs = setup.controller.options.sample_rate_hz;
   const std::int64_t limit = max_blocks(setup, options.max_time_s);
@@ -284,7 +372,9 @@ LockTrial run_lock_trial(const StudySetup& setup, const LockOptions& options, st
   lock::AttemptRecord r;
   while (!out.locked && blocks < limit) {
     blocks += loop.run_blocks(std::min(kChunkBlocks, limit - blocks));
+    snapshots.poll();
     while (!out.locked && loop.rings().records.pop_outside_rt(r)) {
+      snapshots.on_record(r);
       if (r.outcome == lock::Outcome::kDeclined) {
         ++out.declined[static_cast<std::size_t>(r.reason)];
         continue;
@@ -302,6 +392,7 @@ LockTrial run_lock_trial(const StudySetup& setup, const LockOptions& options, st
     }
   }
   out.sim_time_s = static_cast<double>(blocks * setup.loop.block_size) / fs;
+  snapshots.finish();
   return out;
 }
 

@@ -39,6 +39,7 @@
 #include "rt/options.hpp"
 #include "sim/cavity_options.hpp"
 #include "sim/velocity_study.hpp"
+#include "snapshot/taker.hpp"
 
 namespace gl::studies {
 
@@ -82,12 +83,22 @@ std::uint64_t trial_seed(std::uint64_t base, std::uint64_t index) noexcept;
 
 using AbortCounts = std::array<std::uint64_t, lock::kAbortReasonCount>;
 
+// Full-rate snapshots of a study's attempts, as guidelockd writes them (snapshot/): one HDF5
+// file per attempt the filter picks, named STRATEGY-seedSEED-attempt-aN.h5 (the trial's seed,
+// as the JSON lists it), the window the daemon's defaults take around the attempt's end. The
+// trial's results do not depend on them.
+struct StudySnapshots {
+  std::string dir;  // empty: none
+  snapshot::AttemptFilter which = snapshot::AttemptFilter::kAll;
+};
+
 // --- the deceleration test (Section 6, mode decel) ------------------------------------------
 
 struct DecelOptions {
   lock::Strategy strategy = lock::Strategy::kGuided2;  // guided1 or guided2
   double ratio = 0.1;                                  // D
   double max_time_s = 60.0;  // simulated time limit of one trial: no measurement -> timeout
+  StudySnapshots snapshots;
 };
 
 struct DecelTrial {
@@ -146,6 +157,7 @@ struct LockOptions {
   lock::Strategy strategy = lock::Strategy::kGuided2;
   double ratio = 0.1;
   double max_time_s = 300.0;  // simulated time limit of one lock: not locked -> timeout
+  StudySnapshots snapshots;
 };
 
 // The method's count: an attempt is a guided-lock sequence started (past the first passage's

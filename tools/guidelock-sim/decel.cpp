@@ -25,6 +25,7 @@ struct DecelArgs {
   int trials = 100;
   std::string strategy = "guided2";
   double max_time_s = 60.0;
+  studies::StudySnapshots snapshots;
 };
 
 using Campaign = StrategyCampaign<studies::DecelTrial>;
@@ -157,6 +158,7 @@ Command add_decel_command(CLI::App& app, const CommonOptions& common) {
       ->capture_default_str();
   add_campaign_options(sub, args->common);
   add_plant_option(sub, args->common);
+  add_snapshot_options(sub, args->snapshots);
 
   auto run = [args, &common]() {
     const auto strategies = parse_strategies(args->strategy);
@@ -165,7 +167,8 @@ Command add_decel_command(CLI::App& app, const CommonOptions& common) {
         strategies, static_cast<std::size_t>(args->trials), args->common, "decel",
         [&](lock::Strategy st, std::uint64_t seed) {
           return studies::run_decel_trial(
-              setup, studies::DecelOptions{st, args->ratio, args->max_time_s}, seed);
+              setup, studies::DecelOptions{st, args->ratio, args->max_time_s, args->snapshots},
+              seed);
         });
     nlohmann::json j;
     j["study"] = "decel";

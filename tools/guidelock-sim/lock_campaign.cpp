@@ -25,6 +25,7 @@ struct LockArgs {
   int locks = 100;
   std::string strategy = "guided2";
   double max_time_s = 300.0;
+  studies::StudySnapshots snapshots;
 };
 
 using Campaign = StrategyCampaign<studies::LockTrial>;
@@ -147,6 +148,7 @@ Command add_lock_command(CLI::App& app, const CommonOptions& common) {
       ->capture_default_str();
   add_campaign_options(sub, args->common);
   add_plant_option(sub, args->common);
+  add_snapshot_options(sub, args->snapshots);
 
   auto run = [args, &common]() {
     const auto strategies = parse_strategies(args->strategy);
@@ -155,7 +157,8 @@ Command add_lock_command(CLI::App& app, const CommonOptions& common) {
         strategies, static_cast<std::size_t>(args->locks), args->common, "lock",
         [&](lock::Strategy st, std::uint64_t seed) {
           return studies::run_lock_trial(
-              setup, studies::LockOptions{st, args->ratio, args->max_time_s}, seed);
+              setup, studies::LockOptions{st, args->ratio, args->max_time_s, args->snapshots},
+              seed);
         });
     nlohmann::json j;
     j["study"] = "lock";

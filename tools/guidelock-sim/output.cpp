@@ -40,6 +40,19 @@ const CLI::Validator& writable_file() {
   return v;
 }
 
+void add_snapshot_options(CLI::App* sub, studies::StudySnapshots& out) {
+  auto* dir = sub->add_option("--snapshots", out.dir,
+                              "write a full-rate HDF5 snapshot of the trials' attempts into this "
+                              "directory (created if missing), as guidelockd does; plot one with "
+                              "plot-snapshot");
+  sub->add_option_function<std::string>(
+         "--which",
+         [&out](const std::string& v) { out.which = *snapshot::parse_attempt_filter(v); },
+         "with --snapshots: all attempts, or only the failed ones (default: all)")
+      ->check(CLI::IsMember({"all", "failed"}))
+      ->needs(dir);
+}
+
 void add_campaign_options(CLI::App* sub, CampaignArgs& args) {
   sub->add_option("--seed", args.seed, "campaign seed (trial i runs with trial_seed(seed, i))")
       ->capture_default_str();

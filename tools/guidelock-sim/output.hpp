@@ -52,6 +52,9 @@ void add_plant_option(CLI::App* sub, CampaignArgs& args);
 // CLI11 check of a --plot path: its file (or else its directory) is writable.
 const CLI::Validator& writable_file();
 
+// --snapshots DIR [--which all|failed]: full-rate snapshots of the trials' attempts (decel, lock).
+void add_snapshot_options(CLI::App* sub, studies::StudySnapshots& out);
+
 // --seed, --json, --plot, --threads, --calibration, --no-progress on `sub`.
 void add_campaign_options(CLI::App* sub, CampaignArgs& args);
 

@@ -106,7 +106,7 @@ Command add_robustness_command(CLI::App& app, const CommonOptions& common) {
           strategies, static_cast<std::size_t>(args->locks), args->common,
           fmt::format("robustness {}", cells[i].name), [&](lock::Strategy st, std::uint64_t seed) {
             return studies::run_lock_trial(
-                setups[i], studies::LockOptions{st, args->ratio, args->max_time_s}, seed);
+                setups[i], studies::LockOptions{st, args->ratio, args->max_time_s, {}}, seed);
           });
       nlohmann::json changes = nlohmann::json::object();
       for (const PlantChange& c : cells[i].changes) {
