@@ -74,3 +74,14 @@ if(GUIDELOCK_BUILD_TESTS)
   set_tests_properties(soak_one_minute PROPERTIES TIMEOUT 300
     ENVIRONMENT "CYCLONEDDS_URI=file://${PROJECT_SOURCE_DIR}/config/cyclonedds-loopback.xml")
 endif()
+
+# snapshot-bench [--seconds S] [--json]: the snapshot goals (RT exec time off and on, a burst
+# of 100 requests, a fetch over DDS).
+add_executable(snapshot-bench snapshot_bench.cpp)
+target_link_libraries(snapshot-bench PRIVATE gl_client nlohmann_json::nlohmann_json)
+target_include_directories(snapshot-bench PRIVATE ${PROJECT_SOURCE_DIR})
+target_compile_definitions(snapshot-bench PRIVATE
+  GL_GUIDELOCKD="$<TARGET_FILE:guidelockd>"
+  GL_GUIDELOCKCTL="$<TARGET_FILE:guidelockctl>"
+  GL_LOOPBACK_XML="${PROJECT_SOURCE_DIR}/config/cyclonedds-loopback.xml")
+add_dependencies(snapshot-bench guidelockd guidelockctl)
