@@ -159,7 +159,8 @@ std::vector<unsigned char> raw_command(const std::string& cavity, const std::str
     b.str(n);
     b.f64(0.2);
   }
-  b.u64(0);  // valid_until_ns
+  b.u64(0);   // valid_until_ns
+  b.str("");  // snapshot
   return b.b;
 }
 
