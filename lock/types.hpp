@@ -116,7 +116,6 @@ inline constexpr std::uint8_t kMeasured = 1 << 1;  // ... and finished measuring
 inline constexpr std::uint8_t kForceEdge = 1 << 2;
 inline constexpr std::uint8_t kServoOn = 1 << 3;  // the servo was engaged
 inline constexpr std::uint8_t kRecord = 1 << 4;   // an attempt (or declined passage) ended
-inline constexpr std::uint8_t kAll = 0x1f;
 }  // namespace mark
 
 // Everything the control core records about one attempt. Times are controller time [s] since

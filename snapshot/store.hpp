@@ -33,8 +33,6 @@ class Store {
   // when it cannot be created or is not a directory.
   explicit Store(StoreOptions options);
 
-  const StoreOptions& options() const noexcept { return options_; }
-
   // Where the file for `id` is written before commit().
   std::string part_path(std::string_view id) const;
   // Moves the finished file into place, then removes the oldest files beyond the bounds.
