@@ -57,12 +57,83 @@ endfunction()
 
 # Libraries, one per folder; each declares its own tests next to it. A subset can be built
 # with -DGUIDELOCK_COMPONENTS="lock;sim" (dependencies first).
-set(GUIDELOCK_COMPONENTS "lock;sim;config;idl;rt;snapshot;daemon;clients;tools;bench" CACHE STRING "Folders to build")
+set(GL_ALL_COMPONENTS "params;lock;sim;config;idl;rt;snapshot;setup;studies;daemon;clients;tools;bench")
+set(GUIDELOCK_COMPONENTS "${GL_ALL_COMPONENTS}" CACHE STRING "Folders to build")
+# A build directory configured before params/, setup/ and studies/ existed cached the old list.
+if(GUIDELOCK_COMPONENTS STREQUAL "lock;sim;config;idl;rt;snapshot;daemon;clients;tools;bench")
+  set(GUIDELOCK_COMPONENTS "${GL_ALL_COMPONENTS}" CACHE STRING "Folders to build" FORCE)
+endif()
 foreach(dir ${GUIDELOCK_COMPONENTS})
   if(EXISTS ${PROJECT_SOURCE_DIR}/${dir}/CMakeLists.txt)
     add_subdirectory(${dir})
   endif()
 endforeach()
+
+# The layering (README, Layout; scripts/folder-graph checks the same on the includes): each
+# library links only the project libraries listed for it, and no program but guidelockd links
+# gl_daemon, directly or through another library. Configuring fails otherwise.
+set(GL_ALLOWED_LINKS
+  "gl_params:"
+  "gl_lock:gl_params"
+  "gl_sim:gl_params"
+  "gl_rt:gl_params,gl_lock,gl_sim"
+  "gl_snapshot:gl_params,gl_lock,gl_rt"
+  "gl_setup:gl_params,gl_lock,gl_sim,gl_rt,gl_snapshot,gl_idl"
+  "gl_studies:gl_params,gl_lock,gl_sim,gl_rt,gl_snapshot,gl_setup,gl_version"
+  "gl_daemon:gl_params,gl_lock,gl_sim,gl_rt,gl_snapshot,gl_setup,gl_idl,gl_version"
+  "gl_client:gl_idl,gl_version"
+  "gl_console_core:gl_client,gl_snapshot,gl_lock"
+  "gl_bridge_emu:gl_rt,gl_sim")
+function(gl_project_links target out)  # the gl_* libraries `target` reaches, transitively
+  set(seen "")
+  set(todo ${target})
+  while(todo)
+    list(POP_FRONT todo t)
+    foreach(prop LINK_LIBRARIES INTERFACE_LINK_LIBRARIES)
+      get_target_property(libs ${t} ${prop})
+      foreach(l IN LISTS libs)
+        if(l MATCHES "^gl_" AND TARGET ${l} AND NOT l IN_LIST seen)
+          list(APPEND seen ${l})
+          list(APPEND todo ${l})
+        endif()
+      endforeach()
+    endforeach()
+  endwhile()
+  set(${out} ${seen} PARENT_SCOPE)
+endfunction()
+foreach(rule IN LISTS GL_ALLOWED_LINKS)
+  string(REPLACE ":" ";" parts "${rule}")
+  list(GET parts 0 lib)
+  set(allowed "")
+  list(LENGTH parts n)
+  if(n GREATER 1)
+    list(GET parts 1 allowed)
+    string(REPLACE "," ";" allowed "${allowed}")
+  endif()
+  if(NOT TARGET ${lib})
+    continue()
+  endif()
+  get_target_property(direct ${lib} LINK_LIBRARIES)
+  foreach(l IN LISTS direct)
+    if(l MATCHES "^gl_" AND NOT l IN_LIST allowed)
+      message(FATAL_ERROR "${lib} links ${l}, which the layering forbids; ${lib} may link: "
+                          "${allowed} (top-level CMakeLists.txt, GL_ALLOWED_LINKS)")
+    endif()
+  endforeach()
+endforeach()
+foreach(program guidelock-sim guidelock-bridge-emu guidelockctl guidelock-console)
+  if(TARGET ${program})
+    gl_project_links(${program} reached)
+    if(gl_daemon IN_LIST reached)
+      message(FATAL_ERROR "${program} links gl_daemon (through: ${reached}); the tools and "
+                          "clients use setup/ and studies/, never daemon/")
+    endif()
+  endif()
+endforeach()
+if(GUIDELOCK_BUILD_TESTS)
+  add_test(NAME folder_graph COMMAND bash ${PROJECT_SOURCE_DIR}/scripts/folder-graph --check
+                                     ${PROJECT_SOURCE_DIR})
+endif()
 
 # Man pages, made from the programs' own --help and --version by help2man (scripts/man-pages),
 # and the bash completion (clients/completion/guidelock.bash), which asks the programs too.

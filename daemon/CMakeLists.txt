@@ -1,33 +1,29 @@
-# daemon/: guidelockd, a thin executable over gl_daemon (start-up, configuration, supervisor,
-# systemd notification), so the pieces are testable without the binary.
+# daemon/: guidelockd, a thin executable over gl_daemon (start-up, supervisor, systemd
+# notification, the DDS side), so the pieces are testable without the binary. The configuration
+# it runs with comes from setup/.
 
 add_library(gl_daemon
   app.cpp
-  config.cpp
   dds_bridge.cpp
   log.cpp
   notify.cpp
-  options.cpp
   snapshots.cpp
   supervisor.cpp
 )
 target_include_directories(gl_daemon PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(gl_daemon PUBLIC gl_rt gl_snapshot gl_config gl_version gl_idl spdlog::spdlog nlohmann_json::nlohmann_json
-                                       tomlplusplus::tomlplusplus)
+target_link_libraries(gl_daemon PUBLIC gl_setup gl_rt gl_snapshot gl_params gl_version gl_idl spdlog::spdlog
+                                       nlohmann_json::nlohmann_json tomlplusplus::tomlplusplus)
 
 add_executable(guidelockd main.cpp)
 target_link_libraries(guidelockd PRIVATE gl_daemon CLI11::CLI11)
 install(TARGETS guidelockd RUNTIME DESTINATION ${CMAKE_INSTALL_SBINDIR})
 
 gl_add_test(NAME daemon_tests
-  SOURCES ${PROJECT_SOURCE_DIR}/tests/unit/daemon_config_test.cpp
+  SOURCES ${PROJECT_SOURCE_DIR}/tests/unit/daemon_app_test.cpp
           ${PROJECT_SOURCE_DIR}/tests/unit/daemon_supervisor_test.cpp
           ${PROJECT_SOURCE_DIR}/tests/unit/daemon_client_table_test.cpp
           ${PROJECT_SOURCE_DIR}/tests/unit/daemon_log_test.cpp
   LIBS gl_daemon)
-if(TARGET daemon_tests)
-  target_compile_definitions(daemon_tests PRIVATE GL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-endif()
 
 # systemd/: the unit and the default configuration, installed with the binary. Every path follows
 # the prefix of the install itself (cmake --install build --prefix P, or CMAKE_INSTALL_PREFIX),

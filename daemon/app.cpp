@@ -14,13 +14,13 @@
 #include <spdlog/spdlog.h>
 #include <nlohmann/json.hpp>
 
-#include "config/toml_config.hpp"
 #include "daemon/dds_bridge.hpp"
 #include "daemon/log.hpp"
 #include "daemon/notify.hpp"
 #include "daemon/snapshots.hpp"
 #include "daemon/supervisor.hpp"
 #include "idl/dds.hpp"
+#include "params/toml_loader.hpp"
 #include "rt/factory.hpp"
 #include "rt/sim/sim_backend.hpp"
 #include "rt/thread_setup.hpp"
@@ -36,7 +36,7 @@ std::string describe(const ConfigErrors& errors) {
   return fmt::format("configuration has {} error(s): {}", errors.size(), join_errors(errors));
 }
 
-SupervisorOptions supervisor_options(const DaemonConfig& c, const CliOptions& cli) {
+SupervisorOptions supervisor_options(const setup::Config& c, const CliOptions& cli) {
   SupervisorOptions s;
   s.cavity = c.daemon.cavity;
   s.ready_cycles = c.daemon.ready_cycles;
@@ -46,7 +46,7 @@ SupervisorOptions supervisor_options(const DaemonConfig& c, const CliOptions& cl
   return s;
 }
 
-rt::Command arm_command(const DaemonConfig& c) {
+rt::Command arm_command(const setup::Config& c) {
   rt::Command cmd;
   cmd.id = 1;
   cmd.kind = rt::CommandKind::kArm;
@@ -74,7 +74,7 @@ ConfigException::ConfigException(ConfigErrors errors)
 namespace {
 
 // What guidelockd refuses that the offline studies (which load the same file) accept.
-void check_daemon_only(const DaemonConfig& c, ConfigErrors& errors) {
+void check_daemon_only(const setup::Config& c, ConfigErrors& errors) {
   if (c.loop.pacing == rt::Pacing::kFreeRun && c.daemon.backend == rt::SimBackend::kName) {
     errors.push_back({"loop.pacing",
                       "freerun runs the loop as fast as the CPU allows (a SCHED_FIFO thread that "
@@ -85,24 +85,24 @@ void check_daemon_only(const DaemonConfig& c, ConfigErrors& errors) {
 
 }  // namespace
 
-DaemonConfig load_daemon_config(const CliOptions& cli) {
-  DaemonConfig c;
+setup::Config load_daemon_config(const CliOptions& cli) {
+  setup::Config c;
   ConfigErrors errors;
-  if (!cli.config_path.empty()) errors = load_config_file(cli.config_path, c);
+  if (!cli.config_path.empty()) errors = setup::load_config_file(cli.config_path, c);
   if (cli.backend) {
-    const auto& s = daemon_string_params()[1];
+    const auto& s = setup::daemon_string_params()[1];
     if (!s.set(c.daemon, *cli.backend)) {
       errors.push_back({"--backend", fmt::format("\"{}\" is not valid; valid values: {}",
                                                  *cli.backend, s.valid)});
     }
   }
-  if (cli.cavity && !daemon_string_params()[0].set(c.daemon, *cli.cavity)) {
+  if (cli.cavity && !setup::daemon_string_params()[0].set(c.daemon, *cli.cavity)) {
     errors.push_back({"--cavity", fmt::format("\"{}\" is not valid; valid values: {}", *cli.cavity,
-                                              daemon_string_params()[0].valid)});
+                                              setup::daemon_string_params()[0].valid)});
   }
   if (cli.arm) c.daemon.arm_on_start = true;
   if (cli.seed) {
-    const auto* p = find_param(daemon_params(), "seed");
+    const auto* p = find_param(setup::daemon_params(), "seed");
     if (auto e = set_param(c.daemon, *p, static_cast<double>(*cli.seed))) {
       errors.push_back({"--seed", e->message});
     }
@@ -115,7 +115,7 @@ DaemonConfig load_daemon_config(const CliOptions& cli) {
   return c;
 }
 
-Runtime build_runtime(DaemonConfig config) {
+Runtime build_runtime(setup::Config config) {
   Runtime r;
   r.config = std::move(config);
   rt::BackendOptions bo;
@@ -129,15 +129,16 @@ Runtime build_runtime(DaemonConfig config) {
     });
   }
   r.backend->configure(r.config.loop.block_size);
-  derive_from_backend(r.config, *r.backend);
+  setup::derive_from_backend(r.config, *r.backend);
   // The full-rate history the snapshots' window needs (none when they are off).
   r.config.loop.history_samples = r.config.daemon.snapshots
                                       ? snapshot::history_samples(snapshot_options(r.config.daemon),
                                                                   r.backend->info().sample_rate_hz)
                                       : 0;
-  ConfigErrors errors = validate_config(r.config, r.backend->info());
+  ConfigErrors errors = setup::validate_config(r.config, r.backend->info());
   if (!errors.empty()) throw ConfigException(std::move(errors));
-  r.loop = std::make_unique<rt::Loop>(r.config.loop, prepare_controller(r.config), *r.backend);
+  r.loop =
+      std::make_unique<rt::Loop>(r.config.loop, setup::prepare_controller(r.config), *r.backend);
   return r;
 }
 
@@ -160,8 +161,8 @@ void start_rt_thread(Runtime& r) {
 }
 
 int check_config(const std::string& path) {
-  DaemonConfig c;
-  ConfigErrors errors = load_config_file(path, c);
+  setup::Config c;
+  ConfigErrors errors = setup::load_config_file(path, c);
   check_daemon_only(c, errors);
   // The security files are independent of the rest: their problems are listed with the others.
   // The backend and servo checks need every section loaded, so they wait for a clean file.
@@ -187,11 +188,11 @@ int check_config(const std::string& path) {
         if (!c.lock_key_given("output_latency_samples")) {
           c.lock.output_latency_samples = rt::required_output_latency(c.loop, info);
         }
-        errors = validate_config(c, info);
+        errors = setup::validate_config(c, info);
       } else {
         backend->configure(c.loop.block_size);
-        derive_from_backend(c, *backend);
-        errors = validate_config(c, backend->info());
+        setup::derive_from_backend(c, *backend);
+        errors = setup::validate_config(c, backend->info());
       }
     } catch (const std::exception& e) {
       errors.push_back({"daemon.backend", e.what()});
@@ -226,7 +227,7 @@ bool stop_requested() noexcept { return g_stop != 0; }
 // running one's latest Status arrives as soon as it is discovered). Found: refuse, naming it.
 // Two daemons started within peer_check of each other can both miss the other; the DDS bridge
 // then reports the second Status writer (DdsBridge::poll) loudly.
-int refuse_if_served(const DaemonConfig& c) {
+int refuse_if_served(const setup::Config& c) {
   if (!(c.daemon.peer_check_s > 0.0)) return 0;
   dds::Participant p(0, c.dds_security);
   std::optional<dds::Reader<gl_msg_Status>> reader;
@@ -268,10 +269,10 @@ int run_daemon(const CliOptions& cli) {
   // Cyclone's own warnings (samples it could not read, ...) into this log, escaped and limited.
   DdsLogSink dds_log;
   // Configuration, the check for another daemon of this cavity, backend, then the loop.
-  DaemonConfig config = load_daemon_config(cli);
+  setup::Config config = load_daemon_config(cli);
   if (const int rc = refuse_if_served(config); rc != 0) return rc;
   Runtime r = build_runtime(std::move(config));
-  const DaemonConfig& c = r.config;
+  const setup::Config& c = r.config;
   spdlog::info(
       "[{}] backend {}, {} samples per block at {:g} Hz, output latency {} samples, "
       "pdh_gain {:g} V/m, trans_max {:g} V",
@@ -365,11 +366,11 @@ int run_daemon(const CliOptions& cli) {
 }
 
 int run_latency_test(const CliOptions& cli, double seconds, bool json) {
-  DaemonConfig config = load_daemon_config(cli);
+  setup::Config config = load_daemon_config(cli);
   config.loop.pacing = rt::Pacing::kRealTime;
   config.daemon.arm_on_start = true;  // the full per-sample path, attempts included
   Runtime r = build_runtime(std::move(config));
-  const DaemonConfig& c = r.config;
+  const setup::Config& c = r.config;
   r.loop->rings().commands.push_to_rt(arm_command(c));
   install_stop_signals();
   start_rt_thread(r);

@@ -10,10 +10,10 @@
 #include <stdexcept>
 #include <string>
 
-#include "daemon/config.hpp"
 #include "rt/backend.hpp"
 #include "rt/loop.hpp"
 #include "rt/rt_thread.hpp"
+#include "setup/config.hpp"
 
 namespace gl::daemon {
 
@@ -38,14 +38,14 @@ class ConfigException : public std::runtime_error {
 
 // The configuration from the file (or defaults) with the command line's overrides applied.
 // Throws ConfigException.
-DaemonConfig load_daemon_config(const CliOptions& cli);
+setup::Config load_daemon_config(const CliOptions& cli);
 
 // guidelockd's exit status when another guidelockd already serves its cavity (run_daemon).
 inline constexpr int kExitCavityServed = 3;
 
 // What start-up builds; members are declared in start-up order, so destruction is the reverse.
 struct Runtime {
-  DaemonConfig config;
+  setup::Config config;
   std::unique_ptr<rt::Backend> backend;
   std::unique_ptr<rt::Loop> loop;
   std::unique_ptr<rt::RtThread> thread;
@@ -53,7 +53,7 @@ struct Runtime {
 
 // Configuration, backend and loop (not yet running). Throws ConfigException or
 // std::invalid_argument / std::runtime_error naming the setting.
-Runtime build_runtime(DaemonConfig config);
+Runtime build_runtime(setup::Config config);
 
 // Starts the RT thread and logs each real-time step (loudly when one was refused).
 void start_rt_thread(Runtime& rt);

@@ -2,6 +2,7 @@
 #include "config/version.hpp"
 #include "daemon/snapshots.hpp"
 #include "idl/wire.hpp"
+#include "params/suggest.hpp"
 
 #include <unistd.h>
 
@@ -26,51 +27,20 @@ std::string_view strip_prefix(std::string_view name, std::string_view prefix) {
   return name;
 }
 
-// Edit distance with adjacent transpositions (optimal string alignment), for suggesting the
-// parameter a mistyped key meant: "ratoi" is one edit from "ratio".
-std::size_t edit_distance(std::string_view a, std::string_view b) {
-  const std::size_t m = b.size() + 1;
-  std::vector<std::size_t> d((a.size() + 1) * m);
-  for (std::size_t i = 0; i <= a.size(); ++i) d[i * m] = i;
-  for (std::size_t j = 0; j <= b.size(); ++j) d[j] = j;
-  for (std::size_t i = 1; i <= a.size(); ++i) {
-    for (std::size_t j = 1; j <= b.size(); ++j) {
-      const std::size_t cost = a[i - 1] == b[j - 1] ? 0 : 1;
-      std::size_t v =
-          std::min({d[(i - 1) * m + j] + 1, d[i * m + j - 1] + 1, d[(i - 1) * m + j - 1] + cost});
-      if (i > 1 && j > 1 && a[i - 1] == b[j - 2] && a[i - 2] == b[j - 1]) {
-        v = std::min(v, d[(i - 2) * m + j - 2] + 1);
-      }
-      d[i * m + j] = v;
-    }
-  }
-  return d[a.size() * m + b.size()];
-}
-
 // What an unknown key is told: the nearest names (a third of the key's length in edits at
 // most), and where the whole list is. All names would not fit an acknowledgement's reason.
 std::string unknown_parameter(std::string_view key) {
-  std::vector<std::pair<std::size_t, std::string_view>> near;
-  const auto consider = [&](std::string_view name) {
-    const std::size_t d = edit_distance(key, name);
-    if (d <= std::max<std::size_t>(1, key.size() / 3)) near.emplace_back(d, name);
-  };
-  for (const auto& p : lock::controller_params()) consider(p.key);
-  for (const auto& p : lock::servo_params()) consider(p.key);
-  std::sort(near.begin(), near.end());
-  std::string out = "unknown parameter";
-  for (std::size_t i = 0; i < near.size() && i < 3; ++i) {
-    out += fmt::format("{}{}", i == 0 ? "; did you mean " : " or ", near[i].second);
-  }
-  if (!near.empty()) out += "?";
-  return out + fmt::format(" (guidelockctl params lists all {} names)",
-                           lock::controller_params().size() + lock::servo_params().size());
+  std::vector<std::string_view> names;
+  for (const auto& p : lock::controller_params()) names.push_back(p.key);
+  for (const auto& p : lock::servo_params()) names.push_back(p.key);
+  return fmt::format("unknown parameter{} (guidelockctl params lists all {} names)",
+                     params::did_you_mean(key, names), names.size());
 }
 
-// Whether derive_from_backend() fitted `key` (not given in [lock]) on the simulated cavity at
-// start: the estimator's gamma and scale (neither given), its crossing lag (neither of those
+// Whether setup::derive_from_backend() fitted `key` (not given in [lock]) on the simulated cavity
+// at start: the estimator's gamma and scale (neither given), its crossing lag (neither of those
 // given either), a velocity curve (none of its keys given), and velocity_error with them.
-bool calibrated_key(std::string_view key, const DaemonConfig& c) {
+bool calibrated_key(std::string_view key, const setup::Config& c) {
   if (key == "gamma" || key == "velocity_scale") return c.velocity_calibrated;
   if (key == "crossing_lag" || key == "crossing_lag_slope") {
     return c.velocity_calibrated && !c.lock_key_given("crossing_lag") &&
@@ -86,7 +56,7 @@ bool calibrated_key(std::string_view key, const DaemonConfig& c) {
   return key == "velocity_error";
 }
 
-// The keys derive_from_backend() takes from the backend when [lock] does not give them: the
+// The keys setup::derive_from_backend() takes from the backend when [lock] does not give them: the
 // rate and latency from any backend, the optics and mechanics from the simulated cavity.
 bool derived_key(std::string_view key, bool sim) {
   if (key == "sample_rate_hz" || key == "output_latency_samples") return true;
@@ -96,7 +66,7 @@ bool derived_key(std::string_view key, bool sim) {
 }
 
 // Where each value of the running configuration comes from (Parameter.source).
-std::map<std::string, std::string, std::less<>> parameter_sources(const DaemonConfig& config,
+std::map<std::string, std::string, std::less<>> parameter_sources(const setup::Config& config,
                                                                   const lock::ControllerConfig& c) {
   std::map<std::string, std::string, std::less<>> out;
   const bool sim = config.daemon.backend == "sim";
@@ -215,61 +185,6 @@ dds::Qos make_qos(void (*fill)(dds::Qos&, const DdsBridgeOptions&), const DdsBri
 
 }  // namespace
 
-void load_dds_section(const toml::node& node, const std::string& file, dds::SecurityOptions& out,
-                      ConfigErrors& errors) {
-  const toml::table* t = node.as_table();
-  if (t == nullptr) {
-    errors.push_back({"dds", "must be a table ([dds])"});
-    return;
-  }
-  const std::filesystem::path base = std::filesystem::path(file).parent_path();
-  const auto resolve = [&](const std::string& p) {
-    const std::filesystem::path path(p);
-    return (path.is_absolute() || base.empty() ? path : base / path).string();
-  };
-  std::string valid = "security, secure_dir";
-  for (const auto& r : dds::kSecurityFileRoles) valid += std::string(", ") + r.key;
-  dds::SecurityOptions o = out;
-  dds::SecurityFiles given;
-  const std::size_t before = errors.size();
-  for (auto&& [k, v] : *t) {
-    const std::string key = "dds." + std::string(k.str());
-    if (k.str() == "security") {
-      if (const auto* b = v.as_boolean()) {
-        o.enabled = b->get();
-      } else {
-        errors.push_back({key, "wrong type: expected true or false"});
-      }
-      continue;
-    }
-    const bool is_dir = k.str() == "secure_dir";
-    std::string* slot = is_dir ? nullptr : dds::security_file(given, k.str());
-    if (!is_dir && slot == nullptr) {
-      errors.push_back({key, "unknown key; valid keys of [dds]: " + valid});
-      continue;
-    }
-    const auto* str = v.as_string();
-    if (str == nullptr || str->get().empty()) {
-      errors.push_back({key, "wrong type: expected a non-empty path (a string)"});
-      continue;
-    }
-    if (is_dir) {
-      o.files = dds::security_files_in(resolve(str->get()));
-    } else {
-      *slot = resolve(str->get());
-    }
-  }
-  for (const auto& r : dds::kSecurityFileRoles) {
-    if (!(given.*r.member).empty()) o.files.*r.member = given.*r.member;
-    if (o.enabled && (o.files.*r.member).empty()) {
-      errors.push_back({std::string("dds.") + r.key,
-                        "required when dds.security = true (set it, or dds.secure_dir to a "
-                        "guidelock-pki role directory)"});
-    }
-  }
-  if (errors.size() == before) out = o;
-}
-
 ConfigErrors check_dds_security(const dds::SecurityOptions& security) {
   ConfigErrors errors;
   if (!security.enabled) return errors;
@@ -321,7 +236,7 @@ ConfigErrors apply_settings(const std::vector<std::pair<std::string, double>>& s
   return errors;
 }
 
-DdsBridge::DdsBridge(rt::Loop& loop, const DaemonConfig& config,
+DdsBridge::DdsBridge(rt::Loop& loop, const setup::Config& config,
                      const lock::ControllerConfig& running, DdsBridgeOptions options)
     : loop_(loop),
       options_(std::move(options)),

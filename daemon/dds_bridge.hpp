@@ -27,10 +27,10 @@
 
 #include "daemon/client_table.hpp"
 #include "daemon/log.hpp"
-#include "daemon/options.hpp"
 #include "idl/dds.hpp"
 #include "rt/loop.hpp"
 #include "rt/thread_setup.hpp"
+#include "setup/options.hpp"
 #include "snapshot/taker.hpp"
 
 namespace gl::daemon {
@@ -42,7 +42,7 @@ struct DdsBridgeOptions {
   double heartbeat_timeout_s = 0.25;  // Status.rt_alive false after the heartbeat stalls this long
   int telemetry_batch = 100;          // frames per Telemetry sample [1, 1000]
   dds::SecurityOptions security;      // DDS Security (off by default)
-  // Bounds on what clients create ([daemon] keys of the same names, daemon/options.hpp).
+  // Bounds on what clients create ([daemon] keys of the same names, setup/options.hpp).
   int max_clients = 64;
   int duplicate_window = 256;
   int ack_history = 1024;
@@ -52,17 +52,6 @@ struct DdsBridgeOptions {
 };
 
 class SnapshotService;
-
-// The [dds] section of the configuration file (`node`; `file` is its path, against whose
-// directory relative paths are resolved):
-//   security = false | true       DDS Security (authentication, access control, encryption)
-//   secure_dir = "DIR"            a guidelock-pki role directory: sets the six files below
-//   identity_ca, certificate, private_key, permissions_ca, governance, permissions = "PATH"
-//                                 each file individually (overrides secure_dir's)
-// Problems are appended to `errors` keyed "dds.KEY". The files themselves are checked by
-// check_dds_security() (or dds::verify_security_files).
-void load_dds_section(const toml::node& node, const std::string& file, dds::SecurityOptions& out,
-                      ConfigErrors& errors);
 
 // With security on: every file checked (dds::verify_security_files), a problem as one error
 // keyed "dds.<file key>" naming the file and the reason. Nothing when security is off.
@@ -81,7 +70,7 @@ class DdsBridge {
   // `config` is the configuration the loop runs with (its lock and servo sections are the
   // current parameter set, revision config.revision). Creates the participant and all
   // entities; throws gl::dds::Error naming the failed call.
-  DdsBridge(rt::Loop& loop, const DaemonConfig& config, const lock::ControllerConfig& running,
+  DdsBridge(rt::Loop& loop, const setup::Config& config, const lock::ControllerConfig& running,
             DdsBridgeOptions options);
   ~DdsBridge();  // stops the command thread
 

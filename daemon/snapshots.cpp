@@ -10,7 +10,7 @@
 
 namespace gl::daemon {
 
-std::string snapshot_directory(const DaemonOptions& o) {
+std::string snapshot_directory(const setup::DaemonOptions& o) {
   if (!o.snapshot_dir.empty()) return o.snapshot_dir;
   namespace fs = std::filesystem;
   // systemd's StateDirectory= (the unit's /var/lib/guidelock) is passed as $STATE_DIRECTORY;
@@ -25,7 +25,7 @@ std::string snapshot_directory(const DaemonOptions& o) {
   return (base / "guidelock-snapshots" / o.cavity).string();
 }
 
-snapshot::TakerOptions snapshot_options(const DaemonOptions& o) {
+snapshot::TakerOptions snapshot_options(const setup::DaemonOptions& o) {
   snapshot::TakerOptions t;
   t.pre_s = o.snapshot_pre_s;
   t.post_s = o.snapshot_post_s;

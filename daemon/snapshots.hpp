@@ -19,18 +19,18 @@
 #include <thread>
 #include <vector>
 
-#include "daemon/options.hpp"
 #include "rt/loop.hpp"
+#include "setup/options.hpp"
 #include "snapshot/taker.hpp"
 
 namespace gl::daemon {
 
 // The directory the snapshots go to: [daemon] snapshot_dir, or the default for the cavity
 // ($STATE_DIRECTORY/snapshots/CAVITY under systemd's StateDirectory=, else $TMPDIR or /tmp).
-std::string snapshot_directory(const DaemonOptions& o);
+std::string snapshot_directory(const setup::DaemonOptions& o);
 
 // The taker's options from [daemon].
-snapshot::TakerOptions snapshot_options(const DaemonOptions& o);
+snapshot::TakerOptions snapshot_options(const setup::DaemonOptions& o);
 
 class SnapshotService {
  public:

@@ -8,7 +8,7 @@ add_library(gl_lock
   types.cpp
 )
 target_include_directories(gl_lock PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(gl_lock PUBLIC Eigen3::Eigen fmt::fmt)
+target_link_libraries(gl_lock PUBLIC gl_params Eigen3::Eigen fmt::fmt)
 gl_add_test(NAME servo_tests SOURCES ${PROJECT_SOURCE_DIR}/tests/unit/servo_test.cpp LIBS gl_lock gl_sim)
 
 gl_add_test(NAME lock_tests

@@ -5,9 +5,9 @@
 
 #include <span>
 
-#include "lock/param_table.hpp"
 #include "lock/planner.hpp"
 #include "lock/types.hpp"
+#include "params/param_table.hpp"
 
 namespace gl::lock {
 

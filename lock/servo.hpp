@@ -32,7 +32,7 @@
 #include <span>
 
 #include "lock/biquad.hpp"
-#include "lock/param_table.hpp"
+#include "params/param_table.hpp"
 
 namespace gl::lock {
 

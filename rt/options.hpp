@@ -6,7 +6,7 @@
 #include <span>
 #include <string_view>
 
-#include "lock/param_table.hpp"
+#include "params/param_table.hpp"
 
 namespace gl::rt {
 
@@ -42,8 +42,9 @@ struct LoopOptions {
   bool hold_dma_latency = true;  // hold /dev/cpu_dma_latency at 0 us while running
 };
 
-// Numeric keys of [loop]; `pacing` is a string key handled by the configuration layer.
+// The keys of [loop]: numeric and boolean, and the string key `pacing`.
 std::span<const Param<LoopOptions>> loop_params();
+std::span<const StringParam<LoopOptions>> loop_string_params();
 
 ConfigErrors validate(const LoopOptions& o);
 

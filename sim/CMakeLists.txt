@@ -8,14 +8,13 @@ add_library(gl_sim STATIC
   seismic.cpp
   spectrum.cpp
   state_space.cpp
-  velocity_study.cpp
 )
 target_include_directories(gl_sim PUBLIC ${PROJECT_SOURCE_DIR})
 # No contraction of a * b + c anywhere but in the cavity's fused copy (sim/cavity.cpp), so that
 # Arithmetic::kPortable and the rest of the library round the same with any -march.
 target_compile_options(gl_sim PRIVATE -ffp-contract=off)
-# gl_lock: the velocity study measures passages with the control core's own detector.
-target_link_libraries(gl_sim PUBLIC gl_lock Eigen3::Eigen fmt::fmt)
+# gl_params only: the plant knows nothing of the control core (scripts/folder-graph).
+target_link_libraries(gl_sim PUBLIC gl_params Eigen3::Eigen fmt::fmt)
 
 gl_add_test(NAME sim_tests
   SOURCES
@@ -24,5 +23,4 @@ gl_add_test(NAME sim_tests
     ${PROJECT_SOURCE_DIR}/tests/unit/sim_mechanics_test.cpp
     ${PROJECT_SOURCE_DIR}/tests/unit/sim_options_test.cpp
     ${PROJECT_SOURCE_DIR}/tests/unit/sim_arithmetic_test.cpp
-    ${PROJECT_SOURCE_DIR}/tests/unit/sim_velocity_test.cpp
   LIBS gl_sim)

@@ -7,7 +7,7 @@
 
 #include <span>
 
-#include "lock/param_table.hpp"
+#include "params/param_table.hpp"
 #include "sim/seismic.hpp"
 
 namespace gl::sim {

@@ -63,12 +63,26 @@ std::uint64_t get(const std::atomic<std::uint64_t>& c) noexcept {
 
 }  // namespace
 
+namespace {
+const std::array kStrings = {
+    StringParam<DskOptions>{"device", "the bridge's serial device (or a stable symlink to it)",
+                            "a device path",
+                            [](DskOptions& o, std::string_view v) {
+                              if (v.empty()) return false;
+                              o.device = std::string(v);
+                              return true;
+                            },
+                            [](const DskOptions& o) { return o.device; }},
+};
+}  // namespace
+
 struct DskBackend::Port {
   boost::asio::io_context io;
   boost::asio::serial_port port{io};
 };
 
 std::span<const Param<DskOptions>> dsk_params() { return kParams; }
+std::span<const StringParam<DskOptions>> dsk_string_params() { return kStrings; }
 
 ConfigErrors validate(const DskOptions& o) {
   ConfigErrors errors;

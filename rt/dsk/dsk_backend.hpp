@@ -36,7 +36,7 @@
 #include <string>
 #include <thread>
 
-#include "lock/param_table.hpp"
+#include "params/param_table.hpp"
 #include "rt/backend.hpp"
 #include "rt/dsk/protocol.hpp"
 
@@ -59,8 +59,9 @@ struct DskOptions {
   double reconnect_max_s = 5.0;    // backoff cap (doubles each failure) [s]; [0.01, 600]
 };
 
-// Numeric keys of [dsk]; `device` is a string key handled by the configuration layer.
+// The keys of [dsk]: numeric, and the string key `device`.
 std::span<const Param<DskOptions>> dsk_params();
+std::span<const StringParam<DskOptions>> dsk_string_params();
 ConfigErrors validate(const DskOptions& o);
 
 class DskBackend final : public Backend {

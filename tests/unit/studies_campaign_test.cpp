@@ -1,4 +1,4 @@
-// The statistics campaigns of tools/guidelock-sim/campaign.hpp: small seeded campaigns with the
+// The statistics campaigns of studies/campaign.hpp: small seeded campaigns with the
 // real control core, loop and simulated backend, checked against what the method predicts, and
 // the independence of a campaign's result from the number of worker threads.
 //
@@ -20,8 +20,8 @@
 #include <cmath>
 
 #include "sim/residual_study.hpp"
-#include "tools/guidelock-sim/campaign.hpp"
-#include "tools/guidelock-sim/mc_study.hpp"
+#include "studies/campaign.hpp"
+#include "studies/mc_study.hpp"
 
 namespace gl::studies {
 namespace {

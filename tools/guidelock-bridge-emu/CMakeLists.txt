@@ -6,9 +6,9 @@ target_include_directories(gl_bridge_emu PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(gl_bridge_emu PUBLIC gl_rt gl_sim)
 
 add_executable(guidelock-bridge-emu main.cpp)
-# gl_daemon: --print-lock-config derives the calibration exactly as guidelockd does.
-target_link_libraries(guidelock-bridge-emu PRIVATE gl_bridge_emu gl_daemon gl_config CLI11::CLI11
-                                                   fmt::fmt)
+# gl_setup: --print-lock-config derives the calibration exactly as guidelockd does.
+target_link_libraries(guidelock-bridge-emu PRIVATE gl_bridge_emu gl_setup gl_params gl_version
+                                                   CLI11::CLI11 fmt::fmt)
 install(TARGETS guidelock-bridge-emu RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 
 gl_add_test(NAME bridge_emu_tests

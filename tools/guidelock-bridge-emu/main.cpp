@@ -42,11 +42,11 @@
 #include <fmt/format.h>
 #include <CLI/CLI.hpp>
 
-#include "config/toml_config.hpp"
 #include "config/version.hpp"
-#include "daemon/config.hpp"
+#include "params/toml_loader.hpp"
 #include "rt/clock.hpp"
 #include "rt/sim/sim_backend.hpp"
+#include "setup/config.hpp"
 #include "tools/guidelock-bridge-emu/bridge.hpp"
 
 namespace {
@@ -145,12 +145,12 @@ void point_link(const std::string& link, const std::string& target) {
 }
 
 void print_lock_config(const gl::sim::CavityOptions& sim, int seed) {
-  gl::daemon::DaemonConfig c;
+  gl::setup::Config c;
   c.sim = sim;
   c.daemon.seed = seed;
   gl::rt::SimBackend simb(c.sim, static_cast<std::uint64_t>(seed));
   simb.configure(c.loop.block_size);
-  gl::daemon::derive_from_backend(c, simb);
+  gl::setup::derive_from_backend(c, simb);
   std::cout << "# The simulated cavity's calibration (guidelock-bridge-emu --print-lock-config),\n"
                "# for guidelockd on the dsk backend: what it derives itself on the sim backend.\n"
                "[lock]\n";
@@ -206,9 +206,9 @@ int main(int argc, char** argv) {
   try {
     gl::sim::CavityOptions sim;
     if (!config_path.empty()) {
-      const toml::table root = gl::config::parse_file(config_path);
+      const toml::table root = gl::params::parse_file(config_path);
       gl::ConfigErrors errors;
-      gl::config::load_section(root, "sim", sim, gl::sim::cavity_params(), errors);
+      gl::params::load_section(root, "sim", sim, gl::sim::cavity_params(), errors);
       for (const auto& e : gl::sim::validate(sim)) errors.push_back({"sim." + e.key, e.message});
       if (!errors.empty()) throw std::invalid_argument(gl::join_errors(errors));
     }

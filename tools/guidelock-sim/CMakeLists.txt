@@ -1,35 +1,21 @@
-# guidelock-sim: offline studies on the simulated cavity, one subcommand per file.
-# To add a subcommand: write <name>.cpp defining add_<name>_command(), declare it in
-# commands.hpp, list it in gl_studies and register it in main.cpp.
-#
-# gl_studies holds the study code (and the subcommands), so tests call the same functions the
-# tool runs; the executable is main.cpp alone.
-add_library(gl_studies
+# guidelock-sim: the offline studies (studies/) and the velocity calibration (setup/) on the
+# simulated cavity, one subcommand per file. To add a subcommand: write <name>.cpp defining
+# add_<name>_command(), declare it in commands.hpp, list it below and register it in main.cpp.
+add_executable(guidelock-sim
+  main.cpp
   common.cpp
-  residual.cpp
-  velocity_cmd.cpp
-  campaign.cpp
   decel.cpp
   lock_campaign.cpp
-  mc_study.cpp
   montecarlo.cpp
-  robustness.cpp
   output.cpp
   plot_snapshot.cpp
+  residual.cpp
+  robustness.cpp
+  velocity_cmd.cpp
 )
-target_include_directories(gl_studies PUBLIC ${PROJECT_SOURCE_DIR})
-# gl_daemon: the campaigns configure the controller as guidelockd does (derive_from_backend).
-target_link_libraries(gl_studies PUBLIC gl_sim gl_lock gl_rt gl_snapshot gl_config gl_version gl_daemon CLI11::CLI11
-                                        nlohmann_json::nlohmann_json fmt::fmt Threads::Threads)
-
-add_executable(guidelock-sim main.cpp)
-target_link_libraries(guidelock-sim PRIVATE gl_studies)
+target_link_libraries(guidelock-sim PRIVATE gl_studies gl_setup gl_snapshot gl_version CLI11::CLI11
+                                            nlohmann_json::nlohmann_json fmt::fmt)
 install(TARGETS guidelock-sim RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
-
-gl_add_test(NAME studies_tests
-  SOURCES ${PROJECT_SOURCE_DIR}/tests/unit/studies_montecarlo_test.cpp
-          ${PROJECT_SOURCE_DIR}/tests/unit/studies_campaign_test.cpp
-  LIBS gl_studies)
 
 # The studies as a user runs them: the executable's JSON, plots and configuration snippet.
 gl_add_test(NAME sim_cli_tests

@@ -15,7 +15,7 @@ struct Command {
 
 // Options every subcommand shares (set on the top-level app).
 struct CommonOptions {
-  std::string config_path;  // TOML file with a [sim] section; empty: defaults
+  std::string config_path;  // guidelockd configuration file; empty: defaults
 };
 
 Command add_residual_command(CLI::App& app, const CommonOptions& common);

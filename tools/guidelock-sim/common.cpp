@@ -4,7 +4,8 @@
 #include <cstdio>
 #include <stdexcept>
 
-#include "config/toml_config.hpp"
+#include "lock/options.hpp"
+#include "sim/cavity_options.hpp"
 
 namespace gl::tools {
 
@@ -16,36 +17,16 @@ std::string config_file_error(const std::string& path, const gl::ConfigErrors& e
   return out;
 }
 
-gl::sim::CavityOptions load_sim_options(const std::string& config_path) {
-  gl::sim::CavityOptions o;
-  if (config_path.empty()) return o;
-  const toml::table root = gl::config::parse_file(config_path);
-  gl::ConfigErrors errors;
-  gl::config::load_section(root, "sim", o, gl::sim::cavity_params(), errors);
+gl::setup::Config load_config(const std::string& config_path) {
+  gl::setup::Config c;
+  if (config_path.empty()) return c;
+  gl::ConfigErrors errors = gl::setup::load_config_file(config_path, c);
   if (errors.empty()) {
-    for (auto& e : gl::sim::validate(o)) {
-      e.key = "sim." + e.key;
-      errors.push_back(std::move(e));
-    }
+    for (auto& e : gl::sim::validate(c.sim)) errors.push_back({"sim." + e.key, e.message});
+    for (auto& e : gl::lock::validate(c.lock)) errors.push_back({"lock." + e.key, e.message});
   }
   if (!errors.empty()) throw std::runtime_error(config_file_error(config_path, errors));
-  return o;
-}
-
-gl::lock::ControllerOptions load_lock_options(const std::string& config_path) {
-  gl::lock::ControllerOptions o;
-  if (config_path.empty()) return o;
-  const toml::table root = gl::config::parse_file(config_path);
-  gl::ConfigErrors errors;
-  gl::config::load_section(root, "lock", o, gl::lock::controller_params(), errors);
-  if (errors.empty()) {
-    for (auto& e : gl::lock::validate(o)) {
-      e.key = "lock." + e.key;
-      errors.push_back(std::move(e));
-    }
-  }
-  if (!errors.empty()) throw std::runtime_error(config_file_error(config_path, errors));
-  return o;
+  return c;
 }
 
 void run_gnuplot(const std::string& script) {

@@ -4,8 +4,7 @@
 #include <string>
 #include <vector>
 
-#include "lock/options.hpp"
-#include "sim/cavity_options.hpp"
+#include "setup/config.hpp"
 
 namespace gl::tools {
 
@@ -13,13 +12,10 @@ namespace gl::tools {
 // valid"), for an exception's message.
 std::string config_file_error(const std::string& path, const gl::ConfigErrors& errors);
 
-// Defaults, overridden by the [sim] section of `config_path` when it is not empty. Throws
+// The configuration file `config_path` as guidelockd reads it (every section, the same checks;
+// empty: the defaults), with the plant's and the control core's own cross-field checks. Throws
 // std::runtime_error listing every configuration error.
-gl::sim::CavityOptions load_sim_options(const std::string& config_path);
-
-// The control core's options (estimator calibration, detector settings), overridden by the
-// [lock] section of `config_path` when it is not empty. Throws like load_sim_options().
-gl::lock::ControllerOptions load_lock_options(const std::string& config_path);
+gl::setup::Config load_config(const std::string& config_path);
 
 // Runs gnuplot on `script` (data inline). Throws std::runtime_error if gnuplot fails.
 void run_gnuplot(const std::string& script);

@@ -11,7 +11,7 @@
 #include <fmt/format.h>
 #include <nlohmann/json.hpp>
 
-#include "tools/guidelock-sim/campaign.hpp"
+#include "studies/campaign.hpp"
 #include "tools/guidelock-sim/commands.hpp"
 #include "tools/guidelock-sim/common.hpp"
 #include "tools/guidelock-sim/output.hpp"

@@ -14,8 +14,8 @@ int main(int argc, char** argv) {
   app.set_version_flag("--version", gl::version_line("guidelock-sim"));
   gl::tools::CommonOptions common;
   app.add_option("--config", common.config_path,
-                 "guidelockd configuration file (TOML); the studies read its [sim], [lock], "
-                 "[servo] and [loop] sections")
+                 "guidelockd configuration file (TOML), read and checked as guidelockd reads it; "
+                 "the studies use its [sim], [lock], [servo] and [loop] sections")
       ->check(CLI::ExistingFile);
   app.require_subcommand(1);
 

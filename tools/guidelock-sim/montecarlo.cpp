@@ -12,12 +12,12 @@
 #include <fmt/format.h>
 #include <nlohmann/json.hpp>
 
+#include "setup/velocity_calibration.hpp"
 #include "sim/residual_study.hpp"
-#include "sim/velocity_study.hpp"
-#include "tools/guidelock-sim/campaign.hpp"
+#include "studies/campaign.hpp"
+#include "studies/mc_study.hpp"
 #include "tools/guidelock-sim/commands.hpp"
 #include "tools/guidelock-sim/common.hpp"
-#include "tools/guidelock-sim/mc_study.hpp"
 #include "tools/guidelock-sim/output.hpp"
 
 namespace gl::tools {
@@ -55,8 +55,8 @@ double estimator_scatter(const studies::StudySetup& setup, const std::vector<dou
   constexpr int kSeeds = 4;
   std::vector<std::vector<double>> e(speeds.size());
   for (int k = 0; k < kSeeds; ++k) {
-    const auto rows = sim::velocity_sweep(setup.cavity, setup.controller.options, speeds,
-                                          studies::trial_seed(seed, 1000 + k), 1);
+    const auto rows = setup::velocity_sweep(setup.cavity, setup.controller.options, speeds,
+                                            studies::trial_seed(seed, 1000 + k), 1);
     for (std::size_t i = 0; i < rows.size(); ++i)
       e[i].push_back(rows[i].v_corrected_m_s / rows[i].v_true_m_s - 1.0);
   }
@@ -85,7 +85,7 @@ nlohmann::json quantiles_json(const studies::McResult& r) {
 }
 
 // The sweep behind the systematic errors, as the JSON reports it.
-nlohmann::json rows_json(const std::vector<sim::VelocityRow>& rows) {
+nlohmann::json rows_json(const std::vector<setup::VelocityRow>& rows) {
   nlohmann::json rj = nlohmann::json::array();
   for (const auto& r : rows) {
     rj.push_back({{"v_true_m_s", r.v_true_m_s},
@@ -214,11 +214,11 @@ Command add_montecarlo_command(CLI::App& app, const CommonOptions& common) {
       throw std::invalid_argument("--v-min, --v-max: need 0 < v-min < v-max");
     }
     const std::vector<double> v0s =
-        a.sweep ? sim::log_space(a.v_min_um_s * 1e-6, a.v_max_um_s * 1e-6, a.sweep_points)
+        a.sweep ? setup::log_space(a.v_min_um_s * 1e-6, a.v_max_um_s * 1e-6, a.sweep_points)
                 : std::vector<double>{a.v0_um_s * 1e-6};
     // The estimator's systematic error over the v0 range, with the campaigns' calibration.
     nlohmann::json setup_j;
-    std::vector<sim::VelocityRow> rows, rows2;
+    std::vector<setup::VelocityRow> rows, rows2;
     double a0_sigma = a.a0_sigma_given ? a.a0_sigma_um_s2 * 1e-6 : 36e-6;
     double v_error = a.v_error_given ? a.v_error : 0.030;
     double a_act = 360e-6;
@@ -229,17 +229,17 @@ Command add_montecarlo_command(CLI::App& app, const CommonOptions& common) {
       const double lo = v0s.front(), hi = v0s.back();
       const auto speeds =
           lo == hi ? std::vector<double>{lo}
-                   : sim::log_space(lo, hi, std::max(3, a.sweep ? a.systematic_points : 3));
+                   : setup::log_space(lo, hi, std::max(3, a.sweep ? a.systematic_points : 3));
       if (!a.no_systematic) {
         // The closed loop's passages happen under its forces: the tau1 force starts at the
-        // first crossing and flips at the second (sim::PassageForce).
+        // first crossing and flips at the second (setup::PassageForce).
         const lock::ControllerOptions& o = setup.controller.options;
-        rows = closed ? sim::velocity_sweep(setup.cavity, o, speeds, a.common.seed, 3, true,
-                                            sim::first_passage_force(o))
-                      : sim::velocity_sweep(setup.cavity, o, speeds, a.common.seed);
+        rows = closed ? setup::velocity_sweep(setup.cavity, o, speeds, a.common.seed, 3, true,
+                                              setup::first_passage_force(o))
+                      : setup::velocity_sweep(setup.cavity, o, speeds, a.common.seed);
         if (closed)
-          rows2 = sim::velocity_sweep(setup.cavity, o, speeds, a.common.seed, 3, true,
-                                      sim::second_passage_force(o));
+          rows2 = setup::velocity_sweep(setup.cavity, o, speeds, a.common.seed, 3, true,
+                                        setup::second_passage_force(o));
       }
       if (closed && !a.a0_sigma_given) a0_sigma = simulator_a0_sigma(setup, a.common.seed);
       if (closed && !a.v_error_given) v_error = estimator_scatter(setup, speeds, a.common.seed);
@@ -255,8 +255,8 @@ Command add_montecarlo_command(CLI::App& app, const CommonOptions& common) {
       o.v_error_sigma = v_error;
       o.a_error_sigma = a.a_error;
       o.errors = closed ? studies::McErrors::kClosedLoop : studies::McErrors::kPaper;
-      o.v_systematic = rows.empty() ? 0.0 : sim::systematic_error(rows, v0s[i]);
-      o.v_systematic2 = rows2.empty() ? 0.0 : sim::systematic_error(rows2, v0s[i]);
+      o.v_systematic = rows.empty() ? 0.0 : setup::systematic_error(rows, v0s[i]);
+      o.v_systematic2 = rows2.empty() ? 0.0 : setup::systematic_error(rows2, v0s[i]);
       o.seed = studies::trial_seed(a.common.seed, i);
       results.push_back(studies::monte_carlo(o));
     }

@@ -9,7 +9,7 @@
 #include <sstream>
 #include <stdexcept>
 
-#include "daemon/config.hpp"
+#include "setup/config.hpp"
 #include "tools/guidelock-sim/common.hpp"
 
 namespace gl::tools {
@@ -78,9 +78,9 @@ studies::StudySetup campaign_setup(const std::string& config_path, const Campaig
   std::vector<PlantChange> changes;
   for (const auto& t : args.plant) changes.push_back(parse_plant_change(t));
   // The whole guidelockd configuration: the study runs what the daemon would run with it.
-  daemon::DaemonConfig c;
+  setup::Config c;
   if (!config_path.empty()) {
-    const ConfigErrors errors = daemon::load_config_file(config_path, c);
+    const ConfigErrors errors = setup::load_config_file(config_path, c);
     if (!errors.empty()) throw std::runtime_error(config_file_error(config_path, errors));
   }
   studies::StudySetup s = studies::make_setup(c, o);

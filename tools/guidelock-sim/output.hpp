@@ -12,7 +12,7 @@
 #include <nlohmann/json.hpp>
 
 #include "lock/types.hpp"
-#include "tools/guidelock-sim/campaign.hpp"
+#include "studies/campaign.hpp"
 #include "tools/guidelock-sim/common.hpp"
 
 namespace gl::tools {

@@ -67,7 +67,7 @@ Command add_residual_command(CLI::App& app, const CommonOptions& common) {
       ->check(writable_file());
 
   auto run = [args, &common]() {
-    const gl::sim::CavityOptions o = load_sim_options(common.config_path);
+    const gl::sim::CavityOptions o = load_config(common.config_path).sim;
     gl::sim::ResidualStudyOptions s;
     s.duration_s = args->duration_s;
     const gl::sim::ResidualStudyResult r = gl::sim::residual_study(o, args->seed, s);

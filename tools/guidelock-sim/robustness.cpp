@@ -14,8 +14,8 @@
 #include <fmt/format.h>
 #include <nlohmann/json.hpp>
 
-#include "lock/param_table.hpp"
-#include "tools/guidelock-sim/campaign.hpp"
+#include "params/param_table.hpp"
+#include "studies/campaign.hpp"
 #include "tools/guidelock-sim/commands.hpp"
 #include "tools/guidelock-sim/common.hpp"
 #include "tools/guidelock-sim/output.hpp"

@@ -11,7 +11,7 @@
 #include <fmt/format.h>
 #include <nlohmann/json.hpp>
 
-#include "sim/velocity_study.hpp"
+#include "setup/velocity_calibration.hpp"
 #include "tools/guidelock-sim/commands.hpp"
 #include "tools/guidelock-sim/common.hpp"
 #include "tools/guidelock-sim/output.hpp"
@@ -19,7 +19,7 @@
 namespace gl::tools {
 namespace {
 
-nlohmann::json rows_json(const std::vector<sim::VelocityRow>& rows) {
+nlohmann::json rows_json(const std::vector<setup::VelocityRow>& rows) {
   nlohmann::json out = nlohmann::json::array();
   for (const auto& r : rows) {
     out.push_back({{"v_true_m_s", r.v_true_m_s},
@@ -31,7 +31,7 @@ nlohmann::json rows_json(const std::vector<sim::VelocityRow>& rows) {
   return out;
 }
 
-void print_table(const std::vector<sim::VelocityRow>& rows, std::ostream& os) {
+void print_table(const std::vector<setup::VelocityRow>& rows, std::ostream& os) {
   os << "  v_true [um/s]  slope/H [um/s]  corrected [um/s]  T_pk/T_max  error of corrected  "
         "crossing lag [us]\n";
   for (const auto& r : rows) {
@@ -42,7 +42,7 @@ void print_table(const std::vector<sim::VelocityRow>& rows, std::ostream& os) {
   }
 }
 
-std::string sweep_plot(const std::vector<sim::VelocityRow>& rows, const std::string& path,
+std::string sweep_plot(const std::vector<setup::VelocityRow>& rows, const std::string& path,
                        double gamma, double scale) {
   std::ostringstream s;
   s << "set terminal pngcairo size 900,600 enhanced\n"
@@ -98,16 +98,17 @@ Command add_velocity_sweep_command(CLI::App& app, const CommonOptions& common) {
   sub->add_flag("--json", a->json, "JSON output");
   sub->add_option("--plot", a->plot_path, "write a PNG plot (gnuplot)")->check(writable_file());
   auto run = [a, &common]() {
-    const auto cavity = load_sim_options(common.config_path);
-    const auto lock = load_lock_options(common.config_path);
+    const setup::Config config = load_config(common.config_path);
+    const auto& cavity = config.sim;
+    const auto& lock = config.lock;
     if (!(a->v_min_um_s < a->v_max_um_s)) {
       std::cerr << fmt::format(
           "guidelock-sim velocity-sweep: --v-min {:g} um/s must be below --v-max {:g} um/s\n",
           a->v_min_um_s, a->v_max_um_s);
       return 2;
     }
-    const auto rows = sim::velocity_sweep(
-        cavity, lock, sim::log_space(a->v_min_um_s * 1e-6, a->v_max_um_s * 1e-6, a->speeds),
+    const auto rows = setup::velocity_sweep(
+        cavity, lock, setup::log_space(a->v_min_um_s * 1e-6, a->v_max_um_s * 1e-6, a->speeds),
         a->seed);
     if (a->json) {
       std::cout << nlohmann::json{{"seed", a->seed},
@@ -149,28 +150,29 @@ Command add_calibrate_velocity_command(CLI::App& app, const CommonOptions& commo
   sub->add_option("--output", a->output,
                   "write the [lock] configuration snippet to this file (default: stdout)");
   auto run = [a, &common]() {
-    const auto cavity = load_sim_options(common.config_path);
-    const auto lock = load_lock_options(common.config_path);
+    const setup::Config config = load_config(common.config_path);
+    const auto& cavity = config.sim;
+    const auto& lock = config.lock;
     if (!(a->v_min_um_s < a->v_max_um_s)) {
       std::cerr << fmt::format(
           "guidelock-sim calibrate-velocity: --v-min {:g} um/s must be below --v-max {:g} um/s\n",
           a->v_min_um_s, a->v_max_um_s);
       return 2;
     }
-    const auto fit = sim::calibrate_velocity(cavity, lock, a->v_min_um_s * 1e-6,
-                                             a->v_max_um_s * 1e-6, a->speeds, a->seed);
+    const auto fit = setup::calibrate_velocity(cavity, lock, a->v_min_um_s * 1e-6,
+                                               a->v_max_um_s * 1e-6, a->speeds, a->seed);
     // The model strategy's curves, for first passages and for second ones, under the forces
     // the controller applies there: through the actuator and the loop's latency as guidelockd
     // derives them for this configuration.
     const lock::ControllerOptions derived =
         campaign_setup(common.config_path, CampaignArgs{}).controller.options;
-    const auto curve1 = sim::calibrate_velocity_curve(cavity, derived, sim::kCurveMin_m_s,
-                                                      sim::kCurveMax_m_s, sim::kCurveSpeeds,
-                                                      a->seed, sim::first_passage_force(derived));
-    const auto curve2 = sim::calibrate_velocity_curve(cavity, derived, sim::kCurveMin_m_s,
-                                                      sim::kCurveMax_m_s, sim::kCurveSpeeds,
-                                                      a->seed, sim::second_passage_force(derived));
-    const auto curve_keys = [](const char* name, const sim::VelocityCurveFit& f) {
+    const auto curve1 = setup::calibrate_velocity_curve(
+        cavity, derived, setup::kCurveMin_m_s, setup::kCurveMax_m_s, setup::kCurveSpeeds, a->seed,
+        setup::first_passage_force(derived));
+    const auto curve2 = setup::calibrate_velocity_curve(
+        cavity, derived, setup::kCurveMin_m_s, setup::kCurveMax_m_s, setup::kCurveSpeeds, a->seed,
+        setup::second_passage_force(derived));
+    const auto curve_keys = [](const char* name, const setup::VelocityCurveFit& f) {
       std::string keys;
       for (int k = 0; k < lock::VelocityCurve::kTerms; ++k)
         keys += fmt::format("{}_c{} = {:.9g}\n", name, k, f.curve.c[k]);
@@ -191,7 +193,7 @@ Command add_calibrate_velocity_command(CLI::App& app, const CommonOptions& commo
         "velocity_error = {:.3g}\n",
         a->v_min_um_s, a->v_max_um_s, a->speeds, a->seed, 100 * fit.rms_error,
         100 * fit.max_abs_error, fit.gamma, fit.scale, fit.crossing_lag_s, fit.crossing_lag_slope_s,
-        sim::kCurveMin_m_s * 1e6, sim::kCurveMax_m_s * 1e6, 100 * curve1.rms_error,
+        setup::kCurveMin_m_s * 1e6, setup::kCurveMax_m_s * 1e6, 100 * curve1.rms_error,
         100 * curve2.rms_error, derived.a_act_m_s2, 100 * velocity_error,
         curve_keys("curve1", curve1), curve_keys("curve2", curve2), velocity_error);
     if (a->json) {

@@ -1,7 +1,7 @@
 // Statistics campaigns of guided-lock.md Section 6 on the simulated cavity, run with the real
 // daemon code: the control core (lock::Controller) inside the real-time loop (rt::Loop, free
 // run, run_blocks() on the calling thread) over the simulated backend (rt::SimBackend), with
-// the controller configured the way guidelockd configures it (daemon::derive_from_backend()).
+// the controller configured the way guidelockd configures it (setup::derive_from_backend()).
 //
 // Every trial is independent: its own backend, loop and controller, its own seed derived from
 // the campaign's seed and the trial's index (trial_seed()). Trials run on worker threads and the
@@ -32,13 +32,13 @@
 #include <thread>
 #include <vector>
 
-#include "daemon/options.hpp"
 #include "lock/controller.hpp"
 #include "lock/servo.hpp"
 #include "lock/types.hpp"
 #include "rt/options.hpp"
+#include "setup/options.hpp"
+#include "setup/velocity_calibration.hpp"
 #include "sim/cavity_options.hpp"
-#include "sim/velocity_study.hpp"
 #include "snapshot/taker.hpp"
 
 namespace gl::studies {
@@ -46,7 +46,7 @@ namespace gl::studies {
 // How the controller's velocity estimator (gamma, overall scale) is calibrated for a campaign.
 enum class Calibration : std::uint8_t {
   kFit,      // as guidelockd does on the sim backend when [lock] gives neither: fitted with
-             // calibrate_velocity() on this cavity (daemon::derive_from_backend)
+             // calibrate_velocity() on this cavity (setup::derive_from_backend)
   kNominal,  // the method's published gamma = 1.4, scale 1 (ControllerOptions defaults)
 };
 
@@ -66,15 +66,15 @@ struct StudySetup {
   rt::LoopOptions loop;               // free run, no telemetry ring
   lock::ControllerConfig controller;  // as guidelockd derives it, with the calibration below
   Calibration calibration = Calibration::kFit;
-  sim::VelocityFit fit;  // the constants the controller runs with and their errors (a sweep)
+  setup::VelocityFit fit;  // the constants the controller runs with and their errors (a sweep)
 };
 
-// The daemon's derivation (daemon::derive_from_backend: sample rate, output latency, H, T_max,
+// The daemon's derivation (setup::derive_from_backend: sample rate, output latency, H, T_max,
 // actuator gain, and gamma and scale unless kNominal), validated as guidelockd validates it.
 // Throws std::invalid_argument if the resulting configuration is invalid.
 // `base` is a whole daemon configuration (a guidelockd TOML file); its [lock], [servo] and
 // [loop] settings are kept where given, except the pacing and telemetry of free run.
-StudySetup make_setup(const daemon::DaemonConfig& base, const SetupOptions& options);
+StudySetup make_setup(const setup::Config& base, const SetupOptions& options);
 StudySetup make_setup(const sim::CavityOptions& cavity, const SetupOptions& options);
 
 // Seed of trial `index` of a campaign seeded with `base` (splitmix64 of both: distinct,

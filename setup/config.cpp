@@ -1,21 +1,21 @@
-#include "daemon/config.hpp"
-
-#include "sim/velocity_study.hpp"
+#include "setup/config.hpp"
 
 #include <algorithm>
 #include <array>
 #include <cstdio>
+#include <filesystem>
 #include <numbers>
 #include <stdexcept>
 
 #include <fmt/format.h>
 
-#include "config/toml_config.hpp"
-#include "daemon/dds_bridge.hpp"
+#include "idl/security.hpp"
+#include "params/toml_loader.hpp"
 #include "rt/loop.hpp"
 #include "rt/sim/sim_backend.hpp"
+#include "setup/velocity_calibration.hpp"
 
-namespace gl::daemon {
+namespace gl::setup {
 namespace {
 // The speed range of the estimator calibration on the simulated backend.
 constexpr double kCalibrationMin_m_s = 0.5e-6;
@@ -30,14 +30,14 @@ constexpr std::array<std::string_view, 6> kSections = {"daemon", "loop", "lock",
                                                        "servo",  "sim",  "dsk"};
 
 // A section with both numeric keys (the generic loader) and string keys (StringParam rows).
-// Unknown keys are reported here, listing both kinds; the rest goes to config::load_section.
+// Unknown keys are reported here, listing both kinds; the rest goes to params::load_section.
 template <class O>
 void load_mixed_section(const toml::table& root, std::string_view section, O& o,
                         std::span<const Param<O>> numeric, std::span<const StringParam<O>> strings,
                         ConfigErrors& errors) {
   const toml::table* tbl = root.get_as<toml::table>(section);
   if (tbl == nullptr) {
-    config::load_section(root, section, o, numeric, errors);  // absent, or not a table
+    params::load_section(root, section, o, numeric, errors);  // absent, or not a table
     return;
   }
   toml::table numeric_only;
@@ -58,7 +58,7 @@ void load_mixed_section(const toml::table& root, std::string_view section, O& o,
       for (const auto& p : numeric) valid += fmt::format("{}{}", valid.empty() ? "" : ", ", p.key);
       for (const auto& s : strings) valid += fmt::format(", {}", s.key);
       errors.push_back({key, fmt::format("unknown key{}; valid keys of [{}]: {}",
-                                         config::detail::at(v), section, valid)});
+                                         params::detail::at(v), section, valid)});
       clean = false;
       continue;
     }
@@ -67,20 +67,20 @@ void load_mixed_section(const toml::table& root, std::string_view section, O& o,
       errors.push_back(
           {key, fmt::format("wrong type{}: expected a string, got a {}; valid values: "
                             "{}",
-                            config::detail::at(v), config::detail::type_name(v), sp->valid)});
+                            params::detail::at(v), params::detail::type_name(v), sp->valid)});
       clean = false;
       continue;
     }
     if (!sp->set(candidate, str->get())) {
       errors.push_back({key, fmt::format("\"{}\" is not valid{}; valid values: {}", str->get(),
-                                         config::detail::at(v), sp->valid)});
+                                         params::detail::at(v), sp->valid)});
       clean = false;
     }
   }
   toml::table wrapper;
   wrapper.insert(section, std::move(numeric_only));
   const std::size_t before = errors.size();
-  config::load_section(wrapper, section, candidate, numeric, errors);
+  params::load_section(wrapper, section, candidate, numeric, errors);
   if (clean && errors.size() == before) o = candidate;
 }
 
@@ -90,32 +90,87 @@ void prefix_errors(ConfigErrors from, std::string_view prefix, ConfigErrors& to)
 
 }  // namespace
 
-void load_config(const toml::table& root, DaemonConfig& c, ConfigErrors& errors) {
+void load_dds_section(const toml::node& node, const std::string& file, dds::SecurityOptions& out,
+                      ConfigErrors& errors) {
+  const toml::table* t = node.as_table();
+  if (t == nullptr) {
+    errors.push_back({"dds", "must be a table ([dds])"});
+    return;
+  }
+  const std::filesystem::path base = std::filesystem::path(file).parent_path();
+  const auto resolve = [&](const std::string& p) {
+    const std::filesystem::path path(p);
+    return (path.is_absolute() || base.empty() ? path : base / path).string();
+  };
+  std::string valid = "security, secure_dir";
+  for (const auto& r : dds::kSecurityFileRoles) valid += std::string(", ") + r.key;
+  dds::SecurityOptions o = out;
+  dds::SecurityFiles given;
+  const std::size_t before = errors.size();
+  for (auto&& [k, v] : *t) {
+    const std::string key = "dds." + std::string(k.str());
+    if (k.str() == "security") {
+      if (const auto* b = v.as_boolean()) {
+        o.enabled = b->get();
+      } else {
+        errors.push_back({key, "wrong type: expected true or false"});
+      }
+      continue;
+    }
+    const bool is_dir = k.str() == "secure_dir";
+    std::string* slot = is_dir ? nullptr : dds::security_file(given, k.str());
+    if (!is_dir && slot == nullptr) {
+      errors.push_back({key, "unknown key; valid keys of [dds]: " + valid});
+      continue;
+    }
+    const auto* str = v.as_string();
+    if (str == nullptr || str->get().empty()) {
+      errors.push_back({key, "wrong type: expected a non-empty path (a string)"});
+      continue;
+    }
+    if (is_dir) {
+      o.files = dds::security_files_in(resolve(str->get()));
+    } else {
+      *slot = resolve(str->get());
+    }
+  }
+  for (const auto& r : dds::kSecurityFileRoles) {
+    if (!(given.*r.member).empty()) o.files.*r.member = given.*r.member;
+    if (o.enabled && (o.files.*r.member).empty()) {
+      errors.push_back({std::string("dds.") + r.key,
+                        "required when dds.security = true (set it, or dds.secure_dir to a "
+                        "guidelock-pki role directory)"});
+    }
+  }
+  if (errors.size() == before) out = o;
+}
+
+void load_config(const toml::table& root, Config& c, ConfigErrors& errors) {
   for (auto&& [k, v] : root) {
     if (std::find(kSections.begin(), kSections.end(), k.str()) == kSections.end()) {
       errors.push_back({std::string(k.str()),
                         fmt::format("unknown section{}; valid sections: [daemon], [loop], [lock], "
                                     "[servo], [sim], [dsk], [dds]",
-                                    config::detail::at(v))});
+                                    params::detail::at(v))});
     }
   }
   load_mixed_section(root, "daemon", c.daemon, daemon_params(), daemon_string_params(), errors);
-  load_mixed_section(root, "loop", c.loop, rt::loop_params(), loop_string_params(), errors);
-  config::load_section(root, "lock", c.lock, lock::controller_params(), errors);
-  config::load_section(root, "servo", c.servo, lock::servo_params(), errors);
-  config::load_section(root, "sim", c.sim, sim::cavity_params(), errors);
-  load_mixed_section(root, "dsk", c.dsk, rt::dsk_params(), dsk_string_params(), errors);
+  load_mixed_section(root, "loop", c.loop, rt::loop_params(), rt::loop_string_params(), errors);
+  params::load_section(root, "lock", c.lock, lock::controller_params(), errors);
+  params::load_section(root, "servo", c.servo, lock::servo_params(), errors);
+  params::load_section(root, "sim", c.sim, sim::cavity_params(), errors);
+  load_mixed_section(root, "dsk", c.dsk, rt::dsk_params(), rt::dsk_string_params(), errors);
   c.lock_keys_given.clear();
   if (const toml::table* t = root.get_as<toml::table>("lock")) {
     for (auto&& [k, v] : *t) c.lock_keys_given.emplace_back(k.str());
   }
 }
 
-ConfigErrors load_config_file(const std::string& path, DaemonConfig& c) {
+ConfigErrors load_config_file(const std::string& path, Config& c) {
   ConfigErrors errors;
   toml::table root;
   try {
-    root = config::parse_file(path);
+    root = params::parse_file(path);
   } catch (const std::exception& e) {
     // The error is keyed by the file; its message names the file too ("PATH: ..." or
     // "PATH:LINE:COLUMN: ..."): said once, the position in words.
@@ -136,7 +191,7 @@ ConfigErrors load_config_file(const std::string& path, DaemonConfig& c) {
     return errors;
   }
   // [dds] names files relative to the configuration file, so it is read here, not in
-  // load_config() (daemon/dds_bridge.hpp).
+  // load_config() (load_dds_section above).
   if (const toml::node* dds = root.get("dds")) {
     load_dds_section(*dds, path, c.dds_security, errors);
     root.erase("dds");
@@ -145,7 +200,7 @@ ConfigErrors load_config_file(const std::string& path, DaemonConfig& c) {
   return errors;
 }
 
-void derive_from_backend(DaemonConfig& c, const rt::Backend& backend) {
+void derive_from_backend(Config& c, const rt::Backend& backend) {
   const rt::BackendInfo info = backend.info();
   if (!c.lock_key_given("sample_rate_hz")) c.lock.sample_rate_hz = info.sample_rate_hz;
   if (!c.lock_key_given("output_latency_samples")) {
@@ -171,7 +226,7 @@ void derive_from_backend(DaemonConfig& c, const rt::Backend& backend) {
     // The velocity estimator's gamma and scale, as `guidelock-sim calibrate-velocity` would
     // fit them for this cavity (constant-speed passages, 0.5-10 um/s), unless [lock] sets them.
     if (!c.lock_key_given("gamma") && !c.lock_key_given("velocity_scale")) {
-      const sim::VelocityFit fit = sim::calibrate_velocity(
+      const setup::VelocityFit fit = setup::calibrate_velocity(
           c.sim, c.lock, kCalibrationMin_m_s, kCalibrationMax_m_s, kCalibrationSpeeds,
           static_cast<std::uint64_t>(c.daemon.seed) + 1);
       c.lock.gamma = fit.gamma;
@@ -185,29 +240,29 @@ void derive_from_backend(DaemonConfig& c, const rt::Backend& backend) {
     }
     double curve_error = 0.0;  // the larger of the fitted curves' largest residuals
     // The model strategy's curves, for passages under the force the controller applies at them
-    // (sim::first_passage_force, second_passage_force), unless [lock] gives one of their keys.
-    const auto fit_curve = [&](const char* prefix, sim::PassageForce force, auto set) {
+    // (setup::first_passage_force, second_passage_force), unless [lock] gives one of their keys.
+    const auto fit_curve = [&](const char* prefix, setup::PassageForce force, auto set) {
       for (int k = 0; k < lock::VelocityCurve::kTerms; ++k) {
         if (c.lock_key_given(fmt::format("{}_c{}", prefix, k))) return;
       }
       for (const char* end : {"_t_lo", "_t_hi"}) {
         if (c.lock_key_given(std::string(prefix) + end)) return;
       }
-      const sim::VelocityCurveFit f = sim::calibrate_velocity_curve(
-          c.sim, c.lock, sim::kCurveMin_m_s, sim::kCurveMax_m_s, sim::kCurveSpeeds,
+      const setup::VelocityCurveFit f = setup::calibrate_velocity_curve(
+          c.sim, c.lock, setup::kCurveMin_m_s, setup::kCurveMax_m_s, setup::kCurveSpeeds,
           static_cast<std::uint64_t>(c.daemon.seed) + 2, force);
       set(c.lock, f.curve);
       curve_error = std::max(curve_error, f.max_abs_error);
     };
-    fit_curve("curve1", sim::first_passage_force(c.lock), lock::set_first_passage_curve);
-    fit_curve("curve2", sim::second_passage_force(c.lock), lock::set_second_passage_curve);
+    fit_curve("curve1", setup::first_passage_force(c.lock), lock::set_first_passage_curve);
+    fit_curve("curve2", setup::second_passage_force(c.lock), lock::set_second_passage_curve);
     // The error the gain measurement weighs one velocity estimate with: the curves' own.
     if (curve_error > 0.0 && !c.lock_key_given("velocity_error"))
       c.lock.velocity_error = std::clamp(curve_error, 1e-4, 0.2);
   }
 }
 
-ConfigErrors validate_config(const DaemonConfig& c, const rt::BackendInfo& info) {
+ConfigErrors validate_config(const Config& c, const rt::BackendInfo& info) {
   ConfigErrors errors;
   prefix_errors(validate(c.daemon), "daemon.", errors);
   prefix_errors(rt::validate(c.loop), "loop.", errors);
@@ -237,8 +292,8 @@ ConfigErrors validate_config(const DaemonConfig& c, const rt::BackendInfo& info)
   return errors;
 }
 
-lock::ControllerConfig prepare_controller(const DaemonConfig& c) {
+lock::ControllerConfig prepare_controller(const Config& c) {
   return lock::prepare(c.lock, c.servo);
 }
 
-}  // namespace gl::daemon
+}  // namespace gl::setup

@@ -9,10 +9,10 @@
 
 #include <cmath>
 
+#include "setup/velocity_calibration.hpp"
 #include "sim/cavity.hpp"
-#include "sim/velocity_study.hpp"
 
-namespace gl::sim {
+namespace gl::setup {
 namespace {
 
 constexpr std::uint64_t kSeed = 7;
@@ -26,14 +26,15 @@ lock::ControllerOptions raw_estimator() {
 
 TEST(VelocityStudy, RawSlopeIsExactInTheAdiabaticLimit) {
   // 0.02 um/s crosses the 1.06 nm line width in 50 ms, 160 storage times.
-  const auto rows = velocity_sweep(CavityOptions{}, raw_estimator(), {0.02e-6}, kSeed);
+  const auto rows = velocity_sweep(sim::CavityOptions{}, raw_estimator(), {0.02e-6}, kSeed);
   ASSERT_EQ(rows.size(), 1u);
   EXPECT_NEAR(rows[0].v_slope_m_s, 0.02e-6, 0.02 * 0.02e-6) << "seed " << kSeed;
   EXPECT_NEAR(rows[0].t_peak_ratio, 1.0, 0.01);
 }
 
 TEST(VelocityStudy, FastPassagesLookSlowerAndDimmer) {
-  const auto rows = velocity_sweep(CavityOptions{}, raw_estimator(), {1e-6, 4e-6, 10e-6}, kSeed);
+  const auto rows =
+      velocity_sweep(sim::CavityOptions{}, raw_estimator(), {1e-6, 4e-6, 10e-6}, kSeed);
   for (std::size_t i = 1; i < rows.size(); ++i) {
     EXPECT_LT(rows[i].v_slope_m_s / rows[i].v_true_m_s,
               rows[i - 1].v_slope_m_s / rows[i - 1].v_true_m_s);
@@ -58,9 +59,10 @@ TEST(VelocityStudy, FitRecoversKnownConstantsFromSyntheticRows) {
 }
 
 TEST(VelocityStudy, CalibrationImprovesLinearityOnTheSimulatedCavity) {
-  const auto fit = calibrate_velocity(CavityOptions{}, raw_estimator(), 0.5e-6, 10e-6, 8, kSeed);
+  const auto fit =
+      calibrate_velocity(sim::CavityOptions{}, raw_estimator(), 0.5e-6, 10e-6, 8, kSeed);
   const auto raw =
-      velocity_sweep(CavityOptions{}, raw_estimator(), log_space(0.5e-6, 10e-6, 8), kSeed);
+      velocity_sweep(sim::CavityOptions{}, raw_estimator(), log_space(0.5e-6, 10e-6, 8), kSeed);
   double raw_max = 0.0;
   for (const auto& r : raw)
     raw_max = std::max(raw_max, std::fabs(r.v_slope_m_s / r.v_true_m_s - 1));
@@ -76,9 +78,9 @@ TEST(VelocityStudy, CurvesMeasureOtherPassagesWithinTwoTenthsOfAPercent) {
   const lock::ControllerOptions o = raw_estimator();
   for (const PassageForce force : {first_passage_force(o), second_passage_force(o)}) {
     const VelocityCurveFit fit = calibrate_velocity_curve(
-        CavityOptions{}, o, kCurveMin_m_s, kCurveMax_m_s, kCurveSpeeds, kSeed, force);
+        sim::CavityOptions{}, o, kCurveMin_m_s, kCurveMax_m_s, kCurveSpeeds, kSeed, force);
     EXPECT_EQ(fit.degree, 7);
-    const auto rows = velocity_sweep(CavityOptions{}, o, log_space(0.53e-6, 14.7e-6, 13),
+    const auto rows = velocity_sweep(sim::CavityOptions{}, o, log_space(0.53e-6, 14.7e-6, 13),
                                      kSeed + 11, 1, true, force);
     for (const auto& r : rows) {
       const double v = r.v_slope_m_s * fit.curve.correction(r.t_peak_ratio);
@@ -98,4 +100,4 @@ TEST(VelocityStudy, InterpolatesTheSystematicErrorInLogSpeed) {
 }
 
 }  // namespace
-}  // namespace gl::sim
+}  // namespace gl::setup

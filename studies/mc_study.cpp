@@ -1,4 +1,4 @@
-#include "tools/guidelock-sim/mc_study.hpp"
+#include "studies/mc_study.hpp"
 
 #include <algorithm>
 #include <cmath>

@@ -1,11 +1,14 @@
-// Velocity-estimator studies on the simulated cavity (guided-lock.md Section 3): constant-speed
-// passages measured by the control core's own passage detector and estimator, and the fit of
-// the estimator's gamma and overall scale for best linearity over a speed range.
+// The velocity estimator's calibration on the simulated cavity (method.md Section 3):
+// constant-speed passages measured by the control core's own passage detector and estimator,
+// and the fit of the estimator's gamma and overall scale for best linearity over a speed range.
+// It needs both the plant (sim/) and the control core (lock/), so it lives in setup/, above
+// both.
 //
 // Pure (no threads, clocks or I/O) but not real-time code: it allocates. The per-sample parts
-// are the real Cavity and lock::PassageDetector, so the study measures exactly what the
-// daemon would. The daemon also uses calibrate_velocity() to calibrate itself on the simulated
-// backend when the configuration gives no gamma and velocity_scale.
+// are the real sim::Cavity and lock::PassageDetector, so the calibration measures exactly what the
+// daemon would. derive_from_backend() uses calibrate_velocity() to calibrate the controller on
+// the simulated backend when the configuration gives no gamma and velocity_scale;
+// `guidelock-sim velocity-sweep` and `calibrate-velocity` show the same fit.
 #pragma once
 
 #include <cstdint>
@@ -16,7 +19,7 @@
 #include "lock/planner.hpp"
 #include "sim/cavity_options.hpp"
 
-namespace gl::sim {
+namespace gl::setup {
 
 struct VelocityRow {
   double v_true_m_s = 0.0;       // imposed constant speed [m/s]
@@ -54,7 +57,7 @@ inline PassageForce second_passage_force(const lock::ControllerOptions& o) noexc
 // that changes at the crossing, the output latency and the actuator gain; H and T_max are taken
 // from the cavity's analytic responses when `use_analytic`. The default force is none: passages
 // at constant speed.
-std::vector<VelocityRow> velocity_sweep(const CavityOptions& cavity,
+std::vector<VelocityRow> velocity_sweep(const sim::CavityOptions& cavity,
                                         const lock::ControllerOptions& calibration,
                                         const std::vector<double>& speeds_m_s, std::uint64_t seed,
                                         int repeats = 3, bool use_analytic = true,
@@ -78,9 +81,9 @@ std::pair<double, double> fit_gamma_scale(const std::vector<VelocityRow>& raw);
 
 // Fits gamma and scale by linear least squares of log(v_true / v_slope) = log(scale) -
 // gamma log(T_pk/T_max) over n_speeds log-spaced speeds in [v_min, v_max].
-VelocityFit calibrate_velocity(const CavityOptions& cavity, const lock::ControllerOptions& base,
-                               double v_min_m_s, double v_max_m_s, int n_speeds,
-                               std::uint64_t seed);
+VelocityFit calibrate_velocity(const sim::CavityOptions& cavity,
+                               const lock::ControllerOptions& base, double v_min_m_s,
+                               double v_max_m_s, int n_speeds, std::uint64_t seed);
 
 // The model strategy's velocity curve (lock::VelocityCurve): ln(v_true / v_slope) fitted as a
 // polynomial of degree 7 in t = ln(-ln(T_pk / T_max)) over the sweep's range of t on passages at
@@ -105,7 +108,7 @@ inline constexpr int kCurveSpeeds = 32;
 inline constexpr int kCurveRepeats = 2;  // passages averaged per speed
 // The valid range of each coefficient ([lock] curve*_c*).
 inline constexpr double kCurveCoefficientLimit = 1000.0;
-VelocityCurveFit calibrate_velocity_curve(const CavityOptions& cavity,
+VelocityCurveFit calibrate_velocity_curve(const sim::CavityOptions& cavity,
                                           const lock::ControllerOptions& base, double v_min_m_s,
                                           double v_max_m_s, int n_speeds, std::uint64_t seed,
                                           PassageForce force);
@@ -117,4 +120,4 @@ double systematic_error(const std::vector<VelocityRow>& rows, double speed_m_s);
 // n log-spaced values from a to b inclusive.
 std::vector<double> log_space(double a, double b, int n);
 
-}  // namespace gl::sim
+}  // namespace gl::setup

@@ -1,4 +1,4 @@
-#include "tools/guidelock-sim/campaign.hpp"
+#include "studies/campaign.hpp"
 
 #include <unistd.h>
 
@@ -12,9 +12,9 @@
 #include <fmt/format.h>
 
 #include "config/version.hpp"
-#include "daemon/config.hpp"
 #include "rt/loop.hpp"
 #include "rt/sim/sim_backend.hpp"
+#include "setup/config.hpp"
 #include "sim/rng.hpp"
 
 namespace gl::studies {
@@ -202,13 +202,13 @@ class TrialSnapshots {
 }  // namespace
 
 StudySetup make_setup(const sim::CavityOptions& cavity, const SetupOptions& options) {
-  daemon::DaemonConfig c;
+  setup::Config c;
   c.sim = cavity;
   return make_setup(c, options);
 }
 
-StudySetup make_setup(const daemon::DaemonConfig& base, const SetupOptions& options) {
-  daemon::DaemonConfig c = base;
+StudySetup make_setup(const setup::Config& base, const SetupOptions& options) {
+  setup::Config c = base;
   const sim::CavityOptions& cavity = c.sim;
   c.loop.pacing = rt::Pacing::kFreeRun;
   c.loop.telemetry_decimation = 0;  // nobody reads the telemetry ring offline
@@ -221,21 +221,21 @@ StudySetup make_setup(const daemon::DaemonConfig& base, const SetupOptions& opti
   }
   rt::SimBackend probe(cavity, options.fit_seed);
   probe.configure(c.loop.block_size);
-  daemon::derive_from_backend(c, probe);  // kFit: the daemon's own calibrate_velocity() fit
-  const ConfigErrors errors = daemon::validate_config(c, probe.info());
+  setup::derive_from_backend(c, probe);  // kFit: the daemon's own calibrate_velocity() fit
+  const ConfigErrors errors = setup::validate_config(c, probe.info());
   if (!errors.empty()) throw std::invalid_argument(join_errors(errors));
 
   StudySetup s;
   s.cavity = cavity;
   s.calibration = options.calibration;
   s.loop = c.loop;
-  s.controller = daemon::prepare_controller(c);
+  s.controller = setup::prepare_controller(c);
   // The estimator's errors with the constants the controller runs with.
   s.fit.gamma = c.lock.gamma;
   s.fit.scale = c.lock.velocity_scale;
-  s.fit.rows = sim::velocity_sweep(
+  s.fit.rows = setup::velocity_sweep(
       cavity, c.lock,
-      sim::log_space(options.fit_v_min_m_s, options.fit_v_max_m_s, options.fit_speeds),
+      setup::log_space(options.fit_v_min_m_s, options.fit_v_max_m_s, options.fit_speeds),
       options.fit_seed);
   double ss = 0.0;
   for (const auto& r : s.fit.rows) {

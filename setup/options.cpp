@@ -1,4 +1,4 @@
-#include "daemon/options.hpp"
+#include "setup/options.hpp"
 
 #include <algorithm>
 #include <array>
@@ -9,13 +9,12 @@
 #include "rt/factory.hpp"
 #include "snapshot/taker.hpp"
 
-namespace gl::daemon {
+namespace gl::setup {
 namespace {
 
 using P = Param<DaemonOptions>;
 using O = DaemonOptions;
 using S = StringParam<DaemonOptions>;
-using LS = StringParam<rt::LoopOptions>;
 
 const std::array kParams = {
     P{"arm_on_start", "", "arm as soon as the loop runs", &O::arm_on_start, 0, 1},
@@ -121,37 +120,10 @@ const std::array kStrings = {
       [](const O& o) { return o.snapshot_dir; }},
 };
 
-const std::array kLoopStrings = {
-    LS{"pacing", "real time on an absolute grid, or free run", "realtime or freerun",
-       [](rt::LoopOptions& o, std::string_view v) {
-         const auto p = rt::parse_pacing(v);
-         if (!p) return false;
-         o.pacing = *p;
-         return true;
-       },
-       [](const rt::LoopOptions& o) { return std::string(rt::to_string(o.pacing)); }},
-};
-
 }  // namespace
 
 std::span<const Param<DaemonOptions>> daemon_params() { return kParams; }
 std::span<const StringParam<DaemonOptions>> daemon_string_params() { return kStrings; }
-
-namespace {
-const std::array kDskStrings = {
-    StringParam<rt::DskOptions>{"device", "the bridge's serial device (or a stable symlink to it)",
-                                "a device path",
-                                [](rt::DskOptions& o, std::string_view v) {
-                                  if (v.empty()) return false;
-                                  o.device = std::string(v);
-                                  return true;
-                                },
-                                [](const rt::DskOptions& o) { return o.device; }},
-};
-}  // namespace
-
-std::span<const StringParam<rt::DskOptions>> dsk_string_params() { return kDskStrings; }
-std::span<const StringParam<rt::LoopOptions>> loop_string_params() { return kLoopStrings; }
 
 ConfigErrors validate(const DaemonOptions& o) {
   ConfigErrors errors;
@@ -171,8 +143,8 @@ ConfigErrors validate(const DaemonOptions& o) {
   return errors;
 }
 
-bool DaemonConfig::lock_key_given(std::string_view key) const {
+bool Config::lock_key_given(std::string_view key) const {
   return std::find(lock_keys_given.begin(), lock_keys_given.end(), key) != lock_keys_given.end();
 }
 
-}  // namespace gl::daemon
+}  // namespace gl::setup

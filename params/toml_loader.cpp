@@ -1,5 +1,5 @@
-// Parsing and message helpers of the configuration loader; see toml_config.hpp.
-#include "config/toml_config.hpp"
+// Parsing and message helpers of the configuration loader; see toml_loader.hpp.
+#include "params/toml_loader.hpp"
 
 #include <cerrno>
 #include <cstring>
@@ -8,7 +8,7 @@
 #include <sstream>
 #include <stdexcept>
 
-namespace gl::config {
+namespace gl::params {
 
 namespace {
 
@@ -105,4 +105,4 @@ std::string valid_keys(std::span<const std::string_view> keys) {
 
 }  // namespace detail
 
-}  // namespace gl::config
+}  // namespace gl::params

@@ -113,6 +113,17 @@ void check_ranges(const Options& o, std::span<const Param<Options>> table, Confi
   }
 }
 
+// String-valued keys: the generic Param table maps numbers only, so the few string settings
+// have their own small table of the same shape (key, doc, valid values, accessor).
+template <class O>
+struct StringParam {
+  std::string_view key;
+  std::string_view doc;
+  std::string_view valid;  // the valid values, for messages ("realtime or freerun")
+  bool (*set)(O& o, std::string_view value);  // false (o untouched) when not valid
+  std::string (*get)(const O& o);
+};
+
 template <class Options>
 const Param<Options>* find_param(std::span<const Param<Options>> table, std::string_view key) {
   for (const auto& p : table) {

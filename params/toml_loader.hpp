@@ -1,6 +1,6 @@
 // The configuration file: one TOML file whose tables ([sim], [lock], [servo], [loop], [daemon])
 // each configure one module's Options struct through that struct's Param table
-// (lock/param_table.hpp). The loader is generic: it knows nothing of any module.
+// (params/param_table.hpp). The loader is generic: it knows nothing of any module.
 //
 // Rules, identical for every section:
 //   - a key must name a row of the table ("unknown key" otherwise, listing the valid keys);
@@ -27,9 +27,9 @@
 #include <fmt/format.h>
 #include <toml++/toml.h>
 
-#include "lock/param_table.hpp"
+#include "params/param_table.hpp"
 
-namespace gl::config {
+namespace gl::params {
 
 // Parses a TOML file. Throws std::runtime_error "path:line:col: parser message" on a syntax
 // error, and "path: cannot open ..." when the file cannot be read.
@@ -137,4 +137,4 @@ void load_section(const toml::table& root, std::string_view section, O& o,
   if (clean) o = candidate;
 }
 
-}  // namespace gl::config
+}  // namespace gl::params

@@ -12,7 +12,7 @@
 //
 // Draws (Section 9): a0 ~ N(0, sigma_a0^2), e_v ~ N(0, sigma_v^2), e_a ~ N(0, sigma_a^2)
 // independent; s(v0) is the estimator's systematic fractional velocity error at v0 (from the
-// calibration sweep, sim::systematic_error()). e_a is read as a fractional error of the
+// calibration sweep, setup::systematic_error()). e_a is read as a fractional error of the
 // measured a0 itself. With these kinematics the ratio v_d / v0 depends on v0 only through s(v0):
 // every time scales with v0 and a0 enters as a0 / a_act.
 //

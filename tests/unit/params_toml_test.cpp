@@ -1,8 +1,8 @@
-// Configuration loader (config/toml_config.hpp): a TOML section is applied to an Options struct
+// Configuration loader (params/toml_loader.hpp): a TOML section is applied to an Options struct
 // through its Param table, all or nothing, and every problem (unknown key, wrong type, out of
 // range, not whole) comes back as one error keyed "section.key" whose message names the valid
 // range. Also the parser's error text (file:line:col) and the handling of absent sections.
-#include "config/toml_config.hpp"
+#include "params/toml_loader.hpp"
 
 #include <array>
 #include <cstdio>
@@ -33,8 +33,8 @@ std::span<const gl::Param<DemoOptions>> demo_params() { return kDemoParams; }
 
 DemoOptions load(std::string_view text, gl::ConfigErrors& errors) {
   DemoOptions o;
-  const toml::table root = gl::config::parse_string(text);
-  gl::config::load_section(root, "demo", o, demo_params(), errors);
+  const toml::table root = gl::params::parse_string(text);
+  gl::params::load_section(root, "demo", o, demo_params(), errors);
   return o;
 }
 
@@ -125,7 +125,7 @@ TEST(ConfigParser, ThrowsWithFileLineAndColumnOnASyntaxError) {
     f << "[demo]\ncount = = 3\n";
   }
   try {
-    gl::config::parse_file(path);
+    gl::params::parse_file(path);
     FAIL() << "no exception";
   } catch (const std::runtime_error& e) {
     EXPECT_THAT(e.what(), HasSubstr(path + ":2:"));
@@ -138,7 +138,7 @@ TEST(ConfigParser, ThrowsNamingTheFileWhenItCannotBeOpened) {
   EXPECT_THROW(
       {
         try {
-          gl::config::parse_file(path);
+          gl::params::parse_file(path);
         } catch (const std::runtime_error& e) {
           EXPECT_THAT(e.what(), HasSubstr(path));
           throw;
@@ -153,10 +153,10 @@ TEST(ConfigParser, ReadsAFileWithSeveralModuleSections) {
     std::ofstream f(path);
     f << "[daemon]\nname = \"x\"\n\n[demo]\ncount = 4\n";
   }
-  const toml::table root = gl::config::parse_file(path);
+  const toml::table root = gl::params::parse_file(path);
   gl::ConfigErrors errors;
   DemoOptions o;
-  gl::config::load_section(root, "demo", o, demo_params(), errors);
+  gl::params::load_section(root, "demo", o, demo_params(), errors);
   EXPECT_TRUE(errors.empty()) << gl::join_errors(errors);
   EXPECT_EQ(o.count, 4);
   std::remove(path.c_str());

@@ -1,5 +1,6 @@
 // Options of guidelockd itself ([daemon] in the configuration file), and the full configuration
-// the daemon runs with: one Options struct per module, each loaded from its own section.
+// the daemon and the tools run with (Config): one Options struct per module, each loaded from its
+// own section. Here, below daemon/, so that the tools read the daemon's file without it.
 #pragma once
 
 #include <optional>
@@ -10,13 +11,13 @@
 
 #include "idl/security.hpp"
 #include "lock/options.hpp"
-#include "lock/param_table.hpp"
 #include "lock/servo.hpp"
+#include "params/param_table.hpp"
 #include "rt/dsk/dsk_backend.hpp"
 #include "rt/options.hpp"
 #include "sim/cavity_options.hpp"
 
-namespace gl::daemon {
+namespace gl::setup {
 
 struct DaemonOptions {
   std::string cavity = "arm1";  // short name keying everything the daemon publishes;
@@ -64,25 +65,12 @@ struct DaemonOptions {
 // Numeric and boolean keys of [daemon] (through the generic loader).
 std::span<const Param<DaemonOptions>> daemon_params();
 
-// String-valued keys: the generic Param table maps numbers only, so the few string settings
-// have their own small table of the same shape (key, doc, valid values, accessor).
-template <class O>
-struct StringParam {
-  std::string_view key;
-  std::string_view doc;
-  std::string_view valid;  // the valid values, for messages ("realtime or freerun")
-  bool (*set)(O& o, std::string_view value);  // false (o untouched) when not valid
-  std::string (*get)(const O& o);
-};
-
 std::span<const StringParam<DaemonOptions>> daemon_string_params();
-std::span<const StringParam<rt::LoopOptions>> loop_string_params();
-std::span<const StringParam<rt::DskOptions>> dsk_string_params();
 
 ConfigErrors validate(const DaemonOptions& o);
 
 // Everything guidelockd runs with.
-struct DaemonConfig {
+struct Config {
   DaemonOptions daemon;
   rt::LoopOptions loop;
   lock::ControllerOptions lock;
@@ -102,4 +90,4 @@ struct DaemonConfig {
   double velocity_calibration_rms = 0.0;  // rms fractional error of that fit [1]
 };
 
-}  // namespace gl::daemon
+}  // namespace gl::setup

@@ -1,4 +1,4 @@
-#include "sim/velocity_study.hpp"
+#include "setup/velocity_calibration.hpp"
 
 #include <algorithm>
 #include <array>
@@ -12,7 +12,7 @@
 #include "lock/planner.hpp"
 #include "sim/cavity.hpp"
 
-namespace gl::sim {
+namespace gl::setup {
 namespace {
 
 struct Measured {
@@ -27,10 +27,10 @@ struct Measured {
 // at the crossing goes through the DAC, coil driver and suspension. It starts 30 line widths
 // before the resonance, or at the turning point when that is closer (a slow passage under
 // force).
-Measured one_passage(const PreparedCavity& pc, const lock::ControllerOptions& cal, double v,
+Measured one_passage(const sim::PreparedCavity& pc, const lock::ControllerOptions& cal, double v,
                      std::uint64_t seed, const PassageForce& force) {
-  const CavityOptions& co = pc.options;
-  Cavity cav(pc, seed);
+  const sim::CavityOptions& co = pc.options;
+  sim::Cavity cav(pc, seed);
   const double a = force.before_m_s2;
   const double linewidth = co.wavelength_m / (2.0 * co.finesse);
   const double d = 30.0 * linewidth;
@@ -61,7 +61,7 @@ Measured one_passage(const PreparedCavity& pc, const lock::ControllerOptions& ca
   std::int16_t code = 0;
   for (std::int64_t n = 0; n < n_max; ++n) {
     if (n >= force_from) code = step_code;
-    const AdcFrame f = cav.step(code);
+    const sim::AdcFrame f = cav.step(code);
     // Frame n shows the cavity as it is after step n (truth() at the same moment).
     const double x = cav.truth().x_total_m;
     if (t_true < 0.0 && x_prev < 0.0 && x >= 0.0) {
@@ -90,20 +90,20 @@ std::vector<double> log_space(double a, double b, int n) {
   return out;
 }
 
-std::vector<VelocityRow> velocity_sweep(const CavityOptions& cavity,
+std::vector<VelocityRow> velocity_sweep(const sim::CavityOptions& cavity,
                                         const lock::ControllerOptions& calibration,
                                         const std::vector<double>& speeds_m_s, std::uint64_t seed,
                                         int repeats, bool use_analytic, PassageForce force) {
   lock::ControllerOptions cal = calibration;
   if (use_analytic) {
-    const Cavity probe(cavity, seed);
+    const sim::Cavity probe(cavity, seed);
     cal.pdh_gain_V_per_m = probe.analytic_pdh_gain_V_per_m();
     cal.trans_max_V = probe.analytic_trans_max_V();
   }
   const lock::VelocityCalibration raw{cal.pdh_gain_V_per_m, cal.trans_max_V, 0.0, 1.0};
   const lock::VelocityCalibration corrected{cal.pdh_gain_V_per_m, cal.trans_max_V, cal.gamma,
                                             cal.velocity_scale};
-  const PreparedCavity prepared(cavity);
+  const sim::PreparedCavity prepared(cavity);
   std::vector<VelocityRow> rows;
   for (std::size_t i = 0; i < speeds_m_s.size(); ++i) {
     const double v = speeds_m_s[i];
@@ -152,9 +152,9 @@ std::pair<double, double> fit_gamma_scale(const std::vector<VelocityRow>& raw) {
   return {-slope, std::exp((sy - slope * sx) / n)};
 }
 
-VelocityFit calibrate_velocity(const CavityOptions& cavity, const lock::ControllerOptions& base,
-                               double v_min_m_s, double v_max_m_s, int n_speeds,
-                               std::uint64_t seed) {
+VelocityFit calibrate_velocity(const sim::CavityOptions& cavity,
+                               const lock::ControllerOptions& base, double v_min_m_s,
+                               double v_max_m_s, int n_speeds, std::uint64_t seed) {
   if (!(v_min_m_s > 0.0 && v_max_m_s > v_min_m_s && n_speeds >= 3)) {
     throw std::invalid_argument("calibrate-velocity: need 0 < v_min < v_max and >= 3 speeds");
   }
@@ -236,7 +236,7 @@ bool monotone(const lock::VelocityCurve& curve, const std::vector<VelocityRow>& 
 
 }  // namespace
 
-VelocityCurveFit calibrate_velocity_curve(const CavityOptions& cavity,
+VelocityCurveFit calibrate_velocity_curve(const sim::CavityOptions& cavity,
                                           const lock::ControllerOptions& base, double v_min_m_s,
                                           double v_max_m_s, int n_speeds, std::uint64_t seed,
                                           PassageForce force) {
@@ -306,4 +306,4 @@ double systematic_error(const std::vector<VelocityRow>& rows, double speed_m_s) 
   return err(rows.back());
 }
 
-}  // namespace gl::sim
+}  // namespace gl::setup

@@ -1,0 +1,191 @@
+// guidelockd's command line over the configuration (--check-config, --backend, --cavity), the
+// IDL bounds of the parameter tables, and a set's all-or-nothing application.
+#include "daemon/app.hpp"
+
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <string>
+#include <string_view>
+
+#include "daemon/dds_bridge.hpp"
+#include "idl/dds.hpp"
+#include "idl/guidelock.h"
+#include "lock/options.hpp"
+#include "lock/servo.hpp"
+#include "setup/config.hpp"
+
+namespace gl::daemon {
+namespace {
+
+using setup::Config;
+
+const ConfigError* find(const ConfigErrors& errors, std::string_view key) {
+  for (const auto& e : errors) {
+    if (e.key == key) return &e;
+  }
+  return nullptr;
+}
+
+std::string all(const ConfigErrors& errors) { return join_errors(errors); }
+
+std::string write_temp(std::string_view name, std::string_view text) {
+  const auto path = std::filesystem::temp_directory_path() / name;
+  std::ofstream(path) << text;
+  return path.string();
+}
+
+TEST(CheckConfig, ExitsZeroForAValidFileAndTwoListingErrors) {
+  EXPECT_EQ(check_config(write_temp("gl_ok.toml", "[loop]\nblock_size = 10\n")), 0);
+  EXPECT_EQ(check_config(write_temp("gl_bad.toml", "[loop]\nblock_size = -3\n")), 2);
+  EXPECT_EQ(check_config(write_temp("gl_syntax.toml", "[loop\n")), 2);
+  EXPECT_EQ(check_config("/nonexistent/guidelock.toml"), 2);
+}
+
+// An unreadable or malformed file: one error keyed by the file, which the message does not
+// repeat, with the position in words.
+TEST(CheckConfig, NamesTheFileOnceAndThePositionOfASyntaxError) {
+  Config c;
+  const std::string bad = write_temp("gl_syntax2.toml", "[loop\n");
+  ConfigErrors errors = setup::load_config_file(bad, c);
+  ASSERT_EQ(errors.size(), 1U);
+  EXPECT_EQ(errors[0].key, bad);
+  EXPECT_EQ(errors[0].message.rfind("line 1, column 6: ", 0), 0U) << errors[0].message;
+  errors = setup::load_config_file("/nonexistent/guidelock.toml", c);
+  ASSERT_EQ(errors.size(), 1U);
+  EXPECT_EQ(errors[0].message, "cannot open configuration file: No such file or directory");
+}
+
+// A directory opens as an empty stream: it must not pass for an empty configuration (which
+// --check-config would call valid and --config would run on the defaults).
+TEST(CheckConfig, RefusesAPathThatIsNotARegularFile) {
+  Config c;
+  const std::string dir = ::testing::TempDir();
+  ConfigErrors errors = setup::load_config_file(dir, c);
+  ASSERT_EQ(errors.size(), 1U);
+  EXPECT_EQ(errors[0].message, "cannot open configuration file: a directory, not a regular file");
+  EXPECT_EQ(check_config(dir), 2);
+  errors = setup::load_config_file("/dev/null", c);
+  ASSERT_EQ(errors.size(), 1U);
+  EXPECT_EQ(errors[0].message,
+            "cannot open configuration file: a special file, not a regular file");
+}
+
+// On the dsk backend --check-config does not talk to the bridge, but it must check the servo at
+// the latency guidelockd will derive (20 + dac_lead_samples + 1), not at the built-in 21: the
+// default 300 Hz servo fails its margins at 81 samples, 150 Hz with a 10 Hz boost meets them.
+TEST(CheckConfig, ChecksTheDskServoAtTheLatencyTheDaemonWillDerive) {
+  const std::string common =
+      "[daemon]\nbackend = \"dsk\"\n[dsk]\ndevice = \"/dev/null\"\n"
+      "[lock]\npdh_gain = 1.88e10\ntrans_max = 7.99\nactuator_gain = 1.8e-4\n";
+  EXPECT_EQ(check_config(write_temp("gl_dsk_300.toml", common)), 2);
+  EXPECT_EQ(check_config(write_temp("gl_dsk_150.toml",
+                                    common + "[servo]\nugf_hz = 150\nboost_corner_hz = 10\n")),
+            0);
+  // A latency given in [lock] is checked against the bridge's (20 + 60 + 1 = 81), not trusted.
+  const std::string servo150 = "[servo]\nugf_hz = 150\nboost_corner_hz = 10\n";
+  EXPECT_EQ(check_config(write_temp("gl_dsk_lat21.toml",
+                                    common + "output_latency_samples = 21\n" + servo150)),
+            2);
+  EXPECT_EQ(check_config(write_temp("gl_dsk_lat81.toml",
+                                    common + "output_latency_samples = 81\n" + servo150)),
+            0);
+}
+
+TEST(DaemonCli, OverridesBackendAndCavityAndRejectsInvalidNames) {
+  CliOptions cli;
+  cli.cavity = "arm7";
+  EXPECT_EQ(load_daemon_config(cli).daemon.cavity, "arm7");
+  cli.cavity = "Arm 7";
+  EXPECT_THROW(load_daemon_config(cli), ConfigException);
+  cli.cavity.reset();
+  cli.backend = "nidaq";
+  try {
+    load_daemon_config(cli);
+    FAIL() << "expected a configuration error";
+  } catch (const ConfigException& e) {
+    ASSERT_EQ(e.errors().size(), 1U);
+    EXPECT_EQ(e.errors()[0].key, "--backend");
+    EXPECT_NE(e.errors()[0].message.find("sim"), std::string::npos);
+  }
+}
+
+// The studies read the same file in free run; guidelockd must not spin an RT core on it.
+TEST(DaemonCli, RefusesFreeRunPacingOnTheSimBackend) {
+  CliOptions cli;
+  cli.config_path = write_temp("gl_freerun.toml", "[loop]\npacing = \"freerun\"\n");
+  try {
+    load_daemon_config(cli);
+    FAIL() << "expected a configuration error";
+  } catch (const ConfigException& e) {
+    const ConfigError* err = find(e.errors(), "loop.pacing");
+    ASSERT_NE(err, nullptr) << all(e.errors());
+    EXPECT_NE(err->message.find("guidelockd needs realtime"), std::string::npos) << err->message;
+  }
+  EXPECT_EQ(check_config(cli.config_path), 2);
+}
+
+// A file with a bad [loop] value and unusable DDS Security files gets both errors at once, not
+// the security one only after the rest is mended.
+TEST(DaemonCli, ReportsSecurityFileErrorsTogetherWithTheOtherErrors) {
+  CliOptions cli;
+  cli.config_path = write_temp("gl_sec_and_loop.toml",
+                               "[loop]\nblock_size = -3\n"
+                               "[dds]\nsecurity = true\nsecure_dir = \"/nonexistent/pki\"\n");
+  try {
+    load_daemon_config(cli);
+    FAIL() << "expected a configuration error";
+  } catch (const ConfigException& e) {
+    EXPECT_NE(find(e.errors(), "loop.block_size"), nullptr) << all(e.errors());
+    const auto dds_error = std::find_if(e.errors().begin(), e.errors().end(),
+                                        [](const auto& x) { return x.key.rfind("dds.", 0) == 0; });
+    ASSERT_NE(dds_error, e.errors().end()) << all(e.errors());
+    EXPECT_NE(dds_error->message.find("/nonexistent/pki"), std::string::npos) << dds_error->message;
+  }
+  EXPECT_EQ(check_config(cli.config_path), 2);
+}
+
+// The Parameters topic carries every lock.* and servo.* row, and a Command's settings name them:
+// the tables must fit the IDL bounds (a key truncated in DDS could name another parameter).
+TEST(DdsTopics, EveryParameterFitsTheParametersAndCommandTopics) {
+  const auto lock_rows = lock::controller_params();
+  const auto servo_rows = lock::servo_params();
+  EXPECT_LE(lock_rows.size() + servo_rows.size(), gl_msg_MAX_PARAMETERS);
+  const auto check = [](const auto& rows) {
+    for (const auto& p : rows) {
+      const std::string_view key = p.key, unit = p.unit;
+      EXPECT_LT(key.size(), sizeof(gl_msg_Parameter{}.name)) << key;
+      EXPECT_LE(key.size(), gl::dds::kMaxSettingName) << key;
+      EXPECT_LT(unit.size(), sizeof(gl_msg_Parameter{}.unit)) << key << " [" << unit << "]";
+    }
+  };
+  check(lock_rows);
+  check(servo_rows);
+}
+
+}  // namespace
+}  // namespace gl::daemon
+
+namespace gl::daemon {
+namespace {
+
+// A set applies as a whole or not at all; one that names a parameter twice (under one name or
+// with its section prefix) is refused, naming both, and changes nothing. Booleans come as 0/1.
+TEST(ApplySettings, RefusesAParameterGivenTwiceAndChangesNothing) {
+  lock::ControllerOptions l;
+  lock::ServoOptions s;
+  const double ratio = l.ratio;
+  ConfigErrors e = apply_settings({{"ratio", 0.2}, {"lock.ratio", 0.3}}, l, s);
+  ASSERT_EQ(e.size(), 1u);
+  EXPECT_EQ(e[0].key, "lock.ratio");
+  EXPECT_NE(e[0].message.find("also as 'ratio'"), std::string::npos) << e[0].message;
+  EXPECT_EQ(l.ratio, ratio);
+  e = apply_settings({{"ratio", 0.2}, {"anti_windup", 0.0}}, l, s);
+  EXPECT_TRUE(e.empty()) << join_errors(e);
+  EXPECT_EQ(l.ratio, 0.2);
+  EXPECT_FALSE(s.anti_windup);
+}
+
+}  // namespace
+}  // namespace gl::daemon

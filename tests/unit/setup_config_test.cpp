@@ -1,0 +1,220 @@
+// guidelockd's configuration (setup/config.hpp): the built-in defaults and the shipped
+// systemd/guidelock.toml are valid for the sim backend; every error of a bad file is reported,
+// keyed "section.key" with its valid range or values (unknown sections and keys, wrong types,
+// string keys); the settings the backend determines are derived unless given, and an explicit
+// inconsistent latency is rejected with the value it must have; --check-config's exit status.
+#include "setup/config.hpp"
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <utility>
+
+#include <cstdio>
+#include <fstream>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "idl/guidelock.h"
+#include "idl/security.hpp"
+#include "lock/options.hpp"
+#include "lock/servo.hpp"
+#include "params/toml_loader.hpp"
+#include "rt/dsk/dsk_backend.hpp"
+#include "rt/factory.hpp"
+#include "rt/options.hpp"
+#include "setup/options.hpp"
+#include "sim/cavity_options.hpp"
+
+namespace gl::setup {
+namespace {
+
+const ConfigError* find(const ConfigErrors& errors, std::string_view key) {
+  for (const auto& e : errors) {
+    if (e.key == key) return &e;
+  }
+  return nullptr;
+}
+
+std::string all(const ConfigErrors& errors) { return join_errors(errors); }
+
+// Loads, builds the backend, derives and validates: what --check-config does.
+ConfigErrors check(Config& c) {
+  rt::BackendOptions bo;
+  bo.sim = c.sim;
+  auto backend = rt::make_backend(c.daemon.backend, bo);
+  backend->configure(c.loop.block_size);
+  derive_from_backend(c, *backend);
+  return validate_config(c, backend->info());
+}
+
+ConfigErrors load(std::string_view text, Config& c) {
+  ConfigErrors errors;
+  load_config(params::parse_string(text), c, errors);
+  return errors;
+}
+
+TEST(Config, BuiltInDefaultsAreValidForTheSimBackend) {
+  Config c;
+  const ConfigErrors errors = check(c);
+  EXPECT_TRUE(errors.empty()) << all(errors);
+  EXPECT_EQ(c.lock.output_latency_samples, 21);
+}
+
+TEST(Config, TheShippedConfigurationIsValid) {
+  Config c;
+  ConfigErrors errors = load_config_file(GL_SOURCE_DIR "/systemd/guidelock.toml", c);
+  ASSERT_TRUE(errors.empty()) << all(errors);
+  errors = check(c);
+  EXPECT_TRUE(errors.empty()) << all(errors);
+  EXPECT_EQ(c.daemon.backend, "sim");
+}
+
+// The shipped file says it lists every key with its unit and range: check that it does, each in
+// its own section (sample_rate_hz is in both [lock] and [sim]), so a new option cannot be left
+// out of it. Sections and keys shown commented out ("# [dsk]", "# key = ...") count.
+TEST(Config, TheShippedConfigurationListsEveryKey) {
+  std::ifstream in(GL_SOURCE_DIR "/systemd/guidelock.toml");
+  ASSERT_TRUE(in.good());
+  std::vector<std::pair<std::string, std::string>> listed;  // (section, key)
+  std::string section;
+  for (std::string line; std::getline(in, line);) {
+    std::string_view v = line;
+    if (v.starts_with("# ")) v.remove_prefix(2);
+    if (v.starts_with("[") && v.find(']') != std::string_view::npos) {
+      section = std::string(v.substr(1, v.find(']') - 1));
+      continue;
+    }
+    const auto eq = v.find(" =");
+    if (eq == std::string_view::npos || eq == 0 || v.find(' ') < eq) continue;
+    listed.emplace_back(section, std::string(v.substr(0, eq)));
+  }
+  const auto check = [&](std::string_view sec, std::string_view key) {
+    const bool found = std::find(listed.begin(), listed.end(),
+                                 std::pair<std::string, std::string>(sec, key)) != listed.end();
+    EXPECT_TRUE(found) << "[" << sec << "] " << key;
+  };
+  const auto check_table = [&](std::string_view sec, const auto& table) {
+    for (const auto& p : table) check(sec, p.key);
+  };
+  check_table("daemon", daemon_params());
+  check_table("daemon", daemon_string_params());
+  check_table("loop", rt::loop_params());
+  check_table("loop", rt::loop_string_params());
+  check_table("lock", lock::controller_params());
+  check_table("servo", lock::servo_params());
+  check_table("sim", sim::cavity_params());
+  check_table("dsk", rt::dsk_params());
+  check_table("dsk", rt::dsk_string_params());
+  check("dds", "security");
+  check("dds", "secure_dir");
+  for (const auto& r : dds::kSecurityFileRoles) check("dds", r.key);
+}
+
+// Its header says absent keys keep the values it lists: so every value it sets is the built-in
+// default (a differing one would make the installed daemon a different cavity or loop than the
+// one documented and tested).
+TEST(Config, TheShippedConfigurationSetsTheBuiltInDefaults) {
+  Config shipped;
+  ASSERT_TRUE(load_config_file(GL_SOURCE_DIR "/systemd/guidelock.toml", shipped).empty());
+  const Config defaults;
+  const auto same = [](std::string_view sec, const auto& a, const auto& b, const auto& table) {
+    for (const auto& p : table) {
+      EXPECT_EQ(get_param(a, p), get_param(b, p)) << "[" << sec << "] " << p.key;
+    }
+  };
+  const auto same_strings = [](std::string_view sec, const auto& a, const auto& b,
+                               const auto& table) {
+    for (const auto& p : table) EXPECT_EQ(p.get(a), p.get(b)) << "[" << sec << "] " << p.key;
+  };
+  same("daemon", shipped.daemon, defaults.daemon, daemon_params());
+  same_strings("daemon", shipped.daemon, defaults.daemon, daemon_string_params());
+  same("loop", shipped.loop, defaults.loop, rt::loop_params());
+  same_strings("loop", shipped.loop, defaults.loop, rt::loop_string_params());
+  same("lock", shipped.lock, defaults.lock, lock::controller_params());
+  same("servo", shipped.servo, defaults.servo, lock::servo_params());
+  same("sim", shipped.sim, defaults.sim, sim::cavity_params());
+  same("dsk", shipped.dsk, defaults.dsk, rt::dsk_params());
+  same_strings("dsk", shipped.dsk, defaults.dsk, rt::dsk_string_params());
+}
+
+TEST(Config, ReportsEveryErrorKeyedBySectionAndKeyWithItsValidRange) {
+  Config c;
+  const ConfigErrors errors = load(R"(
+[daemon]
+cavity = "ARM 1"
+backend = 3
+[loop]
+block_size = 0
+pacing = "fast"
+colour = "blue"
+[lock]
+ratio = 2.0
+[servo]
+ugf_hz = "high"
+[bogus]
+x = 1
+)",
+                                   c);
+  for (const char* key : {"daemon.cavity", "daemon.backend", "loop.block_size", "loop.pacing",
+                          "loop.colour", "lock.ratio", "servo.ugf_hz", "bogus"}) {
+    EXPECT_NE(find(errors, key), nullptr) << key << " missing in: " << all(errors);
+  }
+  ASSERT_NE(find(errors, "loop.block_size"), nullptr);
+  EXPECT_NE(find(errors, "loop.block_size")->message.find("valid range [1, 4096]"),
+            std::string::npos);
+  ASSERT_NE(find(errors, "loop.pacing"), nullptr);
+  EXPECT_NE(find(errors, "loop.pacing")->message.find("realtime or freerun"), std::string::npos);
+  ASSERT_NE(find(errors, "loop.colour"), nullptr);
+  EXPECT_NE(find(errors, "loop.colour")->message.find("pacing"), std::string::npos)
+      << "the valid keys listed include the string keys";
+}
+
+TEST(Config, AcceptsStringKeysAndAppliesThem) {
+  Config c;
+  const ConfigErrors errors = load(R"(
+[daemon]
+cavity = "arm2"
+strategy = "guided1"
+arm_on_start = true
+[loop]
+pacing = "freerun"
+block_size = 40
+)",
+                                   c);
+  ASSERT_TRUE(errors.empty()) << all(errors);
+  EXPECT_EQ(c.daemon.cavity, "arm2");
+  EXPECT_EQ(c.daemon.strategy, lock::Strategy::kGuided1);
+  EXPECT_TRUE(c.daemon.arm_on_start);
+  EXPECT_EQ(c.loop.pacing, rt::Pacing::kFreeRun);
+  EXPECT_EQ(c.loop.block_size, 40);
+}
+
+TEST(Config, DerivesTheOutputLatencyFromTheBlockSizeUnlessGiven) {
+  Config c;
+  ASSERT_TRUE(load("[loop]\nblock_size = 10\n", c).empty());
+  const ConfigErrors errors = check(c);
+  EXPECT_TRUE(errors.empty()) << all(errors);
+  EXPECT_EQ(c.lock.output_latency_samples, 11);
+}
+
+TEST(Config, RejectsAnExplicitLatencyThatDoesNotMatchTheLoopNamingTheRequiredValue) {
+  Config c;
+  ASSERT_TRUE(load("[loop]\nblock_size = 40\n[lock]\noutput_latency_samples = 21\n", c).empty());
+  const ConfigErrors errors = check(c);
+  const ConfigError* e = find(errors, "lock.output_latency_samples");
+  ASSERT_NE(e, nullptr) << all(errors);
+  EXPECT_NE(e->message.find("must be 41"), std::string::npos) << e->message;
+}
+
+TEST(Config, TakesTheSimulatedCavitysCalibrationUnlessGiven) {
+  Config c;
+  ASSERT_TRUE(load("[lock]\ntrans_max = 5.0\n", c).empty());
+  ASSERT_TRUE(check(c).empty());
+  EXPECT_DOUBLE_EQ(c.lock.trans_max_V, 5.0);
+  EXPECT_GT(c.lock.pdh_gain_V_per_m, 1e10);  // the cavity's analytic H, not the 1e10 default
+}
+
+}  // namespace
+}  // namespace gl::setup
