@@ -5,6 +5,7 @@ add_library(gl_lock
   options.cpp
   passage_detector.cpp
   servo.cpp
+  servo_design.cpp
   types.cpp
 )
 target_include_directories(gl_lock PUBLIC ${PROJECT_SOURCE_DIR})

@@ -23,8 +23,8 @@
 // above about 300 Hz. Hence the default unity gain frequency of 300 Hz rather than the 1 kHz of
 // the DSP design: our loop's latency, not the DSP's, decides.
 //
-// design_servo() runs at setup and may throw; Servo::update() is the real-time per-sample code:
-// noexcept, no allocation, preallocated state.
+// design_servo() runs at setup and may throw (servo_design.cpp); Servo is the real-time
+// per-sample code: noexcept, no allocation, preallocated state (servo.cpp).
 #pragma once
 
 #include <array>
