@@ -38,9 +38,9 @@
 
 #include <nlohmann/json.hpp>
 
-#include "bench/percentile.hpp"
 #include "clients/client.hpp"
 #include "config/version.hpp"
+#include "studies/statistics.hpp"
 #include "tests/integration/support/process.hpp"
 
 namespace {
@@ -49,7 +49,7 @@ using namespace std::chrono_literals;
 using gl::testing::Process;
 using json = nlohmann::json;
 
-using gl::bench::percentile;
+using gl::studies::quantile;
 
 // ddsperf's per-second lines: "... size 12 mean 14.2us min 10.9us 50% 12.0us 90% ... 99% 42us".
 json ddsperf_baseline(double seconds) {
@@ -66,7 +66,7 @@ json ddsperf_baseline(double seconds) {
     p50.push_back(std::stod((*it)[1]));
     p99.push_back(std::stod((*it)[2]));
   }
-  return {{"p50", percentile(p50, 0.5)}, {"p99", percentile(p99, 0.5)}, {"lines", p50.size()}};
+  return {{"p50", quantile(p50, 0.5)}, {"p99", quantile(p99, 0.5)}, {"lines", p50.size()}};
 }
 
 // The CPU the daemon's RT thread is pinned to ([loop] cpu), -1 for none; by default the last
@@ -245,27 +245,27 @@ int main(int argc, char** argv) {
     std::system(("rm -rf " + dir).c_str());
     const json out = {
         {"command_roundtrip_us",
-         {{"p50", percentile(on.roundtrip_us, 0.5)},
-          {"p99", percentile(on.roundtrip_us, 0.99)},
+         {{"p50", quantile(on.roundtrip_us, 0.5)},
+          {"p99", quantile(on.roundtrip_us, 0.99)},
           {"n", on.roundtrip_us.size()}}},
         {"command_accepted_us",
-         {{"p50", percentile(on.accepted_us, 0.5)}, {"p99", percentile(on.accepted_us, 0.99)}}},
+         {{"p50", quantile(on.accepted_us, 0.5)}, {"p99", quantile(on.accepted_us, 0.99)}}},
         {"ddsperf_ping_us", ping},
         {"loop_p99_us",
-         {{"telemetry_on", percentile(loop_on, 0.5)},
-          {"telemetry_off", percentile(loop_off, 0.5)},
+         {{"telemetry_on", quantile(loop_on, 0.5)},
+          {"telemetry_off", quantile(loop_off, 0.5)},
           {"telemetry_on_runs", loop_on},
           {"telemetry_off_runs", loop_off},
           {"with_commands", on.loop_p99_us}}},
         {"telemetry_batches_read", on.telemetry_batches},
-        {"discovery_ms", percentile(on.discovery_ms, 0.5)},
+        {"discovery_ms", quantile(on.discovery_ms, 0.5)},
         {"secure_command_roundtrip_us",
-         {{"p50", percentile(sec.roundtrip_us, 0.5)},
-          {"p99", percentile(sec.roundtrip_us, 0.99)},
+         {{"p50", quantile(sec.roundtrip_us, 0.5)},
+          {"p99", quantile(sec.roundtrip_us, 0.99)},
           {"n", sec.roundtrip_us.size()}}},
         {"secure_command_accepted_us",
-         {{"p50", percentile(sec.accepted_us, 0.5)}, {"p99", percentile(sec.accepted_us, 0.99)}}},
-        {"secure_discovery_ms", percentile(sec.discovery_ms, 0.5)},
+         {{"p50", quantile(sec.accepted_us, 0.5)}, {"p99", quantile(sec.accepted_us, 0.99)}}},
+        {"secure_discovery_ms", quantile(sec.discovery_ms, 0.5)},
         {"discovery_trials", kDiscoveryTrials},
         {"secure_loop_p99_us", sec.loop_p99_us},
         {"secure_telemetry_batches_read", sec.telemetry_batches},

@@ -31,6 +31,7 @@
 #include <nlohmann/json.hpp>
 
 #include "clients/client.hpp"
+#include "studies/statistics.hpp"
 #include "tests/integration/support/process.hpp"
 
 namespace {
@@ -61,10 +62,7 @@ json latency_run(const fs::path& work, bool snapshots, double seconds) {
   return json::parse(r.out.substr(r.out.find('{')));
 }
 
-double median(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  return v.empty() ? 0.0 : v[v.size() / 2];
-}
+using gl::studies::median;
 
 }  // namespace
 

@@ -39,9 +39,9 @@
 
 #include <nlohmann/json.hpp>
 
-#include "bench/percentile.hpp"
 #include "clients/client.hpp"
 #include "config/version.hpp"
+#include "studies/statistics.hpp"
 #include "tests/integration/support/process.hpp"
 
 namespace {
@@ -51,7 +51,7 @@ using Clock = std::chrono::steady_clock;
 using gl::testing::Process;
 using json = nlohmann::json;
 
-using gl::bench::percentile;
+using gl::studies::quantile;
 
 std::uint64_t rss_kib(pid_t pid) {
   std::ifstream in("/proc/" + std::to_string(pid) + "/status");
@@ -408,9 +408,7 @@ int main(int argc, char** argv) {
       {"commands_rejected", load.rejected},
       {"acks_lost", unanswered},
       {"command_roundtrip_ms",
-       {{"p50", percentile(rtt, 0.5)},
-        {"p99", percentile(rtt, 0.99)},
-        {"max", percentile(rtt, 1.0)}}},
+       {{"p50", quantile(rtt, 0.5)}, {"p99", quantile(rtt, 0.99)}, {"max", quantile(rtt, 1.0)}}},
       {"clients_joined", joins.load()},
       {"client_joins_unanswered", join_failures.load()},
       {"rss_kib",
@@ -456,7 +454,7 @@ int main(int argc, char** argv) {
         static_cast<unsigned long long>(end_status ? end_status->loop.telemetry_dropped : 0),
         static_cast<unsigned long long>(load.sent), static_cast<unsigned long long>(load.answered),
         static_cast<unsigned long long>(load.rejected), static_cast<unsigned long long>(unanswered),
-        percentile(rtt, 0.5), percentile(rtt, 0.99), percentile(rtt, 1.0),
+        quantile(rtt, 0.5), quantile(rtt, 0.99), quantile(rtt, 1.0),
         static_cast<unsigned long long>(joins.load()),
         static_cast<unsigned long long>(join_failures.load()),
         static_cast<unsigned long long>(base.rss_kib), base.t_s,

@@ -11,5 +11,6 @@ target_link_libraries(gl_studies PUBLIC gl_setup gl_snapshot gl_rt gl_sim gl_loc
 
 gl_add_test(NAME studies_tests
   SOURCES ${PROJECT_SOURCE_DIR}/tests/unit/studies_montecarlo_test.cpp
+          ${PROJECT_SOURCE_DIR}/tests/unit/studies_statistics_test.cpp
           ${PROJECT_SOURCE_DIR}/tests/unit/studies_campaign_test.cpp
   LIBS gl_studies)

@@ -16,6 +16,7 @@
 #include "rt/sim/sim_backend.hpp"
 #include "setup/config.hpp"
 #include "sim/rng.hpp"
+#include "studies/statistics.hpp"
 
 namespace gl::studies {
 namespace {
@@ -81,19 +82,6 @@ class TruthCrossings {
 };
 
 int sign_of(double v) { return v > 0.0 ? 1 : -1; }
-
-// Linear interpolation between order statistics (the convention of mc_study.cpp); q = 0.5 is
-// the median.
-double quantile(std::vector<double> v, double q) {
-  if (v.empty()) return std::nan("");
-  std::sort(v.begin(), v.end());
-  const double pos = q * static_cast<double>(v.size() - 1);
-  const auto i = static_cast<std::size_t>(pos);
-  if (i + 1 >= v.size()) return v.back();
-  return v[i] + (pos - static_cast<double>(i)) * (v[i + 1] - v[i]);
-}
-
-double median(std::vector<double> v) { return quantile(std::move(v), 0.5); }
 
 void mean_std(const std::vector<double>& v, double& mean, double& sd) {
   mean = sd = std::nan("");

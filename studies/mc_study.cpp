@@ -6,6 +6,7 @@
 
 #include "lock/planner.hpp"
 #include "sim/rng.hpp"
+#include "studies/statistics.hpp"
 
 namespace gl::studies {
 namespace {
@@ -30,15 +31,6 @@ double first_return(double x, double v, double a, double t_max) noexcept {
   const double t = v < 0.0 ? 2.0 * x / (sq - v) : (-v - sq) / a;
   if (!(t > 0.0) || t > t_max) return kInf;
   return t;
-}
-
-double quantile(const std::vector<double>& sorted, double q) {
-  if (sorted.empty()) return std::nan("");
-  const double pos = q * static_cast<double>(sorted.size() - 1);
-  const auto i = static_cast<std::size_t>(pos);
-  const double f = pos - static_cast<double>(i);
-  if (i + 1 >= sorted.size()) return sorted.back();
-  return sorted[i] + f * (sorted[i + 1] - sorted[i]);
 }
 
 }  // namespace
