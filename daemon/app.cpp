@@ -137,8 +137,8 @@ Runtime build_runtime(setup::Config config) {
                                       : 0;
   ConfigErrors errors = setup::validate_config(r.config, r.backend->info());
   if (!errors.empty()) throw ConfigException(std::move(errors));
-  r.loop =
-      std::make_unique<rt::Loop>(r.config.loop, setup::prepare_controller(r.config), *r.backend);
+  r.controller = setup::prepare_controller(r.config);
+  r.loop = std::make_unique<rt::Loop>(r.config.loop, r.controller, *r.backend);
   return r;
 }
 
@@ -315,7 +315,7 @@ int run_daemon(const CliOptions& cli) {
   bo.ack_replay = c.daemon.ack_replay;
   bo.command_queue = c.daemon.command_queue;
   bo.snapshot_fetches = c.daemon.snapshot_fetches;
-  DdsBridge bridge(*r.loop, c, r.loop->controller().config(), bo);
+  DdsBridge bridge(*r.loop, c, r.controller, bo);
   std::unique_ptr<SnapshotService> snapshots;
   if (c.daemon.snapshots) {
     snapshots = std::make_unique<SnapshotService>(

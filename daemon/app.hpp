@@ -46,6 +46,9 @@ inline constexpr int kExitCavityServed = 3;
 // What start-up builds; members are declared in start-up order, so destruction is the reverse.
 struct Runtime {
   setup::Config config;
+  // What the loop was built with: the non-RT side's copy, so that nothing reads the controller's
+  // own once the RT thread runs it.
+  lock::ControllerConfig controller;
   std::unique_ptr<rt::Backend> backend;
   std::unique_ptr<rt::Loop> loop;
   std::unique_ptr<rt::RtThread> thread;

@@ -4,8 +4,8 @@
 //
 // It runs on the main thread at normal priority, polling every few milliseconds; everything it
 // learns from the RT thread comes through the rings and the status snapshot. The DDS bridge
-// (later) attaches through the hooks: it receives records, results and telemetry here and
-// submits commands with submit().
+// attaches through the hooks: it receives records and telemetry here. Commands reach the RT
+// thread from one producer only, the bridge's command thread (NonRtToRt is single-producer).
 #pragma once
 
 #include <chrono>
@@ -44,9 +44,6 @@ class Supervisor {
   };
 
   Supervisor(rt::Loop& loop, const Notifier& notifier, SupervisorOptions options, Hooks hooks = {});
-
-  // Queues a command for the RT thread; false when the command ring is full.
-  bool submit(const rt::Command& c) noexcept { return loop_.rings().commands.push_to_rt(c); }
 
   // One pass: drain every ring, update readiness and the watchdog. `now` is injectable so tests
   // do not sleep.
