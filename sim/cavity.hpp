@@ -2,92 +2,9 @@
 // actuator, time-domain optics exact for a moving mirror, PDH and transmission detection, and the
 // 16-bit converters at 200 kHz. It is the plant of the simulated backend and of the studies.
 //
-// ## Signal chain of one step (one ADC/DAC sample, dt = 1/sample_rate_hz)
-//
-// 1. DAC: the code given at the previous step becomes volts (dac_range_V / 32768 per code; the
-//    int16 range is the saturation at full scale). One sample of converter latency: the code
-//    given at step n drives the force from step n+1 on.
-// 2. Coil driver: one real pole at coil_driver_pole_hz, exact for the held DAC output; its
-//    average over the sample is the applied acceleration a_act = actuator_N_per_V / mass * V
-//    (180e-6 m/s^2 per V static by default: full range 10 V <-> 1800e-6 m/s^2).
-// 3. Suspension: the actuated length x_p obeys x_p'' = a_act - (w0/Q) x_p' - w0^2 x_p, discretised
-//    exactly for a_act held over the sample. The free motion (SeismicModel, or an imposed
-//    trajectory) adds on top: x_total = length_offset + x_free + x_p. x_free is the acquired
-//    cavity's own seismic motion minus that of the reference cavity the laser follows
-//    (seismic.hpp, The reference cavity); the actuator pushes only the acquired cavity.
-// 4. Optics, the round-trip recursion at 2L/c, not at the sample rate:
-//        E_k = t1 E_in + r1 r2 e^{i phi(t_k)} E_{k-1},   phi = 4 pi x_total / lambda,
-//    with t_k on the round-trip grid (2.5 round trips per sample by default). This is the
-//    spec's e^{-2ikx} recursion written in airy.hpp's e^{+i phi} convention (time dependence
-//    e^{-i w t}); build-up, storage time, Doppler ringing and successive resonances (x_total
-//    spans many FSRs) emerge from it. The transmitted power is T2 |E|^2, the reflected carrier
-//    field (t1 E - E_in) / r1, both at the exact sample instant t_s: E(t_s) = t1 E_in +
-//    r1 r2 e^{i phi(t_s)} E(t_s - 2L/c), with E(t_s - 2L/c) interpolated linearly between the
-//    two round-trip events around it (error <= theta^2/8 of the stored field when its phase
-//    advances theta per round trip: 1e-3 at 10 um/s one storage time after a passage). Holding
-//    the last event instead would jitter the sampling instant by up to 2L/c = 2 us.
-//    Error bound: x_total is interpolated linearly inside a sample, so phi is exact to
-//    (4 pi / lambda) |a| dt^2 / 8 (4e-8 rad at 1e-3 m/s^2). e^{i phi} is advanced by phasor
-//    rotation, never by sincos of the (large) phase itself: the rotations over a round trip, to
-//    the first round trip of a sample and over the sample use 4th-order Taylor sincos while the
-//    phase step of the sample is <= 4e-3 rad (truncation th^6/720 < 6e-18, a fortieth of an ulp
-//    of 1; speeds below ~70 um/s at the defaults), 8th order to 0.05 rad (< 6e-18) and libm
-//    beyond. The stored phasor is renormalised each sample (one Newton step for 1/|p|, which
-//    leaves |p| - 1 at round-off); the outputs use the unrenormalised product, off by the same
-//    few ulp. Round-off random-walks the phase by ~1e-16 rad per sample (1e-12 rad after 10^8
-//    samples).
-// 5. Sidebands (documented approximation): the +-f_mod sidebands are treated adiabatically,
-//    with the static reflection F(phi +- theta) at the instant's phase (theta = 2 pi f_mod 2L/c).
-//    Exact while the sidebands are far from their own resonances (10 line widths at defaults)
-//    or pass them slowly; their own Doppler ringing is not modelled. The demodulated signal is
-//        eps = 2 Im{ [E_c E_+^* - E_c^* E_-] e^{-i psi} }    [W]
-//    (Black 2001 eq. 4.3 with the dynamic carrier field E_c), and the static sideband
-//    transmission is added to the transmitted power. psi = demod_phase_rad + the phase of
-//    maximum static slope (which is ~0.1 rad, not 0, at the defaults since the sidebands are
-//    not fully reflected), so the option 0 is always the optimum.
-// 6. Detection: pdh_V = sign * pdh_gain * eps, trans_V = trans_gain * P_t, each with white
-//    electronic noise (ASD given) and shot noise sqrt(2 h nu P) of the detected power (for PDH
-//    the DC reflected power, ignoring the demodulation factor of order 1), then a one-pole
-//    low-pass (detector / demodulator bandwidth) at the sample rate. `sign` makes the static
-//    PDH slope positive: S_PDH = +H x near every carrier resonance.
-// 7. ADC: 16 bits over +-adc_range_V, rounding to nearest, clipping at the int16 limits.
-//
-// Defaults (TAMA300-like): T_max = analytic_trans_max_V() = 7.99 V; H =
-// analytic_pdh_gain_V_per_m() = 1.88e10 V/m; static PDH peak 5.0 V; storage time 2LF/(pi c) =
-// 0.318 ms (amplitude), line width lambda/(2F) = 1.06 nm.
-//
-// Cost (bench/sim_bench.cpp): everything that depends only on the motion (DAC, coil driver,
-// suspension, free motion, phase, sideband terms) is computed at the end of the previous step
-// (prepare_next()): the DAC code given with a step acts from the next sample on anyway, so the
-// next sample's motion is known then. Each step then starts at the field recursion, and the two
-// halves of consecutive steps overlap in the processor instead of forming one long dependency
-// chain per sample. The results are those of computing everything in order.
-//
-// Subnormal numbers: the states that decay freely (the coil driver with the DAC at zero, the
-// suspension without actuation, the detector filters and, with the input off, the field) would
-// reach subnormal doubles after tens of ms to an hour, and subnormal arithmetic is many times
-// slower on x86 (BM_SimulatorStepDacIdle: the coil driver gets there 60 ms after the DAC goes
-// to zero). Every kFlushPeriod samples each of them below kTinyState (in its unit: V, m, m/s)
-// is set to 0, and the field below 1e-100 sqrt(W) (its square is a power): this catches every
-// decay slower than a factor 0.78 per sample before it is subnormal (0.89 for the field), and
-// a faster one crosses the subnormal range within 150 samples. Both limits are beyond 1e-90 of
-// every physical scale in the model, so no result depends on them.
-//
-// Arithmetic: the per-sample work (step(), and prepare_next() and settle_optics() wherever they
-// run) is one body compiled twice. The library is built with -ffp-contract=off: the portable
-// copy (portable_arithmetic = true) rounds every product and sum, whatever -march says. The
-// fused copy (GCC on x86-64) may contract a * b + c into one fused multiply-add and uses
-// AVX2+FMA instructions. With portable_arithmetic = false, the default, it runs when the
-// processor has AVX2 and FMA and the build really fuses (a probe at construction: an
-// unoptimised -O0 build does not); fused_multiply_add() tells which copy runs. It costs about 12 %
-// less per sample (bench/sim_bench.cpp: BM_SimulatorStepFull against BM_SimulatorStepFullPortable).
-// What the fused copy inlines runs fused, including the seismic samples inside a hold block;
-// what it calls out of line (the seismic block boundaries, the normal deviates, rotations
-// faster than the Taylor range, the subnormal flush) is the same portable code on both paths.
-// The two copies differ by rounding only (tests/unit/sim_arithmetic_test.cpp bounds it). A seed
-// reproduces a run bit for bit with the same binary, processor features and libm;
-// portable_arithmetic removes the dependence on FMA, not on the libm (exp, log, sin and cos of the
-// constructor, the ziggurat tables and the rare paths, which glibc itself dispatches by processor).
+// How one sample is computed (the signal chain, the error bound of each approximation, the
+// cost, the subnormal flush, the arithmetic and reproducibility) is docs/simulator.md; what is
+// modelled and why, docs/cavity-model.md.
 //
 // Real-time safety: the constructor allocates and throws; step() and all const accessors are
 // noexcept, allocation-free and run on preallocated state.
@@ -160,7 +77,7 @@ class Cavity {
   AdcFrame step(std::int16_t dac_code) noexcept {
     return fused_ ? step_fused(dac_code) : step_portable(dac_code);
   }
-  // True if step() runs the fused multiply-add copy (see Arithmetic above).
+  // True if step() runs the fused multiply-add copy (docs/simulator.md, Arithmetic).
   bool fused_multiply_add() const noexcept { return fused_; }
 
   // Computed on demand from the state the step keeps (most users never look at it).

@@ -63,7 +63,7 @@ struct CavityOptions {
 
   // --- numerics ---
   // true: round every product and sum of the per-sample arithmetic, never a fused multiply-add,
-  // so runs agree bit for bit on processors with and without FMA (cavity.hpp, Arithmetic);
+  // so runs agree bit for bit on processors with and without FMA (docs/simulator.md, Arithmetic);
   // false: the fused copy where available, about 12 % faster.
   bool portable_arithmetic = false;
 };

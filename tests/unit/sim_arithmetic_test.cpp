@@ -1,4 +1,4 @@
-// The two arithmetic paths of the simulated cavity (sim/cavity.hpp, Arithmetic): step() runs the
+// The two arithmetic paths of the simulated cavity (docs/simulator.md, Arithmetic): step() runs the
 // fused multiply-add copy exactly when portable_arithmetic is off and it is available, and the
 // two copies compute the same model: over seconds of the full model (seismic passages through
 // resonance, an actuator drive, detector noise) they differ by rounding only, with the same ADC
