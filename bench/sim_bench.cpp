@@ -10,15 +10,10 @@
 
 namespace {
 
-// The label names the arithmetic step() runs ("fma" or "portable", see Arithmetic in cavity.hpp).
-void label(benchmark::State& state, const gl::sim::Cavity& cav) {
-  state.SetLabel(cav.fused_multiply_add() ? "fma" : "portable");
-}
-
-void step_full(benchmark::State& state, bool portable_arithmetic) {
-  gl::sim::CavityOptions o;
-  o.portable_arithmetic = portable_arithmetic;
-  gl::sim::Cavity cav(o, 1);
+// Full model: seismic motion, suspension and coil driver, time-domain optics with sidebands,
+// detector noise and bandwidths, converters. Items = ADC samples.
+void BM_SimulatorStepFull(benchmark::State& state) {
+  gl::sim::Cavity cav(gl::sim::CavityOptions{}, 1);
   std::int16_t code = 0;
   for (auto _ : state) {
     const gl::sim::AdcFrame f = cav.step(code);
@@ -26,17 +21,8 @@ void step_full(benchmark::State& state, bool portable_arithmetic) {
     benchmark::DoNotOptimize(f);
   }
   state.SetItemsProcessed(state.iterations());
-  label(state, cav);
 }
-
-// Full model: seismic motion, suspension and coil driver, time-domain optics with sidebands,
-// detector noise and bandwidths, converters. Items = ADC samples.
-void BM_SimulatorStepFull(benchmark::State& state) { step_full(state, false); }
 BENCHMARK(BM_SimulatorStepFull);
-
-// The same with portable_arithmetic (no fused multiply-add), as on a processor without FMA.
-void BM_SimulatorStepFullPortable(benchmark::State& state) { step_full(state, true); }
-BENCHMARK(BM_SimulatorStepFullPortable);
 
 // Full model driven as the sim backend drives it: blocks of 20 samples, each block's DAC codes
 // computed from the previous block's ADC codes (no dependency from one sample to the next).
@@ -49,7 +35,6 @@ void BM_SimulatorStepFullBlock20(benchmark::State& state) {
     benchmark::DoNotOptimize(dac);
   }
   state.SetItemsProcessed(state.iterations() * static_cast<std::int64_t>(dac.size()));
-  label(state, cav);
 }
 BENCHMARK(BM_SimulatorStepFullBlock20);
 
@@ -66,7 +51,6 @@ void BM_SimulatorStepOptics(benchmark::State& state) {
     benchmark::DoNotOptimize(cav.step(0));
   }
   state.SetItemsProcessed(state.iterations());
-  label(state, cav);
 }
 BENCHMARK(BM_SimulatorStepOptics);
 
@@ -80,7 +64,6 @@ void BM_SimulatorStepDacIdle(benchmark::State& state) {
     benchmark::DoNotOptimize(cav.step(0));
   }
   state.SetItemsProcessed(state.iterations());
-  label(state, cav);
 }
 BENCHMARK(BM_SimulatorStepDacIdle);
 

@@ -10,8 +10,8 @@ add_library(gl_sim STATIC
   state_space.cpp
 )
 target_include_directories(gl_sim PUBLIC ${PROJECT_SOURCE_DIR})
-# No contraction of a * b + c anywhere but in the cavity's fused copy (sim/cavity.cpp), so that
-# Arithmetic::kPortable and the rest of the library round the same with any -march.
+# No contraction of a * b + c into a fused multiply-add, whatever -march says: a seed gives the
+# same bits on processors with and without FMA (docs/simulator.md, Arithmetic).
 target_compile_options(gl_sim PRIVATE -ffp-contract=off)
 # gl_params only: the plant knows nothing of the control core (scripts/folder-graph).
 target_link_libraries(gl_sim PUBLIC gl_params Eigen3::Eigen fmt::fmt)
@@ -22,5 +22,4 @@ gl_add_test(NAME sim_tests
     ${PROJECT_SOURCE_DIR}/tests/unit/sim_seismic_test.cpp
     ${PROJECT_SOURCE_DIR}/tests/unit/sim_mechanics_test.cpp
     ${PROJECT_SOURCE_DIR}/tests/unit/sim_options_test.cpp
-    ${PROJECT_SOURCE_DIR}/tests/unit/sim_arithmetic_test.cpp
   LIBS gl_sim)

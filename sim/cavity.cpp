@@ -67,34 +67,6 @@ const CavityOptions& checked(const CavityOptions& o) {
   return std::sqrt(e2 + s2);
 }
 
-// The fused copy: x86-64 with AVX2 and FMA, GCC. The library is compiled with
-// -ffp-contract=off (sim/CMakeLists.txt), so nothing else fuses, whatever -march says; these
-// functions alone may contract a * b + c, and do where the compiler optimises (-O2).
-#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
-#define GL_SIM_FUSED [[gnu::target("avx2,fma"), gnu::optimize("fp-contract=fast")]]
-bool processor_has_fma() noexcept {
-  __builtin_cpu_init();
-  return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
-}
-#else
-#define GL_SIM_FUSED
-bool processor_has_fma() noexcept { return false; }
-#endif
-
-// a * b + c compiled as the fused copy is: with a = 1 + 2^-30, b = 1 - 2^-30, c = -1 it is
-// -2^-60 if the multiply-add is fused and 0 if the product is rounded first.
-GL_SIM_FUSED [[gnu::noinline]] double multiply_add_as_fused_copy(double a, double b,
-                                                                 double c) noexcept {
-  return a * b + c;
-}
-
-// True if the fused copy really fuses: an FMA processor, and a build that contracts (not -O0).
-bool fused_copy_fuses() noexcept {
-  if (!processor_has_fma()) return false;
-  volatile double a = 1.0 + 0x1p-30, b = 1.0 - 0x1p-30, c = -1.0;
-  return multiply_add_as_fused_copy(a, b, c) != 0.0;
-}
-
 }  // namespace
 
 PreparedCavity::PreparedCavity(const CavityOptions& o)
@@ -178,7 +150,6 @@ Cavity::Cavity(const PreparedCavity& p, std::uint64_t seed)
   rt_samples_ = k_.round_trip_s * o_.sample_rate_hz;
   inv_rt_samples_ = 1.0 / rt_samples_;
   taylor4_dphi_limit_ = kTaylor4Limit / std::max(rt_samples_, 1.0);
-  fused_ = !o_.portable_arithmetic && fused_copy_fuses();
 
   const auto& s = seismic_.state();
   const double xf = o_.seismic_enabled ? s.x_m : 0.0;
@@ -192,12 +163,8 @@ Cavity::Cavity(const PreparedCavity& p, std::uint64_t seed)
   seismic_v_m_s_ = truth_vf_;
   seismic_a_m_s2_ = truth_af_;
   settle_optics();
-  if (fused_) {
-    start_fused();
-  } else {
-    advance_mechanics(0);
-    prepare_next();
-  }
+  advance_mechanics(0);
+  prepare_next();
 }
 
 [[gnu::always_inline]] inline Cavity::SidebandTerms Cavity::sideband_terms(
@@ -457,7 +424,7 @@ void Cavity::set_input_fields(bool on) noexcept {
 
 void Cavity::set_input_enabled(bool on) noexcept {
   set_input_fields(on);
-  prepare();
+  prepare_next();
 }
 
 void Cavity::set_imposed_motion(const ImposedMotion& m) noexcept {
@@ -471,7 +438,7 @@ void Cavity::set_imposed_motion(const ImposedMotion& m) noexcept {
   truth_xf_ = m.x0_m;
   truth_vf_ = m.v_m_s;
   truth_af_ = m.a_m_s2;
-  prepare();
+  prepare_next();
 }
 
 void Cavity::clear_imposed_motion() noexcept {
@@ -483,16 +450,10 @@ void Cavity::clear_imposed_motion() noexcept {
   truth_xf_ = seismic_x_m_;
   truth_vf_ = seismic_v_m_s_;
   truth_af_ = seismic_a_m_s2_;
-  prepare();
+  prepare_next();
 }
 
-void Cavity::settle_optics() noexcept {
-  if (fused_) {
-    settle_fused();
-  } else {
-    settle_body();
-  }
-}
+void Cavity::settle_optics() noexcept { settle_body(); }
 
 [[gnu::always_inline]] inline void Cavity::settle_body() noexcept {
   // E = t1 E_in / (1 - g p).
@@ -509,27 +470,6 @@ void Cavity::settle_optics() noexcept {
   sig_.pdh_V = y_p_;
 }
 
-AdcFrame Cavity::step_portable(std::int16_t dac_code) noexcept { return step_body(dac_code); }
-
-// The same bodies compiled as the fused copy. What they inline (the helpers above, all
-// always_inline) runs fused; what they call out of line (SeismicModel::next_block(),
-// NormalStream::refill(), rotation_slow(), flush_tiny_states()) runs portable on both paths.
-GL_SIM_FUSED AdcFrame Cavity::step_fused(std::int16_t dac_code) noexcept {
-  return step_body(dac_code);
-}
-GL_SIM_FUSED void Cavity::prepare_fused() noexcept { prepare_next(); }
-GL_SIM_FUSED void Cavity::settle_fused() noexcept { settle_body(); }
-GL_SIM_FUSED void Cavity::start_fused() noexcept {
-  advance_mechanics(0);
-  prepare_next();
-}
-
-void Cavity::prepare() noexcept {
-  if (fused_) {
-    prepare_fused();
-  } else {
-    prepare_next();
-  }
-}
+AdcFrame Cavity::step(std::int16_t dac_code) noexcept { return step_body(dac_code); }
 
 }  // namespace gl::sim

@@ -74,11 +74,7 @@ class Cavity {
 
   // One sample: `dac_code` is the host's output for this sample (applied from the next one).
   // Returns the ADC codes at the end of the sample. Real-time safe.
-  AdcFrame step(std::int16_t dac_code) noexcept {
-    return fused_ ? step_fused(dac_code) : step_portable(dac_code);
-  }
-  // True if step() runs the fused multiply-add copy (docs/simulator.md, Arithmetic).
-  bool fused_multiply_add() const noexcept { return fused_; }
+  AdcFrame step(std::int16_t dac_code) noexcept;
 
   // Computed on demand from the state the step keeps (most users never look at it).
   Truth truth() const noexcept;
@@ -131,17 +127,8 @@ class Cavity {
     SidebandTerms sb{};
   };
 
-  // The two compilations of the step's body (step_fused() is step_portable() where the
-  // compiler cannot target FMA; the constructor then never selects it).
-  AdcFrame step_portable(std::int16_t dac_code) noexcept;
-  AdcFrame step_fused(std::int16_t dac_code) noexcept;
   AdcFrame step_body(std::int16_t dac_code) noexcept;
-  // prepare_next() and settle_optics() outside step(), in the arithmetic of step().
-  void prepare() noexcept;
-  void prepare_fused() noexcept;
-  void settle_fused() noexcept;
   void settle_body() noexcept;
-  void start_fused() noexcept;  // the constructor's first advance_mechanics() and prepare_next()
   SidebandTerms sideband_terms(double pr, double pi) const noexcept;
   // Optical signals and noise-free detector voltages for the field er + i ei at the sample
   // instant; sets sig_.trans_power_W, sig_.pdh_error_W and refl_power_W_.
@@ -187,7 +174,6 @@ class Cavity {
   double ein_on_, es_on_;                             // sqrt of carrier and sideband powers
   double rt_samples_, inv_rt_samples_;                // round trip in samples, and 1 / it
   double taylor4_dphi_limit_;                         // |phase step| of the fast rotations [rad]
-  bool fused_ = false;                                // step() runs step_fused()
 
   // state
   // products of the input carrier and sideband amplitudes (set_input_enabled())

@@ -60,12 +60,6 @@ struct CavityOptions {
   // cavity's free motion relative to this one's, an independent realisation of the same model
   // entering the optical phase with the opposite sign; 0 = a perfectly stable laser [1], [0, 10]
   double reference_cavity_level = 1.0;
-
-  // --- numerics ---
-  // true: round every product and sum of the per-sample arithmetic, never a fused multiply-add,
-  // so runs agree bit for bit on processors with and without FMA (docs/simulator.md, Arithmetic);
-  // false: the fused copy where available, about 12 % faster.
-  bool portable_arithmetic = false;
 };
 
 // The Param table of CavityOptions (keys are the field names).

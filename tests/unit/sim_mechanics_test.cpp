@@ -197,15 +197,13 @@ TEST(SimCavity, SameSeedReproducesTheAdcStreamBitForBit) {
   EXPECT_TRUE(differs);
 }
 
-// In the portable arithmetic the free motion is the stand-alone model's bit for bit; the fused
-// copy evaluates the samples inside a hold block with fused multiply-adds, so there it agrees to
-// rounding (1e-20 m against a 2 um rms).
+// The free motion is the stand-alone model's bit for bit, before, during (paused) and after an
+// imposed trajectory.
 TEST(SimCavity, ImposedMotionPausesTheSeismicMotionWhichResumesWhereItStopped) {
-  for (const bool portable : {true, false}) {
-    CavityOptions o;  // seismic on, no actuation: the length is the free motion alone
-    o.portable_arithmetic = portable;
+  {
+    const CavityOptions o;  // seismic on, no actuation: the length is the free motion alone
     Cavity cav(o, kSeed);
-    const double tolerance = cav.fused_multiply_add() ? 1e-18 : 0.0;
+    const double tolerance = 0.0;
     gl::sim::SeismicModel ref(gl::sim::seismic_params(o), o.sample_rate_hz, kSeed);
     for (int i = 0; i < 1000; ++i) {
       cav.step(0);
