@@ -12,6 +12,8 @@ add_library(gl_rt
   dsk/protocol.cpp
   dsk/custom_baud.cpp
   dsk/dsk_backend.cpp
+  dsk/dsk_link.cpp
+  dsk/hello_check.cpp
 )
 
 target_include_directories(gl_rt PUBLIC ${PROJECT_SOURCE_DIR})
@@ -28,6 +30,7 @@ gl_add_test(NAME rt_tests
           ${PROJECT_SOURCE_DIR}/tests/unit/rt_loop_test.cpp
           ${PROJECT_SOURCE_DIR}/tests/unit/rt_sim_backend_test.cpp
           ${PROJECT_SOURCE_DIR}/tests/unit/rt_dsk_protocol_test.cpp
+          ${PROJECT_SOURCE_DIR}/tests/unit/rt_dsk_hello_test.cpp
           ${PROJECT_SOURCE_DIR}/tests/unit/rt_dsk_backend_test.cpp
   LIBS gl_rt)
 
