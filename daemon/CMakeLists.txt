@@ -4,9 +4,11 @@
 
 add_library(gl_daemon
   app.cpp
+  command_server.cpp
   dds_bridge.cpp
   log.cpp
   notify.cpp
+  publisher.cpp
   snapshots.cpp
   supervisor.cpp
 )
@@ -20,6 +22,7 @@ install(TARGETS guidelockd RUNTIME DESTINATION ${CMAKE_INSTALL_SBINDIR})
 
 gl_add_test(NAME daemon_tests
   SOURCES ${PROJECT_SOURCE_DIR}/tests/unit/daemon_app_test.cpp
+          ${PROJECT_SOURCE_DIR}/tests/unit/daemon_command_server_test.cpp
           ${PROJECT_SOURCE_DIR}/tests/unit/daemon_supervisor_test.cpp
           ${PROJECT_SOURCE_DIR}/tests/unit/daemon_client_table_test.cpp
           ${PROJECT_SOURCE_DIR}/tests/unit/daemon_log_test.cpp

@@ -1,0 +1,590 @@
+#include "daemon/command_server.hpp"
+
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstring>
+#include <thread>
+
+#include <fmt/format.h>
+
+#include "idl/dds.hpp"
+#include "idl/wire.hpp"
+#include "params/suggest.hpp"
+#include "rt/loop.hpp"
+
+namespace gl::daemon {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+std::string_view strip_prefix(std::string_view name, std::string_view prefix) {
+  if (name.substr(0, prefix.size()) == prefix) name.remove_prefix(prefix.size());
+  return name;
+}
+
+// What an unknown key is told: the nearest names (a third of the key's length in edits at
+// most), and where the whole list is. All names would not fit an acknowledgement's reason.
+std::string unknown_parameter(std::string_view key) {
+  std::vector<std::string_view> names;
+  for (const auto& p : lock::controller_params()) names.push_back(p.key);
+  for (const auto& p : lock::servo_params()) names.push_back(p.key);
+  return fmt::format("unknown parameter{} (guidelockctl params lists all {} names)",
+                     params::did_you_mean(key, names), names.size());
+}
+
+// Whether setup::derive_from_backend() fitted `key` (not given in [lock]) on the simulated cavity
+// at start: the estimator's gamma and scale (neither given), its crossing lag (neither of those
+// given either), a velocity curve (none of its keys given), and velocity_error with them.
+bool calibrated_key(std::string_view key, const setup::Config& c) {
+  if (key == "gamma" || key == "velocity_scale") return c.velocity_calibrated;
+  if (key == "crossing_lag" || key == "crossing_lag_slope") {
+    return c.velocity_calibrated && !c.lock_key_given("crossing_lag") &&
+           !c.lock_key_given("crossing_lag_slope");
+  }
+  for (const std::string_view prefix : {"curve1_", "curve2_"}) {
+    if (!key.starts_with(prefix)) continue;
+    for (const auto& p : lock::controller_params()) {
+      if (p.key.starts_with(prefix) && c.lock_key_given(p.key)) return false;
+    }
+    return true;
+  }
+  return key == "velocity_error";
+}
+
+// The keys setup::derive_from_backend() takes from the backend when [lock] does not give them: the
+// rate and latency from any backend, the optics and mechanics from the simulated cavity.
+bool derived_key(std::string_view key, bool sim) {
+  if (key == "sample_rate_hz" || key == "output_latency_samples") return true;
+  return sim && (key == "pdh_gain" || key == "trans_max" || key == "actuator_gain" ||
+                 key == "cavity_pole" || key == "actuator_pole" || key == "pendulum" ||
+                 key == "pendulum_q");
+}
+
+// Where each value of the running configuration comes from (Parameter.source).
+std::map<std::string, std::string, std::less<>> parameter_sources(const setup::Config& config,
+                                                                  const lock::ControllerConfig& c) {
+  std::map<std::string, std::string, std::less<>> out;
+  const bool sim = config.daemon.backend == "sim";
+  for (const auto& p : lock::controller_params()) {
+    std::string source = "default";
+    if (config.lock_key_given(p.key)) {
+      source = "file";
+    } else if (derived_key(p.key, sim)) {
+      source = "derived";
+    } else if (sim && calibrated_key(p.key, config)) {
+      source = "calibrated";
+    }
+    out.emplace(std::string(p.key), source);
+  }
+  // The servo's keys are never derived: a value other than the built-in one is the file's.
+  static const lock::ServoOptions servo_defaults{};
+  for (const auto& p : lock::servo_params()) {
+    const double v = get_param(c.servo.options, p), d = get_param(servo_defaults, p);
+    out.emplace(std::string(p.key), std::memcmp(&v, &d, sizeof v) != 0 ? "file" : "default");
+  }
+  return out;
+}
+
+// Whether two option sets agree on every row of `table` (bit for bit: a set to the value in
+// force changes nothing).
+template <class O, class Table>
+bool same_values(const O& a, const O& b, const Table& table) {
+  for (const auto& p : table) {
+    const double x = get_param(a, p), y = get_param(b, p);
+    if (std::memcmp(&x, &y, sizeof x) != 0) return false;
+  }
+  return true;
+}
+
+const char* kind_name(gl_msg_CommandKind k) {
+  switch (k) {
+    case gl_msg_ARM:
+      return "arm";
+    case gl_msg_DISARM:
+      return "disarm";
+    case gl_msg_ABORT:
+      return "abort";
+    case gl_msg_SET_PARAMETERS:
+      return "set";
+    case gl_msg_RESET_FAULT:
+      return "reset";
+    case gl_msg_RELEASE:
+      return "release";
+    case gl_msg_SNAPSHOT:
+      return "snapshot";
+    case gl_msg_FETCH_SNAPSHOT:
+      return "fetch_snapshot";
+  }
+  return "unknown";
+}
+
+// Why the RT loop refused a command, in words for the operator.
+std::string refusal(gl_msg_CommandKind kind, const rt::CommandResult& r, lock::FaultCode fault) {
+  const std::string state(lock::to_string(r.state));
+  switch (r.status) {
+    case lock::CommandStatus::kOk:
+      return "";
+    case lock::CommandStatus::kRejectedInFault:
+      return fmt::format("{}: the daemon is in fault ({}); send reset first", kind_name(kind),
+                         lock::to_string(fault));
+    case lock::CommandStatus::kInvalidArgument:
+      return fmt::format("{}: refused by the control loop as invalid", kind_name(kind));
+    case lock::CommandStatus::kNotApplicable:
+      switch (kind) {
+        case gl_msg_ARM:
+          return fmt::format(
+              "arm: not applicable in state {} (valid when idle, armed, lost or "
+              "resting; disarm or release first)",
+              state);
+        case gl_msg_ABORT:
+          return fmt::format("abort: no attempt in progress (state {})", state);
+        case gl_msg_RELEASE:
+          return fmt::format("release: not locked (state {}); valid only when locked", state);
+        case gl_msg_RESET_FAULT:
+          return fmt::format("reset: not in fault (state {})", state);
+        case gl_msg_SET_PARAMETERS:
+          return fmt::format(
+              "set: nothing was changed: these values change the servo, which would restart "
+              "from zero and drop the lock (state {}); release first, or change only "
+              "parameters the servo does not use",
+              state);
+        default:
+          return fmt::format("{}: not applicable in state {}", kind_name(kind), state);
+      }
+  }
+  return "refused";
+}
+
+}  // namespace
+
+ConfigErrors apply_settings(const std::vector<std::pair<std::string, double>>& settings,
+                            lock::ControllerOptions& lock_options,
+                            lock::ServoOptions& servo_options) {
+  ConfigErrors errors;
+  lock::ControllerOptions l = lock_options;
+  lock::ServoOptions s = servo_options;
+  std::vector<std::pair<const void*, std::string>> seen;  // the rows set so far, as named
+  for (const auto& [name, value] : settings) {
+    const std::string_view bare = strip_prefix(strip_prefix(name, "lock."), "servo.");
+    const bool want_servo = name.rfind("servo.", 0) == 0;
+    const bool want_lock = name.rfind("lock.", 0) == 0;
+    const auto* lp = want_servo ? nullptr : find_param(lock::controller_params(), bare);
+    const auto* sp = want_lock ? nullptr : find_param(lock::servo_params(), bare);
+    const void* row = lp != nullptr ? static_cast<const void*>(lp) : static_cast<const void*>(sp);
+    if (row != nullptr) {
+      const auto twice =
+          std::find_if(seen.begin(), seen.end(), [row](const auto& r) { return r.first == row; });
+      if (twice != seen.end()) {
+        errors.push_back({name, fmt::format("given twice in one set (also as '{}'); give each "
+                                            "parameter once",
+                                            twice->second)});
+        continue;
+      }
+      seen.emplace_back(row, name);
+    }
+    if (lp != nullptr) {
+      if (auto e = set_param(l, *lp, value)) errors.push_back(*e);
+    } else if (sp != nullptr) {
+      if (auto e = set_param(s, *sp, value)) errors.push_back(*e);
+    } else {
+      errors.push_back({name, unknown_parameter(name)});
+    }
+  }
+  if (!errors.empty()) return errors;
+  for (auto& e : validate(l)) errors.push_back(e);
+  for (auto& e : validate(s)) errors.push_back(e);
+  if (!errors.empty()) return errors;
+  lock_options = l;
+  servo_options = s;
+  return errors;
+}
+
+CommandServer::CommandServer(Options options, const setup::Config& config,
+                             const lock::ControllerConfig& running, const rt::BackendInfo& backend,
+                             Io io)
+    : options_(std::move(options)),
+      loop_options_(config.loop),
+      backend_(backend),
+      io_(std::move(io)),
+      clients_(static_cast<std::size_t>(options_.max_clients),
+               static_cast<std::size_t>(options_.duplicate_window)) {
+  in_force_.lock = running.options;
+  in_force_.servo = running.servo.options;
+  in_force_.revision = running.revision;
+  in_force_.sources = parameter_sources(config, running);
+}
+
+ParameterSet CommandServer::parameters(bool mark_published) {
+  std::lock_guard<std::mutex> g(mutex_);
+  if (mark_published) parameters_changed_ = false;
+  return in_force_;
+}
+
+bool CommandServer::parameters_changed() {
+  std::lock_guard<std::mutex> g(mutex_);
+  return parameters_changed_;
+}
+
+void CommandServer::poll(bool final) {
+  rt::CommandResult r;
+  while (io_.pop_result(r)) handle_result(r);
+  answer_finished();
+  const auto now = Clock::now();
+  for (LogLimiter* l :
+       {&log_rejected_, &log_done_, &log_noop_, &log_refused_, &log_unanswerable_}) {
+    l->flush(now, final);
+  }
+}
+
+bool CommandServer::duplicate(const std::string& client, std::uint64_t correlation) {
+  const auto* a = clients_.find(client, correlation);
+  if (a == nullptr) return false;
+  const rt::LoopStatus s = io_.status();
+  // ack() records the answer again: copy it out of the table first.
+  const gl_msg_AckStatus status = a->status;
+  const std::string reason = a->reason;
+  ack(client, correlation, status, reason, s.state, s.config_revision);
+  return true;
+}
+
+void CommandServer::ack(const std::string& client, std::uint64_t correlation,
+                        gl_msg_AckStatus status, const std::string& reason, lock::State state,
+                        std::uint32_t revision) {
+  Ack a;
+  a.client = client;
+  a.correlation = correlation;
+  a.status = status;
+  // The reason is string<256>: a longer one (many errors in one set) is cut with a pointer to
+  // the daemon's log, which has it whole.
+  constexpr std::size_t kReason = sizeof(gl_msg_CommandAck{}.reason) - 1;
+  if (reason.size() > kReason) {
+    static constexpr std::string_view kCut = " ... (the rest in guidelockd's log)";
+    a.reason = reason.substr(0, kReason - kCut.size()) + std::string(kCut);
+  } else {
+    a.reason = reason;
+  }
+  a.state = state;
+  a.revision = revision;
+  io_.send_ack(a);
+  // Remember the final answer (or ACCEPTED until the final one replaces it), as sent: at most
+  // 255 characters, so that what a client can make the daemon remember stays small. The table
+  // forgets the least recently heard from client to make room for a new one.
+  clients_.record(client, correlation, status, a.reason);
+}
+
+void CommandServer::handle(const gl_msg_Command& c, const dds::WireFinding& wire_check) {
+  ++commands_;
+  const std::string_view cavity = c.cavity != nullptr ? c.cavity : "";
+  const std::string_view client_id = c.client != nullptr ? c.client : "";
+  // What cannot be answered is logged: an ack is keyed by (cavity, client), and one that does
+  // not name the command's sender exactly would be an answer to someone else.
+  const auto unanswerable = [&](const std::string& why) {
+    ++unanswerable_;
+    log_unanswerable_.log(
+        spdlog::level::warn,
+        fmt::format("dds: command {} (client {}, cavity {}) was not executed "
+                    "and cannot be answered: {}",
+                    kind_name(c.kind), printable(client_id, 64), printable(cavity, 32), why));
+  };
+  if (wire_check.check == dds::WireCheck::kNul &&
+      (wire_check.member == "cavity" || wire_check.member == "client")) {
+    return unanswerable(wire_check.member + " has a NUL byte inside it");
+  }
+  // Not expected once Cyclone has read the sample; if it happens (a change of the type that
+  // idl/wire.cpp does not follow), strings cannot be checked, so nothing is executed.
+  if (wire_check.check == dds::WireCheck::kMalformed) {
+    return unanswerable("its serialized form does not walk as a Command (idl/wire.cpp)");
+  }
+  if (cavity != options_.cavity) {
+    // Not this daemon's: the partition keeps other cavities' commands away, so this one was
+    // misaddressed (or forged). Said in the log, at most once a second.
+    return unanswerable(
+        fmt::format("it names another cavity than {} (sent in its partition)", options_.cavity));
+  }
+  if (client_id.empty() || client_id.size() > dds::kMaxClientId) {
+    return unanswerable(fmt::format("a client id is 1 to {} characters (it has {})",
+                                    dds::kMaxClientId, client_id.size()));
+  }
+  const std::string client(client_id);
+  if (duplicate(client, c.correlation)) return;
+
+  const rt::LoopStatus status = io_.status();
+  const auto reject = [&](const std::string& why) {
+    log_rejected_.log(spdlog::level::warn,
+                      fmt::format("dds: {} from {} rejected: {}", kind_name(c.kind),
+                                  printable(client), printable_line(why)));
+    ack(client, c.correlation, gl_msg_REJECTED, why, status.state, status.config_revision);
+  };
+  if (wire_check.check == dds::WireCheck::kNul) {
+    return reject(wire_check.member + " has a NUL byte inside it; nothing was done");
+  }
+
+  // The client's deadline (see the IDL): past it, the client has given up and reported a
+  // timeout; executing the command now would act behind its back.
+  const auto expired = [&]() -> std::optional<std::string> {
+    if (c.valid_until_ns == 0) return std::nullopt;
+    const auto now = std::chrono::duration_cast<std::chrono::nanoseconds>(
+                         std::chrono::system_clock::now().time_since_epoch())
+                         .count();
+    const auto late = static_cast<double>(now) - static_cast<double>(c.valid_until_ns);
+    if (!(late > 0.0)) return std::nullopt;
+    return fmt::format(
+        "expired: taken {:.3f} s after the deadline the client set; nothing was done (the client "
+        "stopped waiting at its deadline; across hosts the deadline assumes clocks that agree)",
+        late * 1e-9);
+  };
+  if (const auto why = expired()) return reject(*why);
+
+  rt::Command cmd;
+  cmd.id = next_id_++;
+  Pending p;
+  p.who = {client, c.correlation, c.kind};
+
+  switch (c.kind) {
+    case gl_msg_ARM: {
+      cmd.kind = rt::CommandKind::kArm;
+      const std::string_view strategy = c.strategy != nullptr && *c.strategy ? c.strategy : "model";
+      const std::string_view mode = c.mode != nullptr && *c.mode ? c.mode : "lock";
+      const auto s = lock::parse_strategy(strategy);
+      const auto m = lock::parse_mode(mode);
+      if (!s) {
+        return reject("strategy " + printable(strategy, 40) +
+                      " is not valid; valid: none, guided1, guided2, model");
+      }
+      if (!m) return reject("mode " + printable(mode, 40) + " is not valid; valid: lock, decel");
+      std::lock_guard<std::mutex> g(mutex_);
+      const double ratio = std::isnan(c.ratio) ? in_force_.lock.ratio : c.ratio;
+      if (!(ratio >= 0.0 && ratio <= 1.0)) {
+        return reject(fmt::format("ratio: {:g} is out of range; valid range [0, 1]", ratio));
+      }
+      if (*s == lock::Strategy::kNone && *m == lock::Mode::kDecel) {
+        return reject("mode decel needs a guided strategy (guided1, guided2 or model), not none");
+      }
+      cmd.strategy = *s;
+      cmd.mode = *m;
+      cmd.ratio = ratio;
+      break;
+    }
+    case gl_msg_DISARM:
+      cmd.kind = rt::CommandKind::kDisarm;
+      break;
+    case gl_msg_ABORT:
+      cmd.kind = rt::CommandKind::kAbort;
+      break;
+    case gl_msg_RESET_FAULT:
+      cmd.kind = rt::CommandKind::kResetFault;
+      break;
+    case gl_msg_RELEASE:
+      cmd.kind = rt::CommandKind::kRelease;
+      break;
+    case gl_msg_SET_PARAMETERS: {
+      if (c.settings._length > gl_msg_MAX_SETTINGS) {
+        return reject(
+            fmt::format("set: {} settings in one command; at most {}; nothing was changed",
+                        c.settings._length, gl_msg_MAX_SETTINGS));
+      }
+      std::vector<std::pair<std::string, double>> settings;
+      for (std::uint32_t i = 0; i < c.settings._length; ++i) {
+        const std::string_view name =
+            c.settings._buffer[i].name != nullptr ? c.settings._buffer[i].name : "";
+        if (name.size() > dds::kMaxSettingName) {
+          return reject(fmt::format(
+              "set: {} is not a parameter: names are at most {} characters; nothing was changed",
+              printable(name, 48), dds::kMaxSettingName));
+        }
+        settings.emplace_back(name, c.settings._buffer[i].value);
+      }
+      if (settings.empty()) return reject("set: no parameters given");
+      // A set is built on the parameters in force: an earlier set still on its way to the loop
+      // (applied between two blocks) is waited for, so that two sets in flight cannot build on
+      // the same revision and the second silently undo the first.
+      if (!settle_pending_sets(std::chrono::milliseconds(200))) {
+        return reject(
+            "set: the previous parameter set was not applied within 200 ms (is the real-time "
+            "loop running?); nothing was changed, try again");
+      }
+      lock::ControllerOptions l;
+      lock::ServoOptions s;
+      std::uint32_t revision;
+      {
+        std::lock_guard<std::mutex> g(mutex_);
+        l = in_force_.lock;
+        s = in_force_.servo;
+        revision = in_force_.revision;
+      }
+      const lock::ControllerOptions l_in_force = l;
+      const lock::ServoOptions s_in_force = s;
+      ConfigErrors errors = apply_settings(settings, l, s);
+      // Every value given is the one in force: nothing to apply, so nothing is disturbed (an
+      // applied set aborts an attempt in progress, whose plan was made with the old values).
+      if (errors.empty() && same_values(l, l_in_force, lock::controller_params()) &&
+          same_values(s, s_in_force, lock::servo_params())) {
+        log_noop_.log(spdlog::level::info,
+                      fmt::format("dds: set from {} changed nothing (revision {})",
+                                  printable(client), revision));
+        return ack(client, c.correlation, gl_msg_COMPLETED,
+                   "nothing to change: every value given is the one in force", status.state,
+                   revision);
+      }
+      if (errors.empty()) {
+        for (auto& e : rt::check_consistency(loop_options_, backend_, l)) {
+          errors.push_back(e);
+        }
+      }
+      if (errors.empty()) {
+        try {
+          cmd.config = lock::prepare(l, s, revision + 1);
+        } catch (const std::exception& e) {
+          errors.push_back({"servo", e.what()});
+        }
+      }
+      if (!errors.empty()) return reject("nothing was changed: " + join_errors(errors));
+      if (const auto why = expired()) return reject(*why);  // settling can take 200 ms
+      cmd.kind = rt::CommandKind::kApplyConfig;
+      p.has_config = true;
+      p.lock_options = l;
+      p.servo_options = s;
+      break;
+    }
+    case gl_msg_SNAPSHOT:
+    case gl_msg_FETCH_SNAPSHOT:
+      // Not for the RT loop: the snapshot and fetch threads answer these.
+      return handle_snapshot(c, client, status);
+    default:
+      return reject(
+          fmt::format("unknown command kind {}; valid: ARM, DISARM, ABORT, "
+                      "SET_PARAMETERS, RESET_FAULT, RELEASE, SNAPSHOT, FETCH_SNAPSHOT",
+                      static_cast<int>(c.kind)));
+  }
+
+  if (!io_.push(cmd)) {
+    return reject("the control loop's command queue is full; try again");
+  }
+  pending_[cmd.id] = std::move(p);
+  ack(client, c.correlation, gl_msg_ACCEPTED, "", status.state, status.config_revision);
+}
+
+bool CommandServer::settle_pending_sets(std::chrono::microseconds timeout) {
+  const auto deadline = Clock::now() + timeout;
+  for (;;) {
+    rt::CommandResult r;
+    while (io_.pop_result(r)) handle_result(r);
+    const bool pending_set = std::any_of(pending_.begin(), pending_.end(),
+                                         [](const auto& kv) { return kv.second.has_config; });
+    if (!pending_set) return true;
+    if (Clock::now() >= deadline) return false;
+    std::this_thread::sleep_for(std::chrono::microseconds(50));
+  }
+}
+
+void CommandServer::handle_result(const rt::CommandResult& r) {
+  const auto it = pending_.find(r.id);
+  if (it == pending_.end()) {  // not from DDS (e.g. --arm at start): log it as the supervisor would
+    spdlog::log(r.status == lock::CommandStatus::kOk ? spdlog::level::info : spdlog::level::warn,
+                "[{}] command {} (id {}): {}, state {}", options_.cavity, rt::to_string(r.kind),
+                r.id, lock::to_string(r.status), lock::to_string(r.state));
+    return;
+  }
+  const Pending p = std::move(it->second);
+  pending_.erase(it);
+  if (r.status == lock::CommandStatus::kOk) {
+    if (p.has_config) {
+      std::lock_guard<std::mutex> g(mutex_);
+      // The values this set changed are the set's from now on.
+      for (const auto& row : lock::controller_params()) {
+        const double a = get_param(in_force_.lock, row), b = get_param(p.lock_options, row);
+        if (std::memcmp(&a, &b, sizeof a) != 0) in_force_.sources[std::string(row.key)] = "set";
+      }
+      for (const auto& row : lock::servo_params()) {
+        const double a = get_param(in_force_.servo, row), b = get_param(p.servo_options, row);
+        if (std::memcmp(&a, &b, sizeof a) != 0) in_force_.sources[std::string(row.key)] = "set";
+      }
+      in_force_.lock = p.lock_options;
+      in_force_.servo = p.servo_options;
+      in_force_.revision = r.config_revision;
+      parameters_changed_ = true;
+    }
+    log_done_.log(spdlog::level::info,
+                  fmt::format("dds: {} from {} completed (state {})", kind_name(p.who.kind),
+                              printable(p.who.client), lock::to_string(r.state)));
+    ack(p.who.client, p.who.correlation, gl_msg_COMPLETED, "", r.state, r.config_revision);
+  } else {
+    const std::string why = refusal(p.who.kind, r, io_.status().fault);
+    log_refused_.log(spdlog::level::warn,
+                     fmt::format("dds: {} from {} refused: {}", kind_name(p.who.kind),
+                                 printable(p.who.client), why));
+    ack(p.who.client, p.who.correlation, gl_msg_REJECTED, why, r.state, r.config_revision);
+  }
+}
+
+void CommandServer::handle_snapshot(const gl_msg_Command& c, const std::string& client,
+                                    const rt::LoopStatus& status) {
+  const auto reject = [&](const std::string& why) {
+    log_rejected_.log(spdlog::level::warn,
+                      fmt::format("dds: {} from {} rejected: {}", kind_name(c.kind),
+                                  printable(client), printable_line(why)));
+    ack(client, c.correlation, gl_msg_REJECTED, why, status.state, status.config_revision);
+  };
+  if (!snapshots_) {
+    return reject(fmt::format("{}: snapshots are off on this daemon ([daemon] snapshots = false)",
+                              kind_name(c.kind)));
+  }
+  const Requester who{client, c.correlation, c.kind};
+  if (c.kind == gl_msg_SNAPSHOT) {
+    const std::uint64_t tag = next_id_++;
+    if (auto why = snapshots_->request(tag)) return reject("snapshot: " + *why);
+    snapshot_requests_[tag] = who;
+    return ack(client, c.correlation, gl_msg_ACCEPTED, "", status.state, status.config_revision);
+  }
+  const std::string_view id = c.snapshot != nullptr ? c.snapshot : "";
+  if (!snapshot::Store::valid_id(id)) {
+    return reject(
+        fmt::format("fetch_snapshot: {} is not a snapshot id (1 to 96 characters of "
+                    "A-Z a-z 0-9 . _ -; guidelockctl snapshots lists them)",
+                    printable(id, 100)));
+  }
+  const std::string path = snapshots_->find(std::string(id));
+  if (path.empty()) {
+    return reject(
+        fmt::format("fetch_snapshot: no snapshot {} (removed, or never taken; "
+                    "guidelockctl snapshots lists them)",
+                    id));
+  }
+  if (auto why = snapshots_->fetch(who, std::string(id), path)) return reject(*why);
+  ack(client, c.correlation, gl_msg_ACCEPTED, "", status.state, status.config_revision);
+}
+
+void CommandServer::answer_later(std::uint64_t tag, const Requester& who, bool ok,
+                                 std::string reason) {
+  std::lock_guard<std::mutex> g(later_mutex_);
+  later_.push_back({tag, who, ok, std::move(reason)});
+}
+
+void CommandServer::answer_finished() {
+  std::vector<Later> answers;
+  {
+    std::lock_guard<std::mutex> g(later_mutex_);
+    if (later_.empty()) return;
+    answers.swap(later_);
+  }
+  const rt::LoopStatus s = io_.status();
+  for (auto& a : answers) {
+    Requester who = std::move(a.who);
+    if (a.tag != 0) {
+      const auto it = snapshot_requests_.find(a.tag);
+      if (it == snapshot_requests_.end()) continue;
+      who = std::move(it->second);
+      snapshot_requests_.erase(it);
+    }
+    log_done_.log(a.ok ? spdlog::level::info : spdlog::level::warn,
+                  fmt::format("dds: {} from {} {}: {}", kind_name(who.kind), printable(who.client),
+                              a.ok ? "completed" : "failed", printable_line(a.reason)));
+    ack(who.client, who.correlation, a.ok ? gl_msg_COMPLETED : gl_msg_REJECTED, a.reason, s.state,
+        s.config_revision);
+  }
+}
+
+}  // namespace gl::daemon
