@@ -32,10 +32,6 @@ volatile std::sig_atomic_t g_stop = 0;
 
 void on_stop_signal(int) { g_stop = 1; }
 
-std::string describe(const ConfigErrors& errors) {
-  return fmt::format("configuration has {} error(s): {}", errors.size(), join_errors(errors));
-}
-
 SupervisorOptions supervisor_options(const setup::Config& c, const CliOptions& cli) {
   SupervisorOptions s;
   s.cavity = c.daemon.cavity;
@@ -67,9 +63,6 @@ void log_grant(std::string_view what, const rt::Grant& g) {
 }
 
 }  // namespace
-
-ConfigException::ConfigException(ConfigErrors errors)
-    : std::runtime_error(describe(errors)), errors_(std::move(errors)) {}
 
 namespace {
 
@@ -194,6 +187,8 @@ int check_config(const std::string& path) {
         setup::derive_from_backend(c, *backend);
         errors = setup::validate_config(c, backend->info());
       }
+    } catch (const ConfigException& e) {
+      for (const auto& x : e.errors()) errors.push_back(x);
     } catch (const std::exception& e) {
       errors.push_back({"daemon.backend", e.what()});
     }

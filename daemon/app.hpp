@@ -26,18 +26,8 @@ struct CliOptions {
   double test_stall_after_s = -1.0;    // test hook, hidden
 };
 
-// Thrown when the configuration has errors; carries every one of them.
-class ConfigException : public std::runtime_error {
- public:
-  explicit ConfigException(ConfigErrors errors);
-  const ConfigErrors& errors() const noexcept { return errors_; }
-
- private:
-  ConfigErrors errors_;
-};
-
 // The configuration from the file (or defaults) with the command line's overrides applied.
-// Throws ConfigException.
+// Throws ConfigException (params/param_table.hpp) listing every error.
 setup::Config load_daemon_config(const CliOptions& cli);
 
 // guidelockd's exit status when another guidelockd already serves its cavity (run_daemon).
@@ -54,8 +44,8 @@ struct Runtime {
   std::unique_ptr<rt::RtThread> thread;
 };
 
-// Configuration, backend and loop (not yet running). Throws ConfigException or
-// std::invalid_argument / std::runtime_error naming the setting.
+// Configuration, backend and loop (not yet running). Throws ConfigException listing every error
+// of the configuration, the backend's set-up and the loop's.
 Runtime build_runtime(setup::Config config);
 
 // Starts the RT thread and logs each real-time step (loudly when one was refused).

@@ -437,8 +437,8 @@ void CommandServer::handle(const gl_msg_Command& c, const dds::WireFinding& wire
       if (errors.empty()) {
         try {
           cmd.config = lock::prepare(l, s, revision + 1);
-        } catch (const std::exception& e) {
-          errors.push_back({"servo", e.what()});
+        } catch (const ConfigException& e) {  // the servo design (margins)
+          for (const auto& x : e.errors()) errors.push_back(x);
         }
       }
       if (!errors.empty()) return reject("nothing was changed: " + join_errors(errors));

@@ -131,7 +131,7 @@ int main(int argc, char** argv) {
     if (!check_path.empty()) return gl::daemon::check_config(check_path);
     if (latency_s > 0.0) return gl::daemon::run_latency_test(cli, latency_s, json);
     return gl::daemon::run_daemon(cli);
-  } catch (const gl::daemon::ConfigException& e) {
+  } catch (const gl::ConfigException& e) {
     spdlog::critical("configuration has {} error(s):", e.errors().size());
     for (const auto& err : e.errors()) spdlog::critical("  {}: {}", err.key, err.message);
     return 1;

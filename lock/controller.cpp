@@ -54,8 +54,8 @@ ConfigErrors validate_all(const ControllerOptions& options, const ServoOptions& 
 
 ControllerConfig prepare(const ControllerOptions& options, const ServoOptions& servo,
                          std::uint32_t revision) {
-  const ConfigErrors errors = validate_all(options, servo);
-  if (!errors.empty()) throw std::invalid_argument(join_errors(errors));
+  ConfigErrors errors = validate_all(options, servo);
+  if (!errors.empty()) throw ConfigException(std::move(errors));
   ControllerConfig c;
   c.options = options;
   c.servo = design_servo(servo, servo_plant(options));
@@ -71,8 +71,8 @@ ActuatedModel actuated_model(const ControllerOptions& o) {
 
 Controller::Controller(const ControllerConfig& config)
     : config_(config), dt_(1.0 / config.options.sample_rate_hz) {
-  const ConfigErrors errors = validate(config.options);
-  if (!errors.empty()) throw std::invalid_argument(join_errors(errors));
+  ConfigErrors errors = validate(config.options);
+  if (!errors.empty()) throw ConfigException(prefixed(std::move(errors), "lock."));
   model_ = actuated_model(config_.options);
   detector_.configure(detector_options(config_.options));
   servo_.load(config_.servo);

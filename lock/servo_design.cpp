@@ -56,12 +56,14 @@ constexpr std::array<gl::Param<ServoOptions>, 11> kParams{{
      &ServoOptions::cavity_pole_zero_hz, 0.0, 40e3},
 }};
 
-[[noreturn]] void throw_config(const ConfigErrors& errors) {
-  throw std::invalid_argument(join_errors(errors));
+// The design's refusals: [servo] options keyed "servo.KEY" as the configuration file keys them,
+// the plant's (ServoPlant, made from the controller's calibration) "plant.FIELD".
+[[noreturn]] void throw_config(const ConfigErrors& errors, std::string_view prefix) {
+  throw ConfigException(prefixed(errors, prefix));
 }
 
 [[noreturn]] void throw_field(std::string_view key, const std::string& message) {
-  throw_config({ConfigError{std::string(key), message}});
+  throw ConfigException("servo." + std::string(key), message);
 }
 
 ConfigErrors validate_plant(const ServoPlant& p) {
@@ -258,8 +260,8 @@ gl::ConfigErrors validate(const ServoOptions& o) {
 }
 
 ServoDesign design_servo(const ServoOptions& o, const ServoPlant& plant) {
-  if (auto errors = validate(o); !errors.empty()) throw_config(errors);
-  if (auto errors = validate_plant(plant); !errors.empty()) throw_config(errors);
+  if (auto errors = validate(o); !errors.empty()) throw_config(errors, "servo.");
+  if (auto errors = validate_plant(plant); !errors.empty()) throw_config(errors, "plant.");
   const double fs = plant.sample_rate_hz;
   if (o.ugf_hz > 0.05 * fs) {
     throw_field("ugf_hz", fmt::format("{:g} Hz must be below sample_rate_hz / 20 = {:g} Hz",

@@ -13,9 +13,11 @@
 #include <cstdint>
 #include <optional>
 #include <span>
+#include <stdexcept>
 #include <string>
 #include <string_view>
 #include <type_traits>
+#include <utility>
 #include <variant>
 #include <vector>
 
@@ -39,6 +41,30 @@ inline std::string join_errors(const ConfigErrors& errors) {
     out += e.key + ": " + e.message;
   }
   return out;
+}
+
+// Setup errors end to end: every problem found by a setup step (prepare, design_servo, the
+// Loop, the Cavity, a backend, the configuration file), keyed "section.key" as in the
+// configuration, in one exception. A caller that reports them lists errors(); one that only
+// has room for a line uses what(), which joins them. Derives from std::invalid_argument: a bad
+// setting is an invalid argument of the step that refuses it.
+class ConfigException : public std::invalid_argument {
+ public:
+  explicit ConfigException(ConfigErrors errors)
+      : std::invalid_argument(join_errors(errors)), errors_(std::move(errors)) {}
+  ConfigException(std::string key, std::string message)
+      : ConfigException(ConfigErrors{{std::move(key), std::move(message)}}) {}
+  const ConfigErrors& errors() const noexcept { return errors_; }
+
+ private:
+  ConfigErrors errors_;
+};
+
+// `errors` with `prefix` before every key ("sim." + "finesse"), for a module's validate()
+// errors leaving the module.
+inline ConfigErrors prefixed(ConfigErrors errors, std::string_view prefix) {
+  for (auto& e : errors) e.key = std::string(prefix) + e.key;
+  return errors;
 }
 
 template <class Options>

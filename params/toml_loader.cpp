@@ -14,7 +14,8 @@ namespace {
 
 [[noreturn]] void throw_parse_error(std::string_view source, const toml::parse_error& e) {
   const auto& b = e.source().begin;
-  throw std::runtime_error(fmt::format("{}:{}:{}: {}", source, b.line, b.column, e.description()));
+  throw ConfigException(std::string(source),
+                        fmt::format("line {}, column {}: {}", b.line, b.column, e.description()));
 }
 
 }  // namespace
@@ -26,24 +27,23 @@ toml::table parse_file(const std::string& path) {
   std::error_code ec;
   const auto st = std::filesystem::status(path, ec);
   if (ec) {
-    throw std::runtime_error(
-        fmt::format("{}: cannot open configuration file: {}", path, ec.message()));
+    throw ConfigException(path, fmt::format("cannot open configuration file: {}", ec.message()));
   }
   if (st.type() != std::filesystem::file_type::regular) {
     const char* what =
         st.type() == std::filesystem::file_type::directory ? "a directory" : "a special file";
-    throw std::runtime_error(
-        fmt::format("{}: cannot open configuration file: {}, not a regular file", path, what));
+    throw ConfigException(
+        path, fmt::format("cannot open configuration file: {}, not a regular file", what));
   }
   errno = 0;
   std::ifstream in(path, std::ios::binary);
   if (!in) {
-    throw std::runtime_error(fmt::format("{}: cannot open configuration file: {}", path,
-                                         errno != 0 ? std::strerror(errno) : "unknown error"));
+    throw ConfigException(path, fmt::format("cannot open configuration file: {}",
+                                            errno != 0 ? std::strerror(errno) : "unknown error"));
   }
   std::ostringstream text;
   text << in.rdbuf();
-  if (in.bad()) throw std::runtime_error(fmt::format("{}: read error", path));
+  if (in.bad()) throw ConfigException(path, "read error");
   return parse_string(text.str(), path);
 }
 

@@ -31,8 +31,9 @@
 
 namespace gl::params {
 
-// Parses a TOML file. Throws std::runtime_error "path:line:col: parser message" on a syntax
-// error, and "path: cannot open ..." when the file cannot be read.
+// Parses a TOML file. Throws ConfigException with one error keyed by the path: "line L, column
+// C: parser message" on a syntax error, "cannot open configuration file: ..." when the file
+// cannot be read.
 toml::table parse_file(const std::string& path);
 
 // Parses TOML text (tests, `set` commands). `source_name` stands in for the path in messages.

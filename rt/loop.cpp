@@ -22,13 +22,8 @@ std::int16_t to_code(double volts, double codes_per_volt) noexcept {
 }
 
 const LoopOptions& checked(const LoopOptions& o) {
-  const ConfigErrors errors = validate(o);
-  if (!errors.empty()) {
-    std::string text;
-    for (const auto& e : errors)
-      text += (text.empty() ? "loop." : "; loop.") + e.key + ": " + e.message;
-    throw std::invalid_argument(text);
-  }
+  ConfigErrors errors = validate(o);
+  if (!errors.empty()) throw ConfigException(prefixed(std::move(errors), "loop."));
   return o;
 }
 
@@ -86,14 +81,15 @@ Loop::Loop(const LoopOptions& options, const lock::ControllerConfig& config, Bac
   const double dac_fs_V = 32768.0 / codes_per_volt_;
   const auto plausible = [](double v) { return std::isfinite(v) && v >= 0.01 && v <= 1000.0; };
   if (!plausible(adc_fs_V) || !plausible(dac_fs_V)) {
-    throw std::invalid_argument(fmt::format(
-        "daemon.backend: the {} backend reports converter scales {:g} V/code (ADC) and {:g} "
-        "code/V (DAC), full scales {:g} V and {:g} V; each full scale must be within [0.01, "
-        "1000] V",
-        info_.name, volts_per_code_, codes_per_volt_, adc_fs_V, dac_fs_V));
+    throw ConfigException(
+        "daemon.backend",
+        fmt::format("the {} backend reports converter scales {:g} V/code (ADC) and {:g} code/V "
+                    "(DAC), full scales {:g} V and {:g} V; each full scale must be within [0.01, "
+                    "1000] V",
+                    info_.name, volts_per_code_, codes_per_volt_, adc_fs_V, dac_fs_V));
   }
-  const ConfigErrors errors = check_consistency(options_, info_, config.options);
-  if (!errors.empty()) throw std::invalid_argument(join_errors(errors));
+  ConfigErrors errors = check_consistency(options_, info_, config.options);
+  if (!errors.empty()) throw ConfigException(std::move(errors));
   last_state_ = controller_.state();
   publish();
 }

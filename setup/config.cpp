@@ -2,7 +2,6 @@
 
 #include <algorithm>
 #include <array>
-#include <cstdio>
 #include <filesystem>
 #include <numbers>
 #include <stdexcept>
@@ -171,24 +170,9 @@ ConfigErrors load_config_file(const std::string& path, Config& c) {
   toml::table root;
   try {
     root = params::parse_file(path);
-  } catch (const std::exception& e) {
-    // The error is keyed by the file; its message names the file too ("PATH: ..." or
-    // "PATH:LINE:COLUMN: ..."): said once, the position in words.
-    std::string_view what = e.what();
-    std::string message(what);
-    if (what.starts_with(path + ":")) {
-      what.remove_prefix(path.size() + 1);
-      unsigned line = 0, column = 0;
-      int used = 0;
-      const std::string rest(what);
-      if (std::sscanf(rest.c_str(), "%u:%u:%n", &line, &column, &used) == 2 && used > 0) {
-        message = fmt::format("line {}, column {}:{}", line, column, rest.substr(used));
-      } else {
-        message = std::string(what.starts_with(' ') ? what.substr(1) : what);
-      }
-    }
-    errors.push_back({path, message});
-    return errors;
+  } catch (const ConfigException& e) {
+    // Keyed by the file, the position in words ("line 3, column 7: ...").
+    return e.errors();
   }
   // [dds] names files relative to the configuration file, so it is read here, not in
   // load_config() (load_dds_section above).
@@ -285,8 +269,8 @@ ConfigErrors validate_config(const Config& c, const rt::BackendInfo& info) {
   if (errors.empty()) {
     try {
       (void)lock::prepare(c.lock, c.servo);  // the servo design can still fail (margins)
-    } catch (const std::invalid_argument& e) {
-      errors.push_back({"servo", e.what()});
+    } catch (const ConfigException& e) {
+      for (const auto& x : e.errors()) errors.push_back(x);
     }
   }
   return errors;

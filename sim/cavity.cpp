@@ -52,8 +52,8 @@ constexpr double kTaylor4Limit = 4e-3;
 }
 
 const CavityOptions& checked(const CavityOptions& o) {
-  const gl::ConfigErrors errors = validate(o);
-  if (!errors.empty()) throw std::invalid_argument("sim: " + gl::join_errors(errors));
+  gl::ConfigErrors errors = validate(o);
+  if (!errors.empty()) throw gl::ConfigException(gl::prefixed(std::move(errors), "sim."));
   return o;
 }
 

@@ -96,10 +96,7 @@ ConfigErrors validate(const DskOptions& o) {
 DskBackend::DskBackend(const DskOptions& options)
     : options_(options), port_(std::make_unique<Port>()) {
   ConfigErrors errors = validate(options_);
-  if (!errors.empty()) {
-    for (auto& e : errors) e.key = "dsk." + e.key;
-    throw std::invalid_argument(join_errors(errors));
-  }
+  if (!errors.empty()) throw ConfigException(prefixed(std::move(errors), "dsk."));
 }
 
 DskBackend::~DskBackend() {
@@ -121,18 +118,18 @@ void DskBackend::note(const std::string& what) {
 
 void DskBackend::configure(int block_size) {
   if (block_size < 1 || block_size > dsk::kMaxBlockSize) {
-    throw std::invalid_argument(
-        fmt::format("loop.block_size: {} is out of range for the dsk backend; valid range [1, {}] "
-                    "(the protocol's largest ADC frame)",
-                    block_size, dsk::kMaxBlockSize));
+    throw ConfigException("loop.block_size",
+                          fmt::format("{} is out of range for the dsk backend; valid range [1, {}] "
+                                      "(the protocol's largest ADC frame)",
+                                      block_size, dsk::kMaxBlockSize));
   }
   if (thread_.joinable()) {
     // Already connected (the daemon configures before deriving, the loop again): same size only.
     if (block_size == block_size_) return;
-    throw std::invalid_argument(fmt::format(
-        "loop.block_size: the dsk backend is configured for {} samples per block; it cannot "
-        "change to {} while running",
-        block_size_, block_size));
+    throw ConfigException("loop.block_size",
+                          fmt::format("the dsk backend is configured for {} samples per block; it "
+                                      "cannot change to {} while running",
+                                      block_size_, block_size));
   }
   block_size_ = block_size;
   connect_or_throw(false);
@@ -150,13 +147,12 @@ void DskBackend::connect_or_throw(bool start_stream) {
   if (p.port.is_open()) p.port.close(ec);
   fd_ = -1;
   p.port.open(dev, ec);  // Asio opens O_RDWR | O_NOCTTY and makes the line raw
-  if (ec)
-    throw std::runtime_error(fmt::format("dsk.device: cannot open {}: {}", dev, ec.message()));
+  if (ec) throw ConfigException("dsk.device", fmt::format("cannot open {}: {}", dev, ec.message()));
   const auto option = [&](const auto& o, std::string_view what) {
     p.port.set_option(o, ec);
     if (ec) {
-      throw std::runtime_error(
-          fmt::format("dsk.device: cannot set {} on {}: {}", what, dev, ec.message()));
+      throw ConfigException("dsk.device",
+                            fmt::format("cannot set {} on {}: {}", what, dev, ec.message()));
     }
   };
   option(asio::serial_port_base::character_size(8), "8 data bits");
@@ -169,14 +165,14 @@ void DskBackend::connect_or_throw(bool start_stream) {
   if (ec) {
     // Not a standard Bnnn rate: ask the kernel for it directly.
     if (const int err = dsk::set_custom_baud(fd, options_.baud); err != 0) {
-      throw std::runtime_error(fmt::format("dsk.baud: {} does not accept {} bit/s: {}", dev,
-                                           options_.baud, std::strerror(err)));
+      throw ConfigException("dsk.baud", fmt::format("{} does not accept {} bit/s: {}", dev,
+                                                    options_.baud, std::strerror(err)));
     }
   }
   const int flags = ::fcntl(fd, F_GETFL);
   if (flags < 0 || ::fcntl(fd, F_SETFL, flags | O_NONBLOCK) < 0) {
-    throw std::runtime_error(
-        fmt::format("dsk.device: cannot make {} non-blocking: {}", dev, std::strerror(errno)));
+    throw ConfigException(
+        "dsk.device", fmt::format("cannot make {} non-blocking: {}", dev, std::strerror(errno)));
   }
   ::tcflush(fd, TCIOFLUSH);  // stale bytes of an earlier session
   fd_ = fd;
@@ -197,28 +193,29 @@ void DskBackend::connect_or_throw(bool start_stream) {
     const std::int64_t now = now_ns();
     if (now >= deadline) {
       if (foreign_version != 0) {
-        throw std::runtime_error(fmt::format(
-            "dsk.device: the bridge on {} speaks protocol version {}; this host speaks version {}",
-            dev, foreign_version, dsk::kProtocolVersion));
+        throw ConfigException(
+            "dsk.device",
+            fmt::format("the bridge on {} speaks protocol version {}; this host speaks version {}",
+                        dev, foreign_version, dsk::kProtocolVersion));
       }
-      throw std::runtime_error(fmt::format(
-          "dsk.device: no HELLO from the bridge on {} within {:g} s (connected, powered, running "
-          "the guidelock bridge firmware?)",
-          dev, options_.connect_timeout_s));
+      throw ConfigException(
+          "dsk.device",
+          fmt::format("no HELLO from the bridge on {} within {:g} s (connected, powered, running "
+                      "the guidelock bridge firmware?)",
+                      dev, options_.connect_timeout_s));
     }
     if (now >= resend) {
       const std::size_t n = dsk::encode_config(buf, tx_seq_++, 0, cfg);
       if (::write(fd, buf.data(), n) < 0 && errno != EAGAIN) {
-        throw std::runtime_error(
-            fmt::format("dsk.device: cannot write to {}: {}", dev, std::strerror(errno)));
+        throw ConfigException("dsk.device",
+                              fmt::format("cannot write to {}: {}", dev, std::strerror(errno)));
       }
       resend = now + 200'000'000;
     }
     pollfd pfd{fd, POLLIN, 0};
     const int r = ::poll(&pfd, 1, 20);
     if (r < 0 && errno != EINTR) {
-      throw std::runtime_error(
-          fmt::format("dsk.device: poll on {}: {}", dev, std::strerror(errno)));
+      throw ConfigException("dsk.device", fmt::format("poll on {}: {}", dev, std::strerror(errno)));
     }
     if (r > 0) {
       const std::span<std::uint8_t> area = parser_.write_area();
@@ -226,8 +223,9 @@ void DskBackend::connect_or_throw(bool start_stream) {
       if (got > 0) {
         parser_.commit(static_cast<std::size_t>(got));
       } else if (got == 0 || (errno != EAGAIN && errno != EINTR)) {
-        throw std::runtime_error(fmt::format("dsk.device: {} closed during the handshake: {}", dev,
-                                             got == 0 ? "end of file" : std::strerror(errno)));
+        throw ConfigException("dsk.device",
+                              fmt::format("{} closed during the handshake: {}", dev,
+                                          got == 0 ? "end of file" : std::strerror(errno)));
       }
     }
     dsk::Frame f;
@@ -242,7 +240,7 @@ void DskBackend::connect_or_throw(bool start_stream) {
       if (f.header.type == dsk::FrameType::kError) {
         dsk::ErrorReport e;
         if (dsk::decode_error(f.payload, e)) {
-          if (auto refusal = dsk::config_refusal(e, dev, cfg)) throw std::runtime_error(*refusal);
+          if (auto refusal = dsk::config_refusal(e, dev, cfg)) throw ConfigException({*refusal});
         }
         continue;
       }
@@ -253,7 +251,7 @@ void DskBackend::connect_or_throw(bool start_stream) {
       if (streaming != start_stream) continue;  // a HELLO sent before our CONFIG arrived
       const dsk::HelloExpectation expected{dev, block_size_, start_stream, cfg,
                                            hello_.sample_rate_hz != 0 ? &hello_ : nullptr};
-      if (auto refusal = dsk::check_hello(h, expected)) throw std::runtime_error(*refusal);
+      if (auto refusal = dsk::check_hello(h, expected)) throw ConfigException({*refusal});
       if (hello_.sample_rate_hz == 0) hello_ = h;  // the reference for reconnections
       return;  // what follows (ADC frames of the stream) stays in parser_ for the RT thread
     }

@@ -9,13 +9,8 @@ namespace gl::rt {
 namespace {
 
 const sim::CavityOptions& checked(const sim::CavityOptions& o) {
-  const ConfigErrors errors = sim::validate(o);
-  if (!errors.empty()) {
-    std::string text;
-    for (const auto& e : errors)
-      text += fmt::format("{}sim.{}: {}", text.empty() ? "" : "; ", e.key, e.message);
-    throw std::invalid_argument(text);
-  }
+  ConfigErrors errors = sim::validate(o);
+  if (!errors.empty()) throw ConfigException(prefixed(std::move(errors), "sim."));
   return o;
 }
 
@@ -31,9 +26,9 @@ SimBackend::SimBackend(const sim::CavityOptions& options, std::uint64_t seed)
 
 void SimBackend::configure(int block_size) {
   if (block_size < 1 || block_size > 65536) {
-    throw std::invalid_argument(fmt::format(
-        "loop.block_size: {} is out of range for the sim backend; valid range [1, 65536]",
-        block_size));
+    throw ConfigException(
+        "loop.block_size",
+        fmt::format("{} is out of range for the sim backend; valid range [1, 65536]", block_size));
   }
   block_size_ = block_size;
   pending_.assign(static_cast<std::size_t>(block_size), 0);

@@ -262,6 +262,20 @@ TEST_F(CommandServerTest, ASetIsCheckedAsAWholeAndOnlyAValidOneReachesTheLoop) {
   EXPECT_EQ(acks_.back().reason, "nothing to change: every value given is the one in force");
 }
 
+// A set whose servo cannot be designed: refused under the key that decides it.
+TEST_F(CommandServerTest, ASetWhoseServoCannotBeDesignedIsRefusedNamingTheKey) {
+  Cmd set(gl_msg_SET_PARAMETERS, 1);
+  set.set("ugf_hz", 2000.0).set("rolloff_hz", 0.0);
+  handle(set);
+  EXPECT_TRUE(pushed_.empty());
+  EXPECT_EQ(acks_.back().status, gl_msg_REJECTED);
+  EXPECT_EQ(acks_.back().reason.rfind("nothing was changed: servo.phase_margin_deg: 40 deg at "
+                                      "ugf_hz = 2000 Hz needs ",
+                                      0),
+            0U)
+      << acks_.back().reason;
+}
+
 TEST_F(CommandServerTest, ASecondSetWaitsForTheFirstAndIsRefusedWhenTheLoopNeverAppliesIt) {
   Cmd first(gl_msg_SET_PARAMETERS, 1);
   first.set("ratio", 0.2);

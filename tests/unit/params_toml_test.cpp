@@ -127,8 +127,10 @@ TEST(ConfigParser, ThrowsWithFileLineAndColumnOnASyntaxError) {
   try {
     gl::params::parse_file(path);
     FAIL() << "no exception";
-  } catch (const std::runtime_error& e) {
-    EXPECT_THAT(e.what(), HasSubstr(path + ":2:"));
+  } catch (const gl::ConfigException& e) {
+    ASSERT_EQ(e.errors().size(), 1U);
+    EXPECT_EQ(e.errors()[0].key, path);
+    EXPECT_THAT(e.errors()[0].message, ::testing::StartsWith("line 2, column "));
   }
   std::remove(path.c_str());
 }
@@ -139,12 +141,14 @@ TEST(ConfigParser, ThrowsNamingTheFileWhenItCannotBeOpened) {
       {
         try {
           gl::params::parse_file(path);
-        } catch (const std::runtime_error& e) {
-          EXPECT_THAT(e.what(), HasSubstr(path));
+        } catch (const gl::ConfigException& e) {
+          ASSERT_EQ(e.errors().size(), 1U);
+          EXPECT_EQ(e.errors()[0].key, path);
+          EXPECT_THAT(e.errors()[0].message, HasSubstr("cannot open configuration file"));
           throw;
         }
       },
-      std::runtime_error);
+      gl::ConfigException);
 }
 
 TEST(ConfigParser, ReadsAFileWithSeveralModuleSections) {

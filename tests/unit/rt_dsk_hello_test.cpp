@@ -33,25 +33,26 @@ HelloExpectation asked(const Hello* first = nullptr) {
   return x;
 }
 
-// The refusal, which must name the device and contain `what`.
+// The refusal, keyed "dsk", which must name the device and contain `what`.
 void expect_refused(const Hello& h, const HelloExpectation& x, const std::string& what) {
   const auto r = check_hello(h, x);
   ASSERT_TRUE(r.has_value()) << "accepted, expected: " << what;
-  EXPECT_NE(r->find("/dev/ttyX"), std::string::npos) << *r;
-  EXPECT_NE(r->find(what), std::string::npos) << *r;
+  EXPECT_EQ(r->key, "dsk") << r->message;
+  EXPECT_NE(r->message.find("/dev/ttyX"), std::string::npos) << r->message;
+  EXPECT_NE(r->message.find(what), std::string::npos) << r->message;
 }
 
 TEST(DskHello, TheBridgeTheHostAskedForIsAccepted) {
-  EXPECT_EQ(check_hello(streaming_hello(), asked()), std::nullopt);
+  EXPECT_FALSE(check_hello(streaming_hello(), asked()).has_value());
   const Hello first = streaming_hello();
-  EXPECT_EQ(check_hello(streaming_hello(), asked(&first)), std::nullopt);  // a reconnection
+  EXPECT_FALSE(check_hello(streaming_hello(), asked(&first)).has_value());  // a reconnection
   // Stopped (the first handshake): the stream's settings are not compared.
   Hello idle = streaming_hello();
   idle.block_size = 0;
   idle.flags = kHelloHolds;
   HelloExpectation x = asked();
   x.start_stream = false;
-  EXPECT_EQ(check_hello(idle, x), std::nullopt);
+  EXPECT_FALSE(check_hello(idle, x).has_value());
 }
 
 TEST(DskHello, OtherChannelCountsAreRefused) {
@@ -80,8 +81,8 @@ TEST(DskHello, ABlockLargerThanTheBridgeCanDoIsRefusedNamingTheLoopKey) {
   h.max_block_size = 16;
   const auto r = check_hello(h, asked());
   ASSERT_TRUE(r.has_value());
-  EXPECT_EQ(r->rfind("loop.block_size: 20 is more than the bridge on /dev/ttyX can do (16", 0), 0U)
-      << *r;
+  EXPECT_EQ(r->key, "loop.block_size");
+  EXPECT_EQ(r->message, "20 is more than the bridge on /dev/ttyX can do (16 samples)");
 }
 
 TEST(DskHello, ABridgeThatChangedSinceStartIsRefusedOnReconnection) {
@@ -101,7 +102,7 @@ TEST(DskHello, ABridgeThatChangedSinceStartIsRefusedOnReconnection) {
   // The same HELLO at the first connection is fine: nothing to compare with.
   h = streaming_hello();
   h.sample_rate_hz = 100000;
-  EXPECT_EQ(check_hello(h, asked()), std::nullopt);
+  EXPECT_FALSE(check_hello(h, asked()).has_value());
 }
 
 TEST(DskHello, AStreamOtherThanTheOneAskedForIsRefused) {
@@ -125,13 +126,14 @@ TEST(DskHello, AnUnsupportedConfigReportNamesTheFieldTheBridgeRefused) {
   e.detail = 2;
   const auto r = config_refusal(e, "/dev/ttyX", c);
   ASSERT_TRUE(r.has_value());
-  EXPECT_EQ(*r,
-            "dsk: the bridge on /dev/ttyX refuses the DAC lead (block size 20, DAC lead 60 "
-            "samples, DAC timeout 100 samples)");
+  EXPECT_EQ(r->key, "dsk");
+  EXPECT_EQ(r->message,
+            "the bridge on /dev/ttyX refuses the DAC lead (block size 20, DAC lead 60 samples, "
+            "DAC timeout 100 samples)");
   e.detail = 99;  // out of the table: said as unknown, not read past
-  EXPECT_NE(config_refusal(e, "/dev/ttyX", c)->find("refuses the ?"), std::string::npos);
+  EXPECT_NE(config_refusal(e, "/dev/ttyX", c)->message.find("refuses the ?"), std::string::npos);
   e.code = ErrorCode::kCrc;  // any other report is not a refusal
-  EXPECT_EQ(config_refusal(e, "/dev/ttyX", c), std::nullopt);
+  EXPECT_FALSE(config_refusal(e, "/dev/ttyX", c).has_value());
 }
 
 }  // namespace

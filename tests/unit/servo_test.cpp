@@ -291,16 +291,18 @@ TEST(ServoDesign, RejectsTargetsTheLatencyMakesImpossible) {
   slow.latency_samples = 200;  // 1 ms: the delay alone costs 180 deg at 500 Hz
   try {
     design_servo(ServoOptions{}, slow);
-    FAIL() << "expected std::invalid_argument";
-  } catch (const std::invalid_argument& e) {
-    EXPECT_EQ(std::string(e.what()).rfind("phase_margin_deg:", 0), 0u) << e.what();
+    FAIL() << "expected ConfigException";
+  } catch (const ConfigException& e) {
+    ASSERT_EQ(e.errors().size(), 1u) << e.what();
+    EXPECT_EQ(e.errors()[0].key, "servo.phase_margin_deg") << e.what();
   }
   slow.latency_samples = 60;  // reachable phase, but the lead then leaves too little gain margin
   try {
     design_servo(ServoOptions{}, slow);
-    FAIL() << "expected std::invalid_argument";
-  } catch (const std::invalid_argument& e) {
-    EXPECT_EQ(std::string(e.what()).rfind("min_gain_margin_db:", 0), 0u) << e.what();
+    FAIL() << "expected ConfigException";
+  } catch (const ConfigException& e) {
+    ASSERT_EQ(e.errors().size(), 1u) << e.what();
+    EXPECT_EQ(e.errors()[0].key, "servo.min_gain_margin_db") << e.what();
   }
 }
 

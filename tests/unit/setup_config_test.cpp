@@ -216,5 +216,40 @@ TEST(Config, TakesTheSimulatedCavitysCalibrationUnlessGiven) {
   EXPECT_GT(c.lock.pdh_gain_V_per_m, 1e10);  // the cavity's analytic H, not the 1e10 default
 }
 
+// A servo design that the ranges allow but the loop's latency does not: reported under the key
+// that decides it, as every other error is, not as one "servo" sentence.
+TEST(Config, AServoDesignThatFailsIsReportedUnderTheKeyThatDecidesIt) {
+  Config c;
+  ASSERT_TRUE(load("[servo]\nugf_hz = 2000\nrolloff_hz = 0\n", c).empty());
+  const ConfigErrors errors = check(c);  // 2 kHz needs more phase lead than two stages give
+  ASSERT_EQ(errors.size(), 1U) << all(errors);
+  EXPECT_EQ(errors[0].key, "servo.phase_margin_deg") << all(errors);
+  EXPECT_EQ(errors[0].message.rfind("40 deg at ugf_hz = 2000 Hz needs ", 0), 0U) << all(errors);
+}
+
+// The steps after the file throw the same structured errors: the loop, the cavity, a backend.
+TEST(Config, EverySetupStepThrowsItsErrorsKeyedAsTheFileKeysThem) {
+  sim::CavityOptions bad_sim;
+  bad_sim.finesse = 0.5;
+  try {
+    rt::BackendOptions bo;
+    bo.sim = bad_sim;
+    (void)rt::make_backend("sim", bo);
+    FAIL() << "expected ConfigException";
+  } catch (const ConfigException& e) {
+    ASSERT_FALSE(e.errors().empty());
+    EXPECT_EQ(e.errors()[0].key, "sim.finesse") << e.what();
+  }
+  rt::BackendOptions bo;
+  auto backend = rt::make_backend("sim", bo);
+  try {
+    backend->configure(0);
+    FAIL() << "expected ConfigException";
+  } catch (const ConfigException& e) {
+    ASSERT_EQ(e.errors().size(), 1U);
+    EXPECT_EQ(e.errors()[0].key, "loop.block_size") << e.what();
+  }
+}
+
 }  // namespace
 }  // namespace gl::setup

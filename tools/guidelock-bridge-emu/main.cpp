@@ -43,7 +43,7 @@
 #include <CLI/CLI.hpp>
 
 #include "config/version.hpp"
-#include "params/toml_loader.hpp"
+#include "params/param_table.hpp"
 #include "rt/clock.hpp"
 #include "rt/sim/sim_backend.hpp"
 #include "setup/config.hpp"
@@ -173,8 +173,8 @@ int main(int argc, char** argv) {
   bool no_hold = false;
   std::string corrupt, drop, stall, disconnect, wrong_version;
   app.add_option("--config", config_path,
-                 "TOML file whose [sim] section sets the simulated cavity (a guidelockd "
-                 "configuration works; other sections are ignored)")
+                 "guidelockd configuration file, read and checked as guidelockd reads it; its "
+                 "[sim] section sets the emulated cavity")
       ->check(CLI::ExistingFile);
   app.add_option("--device", device, "play the bridge on this serial device instead of a new pty");
   app.add_option("--link", link, "keep a symlink at this path pointing at the current pty");
@@ -206,11 +206,12 @@ int main(int argc, char** argv) {
   try {
     gl::sim::CavityOptions sim;
     if (!config_path.empty()) {
-      const toml::table root = gl::params::parse_file(config_path);
-      gl::ConfigErrors errors;
-      gl::params::load_section(root, "sim", sim, gl::sim::cavity_params(), errors);
-      for (const auto& e : gl::sim::validate(sim)) errors.push_back({"sim." + e.key, e.message});
-      if (!errors.empty()) throw std::invalid_argument(gl::join_errors(errors));
+      // The daemon's file, read as guidelockd reads it; the emulated cavity is its [sim].
+      gl::setup::Config c;
+      gl::ConfigErrors errors = gl::setup::load_config_file(config_path, c);
+      if (errors.empty()) errors = gl::prefixed(gl::sim::validate(c.sim), "sim.");
+      if (!errors.empty()) throw gl::ConfigException(std::move(errors));
+      sim = c.sim;
     }
     if (print_config) {
       print_lock_config(sim, seed);
