@@ -82,17 +82,15 @@ setup::Config load_daemon_config(const CliOptions& cli) {
   setup::Config c;
   ConfigErrors errors;
   if (!cli.config_path.empty()) errors = setup::load_config_file(cli.config_path, c);
-  if (cli.backend) {
-    const auto& s = setup::daemon_string_params()[1];
-    if (!s.set(c.daemon, *cli.backend)) {
-      errors.push_back({"--backend", fmt::format("\"{}\" is not valid; valid values: {}",
-                                                 *cli.backend, s.valid)});
+  // The command line's texts go through the [daemon] rows, as the file's do.
+  const auto set_text_option = [&](std::string_view key, const std::string& value,
+                                   const char* option) {
+    if (auto e = set_text(c.daemon, *find_param(setup::daemon_params(), key), value)) {
+      errors.push_back({option, e->message});
     }
-  }
-  if (cli.cavity && !setup::daemon_string_params()[0].set(c.daemon, *cli.cavity)) {
-    errors.push_back({"--cavity", fmt::format("\"{}\" is not valid; valid values: {}", *cli.cavity,
-                                              setup::daemon_string_params()[0].valid)});
-  }
+  };
+  if (cli.backend) set_text_option("backend", *cli.backend, "--backend");
+  if (cli.cavity) set_text_option("cavity", *cli.cavity, "--cavity");
   if (cli.arm) c.daemon.arm_on_start = true;
   if (cli.seed) {
     const auto* p = find_param(setup::daemon_params(), "seed");

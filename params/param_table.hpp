@@ -1,8 +1,9 @@
 // Parameter tables: one description per tunable field of an Options struct.
 //
-// Every Options struct of the pure libraries publishes a table of Param<Options> rows:
-// the snake_case key used in configuration files and in `set KEY=VALUE` commands, the unit,
-// a one-line description, the member it maps to and the inclusive valid range. The same table
+// Every Options struct publishes one table of Param<Options> rows, numbers, booleans and texts
+// (strings and enums) alike: the snake_case key used in configuration files and in `set
+// KEY=VALUE` commands, the unit, a one-line description, the member it maps to and the
+// inclusive valid range (or, for a text, its valid values). The same table
 // drives range validation, configuration loading, the DDS parameter commands and the docs, so a
 // field cannot be settable in one place and unchecked in another.
 //
@@ -67,25 +68,63 @@ inline ConfigErrors prefixed(ConfigErrors errors, std::string_view prefix) {
   return errors;
 }
 
+// A string-valued field: a name, a path, or one of a list (an enum): how it is read and set.
+template <class Options>
+struct TextField {
+  std::string_view valid;                           // the valid values, for messages
+  bool (*set)(Options& o, std::string_view value);  // false (o untouched) when not valid
+  std::string (*get)(const Options& o);
+};
+
+// One tunable field of an Options struct: a number (double or int), a boolean, or a text
+// (TextField: strings and enums). min and max are the inclusive range of a number (0 and 1 for
+// a boolean, unused for a text).
 template <class Options>
 struct Param {
-  using Member = std::variant<double Options::*, int Options::*, bool Options::*>;
+  using Member =
+      std::variant<double Options::*, int Options::*, bool Options::*, TextField<Options>>;
   std::string_view key;   // snake_case, unique within a table
-  std::string_view unit;  // SI unit, "1" for dimensionless, "" for flags
+  std::string_view unit;  // SI unit, "1" for dimensionless, "" for flags and texts
   std::string_view doc;   // one line
   Member member;
-  double min;  // inclusive
-  double max;  // inclusive
+  double min = 0.0;  // inclusive
+  double max = 0.0;  // inclusive
 };
 
 template <class Options>
-double get_param(const Options& o, const Param<Options>& p) {
-  return std::visit([&](auto m) { return static_cast<double>(o.*m); }, p.member);
+bool is_text(const Param<Options>& p) {
+  return std::holds_alternative<TextField<Options>>(p.member);
+}
+
+template <class Options>
+bool is_bool(const Param<Options>& p) {
+  return std::holds_alternative<bool Options::*>(p.member);
 }
 
 template <class Options>
 bool is_integral(const Param<Options>& p) {
-  return !std::holds_alternative<double Options::*>(p.member);
+  return std::holds_alternative<int Options::*>(p.member) || is_bool(p);
+}
+
+// The value of a number or boolean row as a double (NaN for a text row).
+template <class Options>
+double get_param(const Options& o, const Param<Options>& p) {
+  return std::visit(
+      [&](const auto& m) -> double {
+        if constexpr (std::is_same_v<std::decay_t<decltype(m)>, TextField<Options>>) {
+          return std::nan("");
+        } else {
+          return static_cast<double>(o.*m);
+        }
+      },
+      p.member);
+}
+
+// The value of a text row (empty for a number or boolean row).
+template <class Options>
+std::string get_text(const Options& o, const Param<Options>& p) {
+  if (const auto* t = std::get_if<TextField<Options>>(&p.member)) return t->get(o);
+  return {};
 }
 
 inline std::string format_range(double min, double max, std::string_view unit, bool integral) {
@@ -94,10 +133,15 @@ inline std::string format_range(double min, double max, std::string_view unit, b
   return fmt::format("[{:g}, {:g}]{}", min, max, u);
 }
 
-// Sets one field from a number, checking finiteness, integrality and range. Returns the error
-// (and leaves `o` untouched) when the value is not valid for that field.
+// Sets one number or boolean field, checking finiteness, integrality and range. Returns the
+// error (and leaves `o` untouched) when the value is not valid for that field, or the row is a
+// text.
 template <class Options>
 std::optional<ConfigError> set_param(Options& o, const Param<Options>& p, double value) {
+  if (const auto* t = std::get_if<TextField<Options>>(&p.member)) {
+    return ConfigError{std::string(p.key),
+                       fmt::format("takes a text, not a number; valid values: {}", t->valid)};
+  }
   const bool integral = is_integral(p);
   const std::string range = format_range(p.min, p.max, p.unit, integral);
   if (!std::isfinite(value)) {
@@ -113,15 +157,39 @@ std::optional<ConfigError> set_param(Options& o, const Param<Options>& p, double
                        fmt::format("{:g} is out of range; valid range {}", value, range)};
   }
   std::visit(
-      [&](auto m) {
-        using T = std::remove_reference_t<decltype(o.*m)>;
-        if constexpr (std::is_same_v<T, bool>) {
-          o.*m = value != 0.0;
-        } else {
-          o.*m = static_cast<T>(value);
+      [&](const auto& m) {
+        using M = std::decay_t<decltype(m)>;
+        if constexpr (!std::is_same_v<M, TextField<Options>>) {
+          using T = std::remove_reference_t<decltype(o.*m)>;
+          if constexpr (std::is_same_v<T, bool>) {
+            o.*m = value != 0.0;
+          } else {
+            o.*m = static_cast<T>(value);
+          }
         }
       },
       p.member);
+  return std::nullopt;
+}
+
+// Sets one text field. Returns the error (and leaves `o` untouched) when the value is not one
+// of the field's valid values, or the row is a number or boolean.
+template <class Options>
+std::optional<ConfigError> set_text(Options& o, const Param<Options>& p, std::string_view value) {
+  const auto* t = std::get_if<TextField<Options>>(&p.member);
+  if (t == nullptr) {
+    return ConfigError{
+        std::string(p.key),
+        fmt::format("takes a {}, not a text; valid {}", is_bool(p) ? "boolean" : "number",
+                    is_bool(p) ? std::string("values true or false")
+                               : "range " + format_range(p.min, p.max, p.unit, is_integral(p)))};
+  }
+  Options candidate = o;
+  if (!t->set(candidate, value)) {
+    return ConfigError{std::string(p.key),
+                       fmt::format("\"{}\" is not valid; valid values: {}", value, t->valid)};
+  }
+  o = std::move(candidate);
   return std::nullopt;
 }
 
@@ -130,25 +198,14 @@ template <class Options>
 void check_ranges(const Options& o, std::span<const Param<Options>> table, ConfigErrors& errors,
                   std::string_view prefix = {}) {
   for (const auto& p : table) {
-    const double v = get_param(o, p);
     Options copy = o;
-    if (auto e = set_param(copy, p, v)) {
+    auto e = is_text(p) ? set_text(copy, p, get_text(o, p)) : set_param(copy, p, get_param(o, p));
+    if (e) {
       e->key = std::string(prefix) + e->key;
       errors.push_back(std::move(*e));
     }
   }
 }
-
-// String-valued keys: the generic Param table maps numbers only, so the few string settings
-// have their own small table of the same shape (key, doc, valid values, accessor).
-template <class O>
-struct StringParam {
-  std::string_view key;
-  std::string_view doc;
-  std::string_view valid;  // the valid values, for messages ("realtime or freerun")
-  bool (*set)(O& o, std::string_view value);  // false (o untouched) when not valid
-  std::string (*get)(const O& o);
-};
 
 template <class Options>
 const Param<Options>* find_param(std::span<const Param<Options>> table, std::string_view key) {

@@ -5,8 +5,9 @@
 // Rules, identical for every section:
 //   - a key must name a row of the table ("unknown key" otherwise, listing the valid keys);
 //   - a double field takes a TOML integer or float, an int field an integer, a bool field a
-//     boolean ("wrong type" otherwise);
-//   - the value must be finite, whole for int fields, and inside the row's inclusive range;
+//     boolean, a text field (a string or an enum) a string ("wrong type" otherwise);
+//   - a number must be finite, whole for int fields, and inside the row's inclusive range; a
+//     text one of the row's valid values;
 //   - every problem becomes one ConfigError keyed "section.key" whose message names the valid
 //     range; nothing is applied unless the whole section is clean.
 // An absent section leaves the Options untouched (defaults); unknown *sections* are the caller's
@@ -94,6 +95,20 @@ void load_section(const toml::table& root, std::string_view section, O& o,
       errors.push_back({key, fmt::format("unknown key{}; valid keys of [{}]: {}", detail::at(v),
                                          section, detail::valid_keys(keys))});
       clean = false;
+      continue;
+    }
+    if (const auto* text = std::get_if<gl::TextField<O>>(&p->member)) {
+      const auto* str = v.as_string();
+      if (str == nullptr) {
+        errors.push_back({key, fmt::format("wrong type{}: expected a string, got a {}; valid "
+                                           "values: {}",
+                                           detail::at(v), detail::type_name(v), text->valid)});
+        clean = false;
+      } else if (gl::set_text(candidate, *p, str->get())) {
+        errors.push_back({key, fmt::format("\"{}\" is not valid{}; valid values: {}", str->get(),
+                                           detail::at(v), text->valid)});
+        clean = false;
+      }
       continue;
     }
     const bool is_bool = std::holds_alternative<bool O::*>(p->member);

@@ -30,24 +30,20 @@ const std::array kParams = {
       4096},
     P{"hold_dma_latency", "", "hold /dev/cpu_dma_latency at 0 us while running",
       &O::hold_dma_latency, 0, 1},
-};
-
-const std::array kStrings = {
-    StringParam<LoopOptions>{"pacing", "real time on an absolute grid, or free run",
-                             "realtime or freerun",
-                             [](LoopOptions& o, std::string_view v) {
-                               const auto p = parse_pacing(v);
-                               if (!p) return false;
-                               o.pacing = *p;
-                               return true;
-                             },
-                             [](const LoopOptions& o) { return std::string(to_string(o.pacing)); }},
+    P{"pacing", "", "real time on an absolute grid, or free run",
+      TextField<O>{"realtime or freerun",
+                   [](LoopOptions& o, std::string_view v) {
+                     const auto p = parse_pacing(v);
+                     if (!p) return false;
+                     o.pacing = *p;
+                     return true;
+                   },
+                   [](const LoopOptions& o) { return std::string(to_string(o.pacing)); }}},
 };
 
 }  // namespace
 
 std::span<const Param<LoopOptions>> loop_params() { return kParams; }
-std::span<const StringParam<LoopOptions>> loop_string_params() { return kStrings; }
 
 ConfigErrors validate(const LoopOptions& o) {
   ConfigErrors errors;

@@ -42,9 +42,8 @@ struct LoopOptions {
   bool hold_dma_latency = true;  // hold /dev/cpu_dma_latency at 0 us while running
 };
 
-// The keys of [loop]: numeric and boolean, and the string key `pacing`.
+// The keys of [loop]: numbers, booleans and the text `pacing`.
 std::span<const Param<LoopOptions>> loop_params();
-std::span<const StringParam<LoopOptions>> loop_string_params();
 
 ConfigErrors validate(const LoopOptions& o);
 

@@ -28,61 +28,6 @@ namespace {
 constexpr std::array<std::string_view, 6> kSections = {"daemon", "loop", "lock",
                                                        "servo",  "sim",  "dsk"};
 
-// A section with both numeric keys (the generic loader) and string keys (StringParam rows).
-// Unknown keys are reported here, listing both kinds; the rest goes to params::load_section.
-template <class O>
-void load_mixed_section(const toml::table& root, std::string_view section, O& o,
-                        std::span<const Param<O>> numeric, std::span<const StringParam<O>> strings,
-                        ConfigErrors& errors) {
-  const toml::table* tbl = root.get_as<toml::table>(section);
-  if (tbl == nullptr) {
-    params::load_section(root, section, o, numeric, errors);  // absent, or not a table
-    return;
-  }
-  toml::table numeric_only;
-  O candidate = o;
-  bool clean = true;
-  for (auto&& [k, v] : *tbl) {
-    const std::string key = fmt::format("{}.{}", section, k.str());
-    if (find_param(numeric, k.str()) != nullptr) {
-      numeric_only.insert(k, v);
-      continue;
-    }
-    const StringParam<O>* sp = nullptr;
-    for (const auto& s : strings) {
-      if (s.key == k.str()) sp = &s;
-    }
-    if (sp == nullptr) {
-      std::string valid;
-      for (const auto& p : numeric) valid += fmt::format("{}{}", valid.empty() ? "" : ", ", p.key);
-      for (const auto& s : strings) valid += fmt::format(", {}", s.key);
-      errors.push_back({key, fmt::format("unknown key{}; valid keys of [{}]: {}",
-                                         params::detail::at(v), section, valid)});
-      clean = false;
-      continue;
-    }
-    const auto* str = v.as_string();
-    if (str == nullptr) {
-      errors.push_back(
-          {key, fmt::format("wrong type{}: expected a string, got a {}; valid values: "
-                            "{}",
-                            params::detail::at(v), params::detail::type_name(v), sp->valid)});
-      clean = false;
-      continue;
-    }
-    if (!sp->set(candidate, str->get())) {
-      errors.push_back({key, fmt::format("\"{}\" is not valid{}; valid values: {}", str->get(),
-                                         params::detail::at(v), sp->valid)});
-      clean = false;
-    }
-  }
-  toml::table wrapper;
-  wrapper.insert(section, std::move(numeric_only));
-  const std::size_t before = errors.size();
-  params::load_section(wrapper, section, candidate, numeric, errors);
-  if (clean && errors.size() == before) o = candidate;
-}
-
 void prefix_errors(ConfigErrors from, std::string_view prefix, ConfigErrors& to) {
   for (auto& e : from) to.push_back({fmt::format("{}{}", prefix, e.key), std::move(e.message)});
 }
@@ -153,12 +98,12 @@ void load_config(const toml::table& root, Config& c, ConfigErrors& errors) {
                                     params::detail::at(v))});
     }
   }
-  load_mixed_section(root, "daemon", c.daemon, daemon_params(), daemon_string_params(), errors);
-  load_mixed_section(root, "loop", c.loop, rt::loop_params(), rt::loop_string_params(), errors);
+  params::load_section(root, "daemon", c.daemon, daemon_params(), errors);
+  params::load_section(root, "loop", c.loop, rt::loop_params(), errors);
   params::load_section(root, "lock", c.lock, lock::controller_params(), errors);
   params::load_section(root, "servo", c.servo, lock::servo_params(), errors);
   params::load_section(root, "sim", c.sim, sim::cavity_params(), errors);
-  load_mixed_section(root, "dsk", c.dsk, rt::dsk_params(), rt::dsk_string_params(), errors);
+  params::load_section(root, "dsk", c.dsk, rt::dsk_params(), errors);
   c.lock_keys_given.clear();
   if (const toml::table* t = root.get_as<toml::table>("lock")) {
     for (auto&& [k, v] : *t) c.lock_keys_given.emplace_back(k.str());

@@ -14,7 +14,7 @@ namespace {
 
 using P = Param<DaemonOptions>;
 using O = DaemonOptions;
-using S = StringParam<DaemonOptions>;
+using T = TextField<DaemonOptions>;
 
 const std::array kParams = {
     P{"arm_on_start", "", "arm as soon as the loop runs", &O::arm_on_start, 0, 1},
@@ -67,63 +67,64 @@ const std::array kParams = {
     P{"snapshot_fetches", "fetches",
       "snapshot fetches over DDS in progress at once; more are rejected", &O::snapshot_fetches, 1,
       64},
-};
-
-const std::array kStrings = {
-    S{"cavity", "short name keying everything the daemon publishes", dds::kValidCavityNames,
-      [](O& o, std::string_view v) {
-        if (!dds::valid_cavity_name(v)) return false;
-        o.cavity = std::string(v);
-        return true;
-      },
-      [](const O& o) { return o.cavity; }},
-    S{"backend", "device backend", "sim or dsk",
-      [](O& o, std::string_view v) {
-        const auto names = rt::backend_names();
-        if (std::find(names.begin(), names.end(), v) == names.end()) return false;
-        o.backend = std::string(v);
-        return true;
-      },
-      [](const O& o) { return o.backend; }},
-    S{"strategy", "strategy armed on start", "none, guided1, guided2 or model",
-      [](O& o, std::string_view v) {
-        const auto s = lock::parse_strategy(v);
-        if (!s) return false;
-        o.strategy = *s;
-        return true;
-      },
-      [](const O& o) { return std::string(lock::to_string(o.strategy)); }},
-    S{"mode", "mode armed on start", "lock or decel",
-      [](O& o, std::string_view v) {
-        const auto m = lock::parse_mode(v);
-        if (!m) return false;
-        o.mode = *m;
-        return true;
-      },
-      [](const O& o) { return std::string(lock::to_string(o.mode)); }},
-    S{"snapshot_attempts", "which attempts' ends make a snapshot", "all, failed or none",
-      [](O& o, std::string_view v) {
-        if (!snapshot::parse_attempt_filter(v)) return false;
-        o.snapshot_attempts = std::string(v);
-        return true;
-      },
-      [](const O& o) { return o.snapshot_attempts; }},
-    S{"snapshot_dir",
+    P{"cavity", "", "short name keying everything the daemon publishes",
+      T{dds::kValidCavityNames,
+        [](O& o, std::string_view v) {
+          if (!dds::valid_cavity_name(v)) return false;
+          o.cavity = std::string(v);
+          return true;
+        },
+        [](const O& o) { return o.cavity; }}},
+    P{"backend", "", "device backend",
+      T{"sim or dsk",
+        [](O& o, std::string_view v) {
+          const auto names = rt::backend_names();
+          if (std::find(names.begin(), names.end(), v) == names.end()) return false;
+          o.backend = std::string(v);
+          return true;
+        },
+        [](const O& o) { return o.backend; }}},
+    P{"strategy", "", "strategy armed on start",
+      T{"none, guided1, guided2 or model",
+        [](O& o, std::string_view v) {
+          const auto s = lock::parse_strategy(v);
+          if (!s) return false;
+          o.strategy = *s;
+          return true;
+        },
+        [](const O& o) { return std::string(lock::to_string(o.strategy)); }}},
+    P{"mode", "", "mode armed on start",
+      T{"lock or decel",
+        [](O& o, std::string_view v) {
+          const auto m = lock::parse_mode(v);
+          if (!m) return false;
+          o.mode = *m;
+          return true;
+        },
+        [](const O& o) { return std::string(lock::to_string(o.mode)); }}},
+    P{"snapshot_attempts", "", "which attempts' ends make a snapshot",
+      T{"all, failed or none",
+        [](O& o, std::string_view v) {
+          if (!snapshot::parse_attempt_filter(v)) return false;
+          o.snapshot_attempts = std::string(v);
+          return true;
+        },
+        [](const O& o) { return o.snapshot_attempts; }}},
+    P{"snapshot_dir", "",
       "directory of the snapshot files; empty: $STATE_DIRECTORY/snapshots/CAVITY under systemd, "
       "else $TMPDIR/guidelock-snapshots/CAVITY",
-      "a directory path, or empty",
-      [](O& o, std::string_view v) {
-        if (v.find('\0') != std::string_view::npos) return false;
-        o.snapshot_dir = std::string(v);
-        return true;
-      },
-      [](const O& o) { return o.snapshot_dir; }},
+      T{"a directory path, or empty",
+        [](O& o, std::string_view v) {
+          if (v.find('\0') != std::string_view::npos) return false;
+          o.snapshot_dir = std::string(v);
+          return true;
+        },
+        [](const O& o) { return o.snapshot_dir; }}},
 };
 
 }  // namespace
 
 std::span<const Param<DaemonOptions>> daemon_params() { return kParams; }
-std::span<const StringParam<DaemonOptions>> daemon_string_params() { return kStrings; }
 
 ConfigErrors validate(const DaemonOptions& o) {
   ConfigErrors errors;
@@ -132,13 +133,6 @@ ConfigErrors validate(const DaemonOptions& o) {
     errors.push_back({"ack_replay", fmt::format("{} is more than ack_history ({}): a reader can "
                                                 "be replayed only what is kept",
                                                 o.ack_replay, o.ack_history)});
-  }
-  for (const auto& s : daemon_string_params()) {
-    O copy = o;
-    if (!s.set(copy, s.get(o))) {
-      errors.push_back({std::string(s.key),
-                        fmt::format("\"{}\" is not valid; valid values: {}", s.get(o), s.valid)});
-    }
   }
   return errors;
 }

@@ -62,10 +62,9 @@ struct DaemonOptions {
   int snapshot_fetches = 4;        // fetches over DDS in progress at once; [1, 64]
 };
 
-// Numeric and boolean keys of [daemon] (through the generic loader).
+// The keys of [daemon]: numbers, booleans and texts (cavity, backend, strategy, mode,
+// snapshot_attempts, snapshot_dir).
 std::span<const Param<DaemonOptions>> daemon_params();
-
-std::span<const StringParam<DaemonOptions>> daemon_string_params();
 
 ConfigErrors validate(const DaemonOptions& o);
 

@@ -59,9 +59,8 @@ struct DskOptions {
   double reconnect_max_s = 5.0;    // backoff cap (doubles each failure) [s]; [0.01, 600]
 };
 
-// The keys of [dsk]: numeric, and the string key `device`.
+// The keys of [dsk]: numbers and the text `device`.
 std::span<const Param<DskOptions>> dsk_params();
-std::span<const StringParam<DskOptions>> dsk_string_params();
 ConfigErrors validate(const DskOptions& o);
 
 class DskBackend final : public Backend {

@@ -53,17 +53,14 @@ const std::array kParams = {
     P{"reconnect_min", "s", "first reconnection backoff", &O::reconnect_min_s, 0.01, 10.0},
     P{"reconnect_max", "s", "reconnection backoff cap (it doubles after each failure)",
       &O::reconnect_max_s, 0.01, 600.0},
-};
-
-const std::array kStrings = {
-    StringParam<DskOptions>{"device", "the bridge's serial device (or a stable symlink to it)",
-                            "a device path",
-                            [](DskOptions& o, std::string_view v) {
-                              if (v.empty()) return false;
-                              o.device = std::string(v);
-                              return true;
-                            },
-                            [](const DskOptions& o) { return o.device; }},
+    P{"device", "", "the bridge's serial device (or a stable symlink to it)",
+      TextField<O>{"a device path, e.g. /dev/ttyUSB0",
+                   [](DskOptions& o, std::string_view v) {
+                     if (v.empty()) return false;
+                     o.device = std::string(v);
+                     return true;
+                   },
+                   [](const DskOptions& o) { return o.device; }}},
 };
 
 }  // namespace
@@ -74,14 +71,10 @@ struct DskBackend::Port {
 };
 
 std::span<const Param<DskOptions>> dsk_params() { return kParams; }
-std::span<const StringParam<DskOptions>> dsk_string_params() { return kStrings; }
 
 ConfigErrors validate(const DskOptions& o) {
   ConfigErrors errors;
   check_ranges(o, dsk_params(), errors);
-  if (o.device.empty()) {
-    errors.push_back({"device", "is empty; give the bridge's serial device, e.g. /dev/ttyUSB0"});
-  }
   if (o.reconnect_min_s > o.reconnect_max_s) {
     errors.push_back({"reconnect_min", fmt::format("{:g} s is above reconnect_max ({:g} s)",
                                                    o.reconnect_min_s, o.reconnect_max_s)});

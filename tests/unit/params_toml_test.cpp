@@ -17,16 +17,38 @@ namespace {
 
 using ::testing::HasSubstr;
 
+enum class Colour { kRed, kGreen };
+
 struct DemoOptions {
   double gain_V_per_m = 1.0e10;
   int count = 3;
   bool enabled = false;
+  Colour colour = Colour::kRed;  // an enum: a text row
+  std::string name = "demo";     // a string: a text row
 };
 
-constexpr std::array<gl::Param<DemoOptions>, 3> kDemoParams{{
+const std::array<gl::Param<DemoOptions>, 5> kDemoParams{{
     {"gain_V_per_m", "V/m", "optical gain", &DemoOptions::gain_V_per_m, 1.0, 1.0e12},
     {"count", "1", "how many", &DemoOptions::count, 1, 100},
     {"enabled", "", "switch", &DemoOptions::enabled, 0, 1},
+    {"colour", "", "a colour",
+     gl::TextField<DemoOptions>{"red or green",
+                                [](DemoOptions& o, std::string_view v) {
+                                  if (v != "red" && v != "green") return false;
+                                  o.colour = v == "red" ? Colour::kRed : Colour::kGreen;
+                                  return true;
+                                },
+                                [](const DemoOptions& o) {
+                                  return std::string(o.colour == Colour::kRed ? "red" : "green");
+                                }}},
+    {"name", "", "a name",
+     gl::TextField<DemoOptions>{"a non-empty name",
+                                [](DemoOptions& o, std::string_view v) {
+                                  if (v.empty()) return false;
+                                  o.name = std::string(v);
+                                  return true;
+                                },
+                                [](const DemoOptions& o) { return o.name; }}},
 }};
 
 std::span<const gl::Param<DemoOptions>> demo_params() { return kDemoParams; }
@@ -47,6 +69,47 @@ TEST(ConfigLoader, AppliesEveryTypedKeyOfTheSection) {
   EXPECT_DOUBLE_EQ(o.gain_V_per_m, 2.5e9);
   EXPECT_EQ(o.count, 7);
   EXPECT_TRUE(o.enabled);
+}
+
+// Numbers, booleans, enums and strings are rows of one table, loaded, checked and reported
+// alike.
+TEST(ConfigLoader, TextRowsTakeStringsOfTheirValidValuesAndAreReportedLikeTheOthers) {
+  gl::ConfigErrors errors;
+  DemoOptions o = load("[demo]\ncolour = \"green\"\nname = \"x\"\ncount = 5\n", errors);
+  EXPECT_TRUE(errors.empty()) << gl::join_errors(errors);
+  EXPECT_EQ(o.colour, Colour::kGreen);
+  EXPECT_EQ(o.name, "x");
+  EXPECT_EQ(o.count, 5);
+
+  errors.clear();
+  o = load("[demo]\ncolour = \"blue\"\nname = 3\ncount = 5\n", errors);
+  ASSERT_EQ(errors.size(), 2U) << gl::join_errors(errors);
+  EXPECT_EQ(errors[0].key, "demo.colour");
+  EXPECT_EQ(errors[0].message, "\"blue\" is not valid (at line 2); valid values: red or green");
+  EXPECT_EQ(errors[1].key, "demo.name");
+  EXPECT_EQ(
+      errors[1].message,
+      "wrong type (at line 3): expected a string, got a integer; valid values: a non-empty name");
+  EXPECT_EQ(o.count, 3);  // nothing of the section applied
+
+  // The generic accessors know the kinds apart.
+  const auto& colour = kDemoParams[3];
+  EXPECT_TRUE(gl::is_text(colour));
+  EXPECT_FALSE(gl::is_text(kDemoParams[0]));
+  DemoOptions d;
+  EXPECT_EQ(gl::get_text(d, colour), "red");
+  EXPECT_FALSE(gl::set_text(d, colour, "green").has_value());
+  EXPECT_EQ(d.colour, Colour::kGreen);
+  EXPECT_TRUE(gl::set_param(d, colour, 1.0).has_value());         // a number to a text
+  EXPECT_TRUE(gl::set_text(d, kDemoParams[1], "7").has_value());  // a text to a number
+  d.name.clear();  // an invalid text found by check_ranges, as an out-of-range number is
+  d.count = 0;
+  gl::ConfigErrors found;
+  gl::check_ranges<DemoOptions>(d, kDemoParams, found, "demo.");
+  ASSERT_EQ(found.size(), 2U) << gl::join_errors(found);
+  EXPECT_EQ(found[0].key, "demo.count");
+  EXPECT_EQ(found[1].key, "demo.name");
+  EXPECT_EQ(found[1].message, "\"\" is not valid; valid values: a non-empty name");
 }
 
 TEST(ConfigLoader, AcceptsAnIntegerLiteralForADoubleField) {

@@ -99,14 +99,11 @@ TEST(Config, TheShippedConfigurationListsEveryKey) {
     for (const auto& p : table) check(sec, p.key);
   };
   check_table("daemon", daemon_params());
-  check_table("daemon", daemon_string_params());
   check_table("loop", rt::loop_params());
-  check_table("loop", rt::loop_string_params());
   check_table("lock", lock::controller_params());
   check_table("servo", lock::servo_params());
   check_table("sim", sim::cavity_params());
   check_table("dsk", rt::dsk_params());
-  check_table("dsk", rt::dsk_string_params());
   check("dds", "security");
   check("dds", "secure_dir");
   for (const auto& r : dds::kSecurityFileRoles) check("dds", r.key);
@@ -119,24 +116,22 @@ TEST(Config, TheShippedConfigurationSetsTheBuiltInDefaults) {
   Config shipped;
   ASSERT_TRUE(load_config_file(GL_SOURCE_DIR "/systemd/guidelock.toml", shipped).empty());
   const Config defaults;
+  // Value by value, numbers and texts alike.
   const auto same = [](std::string_view sec, const auto& a, const auto& b, const auto& table) {
     for (const auto& p : table) {
-      EXPECT_EQ(get_param(a, p), get_param(b, p)) << "[" << sec << "] " << p.key;
+      if (is_text(p)) {
+        EXPECT_EQ(get_text(a, p), get_text(b, p)) << "[" << sec << "] " << p.key;
+      } else {
+        EXPECT_EQ(get_param(a, p), get_param(b, p)) << "[" << sec << "] " << p.key;
+      }
     }
   };
-  const auto same_strings = [](std::string_view sec, const auto& a, const auto& b,
-                               const auto& table) {
-    for (const auto& p : table) EXPECT_EQ(p.get(a), p.get(b)) << "[" << sec << "] " << p.key;
-  };
   same("daemon", shipped.daemon, defaults.daemon, daemon_params());
-  same_strings("daemon", shipped.daemon, defaults.daemon, daemon_string_params());
   same("loop", shipped.loop, defaults.loop, rt::loop_params());
-  same_strings("loop", shipped.loop, defaults.loop, rt::loop_string_params());
   same("lock", shipped.lock, defaults.lock, lock::controller_params());
   same("servo", shipped.servo, defaults.servo, lock::servo_params());
   same("sim", shipped.sim, defaults.sim, sim::cavity_params());
   same("dsk", shipped.dsk, defaults.dsk, rt::dsk_params());
-  same_strings("dsk", shipped.dsk, defaults.dsk, rt::dsk_string_params());
 }
 
 TEST(Config, ReportsEveryErrorKeyedBySectionAndKeyWithItsValidRange) {
