@@ -71,10 +71,8 @@ DdsBridge::DdsBridge(rt::Loop& loop, const setup::Config& config,
                [this](const rt::Command& c) { return loop_.rings().commands.push_to_rt(c); },
                [this](rt::CommandResult& r) { return loop_.rings().results.pop_outside_rt(r); },
                [this](const Ack& a) { send_ack(a); }}),
-      publisher_(participant_,
-                 {options_.cavity, options_.rt_tid, options_.status_rate_hz,
-                  options_.heartbeat_timeout_s, options_.telemetry_batch},
-                 loop, config.loop.telemetry_decimation, running.options.sample_rate_hz,
+      publisher_(participant_, static_cast<const PublisherOptions&>(options_), loop,
+                 config.loop.telemetry_decimation, running.options.sample_rate_hz,
                  config.daemon.backend, server_, errors_) {
   waitset_.attach_reader(commands_reader_.get());
   spdlog::info("dds: cavity {} on domain 0, partition {}, {}{}", options_.cavity, options_.cavity,

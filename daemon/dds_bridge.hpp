@@ -31,13 +31,10 @@
 
 namespace gl::daemon {
 
-struct DdsBridgeOptions {
-  std::string cavity = "arm1";
-  pid_t rt_tid = 0;                   // the RT thread, whose page faults Status reports (0: none)
-  double status_rate_hz = 5.0;        // periodic Status, besides every change [Hz]
-  double heartbeat_timeout_s = 0.25;  // Status.rt_alive false after the heartbeat stalls this long
-  int telemetry_batch = 100;          // frames per Telemetry sample [1, 1000]
-  dds::SecurityOptions security;      // DDS Security (off by default)
+// The publisher's options (cavity, RT thread, Status rate and liveness, telemetry batch) and the
+// rest of the DDS side's.
+struct DdsBridgeOptions : PublisherOptions {
+  dds::SecurityOptions security;  // DDS Security (off by default)
   // Bounds on what clients create ([daemon] keys of the same names, setup/options.hpp).
   int max_clients = 64;
   int duplicate_window = 256;
