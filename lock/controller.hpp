@@ -1,5 +1,5 @@
 // The guided-lock controller: per-sample update(pdh, trans) -> actuator command, driving the
-// state machine of guided-lock.md (passage detection, velocity estimate, tau1 return, the two
+// state machine of docs/method.md (passage detection, velocity estimate, tau1 return, the two
 // pulses, hand-over to the servo, success and loss detection).
 //
 // Real-time contract: every member function except the constructor and prepare() is noexcept,

@@ -1,6 +1,6 @@
 // Options of the guided-lock control core: calibration, actuator, passage detection, timing.
-// Defaults are the TAMA300 values of the method (guided-lock.md) for the simulated default
-// cavity (cavity-model.md). Every field is in controller_params() with unit and valid range.
+// Defaults are the TAMA300 values of the method (docs/method.md) for the simulated default
+// cavity (docs/cavity-model.md). Every field is in controller_params() with unit and valid range.
 #pragma once
 
 #include <span>

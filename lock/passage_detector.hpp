@@ -1,4 +1,4 @@
-// Resonance passage detection (guided-lock.md Section 3).
+// Resonance passage detection (docs/method.md Section 3).
 //
 // A passage is recognised from the transmitted power rising above a threshold (the window) and
 // the PDH signal crossing zero inside it. The detector reports two events per passage:

@@ -1,4 +1,4 @@
-// The kinematics of guided lock (guided-lock.md Sections 3-5), as pure functions.
+// The kinematics of guided lock (docs/method.md Sections 3-5), as pure functions.
 //
 // Frame: after a passage, the direction of departure is positive. A pulse is a constant net
 // acceleration; "own" acceleration a0 > 0 points towards the resonance during the first pulse

@@ -1,4 +1,4 @@
-// The velocity estimator's calibration on the simulated cavity (method.md Section 3):
+// The velocity estimator's calibration on the simulated cavity (docs/method.md Section 3):
 // constant-speed passages measured by the control core's own passage detector and estimator,
 // and the fit of the estimator's gamma and overall scale for best linearity over a speed range.
 // It needs both the plant (sim/) and the control core (lock/), so it lives in setup/, above

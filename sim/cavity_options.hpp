@@ -1,5 +1,5 @@
 // Every physics number of the simulated cavity, with TAMA300-like defaults
-// (spec: cavity-model.md). The [sim] section of the configuration file sets these by the keys of
+// (docs/cavity-model.md). The [sim] section of the configuration file sets these by the keys of
 // cavity_params(); validate() checks ranges and the cross-field conditions the model relies on.
 //
 // Setup-time code (validation allocates error strings).

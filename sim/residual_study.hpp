@@ -1,7 +1,7 @@
-// The extrapolation-accuracy study of guided-lock.md Section 8 on the simulator's free motion:
+// The extrapolation-accuracy study of docs/method.md Section 8 on the simulator's free motion:
 // how well the constant-velocity (R1) and constant-acceleration (R2) extrapolations of the
 // velocity hold over dt, and the speed statistics at resonance passages. It is the check of the
-// seismic calibration targets (cavity-model.md). v0 and a0 are the model's true velocity and
+// seismic calibration targets (docs/cavity-model.md). v0 and a0 are the model's true velocity and
 // acceleration: the study is about extrapolation, not estimation.
 //
 // Pure function: runs the SeismicModel at the cavity's sample rate, decimates to

@@ -21,7 +21,7 @@
 // suspension's 1 Hz resonance on top; the velocity power sits below 1 Hz.
 //
 // Why this shape: it is what the calibration targets (docs/cavity-model.md) require of the
-// residual study (guided-lock.md Section 8), and each feature maps to one target:
+// residual study (docs/method.md Section 8), and each feature maps to one target:
 //   - velocity dominated by the 0.255 Hz microseism: its correlation sets R1 = 1 near 0.58 s;
 //   - the 1 Hz pendulum mode decorrelates the acceleration within a few hundred ms, so R2
 //     overtakes R1 near 0.45 s and crosses 1 near 0.52 s;

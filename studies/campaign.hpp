@@ -1,4 +1,4 @@
-// Statistics campaigns of guided-lock.md Section 6 on the simulated cavity, run with the real
+// Statistics campaigns of docs/method.md Section 6 on the simulated cavity, run with the real
 // daemon code: the control core (lock::Controller) inside the real-time loop (rt::Loop, free
 // run, run_blocks() on the calling thread) over the simulated backend (rt::SimBackend), with
 // the controller configured the way guidelockd configures it (setup::derive_from_backend()).

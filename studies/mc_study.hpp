@@ -1,4 +1,4 @@
-// The kinematic Monte Carlo of estimation errors (guided-lock.md Section 9).
+// The kinematic Monte Carlo of estimation errors (docs/method.md Section 9).
 //
 // Purely kinematic: piecewise-constant accelerations, no third- or higher-order motion. For a
 // true speed v0 at the second passage and a true own acceleration a0, the pulses are planned

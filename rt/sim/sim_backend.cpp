@@ -40,7 +40,7 @@ BackendInfo SimBackend::info() const noexcept {
   i.sample_rate_hz = options_.sample_rate_hz;
   i.adc_volts_per_code = cavity_.adc_volts_per_code();
   i.dac_codes_per_volt = cavity_.dac_codes_per_volt();
-  i.converter_latency_samples = 1;  // the cavity's DAC sample (cavity-model.md, detection)
+  i.converter_latency_samples = 1;  // the cavity's DAC sample (docs/cavity-model.md, detection)
   i.paces_loop = false;
   return i;
 }

@@ -1,4 +1,4 @@
-// The guided-lock kinematics (guided-lock.md Sections 4, 5 and 7) against exact integration.
+// The guided-lock kinematics (docs/method.md Sections 4, 5 and 7) against exact integration.
 //
 // Covers: the own acceleration from the return time tau1 (with and without a delayed force),
 // the pulse planner M, tau2, tau3 and its general-start form, and the error-propagation

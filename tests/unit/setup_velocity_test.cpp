@@ -1,4 +1,4 @@
-// The velocity-estimator studies on the simulated cavity (guided-lock.md Section 3).
+// The velocity-estimator studies on the simulated cavity (docs/method.md Section 3).
 //
 // Covers: the raw slope estimate is exact in the adiabatic limit (passages much slower than a
 // line width per storage time); the dynamic response makes fast passages look slower, by more

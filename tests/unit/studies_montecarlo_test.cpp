@@ -1,4 +1,4 @@
-// The kinematic Monte Carlo of guided-lock.md Section 9 (studies/mc_study.hpp):
+// The kinematic Monte Carlo of docs/method.md Section 9 (studies/mc_study.hpp):
 // the deceleration kinematics against Section 5's exact return and Section 7's error-propagation
 // forms, and the Monte Carlo's narrow-error limit against those forms.
 #include <gtest/gtest.h>

@@ -1,4 +1,4 @@
-// `guidelock-sim decel`: the deceleration test (guided-lock.md Section 6, mode decel) on the
+// `guidelock-sim decel`: the deceleration test (docs/method.md Section 6, mode decel) on the
 // simulated cavity with the real control core, loop and backend (studies::run_decel_trial):
 // per trial one guided deceleration with no servo at the final passage, its terminal velocity
 // as the daemon measured it and as the simulator knows it. Figure: terminal speed against the

@@ -1,4 +1,4 @@
-// `guidelock-sim lock`: the acquisition campaign (guided-lock.md Section 6, mode lock) with the
+// `guidelock-sim lock`: the acquisition campaign (docs/method.md Section 6, mode lock) with the
 // real control core, loop and simulated backend (studies::run_lock_trial): each lock is tried at
 // every passage until the success criterion (T > 20 % of T_max for 100 ms) is met. Figure: the
 // histogram of attempts per lock, the strategies overlaid.

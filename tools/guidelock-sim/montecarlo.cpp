@@ -1,4 +1,4 @@
-// `guidelock-sim montecarlo`: the kinematic Monte Carlo of estimation errors (guided-lock.md
+// `guidelock-sim montecarlo`: the kinematic Monte Carlo of estimation errors (docs/method.md
 // Section 9, studies::monte_carlo), with the estimator's systematic velocity error at each v0
 // taken from a velocity sweep of this cavity through the control core's own detector and
 // estimator, calibrated as the campaigns are (--calibration). Figures: the distribution of

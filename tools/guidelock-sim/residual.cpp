@@ -1,4 +1,4 @@
-// `guidelock-sim residual`: the extrapolation-accuracy study (guided-lock.md Section 8) of the
+// `guidelock-sim residual`: the extrapolation-accuracy study (docs/method.md Section 8) of the
 // configured free motion, as JSON on stdout and optionally a log-log plot of R1 and R2.
 #include <cmath>
 #include <iostream>

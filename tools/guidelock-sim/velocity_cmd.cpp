@@ -1,5 +1,5 @@
 // `guidelock-sim velocity-sweep` and `guidelock-sim calibrate-velocity`: the velocity
-// estimator of guided-lock.md Section 3 on constant-speed passages through the simulated cavity.
+// estimator of docs/method.md Section 3 on constant-speed passages through the simulated cavity.
 #include <algorithm>
 #include <cmath>
 #include <ctime>
