@@ -15,6 +15,10 @@
 #include <span>
 #include <string_view>
 
+namespace gl::sim {
+class Cavity;
+}  // namespace gl::sim
+
 namespace gl::rt {
 
 // One sample of the two ADC channels, in converter codes.
@@ -106,6 +110,11 @@ class Backend {
 
   // Any thread.
   virtual BackendHealth health() const noexcept = 0;
+
+  // The simulated cavity behind this backend, or nullptr for hardware. Only a simulation knows
+  // its own calibration exactly (its analytic PDH slope, transmission and storage time), which
+  // setup::derive_from_backend() takes instead of the measured values hardware needs.
+  virtual const sim::Cavity* simulated_cavity() const noexcept { return nullptr; }
 };
 
 }  // namespace gl::rt

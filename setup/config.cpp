@@ -13,6 +13,7 @@
 #include "rt/loop.hpp"
 #include "rt/sim/sim_backend.hpp"
 #include "setup/velocity_calibration.hpp"
+#include "sim/cavity.hpp"
 
 namespace gl::setup {
 namespace {
@@ -136,17 +137,17 @@ void derive_from_backend(Config& c, const rt::Backend& backend) {
     c.lock.output_latency_samples = rt::required_output_latency(c.loop, info);
   }
   // The simulated cavity knows its own calibration exactly; on hardware it is measured and
-  // written into [lock]. This is the one place the daemon looks behind the interface.
-  if (const auto* simb = dynamic_cast<const rt::SimBackend*>(&backend)) {
+  // written into [lock].
+  if (const sim::Cavity* cavity = backend.simulated_cavity()) {
     if (!c.lock_key_given("pdh_gain"))
-      c.lock.pdh_gain_V_per_m = simb->cavity().analytic_pdh_gain_V_per_m();
-    if (!c.lock_key_given("trans_max")) c.lock.trans_max_V = simb->cavity().analytic_trans_max_V();
+      c.lock.pdh_gain_V_per_m = cavity->analytic_pdh_gain_V_per_m();
+    if (!c.lock_key_given("trans_max")) c.lock.trans_max_V = cavity->analytic_trans_max_V();
     if (!c.lock_key_given("actuator_gain")) {
       c.lock.actuator_gain_m_s2_per_V = c.sim.actuator_N_per_V / c.sim.mirror_mass_kg;
     }
     // The servo's plant model: the cavity pole from the amplitude storage time, the coil driver.
     if (!c.lock_key_given("cavity_pole")) {
-      c.lock.cavity_pole_hz = 1.0 / (2.0 * std::numbers::pi * simb->cavity().storage_time_s());
+      c.lock.cavity_pole_hz = 1.0 / (2.0 * std::numbers::pi * cavity->storage_time_s());
     }
     if (!c.lock_key_given("actuator_pole")) c.lock.actuator_pole_hz = c.sim.coil_driver_pole_hz;
     // The suspension, for the model strategy's plan.

@@ -40,6 +40,7 @@ class SimBackend final : public Backend {
 
   // Ground truth, between blocks, on the loop's thread.
   const sim::Cavity& cavity() const noexcept { return cavity_; }
+  const sim::Cavity* simulated_cavity() const noexcept override { return &cavity_; }
   sim::Cavity& cavity() noexcept { return cavity_; }
   const sim::CavityOptions& cavity_options() const noexcept { return options_; }
 
