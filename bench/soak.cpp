@@ -1,7 +1,7 @@
 // bench/soak MINUTES [--json] [--check]: guidelockd on the simulated backend in real time for
 // MINUTES, under everything a control room does to it at once:
 //   - an operator cycling it: arm, lock, hold 2 s, release (it rests 2 s and re-arms by itself),
-//     and while it rests a parameter set that the loop applies (rest, 2 s or 2.5 s);
+//     and while it rests a parameter set that the loop applies (rest_s, 2 s or 2.5 s);
 //   - a reliable telemetry reader and a LockEvent follower, which must lose nothing;
 //   - 100 commands/s from 500 client ids (far more than the daemon's max_clients, so its
 //     client table turns over all the time): parameter sets that change nothing (ratio to its
@@ -153,10 +153,10 @@ int main(int argc, char** argv) {
   {
     gl::client::CommandSpec rest;
     rest.kind = gl_msg_SET_PARAMETERS;
-    rest.settings = {{"rest", 2.0}};
+    rest.settings = {{"rest_s", 2.0}};
     const auto out = op.send(rest, 20s);
     if (!out.final || out.final->status != gl_msg_COMPLETED) {
-      std::fprintf(stderr, "soak: setting rest = 2 s failed: %s\n", out.message.c_str());
+      std::fprintf(stderr, "soak: setting rest_s = 2 failed: %s\n", out.message.c_str());
       return 1;
     }
   }
@@ -341,7 +341,7 @@ int main(int argc, char** argv) {
       gl::client::CommandSpec rest;
       rest.kind = gl_msg_SET_PARAMETERS;
       rest_toggle = !rest_toggle;
-      rest.settings = {{"rest", rest_toggle ? 2.5 : 2.0}};
+      rest.settings = {{"rest_s", rest_toggle ? 2.5 : 2.0}};
       const auto out = op.send(rest, 10s);
       if (out.final && out.final->status == gl_msg_COMPLETED) ++applied_sets;
     } else {

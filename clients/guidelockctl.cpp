@@ -672,7 +672,7 @@ int main(int argc, char** argv) {
 
   auto* snap = app.add_subcommand(
       "snapshot",
-      "take a full-rate snapshot now (the daemon writes it [daemon] snapshot_post later); "
+      "take a full-rate snapshot now (the daemon writes it [daemon] snapshot_post_s later); "
       "`snapshot get ID --out FILE.h5` fetches one");
   std::string snap_id, snap_out;
   auto* snap_get = snap->add_subcommand("get", "fetch a snapshot file from the daemon");

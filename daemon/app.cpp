@@ -103,6 +103,7 @@ setup::Config load_daemon_config(const CliOptions& cli) {
   // error of the file (a [dds] section with errors is not applied, so its files are not read).
   for (auto& e : check_dds_security(c.dds_security)) errors.push_back(std::move(e));
   if (!errors.empty()) throw ConfigException(std::move(errors));
+  for (const auto& w : c.warnings) spdlog::warn("{}: {}: {}", cli.config_path, w.key, w.message);
   return c;
 }
 
@@ -192,12 +193,20 @@ int check_config(const std::string& path) {
     }
   }
   for (auto& e : security) errors.push_back(std::move(e));
+  // A key under its former name is read, not refused: said beside the verdict either way.
+  const auto print_warnings = [&] {
+    for (const auto& w : c.warnings) fmt::print("  warning: {}: {}\n", w.key, w.message);
+  };
   if (errors.empty()) {
-    fmt::print("{}: ok\n", path);
+    fmt::print(
+        "{}: ok{}\n", path,
+        c.warnings.empty() ? std::string() : fmt::format(", {} warning(s)", c.warnings.size()));
+    print_warnings();
     return 0;
   }
   fmt::print("{}: {} error(s)\n", path, errors.size());
   for (const auto& e : errors) fmt::print("  {}: {}\n", e.key, e.message);
+  print_warnings();
   return 2;
 }
 
@@ -215,10 +224,10 @@ void install_stop_signals() {
 
 bool stop_requested() noexcept { return g_stop != 0; }
 
-// One daemon per cavity: before anything drives the actuator, listen for [daemon] peer_check for
+// One daemon per cavity: before anything drives the actuator, listen for [daemon] peer_check_s for
 // the Status of a guidelockd already serving this cavity on the domain (transient-local, so a
 // running one's latest Status arrives as soon as it is discovered). Found: refuse, naming it.
-// Two daemons started within peer_check of each other can both miss the other; the DDS bridge
+// Two daemons started within peer_check_s of each other can both miss the other; the DDS bridge
 // then reports the second Status writer (DdsBridge::poll) loudly.
 int refuse_if_served(const setup::Config& c) {
   if (!(c.daemon.peer_check_s > 0.0)) return 0;
@@ -268,7 +277,7 @@ int run_daemon(const CliOptions& cli) {
   const setup::Config& c = r.config;
   spdlog::info(
       "[{}] backend {}, {} samples per block at {:g} Hz, output latency {} samples, "
-      "pdh_gain {:g} V/m, trans_max {:g} V",
+      "pdh_gain_V_per_m {:g}, trans_max_V {:g}",
       c.daemon.cavity, c.daemon.backend, c.loop.block_size, c.lock.sample_rate_hz,
       c.lock.output_latency_samples, c.lock.pdh_gain_V_per_m, c.lock.trans_max_V);
   if (c.velocity_calibrated) {

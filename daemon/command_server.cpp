@@ -40,9 +40,9 @@ std::string unknown_parameter(std::string_view key) {
 // given either), a velocity curve (none of its keys given), and velocity_error with them.
 bool calibrated_key(std::string_view key, const setup::Config& c) {
   if (key == "gamma" || key == "velocity_scale") return c.velocity_calibrated;
-  if (key == "crossing_lag" || key == "crossing_lag_slope") {
-    return c.velocity_calibrated && !c.lock_key_given("crossing_lag") &&
-           !c.lock_key_given("crossing_lag_slope");
+  if (key == "crossing_lag_s" || key == "crossing_lag_slope_s") {
+    return c.velocity_calibrated && !c.lock_key_given("crossing_lag_s") &&
+           !c.lock_key_given("crossing_lag_slope_s");
   }
   for (const std::string_view prefix : {"curve1_", "curve2_"}) {
     if (!key.starts_with(prefix)) continue;
@@ -58,9 +58,9 @@ bool calibrated_key(std::string_view key, const setup::Config& c) {
 // rate and latency from any backend, the optics and mechanics from the simulated cavity.
 bool derived_key(std::string_view key, bool sim) {
   if (key == "sample_rate_hz" || key == "output_latency_samples") return true;
-  return sim && (key == "pdh_gain" || key == "trans_max" || key == "actuator_gain" ||
-                 key == "cavity_pole" || key == "actuator_pole" || key == "pendulum" ||
-                 key == "pendulum_q");
+  return sim && (key == "pdh_gain_V_per_m" || key == "trans_max_V" ||
+                 key == "actuator_gain_m_s2_per_V" || key == "cavity_pole_hz" ||
+                 key == "actuator_pole_hz" || key == "pendulum_hz" || key == "pendulum_q");
 }
 
 // Where each value of the running configuration comes from (Parameter.source).
@@ -189,6 +189,12 @@ ConfigErrors apply_settings(const std::vector<std::pair<std::string, double>>& s
       if (auto e = set_param(l, *lp, value)) errors.push_back(*e);
     } else if (sp != nullptr) {
       if (auto e = set_param(s, *sp, value)) errors.push_back(*e);
+    } else if (const auto* renamed =
+                   want_servo ? nullptr : find_former(lock::controller_params(), bare)) {
+      // A script from before the keys took their units: told the name to use, and nothing of
+      // the set is applied (a file with the former name still loads, with a warning).
+      errors.push_back(
+          {name, fmt::format("renamed lock.{}: keys with a unit end with it now", renamed->key)});
     } else {
       errors.push_back({name, unknown_parameter(name)});
     }

@@ -77,7 +77,7 @@ class Publisher {
   dds::Writer<gl_msg_Status> status_;
   dds::Writer<gl_msg_Parameters> parameters_;
   // Every Status of this cavity, ours and any other daemon's: two daemons that started within
-  // [daemon] peer_check of each other both missed the other; this finds them (check_peers).
+  // [daemon] peer_check_s of each other both missed the other; this finds them (check_peers).
   std::optional<dds::Reader<gl_msg_Status>> peers_;  // absent if DDS Security does not grant it
   Clock::time_point next_peer_report_{};
 

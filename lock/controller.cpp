@@ -46,7 +46,7 @@ ConfigErrors validate_all(const ControllerOptions& options, const ServoOptions& 
   for (auto& e : validate(servo)) all.push_back({"servo." + e.key, e.message});
   if (servo.output_limit_V > options.output_limit_V) {
     all.push_back({"servo.output_limit_V",
-                   fmt::format("{:g} V exceeds the DAC range lock.output_limit = {:g} V",
+                   fmt::format("{:g} V exceeds the DAC range lock.output_limit_V = {:g} V",
                                servo.output_limit_V, options.output_limit_V)});
   }
   return all;
@@ -425,8 +425,8 @@ void Controller::plan_with_suspension(const Passage& p, double& tau2_s, double& 
   in.flip_delay_s = d2;
   // The terminal margin (planner.hpp, terminal_margin): tau3 ends short of the resonance and
   // the cavity glides in, so that an overestimate of the speed up to the margin still arrives
-  // below D; the sequence after this passage gets what max_sequence leaves after tau1.
-  // The pulses after this passage have the model strategy's own magnitude (pulse_accel, by
+  // below D; the sequence after this passage gets what max_sequence_s leaves after tau1.
+  // The pulses after this passage have the model strategy's own magnitude (pulse_accel_m_s2, by
   // default the actuator's range): every error that grows with the length of the sequence (the
   // own acceleration's, the extrapolation's) shrinks with it, while the margin's window, relative
   // to the speed, does not depend on it.
@@ -596,7 +596,7 @@ void Controller::commit_attempt() noexcept {
 }
 
 // The model strategy's return (docs/method.md, Section 11): once the first passage is measured,
-// the tau1 force is raised to pulse_accel until the predicted turning point; the cavity comes
+// the tau1 force is raised to pulse_accel_m_s2 until the predicted turning point; the cavity comes
 // back under a_act. A return under two force levels tells the actuator's gain apart from the
 // free acceleration (actuator_gain_ratio), which a return under one constant force cannot.
 void Controller::boost_return() noexcept {
@@ -643,7 +643,7 @@ double Controller::model_pulse_accel() const noexcept {
 
 // tau1 + tau2 + tau3 of the free-mass plan with a0 = 0 for a passage at `speed`: about
 // 4 speed / a_act, the length of the sequence the passage would start. The model strategy's
-// return is boosted to pulse_accel until the turning point (boost_return): tau1 is then
+// return is boosted to pulse_accel_m_s2 until the turning point (boost_return): tau1 is then
 // speed / a_pulse + speed / sqrt(a_pulse a_act), and the cavity comes back at speed
 // sqrt(a_act / a_pulse), which its stronger pulses stop in about 2.3 times that over a_pulse.
 double Controller::predicted_sequence_s(double speed_m_s) const noexcept {
@@ -695,13 +695,13 @@ void Controller::abort_attempt(AbortReason reason) noexcept {
 
 // Recovery (docs/method.md, Section 12): after force was applied and the attempt failed, the
 // mirror swings on its suspension faster than the free motion would move it, and every passage
-// it makes is declined or fails. Each passage faster than recover_speed is braked: a pulse of
+// it makes is declined or fails. Each passage faster than recover_speed_m_s is braked: a pulse of
 // a_act against the measured velocity, lasting |v| / a_act from the crossing (as far as the
 // measurement's delay leaves), which stops the length within v^2 / (2 a_act) of the resonance;
 // the pendulum's stored energy is taken out passage by passage. The first passage no faster
-// than recover_speed ends the recovery (armed again: the next passage starts an attempt), as
-// does recover_timeout. With recover_timeout = 0 there is no recovery: re-armed after lost_hold
-// (a failed catch or a lost lock) or at once.
+// than recover_speed_m_s ends the recovery (armed again: the next passage starts an attempt), as
+// does recover_timeout_s. With recover_timeout_s = 0 there is no recovery: re-armed after
+// lost_hold_s (a failed catch or a lost lock) or at once.
 void Controller::recover_or_rearm() noexcept {
   const ControllerOptions& o = config_.options;
   clear_force();

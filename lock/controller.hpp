@@ -96,7 +96,7 @@ class Controller {
   void start_attempt() noexcept;   // a passage is acted on: its record begins (attempt 0)
   void commit_attempt() noexcept;  // its sequence starts: counted and numbered
   double predicted_sequence_s(double speed_m_s) const noexcept;
-  double model_pulse_accel() const noexcept;  // pulse_accel, or the actuator's range
+  double model_pulse_accel() const noexcept;  // pulse_accel_m_s2, or the actuator's range
   void finish(Outcome outcome, AbortReason reason) noexcept;
   void abort_attempt(AbortReason reason) noexcept;
   void rearm_after(State s, double hold_s) noexcept;

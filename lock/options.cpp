@@ -15,19 +15,19 @@ const std::array kParams = {
     P{"sample_rate_hz", "Hz", "ADC/DAC sample rate", &O::sample_rate_hz, 1e3, 1e7},
     P{"output_latency_samples", "samples", "command-to-actuator delay (block + converter)",
       &O::output_latency_samples, 0, 4096},
-    P{"pdh_gain", "V/m", "PDH optical gain H on resonance (signed)", &O::pdh_gain_V_per_m, -1e15,
-      1e15},
-    P{"trans_max", "V", "transmitted power with the cavity held on resonance", &O::trans_max_V,
-      1e-3, 20.0},
+    P{"pdh_gain_V_per_m", "V/m", "PDH optical gain H on resonance (signed)", &O::pdh_gain_V_per_m,
+      -1e15, 1e15, "pdh_gain"},
+    P{"trans_max_V", "V", "transmitted power with the cavity held on resonance", &O::trans_max_V,
+      1e-3, 20.0, "trans_max"},
     P{"gamma", "1", "exponent of the (T_pk/T_max)^-gamma velocity correction", &O::gamma, 0.0, 5.0},
     P{"velocity_scale", "1", "overall scale of the velocity estimate", &O::velocity_scale, 0.1,
       10.0},
-    P{"cavity_pole", "Hz", "cavity pole of the PDH response to length, 0 = none (servo model)",
-      &O::cavity_pole_hz, 0.0, 1e5},
-    P{"actuator_pole", "Hz", "coil-driver corner of the actuator, 0 = flat (servo model)",
-      &O::actuator_pole_hz, 0.0, 1e5},
-    P{"pendulum", "Hz", "suspension resonance of the actuated mirror (model strategy)",
-      &O::pendulum_hz, 0.01, 100.0},
+    P{"cavity_pole_hz", "Hz", "cavity pole of the PDH response to length, 0 = none (servo model)",
+      &O::cavity_pole_hz, 0.0, 1e5, "cavity_pole"},
+    P{"actuator_pole_hz", "Hz", "coil-driver corner of the actuator, 0 = flat (servo model)",
+      &O::actuator_pole_hz, 0.0, 1e5, "actuator_pole"},
+    P{"pendulum_hz", "Hz", "suspension resonance of the actuated mirror (model strategy)",
+      &O::pendulum_hz, 0.01, 100.0, "pendulum"},
     P{"pendulum_q", "1", "suspension quality factor (model strategy); above 0.5", &O::pendulum_q,
       0.51, 1e7},
     P{"curve1_c0", "1", "first-passage velocity curve: constant term (model strategy)",
@@ -72,18 +72,19 @@ const std::array kParams = {
       &O::curve2_t_lo, -30.0, 5.0},
     P{"curve2_t_hi", "1", "second-passage velocity curve: upper end of its range of t",
       &O::curve2_t_hi, -30.0, 5.0},
-    P{"crossing_lag", "s", "lag of the seen PDH zero crossing behind the resonance at 1 um/s",
-      &O::crossing_lag_s, 0.0, 5e-3},
-    P{"crossing_lag_slope", "s", "change of crossing_lag per decade of passage speed",
-      &O::crossing_lag_slope_s, -5e-3, 5e-3},
-    P{"actuator_gain", "m/s^2/V", "length acceleration per DAC volt (signed)",
-      &O::actuator_gain_m_s2_per_V, -1.0, 1.0},
-    P{"output_limit", "V", "DAC full range", &O::output_limit_V, 0.1, 10.0},
-    P{"a_act", "m/s^2", "guided-lock pulse acceleration magnitude", &O::a_act_m_s2, 1e-6, 1e-2},
-    P{"pulse_accel", "m/s^2",
-      "model strategy: tau2 and tau3 pulse magnitude, from a_act to the actuator's range; 0 = "
+    P{"crossing_lag_s", "s", "lag of the seen PDH zero crossing behind the resonance at 1 um/s",
+      &O::crossing_lag_s, 0.0, 5e-3, "crossing_lag"},
+    P{"crossing_lag_slope_s", "s", "change of crossing_lag_s per decade of passage speed",
+      &O::crossing_lag_slope_s, -5e-3, 5e-3, "crossing_lag_slope"},
+    P{"actuator_gain_m_s2_per_V", "m/s^2/V", "length acceleration per DAC volt (signed)",
+      &O::actuator_gain_m_s2_per_V, -1.0, 1.0, "actuator_gain"},
+    P{"output_limit_V", "V", "DAC full range", &O::output_limit_V, 0.1, 10.0, "output_limit"},
+    P{"a_act_m_s2", "m/s^2", "guided-lock pulse acceleration magnitude", &O::a_act_m_s2, 1e-6, 1e-2,
+      "a_act"},
+    P{"pulse_accel_m_s2", "m/s^2",
+      "model strategy: tau2 and tau3 pulse magnitude, from a_act_m_s2 to the actuator's range; 0 = "
       "the range",
-      &O::pulse_accel_m_s2, 0.0, 1.0},
+      &O::pulse_accel_m_s2, 0.0, 1.0, "pulse_accel"},
     P{"actuator_gain_error", "1",
       "model strategy: relative rms error of the configured actuator gain, which every return "
       "measures against it; 0 = trust it",
@@ -93,43 +94,45 @@ const std::array kParams = {
       "(calibrate-velocity)",
       &O::velocity_error, 1e-4, 0.2},
     P{"ratio", "1", "default requested terminal speed ratio D", &O::ratio, 0.0, 1.0},
-    P{"max_speed", "m/s", "passages faster than this abort the attempt", &O::max_speed_m_s, 1e-8,
-      1e-3},
-    P{"max_sequence", "s", "limit on tau1 + tau2 + tau3", &O::max_sequence_s, 1e-3, 10.0},
+    P{"max_speed_m_s", "m/s", "passages faster than this abort the attempt", &O::max_speed_m_s,
+      1e-8, 1e-3, "max_speed"},
+    P{"max_sequence_s", "s", "limit on tau1 + tau2 + tau3", &O::max_sequence_s, 1e-3, 10.0,
+      "max_sequence"},
     P{"passage_threshold", "1", "passage window opens at T above this fraction of T_max",
       &O::passage_threshold, 1e-4, 0.9},
     P{"passage_exit", "1", "passage window closes at T below this fraction of T_max",
       &O::passage_exit, 1e-4, 0.9},
     P{"slope_span_samples", "samples", "distance of the two PDH slope samples (even)",
       &O::slope_span_samples, 2, 200},
-    P{"peak_window", "s", "T_pk is searched until this long after the crossing", &O::peak_window_s,
-      0.0, 5e-3},
-    P{"crossing_holdoff", "s", "minimum time between two accepted crossings",
-      &O::crossing_holdoff_s, 0.0, 0.1},
+    P{"peak_window_s", "s", "T_pk is searched until this long after the crossing",
+      &O::peak_window_s, 0.0, 5e-3, "peak_window"},
+    P{"crossing_holdoff_s", "s", "minimum time between two accepted crossings",
+      &O::crossing_holdoff_s, 0.0, 0.1, "crossing_holdoff"},
     P{"return_timeout_factor", "1", "return timeout as a multiple of 2|v0|/a_act",
       &O::return_timeout_factor, 1.1, 100.0},
-    P{"terminal_timeout", "s", "wait for the final passage after tau3", &O::terminal_timeout_s,
-      1e-3, 10.0},
+    P{"terminal_timeout_s", "s", "wait for the final passage after tau3", &O::terminal_timeout_s,
+      1e-3, 10.0, "terminal_timeout"},
     P{"engage_threshold", "1", "servo switched on at T above this fraction of T_max",
       &O::engage_threshold, 1e-3, 1.0},
     P{"success_threshold", "1", "success: T above this fraction of T_max", &O::success_threshold,
       1e-3, 1.0},
-    P{"success_time", "s", "success: T above success_threshold for this long", &O::success_time_s,
-      1e-4, 10.0},
-    P{"catch_timeout", "s", "no success this long after engaging: attempt failed",
-      &O::catch_timeout_s, 1e-3, 60.0},
+    P{"success_time_s", "s", "success: T above success_threshold for this long", &O::success_time_s,
+      1e-4, 10.0, "success_time"},
+    P{"catch_timeout_s", "s", "no success this long after engaging: attempt failed",
+      &O::catch_timeout_s, 1e-3, 60.0, "catch_timeout"},
     P{"lock_loss_threshold", "1", "lock lost when T stays below this fraction of T_max",
       &O::lock_loss_threshold, 1e-3, 1.0},
-    P{"lock_loss_time", "s", "lock lost when T stays low this long", &O::lock_loss_time_s, 1e-5,
-      1.0},
-    P{"lost_hold", "s", "output zero after a loss before re-arming", &O::lost_hold_s, 0.0, 10.0},
-    P{"recover_speed", "m/s",
+    P{"lock_loss_time_s", "s", "lock lost when T stays low this long", &O::lock_loss_time_s, 1e-5,
+      1.0, "lock_loss_time"},
+    P{"lost_hold_s", "s", "output zero after a loss before re-arming", &O::lost_hold_s, 0.0, 10.0,
+      "lost_hold"},
+    P{"recover_speed_m_s", "m/s",
       "recovery: re-armed at the first passage no faster than this (braked if faster)",
-      &O::recover_speed_m_s, 1e-8, 1e-3},
-    P{"recover_timeout", "s", "recovery: longest damping before re-arming; 0 = no recovery",
-      &O::recover_timeout_s, 0.0, 600.0},
-    P{"rest", "s", "rest after release or a deceleration trial before re-arming", &O::rest_s, 0.0,
-      3600.0},
+      &O::recover_speed_m_s, 1e-8, 1e-3, "recover_speed"},
+    P{"recover_timeout_s", "s", "recovery: longest damping before re-arming; 0 = no recovery",
+      &O::recover_timeout_s, 0.0, 600.0, "recover_timeout"},
+    P{"rest_s", "s", "rest after release or a deceleration trial before re-arming", &O::rest_s, 0.0,
+      3600.0, "rest"},
 };
 
 }  // namespace
@@ -157,27 +160,29 @@ ConfigErrors validate(const ControllerOptions& o) {
     }
   }
   if (std::fabs(o.pdh_gain_V_per_m) < 1e3) {
-    errors.push_back({"pdh_gain", fmt::format("{:g} V/m is too small; |pdh_gain| must be at "
-                                              "least 1e3 V/m (its sign is the PDH sign)",
-                                              o.pdh_gain_V_per_m)});
+    errors.push_back(
+        {"pdh_gain_V_per_m", fmt::format("{:g} V/m is too small; |pdh_gain_V_per_m| must be at "
+                                         "least 1e3 V/m (its sign is the PDH sign)",
+                                         o.pdh_gain_V_per_m)});
   }
   if (std::fabs(o.actuator_gain_m_s2_per_V) < 1e-9) {
-    errors.push_back({"actuator_gain", fmt::format("{:g} m/s^2/V is too small; |actuator_gain| "
-                                                   "must be at least 1e-9 m/s^2/V",
-                                                   o.actuator_gain_m_s2_per_V)});
+    errors.push_back({"actuator_gain_m_s2_per_V",
+                      fmt::format("{:g} m/s^2/V is too small; |actuator_gain_m_s2_per_V| "
+                                  "must be at least 1e-9 m/s^2/V",
+                                  o.actuator_gain_m_s2_per_V)});
   }
   const double full_range = std::fabs(o.actuator_gain_m_s2_per_V) * o.output_limit_V;
   if (o.a_act_m_s2 > full_range) {
-    errors.push_back({"a_act", fmt::format("{:g} m/s^2 exceeds the actuator's full range {:g} "
-                                           "m/s^2 (actuator_gain x output_limit)",
-                                           o.a_act_m_s2, full_range)});
+    errors.push_back({"a_act_m_s2", fmt::format("{:g} m/s^2 exceeds the actuator's full range {:g} "
+                                                "m/s^2 (actuator_gain_m_s2_per_V x output_limit_V)",
+                                                o.a_act_m_s2, full_range)});
   }
   if (o.pulse_accel_m_s2 != 0.0 &&
       (o.pulse_accel_m_s2 < o.a_act_m_s2 || o.pulse_accel_m_s2 > full_range)) {
-    errors.push_back(
-        {"pulse_accel", fmt::format("{:g} m/s^2 is outside [a_act, full range] = [{:g}, {:g}] "
-                                    "m/s^2; 0 uses the full range",
-                                    o.pulse_accel_m_s2, o.a_act_m_s2, full_range)});
+    errors.push_back({"pulse_accel_m_s2",
+                      fmt::format("{:g} m/s^2 is outside [a_act_m_s2, full range] = [{:g}, {:g}] "
+                                  "m/s^2; 0 uses the full range",
+                                  o.pulse_accel_m_s2, o.a_act_m_s2, full_range)});
   }
   if (o.slope_span_samples % 2 != 0) {
     errors.push_back({"slope_span_samples",
@@ -192,10 +197,11 @@ ConfigErrors validate(const ControllerOptions& o) {
   }
   const double dt = 1.0 / o.sample_rate_hz;
   if (o.peak_window_s < o.slope_span_samples / 2 * dt) {
-    errors.push_back({"peak_window", fmt::format("{:g} s is shorter than half the slope span "
-                                                 "({:g} s); the peak must be searched at least "
-                                                 "as long as the slope is measured",
-                                                 o.peak_window_s, o.slope_span_samples / 2 * dt)});
+    errors.push_back(
+        {"peak_window_s", fmt::format("{:g} s is shorter than half the slope span "
+                                      "({:g} s); the peak must be searched at least "
+                                      "as long as the slope is measured",
+                                      o.peak_window_s, o.slope_span_samples / 2 * dt)});
   }
   if (o.lock_loss_threshold > o.success_threshold) {
     errors.push_back({"lock_loss_threshold",
@@ -204,9 +210,10 @@ ConfigErrors validate(const ControllerOptions& o) {
                                   o.lock_loss_threshold, o.success_threshold)});
   }
   if (o.success_time_s >= o.catch_timeout_s) {
-    errors.push_back({"catch_timeout", fmt::format("{:g} s is not longer than success_time {:g} "
-                                                   "s; success could never be reached",
-                                                   o.catch_timeout_s, o.success_time_s)});
+    errors.push_back(
+        {"catch_timeout_s", fmt::format("{:g} s is not longer than success_time_s {:g} "
+                                        "s; success could never be reached",
+                                        o.catch_timeout_s, o.success_time_s)});
   }
   return errors;
 }

@@ -39,7 +39,7 @@ struct ControllerOptions {
   double curve2_c4 = 0.0, curve2_c5 = 0.0, curve2_c6 = 0.0, curve2_c7 = 0.0;
   double curve2_t_lo = 0.0, curve2_t_hi = 0.0;
   // How late the PDH zero crossing is seen after the true resonance (the field's build-up),
-  // as a function of the passage speed: lag = crossing_lag + crossing_lag_slope log10(|v| /
+  // as a function of the passage speed: lag = crossing_lag_s + crossing_lag_slope_s log10(|v| /
   // 1 um/s), clamped to [0, 5 ms]; measured (calibrate-velocity) [s], [s per decade].
   double crossing_lag_s = 0.0;
   double crossing_lag_slope_s = 0.0;
@@ -48,10 +48,11 @@ struct ControllerOptions {
   double actuator_gain_m_s2_per_V = 180e-6;  // length acceleration per DAC volt [m/s^2/V], signed
   double output_limit_V = 10.0;              // DAC full range [V]
   double a_act_m_s2 = 360e-6;                // pulse acceleration magnitude [m/s^2]
-  // The model strategy's pulses after the second passage (tau2, tau3) [m/s^2], at least a_act
-  // and at most the actuator's range; 0 (the default): the range, actuator_gain x output_limit.
+  // The model strategy's pulses after the second passage (tau2, tau3) [m/s^2], at least
+  // a_act_m_s2 and at most the actuator's range; 0 (the default): the range,
+  // actuator_gain_m_s2_per_V x output_limit_V.
   // tau1 returns under a_act: the second-passage velocity curve is fitted under it (from the
-  // first passage's measurement to the predicted turning point it has pulse_accel, so that the
+  // first passage's measurement to the predicted turning point it has pulse_accel_m_s2, so that the
   // return measures the actuator's gain).
   double pulse_accel_m_s2 = 0.0;
   // The model strategy measures the actuator's gain on every return (docs/method.md, Section

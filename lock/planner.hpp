@@ -139,7 +139,7 @@ inline PulsePlan plan_pulses_from(double y_s_m, double v_s_m_s, double v_final_m
 // model has no known bias) and any symmetric unimodal distribution that is the centre,
 // m = w/|v0| = D / 2, whatever the spread. The exact estimate then arrives at D / 2, after a glide
 // of c / w = K |v0| / a_act. The sequence after the second passage (tau2 + tau3 + glide, about
-// K D / (D - m) |v0| / a_act) must fit budget_s (what max_sequence leaves after tau1); when it
+// K D / (D - m) |v0| / a_act) must fit budget_s (what max_sequence_s leaves after tau1); when it
 // does not, m is reduced until it does (bisection, bounded: kMarginIterations), down to m = 0:
 // the method's plan, aimed at D. Real-time safe.
 struct TerminalMargin {
@@ -170,7 +170,7 @@ inline TerminalMargin terminal_margin(double speed_m_s, double ratio, double a_a
   if (!(speed_m_s > 0.0) || !(ratio > 0.0) || !(a_act_m_s2 > 0.0)) return design(0.0);
   const TerminalMargin best = design(0.5 * ratio);
   if (!(length(best) > budget_s)) return best;
-  if (length(design(0.0)) > budget_s) return design(0.0);  // the caller's max_sequence decides
+  if (length(design(0.0)) > budget_s) return design(0.0);  // the caller's max_sequence_s decides
   double lo = 0.0, hi = 0.5 * ratio;
   for (int i = 0; i < kMarginIterations; ++i) {
     const double mid = 0.5 * (lo + hi);

@@ -36,11 +36,12 @@ enum class State : std::uint8_t {
   kCoasting,      // after tau3 with no force, waiting for the cavity to come back
   kCatching,      // servo on, waiting for the success criterion
   kLocked,        // servo holding the cavity on resonance
-  kLost,          // lock or catch lost without recovery (recover_timeout 0): zero, re-armed
+  kLost,          // lock or catch lost without recovery (recover_timeout_s 0): zero, re-armed
   kResting,       // force released after a lock or a deceleration trial; re-arms when done
   kFault,         // output zero until reset
   // After a failed attempt that applied force, a lost lock or a failed catch: braking pulses at
-  // every passage faster than recover_speed, until one is not (then armed), or recover_timeout.
+  // every passage faster than recover_speed_m_s, until one is not (then armed), or
+  // recover_timeout_s.
   kDamping,
 };
 

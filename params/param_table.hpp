@@ -89,6 +89,10 @@ struct Param {
   Member member;
   double min = 0.0;  // inclusive
   double max = 0.0;  // inclusive
+  // The key's former name, when it was renamed to end with its unit (README, "Layout"): a
+  // configuration file may still use it, with a warning naming `key`; a set command is told the
+  // new name. Empty for a key that was never renamed.
+  std::string_view former = {};
 };
 
 template <class Options>
@@ -211,6 +215,16 @@ template <class Options>
 const Param<Options>* find_param(std::span<const Param<Options>> table, std::string_view key) {
   for (const auto& p : table) {
     if (p.key == key) return &p;
+  }
+  return nullptr;
+}
+
+// The row that `key` is the former name of, or nullptr.
+template <class Options>
+const Param<Options>* find_former(std::span<const Param<Options>> table, std::string_view key) {
+  if (key.empty()) return nullptr;
+  for (const auto& p : table) {
+    if (p.former == key) return &p;
   }
   return nullptr;
 }

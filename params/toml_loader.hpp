@@ -3,7 +3,9 @@
 // (params/param_table.hpp). The loader is generic: it knows nothing of any module.
 //
 // Rules, identical for every section:
-//   - a key must name a row of the table ("unknown key" otherwise, listing the valid keys);
+//   - a key must name a row of the table ("unknown key" otherwise, listing the valid keys), or
+//     be a row's former name: then it sets that row, with a warning naming the new key (an
+//     error when the section gives the new key too);
 //   - a double field takes a TOML integer or float, an int field an integer, a bool field a
 //     boolean, a text field (a string or an enum) a string ("wrong type" otherwise);
 //   - a number must be finite, whole for int fields, and inside the row's inclusive range; a
@@ -56,11 +58,12 @@ std::string valid_keys(std::span<const std::string_view> keys);
 }  // namespace detail
 
 // Applies the keys of table `section` of `root` to `o` via `table`; see the rules above.
-// Appends one ConfigError per problem to `errors`; `o` is changed only when this section
-// produced no error.
+// Appends one ConfigError per problem to `errors`, and one per key given under its former name
+// to `warnings`; `o` is changed only when this section produced no error.
 template <class O>
 void load_section(const toml::table& root, std::string_view section, O& o,
-                  std::span<const gl::Param<O>> table, gl::ConfigErrors& errors) {
+                  std::span<const gl::Param<O>> table, gl::ConfigErrors& errors,
+                  gl::ConfigErrors& warnings) {
   const toml::node* node = root.get(section);
   if (node == nullptr) return;
   const std::string prefix = std::string(section) + ".";
@@ -88,6 +91,22 @@ void load_section(const toml::table& root, std::string_view section, O& o,
     const toml::node& v = *node_ptr;
     const std::string key = prefix + std::string(name);
     const gl::Param<O>* p = gl::find_param(table, name);
+    if (p == nullptr) {
+      if ((p = gl::find_former(table, name)) != nullptr) {
+        if (tbl->contains(p->key)) {
+          errors.push_back(
+              {key, fmt::format("is the former name of {}{}, which [{}] also sets; "
+                                "keep only {}",
+                                prefix + std::string(p->key), detail::at(v), section, p->key)});
+          clean = false;
+          continue;
+        }
+        warnings.push_back({key, fmt::format("renamed {0}{1}: keys with a unit end with it now; "
+                                             "read as {0}, but rename it, as a later release "
+                                             "will refuse the old name",
+                                             prefix + std::string(p->key), detail::at(v))});
+      }
+    }
     if (p == nullptr) {
       std::vector<std::string_view> keys;
       keys.reserve(table.size());

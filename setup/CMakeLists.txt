@@ -15,6 +15,7 @@ target_compile_options(gl_setup PRIVATE -ffp-contract=off)  # as gl_sim: the cal
 gl_add_test(NAME setup_tests
   SOURCES ${PROJECT_SOURCE_DIR}/tests/unit/setup_config_test.cpp
           ${PROJECT_SOURCE_DIR}/tests/unit/setup_velocity_test.cpp
+          ${PROJECT_SOURCE_DIR}/tests/unit/setup_key_names_test.cpp
   LIBS gl_setup)
 if(TARGET setup_tests)
   target_compile_definitions(setup_tests PRIVATE GL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

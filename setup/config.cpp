@@ -99,15 +99,19 @@ void load_config(const toml::table& root, Config& c, ConfigErrors& errors) {
                                     params::detail::at(v))});
     }
   }
-  params::load_section(root, "daemon", c.daemon, daemon_params(), errors);
-  params::load_section(root, "loop", c.loop, rt::loop_params(), errors);
-  params::load_section(root, "lock", c.lock, lock::controller_params(), errors);
-  params::load_section(root, "servo", c.servo, lock::servo_params(), errors);
-  params::load_section(root, "sim", c.sim, sim::cavity_params(), errors);
-  params::load_section(root, "dsk", c.dsk, rt::dsk_params(), errors);
+  auto& w = c.warnings;
+  params::load_section(root, "daemon", c.daemon, daemon_params(), errors, w);
+  params::load_section(root, "loop", c.loop, rt::loop_params(), errors, w);
+  params::load_section(root, "lock", c.lock, lock::controller_params(), errors, w);
+  params::load_section(root, "servo", c.servo, lock::servo_params(), errors, w);
+  params::load_section(root, "sim", c.sim, sim::cavity_params(), errors, w);
+  params::load_section(root, "dsk", c.dsk, rt::dsk_params(), errors, w);
   c.lock_keys_given.clear();
   if (const toml::table* t = root.get_as<toml::table>("lock")) {
-    for (auto&& [k, v] : *t) c.lock_keys_given.emplace_back(k.str());
+    for (auto&& [k, v] : *t) {
+      const auto* former = find_former(lock::controller_params(), k.str());
+      c.lock_keys_given.emplace_back(former != nullptr ? former->key : k.str());
+    }
   }
 }
 
@@ -139,19 +143,19 @@ void derive_from_backend(Config& c, const rt::Backend& backend) {
   // The simulated cavity knows its own calibration exactly; on hardware it is measured and
   // written into [lock].
   if (const sim::Cavity* cavity = backend.simulated_cavity()) {
-    if (!c.lock_key_given("pdh_gain"))
+    if (!c.lock_key_given("pdh_gain_V_per_m"))
       c.lock.pdh_gain_V_per_m = cavity->analytic_pdh_gain_V_per_m();
-    if (!c.lock_key_given("trans_max")) c.lock.trans_max_V = cavity->analytic_trans_max_V();
-    if (!c.lock_key_given("actuator_gain")) {
+    if (!c.lock_key_given("trans_max_V")) c.lock.trans_max_V = cavity->analytic_trans_max_V();
+    if (!c.lock_key_given("actuator_gain_m_s2_per_V")) {
       c.lock.actuator_gain_m_s2_per_V = c.sim.actuator_N_per_V / c.sim.mirror_mass_kg;
     }
     // The servo's plant model: the cavity pole from the amplitude storage time, the coil driver.
-    if (!c.lock_key_given("cavity_pole")) {
+    if (!c.lock_key_given("cavity_pole_hz")) {
       c.lock.cavity_pole_hz = 1.0 / (2.0 * std::numbers::pi * cavity->storage_time_s());
     }
-    if (!c.lock_key_given("actuator_pole")) c.lock.actuator_pole_hz = c.sim.coil_driver_pole_hz;
+    if (!c.lock_key_given("actuator_pole_hz")) c.lock.actuator_pole_hz = c.sim.coil_driver_pole_hz;
     // The suspension, for the model strategy's plan.
-    if (!c.lock_key_given("pendulum")) c.lock.pendulum_hz = c.sim.pendulum_hz;
+    if (!c.lock_key_given("pendulum_hz")) c.lock.pendulum_hz = c.sim.pendulum_hz;
     if (!c.lock_key_given("pendulum_q")) c.lock.pendulum_q = c.sim.pendulum_q;
     // The velocity estimator's gamma and scale, as `guidelock-sim calibrate-velocity` would
     // fit them for this cavity (constant-speed passages, 0.5-10 um/s), unless [lock] sets them.
@@ -161,7 +165,7 @@ void derive_from_backend(Config& c, const rt::Backend& backend) {
           static_cast<std::uint64_t>(c.daemon.seed) + 1);
       c.lock.gamma = fit.gamma;
       c.lock.velocity_scale = fit.scale;
-      if (!c.lock_key_given("crossing_lag") && !c.lock_key_given("crossing_lag_slope")) {
+      if (!c.lock_key_given("crossing_lag_s") && !c.lock_key_given("crossing_lag_slope_s")) {
         c.lock.crossing_lag_s = fit.crossing_lag_s;
         c.lock.crossing_lag_slope_s = fit.crossing_lag_slope_s;
       }
@@ -200,7 +204,7 @@ ConfigErrors validate_config(const Config& c, const rt::BackendInfo& info) {
   prefix_errors(rt::validate(c.dsk), "dsk.", errors);
   if (c.daemon.backend != rt::SimBackend::kName) {
     // Only the simulated cavity knows its own calibration; on hardware it is measured.
-    for (const char* key : {"pdh_gain", "trans_max", "actuator_gain"}) {
+    for (const char* key : {"pdh_gain_V_per_m", "trans_max_V", "actuator_gain_m_s2_per_V"}) {
       if (!c.lock_key_given(key)) {
         errors.push_back({fmt::format("lock.{}", key),
                           fmt::format("must be set in [lock] for the {} backend (it is measured on "

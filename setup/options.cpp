@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <array>
+#include <stdexcept>
 
 #include <fmt/format.h>
 
@@ -21,18 +22,18 @@ const std::array kParams = {
     P{"seed", "1", "seed of the simulated backend's random processes", &O::seed, 0, 2147483647},
     P{"ready_cycles", "blocks", "good blocks before READY=1 is sent to systemd", &O::ready_cycles,
       1, 1e7},
-    P{"heartbeat_timeout", "s", "watchdog pings stop when the RT heartbeat stalls this long",
-      &O::heartbeat_timeout_s, 0.001, 60.0},
-    P{"status_interval", "s", "a status line in the log this often, 0 = never",
-      &O::status_interval_s, 0.0, 86400.0},
-    P{"status_rate", "Hz", "DDS Status published this often, besides on every change",
-      &O::status_rate_hz, 2.0, 100.0},
+    P{"heartbeat_timeout_s", "s", "watchdog pings stop when the RT heartbeat stalls this long",
+      &O::heartbeat_timeout_s, 0.001, 60.0, "heartbeat_timeout"},
+    P{"status_interval_s", "s", "a status line in the log this often, 0 = never",
+      &O::status_interval_s, 0.0, 86400.0, "status_interval"},
+    P{"status_rate_hz", "Hz", "DDS Status published this often, besides on every change",
+      &O::status_rate_hz, 2.0, 100.0, "status_rate"},
     P{"telemetry_batch", "frames", "telemetry frames per DDS Telemetry sample", &O::telemetry_batch,
       1, static_cast<double>(gl_msg_MAX_TELEMETRY_FRAMES)},
-    P{"peer_check", "s",
+    P{"peer_check_s", "s",
       "at start, listen this long for a guidelockd already serving the cavity (then refuse to "
       "start, exit 3); 0 = no check",
-      &O::peer_check_s, 0.0, 30.0},
+      &O::peer_check_s, 0.0, 30.0, "peer_check"},
     P{"max_clients", "clients",
       "clients remembered (their recent commands, their ack instance); the least recently heard "
       "from is forgotten first",
@@ -49,8 +50,10 @@ const std::array kParams = {
       16, 1e6},
     P{"snapshots", "", "full-rate snapshots of attempts, lock losses, faults and requests",
       &O::snapshots, 0, 1},
-    P{"snapshot_pre", "s", "snapshot window before its event", &O::snapshot_pre_s, 0.001, 10.0},
-    P{"snapshot_post", "s", "snapshot window after its event", &O::snapshot_post_s, 0.001, 5.0},
+    P{"snapshot_pre_s", "s", "snapshot window before its event", &O::snapshot_pre_s, 0.001, 10.0,
+      "snapshot_pre"},
+    P{"snapshot_post_s", "s", "snapshot window after its event", &O::snapshot_post_s, 0.001, 5.0,
+      "snapshot_post"},
     P{"snapshot_lock_loss", "", "a snapshot of every lock loss", &O::snapshot_lock_loss, 0, 1},
     P{"snapshot_fault", "", "a snapshot of every fault", &O::snapshot_fault, 0, 1},
     P{"snapshot_max_files", "files", "snapshot files kept; the oldest is removed first",
@@ -138,6 +141,11 @@ ConfigErrors validate(const DaemonOptions& o) {
 }
 
 bool Config::lock_key_given(std::string_view key) const {
+  // A key that is no row (a typo, a former name) would silently read as "not given" and let the
+  // derivation overwrite what the file set: a programming error, not a configuration one.
+  if (find_param(lock::controller_params(), key) == nullptr) {
+    throw std::logic_error(fmt::format("lock_key_given: [lock] has no key {}", key));
+  }
   return std::find(lock_keys_given.begin(), lock_keys_given.end(), key) != lock_keys_given.end();
 }
 

@@ -77,10 +77,15 @@ struct Config {
   sim::CavityOptions sim;
   dds::SecurityOptions dds_security;  // [dds] (load_dds_section in daemon/dds_bridge.hpp)
   rt::DskOptions dsk;                 // [dsk]: the DSK6713IF serial bridge (backend = "dsk")
-  // Keys of [lock] the file set explicitly: the others that the backend determines
-  // (sample_rate_hz, output_latency_samples; pdh_gain and trans_max for the sim backend) are
-  // derived from it instead of taking the built-in defaults.
+  // Keys of [lock] the file set explicitly, by their current names (a former name counts as
+  // its row's key): the others that the backend determines (sample_rate_hz,
+  // output_latency_samples; pdh_gain_V_per_m and trans_max_V for the sim backend) are derived
+  // from it instead of taking the built-in defaults.
   std::vector<std::string> lock_keys_given;
+  // Keys the file gave under their former names ("lock.a_act": "renamed lock.a_act_m_s2 ..."):
+  // applied, and to be reported by whoever loaded the file (guidelockd logs them, --check-config
+  // and the tools print them).
+  ConfigErrors warnings;
 
   bool lock_key_given(std::string_view key) const;
 

@@ -99,7 +99,7 @@ struct VelocityCurveFit {
   std::vector<VelocityRow> rows;
 };
 // The range the daemon (on the sim backend) and calibrate-velocity fit the curves over: from
-// the slowest passage that matters to twice the default max_speed, at 32 speeds. On the default
+// the slowest passage that matters to twice the default max_speed_m_s, at 32 speeds. On the default
 // cavity the curves leave 0.07 % (first passages) and 0.16 % (second) at most, where a cubic in
 // ln(T_pk/T_max) left 2.3 % at the speeds most passages have (docs/method.md, Section 11).
 inline constexpr double kCurveMin_m_s = 0.2e-6;

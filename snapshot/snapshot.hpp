@@ -33,7 +33,7 @@ std::optional<Trigger> parse_trigger(std::string_view s) noexcept;
 
 // One parameter in force: the rows of lock.* and servo.* as Parameters publishes them.
 struct ParameterValue {
-  std::string name;  // "lock.a_act"
+  std::string name;  // "lock.a_act_m_s2"
   double value = 0.0;
   std::string unit;
   std::string source;  // default | file | derived | calibrated | set

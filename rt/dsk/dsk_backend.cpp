@@ -270,7 +270,7 @@ BackendStatus DskBackend::wait_for_adc(std::span<AdcFrame> frames) noexcept {
         timeout_since_ns_ = now;
       } else if (now - timeout_since_ns_ >= to_ns(options_.lost_after_s)) {
         // Silent for too long: reopen, the bridge may have been power-cycled.
-        release_link("no frame from the bridge for lost_after; reopening the device");
+        release_link("no frame from the bridge for dsk.lost_after_s; reopening the device");
       }
       return BackendStatus::kTimeout;
     }

@@ -42,17 +42,18 @@ const std::array kParams = {
     P{"dac_lead_samples", "samples",
       "DAC blocks apply this long after the ADC block they answer, beyond the block itself",
       &O::dac_lead_samples, 0, 4096},
-    P{"dac_timeout", "s", "the bridge outputs zero after this long without a DAC value",
-      &O::dac_timeout_s, 1e-4, 1.0},
-    P{"read_timeout", "s", "no ADC block for this long is a timeout", &O::read_timeout_s, 1e-3,
-      1.0},
-    P{"lost_after", "s", "timeouts for this long make the host reopen the device", &O::lost_after_s,
-      0.01, 60.0},
-    P{"connect_timeout", "s", "a connection attempt waits this long for the bridge's HELLO",
-      &O::connect_timeout_s, 0.05, 60.0},
-    P{"reconnect_min", "s", "first reconnection backoff", &O::reconnect_min_s, 0.01, 10.0},
-    P{"reconnect_max", "s", "reconnection backoff cap (it doubles after each failure)",
-      &O::reconnect_max_s, 0.01, 600.0},
+    P{"dac_timeout_s", "s", "the bridge outputs zero after this long without a DAC value",
+      &O::dac_timeout_s, 1e-4, 1.0, "dac_timeout"},
+    P{"read_timeout_s", "s", "no ADC block for this long is a timeout", &O::read_timeout_s, 1e-3,
+      1.0, "read_timeout"},
+    P{"lost_after_s", "s", "timeouts for this long make the host reopen the device",
+      &O::lost_after_s, 0.01, 60.0, "lost_after"},
+    P{"connect_timeout_s", "s", "a connection attempt waits this long for the bridge's HELLO",
+      &O::connect_timeout_s, 0.05, 60.0, "connect_timeout"},
+    P{"reconnect_min_s", "s", "first reconnection backoff", &O::reconnect_min_s, 0.01, 10.0,
+      "reconnect_min"},
+    P{"reconnect_max_s", "s", "reconnection backoff cap (it doubles after each failure)",
+      &O::reconnect_max_s, 0.01, 600.0, "reconnect_max"},
     P{"device", "", "the bridge's serial device (or a stable symlink to it)",
       TextField<O>{"a device path, e.g. /dev/ttyUSB0",
                    [](DskOptions& o, std::string_view v) {
@@ -76,12 +77,12 @@ ConfigErrors validate(const DskOptions& o) {
   ConfigErrors errors;
   check_ranges(o, dsk_params(), errors);
   if (o.reconnect_min_s > o.reconnect_max_s) {
-    errors.push_back({"reconnect_min", fmt::format("{:g} s is above reconnect_max ({:g} s)",
-                                                   o.reconnect_min_s, o.reconnect_max_s)});
+    errors.push_back({"reconnect_min_s", fmt::format("{:g} s is above reconnect_max_s ({:g} s)",
+                                                     o.reconnect_min_s, o.reconnect_max_s)});
   }
   if (o.lost_after_s < o.read_timeout_s) {
-    errors.push_back({"lost_after", fmt::format("{:g} s is below read_timeout ({:g} s)",
-                                                o.lost_after_s, o.read_timeout_s)});
+    errors.push_back({"lost_after_s", fmt::format("{:g} s is below read_timeout_s ({:g} s)",
+                                                  o.lost_after_s, o.read_timeout_s)});
   }
   return errors;
 }

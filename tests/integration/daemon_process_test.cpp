@@ -164,7 +164,7 @@ TEST(Guidelockd, PlaysSystemdReadyThenWatchdogPingsThatStopWhenTheRtLoopStalls) 
   // The windows below count from the process's start: no peer check (it listens 1.5 s for
   // another daemon of the cavity before anything starts; there is none here).
   const fs::path cfg = dir.path / "no-peer-check.toml";
-  std::ofstream(cfg) << "[daemon]\npeer_check = 0\n";
+  std::ofstream(cfg) << "[daemon]\npeer_check_s = 0\n";
   Daemon d({"--config", cfg.string(), "--test-stall-after", std::to_string(kStallAfter)},
            {"NOTIFY_SOCKET=" + sock.path(), "WATCHDOG_USEC=400000"}, dir.path);
   std::vector<Message> msgs;
@@ -179,7 +179,7 @@ TEST(Guidelockd, PlaysSystemdReadyThenWatchdogPingsThatStopWhenTheRtLoopStalls) 
   ASSERT_LT(ready, kStallAfter - 1.0) << log;
   // Pings while the loop runs (some 20 on an idle machine) ...
   EXPECT_GE(count(msgs, "WATCHDOG=1", ready, kStallAfter), 3) << log;
-  // ... and none once the heartbeat has been still for heartbeat_timeout (0.25 s), until stop.
+  // ... and none once the heartbeat has been still for heartbeat_timeout_s (0.25 s), until stop.
   // The stall starts kStallAfter after the supervisor starts, which is after start-up and
   // before READY: counted from READY the window surely lies after the stall was detected.
   EXPECT_EQ(count(msgs, "WATCHDOG=1", ready + kStallAfter + 1.0, 1e9), 0) << log;

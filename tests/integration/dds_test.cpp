@@ -159,15 +159,15 @@ TEST(Dds, RejectsBadCommandsWithTheReasonAndChangesNothing) {
   // the fact that nothing changed first.
   const std::vector<std::string> many = {"set",
                                          "ratio=2",
-                                         "a_act=1",
-                                         "pulse_accel=5",
-                                         "max_speed=1",
-                                         "max_sequence=100",
-                                         "pendulum=1000",
+                                         "a_act_m_s2=1",
+                                         "pulse_accel_m_s2=5",
+                                         "max_speed_m_s=1",
+                                         "max_sequence_s=100",
+                                         "pendulum_hz=1000",
                                          "pendulum_q=0.1",
-                                         "output_limit=100",
-                                         "actuator_gain=5",
-                                         "crossing_lag=1",
+                                         "output_limit_V=100",
+                                         "actuator_gain_m_s2_per_V=5",
+                                         "crossing_lag_s=1",
                                          "curve1_c0=5000",
                                          "curve2_c0=5000"};
   r = ctl(d.cavity, many);
@@ -186,7 +186,7 @@ TEST(Dds, RejectsBadCommandsWithTheReasonAndChangesNothing) {
   EXPECT_NE(r.err.find("[0, 1]"), std::string::npos) << r.err;
 
   // One bad value in a set: nothing is applied, not even the good one.
-  r = ctl(d.cavity, {"set", "ratio=0.3", "a_act=5"});
+  r = ctl(d.cavity, {"set", "ratio=0.3", "a_act_m_s2=5"});
   EXPECT_EQ(r.code, 3);
   EXPECT_NE(r.err.find("a_act"), std::string::npos) << r.err;
 
@@ -204,16 +204,17 @@ TEST(Dds, RejectsBadCommandsWithTheReasonAndChangesNothing) {
   const json after = params_of(d.cavity);
   EXPECT_EQ(after["revision"], before["revision"]);
   EXPECT_EQ(after["parameters"]["ratio"]["value"], before["parameters"]["ratio"]["value"]);
-  EXPECT_EQ(after["parameters"]["a_act"]["value"], before["parameters"]["a_act"]["value"]);
+  EXPECT_EQ(after["parameters"]["a_act_m_s2"]["value"],
+            before["parameters"]["a_act_m_s2"]["value"]);
   EXPECT_EQ(status_of(d.cavity)["state"], "idle");
 
   // And a good set is applied whole, with a new revision.
-  r = ctl(d.cavity, {"set", "ratio=0.3", "a_act=300e-6"});
+  r = ctl(d.cavity, {"set", "ratio=0.3", "a_act_m_s2=300e-6"});
   ASSERT_EQ(r.code, 0) << r.err;
   const json changed = params_of(d.cavity);
   EXPECT_EQ(changed["revision"].get<int>(), before["revision"].get<int>() + 1);
   EXPECT_DOUBLE_EQ(changed["parameters"]["ratio"]["value"].get<double>(), 0.3);
-  EXPECT_DOUBLE_EQ(changed["parameters"]["a_act"]["value"].get<double>(), 300e-6);
+  EXPECT_DOUBLE_EQ(changed["parameters"]["a_act_m_s2"]["value"].get<double>(), 300e-6);
 }
 
 TEST(Dds, LateJoinersGetStatusAndParameters) {
@@ -414,7 +415,7 @@ TEST(Dds, ASecondDaemonForAServedCavityRefusesToStartNamingTheFirst) {
 // each logs the other as an error, and a client says that two publish the cavity.
 TEST(Dds, TwoDaemonsOnOneCavityAreReportedByBothAndByTheClient) {
   const std::string cfg = "/tmp/gl-dds-test-" + std::to_string(getpid()) + "-nocheck.toml";
-  std::ofstream(cfg) << "[daemon]\npeer_check = 0\n";
+  std::ofstream(cfg) << "[daemon]\npeer_check_s = 0\n";
   Daemon a(cavity_name("pair"));
   ASSERT_EQ(status_of(a.cavity)["pid"].get<int>(), a.p->pid());
   Daemon b(a.cavity, 2, {"--config", cfg});
@@ -542,17 +543,17 @@ TEST(Dds, ParamsSayWhereEachValueComesFromAndWhatItIs) {
     EXPECT_FALSE(row["description"].get<std::string>().empty()) << key;
   }
   EXPECT_EQ(p["ratio"]["source"], "file");
-  EXPECT_EQ(p["sample_rate_hz"]["source"], "derived");  // the backend's rate
-  EXPECT_EQ(p["pdh_gain"]["source"], "derived");        // the simulated cavity's optics
-  EXPECT_EQ(p["gamma"]["source"], "calibrated");        // fitted at start
+  EXPECT_EQ(p["sample_rate_hz"]["source"], "derived");    // the backend's rate
+  EXPECT_EQ(p["pdh_gain_V_per_m"]["source"], "derived");  // the simulated cavity's optics
+  EXPECT_EQ(p["gamma"]["source"], "calibrated");          // fitted at start
   EXPECT_EQ(p["curve1_c0"]["source"], "calibrated");
   EXPECT_EQ(p["ugf_hz"]["source"], "default");
-  EXPECT_EQ(p["max_sequence"]["source"], "default");
+  EXPECT_EQ(p["max_sequence_s"]["source"], "default");
   const auto set = ctl(d.cavity, {"set", "ratio=0.2"});
   ASSERT_EQ(set.code, 0) << set.err;
   p = params_of(d.cavity)["parameters"];
   EXPECT_EQ(p["ratio"]["source"], "set");
-  EXPECT_EQ(p["max_sequence"]["source"], "default");
+  EXPECT_EQ(p["max_sequence_s"]["source"], "default");
   const auto text = ctl(d.cavity, {"params"});
   ASSERT_EQ(text.code, 0) << text.err;
   std::istringstream lines(text.out);
@@ -588,7 +589,7 @@ TEST(Dds, ASetToTheValuesInForceChangesNothingAndDisturbsNothing) {
   same.kind = gl_msg_SET_PARAMETERS;
   same.settings = {
       {"ratio", 0.1},
-      {"lock.a_act", params_of(d.cavity)["parameters"]["a_act"]["value"].get<double>()}};
+      {"lock.a_act_m_s2", params_of(d.cavity)["parameters"]["a_act_m_s2"]["value"].get<double>()}};
   const auto a = client.send(same, 10s);
   ASSERT_EQ(a.exit, 0) << a.message;
   EXPECT_EQ(a.final->status, gl_msg_COMPLETED);
@@ -674,7 +675,7 @@ TEST(Dds, TwoSetsInFlightAreBothApplied) {
     ASSERT_GE(w.write(c), 0);
   };
   write_set("commissioner-a", "ratio", 0.3);
-  write_set("commissioner-b", "a_act", 300e-6);
+  write_set("commissioner-b", "a_act_m_s2", 300e-6);
   json after;
   for (int i = 0; i < 50; ++i) {
     std::this_thread::sleep_for(100ms);
@@ -683,7 +684,7 @@ TEST(Dds, TwoSetsInFlightAreBothApplied) {
   }
   EXPECT_EQ(after["revision"].get<int>(), before["revision"].get<int>() + 2) << after.dump();
   EXPECT_DOUBLE_EQ(after["parameters"]["ratio"]["value"].get<double>(), 0.3);
-  EXPECT_DOUBLE_EQ(after["parameters"]["a_act"]["value"].get<double>(), 300e-6);
+  EXPECT_DOUBLE_EQ(after["parameters"]["a_act_m_s2"]["value"].get<double>(), 300e-6);
 }
 
 // Every guidelockctl call is a new client id, and a foreign peer can invent any number: what the
@@ -819,7 +820,7 @@ struct SnapshotRig {
     config = dir / "guidelock.toml";
     std::ofstream f(config);
     f << "[daemon]\nsnapshot_dir = \"" << (dir / "files").string()
-      << "\"\nsnapshot_pre = 0.05\nsnapshot_post = 0.02\n"
+      << "\"\nsnapshot_pre_s = 0.05\nsnapshot_post_s = 0.02\n"
       << extra;
   }
   ~SnapshotRig() {

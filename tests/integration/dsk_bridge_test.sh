@@ -100,8 +100,8 @@ dac_lead_samples = 40
 # The pty path of this shared test machine stalls for several ms under load (the kernel
 # worker that moves pty bytes runs at normal priority): 50 ms without DAC blocks before the
 # bridge reports the host gone.
-dac_timeout = 0.05
-read_timeout = 0.1
+dac_timeout_s = 0.05
+read_timeout_s = 0.1
 [servo]
 # Output latency 20 + 40 + 1 samples (305 us): the servo's margins allow 200 Hz.
 ugf_hz = 200
@@ -189,7 +189,7 @@ else
   # write of the next DAC block (EIO).
   case "$scenario" in
     disconnect) cause='backend error: device_error \((the device hung up|end of file|reading from the device failed|writing to the device failed)' ;;
-    stall) cause='(no frame from the bridge for lost_after|DAC timed out|ADC blocks were lost|sequence gap)' ;;
+    stall) cause='(no frame from the bridge for dsk.lost_after_s|DAC timed out|ADC blocks were lost|sequence gap)' ;;
     *) cause='' ;;
   esac
   if [ -n "$cause" ]; then

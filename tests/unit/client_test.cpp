@@ -16,11 +16,12 @@ using gl::client::parse_setting;
 
 TEST(ClientParseSetting, AcceptsKeyEqualsAFiniteNumberOnly) {
   std::string error;
-  const auto kv = parse_setting("a_act=300e-6", error);
+  const auto kv = parse_setting("a_act_m_s2=300e-6", error);
   ASSERT_TRUE(kv) << error;
-  EXPECT_EQ(kv->first, "a_act");
+  EXPECT_EQ(kv->first, "a_act_m_s2");
   EXPECT_DOUBLE_EQ(kv->second, 300e-6);
-  for (const char* bad : {"a_act", "=1", "a_act=", "a_act=1x", "a_act=nan", "a_act=inf"}) {
+  for (const char* bad :
+       {"a_act_m_s2", "=1", "a_act_m_s2=", "a_act_m_s2=1x", "a_act_m_s2=nan", "a_act_m_s2=inf"}) {
     EXPECT_FALSE(parse_setting(bad, error)) << bad;
     EXPECT_FALSE(error.empty()) << bad;
   }
@@ -99,7 +100,7 @@ namespace {
 
 TEST(ClientSetting, AParameterGivenTwiceIsAnErrorNamingBoth) {
   using gl::client::duplicate_setting_error;
-  EXPECT_EQ(duplicate_setting_error({{"ratio", 0.1}, {"a_act", 3e-4}}), "");
+  EXPECT_EQ(duplicate_setting_error({{"ratio", 0.1}, {"a_act_m_s2", 3e-4}}), "");
   EXPECT_EQ(duplicate_setting_error({{"ratio", 0.1}, {"lock.ratio", 0.2}}),
             "'ratio' is given twice ('ratio' and 'lock.ratio'); give each parameter once");
 }

@@ -147,7 +147,7 @@ TEST(Controller, ModelStrategyEngagesTheServoOnlyAfterItsLastPulse) {
 }
 
 // A fast passage, whose full margin would not fit max_sequence at a_act: the stronger pulses
-// after the second passage ([lock] pulse_accel, by default the actuator's range) shorten
+// after the second passage ([lock] pulse_accel_m_s2, by default the actuator's range) shorten
 // tau2 and tau3, and it still arrives at D/2 within the limit.
 TEST(Controller, ModelStrategyShortensTheSequenceOfAFastPassageWithStrongerPulses) {
   for (double a_phys : {-50e-6, 0.0, 50e-6}) {
@@ -211,9 +211,9 @@ TEST(Controller, ModelStrategyTrustsTheConfiguredGainWhenToldTo) {
 
 // Recovery (Section 12): plain acquisition at a 6 um/s passage fails its catch (the servo
 // cannot stop it within the line), and the servo's kick leaves the length moving. The
-// controller then brakes every passage faster than recover_speed (a pulse against the
+// controller then brakes every passage faster than recover_speed_m_s (a pulse against the
 // measured velocity, nothing else on the output) and re-arms at the first one no faster; with
-// recover_timeout = 0 it re-arms after lost_hold as before.
+// recover_timeout_s = 0 it re-arms after lost_hold_s as before.
 // Plain acquisition armed on a cavity passing at 6 um/s, run until that catch has failed.
 std::unique_ptr<KinematicLoop> after_a_failed_catch(double recover_speed, double recover_timeout) {
   const auto c = passing_cavity(6e-6, 0.0);
@@ -317,7 +317,7 @@ TEST(Controller, CompensatesTheCrossingLag) {
   ASSERT_EQ(r.outcome, Outcome::kDecelMeasured) << to_string(r.reason);
   EXPECT_NEAR(r.a0_m_s2, 0.0, 1e-3 * kAct);
   EXPECT_NEAR(r.vd_m_s / r.v2_m_s, -0.1, 0.005);
-  // Its dependence on speed: lag(v) = crossing_lag + slope log10(v / 1 um/s).
+  // Its dependence on speed: lag(v) = crossing_lag_s + slope log10(v / 1 um/s).
   o.crossing_lag_s = lag_s - 1e-4 * std::log10(5.0);
   o.crossing_lag_slope_s = 1e-4;
   const AttemptRecord s2 = one_attempt(c, o, Strategy::kGuided2, Mode::kDecel, 0.1);

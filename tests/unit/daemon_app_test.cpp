@@ -78,7 +78,7 @@ TEST(CheckConfig, RefusesAPathThatIsNotARegularFile) {
 TEST(CheckConfig, ChecksTheDskServoAtTheLatencyTheDaemonWillDerive) {
   const std::string common =
       "[daemon]\nbackend = \"dsk\"\n[dsk]\ndevice = \"/dev/null\"\n"
-      "[lock]\npdh_gain = 1.88e10\ntrans_max = 7.99\nactuator_gain = 1.8e-4\n";
+      "[lock]\npdh_gain_V_per_m = 1.88e10\ntrans_max_V = 7.99\nactuator_gain_m_s2_per_V = 1.8e-4\n";
   EXPECT_EQ(check_config(write_temp("gl_dsk_300.toml", common)), 2);
   EXPECT_EQ(check_config(write_temp("gl_dsk_150.toml",
                                     common + "[servo]\nugf_hz = 150\nboost_corner_hz = 10\n")),

@@ -238,19 +238,29 @@ TEST_F(CommandServerTest, ASetIsCheckedAsAWholeAndOnlyAValidOneReachesTheLoop) {
   EXPECT_EQ(in_force.revision, revision + 1);
   EXPECT_EQ(in_force.sources.at("ratio"), "set");
   EXPECT_EQ(in_force.sources.at("anti_windup"), "set");
-  EXPECT_EQ(in_force.sources.at("a_act"), "default");
+  EXPECT_EQ(in_force.sources.at("a_act_m_s2"), "default");
   EXPECT_FALSE(server_.parameters_changed());
 
   // A mistyped key and a value out of range: both named, nothing applied.
   Cmd bad(gl_msg_SET_PARAMETERS, 2);
-  bad.set("ratoi", 0.3).set("a_act", -1.0);
+  bad.set("ratoi", 0.3).set("a_act_m_s2", -1.0);
   handle(bad);
   EXPECT_EQ(pushed_.size(), 1U);
   EXPECT_EQ(acks_.back().status, gl_msg_REJECTED);
   EXPECT_NE(acks_.back().reason.find("ratoi: unknown parameter; did you mean ratio?"),
             std::string::npos)
       << acks_.back().reason;
-  EXPECT_NE(acks_.back().reason.find("a_act: "), std::string::npos) << acks_.back().reason;
+  EXPECT_NE(acks_.back().reason.find("a_act_m_s2: "), std::string::npos) << acks_.back().reason;
+  EXPECT_EQ(server_.parameters().lock.ratio, 0.2);
+
+  // A key under the name it had before it took its unit: told the new name, nothing applied.
+  Cmd former(gl_msg_SET_PARAMETERS, 4);
+  former.set("ratio", 0.3).set("lock.a_act", 3e-4);
+  handle(former);
+  EXPECT_EQ(pushed_.size(), 1U);
+  EXPECT_EQ(acks_.back().status, gl_msg_REJECTED);
+  EXPECT_NE(acks_.back().reason.find("lock.a_act: renamed lock.a_act_m_s2"), std::string::npos)
+      << acks_.back().reason;
   EXPECT_EQ(server_.parameters().lock.ratio, 0.2);
 
   // The values in force: completed at once, nothing disturbed.

@@ -2,10 +2,12 @@
 // fields, and prepare() refusing an invalid set as a whole with every error named.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cctype>
 #include <cmath>
 #include <set>
 #include <stdexcept>
+#include <string_view>
 
 #include "lock/controller.hpp"
 #include "lock/options.hpp"
@@ -31,10 +33,24 @@ TEST(ControllerOptions, EveryKeyRejectsValuesOutsideItsRange) {
   }
 }
 
+// Snake case, but a unit keeps its own letters (output_limit_V, as [servo] and [sim] write it):
+// a word of the key is lower case or digits, or one of the units' capitalised symbols.
 TEST(ControllerOptions, KeysAreUniqueSnakeCase) {
   const auto table = controller_params();
   for (std::size_t i = 0; i < table.size(); ++i) {
-    for (char ch : table[i].key) EXPECT_TRUE(std::islower(ch) || ch == '_' || std::isdigit(ch));
+    const std::string_view key = table[i].key;
+    std::size_t start = 0;
+    while (start <= key.size()) {
+      const std::size_t end = std::min(key.find('_', start), key.size());
+      const std::string_view word = key.substr(start, end - start);
+      const bool lower = !word.empty() && std::all_of(word.begin(), word.end(), [](char ch) {
+        return std::islower(static_cast<unsigned char>(ch)) ||
+               std::isdigit(static_cast<unsigned char>(ch));
+      });
+      EXPECT_TRUE(lower || word == "V" || word == "W" || word == "N" || word == "rtHz")
+          << key << ": word \"" << word << "\"";
+      start = end + 1;
+    }
     for (std::size_t j = i + 1; j < table.size(); ++j) EXPECT_NE(table[i].key, table[j].key);
   }
 }
@@ -56,7 +72,7 @@ TEST(ControllerOptions, ChecksRelationsBetweenFields) {
   const auto errors = validate(o);
   std::set<std::string> keys;
   for (const auto& e : errors) keys.insert(e.key);
-  EXPECT_TRUE(keys.count("a_act"));
+  EXPECT_TRUE(keys.count("a_act_m_s2"));
   EXPECT_TRUE(keys.count("slope_span_samples"));
   EXPECT_TRUE(keys.count("passage_exit"));
 }
@@ -85,7 +101,7 @@ TEST(ControllerOptions, PrepareRefusesAnInvalidSetListingEveryError) {
   } catch (const std::invalid_argument& e) {
     const std::string what = e.what();
     EXPECT_NE(what.find("lock.ratio"), std::string::npos) << what;
-    EXPECT_NE(what.find("lock.trans_max"), std::string::npos) << what;
+    EXPECT_NE(what.find("lock.trans_max_V"), std::string::npos) << what;
   }
 }
 

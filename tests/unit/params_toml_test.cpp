@@ -28,7 +28,7 @@ struct DemoOptions {
 };
 
 const std::array<gl::Param<DemoOptions>, 5> kDemoParams{{
-    {"gain_V_per_m", "V/m", "optical gain", &DemoOptions::gain_V_per_m, 1.0, 1.0e12},
+    {"gain_V_per_m", "V/m", "optical gain", &DemoOptions::gain_V_per_m, 1.0, 1.0e12, "gain"},
     {"count", "1", "how many", &DemoOptions::count, 1, 100},
     {"enabled", "", "switch", &DemoOptions::enabled, 0, 1},
     {"colour", "", "a colour",
@@ -53,10 +53,18 @@ const std::array<gl::Param<DemoOptions>, 5> kDemoParams{{
 
 std::span<const gl::Param<DemoOptions>> demo_params() { return kDemoParams; }
 
-DemoOptions load(std::string_view text, gl::ConfigErrors& errors) {
+DemoOptions load(std::string_view text, gl::ConfigErrors& errors, gl::ConfigErrors& warnings) {
   DemoOptions o;
   const toml::table root = gl::params::parse_string(text);
-  gl::params::load_section(root, "demo", o, demo_params(), errors);
+  gl::params::load_section(root, "demo", o, demo_params(), errors, warnings);
+  return o;
+}
+
+// The same, for the tests of files without former names: any warning fails them.
+DemoOptions load(std::string_view text, gl::ConfigErrors& errors) {
+  gl::ConfigErrors warnings;
+  const DemoOptions o = load(text, errors, warnings);
+  EXPECT_TRUE(warnings.empty()) << gl::join_errors(warnings);
   return o;
 }
 
@@ -135,6 +143,45 @@ TEST(ConfigLoader, ReportsAnUnknownKeyWithSectionPrefixAndTheValidKeys) {
   EXPECT_THAT(errors[0].message, HasSubstr("unknown key"));
   EXPECT_THAT(errors[0].message, HasSubstr("gain_V_per_m"));
   EXPECT_THAT(errors[0].message, HasSubstr("line 2"));
+}
+
+// A key renamed to end with its unit: a file that still uses its former name is read, and
+// told the new name, at the line where it gives the old one.
+TEST(ConfigLoader, ReadsAFormerKeyNameWithAWarningNamingTheNewKey) {
+  gl::ConfigErrors errors, warnings;
+  const DemoOptions o = load("[demo]\ncount = 5\ngain = 2.5e9\n", errors, warnings);
+  EXPECT_TRUE(errors.empty()) << gl::join_errors(errors);
+  EXPECT_DOUBLE_EQ(o.gain_V_per_m, 2.5e9);
+  EXPECT_EQ(o.count, 5);
+  ASSERT_EQ(warnings.size(), 1u);
+  EXPECT_EQ(warnings[0].key, "demo.gain");
+  EXPECT_THAT(warnings[0].message, HasSubstr("renamed demo.gain_V_per_m"));
+  EXPECT_THAT(warnings[0].message, HasSubstr("line 3"));
+}
+
+// Under its former name a key is checked like any other: the error names the key as the file
+// gives it.
+TEST(ConfigLoader, ChecksAFormerKeyNameLikeTheNewOne) {
+  gl::ConfigErrors errors, warnings;
+  const DemoOptions o = load("[demo]\ngain = 0.5\n", errors, warnings);
+  ASSERT_EQ(errors.size(), 1u);
+  EXPECT_EQ(errors[0].key, "demo.gain");
+  EXPECT_THAT(errors[0].message, HasSubstr("[1, 1e+12] V/m"));
+  EXPECT_DOUBLE_EQ(o.gain_V_per_m, DemoOptions{}.gain_V_per_m);
+}
+
+// Both names in one section would leave which value wins to the order of the lines: refused,
+// and nothing of the section applied.
+TEST(ConfigLoader, RefusesAKeyGivenUnderBothItsNames) {
+  gl::ConfigErrors errors, warnings;
+  const DemoOptions o =
+      load("[demo]\ncount = 9\ngain_V_per_m = 2e9\ngain = 3e9\n", errors, warnings);
+  ASSERT_EQ(errors.size(), 1u);
+  EXPECT_EQ(errors[0].key, "demo.gain");
+  EXPECT_THAT(errors[0].message, HasSubstr("former name of demo.gain_V_per_m"));
+  EXPECT_THAT(errors[0].message, HasSubstr("keep only gain_V_per_m"));
+  EXPECT_EQ(o.count, DemoOptions{}.count);
+  EXPECT_DOUBLE_EQ(o.gain_V_per_m, DemoOptions{}.gain_V_per_m);
 }
 
 TEST(ConfigLoader, ReportsAnOutOfRangeValueNamingTheRangeAndUnit) {
@@ -223,8 +270,10 @@ TEST(ConfigParser, ReadsAFileWithSeveralModuleSections) {
   const toml::table root = gl::params::parse_file(path);
   gl::ConfigErrors errors;
   DemoOptions o;
-  gl::params::load_section(root, "demo", o, demo_params(), errors);
+  gl::ConfigErrors warnings;
+  gl::params::load_section(root, "demo", o, demo_params(), errors, warnings);
   EXPECT_TRUE(errors.empty()) << gl::join_errors(errors);
+  EXPECT_TRUE(warnings.empty()) << gl::join_errors(warnings);
   EXPECT_EQ(o.count, 4);
   std::remove(path.c_str());
 }

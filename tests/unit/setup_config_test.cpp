@@ -66,6 +66,7 @@ TEST(Config, TheShippedConfigurationIsValid) {
   Config c;
   ConfigErrors errors = load_config_file(GL_SOURCE_DIR "/systemd/guidelock.toml", c);
   ASSERT_TRUE(errors.empty()) << all(errors);
+  EXPECT_TRUE(c.warnings.empty()) << "the shipped file uses a former key name: " << all(c.warnings);
   errors = check(c);
   EXPECT_TRUE(errors.empty()) << all(errors);
   EXPECT_EQ(c.daemon.backend, "sim");
@@ -205,10 +206,38 @@ TEST(Config, RejectsAnExplicitLatencyThatDoesNotMatchTheLoopNamingTheRequiredVal
 
 TEST(Config, TakesTheSimulatedCavitysCalibrationUnlessGiven) {
   Config c;
-  ASSERT_TRUE(load("[lock]\ntrans_max = 5.0\n", c).empty());
+  ASSERT_TRUE(load("[lock]\ntrans_max_V = 5.0\n", c).empty());
   ASSERT_TRUE(check(c).empty());
   EXPECT_DOUBLE_EQ(c.lock.trans_max_V, 5.0);
   EXPECT_GT(c.lock.pdh_gain_V_per_m, 1e10);  // the cavity's analytic H, not the 1e10 default
+}
+
+// A file written before the keys took their units still configures the same daemon: each
+// former name is read as its key (and counts as given, so the derivation keeps the file's
+// value), with one warning naming the new key.
+TEST(Config, AFileWithFormerKeyNamesLoadsWithAWarningPerKeyAndKeepsItsValues) {
+  Config c;
+  const ConfigErrors errors =
+      load("[lock]\ntrans_max = 5.0\na_act = 3e-4\n[daemon]\npeer_check = 0\n", c);
+  ASSERT_TRUE(errors.empty()) << all(errors);
+  ASSERT_EQ(c.warnings.size(), 3u) << all(c.warnings);
+  EXPECT_EQ(c.warnings[0].key, "daemon.peer_check");
+  EXPECT_NE(c.warnings[0].message.find("renamed daemon.peer_check_s"), std::string::npos);
+  EXPECT_NE(find(c.warnings, "lock.trans_max"), nullptr) << all(c.warnings);
+  EXPECT_NE(find(c.warnings, "lock.a_act"), nullptr) << all(c.warnings);
+  EXPECT_TRUE(c.lock_key_given("trans_max_V"));
+  ASSERT_TRUE(check(c).empty());
+  EXPECT_DOUBLE_EQ(c.lock.trans_max_V, 5.0);  // not the simulated cavity's
+  EXPECT_DOUBLE_EQ(c.lock.a_act_m_s2, 3e-4);
+  EXPECT_DOUBLE_EQ(c.daemon.peer_check_s, 0.0);
+}
+
+// Asking whether a key that is no row was given would always answer no, and let the
+// derivation overwrite what the file set: a programming error, thrown as one.
+TEST(Config, AskingForAKeyThatIsNoRowThrows) {
+  const Config c;
+  EXPECT_THROW((void)c.lock_key_given("trans_max"), std::logic_error);
+  EXPECT_FALSE(c.lock_key_given("trans_max_V"));
 }
 
 // A servo design that the ranges allow but the loop's latency does not: reported under the key

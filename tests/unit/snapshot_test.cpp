@@ -103,13 +103,14 @@ Snapshot example() {
   r.tau2_s = 1.25e-3;
   r.v1_m_s = -3.5e-6;
   s.record = r;
-  s.context = {"arm1",
-               "sim",
-               "0.1.0 (git test)",
-               "00ff00ff00ff00ff",
-               "guidelockd",
-               7,
-               {{"lock.a_act", 3.6e-4, "m/s^2", "default"}, {"servo.ugf_hz", 300.0, "Hz", "set"}}};
+  s.context = {
+      "arm1",
+      "sim",
+      "0.1.0 (git test)",
+      "00ff00ff00ff00ff",
+      "guidelockd",
+      7,
+      {{"lock.a_act_m_s2", 3.6e-4, "m/s^2", "default"}, {"servo.ugf_hz", 300.0, "Hz", "set"}}};
   for (int i = 0; i < 1000; ++i) {
     s.pdh_V.push_back(0.001f * static_cast<float>(i));
     s.trans_V.push_back(1.0f);

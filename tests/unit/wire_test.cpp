@@ -73,7 +73,7 @@ class CommandWire : public ::testing::TestWithParam<dds_data_representation_id_t
     c.mode = const_cast<char*>("decel");
     c.ratio = NAN;
     gl_msg_Setting s[3] = {{const_cast<char*>("ratio"), 0.1},
-                           {const_cast<char*>("a_act"), 1e-4},
+                           {const_cast<char*>("a_act_m_s2"), 1e-4},
                            {const_cast<char*>("kp_gainQ"), 2.0}};
     c.settings = {3, 3, s, false};
     c.valid_until_ns = 123456789;

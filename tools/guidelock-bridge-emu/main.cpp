@@ -154,8 +154,9 @@ void print_lock_config(const gl::sim::CavityOptions& sim, int seed) {
   std::cout << "# The simulated cavity's calibration (guidelock-bridge-emu --print-lock-config),\n"
                "# for guidelockd on the dsk backend: what it derives itself on the sim backend.\n"
                "[lock]\n";
-  for (const char* key : {"pdh_gain", "trans_max", "actuator_gain", "cavity_pole", "actuator_pole",
-                          "gamma", "velocity_scale", "crossing_lag", "crossing_lag_slope"}) {
+  for (const char* key :
+       {"pdh_gain_V_per_m", "trans_max_V", "actuator_gain_m_s2_per_V", "cavity_pole_hz",
+        "actuator_pole_hz", "gamma", "velocity_scale", "crossing_lag_s", "crossing_lag_slope_s"}) {
     const auto* p = gl::find_param(gl::lock::controller_params(), key);
     std::cout << fmt::format("{} = {:.9g}\n", key, gl::get_param(c.lock, *p));
   }
@@ -211,6 +212,10 @@ int main(int argc, char** argv) {
       gl::ConfigErrors errors = gl::setup::load_config_file(config_path, c);
       if (errors.empty()) errors = gl::prefixed(gl::sim::validate(c.sim), "sim.");
       if (!errors.empty()) throw gl::ConfigException(std::move(errors));
+      for (const auto& w : c.warnings) {
+        std::cerr << fmt::format("guidelock-bridge-emu: warning: {}: {}: {}\n", config_path, w.key,
+                                 w.message);
+      }
       sim = c.sim;
     }
     if (print_config) {

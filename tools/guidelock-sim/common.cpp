@@ -17,6 +17,13 @@ std::string config_file_error(const std::string& path, const gl::ConfigErrors& e
   return out;
 }
 
+void print_config_warnings(const std::string& path, const gl::setup::Config& c) {
+  for (const auto& w : c.warnings) {
+    std::fprintf(stderr, "guidelock-sim: warning: %s: %s: %s\n", path.c_str(), w.key.c_str(),
+                 w.message.c_str());
+  }
+}
+
 gl::setup::Config load_config(const std::string& config_path) {
   gl::setup::Config c;
   if (config_path.empty()) return c;
@@ -26,6 +33,7 @@ gl::setup::Config load_config(const std::string& config_path) {
     for (auto& e : gl::lock::validate(c.lock)) errors.push_back({"lock." + e.key, e.message});
   }
   if (!errors.empty()) throw std::runtime_error(config_file_error(config_path, errors));
+  print_config_warnings(config_path, c);
   return c;
 }
 

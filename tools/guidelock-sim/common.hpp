@@ -12,6 +12,9 @@ namespace gl::tools {
 // valid"), for an exception's message.
 std::string config_file_error(const std::string& path, const gl::ConfigErrors& errors);
 
+// Each key `c`'s file gave under its former name, one "guidelock-sim: warning:" line on stderr.
+void print_config_warnings(const std::string& path, const gl::setup::Config& c);
+
 // The configuration file `config_path` as guidelockd reads it (every section, the same checks;
 // empty: the defaults), with the plant's and the control core's own cross-field checks. Throws
 // std::runtime_error listing every configuration error.

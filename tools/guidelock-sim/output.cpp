@@ -82,6 +82,7 @@ studies::StudySetup campaign_setup(const std::string& config_path, const Campaig
   if (!config_path.empty()) {
     const ConfigErrors errors = setup::load_config_file(config_path, c);
     if (!errors.empty()) throw std::runtime_error(config_file_error(config_path, errors));
+    print_config_warnings(config_path, c);
   }
   studies::StudySetup s = studies::make_setup(c, o);
   if (!changes.empty()) s.cavity = changed_plant(s.cavity, changes, "--plant");
