@@ -123,9 +123,8 @@ void load_section(const toml::table& root, std::string_view section, O& o,
                                            "values: {}",
                                            detail::at(v), detail::type_name(v), text->valid)});
         clean = false;
-      } else if (gl::set_text(candidate, *p, str->get())) {
-        errors.push_back({key, fmt::format("\"{}\" is not valid{}; valid values: {}", str->get(),
-                                           detail::at(v), text->valid)});
+      } else if (auto e = gl::set_text(candidate, *p, str->get())) {
+        errors.push_back({key, e->message + detail::at(v)});
         clean = false;
       }
       continue;

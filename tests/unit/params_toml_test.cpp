@@ -93,7 +93,7 @@ TEST(ConfigLoader, TextRowsTakeStringsOfTheirValidValuesAndAreReportedLikeTheOth
   o = load("[demo]\ncolour = \"blue\"\nname = 3\ncount = 5\n", errors);
   ASSERT_EQ(errors.size(), 2U) << gl::join_errors(errors);
   EXPECT_EQ(errors[0].key, "demo.colour");
-  EXPECT_EQ(errors[0].message, "\"blue\" is not valid (at line 2); valid values: red or green");
+  EXPECT_EQ(errors[0].message, "\"blue\" is not valid; valid values: red or green (at line 2)");
   EXPECT_EQ(errors[1].key, "demo.name");
   EXPECT_EQ(
       errors[1].message,
