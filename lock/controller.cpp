@@ -46,7 +46,7 @@ ConfigErrors validate_all(const ControllerOptions& options, const ServoOptions& 
   for (auto& e : validate(servo)) all.push_back({"servo." + e.key, e.message});
   if (servo.output_limit_V > options.output_limit_V) {
     all.push_back({"servo.output_limit_V",
-                   fmt::format("{:g} V exceeds the DAC range lock.output_limit_V = {:g} V",
+                   fmt::format("{:g} V exceeds the DAC range lock.dac_limit_V = {:g} V",
                                servo.output_limit_V, options.output_limit_V)});
   }
   return all;

@@ -78,7 +78,8 @@ const std::array kParams = {
       &O::crossing_lag_slope_s, -5e-3, 5e-3, "crossing_lag_slope"},
     P{"actuator_gain_m_s2_per_V", "m/s^2/V", "length acceleration per DAC volt (signed)",
       &O::actuator_gain_m_s2_per_V, -1.0, 1.0, "actuator_gain"},
-    P{"output_limit_V", "V", "DAC full range", &O::output_limit_V, 0.1, 10.0, "output_limit"},
+    P{"dac_limit_V", "V", "DAC full range the controller commands (servo.output_limit_V at most)",
+      &O::output_limit_V, 0.1, 10.0, "output_limit"},
     P{"a_act_m_s2", "m/s^2", "guided-lock pulse acceleration magnitude", &O::a_act_m_s2, 1e-6, 1e-2,
       "a_act"},
     P{"pulse_accel_m_s2", "m/s^2",
@@ -174,7 +175,7 @@ ConfigErrors validate(const ControllerOptions& o) {
   const double full_range = std::fabs(o.actuator_gain_m_s2_per_V) * o.output_limit_V;
   if (o.a_act_m_s2 > full_range) {
     errors.push_back({"a_act_m_s2", fmt::format("{:g} m/s^2 exceeds the actuator's full range {:g} "
-                                                "m/s^2 (actuator_gain_m_s2_per_V x output_limit_V)",
+                                                "m/s^2 (actuator_gain_m_s2_per_V x dac_limit_V)",
                                                 o.a_act_m_s2, full_range)});
   }
   if (o.pulse_accel_m_s2 != 0.0 &&

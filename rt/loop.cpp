@@ -56,7 +56,7 @@ ConfigErrors check_consistency(const LoopOptions& options, const BackendInfo& in
   if (info.dac_codes_per_volt > 0.0) {
     const double full_scale_V = 32768.0 / info.dac_codes_per_volt;
     if (controller.output_limit_V > full_scale_V * (1.0 + 1e-9)) {
-      errors.push_back({"lock.output_limit_V",
+      errors.push_back({"lock.dac_limit_V",
                         fmt::format("{:g} V is beyond the {} backend's DAC full scale; at most "
                                     "{:g} V",
                                     controller.output_limit_V, info.name, full_scale_V)});

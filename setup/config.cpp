@@ -99,6 +99,7 @@ void load_config(const toml::table& root, Config& c, ConfigErrors& errors) {
                                     params::detail::at(v))});
     }
   }
+  c.warnings.clear();
   auto& w = c.warnings;
   params::load_section(root, "daemon", c.daemon, daemon_params(), errors, w);
   params::load_section(root, "loop", c.loop, rt::loop_params(), errors, w);

@@ -165,7 +165,7 @@ TEST(Dds, RejectsBadCommandsWithTheReasonAndChangesNothing) {
                                          "max_sequence_s=100",
                                          "pendulum_hz=1000",
                                          "pendulum_q=0.1",
-                                         "output_limit_V=100",
+                                         "dac_limit_V=100",
                                          "actuator_gain_m_s2_per_V=5",
                                          "crossing_lag_s=1",
                                          "curve1_c0=5000",
@@ -188,7 +188,7 @@ TEST(Dds, RejectsBadCommandsWithTheReasonAndChangesNothing) {
   // One bad value in a set: nothing is applied, not even the good one.
   r = ctl(d.cavity, {"set", "ratio=0.3", "a_act_m_s2=5"});
   EXPECT_EQ(r.code, 3);
-  EXPECT_NE(r.err.find("a_act"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("a_act_m_s2: "), std::string::npos) << r.err;
 
   r = ctl(d.cavity, {"arm", "--ratio", "1.5"});
   EXPECT_EQ(r.code, 3);

@@ -142,10 +142,12 @@ TEST(GuidelockSimCli, CalibrateVelocityWritesALockSnippetGuidelockdAccepts) {
   // the accuracy the actuator's gain measurement weighs them by.
   for (const char* key : {"curve1_c7 = ", "curve1_t_lo = ", "curve2_t_hi = ", "velocity_error = "})
     EXPECT_NE(text.find(key), std::string::npos) << key << " in\n" << text;
-  // The daemon reads it as a configuration file (the whole check, servo design included).
+  // The daemon reads it as a configuration file (the whole check, servo design included),
+  // every key under its current name.
   const auto check = run(kDaemon, {"--check-config", snippet}, std::chrono::seconds(60));
   EXPECT_EQ(check.code, 0) << check.out << check.err;
-  EXPECT_NE(check.out.find(": ok"), std::string::npos) << check.out;
+  EXPECT_NE(check.out.find(": ok\n"), std::string::npos) << check.out;
+  EXPECT_EQ(check.out.find("warning"), std::string::npos) << check.out;
   fs::remove(snippet);
 }
 

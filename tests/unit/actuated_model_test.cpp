@@ -145,7 +145,7 @@ Full integrate(const Plant& p, const ModelPlanInput& in, double tau2, double tau
 
 TEST(ModelPlan, ReturnsToTheResonanceWithTheRequestedVelocityOverAGridOfPlants) {
   int cases = 0;
-  // Speeds whose sequence (about 4 v0 / a_act) fits the default max_sequence of 0.15 s.
+  // Speeds whose sequence (about 4 v0 / a_act) fits the default max_sequence_s of 0.15 s.
   for (const double v0 : {0.5e-6, 2e-6, 5e-6, 9e-6, 12e-6}) {
     for (const double a0 : {-80e-6, 0.0, 80e-6}) {
       // (D = 0, arriving at rest, is not reachable on every suspension: on a 2 Hz, Q 3 one at

@@ -123,7 +123,7 @@ TEST(Controller, ModelStrategyDeceleratesToTheRequestedRatioOnThePlantItModels) 
       const AttemptRecord r = one_attempt(c, o, Strategy::kModel, Mode::kDecel, d);
       ASSERT_EQ(r.outcome, Outcome::kDecelMeasured) << to_string(r.reason);
       EXPECT_EQ(r.strategy, Strategy::kModel);
-      // Its plan glides in at D/2 (planner.hpp, terminal_margin): the sequence fits max_sequence.
+      // Its plan glides in at D/2 (planner.hpp, terminal_margin): the sequence fits max_sequence_s.
       EXPECT_NEAR(r.vd_m_s / r.v2_m_s, -0.5 * d, 0.005) << "D=" << d << " a=" << a_phys;
       // The own acceleration from the two passages and the return time, in the frame of the
       // departure from the second passage.
@@ -146,7 +146,7 @@ TEST(Controller, ModelStrategyEngagesTheServoOnlyAfterItsLastPulse) {
   }
 }
 
-// A fast passage, whose full margin would not fit max_sequence at a_act: the stronger pulses
+// A fast passage, whose full margin would not fit max_sequence_s at a_act: the stronger pulses
 // after the second passage ([lock] pulse_accel_m_s2, by default the actuator's range) shorten
 // tau2 and tau3, and it still arrives at D/2 within the limit.
 TEST(Controller, ModelStrategyShortensTheSequenceOfAFastPassageWithStrongerPulses) {

@@ -3,9 +3,13 @@
 #include "daemon/app.hpp"
 
 #include <gtest/gtest.h>
+#include <spdlog/sinks/ostream_sink.h>
+#include <spdlog/spdlog.h>
 
 #include <filesystem>
 #include <fstream>
+#include <memory>
+#include <sstream>
 #include <string>
 #include <string_view>
 
@@ -41,6 +45,44 @@ TEST(CheckConfig, ExitsZeroForAValidFileAndTwoListingErrors) {
   EXPECT_EQ(check_config(write_temp("gl_bad.toml", "[loop]\nblock_size = -3\n")), 2);
   EXPECT_EQ(check_config(write_temp("gl_syntax.toml", "[loop\n")), 2);
   EXPECT_EQ(check_config("/nonexistent/guidelock.toml"), 2);
+}
+
+// A key under its former name does not fail the check: the verdict counts it, and the key, its
+// new name and its line are listed after it, with the errors or without.
+TEST(CheckConfig, ListsFormerKeyNamesAsWarningsBesideTheVerdict) {
+  ::testing::internal::CaptureStdout();
+  const int ok = check_config(write_temp("gl_former.toml", "[lock]\na_act = 3e-4\n"));
+  const std::string ok_out = ::testing::internal::GetCapturedStdout();
+  EXPECT_EQ(ok, 0) << ok_out;
+  EXPECT_NE(ok_out.find("gl_former.toml: ok, 1 warning(s)\n"), std::string::npos) << ok_out;
+  EXPECT_NE(ok_out.find("  warning: lock.a_act: renamed lock.a_act_m_s2 (at line 2)"),
+            std::string::npos)
+      << ok_out;
+
+  ::testing::internal::CaptureStdout();
+  const int bad =
+      check_config(write_temp("gl_former_bad.toml", "[lock]\na_act = 3e-4\n[loop]\ncpu = -7\n"));
+  const std::string bad_out = ::testing::internal::GetCapturedStdout();
+  EXPECT_EQ(bad, 2) << bad_out;
+  EXPECT_NE(bad_out.find("gl_former_bad.toml: 1 error(s)\n  loop.cpu: "), std::string::npos)
+      << bad_out;
+  EXPECT_NE(bad_out.find("  warning: lock.a_act: renamed lock.a_act_m_s2"), std::string::npos)
+      << bad_out;
+}
+
+// guidelockd itself logs each one when it starts, and runs with the value.
+TEST(CheckConfig, TheDaemonLogsAFormerKeyNameAndTakesItsValue) {
+  std::ostringstream log;
+  const auto previous = spdlog::default_logger();
+  spdlog::set_default_logger(std::make_shared<spdlog::logger>(
+      "capture", std::make_shared<spdlog::sinks::ostream_sink_st>(log)));
+  CliOptions cli;
+  cli.config_path = write_temp("gl_former_start.toml", "[daemon]\nstatus_rate = 7\n");
+  const Config c = load_daemon_config(cli);
+  spdlog::set_default_logger(previous);
+  EXPECT_DOUBLE_EQ(c.daemon.status_rate_hz, 7.0);
+  EXPECT_NE(log.str().find("daemon.status_rate: renamed daemon.status_rate_hz"), std::string::npos)
+      << log.str();
 }
 
 // An unreadable or malformed file: one error keyed by the file, which the message does not

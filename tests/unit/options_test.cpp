@@ -33,7 +33,7 @@ TEST(ControllerOptions, EveryKeyRejectsValuesOutsideItsRange) {
   }
 }
 
-// Snake case, but a unit keeps its own letters (output_limit_V, as [servo] and [sim] write it):
+// Snake case, but a unit keeps its own letters (trans_max_V, as [servo] and [sim] write theirs):
 // a word of the key is lower case or digits, or one of the units' capitalised symbols.
 TEST(ControllerOptions, KeysAreUniqueSnakeCase) {
   const auto table = controller_params();

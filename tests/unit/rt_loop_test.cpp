@@ -199,7 +199,7 @@ TEST(Loop, RejectsAnOutputLimitBeyondTheDacFullScale) {
     Loop loop(unprivileged(), default_config(), backend);
     FAIL() << "expected the output limit to be refused";
   } catch (const std::invalid_argument& e) {
-    EXPECT_NE(std::string(e.what()).find("lock.output_limit_V: 10 V is beyond the scripted "
+    EXPECT_NE(std::string(e.what()).find("lock.dac_limit_V: 10 V is beyond the scripted "
                                          "backend's DAC full scale; at most 1 V"),
               std::string::npos)
         << e.what();

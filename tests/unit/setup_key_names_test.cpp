@@ -72,6 +72,23 @@ void check_section(std::string_view section, std::span<const gl::Param<O>> table
   }
 }
 
+// `set` takes the keys of [lock] and [servo] without their section, and Parameters names them
+// so: no name, current or former, may be in both.
+template <class A, class B>
+void check_disjoint(std::span<const gl::Param<A>> a, std::span<const gl::Param<B>> b) {
+  std::set<std::string_view> names;
+  for (const auto& p : a) {
+    names.insert(p.key);
+    if (!p.former.empty()) names.insert(p.former);
+  }
+  for (const auto& p : b) {
+    EXPECT_EQ(names.count(p.key), 0u) << p.key << " names a row of both tables";
+    if (!p.former.empty()) {
+      EXPECT_EQ(names.count(p.former), 0u) << p.former << " names a row of both tables";
+    }
+  }
+}
+
 }  // namespace
 
 TEST(KeyNames, EveryKeyWithAPhysicalUnitEndsWithIt) {
@@ -83,18 +100,32 @@ TEST(KeyNames, EveryKeyWithAPhysicalUnitEndsWithIt) {
   check_section("daemon", gl::setup::daemon_params());
 }
 
-// The check itself: a key without its unit, and a unit nobody has decided on, are caught.
-TEST(KeyNames, TheCheckCatchesAMissingSuffixAndAnUndecidedUnit) {
+TEST(KeyNames, NoNameIsAKeyOfBothLockAndServo) {
+  check_disjoint(gl::lock::controller_params(), gl::lock::servo_params());
+}
+
+// The checks themselves: a key without its unit, a unit nobody has decided on, a former name
+// that is a key today, one former name on two keys, and a name in both [lock] and [servo] are
+// each caught.
+TEST(KeyNames, TheChecksCatchEachWayOfBreakingTheRule) {
   struct O {
     double x = 0.0;
   };
   const gl::Param<O> bad[] = {{"hold", "s", "", &O::x, 0.0, 1.0},
-                              {"span_furlongs", "furlong", "", &O::x, 0.0, 1.0}};
-  ::testing::TestPartResultArray results;
-  {
-    ::testing::ScopedFakeTestPartResultReporter reporter(&results);
-    check_section<O>("demo", bad);
-  }
-  const int failures = results.size();
-  EXPECT_EQ(failures, 2);
+                              {"span_furlongs", "furlong", "", &O::x, 0.0, 1.0},
+                              {"gain_V", "V", "", &O::x, 0.0, 1.0, "span_furlongs"},
+                              {"offset_V", "V", "", &O::x, 0.0, 1.0, "bias"},
+                              {"bias_V", "V", "", &O::x, 0.0, 1.0, "bias"}};
+  const gl::Param<O> other[] = {{"gain_V", "V", "", &O::x, 0.0, 1.0},
+                                {"trim_V", "V", "", &O::x, 0.0, 1.0, "bias"}};
+  const auto failures = [](auto check) {
+    ::testing::TestPartResultArray results;
+    {
+      ::testing::ScopedFakeTestPartResultReporter reporter(&results);
+      check();
+    }
+    return results.size();
+  };
+  EXPECT_EQ(failures([&] { check_section<O>("demo", bad); }), 4);
+  EXPECT_EQ(failures([&] { check_disjoint<O, O>(bad, other); }), 2);
 }

@@ -2,6 +2,7 @@
 #include "tools/guidelock-sim/common.hpp"
 
 #include <cstdio>
+#include <set>
 #include <stdexcept>
 
 #include "lock/options.hpp"
@@ -18,6 +19,10 @@ std::string config_file_error(const std::string& path, const gl::ConfigErrors& e
 }
 
 void print_config_warnings(const std::string& path, const gl::setup::Config& c) {
+  // A study may read its file twice (calibrate-velocity: as given, then derived as guidelockd
+  // would): each file's warnings are said once a run.
+  static std::set<std::string> reported;
+  if (!reported.insert(path).second) return;
   for (const auto& w : c.warnings) {
     std::fprintf(stderr, "guidelock-sim: warning: %s: %s: %s\n", path.c_str(), w.key.c_str(),
                  w.message.c_str());

@@ -12,7 +12,8 @@ namespace gl::tools {
 // valid"), for an exception's message.
 std::string config_file_error(const std::string& path, const gl::ConfigErrors& errors);
 
-// Each key `c`'s file gave under its former name, one "guidelock-sim: warning:" line on stderr.
+// Each key `c`'s file gave under its former name, one "guidelock-sim: warning:" line on stderr;
+// once per file and run.
 void print_config_warnings(const std::string& path, const gl::setup::Config& c);
 
 // The configuration file `config_path` as guidelockd reads it (every section, the same checks;

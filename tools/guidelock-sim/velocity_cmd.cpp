@@ -186,8 +186,8 @@ Command add_calibrate_velocity_command(CLI::App& app, const CommonOptions& commo
     const std::string snippet = fmt::format(
         "# Velocity estimator calibration (guidelock-sim calibrate-velocity --v-min {:g} "
         "--v-max {:g} --speeds {} --seed {})\n# rms error {:.2f} %, largest {:.2f} % over the "
-        "fitted range\n[lock]\ngamma = {:.4f}\nvelocity_scale = {:.4f}\ncrossing_lag = "
-        "{:.4g}\ncrossing_lag_slope = {:.4g}\n"
+        "fitted range\n[lock]\ngamma = {:.4f}\nvelocity_scale = {:.4f}\ncrossing_lag_s = "
+        "{:.4g}\ncrossing_lag_slope_s = {:.4g}\n"
         "# The model strategy's velocity curves over {:g}-{:g} um/s: rms error {:.3f} % (first "
         "passages), {:.3f} % (second, a_act = {:g} m/s^2 on); largest {:.3f} %\n{}{}"
         "velocity_error = {:.3g}\n",
