@@ -292,7 +292,7 @@ Cavity::Cavity(const PreparedCavity& p, std::uint64_t seed)
   n.sb = sideband_terms(pr, pi);
 }
 
-[[gnu::always_inline]] inline AdcFrame Cavity::step_body(std::int16_t dac_code) noexcept {
+AdcFrame Cavity::step(std::int16_t dac_code) noexcept {
   // Everything that depends only on the motion (mechanics, free motion, phase, sidebands) was
   // prepared at the end of the previous call, so this sample's work starts at the field
   // recursion: the prepared quantities do not wait for the previous sample's outputs.
@@ -453,9 +453,7 @@ void Cavity::clear_imposed_motion() noexcept {
   prepare_next();
 }
 
-void Cavity::settle_optics() noexcept { settle_body(); }
-
-[[gnu::always_inline]] inline void Cavity::settle_body() noexcept {
+void Cavity::settle_optics() noexcept {
   // E = t1 E_in / (1 - g p).
   const double dr = 1.0 - g_ * p_.real();
   const double di = -g_ * p_.imag();
@@ -469,7 +467,5 @@ void Cavity::settle_optics() noexcept { settle_body(); }
   sig_.trans_V = y_t_;
   sig_.pdh_V = y_p_;
 }
-
-AdcFrame Cavity::step(std::int16_t dac_code) noexcept { return step_body(dac_code); }
 
 }  // namespace gl::sim

@@ -127,8 +127,6 @@ class Cavity {
     SidebandTerms sb{};
   };
 
-  AdcFrame step_body(std::int16_t dac_code) noexcept;
-  void settle_body() noexcept;
   SidebandTerms sideband_terms(double pr, double pi) const noexcept;
   // Optical signals and noise-free detector voltages for the field er + i ei at the sample
   // instant; sets sig_.trans_power_W, sig_.pdh_error_W and refl_power_W_.

@@ -140,7 +140,6 @@ McResult monte_carlo(const McOptions& o) {
     }
   }
   r.n_returned = static_cast<int>(abs_ratio.size());
-  std::sort(abs_ratio.begin(), abs_ratio.end());
   r.median = quantile(abs_ratio, 0.5);
   r.p16 = quantile(abs_ratio, 0.16);
   r.p84 = quantile(abs_ratio, 0.84);

@@ -4,9 +4,7 @@
 // the link thread (release_link) and never waits for it.
 #include "rt/dsk/dsk_backend.hpp"
 
-#include <fcntl.h>
 #include <poll.h>
-#include <termios.h>
 #include <time.h>
 #include <unistd.h>
 
@@ -15,8 +13,6 @@
 #include <cerrno>
 #include <cmath>
 #include <cstring>
-
-#include <fmt/format.h>
 
 #include "rt/clock.hpp"
 #include "rt/dsk/counters.hpp"

@@ -74,7 +74,7 @@ class DskBackend final : public Backend {
   DskBackend& operator=(const DskBackend&) = delete;
 
   // Opens the device and asks the bridge for its HELLO (stream stopped); throws
-  // std::runtime_error naming the device and what failed (open, no HELLO in time, version,
+  // ConfigException naming the device and what failed (open, no HELLO in time, version,
   // channels, block size the bridge cannot do). Then starts the link thread.
   void configure(int block_size) override;
   BackendInfo info() const noexcept override;

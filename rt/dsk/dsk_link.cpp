@@ -243,7 +243,7 @@ void DskBackend::connect_or_throw(bool start_stream) {
       if (!dsk::decode_hello(f.payload, h)) continue;
       const bool streaming = (h.flags & dsk::kHelloStreaming) != 0;
       if (streaming != start_stream) continue;  // a HELLO sent before our CONFIG arrived
-      const dsk::HelloExpectation expected{dev, block_size_, start_stream, cfg,
+      const dsk::HelloExpectation expected{dev, cfg,
                                            hello_.sample_rate_hz != 0 ? &hello_ : nullptr};
       if (auto refusal = dsk::check_hello(h, expected)) throw ConfigException({*refusal});
       if (hello_.sample_rate_hz == 0) hello_ = h;  // the reference for reconnections

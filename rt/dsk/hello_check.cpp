@@ -20,10 +20,11 @@ std::optional<ConfigError> check_hello(const Hello& h, const HelloExpectation& x
                     "V/code; all must be positive",
                     dev, h.sample_rate_hz, h.adc_volts_per_code, h.dac_volts_per_code)};
   }
-  if (h.max_block_size < x.block_size) {
+  const Config& c = x.config;
+  if (h.max_block_size < c.block_size) {
     return ConfigError{"loop.block_size",
                        fmt::format("{} is more than the bridge on {} can do ({} samples)",
-                                   x.block_size, dev, h.max_block_size)};
+                                   c.block_size, dev, h.max_block_size)};
   }
   if (const Hello* f = x.first; f != nullptr) {
     // A reconnection: the bridge must still be the one the loop was configured for.
@@ -41,9 +42,9 @@ std::optional<ConfigError> check_hello(const Hello& h, const HelloExpectation& x
               h.dac_latency_samples)};
     }
   }
-  const Config& c = x.config;
-  if (x.start_stream && (h.block_size != c.block_size || h.dac_lead_samples != c.dac_lead_samples ||
-                         h.dac_timeout_samples != c.dac_timeout_samples)) {
+  if (c.command == kConfigStart &&
+      (h.block_size != c.block_size || h.dac_lead_samples != c.dac_lead_samples ||
+       h.dac_timeout_samples != c.dac_timeout_samples)) {
     return ConfigError{
         "dsk",
         fmt::format(

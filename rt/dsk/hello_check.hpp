@@ -18,9 +18,8 @@ namespace gl::rt::dsk {
 // What a HELLO is checked against.
 struct HelloExpectation {
   std::string_view device;       // for the sentences
-  int block_size = 0;            // the loop's
-  bool start_stream = false;     // the CONFIG asked the bridge to stream
-  Config config{};               // the CONFIG that was sent
+  Config config{};               // the CONFIG that was sent: the loop's block size, and whether
+                                 // it asked the bridge to stream (command kConfigStart)
   const Hello* first = nullptr;  // the first HELLO since start (a reconnection), or none
 };
 

@@ -8,12 +8,6 @@
 namespace gl::rt {
 namespace {
 
-const sim::CavityOptions& checked(const sim::CavityOptions& o) {
-  ConfigErrors errors = sim::validate(o);
-  if (!errors.empty()) throw ConfigException(prefixed(std::move(errors), "sim."));
-  return o;
-}
-
 // Relaxed single-writer increment: a load and a store, no locked instruction.
 void bump(std::atomic<std::uint64_t>& c) noexcept {
   c.store(c.load(std::memory_order_relaxed) + 1, std::memory_order_relaxed);
@@ -22,7 +16,7 @@ void bump(std::atomic<std::uint64_t>& c) noexcept {
 }  // namespace
 
 SimBackend::SimBackend(const sim::CavityOptions& options, std::uint64_t seed)
-    : options_(checked(options)), cavity_(options_, seed) {}
+    : options_(options), cavity_(options_, seed) {}  // the Cavity refuses invalid [sim]
 
 void SimBackend::configure(int block_size) {
   if (block_size < 1 || block_size > 65536) {

@@ -26,8 +26,6 @@ Hello streaming_hello() {
 HelloExpectation asked(const Hello* first = nullptr) {
   HelloExpectation x;
   x.device = "/dev/ttyX";
-  x.block_size = 20;
-  x.start_stream = true;
   x.config = Config{20, 60, 100, kConfigStart};
   x.first = first;
   return x;
@@ -51,7 +49,7 @@ TEST(DskHello, TheBridgeTheHostAskedForIsAccepted) {
   idle.block_size = 0;
   idle.flags = kHelloHolds;
   HelloExpectation x = asked();
-  x.start_stream = false;
+  x.config.command = kConfigStop;
   EXPECT_FALSE(check_hello(idle, x).has_value());
 }
 
