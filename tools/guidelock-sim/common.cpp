@@ -2,7 +2,6 @@
 #include "tools/guidelock-sim/common.hpp"
 
 #include <cstdio>
-#include <set>
 #include <stdexcept>
 
 #include "lock/options.hpp"
@@ -18,27 +17,23 @@ std::string config_file_error(const std::string& path, const gl::ConfigErrors& e
   return out;
 }
 
-void print_config_warnings(const std::string& path, const gl::setup::Config& c) {
-  // A study may read its file twice (calibrate-velocity: as given, then derived as guidelockd
-  // would): each file's warnings are said once a run.
-  static std::set<std::string> reported;
-  if (!reported.insert(path).second) return;
+gl::setup::Config read_config_file(const std::string& config_path) {
+  gl::setup::Config c;
+  if (config_path.empty()) return c;
+  const gl::ConfigErrors errors = gl::setup::load_config_file(config_path, c);
+  if (!errors.empty()) throw std::runtime_error(config_file_error(config_path, errors));
   for (const auto& w : c.warnings) {
-    std::fprintf(stderr, "guidelock-sim: warning: %s: %s: %s\n", path.c_str(), w.key.c_str(),
+    std::fprintf(stderr, "guidelock-sim: warning: %s: %s: %s\n", config_path.c_str(), w.key.c_str(),
                  w.message.c_str());
   }
+  return c;
 }
 
 gl::setup::Config load_config(const std::string& config_path) {
-  gl::setup::Config c;
-  if (config_path.empty()) return c;
-  gl::ConfigErrors errors = gl::setup::load_config_file(config_path, c);
-  if (errors.empty()) {
-    for (auto& e : gl::sim::validate(c.sim)) errors.push_back({"sim." + e.key, e.message});
-    for (auto& e : gl::lock::validate(c.lock)) errors.push_back({"lock." + e.key, e.message});
-  }
+  gl::setup::Config c = read_config_file(config_path);
+  gl::ConfigErrors errors = gl::prefixed(gl::sim::validate(c.sim), "sim.");
+  for (auto& e : gl::prefixed(gl::lock::validate(c.lock), "lock.")) errors.push_back(e);
   if (!errors.empty()) throw std::runtime_error(config_file_error(config_path, errors));
-  print_config_warnings(config_path, c);
   return c;
 }
 

@@ -12,13 +12,12 @@ namespace gl::tools {
 // valid"), for an exception's message.
 std::string config_file_error(const std::string& path, const gl::ConfigErrors& errors);
 
-// Each key `c`'s file gave under its former name, one "guidelock-sim: warning:" line on stderr;
-// once per file and run.
-void print_config_warnings(const std::string& path, const gl::setup::Config& c);
-
 // The configuration file `config_path` as guidelockd reads it (every section, the same checks;
-// empty: the defaults), with the plant's and the control core's own cross-field checks. Throws
-// std::runtime_error listing every configuration error.
+// empty: the defaults). Throws std::runtime_error listing every configuration error; each key
+// the file gives under its former name is one "guidelock-sim: warning:" line on stderr.
+gl::setup::Config read_config_file(const std::string& config_path);
+
+// The same, with the plant's and the control core's own cross-field checks.
 gl::setup::Config load_config(const std::string& config_path);
 
 // Runs gnuplot on `script` (data inline). Throws std::runtime_error if gnuplot fails.

@@ -72,21 +72,19 @@ void add_campaign_options(CLI::App* sub, CampaignArgs& args) {
   sub->add_flag("--no-progress", args.no_progress, "no progress bar on stderr");
 }
 
-studies::StudySetup campaign_setup(const std::string& config_path, const CampaignArgs& args) {
+studies::StudySetup campaign_setup(const setup::Config& config, const CampaignArgs& args) {
   studies::SetupOptions o;
   o.calibration = parse_calibration(args.calibration);
   std::vector<PlantChange> changes;
   for (const auto& t : args.plant) changes.push_back(parse_plant_change(t));
   // The whole guidelockd configuration: the study runs what the daemon would run with it.
-  setup::Config c;
-  if (!config_path.empty()) {
-    const ConfigErrors errors = setup::load_config_file(config_path, c);
-    if (!errors.empty()) throw std::runtime_error(config_file_error(config_path, errors));
-    print_config_warnings(config_path, c);
-  }
-  studies::StudySetup s = studies::make_setup(c, o);
+  studies::StudySetup s = studies::make_setup(config, o);
   if (!changes.empty()) s.cavity = changed_plant(s.cavity, changes, "--plant");
   return s;
+}
+
+studies::StudySetup campaign_setup(const std::string& config_path, const CampaignArgs& args) {
+  return campaign_setup(read_config_file(config_path), args);
 }
 
 PlantChange parse_plant_change(const std::string& text) {

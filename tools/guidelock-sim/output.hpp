@@ -58,9 +58,11 @@ void add_snapshot_options(CLI::App* sub, studies::StudySnapshots& out);
 // --seed, --json, --plot, --threads, --calibration, --no-progress on `sub`.
 void add_campaign_options(CLI::App* sub, CampaignArgs& args);
 
-// The setup for `args` from the guidelockd configuration file `config_path` (all sections;
-// empty: defaults), see studies::make_setup; with args.plant, the plant changed after the
-// controller was configured for it.
+// The setup for `args` from a guidelockd configuration (all sections), see
+// studies::make_setup; with args.plant, the plant changed after the controller was configured
+// for it. The second form reads the file `config_path` first (read_config_file; empty: the
+// defaults).
+studies::StudySetup campaign_setup(const setup::Config& config, const CampaignArgs& args);
 studies::StudySetup campaign_setup(const std::string& config_path, const CampaignArgs& args);
 
 // NaN and infinity are not JSON: null instead.

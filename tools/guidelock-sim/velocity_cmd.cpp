@@ -165,7 +165,7 @@ Command add_calibrate_velocity_command(CLI::App& app, const CommonOptions& commo
     // the controller applies there: through the actuator and the loop's latency as guidelockd
     // derives them for this configuration.
     const lock::ControllerOptions derived =
-        campaign_setup(common.config_path, CampaignArgs{}).controller.options;
+        campaign_setup(config, CampaignArgs{}).controller.options;
     const auto curve1 = setup::calibrate_velocity_curve(
         cavity, derived, setup::kCurveMin_m_s, setup::kCurveMax_m_s, setup::kCurveSpeeds, a->seed,
         setup::first_passage_force(derived));
