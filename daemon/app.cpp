@@ -20,7 +20,6 @@
 #include "daemon/snapshots.hpp"
 #include "daemon/supervisor.hpp"
 #include "idl/dds.hpp"
-#include "params/toml_loader.hpp"
 #include "rt/factory.hpp"
 #include "rt/sim/sim_backend.hpp"
 #include "rt/thread_setup.hpp"
@@ -311,8 +310,6 @@ int run_daemon(const CliOptions& cli) {
   bo.telemetry_batch = c.daemon.telemetry_batch;
   bo.rt_tid = r.thread->tid();
   bo.security = c.dds_security;
-  bo.max_clients = c.daemon.max_clients;
-  bo.duplicate_window = c.daemon.duplicate_window;
   bo.ack_history = c.daemon.ack_history;
   bo.ack_replay = c.daemon.ack_replay;
   bo.command_queue = c.daemon.command_queue;

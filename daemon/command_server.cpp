@@ -35,47 +35,16 @@ std::string unknown_parameter(std::string_view key) {
                      params::did_you_mean(key, names), names.size());
 }
 
-// Whether setup::derive_from_backend() fitted `key` (not given in [lock]) on the simulated cavity
-// at start: the estimator's gamma and scale (neither given), its crossing lag (neither of those
-// given either), a velocity curve (none of its keys given), and velocity_error with them.
-bool calibrated_key(std::string_view key, const setup::Config& c) {
-  if (key == "gamma" || key == "velocity_scale") return c.velocity_calibrated;
-  if (key == "crossing_lag_s" || key == "crossing_lag_slope_s") {
-    return c.velocity_calibrated && !c.lock_key_given("crossing_lag_s") &&
-           !c.lock_key_given("crossing_lag_slope_s");
-  }
-  for (const std::string_view prefix : {"curve1_", "curve2_"}) {
-    if (!key.starts_with(prefix)) continue;
-    for (const auto& p : lock::controller_params()) {
-      if (p.key.starts_with(prefix) && c.lock_key_given(p.key)) return false;
-    }
-    return true;
-  }
-  return key == "velocity_error";
-}
-
-// The keys setup::derive_from_backend() takes from the backend when [lock] does not give them: the
-// rate and latency from any backend, the optics and mechanics from the simulated cavity.
-bool derived_key(std::string_view key, bool sim) {
-  if (key == "sample_rate_hz" || key == "output_latency_samples") return true;
-  return sim && (key == "pdh_gain_V_per_m" || key == "trans_max_V" ||
-                 key == "actuator_gain_m_s2_per_V" || key == "cavity_pole_hz" ||
-                 key == "actuator_pole_hz" || key == "pendulum_hz" || key == "pendulum_q");
-}
-
 // Where each value of the running configuration comes from (Parameter.source).
 std::map<std::string, std::string, std::less<>> parameter_sources(const setup::Config& config,
                                                                   const lock::ControllerConfig& c) {
   std::map<std::string, std::string, std::less<>> out;
-  const bool sim = config.daemon.backend == "sim";
   for (const auto& p : lock::controller_params()) {
     std::string source = "default";
     if (config.lock_key_given(p.key)) {
       source = "file";
-    } else if (derived_key(p.key, sim)) {
-      source = "derived";
-    } else if (sim && calibrated_key(p.key, config)) {
-      source = "calibrated";
+    } else if (const auto d = config.lock_sources.find(p.key); d != config.lock_sources.end()) {
+      source = d->second;  // what setup::derive_from_backend() filled in
     }
     out.emplace(std::string(p.key), source);
   }
@@ -171,32 +140,32 @@ ConfigErrors apply_settings(const std::vector<std::pair<std::string, double>>& s
     const std::string_view bare = strip_prefix(strip_prefix(name, "lock."), "servo.");
     const bool want_servo = name.rfind("servo.", 0) == 0;
     const bool want_lock = name.rfind("lock.", 0) == 0;
-    const auto* lp = want_servo ? nullptr : find_param(lock::controller_params(), bare);
-    const auto* sp = want_lock ? nullptr : find_param(lock::servo_params(), bare);
-    const void* row = lp != nullptr ? static_cast<const void*>(lp) : static_cast<const void*>(sp);
-    if (row != nullptr) {
-      const auto twice =
-          std::find_if(seen.begin(), seen.end(), [row](const auto& r) { return r.first == row; });
-      if (twice != seen.end()) {
-        errors.push_back({name, fmt::format("given twice in one set (also as '{}'); give each "
-                                            "parameter once",
-                                            twice->second)});
-        continue;
-      }
-      seen.emplace_back(row, name);
+    const auto* lp = want_servo ? nullptr : find_row(lock::controller_params(), bare);
+    const auto* sp = want_lock ? nullptr : find_row(lock::servo_params(), bare);
+    const std::string_view key = lp != nullptr ? lp->key : sp != nullptr ? sp->key : bare;
+    if (lp == nullptr && sp == nullptr) {
+      errors.push_back({name, unknown_parameter(name)});
+      continue;
     }
-    if (lp != nullptr) {
-      if (auto e = set_param(l, *lp, value)) errors.push_back(*e);
-    } else if (sp != nullptr) {
-      if (auto e = set_param(s, *sp, value)) errors.push_back(*e);
-    } else if (const auto* renamed =
-                   want_servo ? nullptr : find_former(lock::controller_params(), bare)) {
+    if (key != bare) {
       // A script from before the keys took their units: told the name to use, and nothing of
       // the set is applied (a file with the former name still loads, with a warning).
-      errors.push_back(
-          {name, fmt::format("renamed lock.{}: keys with a unit end with it now", renamed->key)});
-    } else {
-      errors.push_back({name, unknown_parameter(name)});
+      errors.push_back({name, fmt::format("renamed {}.{}: keys with a unit end with it now",
+                                          lp != nullptr ? "lock" : "servo", key)});
+      continue;
+    }
+    const void* row = lp != nullptr ? static_cast<const void*>(lp) : static_cast<const void*>(sp);
+    const auto twice =
+        std::find_if(seen.begin(), seen.end(), [row](const auto& r) { return r.first == row; });
+    if (twice != seen.end()) {
+      errors.push_back({name, fmt::format("given twice in one set (also as '{}'); give each "
+                                          "parameter once",
+                                          twice->second)});
+      continue;
+    }
+    seen.emplace_back(row, name);
+    if (auto e = lp != nullptr ? set_param(l, *lp, value) : set_param(s, *sp, value)) {
+      errors.push_back(*e);
     }
   }
   if (!errors.empty()) return errors;
@@ -208,15 +177,14 @@ ConfigErrors apply_settings(const std::vector<std::pair<std::string, double>>& s
   return errors;
 }
 
-CommandServer::CommandServer(Options options, const setup::Config& config,
-                             const lock::ControllerConfig& running, const rt::BackendInfo& backend,
-                             Io io)
-    : options_(std::move(options)),
+CommandServer::CommandServer(const setup::Config& config, const lock::ControllerConfig& running,
+                             const rt::BackendInfo& backend, Io io)
+    : cavity_(config.daemon.cavity),
       loop_options_(config.loop),
       backend_(backend),
       io_(std::move(io)),
-      clients_(static_cast<std::size_t>(options_.max_clients),
-               static_cast<std::size_t>(options_.duplicate_window)) {
+      clients_(static_cast<std::size_t>(config.daemon.max_clients),
+               static_cast<std::size_t>(config.daemon.duplicate_window)) {
   in_force_.lock = running.options;
   in_force_.servo = running.servo.options;
   in_force_.revision = running.revision;
@@ -304,11 +272,11 @@ void CommandServer::handle(const gl_msg_Command& c, const dds::WireFinding& wire
   if (wire_check.check == dds::WireCheck::kMalformed) {
     return unanswerable("its serialized form does not walk as a Command (idl/wire.cpp)");
   }
-  if (cavity != options_.cavity) {
+  if (cavity != cavity_) {
     // Not this daemon's: the partition keeps other cavities' commands away, so this one was
     // misaddressed (or forged). Said in the log, at most once a second.
     return unanswerable(
-        fmt::format("it names another cavity than {} (sent in its partition)", options_.cavity));
+        fmt::format("it names another cavity than {} (sent in its partition)", cavity_));
   }
   if (client_id.empty() || client_id.size() > dds::kMaxClientId) {
     return unanswerable(fmt::format("a client id is 1 to {} characters (it has {})",
@@ -490,8 +458,8 @@ void CommandServer::handle_result(const rt::CommandResult& r) {
   const auto it = pending_.find(r.id);
   if (it == pending_.end()) {  // not from DDS (e.g. --arm at start): log it as the supervisor would
     spdlog::log(r.status == lock::CommandStatus::kOk ? spdlog::level::info : spdlog::level::warn,
-                "[{}] command {} (id {}): {}, state {}", options_.cavity, rt::to_string(r.kind),
-                r.id, lock::to_string(r.status), lock::to_string(r.state));
+                "[{}] command {} (id {}): {}, state {}", cavity_, rt::to_string(r.kind), r.id,
+                lock::to_string(r.status), lock::to_string(r.state));
     return;
   }
   const Pending p = std::move(it->second);

@@ -101,16 +101,11 @@ class CommandServer {
         fetch;
   };
 
-  struct Options {
-    std::string cavity = "arm1";
-    int max_clients = 64;        // clients remembered ([daemon] max_clients)
-    int duplicate_window = 256;  // commands remembered per client ([daemon] duplicate_window)
-  };
-
-  // `config` and `running` are the configuration the loop was built with (the parameter set in
-  // force, its revision and the values' sources); `backend` is the loop's backend, against which
-  // a set is checked.
-  CommandServer(Options options, const setup::Config& config, const lock::ControllerConfig& running,
+  // `config` and `running` are the configuration the loop was built with (the cavity, the bounds
+  // on what clients make it remember: [daemon] max_clients and duplicate_window; the parameter
+  // set in force, its revision and the values' sources); `backend` is the loop's backend,
+  // against which a set is checked.
+  CommandServer(const setup::Config& config, const lock::ControllerConfig& running,
                 const rt::BackendInfo& backend, Io io);
 
   void attach_snapshots(Snapshots snapshots) { snapshots_ = std::move(snapshots); }
@@ -162,7 +157,7 @@ class CommandServer {
   bool settle_pending_sets(std::chrono::microseconds timeout);
   void answer_finished();
 
-  Options options_;
+  const std::string cavity_;
   rt::LoopOptions loop_options_;
   rt::BackendInfo backend_;
   Io io_;
@@ -177,7 +172,7 @@ class CommandServer {
   std::map<std::uint32_t, Pending> pending_;              // by rt::Command id
   std::map<std::uint64_t, Requester> snapshot_requests_;  // by tag (a command id)
   // Recent (client, correlation) pairs and the last ack sent, to answer duplicates; bounded
-  // (options_.max_clients, duplicate_window).
+  // ([daemon] max_clients, duplicate_window).
   ClientTable<gl_msg_AckStatus> clients_;
   std::mutex later_mutex_;
   std::vector<Later> later_;  // bounded by the requests and fetches admitted

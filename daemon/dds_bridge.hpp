@@ -35,9 +35,8 @@ namespace gl::daemon {
 // rest of the DDS side's.
 struct DdsBridgeOptions : PublisherOptions {
   dds::SecurityOptions security;  // DDS Security (off by default)
-  // Bounds on what clients create ([daemon] keys of the same names, setup/options.hpp).
-  int max_clients = 64;
-  int duplicate_window = 256;
+  // Bounds on what clients create ([daemon] keys of the same names, setup/options.hpp; the
+  // command server takes max_clients and duplicate_window from the configuration itself).
   int ack_history = 1024;
   int ack_replay = 64;
   int command_queue = 256;

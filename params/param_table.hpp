@@ -219,12 +219,15 @@ const Param<Options>* find_param(std::span<const Param<Options>> table, std::str
   return nullptr;
 }
 
-// The row that `key` is the former name of, or nullptr.
+// The row that `name` names, as its key or as its former name (then row->key != name), or
+// nullptr: the one lookup of a name a person wrote, for the loader, the set command and the
+// derivation.
 template <class Options>
-const Param<Options>* find_former(std::span<const Param<Options>> table, std::string_view key) {
-  if (key.empty()) return nullptr;
+const Param<Options>* find_row(std::span<const Param<Options>> table, std::string_view name) {
+  if (const Param<Options>* p = find_param(table, name)) return p;
+  if (name.empty()) return nullptr;
   for (const auto& p : table) {
-    if (p.former == key) return &p;
+    if (p.former == name) return &p;
   }
   return nullptr;
 }

@@ -90,22 +90,20 @@ void load_section(const toml::table& root, std::string_view section, O& o,
   for (const auto& [name, node_ptr] : entries) {
     const toml::node& v = *node_ptr;
     const std::string key = prefix + std::string(name);
-    const gl::Param<O>* p = gl::find_param(table, name);
-    if (p == nullptr) {
-      if ((p = gl::find_former(table, name)) != nullptr) {
-        if (tbl->contains(p->key)) {
-          errors.push_back(
-              {key, fmt::format("is the former name of {}{}, which [{}] also sets; "
-                                "keep only {}",
-                                prefix + std::string(p->key), detail::at(v), section, p->key)});
-          clean = false;
-          continue;
-        }
-        warnings.push_back({key, fmt::format("renamed {0}{1}: keys with a unit end with it now; "
-                                             "read as {0}, but rename it, as a later release "
-                                             "will refuse the old name",
-                                             prefix + std::string(p->key), detail::at(v))});
+    const gl::Param<O>* p = gl::find_row(table, name);
+    if (p != nullptr && p->key != name) {  // a former name
+      if (tbl->contains(p->key)) {
+        errors.push_back(
+            {key, fmt::format("is the former name of {}{}, which [{}] also sets; "
+                              "keep only {}",
+                              prefix + std::string(p->key), detail::at(v), section, p->key)});
+        clean = false;
+        continue;
       }
+      warnings.push_back({key, fmt::format("renamed {0}{1}: keys with a unit end with it now; "
+                                           "read as {0}, but rename it, as a later release "
+                                           "will refuse the old name",
+                                           prefix + std::string(p->key), detail::at(v))});
     }
     if (p == nullptr) {
       std::vector<std::string_view> keys;

@@ -22,19 +22,17 @@ constexpr double kCalibrationMin_m_s = 0.5e-6;
 constexpr double kCalibrationMax_m_s = 10e-6;
 constexpr int kCalibrationSpeeds = 16;
 
-}  // namespace
-
-namespace {
-
 constexpr std::array<std::string_view, 6> kSections = {"daemon", "loop", "lock",
                                                        "servo",  "sim",  "dsk"};
 
-void prefix_errors(ConfigErrors from, std::string_view prefix, ConfigErrors& to) {
-  for (auto& e : from) to.push_back({fmt::format("{}{}", prefix, e.key), std::move(e.message)});
-}
-
-}  // namespace
-
+// The [dds] section of the configuration file (`node`; `file` is its path, against whose
+// directory relative paths are resolved):
+//   security = false | true       DDS Security (authentication, access control, encryption)
+//   secure_dir = "DIR"            a guidelock-pki role directory: sets the six files below
+//   identity_ca, certificate, private_key, permissions_ca, governance, permissions = "PATH"
+//                                 each file individually (overrides secure_dir's)
+// Problems are appended to `errors` keyed "dds.KEY". The files themselves are checked by
+// check_dds_security() (or dds::verify_security_files).
 void load_dds_section(const toml::node& node, const std::string& file, dds::SecurityOptions& out,
                       ConfigErrors& errors) {
   const toml::table* t = node.as_table();
@@ -90,6 +88,8 @@ void load_dds_section(const toml::node& node, const std::string& file, dds::Secu
   if (errors.size() == before) out = o;
 }
 
+}  // namespace
+
 void load_config(const toml::table& root, Config& c, ConfigErrors& errors) {
   for (auto&& [k, v] : root) {
     if (std::find(kSections.begin(), kSections.end(), k.str()) == kSections.end()) {
@@ -110,8 +110,8 @@ void load_config(const toml::table& root, Config& c, ConfigErrors& errors) {
   c.lock_keys_given.clear();
   if (const toml::table* t = root.get_as<toml::table>("lock")) {
     for (auto&& [k, v] : *t) {
-      const auto* former = find_former(lock::controller_params(), k.str());
-      c.lock_keys_given.emplace_back(former != nullptr ? former->key : k.str());
+      const auto* row = find_row(lock::controller_params(), k.str());
+      c.lock_keys_given.emplace_back(row != nullptr ? row->key : k.str());
     }
   }
 }
@@ -136,39 +136,43 @@ ConfigErrors load_config_file(const std::string& path, Config& c) {
 }
 
 void derive_from_backend(Config& c, const rt::Backend& backend) {
+  // Each value filled in is recorded with how it was found (Config::lock_sources).
+  const auto fill = [&c](std::string_view key, const char* how, auto& field, auto value) {
+    if (c.lock_key_given(key)) return;
+    field = value;
+    c.lock_sources[std::string(key)] = how;
+  };
   const rt::BackendInfo info = backend.info();
-  if (!c.lock_key_given("sample_rate_hz")) c.lock.sample_rate_hz = info.sample_rate_hz;
-  if (!c.lock_key_given("output_latency_samples")) {
-    c.lock.output_latency_samples = rt::required_output_latency(c.loop, info);
-  }
+  fill("sample_rate_hz", "derived", c.lock.sample_rate_hz, info.sample_rate_hz);
+  fill("output_latency_samples", "derived", c.lock.output_latency_samples,
+       rt::required_output_latency(c.loop, info));
   // The simulated cavity knows its own calibration exactly; on hardware it is measured and
   // written into [lock].
   if (const sim::Cavity* cavity = backend.simulated_cavity()) {
-    if (!c.lock_key_given("pdh_gain_V_per_m"))
-      c.lock.pdh_gain_V_per_m = cavity->analytic_pdh_gain_V_per_m();
-    if (!c.lock_key_given("trans_max_V")) c.lock.trans_max_V = cavity->analytic_trans_max_V();
-    if (!c.lock_key_given("actuator_gain_m_s2_per_V")) {
-      c.lock.actuator_gain_m_s2_per_V = c.sim.actuator_N_per_V / c.sim.mirror_mass_kg;
-    }
+    fill("pdh_gain_V_per_m", "derived", c.lock.pdh_gain_V_per_m,
+         cavity->analytic_pdh_gain_V_per_m());
+    fill("trans_max_V", "derived", c.lock.trans_max_V, cavity->analytic_trans_max_V());
+    fill("actuator_gain_m_s2_per_V", "derived", c.lock.actuator_gain_m_s2_per_V,
+         c.sim.actuator_N_per_V / c.sim.mirror_mass_kg);
     // The servo's plant model: the cavity pole from the amplitude storage time, the coil driver.
-    if (!c.lock_key_given("cavity_pole_hz")) {
-      c.lock.cavity_pole_hz = 1.0 / (2.0 * std::numbers::pi * cavity->storage_time_s());
-    }
-    if (!c.lock_key_given("actuator_pole_hz")) c.lock.actuator_pole_hz = c.sim.coil_driver_pole_hz;
+    fill("cavity_pole_hz", "derived", c.lock.cavity_pole_hz,
+         1.0 / (2.0 * std::numbers::pi * cavity->storage_time_s()));
+    fill("actuator_pole_hz", "derived", c.lock.actuator_pole_hz, c.sim.coil_driver_pole_hz);
     // The suspension, for the model strategy's plan.
-    if (!c.lock_key_given("pendulum_hz")) c.lock.pendulum_hz = c.sim.pendulum_hz;
-    if (!c.lock_key_given("pendulum_q")) c.lock.pendulum_q = c.sim.pendulum_q;
+    fill("pendulum_hz", "derived", c.lock.pendulum_hz, c.sim.pendulum_hz);
+    fill("pendulum_q", "derived", c.lock.pendulum_q, c.sim.pendulum_q);
     // The velocity estimator's gamma and scale, as `guidelock-sim calibrate-velocity` would
     // fit them for this cavity (constant-speed passages, 0.5-10 um/s), unless [lock] sets them.
     if (!c.lock_key_given("gamma") && !c.lock_key_given("velocity_scale")) {
       const setup::VelocityFit fit = setup::calibrate_velocity(
           c.sim, c.lock, kCalibrationMin_m_s, kCalibrationMax_m_s, kCalibrationSpeeds,
           static_cast<std::uint64_t>(c.daemon.seed) + 1);
-      c.lock.gamma = fit.gamma;
-      c.lock.velocity_scale = fit.scale;
+      fill("gamma", "calibrated", c.lock.gamma, fit.gamma);
+      fill("velocity_scale", "calibrated", c.lock.velocity_scale, fit.scale);
       if (!c.lock_key_given("crossing_lag_s") && !c.lock_key_given("crossing_lag_slope_s")) {
-        c.lock.crossing_lag_s = fit.crossing_lag_s;
-        c.lock.crossing_lag_slope_s = fit.crossing_lag_slope_s;
+        fill("crossing_lag_s", "calibrated", c.lock.crossing_lag_s, fit.crossing_lag_s);
+        fill("crossing_lag_slope_s", "calibrated", c.lock.crossing_lag_slope_s,
+             fit.crossing_lag_slope_s);
       }
       c.velocity_calibrated = true;
       c.velocity_calibration_rms = fit.rms_error;
@@ -177,32 +181,38 @@ void derive_from_backend(Config& c, const rt::Backend& backend) {
     // The model strategy's curves, for passages under the force the controller applies at them
     // (setup::first_passage_force, second_passage_force), unless [lock] gives one of their keys.
     const auto fit_curve = [&](const char* prefix, setup::PassageForce force, auto set) {
+      std::vector<std::string> keys;
       for (int k = 0; k < lock::VelocityCurve::kTerms; ++k) {
-        if (c.lock_key_given(fmt::format("{}_c{}", prefix, k))) return;
+        keys.push_back(fmt::format("{}_c{}", prefix, k));
       }
-      for (const char* end : {"_t_lo", "_t_hi"}) {
-        if (c.lock_key_given(std::string(prefix) + end)) return;
+      for (const char* end : {"_t_lo", "_t_hi"}) keys.push_back(std::string(prefix) + end);
+      for (const auto& key : keys) {
+        if (c.lock_key_given(key)) return;
       }
       const setup::VelocityCurveFit f = setup::calibrate_velocity_curve(
           c.sim, c.lock, setup::kCurveMin_m_s, setup::kCurveMax_m_s, setup::kCurveSpeeds,
           static_cast<std::uint64_t>(c.daemon.seed) + 2, force);
       set(c.lock, f.curve);
+      for (const auto& key : keys) c.lock_sources[key] = "calibrated";
       curve_error = std::max(curve_error, f.max_abs_error);
     };
     fit_curve("curve1", setup::first_passage_force(c.lock), lock::set_first_passage_curve);
     fit_curve("curve2", setup::second_passage_force(c.lock), lock::set_second_passage_curve);
     // The error the gain measurement weighs one velocity estimate with: the curves' own.
-    if (curve_error > 0.0 && !c.lock_key_given("velocity_error"))
-      c.lock.velocity_error = std::clamp(curve_error, 1e-4, 0.2);
+    if (curve_error > 0.0) {
+      fill("velocity_error", "calibrated", c.lock.velocity_error,
+           std::clamp(curve_error, 1e-4, 0.2));
+    }
   }
 }
 
 ConfigErrors validate_config(const Config& c, const rt::BackendInfo& info) {
   ConfigErrors errors;
-  prefix_errors(validate(c.daemon), "daemon.", errors);
-  prefix_errors(rt::validate(c.loop), "loop.", errors);
-  prefix_errors(sim::validate(c.sim), "sim.", errors);
-  prefix_errors(rt::validate(c.dsk), "dsk.", errors);
+  for (auto&& [section, found] :
+       {std::pair{"daemon.", validate(c.daemon)}, std::pair{"loop.", rt::validate(c.loop)},
+        std::pair{"sim.", sim::validate(c.sim)}, std::pair{"dsk.", rt::validate(c.dsk)}}) {
+    for (auto& e : prefixed(found, section)) errors.push_back(std::move(e));
+  }
   if (c.daemon.backend != rt::SimBackend::kName) {
     // Only the simulated cavity knows its own calibration; on hardware it is measured.
     for (const char* key : {"pdh_gain_V_per_m", "trans_max_V", "actuator_gain_m_s2_per_V"}) {

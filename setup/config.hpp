@@ -39,17 +39,6 @@ void derive_from_backend(Config& config, const rt::Backend& backend);
 // consistency of the controller with the loop and the backend.
 ConfigErrors validate_config(const Config& config, const rt::BackendInfo& info);
 
-// The [dds] section of the configuration file (`node`; `file` is its path, against whose
-// directory relative paths are resolved):
-//   security = false | true       DDS Security (authentication, access control, encryption)
-//   secure_dir = "DIR"            a guidelock-pki role directory: sets the six files below
-//   identity_ca, certificate, private_key, permissions_ca, governance, permissions = "PATH"
-//                                 each file individually (overrides secure_dir's)
-// Problems are appended to `errors` keyed "dds.KEY". The files themselves are checked by
-// check_dds_security() (or dds::verify_security_files).
-void load_dds_section(const toml::node& node, const std::string& file, dds::SecurityOptions& out,
-                      ConfigErrors& errors);
-
 // The controller configuration to run with; throws std::invalid_argument listing every error.
 lock::ControllerConfig prepare_controller(const Config& config);
 

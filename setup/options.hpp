@@ -3,6 +3,8 @@
 // own section. Here, below daemon/, so that the tools read the daemon's file without it.
 #pragma once
 
+#include <functional>
+#include <map>
 #include <optional>
 #include <span>
 #include <string>
@@ -75,7 +77,7 @@ struct Config {
   lock::ControllerOptions lock;
   lock::ServoOptions servo;
   sim::CavityOptions sim;
-  dds::SecurityOptions dds_security;  // [dds] (load_dds_section in daemon/dds_bridge.hpp)
+  dds::SecurityOptions dds_security;  // [dds] (setup/config.cpp reads it)
   rt::DskOptions dsk;                 // [dsk]: the DSK6713IF serial bridge (backend = "dsk")
   // Keys of [lock] the file set explicitly, by their current names (a former name counts as
   // its row's key): the others that the backend determines (sample_rate_hz,
@@ -88,6 +90,11 @@ struct Config {
   ConfigErrors warnings;
 
   bool lock_key_given(std::string_view key) const;
+
+  // The [lock] keys derive_from_backend() filled in, and how: "derived" (from the backend: its
+  // rate and latency, the simulated cavity's optics and mechanics) or "calibrated" (fitted on
+  // the simulated cavity at start). With lock_keys_given ("file"), the Parameter.source of each.
+  std::map<std::string, std::string, std::less<>> lock_sources;
 
   // Set by derive_from_backend() when it fitted gamma and velocity_scale on the simulated cavity.
   bool velocity_calibrated = false;

@@ -73,13 +73,16 @@ TEST(CheckConfig, ListsFormerKeyNamesAsWarningsBesideTheVerdict) {
 // guidelockd itself logs each one when it starts, and runs with the value.
 TEST(CheckConfig, TheDaemonLogsAFormerKeyNameAndTakesItsValue) {
   std::ostringstream log;
-  const auto previous = spdlog::default_logger();
+  // The log captured for the call, the default logger back whatever happens.
+  struct Capture {
+    std::shared_ptr<spdlog::logger> previous = spdlog::default_logger();
+    ~Capture() { spdlog::set_default_logger(previous); }
+  } capture;
   spdlog::set_default_logger(std::make_shared<spdlog::logger>(
       "capture", std::make_shared<spdlog::sinks::ostream_sink_st>(log)));
   CliOptions cli;
   cli.config_path = write_temp("gl_former_start.toml", "[daemon]\nstatus_rate = 7\n");
   const Config c = load_daemon_config(cli);
-  spdlog::set_default_logger(previous);
   EXPECT_DOUBLE_EQ(c.daemon.status_rate_hz, 7.0);
   EXPECT_NE(log.str().find("daemon.status_rate: renamed daemon.status_rate_hz"), std::string::npos)
       << log.str();

@@ -40,6 +40,17 @@ const Running& running() {
   return r;
 }
 
+// The same configuration with room for 4 clients of 8 commands each, to see the bounds act.
+const setup::Config& small_tables() {
+  static const setup::Config c = [] {
+    setup::Config out = running().config;
+    out.daemon.max_clients = 4;
+    out.daemon.duplicate_window = 8;
+    return out;
+  }();
+  return c;
+}
+
 // A Command with its strings kept alive by the test.
 struct Cmd {
   std::string cavity = "arm1", client = "ctl-1", strategy, mode, snapshot;
@@ -73,7 +84,7 @@ struct Cmd {
 class CommandServerTest : public ::testing::Test {
  protected:
   CommandServerTest()
-      : server_({"arm1", 4, 8}, running().config, running().controller, running().backend,
+      : server_(small_tables(), running().controller, running().backend,
                 {[this] { return status_; },
                  [this](const rt::Command& c) {
                    if (queue_full_) return false;

@@ -210,6 +210,31 @@ TEST(Config, TakesTheSimulatedCavitysCalibrationUnlessGiven) {
   ASSERT_TRUE(check(c).empty());
   EXPECT_DOUBLE_EQ(c.lock.trans_max_V, 5.0);
   EXPECT_GT(c.lock.pdh_gain_V_per_m, 1e10);  // the cavity's analytic H, not the 1e10 default
+  // How each value filled in was found, for Parameters' sources; the file's and the defaults'
+  // are not there.
+  const auto source = [&](std::string_view key) {
+    const auto s = c.lock_sources.find(key);
+    return s == c.lock_sources.end() ? std::string("-") : s->second;
+  };
+  EXPECT_EQ(source("sample_rate_hz"), "derived");
+  EXPECT_EQ(source("pdh_gain_V_per_m"), "derived");
+  EXPECT_EQ(source("pendulum_q"), "derived");
+  EXPECT_EQ(source("gamma"), "calibrated");
+  EXPECT_EQ(source("crossing_lag_slope_s"), "calibrated");
+  EXPECT_EQ(source("curve2_t_hi"), "calibrated");
+  EXPECT_EQ(source("velocity_error"), "calibrated");
+  EXPECT_EQ(source("trans_max_V"), "-");  // the file's
+  EXPECT_EQ(source("ratio"), "-");        // the default
+}
+
+// A curve of which the file gives one key is the file's, whole: none of it is fitted.
+TEST(Config, ACurveTheFileGivesAKeyOfIsNotFitted) {
+  Config c;
+  ASSERT_TRUE(load("[lock]\ncurve1_c0 = 0.5\ncurve1_t_lo = -4\ncurve1_t_hi = 0.4\n", c).empty());
+  ASSERT_TRUE(check(c).empty());
+  EXPECT_EQ(c.lock.curve1_c1, 0.0);
+  EXPECT_EQ(c.lock_sources.count("curve1_c1"), 0u);
+  EXPECT_EQ(c.lock_sources.at("curve2_c1"), "calibrated");
 }
 
 // A file written before the keys took their units still configures the same daemon: each
@@ -251,7 +276,8 @@ TEST(Config, AServoDesignThatFailsIsReportedUnderTheKeyThatDecidesIt) {
   EXPECT_EQ(errors[0].message.rfind("40 deg at ugf_hz = 2000 Hz needs ", 0), 0U) << all(errors);
 }
 
-// The steps after the file throw the same structured errors: the loop, the cavity, a backend.
+// The steps after the file throw the same structured errors: the cavity and a backend here, the
+// loop in rt_loop_test.cpp (RtLoop's refusal of a DAC limit beyond the backend's full scale).
 TEST(Config, EverySetupStepThrowsItsErrorsKeyedAsTheFileKeysThem) {
   sim::CavityOptions bad_sim;
   bad_sim.finesse = 0.5;
