@@ -56,7 +56,7 @@ function(gl_add_test)
 endfunction()
 
 # Libraries, one per folder; each declares its own tests next to it. A subset can be built
-# with -DGUIDELOCK_COMPONENTS="lock;sim" (dependencies first).
+# with -DGUIDELOCK_COMPONENTS="params;lock;sim" (dependencies first).
 set(GL_ALL_COMPONENTS "params;lock;sim;config;idl;rt;snapshot;setup;studies;daemon;clients;tools;bench")
 set(GUIDELOCK_COMPONENTS "${GL_ALL_COMPONENTS}" CACHE STRING "Folders to build")
 # A build directory configured before params/, setup/ and studies/ existed cached the old list.
