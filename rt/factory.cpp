@@ -18,7 +18,9 @@ constexpr std::array<std::string_view, 2> kNames = {SimBackend::kName, DskBacken
 std::span<const std::string_view> backend_names() noexcept { return kNames; }
 
 std::unique_ptr<Backend> make_backend(std::string_view name, const BackendOptions& options) {
-  if (name == SimBackend::kName) return std::make_unique<SimBackend>(options.sim, options.seed);
+  if (name == SimBackend::kName) {
+    return std::make_unique<SimBackend>(sim::Plant{options.sim, options.sim_drift}, options.seed);
+  }
   if (name == DskBackend::kName) return std::make_unique<DskBackend>(options.dsk);
   throw std::invalid_argument(fmt::format(
       "daemon.backend: unknown backend \"{}\"; valid backends: {}", name, fmt::join(kNames, ", ")));

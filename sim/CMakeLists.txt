@@ -3,6 +3,7 @@ add_library(gl_sim STATIC
   cavity.cpp
   cavity_options.cpp
   optics_constants.cpp
+  plant.cpp
   residual_study.cpp
   rng.cpp
   seismic.cpp

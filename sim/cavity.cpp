@@ -69,6 +69,11 @@ const CavityOptions& checked(const CavityOptions& o) {
 
 }  // namespace
 
+LightLevel light_level_of(const CavityOptions& o) noexcept {
+  return {o.laser_power_W, o.trans_gain_V_per_W, o.pdh_gain_V_per_W, o.trans_offset_V,
+          o.pdh_offset_V};
+}
+
 PreparedCavity::PreparedCavity(const CavityOptions& o)
     : options(checked(o)), constants(optics_constants(options)) {}
 
@@ -123,6 +128,8 @@ Cavity::Cavity(const PreparedCavity& p, std::uint64_t seed)
   const double sign = k_.pdh_slope_V_per_rad >= 0.0 ? 1.0 : -1.0;
   pdh_scale_ = sign * o_.pdh_gain_V_per_W;
   pdh_gain_V_per_m_ = std::fabs(k_.pdh_slope_V_per_rad) * k_phase_;
+  trans_max_V_ = k_.trans_max_V;
+  light_ = light_level_of(o_);
   storage_time_s_ = -k_.round_trip_s / std::log(g_);
 
   alpha_t_ = 1.0 - std::exp(-kTwoPi * o_.trans_bandwidth_hz * dt_);
@@ -136,6 +143,7 @@ Cavity::Cavity(const PreparedCavity& p, std::uint64_t seed)
   half_inv_p_e_ = sigma_p_e_ > 0.0 ? 0.5 / sigma_p_e_ : 0.0;
   // Shot noise: one-sided PSD 2 h nu P [W^2/Hz], i.e. h nu P fs per sample, times gain^2.
   const double h_nu = kPlanck_J_s * kSpeedOfLight_m_s / o_.wavelength_m;
+  shot_unit_ = o_.shot_noise ? h_nu * o_.sample_rate_hz : 0.0;
   shot_t_ = o_.shot_noise ? o_.trans_gain_V_per_W * o_.trans_gain_V_per_W * h_nu * o_.sample_rate_hz
                           : 0.0;
   shot_p_ =
@@ -220,8 +228,8 @@ Cavity::Cavity(const PreparedCavity& p, std::uint64_t seed)
   sig_.trans_power_W = pt;
   sig_.pdh_error_W = eps;
   refl_power_W_ = (cr * cr + ci * ci) + sb.refl_W;
-  trans_V = o_.trans_gain_V_per_W * pt;
-  pdh_V = pdh_scale_ * eps;
+  trans_V = light_.trans_gain_V_per_W * pt + light_.trans_offset_V;
+  pdh_V = pdh_scale_ * eps + light_.pdh_offset_V;
 }
 
 [[gnu::always_inline]] inline void Cavity::advance_mechanics(std::int16_t dac_code) noexcept {
@@ -423,7 +431,26 @@ void Cavity::set_input_fields(bool on) noexcept {
 }
 
 void Cavity::set_input_enabled(bool on) noexcept {
+  input_on_ = on;
   set_input_fields(on);
+  prepare_next();
+}
+
+void Cavity::set_light_level(const LightLevel& l) noexcept {
+  light_ = l;
+  // Every power scales with the laser's; the detectors' outputs with their gains.
+  const double power = std::fmax(l.laser_power_W, 0.0);
+  ein_on_ = std::sqrt(k_.carrier_power_W / o_.laser_power_W * power);
+  es_on_ = std::sqrt(k_.sideband_power_W / o_.laser_power_W * power);
+  set_input_fields(input_on_);
+  const double slope = k_.pdh_slope_per_W_gain * power * l.pdh_gain_V_per_W;
+  pdh_scale_ = (k_.pdh_slope_V_per_rad >= 0.0 ? 1.0 : -1.0) * l.pdh_gain_V_per_W;
+  pdh_gain_V_per_m_ = std::fabs(slope) * k_phase_;
+  trans_max_V_ = k_.trans_max_per_W_gain * power * l.trans_gain_V_per_W;
+  shot_t_ = shot_unit_ * l.trans_gain_V_per_W * l.trans_gain_V_per_W;
+  shot_p_ = shot_unit_ * l.pdh_gain_V_per_W * l.pdh_gain_V_per_W;
+  noisy_ = sigma_t_e2_ > 0.0 || sigma_p_e2_ > 0.0 || shot_t_ > 0.0 || shot_p_ > 0.0;
+  // The sideband terms of the next sample were prepared with the old input fields.
   prepare_next();
 }
 

@@ -57,6 +57,19 @@ struct OpticalSignals {
   double pdh_V = 0.0;          // PDH output after the demodulator low-pass [V]
 };
 
+// The light level and the detectors' gains and offsets: what drifts in a lab while the cavity
+// runs (laser power, input alignment and mode matching, a photodiode's gain). Cavity::
+// set_light_level() changes them between samples; the field then follows with the cavity's
+// storage time, as it does on a real cavity.
+struct LightLevel {
+  double laser_power_W = 0.0;       // power incident on the cavity [W]
+  double trans_gain_V_per_W = 0.0;  // transmission photodetector gain [V/W]
+  double pdh_gain_V_per_W = 0.0;    // PDH detector and mixer gain [V/W]
+  double trans_offset_V = 0.0;      // transmission detector's dark offset [V]
+  double pdh_offset_V = 0.0;        // PDH signal's offset [V]
+};
+LightLevel light_level_of(const CavityOptions& o) noexcept;
+
 // Validated options with their optics constants, computed once: building many cavities of one
 // configuration (a calibration sweep, one per passage) then skips the validation and the
 // constants (a scan of the PDH response) each time. Throws as Cavity's constructor does.
@@ -83,10 +96,18 @@ class Cavity {
 
   double adc_volts_per_code() const noexcept { return adc_V_per_code_; }
   double dac_codes_per_volt() const noexcept { return 1.0 / dac_V_per_code_; }
-  // Static PDH slope at resonance as the ADC sees it [V/m], > 0 by construction.
-  double analytic_pdh_gain_V_per_m() const { return pdh_gain_V_per_m_; }
-  // Transmission signal with the cavity held on resonance, at the ADC [V].
-  double analytic_trans_max_V() const { return k_.trans_max_V; }
+  // Static PDH slope at resonance as the ADC sees it [V/m], > 0 by construction, at the present
+  // light level.
+  double analytic_pdh_gain_V_per_m() const noexcept { return pdh_gain_V_per_m_; }
+  // Transmission signal with the cavity held on resonance, at the ADC (its dark offset
+  // included) [V], at the present light level.
+  double analytic_trans_max_V() const noexcept { return trans_max_V_ + light_.trans_offset_V; }
+
+  // The light level and the detectors (LightLevel), from the next sample on. Real-time safe:
+  // rescales the input fields, the detector gains and their shot noise, without the options'
+  // validation (the caller checks the values it drives towards: sim::PlantDrift).
+  void set_light_level(const LightLevel& l) noexcept;
+  const LightLevel& light_level() const noexcept { return light_; }
   // Amplitude storage time -2L / (c ln(r1 r2)) [s]; the power decays twice as fast.
   double storage_time_s() const { return storage_time_s_; }
   double round_trip_s() const { return k_.round_trip_s; }
@@ -163,6 +184,10 @@ class Cavity {
   Lanes demod2_;          // 2 (Im e^{-i psi}, Re e^{-i psi})
   double pdh_scale_;      // sign * pdh gain
   double pdh_gain_V_per_m_;
+  double trans_max_V_;    // transmission signal on resonance, offset excluded [V]
+  double shot_unit_;      // h nu fs, the shot-noise variance per sample per W at unit gain
+  LightLevel light_{};    // the present light level and detectors
+  bool input_on_ = true;  // set_input_enabled()
   double storage_time_s_;
   double alpha_t_, alpha_p_;                          // detector one-pole coefficients
   double sigma_t_e2_, sigma_p_e2_, shot_t_, shot_p_;  // noise variances per sample

@@ -37,6 +37,9 @@ constexpr std::array kParams{
     P{"trans_gain_V_per_W", "V/W", "transmission photodetector gain", &O::trans_gain_V_per_W, 0,
       1e9},
     P{"pdh_gain_V_per_W", "V/W", "PDH detector and mixer gain", &O::pdh_gain_V_per_W, 0, 1e9},
+    P{"trans_offset_V", "V", "electronic dark offset of the transmission detector",
+      &O::trans_offset_V, -5, 5},
+    P{"pdh_offset_V", "V", "electronic offset of the PDH signal", &O::pdh_offset_V, -5, 5},
     P{"trans_bandwidth_hz", "Hz", "transmission detector bandwidth (one pole)",
       &O::trans_bandwidth_hz, 100, 1e8},
     P{"pdh_bandwidth_hz", "Hz", "PDH demodulator low-pass (one pole)", &O::pdh_bandwidth_hz, 100,
@@ -138,16 +141,22 @@ gl::ConfigErrors validate(const CavityOptions& o) {
     errors.push_back({"demod_phase_rad", fmt::format("{:g} rad leaves |cos| < 0.1 of the PDH slope",
                                                      o.demod_phase_rad)});
   }
-  if (c.trans_max_V > o.adc_range_V) {
+  if (c.trans_max_V + o.trans_offset_V > o.adc_range_V) {
     errors.push_back(
         {"trans_gain_V_per_W",
-         fmt::format("on-resonance transmission {:.3g} V exceeds the ADC range +-{:g} V",
-                     c.trans_max_V, o.adc_range_V)});
+         fmt::format("on-resonance transmission {:.3g} V (offset included) exceeds the ADC range "
+                     "+-{:g} V",
+                     c.trans_max_V + o.trans_offset_V, o.adc_range_V)});
   }
-  if (c.pdh_static_peak_V > o.adc_range_V) {
-    errors.push_back(
-        {"pdh_gain_V_per_W", fmt::format("static PDH peak {:.3g} V exceeds the ADC range +-{:g} V",
-                                         c.pdh_static_peak_V, o.adc_range_V)});
+  if (c.pdh_static_peak_V + std::fabs(o.pdh_offset_V) > o.adc_range_V) {
+    errors.push_back({"pdh_gain_V_per_W",
+                      fmt::format("static PDH peak {:.3g} V (offset included) exceeds the ADC "
+                                  "range +-{:g} V",
+                                  c.pdh_static_peak_V + std::fabs(o.pdh_offset_V), o.adc_range_V)});
+  }
+  if (std::fabs(o.trans_offset_V) >= o.adc_range_V) {
+    errors.push_back({"trans_offset_V", fmt::format("{:g} V is outside the ADC range +-{:g} V",
+                                                    o.trans_offset_V, o.adc_range_V)});
   }
   return errors;
 }

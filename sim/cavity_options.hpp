@@ -29,8 +29,13 @@ struct CavityOptions {
   double demod_phase_rad = 0.0;           // demodulation phase from the optimum [rad], [-pi, pi]
 
   // --- detection ---
-  double trans_gain_V_per_W = 26.5;  // transmission photodetector gain [V/W], [0, 1e9]
-  double pdh_gain_V_per_W = 0.87;    // PDH detector + mixer gain on eps [V/W], [0, 1e9]
+  // Transmission photodetector gain [V/W], [0, 1e9]: 6.0 V on resonance, 60 % of the ADC range,
+  // so that the light level can rise by 60 % before the locked transmission clips.
+  double trans_gain_V_per_W = 20.0;
+  double pdh_gain_V_per_W = 0.87;  // PDH detector + mixer gain on eps [V/W], [0, 1e9]
+  // The detectors' electronic dark offsets, added to their outputs [V], [-5, 5].
+  double trans_offset_V = 0.0;
+  double pdh_offset_V = 0.0;
   double trans_bandwidth_hz = 50e3;  // transmission detector pole [Hz], [100, 1e8]
   double pdh_bandwidth_hz = 50e3;    // PDH demodulator low-pass pole [Hz], [100, 1e8]
   double trans_noise_V_rtHz = 5e-7;  // electronic noise, transmission [V/rtHz], [0, 1e-3]

@@ -24,6 +24,12 @@ struct OpticsConstants {
   double trans_max_V = 0;          // transmission signal on resonance, carrier + static sidebands
   double pdh_slope_V_per_rad = 0;  // signed static PDH slope at resonance, per radian of phase
   double pdh_static_peak_V = 0;    // largest |static PDH| over one free spectral range
+  // The three above per watt of laser power and per unit of detector gain (V/W): each is linear
+  // in both, so a light level that drifts while the cavity runs rescales them (Cavity::
+  // set_light_level) without the scan of the PDH response.
+  double trans_max_per_W_gain = 0;  // [V / (W V/W)]
+  double pdh_slope_per_W_gain = 0;  // [V/rad / (W V/W)], signed
+  double pdh_peak_per_W_gain = 0;   // [V / (W V/W)]
 };
 
 OpticsConstants optics_constants(const CavityOptions& o);

@@ -1,6 +1,7 @@
 #include "rt/sim/sim_backend.hpp"
 
 #include <algorithm>
+#include <cmath>
 #include <stdexcept>
 
 #include <fmt/format.h>
@@ -16,7 +17,23 @@ void bump(std::atomic<std::uint64_t>& c) noexcept {
 }  // namespace
 
 SimBackend::SimBackend(const sim::CavityOptions& options, std::uint64_t seed)
-    : options_(options), cavity_(options_, seed) {}  // the Cavity refuses invalid [sim]
+    : options_(options), cavity_(options_, seed) {  // the Cavity refuses invalid [sim]
+  publish_truth();
+}
+
+SimBackend::SimBackend(const sim::Plant& plant, std::uint64_t seed)
+    : SimBackend(plant.options, seed) {
+  drift_ = plant.drift;
+}
+
+void SimBackend::publish_truth() noexcept {
+  const auto to_u64 = [](double v) {
+    return v > 0.0 && v < 1.8e19 ? static_cast<std::uint64_t>(std::llround(v)) : 0;
+  };
+  trans_max_uV_.store(to_u64(cavity_.analytic_trans_max_V() * 1e6), std::memory_order_relaxed);
+  pdh_gain_mV_per_nm_.store(to_u64(cavity_.analytic_pdh_gain_V_per_m() * 1e-6),
+                            std::memory_order_relaxed);
+}
 
 void SimBackend::configure(int block_size) {
   if (block_size < 1 || block_size > 65536) {
@@ -56,6 +73,11 @@ BackendStatus SimBackend::read_block(std::span<AdcFrame> frames) noexcept {
     last_error_.store(s, std::memory_order_relaxed);
     return s;
   }
+  if (!drift_.empty()) {
+    cavity_.set_light_level(drift_.at(static_cast<double>(steps_) / options_.sample_rate_hz));
+    publish_truth();
+  }
+  steps_ += frames.size();
   for (std::size_t i = 0; i < frames.size(); ++i) {
     const sim::AdcFrame f = cavity_.step(pending_[i]);
     frames[i] = AdcFrame{f.pdh, f.trans};
@@ -94,6 +116,9 @@ BackendHealth SimBackend::health() const noexcept {
   h.blocks_written = blocks_written_.load(std::memory_order_relaxed);
   h.errors = errors_.load(std::memory_order_relaxed);
   h.last_error = last_error_.load(std::memory_order_relaxed);
+  // The simulated plant's truth, which the controller tracks (its light level may drift).
+  h.add("plant_trans_max_uV", trans_max_uV_.load(std::memory_order_relaxed));
+  h.add("plant_pdh_gain_mV_per_nm", pdh_gain_mV_per_nm_.load(std::memory_order_relaxed));
   return h;
 }
 

@@ -20,6 +20,7 @@
 
 #include "rt/backend.hpp"
 #include "sim/cavity.hpp"
+#include "sim/plant.hpp"
 
 namespace gl::rt {
 
@@ -29,6 +30,9 @@ class SimBackend final : public Backend {
 
   // Builds the cavity; throws std::invalid_argument listing every error of `options`.
   SimBackend(const sim::CavityOptions& options, std::uint64_t seed);
+  // A plant whose light level drifts while it runs (sim::Plant, `--plant KEY*=FACTOR@SECONDS`):
+  // the drift is applied before every block, at the time of the block's first sample.
+  SimBackend(const sim::Plant& plant, std::uint64_t seed);
 
   void configure(int block_size) override;
   BackendInfo info() const noexcept override;
@@ -43,6 +47,7 @@ class SimBackend final : public Backend {
   const sim::Cavity* simulated_cavity() const noexcept override { return &cavity_; }
   sim::Cavity& cavity() noexcept { return cavity_; }
   const sim::CavityOptions& cavity_options() const noexcept { return options_; }
+  const sim::PlantDrift& drift() const noexcept { return drift_; }
 
   // Offline studies only (never in the daemon): called after every simulated sample with the
   // cavity's truth, the frame it produced and the DAC code it was driven with. Not real-time
@@ -52,8 +57,12 @@ class SimBackend final : public Backend {
   void set_step_observer(StepObserver observer) { observer_ = std::move(observer); }
 
  private:
+  void publish_truth() noexcept;
+
   sim::CavityOptions options_;
   sim::Cavity cavity_;
+  sim::PlantDrift drift_;
+  std::uint64_t steps_ = 0;            // samples simulated
   std::vector<std::int16_t> pending_;  // the last written block, driven during the next read
   int block_size_ = 0;
   bool running_ = false;
@@ -62,6 +71,9 @@ class SimBackend final : public Backend {
   std::atomic<std::uint64_t> blocks_written_{0};
   std::atomic<std::uint64_t> errors_{0};
   std::atomic<BackendStatus> last_error_{BackendStatus::kOk};
+  // The plant's truth for health() (any thread): T_max [uV] and H [mV/nm] at the latest block.
+  std::atomic<std::uint64_t> trans_max_uV_{0};
+  std::atomic<std::uint64_t> pdh_gain_mV_per_nm_{0};
 };
 
 }  // namespace gl::rt

@@ -68,8 +68,8 @@ TEST(SimOptics, TransmissionOnResonanceAtTheAdcIsTheAnalyticTmax) {
   const gl::sim::AdcFrame f = cav.step(0);
   EXPECT_NEAR(f.trans * cav.adc_volts_per_code(), cav.analytic_trans_max_V(),
               cav.adc_volts_per_code());
-  EXPECT_GT(cav.analytic_trans_max_V(), 7.0);
-  EXPECT_LT(cav.analytic_trans_max_V(), 9.0);
+  EXPECT_GT(cav.analytic_trans_max_V(), 5.5);  // 6.0 V documented (docs/cavity-model.md)
+  EXPECT_LT(cav.analytic_trans_max_V(), 6.5);
 }
 
 TEST(SimOptics, StaticPdhFollowsBlackFormulaWithBothSidebands) {

@@ -98,7 +98,7 @@ TEST(SimOptions, ConstructorThrowsNamingTheKey) {
 
 TEST(SimOptions, DefaultsGiveTheDocumentedAnalyticSignals) {
   const Cavity cav(CavityOptions{}, 1);
-  EXPECT_NEAR(cav.analytic_trans_max_V(), 8.0, 0.1);
+  EXPECT_NEAR(cav.analytic_trans_max_V(), 6.0, 0.1);  // 60 % of the ADC's range
   EXPECT_NEAR(cav.analytic_pdh_gain_V_per_m(), 1.9e10, 0.1e10);
   EXPECT_LT(cav.optics().pdh_static_peak_V, 6.0);
   EXPECT_NEAR(cav.storage_time_s(), 0.318e-3, 0.005e-3);
