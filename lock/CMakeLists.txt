@@ -4,6 +4,7 @@ add_library(gl_lock
   controller.cpp
   options.cpp
   passage_detector.cpp
+  scale_tracker.cpp
   servo.cpp
   servo_design.cpp
   types.cpp

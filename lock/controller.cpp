@@ -2,6 +2,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <complex>
+#include <numbers>
 #include <stdexcept>
 
 #include "lock/planner.hpp"
@@ -60,12 +62,24 @@ ControllerConfig prepare(const ControllerOptions& options, const ServoOptions& s
   c.options = options;
   c.servo = design_servo(servo, servo_plant(options));
   c.revision = revision;
+  c.line_hz = options.line_hz > 0.0 ? options.line_hz : c.servo.ugf_hz;
+  const std::complex<double> line = plant_response(servo_plant(options), c.line_hz);
+  c.line_plant_re = line.real();
+  c.line_plant_im = line.imag();
   return c;
 }
 
 namespace {
 ActuatedModel actuated_model(const ControllerOptions& o) {
   return ActuatedModel(o.pendulum_hz, o.pendulum_q, o.actuator_pole_hz, o.sample_rate_hz);
+}
+// How long after a command it has stopped acting: the output latency and five time constants
+// of the coil driver (its current is then within 1 % of zero) [samples].
+double settle_samples(const ControllerOptions& o) {
+  const double coil = o.actuator_pole_hz > 0.0
+                          ? 5.0 * o.sample_rate_hz / (2.0 * std::numbers::pi * o.actuator_pole_hz)
+                          : 0.0;
+  return static_cast<double>(o.output_latency_samples) + coil;
 }
 }  // namespace
 
@@ -75,6 +89,10 @@ Controller::Controller(const ControllerConfig& config)
   if (!errors.empty()) throw ConfigException(prefixed(std::move(errors), "lock."));
   model_ = actuated_model(config_.options);
   detector_.configure(detector_options(config_.options));
+  scale_.configure(config_.options, config_.line_hz, config_.line_plant_re, config_.line_plant_im,
+                   false);
+  settle_samples_ = settle_samples(config_.options);
+  refresh_levels();
   servo_.load(config_.servo);
   ratio_ = config_.options.ratio;
 }
@@ -91,9 +109,14 @@ double Controller::update(double pdh_V, double trans_V) noexcept {
     return 0.0;
   }
 
+  // The detectors' offsets come off first: every level below is one above the dark level.
+  const double pdh_raw_V = pdh_V, trans_raw_V = trans_V;
+  pdh_V -= scale_.pdh_offset_V();
+  trans_V -= scale_.trans_offset_V();
   switch (detector_.update(n_, pdh_V, trans_V)) {
     case PassageDetector::Event::kCrossing:
       marks_ |= mark::kCrossing;
+      drive_before_cross_ = last_drive_;  // what acted on the passage's rise
       on_crossing(detector_.passage());
       break;
     case PassageDetector::Event::kMeasured:
@@ -103,11 +126,24 @@ double Controller::update(double pdh_V, double trans_V) noexcept {
     case PassageDetector::Event::kNone:
       break;
   }
+  scale_.dark_sample(n_, pdh_raw_V, trans_raw_V,
+                     !detector_.in_window() && trans_V < detector_.options().exit_V);
   step_timers(pdh_V, trans_V);
 
   double out = 0.0;
   if (servo_.engaged()) {
-    out = servo_.update(pdh_V);
+    // The servo was designed for the configured loop gain; the tracked one scales its input.
+    out = servo_.update(pdh_V * scale_.servo_gain());
+    if (state_ == State::kLocked) {
+      const double servo_V = out;
+      const double limit = config_.options.output_limit_V;
+      // Clamped so that a NaN stays a NaN (and faults below), which fmin/fmax would hide.
+      out += scale_.line_command(n_);
+      if (out > limit) out = limit;
+      if (out < -limit) out = -limit;
+      scale_.locked_sample(n_, pdh_V, trans_V, clip_raw_V_ > 0.0 && trans_raw_V >= clip_raw_V_,
+                           servo_V, out);
+    }
   } else if (n_segments_ > 0) {
     const double limit = config_.options.output_limit_V;
     if (force_edge_in_command()) marks_ |= mark::kForceEdge;
@@ -123,9 +159,20 @@ double Controller::update(double pdh_V, double trans_V) noexcept {
     return 0.0;
   }
   last_output_V_ = out;
+  if (out != 0.0) last_drive_ = n_;
   track(out);
   ++n_;
   return out;
+}
+
+bool Controller::quiet_since(double t) const noexcept {
+  return static_cast<double>(drive_before_cross_) + settle_samples_ < t;
+}
+
+void Controller::refresh_levels() noexcept {
+  const ControllerOptions& o = config_.options;
+  const double span = scale_.trans_span_V();
+  detector_.set_levels(o.passage_threshold * span, o.passage_exit * span, scale_.clip_V());
 }
 
 // The command of sample n acts over [n + L, n + L + 1): after it the model is at n + L + 1.
@@ -184,9 +231,11 @@ double Controller::estimate_velocity(const Passage& p) const noexcept {
     const VelocityCurve curve =
         state_ == State::kPulse1 ? second_passage_curve(o) : first_passage_curve(o);
     if (curve.calibrated())
-      return curve.estimate(p.slope_V_per_s, p.t_peak_V, o.pdh_gain_V_per_m, o.trans_max_V);
+      return curve.estimate(p.slope_V_per_s, p.t_peak_V, scale_.pdh_gain_V_per_m(),
+                            scale_.trans_span_V());
   }
-  const VelocityCalibration cal{o.pdh_gain_V_per_m, o.trans_max_V, o.gamma, o.velocity_scale};
+  const VelocityCalibration cal{scale_.pdh_gain_V_per_m(), scale_.trans_span_V(), o.gamma,
+                                o.velocity_scale};
   return cal.estimate(p.slope_V_per_s, p.t_peak_V);
 }
 
@@ -266,16 +315,25 @@ void Controller::on_crossing(const Passage& p) noexcept {
 }
 
 void Controller::on_measured(const Passage& p) noexcept {
+  // Every passage whose rise no force disturbed measures the detectors' scale, this one's own
+  // estimate included (docs/method.md, Section 13).
+  const PassageCheck check = scale_.passage(n_, p, quiet_since(p.t_cross - p.rise_samples));
+  if (check == PassageCheck::kMeasured) refresh_levels();
   if (!passage_pending_) return;
   passage_pending_ = false;
   const ControllerOptions& o = config_.options;
   const double v = estimate_velocity(p);
-  const bool valid = std::isfinite(v) && p.t_peak_V > 0.0 && (v > 0.0 ? 1 : -1) == p.direction;
+  // A clipped peak gives no ratio to T_max: the speed is unknown.
+  const bool valid =
+      std::isfinite(v) && p.t_peak_V > 0.0 && !p.clipped && (v > 0.0 ? 1 : -1) == p.direction;
   switch (state_) {
     case State::kFirstPassage: {
       record_.v1_m_s = v;
-      record_.t_peak_ratio1 = p.t_peak_V / o.trans_max_V;
-      if (!valid) return abort_attempt(AbortReason::kMeasurementInvalid);
+      record_.t_peak_ratio1 = p.t_peak_V / scale_.trans_span_V();
+      // A peak the tracked scale cannot explain (a sideband's resonance, two passages in one) is
+      // not a passage to plan on.
+      if (!valid || check == PassageCheck::kInconsistent)
+        return abort_attempt(AbortReason::kMeasurementInvalid);
       if (std::fabs(v) > o.max_speed_m_s) return abort_attempt(AbortReason::kSpeedTooHigh);
       // A sequence that cannot end within max_sequence_s is declined here, before the tau1
       // push is continued: a push on a passage too fast to finish only pumps the swing.
@@ -295,7 +353,7 @@ void Controller::on_measured(const Passage& p) noexcept {
     }
     case State::kPulse1:
       record_.v2_m_s = v;
-      record_.t_peak_ratio2 = p.t_peak_V / o.trans_max_V;
+      record_.t_peak_ratio2 = p.t_peak_V / scale_.trans_span_V();
       if (!valid) return abort_attempt(AbortReason::kMeasurementInvalid);
       if (std::fabs(v) > o.max_speed_m_s) return abort_attempt(AbortReason::kSpeedTooHigh);
       v2_ = v;
@@ -470,7 +528,7 @@ bool Controller::on_return_side(double pdh_V) const noexcept {
 void Controller::step_timers(double pdh_V, double trans_V) noexcept {
   const ControllerOptions& o = config_.options;
   const double fs = o.sample_rate_hz;
-  const double t_max = o.trans_max_V;
+  const double t_max = scale_.trans_span_V();  // above the dark level, as trans_V is
   const double now = static_cast<double>(n_);
   switch (state_) {
     case State::kArmed:
@@ -577,6 +635,7 @@ void Controller::step_timers(double pdh_V, double trans_V) noexcept {
 
 void Controller::enter(State s) noexcept {
   if (s == State::kArmed) dark_since_armed_ = true;
+  if (state_ == State::kLocked && s != State::kLocked) scale_.not_locked();
   state_ = s;
   state_since_ = n_;
 }
@@ -751,6 +810,23 @@ void Controller::engage_servo() noexcept {
   deadline_ = n_ + samples(config_.options.catch_timeout_s, config_.options.sample_rate_hz);
 }
 
+void Controller::forget_scale() noexcept {
+  scale_.forget(n_);
+  refresh_levels();
+}
+
+void Controller::restore_scale(const TrackedScale& s) noexcept {
+  scale_.restore(s, n_);
+  refresh_levels();
+}
+
+void Controller::set_adc_full_scale(double volts) noexcept {
+  // Within two codes of a 16-bit converter's top: clipped.
+  clip_raw_V_ = volts > 0.0 ? volts * (1.0 - 2.0 / 32768.0) : 0.0;
+  scale_.set_clip_level(clip_raw_V_);
+  refresh_levels();
+}
+
 // --- commands -----------------------------------------------------------------------------
 
 CommandStatus Controller::arm(Strategy strategy, double ratio, Mode mode) noexcept {
@@ -830,6 +906,10 @@ CommandStatus Controller::apply(const ControllerConfig& config) noexcept {
   dt_ = 1.0 / config_.options.sample_rate_hz;
   model_ = actuated_model(config_.options);
   detector_.configure(detector_options(config_.options));
+  scale_.configure(config_.options, config_.line_hz, config_.line_plant_re, config_.line_plant_im,
+                   true);
+  settle_samples_ = settle_samples(config_.options);
+  refresh_levels();
   if (servo_unchanged) {
     servo_.retune(config_.servo);
   } else {

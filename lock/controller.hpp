@@ -14,6 +14,7 @@
 #include "lock/options.hpp"
 #include "lock/passage_detector.hpp"
 #include "lock/record_sink.hpp"
+#include "lock/scale_tracker.hpp"
 #include "lock/servo.hpp"
 #include "lock/types.hpp"
 
@@ -25,6 +26,12 @@ struct ControllerConfig {
   ControllerOptions options;
   ServoDesign servo;
   std::uint32_t revision = 0;  // caller's parameter revision, reported back in status
+  // The calibration line's frequency (options.line_hz, or the servo's unity gain frequency when
+  // that is 0) [Hz], and the loop model's plant from servo output to PDH signal there (servo.hpp,
+  // plant_response): what the line's response is measured against [V/V].
+  double line_hz = 0.0;
+  double line_plant_re = 0.0;
+  double line_plant_im = 0.0;
 };
 
 // Validates both option sets and designs the servo for the controller's calibration and
@@ -56,8 +63,15 @@ class Controller {
   void fault(FaultCode code) noexcept;   // external fault: output zero, state fault
   // New parameters, atomically. kNotApplicable (nothing applied) while locked if the servo
   // would change: it restarts from zero then, which would drop the lock. A set that leaves the
-  // servo as it runs keeps it running, locked or not.
+  // servo as it runs keeps it running, locked or not. A tracked value whose configured value
+  // changed starts again from it; the others are kept.
   CommandStatus apply(const ControllerConfig& config) noexcept;
+  // The tracked detector scale (scale_tracker.hpp): back to the configured values, or from
+  // values an earlier run persisted (the caller widened their sigmas by their age).
+  void forget_scale() noexcept;
+  void restore_scale(const TrackedScale& s) noexcept;
+  // The ADC's full scale [V] (the loop's converter): a transmission at it is clipped.
+  void set_adc_full_scale(double volts) noexcept;
 
   // --- observation -----------------------------------------------------------------------
   State state() const noexcept { return state_; }
@@ -76,6 +90,8 @@ class Controller {
   const Servo& servo() const noexcept { return servo_; }
   // The record of the attempt in progress (valid while in_attempt(state())).
   const AttemptRecord& current_record() const noexcept { return record_; }
+  // The detectors' scale as tracked so far (what every threshold and estimate uses).
+  const TrackedScale& tracked() const noexcept { return scale_.state(); }
 
   // Finished attempt records, oldest first; false when none is waiting.
   bool pop_record(AttemptRecord& out) noexcept { return records_.pop(out); }
@@ -124,12 +140,18 @@ class Controller {
   void on_measured(const Passage& p) noexcept;
   void plan_pulses(const Passage& p) noexcept;
   void engage_servo() noexcept;
+  void refresh_levels() noexcept;  // the detector's window after the tracked T_max moved
+  // No force reached the mirror between `t` [sample] and the last crossing: the commands given
+  // before that crossing was seen were zero from `t` back over the latency and the coil
+  // driver's settling (the commands after it act after the crossing).
+  bool quiet_since(double t) const noexcept;
   void step_timers(double pdh_V, double trans_V) noexcept;
   bool on_return_side(double pdh_V) const noexcept;  // the servo's direction gate
 
   ControllerConfig config_;
   double dt_;
   PassageDetector detector_;
+  ScaleTracker scale_;
   Servo servo_;
   RecordSink records_;
   Counters counters_;
@@ -188,6 +210,10 @@ class Controller {
 
   double last_output_V_ = 0.0;
   std::uint8_t marks_ = 0;
+  std::int64_t last_drive_ = INT64_MIN / 2;          // last sample whose command was not zero
+  std::int64_t drive_before_cross_ = INT64_MIN / 2;  // ... before the last crossing was seen
+  double settle_samples_ = 0.0;  // latency + five coil-driver time constants [samples]
+  double clip_raw_V_ = 0.0;      // the ADC's clip level of the raw transmission [V]
 };
 
 }  // namespace gl::lock

@@ -134,6 +134,60 @@ const std::array kParams = {
       &O::recover_timeout_s, 0.0, 600.0, "recover_timeout"},
     P{"rest_s", "s", "rest after release or a deceleration trial before re-arming", &O::rest_s, 0.0,
       3600.0, "rest"},
+    P{"trans_offset_V", "V", "transmission's dark level as the ADC reads it (tracked)",
+      &O::trans_offset_V, -5.0, 5.0},
+    P{"pdh_offset_V", "V", "PDH signal far from any resonance as the ADC reads it (tracked)",
+      &O::pdh_offset_V, -5.0, 5.0},
+    P{"track_scale", "", "track T_max, H, the offsets and the loop gain as the cavity runs",
+      &O::track_scale, 0.0, 1.0},
+    P{"trans_max_error", "1", "relative rms error of the configured T_max (tracking's prior)",
+      &O::trans_max_error, 1e-4, 1.0},
+    P{"pdh_gain_error", "1", "relative rms error of the configured H (tracking's prior)",
+      &O::pdh_gain_error, 1e-4, 1.0},
+    P{"scale_walk", "1",
+      "light level's random walk the tracking follows, per square root of a second", &O::scale_walk,
+      1e-6, 0.1},
+    P{"rise_ratio_c0", "1", "rise curve of ln(T_pk/T_max): constant term", &O::rise_ratio_c0,
+      -1000.0, 1000.0},
+    P{"rise_ratio_c1", "1", "rise curve of ln(T_pk/T_max): coefficient of u = ln(rise / 1 ms)",
+      &O::rise_ratio_c1, -1000.0, 1000.0},
+    P{"rise_ratio_c2", "1", "rise curve of ln(T_pk/T_max): coefficient of u^2", &O::rise_ratio_c2,
+      -1000.0, 1000.0},
+    P{"rise_ratio_c3", "1", "rise curve of ln(T_pk/T_max): coefficient of u^3", &O::rise_ratio_c3,
+      -1000.0, 1000.0},
+    P{"rise_ratio_c4", "1", "rise curve of ln(T_pk/T_max): coefficient of u^4", &O::rise_ratio_c4,
+      -1000.0, 1000.0},
+    P{"rise_ratio_c5", "1", "rise curve of ln(T_pk/T_max): coefficient of u^5", &O::rise_ratio_c5,
+      -1000.0, 1000.0},
+    P{"rise_speed_c0", "1", "rise curve of ln(v / 1 m/s): constant term", &O::rise_speed_c0,
+      -1000.0, 1000.0},
+    P{"rise_speed_c1", "1", "rise curve of ln(v / 1 m/s): coefficient of u = ln(rise / 1 ms)",
+      &O::rise_speed_c1, -1000.0, 1000.0},
+    P{"rise_speed_c2", "1", "rise curve of ln(v / 1 m/s): coefficient of u^2", &O::rise_speed_c2,
+      -1000.0, 1000.0},
+    P{"rise_speed_c3", "1", "rise curve of ln(v / 1 m/s): coefficient of u^3", &O::rise_speed_c3,
+      -1000.0, 1000.0},
+    P{"rise_speed_c4", "1", "rise curve of ln(v / 1 m/s): coefficient of u^4", &O::rise_speed_c4,
+      -1000.0, 1000.0},
+    P{"rise_speed_c5", "1", "rise curve of ln(v / 1 m/s): coefficient of u^5", &O::rise_speed_c5,
+      -1000.0, 1000.0},
+    P{"rise_u_lo", "1", "rise curves: lower end of their range of u; u_hi <= u_lo: no curves",
+      &O::rise_u_lo, -20.0, 10.0},
+    P{"rise_u_hi", "1", "rise curves: upper end of their range of u", &O::rise_u_hi, -20.0, 10.0},
+    P{"rise_error", "1", "relative rms error of one passage's T_max and speed from its rise",
+      &O::rise_error, 1e-5, 0.2},
+    P{"free_accel_m_s2", "m/s^2",
+      "free motion's rms acceleration: a passage's speed changes by it times its rise",
+      &O::free_accel_m_s2, 0.0, 1e-2},
+    P{"line_hz", "Hz",
+      "calibration line's frequency while locked (0: the servo's unity gain frequency)",
+      &O::line_hz, 0.0, 1e6},
+    P{"line_amplitude_V", "V", "calibration line's amplitude at the servo output (0: no line)",
+      &O::line_amplitude_V, 0.0, 1.0},
+    P{"line_average_s", "s", "calibration line: time each measurement averages", &O::line_average_s,
+      0.01, 100.0},
+    P{"scale_warn", "1", "warning when a tracked value is this far from its configured one",
+      &O::scale_warn, 0.01, 10.0},
 };
 
 }  // namespace
@@ -159,6 +213,37 @@ ConfigErrors validate(const ControllerOptions& o) {
                        "writes both)",
                        curve.t_hi, name, curve.t_lo, name)});
     }
+  }
+  {
+    const RiseCurve rise = rise_curve(o);
+    bool any = false;
+    for (int k = 0; k < RiseCurve::kTerms; ++k)
+      any = any || rise.ratio[k] != 0.0 || rise.speed[k] != 0.0;
+    if (any && !rise.calibrated()) {
+      errors.push_back(
+          {"rise_u_hi", fmt::format("{:g} is not above rise_u_lo = {:g}, but rise_ratio_c* or "
+                                    "rise_speed_c* are set: the curves need the range of u = "
+                                    "ln(rise / 1 ms) they were fitted over (calibrate-velocity "
+                                    "writes both)",
+                                    rise.u_hi, rise.u_lo)});
+    }
+  }
+  if (o.line_hz > 0.2 * o.sample_rate_hz) {
+    errors.push_back({"line_hz", fmt::format("{:g} Hz is above a fifth of sample_rate_hz ({:g} "
+                                             "Hz); the line must lie well inside the band",
+                                             o.line_hz, 0.2 * o.sample_rate_hz)});
+  }
+  if (o.line_amplitude_V > 0.5 * o.output_limit_V) {
+    errors.push_back(
+        {"line_amplitude_V", fmt::format("{:g} V is above half of dac_limit_V ({:g} V); the line "
+                                         "must leave the servo its range",
+                                         o.line_amplitude_V, 0.5 * o.output_limit_V)});
+  }
+  if (o.trans_max_V - o.trans_offset_V < 1e-3) {
+    errors.push_back(
+        {"trans_offset_V", fmt::format("{:g} V leaves trans_max_V = {:g} V no signal above it; the "
+                                       "dark level must lie below the transmission on resonance",
+                                       o.trans_offset_V, o.trans_max_V)});
   }
   if (std::fabs(o.pdh_gain_V_per_m) < 1e3) {
     errors.push_back(
@@ -248,6 +333,35 @@ void set_curve(ControllerOptions& o, const auto& members, double ControllerOptio
 }
 
 }  // namespace
+
+constexpr std::array<double ControllerOptions::*, RiseCurve::kTerms> kRiseRatio = {
+    &ControllerOptions::rise_ratio_c0, &ControllerOptions::rise_ratio_c1,
+    &ControllerOptions::rise_ratio_c2, &ControllerOptions::rise_ratio_c3,
+    &ControllerOptions::rise_ratio_c4, &ControllerOptions::rise_ratio_c5};
+constexpr std::array<double ControllerOptions::*, RiseCurve::kTerms> kRiseSpeed = {
+    &ControllerOptions::rise_speed_c0, &ControllerOptions::rise_speed_c1,
+    &ControllerOptions::rise_speed_c2, &ControllerOptions::rise_speed_c3,
+    &ControllerOptions::rise_speed_c4, &ControllerOptions::rise_speed_c5};
+
+RiseCurve rise_curve(const ControllerOptions& o) noexcept {
+  RiseCurve c;
+  for (int k = 0; k < RiseCurve::kTerms; ++k) {
+    c.ratio[k] = o.*kRiseRatio[static_cast<std::size_t>(k)];
+    c.speed[k] = o.*kRiseSpeed[static_cast<std::size_t>(k)];
+  }
+  c.u_lo = o.rise_u_lo;
+  c.u_hi = o.rise_u_hi;
+  return c;
+}
+
+void set_rise_curve(ControllerOptions& o, const RiseCurve& c) noexcept {
+  for (int k = 0; k < RiseCurve::kTerms; ++k) {
+    o.*kRiseRatio[static_cast<std::size_t>(k)] = c.ratio[k];
+    o.*kRiseSpeed[static_cast<std::size_t>(k)] = c.speed[k];
+  }
+  o.rise_u_lo = c.u_lo;
+  o.rise_u_hi = c.u_hi;
+}
 
 VelocityCurve first_passage_curve(const ControllerOptions& o) noexcept {
   return curve_of(o, kCurve1, &ControllerOptions::curve1_t_lo, &ControllerOptions::curve1_t_hi);

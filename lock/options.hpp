@@ -18,7 +18,7 @@ struct ControllerOptions {
 
   // --- calibration, measured beforehand (Section 3) -------------------------------------
   double pdh_gain_V_per_m = 1.0e10;  // H: PDH slope on resonance [V/m], signed, |H| >= 1e3
-  double trans_max_V = 8.0;          // T_max: transmitted power held on resonance [V]
+  double trans_max_V = 6.0;          // T_max: transmitted power held on resonance [V]
   double gamma = 1.4;                // exponent of the (T_pk/T_max)^-gamma correction [1]
   double velocity_scale = 1.0;       // overall scale of the velocity estimate [1]
   double cavity_pole_hz = 500.0;     // PDH response to length falls off above c/(4 L F) [Hz]
@@ -67,7 +67,10 @@ struct ControllerOptions {
   double max_sequence_s = 0.15;  // tau1 + tau2 + tau3 limit (extrapolation) [s]
 
   // --- passage detection (Section 3) ----------------------------------------------------
-  double passage_threshold = 0.03;     // window opens at T > this x T_max [1]
+  // Window opens at T > this x T_max [1]: above a sideband's resonance (2.5 % of T_max on the
+  // default cavity) for a T_max up to three times the tracked one (before the tracking has seen
+  // a passage, the configured one), far below the slowest passage handled (35 % at 15 um/s).
+  double passage_threshold = 0.08;
   double passage_exit = 0.02;          // window closes at T < this x T_max [1]
   int slope_span_samples = 20;         // samples between the two slope points (even) [samples]
   double peak_window_s = 0.3e-3;       // T_pk searched until this long after the crossing [s]
@@ -87,6 +90,46 @@ struct ControllerOptions {
   // --- recovery (docs/method.md, Section 12) --------------------------------------------
   double recover_speed_m_s = 10e-6;  // re-armed at a passage no faster than this [m/s]
   double recover_timeout_s = 10.0;   // longest recovery [s]; 0: none (re-armed at once)
+
+  // --- the detectors' scale, tracked as the cavity runs (docs/method.md, Section 13) -------
+  // The detectors' offsets: the transmission's dark level and the PDH signal far from any
+  // resonance, as the ADC reads them [V], [-5, 5]; the starting values of their tracking.
+  double trans_offset_V = 0.0;
+  double pdh_offset_V = 0.0;
+  // Track T_max, H, the offsets and the loop's gain from what the detectors see (scale_tracker
+  // .hpp); false: use the configured values as they are (the behaviour before tracking).
+  bool track_scale = true;
+  // Relative rms error of the configured T_max and H [1], [1e-4, 1]: the tracking's prior.
+  double trans_max_error = 0.3;
+  double pdh_gain_error = 0.3;
+  // The light level's random walk the tracking follows, per square root of a second [1],
+  // [1e-6, 0.1] (1e-3: 6 % in an hour, far more than a lab's drift).
+  double scale_walk = 1e-3;
+  // The rise curves (planner.hpp, RiseCurve): ln(T_pk / T_max) and ln(v / 1 m/s) as
+  // polynomials of degree 5 in u = ln(rise / 1 ms), clamped to [u_lo, u_hi]; fitted by
+  // calibrate-velocity and at start-up on the sim backend. Coefficients in [-1000, 1000], the
+  // range in [-20, 10]; an empty range (the default) means no curves: nothing is measured from
+  // passages.
+  double rise_ratio_c0 = 0.0, rise_ratio_c1 = 0.0, rise_ratio_c2 = 0.0;
+  double rise_ratio_c3 = 0.0, rise_ratio_c4 = 0.0, rise_ratio_c5 = 0.0;
+  double rise_speed_c0 = 0.0, rise_speed_c1 = 0.0, rise_speed_c2 = 0.0;
+  double rise_speed_c3 = 0.0, rise_speed_c4 = 0.0, rise_speed_c5 = 0.0;
+  double rise_u_lo = 0.0, rise_u_hi = 0.0;
+  // Relative rms error of one passage's T_max and speed from its rise [1], [1e-5, 0.2]
+  // (calibrate-velocity reports the curves' largest residual, which the sim backend derives).
+  double rise_error = 5e-4;
+  // The free motion's rms acceleration [m/s^2], [0, 1e-2]: a passage's speed changes by about it
+  // times its rise, which weighs slow passages' H less (the default plant's is 1.1e-5).
+  double free_accel_m_s2 = 1e-5;
+  // The calibration line while locked: its frequency [Hz], [0, 0.2 sample_rate_hz] (0: the
+  // servo's unity gain frequency, where the loop's gain is what the servo's margins depend on),
+  // its amplitude at the servo's output [V], [0, 1] (0: no line; the loop's gain is then taken
+  // from the passages' H alone), and the time each measurement averages [s], [0.01, 100].
+  double line_hz = 0.0;
+  double line_amplitude_V = 0.02;
+  double line_average_s = 1.0;
+  // A warning when a tracked value is this far from its configured one [1], [0.01, 10].
+  double scale_warn = 0.25;
 };
 
 std::span<const Param<ControllerOptions>> controller_params();
@@ -99,5 +142,7 @@ VelocityCurve first_passage_curve(const ControllerOptions& o) noexcept;
 VelocityCurve second_passage_curve(const ControllerOptions& o) noexcept;
 void set_first_passage_curve(ControllerOptions& o, const VelocityCurve& c) noexcept;
 void set_second_passage_curve(ControllerOptions& o, const VelocityCurve& c) noexcept;
+RiseCurve rise_curve(const ControllerOptions& o) noexcept;
+void set_rise_curve(ControllerOptions& o, const RiseCurve& c) noexcept;
 
 }  // namespace gl::lock

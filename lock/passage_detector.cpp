@@ -1,5 +1,6 @@
 #include "lock/passage_detector.hpp"
 
+#include <algorithm>
 #include <cmath>
 
 namespace gl::lock {
@@ -13,10 +14,32 @@ double PassageDetector::pdh_at(double t) const noexcept {
   return a + frac * (b - a);
 }
 
+// Scans back from the crossing to the transmission's last rise through `level` (linear
+// interpolation between the two samples): at most the history's length, once per passage.
+double PassageDetector::rise_to(double t_cross, double level) const noexcept {
+  const auto i = static_cast<std::int64_t>(std::floor(t_cross));
+  const auto at = [&](std::int64_t k) {
+    return static_cast<double>(trans_[static_cast<std::size_t>(k % kTransHistory)]);
+  };
+  const std::int64_t oldest = std::max(n_last_ - kTransHistory + 1, history_from_);
+  if (i < oldest + 1 || at(i) < level) return std::numeric_limits<double>::quiet_NaN();
+  for (std::int64_t k = i; k > oldest; --k) {
+    const double below = at(k - 1);
+    if (below < level) {
+      const double above = at(k);
+      const double t_level = static_cast<double>(k - 1) + (level - below) / (above - below);
+      return t_cross - t_level;
+    }
+  }
+  return std::numeric_limits<double>::quiet_NaN();
+}
+
 PassageDetector::Event PassageDetector::update(std::int64_t n, double pdh_V,
                                                double trans_V) noexcept {
   const bool consecutive = n == n_last_ + 1;
   pdh_[static_cast<std::size_t>(n % kHistory)] = pdh_V;
+  trans_[static_cast<std::size_t>(n % kTransHistory)] = static_cast<float>(trans_V);
+  if (!consecutive) history_from_ = n;
   n_last_ = n;
   if (!consecutive) {  // a gap in the input: a slope across it would be wrong
     pending_ = false;
@@ -59,6 +82,8 @@ PassageDetector::Event PassageDetector::update(std::int64_t n, double pdh_V,
     }
     if (slope_done_ && static_cast<double>(n) >= passage_.t_cross + o_.peak_window) {
       passage_.n_measured = n;
+      passage_.clipped = o_.clip_V > 0.0 && passage_.t_peak_V >= o_.clip_V;
+      passage_.rise_samples = rise_to(passage_.t_cross, 0.5 * passage_.t_peak_V);
       pending_ = false;
       slope_done_ = false;
       window_peak_ = trans_V;  // a later crossing in the same window starts its own peak

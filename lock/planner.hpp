@@ -12,7 +12,7 @@ namespace gl::lock {
 // Section 3: v = (1/H) dS/dt (T_pk/T_max)^-gamma, times an overall calibration scale.
 struct VelocityCalibration {
   double pdh_gain_V_per_m = 1e10;  // H [V/m], signed
-  double trans_max_V = 8.0;        // T_max [V]
+  double trans_max_V = 6.0;        // T_max [V]
   double gamma = 1.4;              // [1]
   double scale = 1.0;              // [1]
 
@@ -55,6 +55,45 @@ struct VelocityCurve {
   double estimate(double slope_V_per_s, double t_peak_V, double pdh_gain_V_per_m,
                   double trans_max_V) const noexcept {
     return slope_V_per_s / pdh_gain_V_per_m * correction(t_peak_V / trans_max_V);
+  }
+};
+
+// The power-independent measures of a passage (docs/method.md, Section 13). Its `rise`, the time
+// from the transmission's rise through half its own peak to the PDH zero crossing, is set by the
+// cavity's line width and storage time and by the speed, not by the light level or a detector's
+// gain; so it gives the passage's speed, and its peak's share of T_max, by two curves fitted on
+// simulated (or measured) constant-speed passages:
+//   ln(T_pk / T_max) = p0 + p1 u + ... + p5 u^5,   ln(v / 1 m/s) = q0 + q1 u + ... + q5 u^5,
+//   u = ln(rise / 1 ms), clamped to the fitted range [u_lo, u_hi].
+// A passage's T_pk over the first is then T_max, and its PDH slope over the second, by the
+// velocity curve's correction, is H. The rise lies before the crossing, so the force the
+// controller applies from the crossing on does not change it. An empty range (u_hi <= u_lo,
+// the defaults) means no curves: nothing is measured from passages.
+struct RiseCurve {
+  static constexpr int kTerms = 6;  // polynomials of degree 5
+  double ratio[kTerms] = {};
+  double speed[kTerms] = {};
+  double u_lo = 0.0, u_hi = 0.0;
+
+  bool calibrated() const noexcept { return u_hi > u_lo; }
+  static double variable(double rise_s) noexcept { return std::log(rise_s / 1e-3); }
+  bool in_range(double rise_s) const noexcept {
+    const double u = variable(rise_s);
+    return u >= u_lo && u <= u_hi;
+  }
+  static double horner(const double* c, double u) noexcept {
+    double y = c[kTerms - 1];
+    for (int k = kTerms - 2; k >= 0; --k) y = c[k] + u * y;
+    return y;
+  }
+  double clamped(double rise_s) const noexcept {
+    return std::fmin(std::fmax(variable(rise_s), u_lo), u_hi);
+  }
+  double peak_ratio(double rise_s) const noexcept {
+    return std::exp(horner(ratio, clamped(rise_s)));
+  }
+  double speed_m_s(double rise_s) const noexcept {
+    return std::exp(horner(speed, clamped(rise_s)));
   }
 };
 

@@ -117,6 +117,11 @@ ServoDesign design_servo(const ServoOptions& options, const ServoPlant& plant);
 // the boost. Not real-time code; for tools and plots.
 std::complex<double> open_loop_gain(const ServoDesign& d, double f_hz, bool boost_on = true);
 
+// The loop model's plant from servo output [V] to PDH signal [V] at f_hz: H K_act P0 and the
+// plant's own low-passes (so that open_loop_gain = -gain * sections * plant_response). What the
+// calibration line's measured response is compared with. Not real-time code.
+std::complex<double> plant_response(const ServoPlant& p, double f_hz);
+
 // Largest |eigenvalue| of the closed-loop state matrix of the loop model with the design's
 // controller and `plant` (which may differ from the one designed for, to study robustness).
 // < 1 means stable. Not real-time code.

@@ -360,14 +360,16 @@ ServoDesign design_servo(const ServoOptions& o, const ServoPlant& plant) {
   return d;
 }
 
-std::complex<double> open_loop_gain(const ServoDesign& d, double f_hz, bool boost_on) {
-  const ServoPlant& p = d.plant;
+std::complex<double> plant_response(const ServoPlant& p, double f_hz) {
   const std::complex<double> z = std::polar(1.0, 2.0 * kPi * f_hz / p.sample_rate_hz);
   const double T = 1.0 / p.sample_rate_hz;
   const std::complex<double> plant0 =
       0.5 * T * T * (z + 1.0) / ((z - 1.0) * (z - 1.0)) * std::pow(z, -p.latency_samples);
-  return -d.gain * p.pdh_gain_V_per_m * p.actuator_gain_m_s2_per_V *
-         sections_response(d, f_hz, boost_on) * plant0 * plant_extra_response(p, f_hz);
+  return p.pdh_gain_V_per_m * p.actuator_gain_m_s2_per_V * plant0 * plant_extra_response(p, f_hz);
+}
+
+std::complex<double> open_loop_gain(const ServoDesign& d, double f_hz, bool boost_on) {
+  return -d.gain * sections_response(d, f_hz, boost_on) * plant_response(d.plant, f_hz);
 }
 
 double closed_loop_radius(const ServoDesign& d, const ServoPlant& plant, bool boost_on) {

@@ -58,6 +58,9 @@ if(NOT GUIDELOCK_SANITIZE AND NOT GUIDELOCK_TSAN)
     LIBS gl_rt gl_snapshot)
 endif()
 
-gl_add_test(NAME rt_acquisition_tests
-  SOURCES ${PROJECT_SOURCE_DIR}/tests/unit/rt_acquisition_test.cpp
-  LIBS gl_rt)
+# The controller configured as guidelockd configures it (gl_setup, a layer above: a test's link).
+if("setup" IN_LIST GUIDELOCK_COMPONENTS)
+  gl_add_test(NAME rt_acquisition_tests
+    SOURCES ${PROJECT_SOURCE_DIR}/tests/unit/rt_acquisition_test.cpp
+    LIBS gl_rt gl_setup)
+endif()

@@ -90,6 +90,7 @@ Loop::Loop(const LoopOptions& options, const lock::ControllerConfig& config, Bac
   }
   ConfigErrors errors = check_consistency(options_, info_, config.options);
   if (!errors.empty()) throw ConfigException(std::move(errors));
+  controller_.set_adc_full_scale(adc_fs_V);
   last_state_ = controller_.state();
   publish();
 }
@@ -404,6 +405,7 @@ void Loop::publish() noexcept {
   s.ratio = controller_.ratio();
   s.config_revision = controller_.config().revision;
   s.counters = controller_.counters();
+  s.tracked = controller_.tracked();
   s.overruns = overruns_;
   s.missed_blocks = missed_;
   s.reanchors = reanchors_;

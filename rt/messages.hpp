@@ -104,6 +104,7 @@ struct LoopStatus {
   double ratio = 0.0;
   std::uint32_t config_revision = 0;
   lock::Counters counters{};
+  lock::TrackedScale tracked{};  // the detectors' scale as the controller tracks it
   // Timing (real-time pacing only; zero in free run).
   std::uint64_t overruns = 0;       // blocks that started after their deadline
   std::uint64_t missed_blocks = 0;  // grid slots skipped when re-anchoring

@@ -146,9 +146,12 @@ void derive_from_backend(Config& c, const rt::Backend& backend) {
   fill("sample_rate_hz", "derived", c.lock.sample_rate_hz, info.sample_rate_hz);
   fill("output_latency_samples", "derived", c.lock.output_latency_samples,
        rt::required_output_latency(c.loop, info));
-  // The simulated cavity knows its own calibration exactly; on hardware it is measured and
-  // written into [lock].
-  if (const sim::Cavity* cavity = backend.simulated_cavity()) {
+  // The simulated cavity's calibration follows from [sim], analytically; on hardware it is
+  // measured and written into [lock]. It is the configured plant's, not the running one's: a
+  // backend may run a plant set apart from [sim] (`--plant`), which the controller does not know.
+  if (backend.simulated_cavity() != nullptr) {
+    const sim::Cavity configured(c.sim, static_cast<std::uint64_t>(c.daemon.seed));
+    const sim::Cavity* cavity = &configured;
     fill("pdh_gain_V_per_m", "derived", c.lock.pdh_gain_V_per_m,
          cavity->analytic_pdh_gain_V_per_m());
     fill("trans_max_V", "derived", c.lock.trans_max_V, cavity->analytic_trans_max_V());
@@ -202,6 +205,29 @@ void derive_from_backend(Config& c, const rt::Backend& backend) {
     if (curve_error > 0.0) {
       fill("velocity_error", "calibrated", c.lock.velocity_error,
            std::clamp(curve_error, 1e-4, 0.2));
+    }
+    // The rise curves, which let passages measure T_max and H whatever the light level
+    // (docs/method.md, Section 13), unless [lock] gives one of their keys.
+    {
+      std::vector<std::string> keys;
+      for (const char* kind : {"ratio", "speed"}) {
+        for (int k = 0; k < lock::RiseCurve::kTerms; ++k) {
+          keys.push_back(fmt::format("rise_{}_c{}", kind, k));
+        }
+      }
+      keys.push_back("rise_u_lo");
+      keys.push_back("rise_u_hi");
+      bool given = false;
+      for (const auto& key : keys) given = given || c.lock_key_given(key);
+      if (!given) {
+        const setup::RiseCurveFit f = setup::calibrate_rise_curve(
+            c.sim, c.lock, setup::kCurveMin_m_s, setup::kCurveMax_m_s, setup::kCurveSpeeds,
+            static_cast<std::uint64_t>(c.daemon.seed) + 3);
+        lock::set_rise_curve(c.lock, f.curve);
+        for (const auto& key : keys) c.lock_sources[key] = "calibrated";
+        fill("rise_error", "calibrated", c.lock.rise_error,
+             std::clamp(f.max_abs_error(), 1e-4, 0.2));
+      }
     }
   }
 }

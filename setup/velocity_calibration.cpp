@@ -5,6 +5,7 @@
 #include <cmath>
 #include <stdexcept>
 
+#include <fmt/format.h>
 #include <Eigen/Dense>
 
 #include "lock/controller.hpp"
@@ -19,6 +20,7 @@ struct Measured {
   double slope_V_per_s = 0.0;
   double t_peak_V = 0.0;
   double lag_s = 0.0;  // detected crossing - true crossing
+  double rise_s = 0.0;
   bool ok = false;
 };
 
@@ -72,8 +74,8 @@ Measured one_passage(const sim::PreparedCavity& pc, const lock::ControllerOption
     if (e == lock::PassageDetector::Event::kCrossing) {
       force_from = n + cal.output_latency_samples - 1;
     } else if (e == lock::PassageDetector::Event::kMeasured && t_true >= 0.0) {
-      return {det.passage().slope_V_per_s, det.passage().t_peak_V,
-              (det.passage().t_cross - t_true) / fs, true};
+      const lock::Passage& p = det.passage();
+      return {p.slope_V_per_s, p.t_peak_V, (p.t_cross - t_true) / fs, p.rise_samples / fs, true};
     }
   }
   return {};
@@ -118,6 +120,7 @@ std::vector<VelocityRow> velocity_sweep(const sim::CavityOptions& cavity,
       row.v_corrected_m_s += corrected.estimate(m.slope_V_per_s, m.t_peak_V);
       row.t_peak_ratio += m.t_peak_V / cal.trans_max_V;
       row.lag_s += m.lag_s;
+      row.rise_s += m.rise_s;  // NaN when a passage has no rise (one that starts on the line)
       ++good;
     }
     if (good == 0) {
@@ -128,6 +131,7 @@ std::vector<VelocityRow> velocity_sweep(const sim::CavityOptions& cavity,
     row.v_corrected_m_s /= good;
     row.t_peak_ratio /= good;
     row.lag_s /= good;
+    row.rise_s /= good;
     rows.push_back(row);
   }
   return rows;
@@ -289,6 +293,97 @@ VelocityCurveFit calibrate_velocity_curve(const sim::CavityOptions& cavity,
   throw std::runtime_error(
       "velocity curve: no monotone fit over the sweep (is the range "
       "beyond what the passage detector measures?)");
+}
+
+namespace {
+
+// Least squares of y = sum_k c_k u^k for k <= degree (QR of the Vandermonde matrix), into c.
+void rise_poly_fit(const std::vector<double>& u, const std::vector<double>& y, int degree,
+                   double* c) {
+  const auto n = static_cast<Eigen::Index>(u.size());
+  Eigen::MatrixXd a(n, degree + 1);
+  Eigen::VectorXd b(n);
+  for (Eigen::Index i = 0; i < n; ++i) {
+    double pi = 1.0;
+    for (int k = 0; k <= degree; ++k, pi *= u[static_cast<std::size_t>(i)]) a(i, k) = pi;
+    b(i) = y[static_cast<std::size_t>(i)];
+  }
+  const Eigen::VectorXd sol = a.colPivHouseholderQr().solve(b);
+  for (int k = 0; k < lock::RiseCurve::kTerms; ++k) c[k] = k <= degree ? sol(k) : 0.0;
+}
+
+// Both curves move one way with the rise over the sweep's range, between its points too: the
+// peak's ratio rises towards 1 as the passage slows (a longer rise), the speed falls.
+bool rise_monotone(const lock::RiseCurve& c) {
+  constexpr int kSteps = 512;
+  double prev_ratio = -INFINITY, prev_speed = INFINITY;
+  for (int i = 0; i <= kSteps; ++i) {
+    const double u = c.u_lo + (c.u_hi - c.u_lo) * i / kSteps;
+    const double r = lock::RiseCurve::horner(c.ratio, u);
+    const double v = lock::RiseCurve::horner(c.speed, u);
+    if (!(r >= prev_ratio) || !(v < prev_speed)) return false;
+    prev_ratio = r;
+    prev_speed = v;
+  }
+  return true;
+}
+
+}  // namespace
+
+RiseCurveFit calibrate_rise_curve(const sim::CavityOptions& cavity,
+                                  const lock::ControllerOptions& base, double v_min_m_s,
+                                  double v_max_m_s, int n_speeds, std::uint64_t seed) {
+  if (!(v_min_m_s > 0.0 && v_max_m_s > v_min_m_s && n_speeds >= 5)) {
+    throw std::invalid_argument("rise curve: need 0 < v_min < v_max and >= 5 speeds");
+  }
+  const auto speeds = log_space(v_min_m_s, v_max_m_s, n_speeds);
+  const auto raw = velocity_sweep(cavity, base, speeds, seed, kCurveRepeats, true);
+  std::vector<double> u, ratio, speed;
+  std::vector<VelocityRow> rows;  // the passages whose rise the detector's history holds
+  for (const auto& r : raw) {
+    if (std::isfinite(r.rise_s)) rows.push_back(r);
+  }
+  if (rows.size() < 5) {
+    throw std::runtime_error(fmt::format(
+        "rise curve: only {} of the {} passages from {:g} to {:g} um/s have a rise through half "
+        "their peak within the detector's transmission history (the slowest rise too long for a "
+        "cavity this wide); a sweep of faster passages is needed",
+        rows.size(), raw.size(), v_min_m_s * 1e6, v_max_m_s * 1e6));
+  }
+  for (const auto& r : rows) {
+    u.push_back(lock::RiseCurve::variable(r.rise_s));
+    ratio.push_back(std::log(r.t_peak_ratio));
+    speed.push_back(std::log(r.v_true_m_s));
+  }
+  const auto [lo_it, hi_it] = std::minmax_element(u.begin(), u.end());
+  RiseCurveFit fit;
+  for (int degree = lock::RiseCurve::kTerms - 1; degree >= 1; --degree) {
+    if (static_cast<std::size_t>(degree) + 2 > rows.size()) continue;
+    lock::RiseCurve c;
+    rise_poly_fit(u, ratio, degree, c.ratio);
+    rise_poly_fit(u, speed, degree, c.speed);
+    c.u_lo = *lo_it;
+    c.u_hi = std::max(*hi_it, *lo_it + 1e-6);
+    bool in_range = true;
+    for (int k = 0; k < lock::RiseCurve::kTerms; ++k) {
+      in_range = in_range && std::fabs(c.ratio[k]) <= kCurveCoefficientLimit &&
+                 std::fabs(c.speed[k]) <= kCurveCoefficientLimit;
+    }
+    if (!in_range || !rise_monotone(c)) continue;
+    fit.curve = c;
+    fit.degree = degree;
+    fit.rows = rows;
+    for (const auto& r : rows) {
+      fit.ratio_max_abs_error = std::max(fit.ratio_max_abs_error,
+                                         std::fabs(c.peak_ratio(r.rise_s) / r.t_peak_ratio - 1.0));
+      fit.speed_max_abs_error =
+          std::max(fit.speed_max_abs_error, std::fabs(c.speed_m_s(r.rise_s) / r.v_true_m_s - 1.0));
+    }
+    return fit;
+  }
+  throw std::runtime_error(
+      "rise curve: no monotone fit over the sweep (is the range beyond what the passage "
+      "detector measures?)");
 }
 
 double systematic_error(const std::vector<VelocityRow>& rows, double speed_m_s) {

@@ -27,6 +27,7 @@ struct VelocityRow {
   double v_corrected_m_s = 0.0;  // the estimator with the given calibration [m/s]
   double t_peak_ratio = 0.0;     // T_pk / T_max of the passage [1]
   double lag_s = 0.0;            // detected minus true crossing time (field build-up) [s]
+  double rise_s = 0.0;  // from the transmission's rise through T_pk / 2 to the crossing [s]
 };
 
 // The force a passage sees, along its motion: `before_m_s2` up to the crossing, and from the
@@ -112,6 +113,26 @@ VelocityCurveFit calibrate_velocity_curve(const sim::CavityOptions& cavity,
                                           const lock::ControllerOptions& base, double v_min_m_s,
                                           double v_max_m_s, int n_speeds, std::uint64_t seed,
                                           PassageForce force);
+
+// The rise curves (lock::RiseCurve): ln(T_pk / T_max) and ln(v / 1 m/s) fitted as polynomials of
+// degree 5 in u = ln(rise / 1 ms) over the sweep's range of u, on constant-speed passages at
+// n_speeds log-spaced speeds in [v_min, v_max] (the rise lies before the crossing: the force the
+// controller applies from the crossing on does not reach it). Falls back to a lower degree
+// when either curve is not monotone in the rise over the sweep (between its points too) or a
+// coefficient leaves its range; throws when no degree is.
+struct RiseCurveFit {
+  lock::RiseCurve curve;
+  int degree = 5;
+  double ratio_max_abs_error = 0.0;  // largest |T_pk / T_max fitted / measured - 1| [1]
+  double speed_max_abs_error = 0.0;  // largest |v fitted / v true - 1| [1]
+  double max_abs_error() const noexcept {
+    return ratio_max_abs_error > speed_max_abs_error ? ratio_max_abs_error : speed_max_abs_error;
+  }
+  std::vector<VelocityRow> rows;
+};
+RiseCurveFit calibrate_rise_curve(const sim::CavityOptions& cavity,
+                                  const lock::ControllerOptions& base, double v_min_m_s,
+                                  double v_max_m_s, int n_speeds, std::uint64_t seed);
 
 // Fractional systematic error v_corrected / v_true - 1 at `speed_m_s`, interpolated in log
 // speed between the rows (clamped to the end rows).

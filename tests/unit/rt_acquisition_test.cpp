@@ -2,8 +2,8 @@
 // optics, converters) on the simulated backend, the loop in synchronous free run, the controller
 // armed with guided2 at D = 0.1. The test expects a lock record within a bounded simulated time
 // and then checks that the cavity really is held on resonance (ground truth, not the
-// controller's belief). Calibration is the simulated cavity's analytic one, as the daemon
-// derives it.
+// controller's belief). The controller is configured as the daemon configures itself on the
+// sim backend (tests/unit/support/daemon_config.hpp).
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -17,6 +17,7 @@
 
 #include "rt/loop.hpp"
 #include "rt/sim/sim_backend.hpp"
+#include "tests/unit/support/daemon_config.hpp"
 
 namespace gl::rt {
 namespace {
@@ -25,26 +26,14 @@ constexpr std::uint64_t kSeed = 12345;
 constexpr double kMaxSimSeconds = 60.0;
 constexpr double kRatio = 0.1;
 
-// The controller as the daemon configures it on the sim backend: the cavity's analytic
-// calibration, the loop's output latency.
-lock::ControllerOptions calibrated_for(const SimBackend& backend, const LoopOptions& lo) {
-  lock::ControllerOptions co;
-  co.sample_rate_hz = backend.info().sample_rate_hz;
-  co.output_latency_samples = lo.block_size + backend.info().converter_latency_samples;
-  co.pdh_gain_V_per_m = backend.cavity().analytic_pdh_gain_V_per_m();
-  co.trans_max_V = backend.cavity().analytic_trans_max_V();
-  co.actuator_gain_m_s2_per_V =
-      backend.cavity_options().actuator_N_per_V / backend.cavity_options().mirror_mass_kg;
-  return co;
-}
-
 TEST(Acquisition, Guided2LocksTheSimulatedCavityThroughTheRealLoop) {
   SimBackend backend(sim::CavityOptions{}, kSeed);
   LoopOptions lo;
   lo.pacing = Pacing::kFreeRun;
   lo.telemetry_decimation = 0;
-  const lock::ControllerOptions co = calibrated_for(backend, lo);
-  auto loop = std::make_unique<Loop>(lo, lock::prepare(co, lock::ServoOptions{}), backend);
+  const lock::ControllerConfig config = testing::controller_as_daemon(backend, lo);
+  const lock::ControllerOptions& co = config.options;
+  auto loop = std::make_unique<Loop>(lo, config, backend);
   ASSERT_EQ(loop->controller().arm(lock::Strategy::kGuided2, kRatio, lock::Mode::kLock),
             lock::CommandStatus::kOk);
 
@@ -118,8 +107,9 @@ ArmedLoop arm_guided2(const SimBackend& cavity, Backend& device, LoopOptions& lo
   lo.pacing = Pacing::kFreeRun;
   lo.telemetry_decimation = 0;
   lo.ramp_down_s = 0.02;
-  const lock::ControllerOptions co = calibrated_for(cavity, lo);
-  auto loop = std::make_unique<Loop>(lo, lock::prepare(co, lock::ServoOptions{}), device);
+  const lock::ControllerConfig config = testing::controller_as_daemon(cavity, lo);
+  const lock::ControllerOptions& co = config.options;
+  auto loop = std::make_unique<Loop>(lo, config, device);
   loop->controller().arm(lock::Strategy::kGuided2, kRatio, lock::Mode::kLock);
   return {std::move(loop),
           static_cast<std::int64_t>(kMaxSimSeconds * co.sample_rate_hz / lo.block_size)};

@@ -21,6 +21,7 @@
 #include "snapshot/snapshot.hpp"
 #include "snapshot/store.hpp"
 #include "snapshot/taker.hpp"
+#include "tests/unit/support/daemon_config.hpp"
 
 namespace gl::snapshot {
 namespace {
@@ -423,9 +424,10 @@ TEST(SnapshotTaker, AFailedWriteIsCountedLeavesNothingAndTheNextSucceeds) {
   EXPECT_EQ(taker.store().list().size(), 1u);
 }
 
-// Through the real loop: the simulated cavity, guided2 at D = 0.1, history on, a snapshot of
-// every attempt. The locking attempt's file, read back, holds the plan's pulse edges exactly
-// where tau2 and tau3 put them, the passages the controller measured, and the record.
+// Through the real loop: the simulated cavity, guided2 at D = 0.1 configured as the daemon
+// configures it, history on, a snapshot of every attempt. The locking attempt's file, read back,
+// holds the plan's pulse edges exactly where tau2 and tau3 put them, the passages the controller
+// measured, and the record.
 TEST(SnapshotAcquisition, TheAttemptsSnapshotHoldsThePulseEdgesWhereThePlanPutThem) {
   TempDir dir;
   rt::SimBackend backend(sim::CavityOptions{}, 12345);
@@ -438,14 +440,7 @@ TEST(SnapshotAcquisition, TheAttemptsSnapshotHoldsThePulseEdgesWhereThePlanPutTh
   to.store = {dir.str(), 1000, 1LL << 30};
   const double fs_hz = backend.info().sample_rate_hz;
   lo.history_samples = history_samples(to, fs_hz);
-  lock::ControllerOptions co;
-  co.sample_rate_hz = fs_hz;
-  co.output_latency_samples = lo.block_size + backend.info().converter_latency_samples;
-  co.pdh_gain_V_per_m = backend.cavity().analytic_pdh_gain_V_per_m();
-  co.trans_max_V = backend.cavity().analytic_trans_max_V();
-  co.actuator_gain_m_s2_per_V =
-      backend.cavity_options().actuator_N_per_V / backend.cavity_options().mirror_mass_kg;
-  auto loop = std::make_unique<rt::Loop>(lo, lock::prepare(co, lock::ServoOptions{}), backend);
+  auto loop = std::make_unique<rt::Loop>(lo, testing::controller_as_daemon(backend, lo), backend);
   Taker taker(loop->history(), fs_hz, to);
   ASSERT_EQ(loop->controller().arm(lock::Strategy::kGuided2, 0.1, lock::Mode::kLock),
             lock::CommandStatus::kOk);

@@ -100,7 +100,11 @@ TEST(Decel, Guided2ReturnsNearMinusDWhenTheEstimatorIsNearlyExact) {
   SetupOptions so;
   so.calibration = Calibration::kNominal;  // at this finesse T_pk ~ T_max: gamma is moot
   so.fit_v_max_m_s = 8e-6;
-  const StudySetup setup = make_setup(cavity, so);
+  StudySetup setup = make_setup(cavity, so);
+  // The method's kinematics with the calibration it was given, which here is exact: the
+  // tracking would replace H by one measured through velocity curves that, at this finesse
+  // (every peak near T_max), know the speed only to 10 % (its own velocity_error).
+  setup.controller.options.track_scale = false;
   const double d = 0.3;
   const auto trials = decel_campaign(setup, {lock::Strategy::kGuided2, d, 30.0, {}}, 8, 0);
   std::vector<double> ratios;
