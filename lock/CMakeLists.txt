@@ -20,6 +20,7 @@ gl_add_test(NAME lock_tests
     ${PROJECT_SOURCE_DIR}/tests/unit/passage_detector_test.cpp
     ${PROJECT_SOURCE_DIR}/tests/unit/controller_test.cpp
     ${PROJECT_SOURCE_DIR}/tests/unit/options_test.cpp
+    ${PROJECT_SOURCE_DIR}/tests/unit/scale_tracker_test.cpp
   LIBS gl_lock gl_sim)
 
 # Its own binary: it replaces the global operator new.

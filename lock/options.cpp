@@ -144,6 +144,8 @@ const std::array kParams = {
       &O::trans_max_error, 1e-4, 1.0},
     P{"pdh_gain_error", "1", "relative rms error of the configured H (tracking's prior)",
       &O::pdh_gain_error, 1e-4, 1.0},
+    P{"offset_error_V", "V", "rms error of the configured offsets (tracking's prior)",
+      &O::offset_error_V, 1e-5, 1.0},
     P{"scale_walk", "1",
       "light level's random walk the tracking follows, per square root of a second", &O::scale_walk,
       1e-6, 0.1},

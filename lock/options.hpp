@@ -99,12 +99,15 @@ struct ControllerOptions {
   // Track T_max, H, the offsets and the loop's gain from what the detectors see (scale_tracker
   // .hpp); false: use the configured values as they are (the behaviour before tracking).
   bool track_scale = true;
-  // Relative rms error of the configured T_max and H [1], [1e-4, 1]: the tracking's prior.
+  // Relative rms error of the configured T_max and H [1], [1e-4, 1], and rms error of the
+  // configured offsets [V], [1e-5, 1]: the tracking's prior.
   double trans_max_error = 0.3;
   double pdh_gain_error = 0.3;
+  double offset_error_V = 0.05;
   // The light level's random walk the tracking follows, per square root of a second [1],
-  // [1e-6, 0.1] (1e-3: 6 % in an hour, far more than a lab's drift).
-  double scale_walk = 1e-3;
+  // [1e-6, 0.1]. At 0.01 the tracking follows a drift of a per cent a second (a lab's is a few
+  // per cent an hour) while each estimate stays about as precise as one passage's (0.05 %).
+  double scale_walk = 0.01;
   // The rise curves (planner.hpp, RiseCurve): ln(T_pk / T_max) and ln(v / 1 m/s) as
   // polynomials of degree 5 in u = ln(rise / 1 ms), clamped to [u_lo, u_hi]; fitted by
   // calibrate-velocity and at start-up on the sim backend. Coefficients in [-1000, 1000], the

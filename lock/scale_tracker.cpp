@@ -92,15 +92,14 @@ void ScaleTracker::configure(const ControllerOptions& o, double line_hz, double 
   const std::int64_t n = pub_.sample;
   const double span0 = o.trans_max_V - o.trans_offset_V;
   if (restart || o.trans_max_V != old.trans_max_V || o.trans_offset_V != old.trans_offset_V ||
-      o.trans_max_error != old.trans_max_error) {
+      o.trans_max_error != old.trans_max_error || o.offset_error_V != old.offset_error_V) {
     span_ = prior(std::log(span0), o.trans_max_error, n);
-    t_off_ = prior(o.trans_offset_V, o.trans_max_error * span0, n);
+    t_off_ = prior(o.trans_offset_V, o.offset_error_V, n);
     pub_.trans_max_source = ScaleSource::kConfigured;
     pub_.offset_source = ScaleSource::kConfigured;
   }
-  if (restart || o.pdh_offset_V != old.pdh_offset_V || o.trans_max_error != old.trans_max_error) {
-    // The PDH offset's scale is its peak, about the transmission's (docs/cavity-model.md).
-    p_off_ = prior(o.pdh_offset_V, o.trans_max_error * span0, n);
+  if (restart || o.pdh_offset_V != old.pdh_offset_V || o.offset_error_V != old.offset_error_V) {
+    p_off_ = prior(o.pdh_offset_V, o.offset_error_V, n);
   }
   if (restart || o.pdh_gain_V_per_m != old.pdh_gain_V_per_m ||
       o.pdh_gain_error != old.pdh_gain_error) {
@@ -162,11 +161,17 @@ void ScaleTracker::set_clip_level(double raw_V) noexcept {
 }
 
 void ScaleTracker::publish(std::int64_t n) noexcept {
-  span_V_ = std::exp(span_.x);
+  // An estimate still at its configured value is that value to the bit (exp(ln x) may be off by
+  // one in the last place): with nothing measured, the controller runs as configured.
+  const double span0 = o_.trans_max_V - o_.trans_offset_V;
+  span_V_ = span_.x == std::log(span0) ? span0 : std::exp(span_.x);
   pub_.trans_offset_V = t_off_.x;
-  pub_.trans_max_V = t_off_.x + span_V_;
+  pub_.trans_max_V =
+      span_V_ == span0 && t_off_.x == o_.trans_offset_V ? o_.trans_max_V : t_off_.x + span_V_;
   pub_.pdh_offset_V = p_off_.x;
-  pub_.pdh_gain_V_per_m = std::copysign(std::exp(gain_.x), o_.pdh_gain_V_per_m);
+  const double h0 = std::fabs(o_.pdh_gain_V_per_m);
+  const double h = gain_.x == std::log(h0) ? h0 : std::exp(gain_.x);
+  pub_.pdh_gain_V_per_m = std::copysign(h, o_.pdh_gain_V_per_m);
   pub_.actuator_ratio = std::exp(act_.x);
   pub_.trans_max_sigma = std::sqrt(span_.p);
   pub_.pdh_gain_sigma = std::sqrt(gain_.p);
@@ -174,6 +179,7 @@ void ScaleTracker::publish(std::int64_t n) noexcept {
   pub_.trans_offset_sigma_V = std::sqrt(t_off_.p);
   pub_.pdh_offset_sigma_V = std::sqrt(p_off_.p);
   pub_.sample = n;
+  pub_.clip_V = clip_raw_V_;
   // The servo was designed for the configured H and K_act; the loop has H K_act.
   servo_gain_ =
       track_ ? std::fabs(o_.pdh_gain_V_per_m) / (std::exp(gain_.x) * pub_.actuator_ratio) : 1.0;
@@ -249,8 +255,13 @@ PassageCheck ScaleTracker::passage(std::int64_t n, const Passage& p, bool quiet)
   }
   const double rise_s = p.rise_samples / fs_;
   if (!rise_.in_range(rise_s)) return PassageCheck::kNotMeasured;
+  // What the offsets' uncertainty does to this passage: the peak is read above the dark level
+  // (an error of it is one of T_pk), and the crossing is where the PDH signal passes its offset
+  // (an error of it moves the crossing, and so the rise, by the offset over the slope).
+  const double offsets = sq(std::sqrt(t_off_.p) / p.t_peak_V) +
+                         sq(std::sqrt(p_off_.p) / (std::fabs(p.slope_V_per_s) * rise_s));
   span_.predict(n, q_rel_);
-  if (!span_.update(std::log(p.t_peak_V / rise_.peak_ratio(rise_s)), sq(o_.rise_error))) {
+  if (!span_.update(std::log(p.t_peak_V / rise_.peak_ratio(rise_s)), sq(o_.rise_error) + offsets)) {
     // Its peak is not what a passage of its rise has at the tracked T_max: a sideband's
     // resonance, two passages in one, or a level that jumped (three in a row say which).
     ++pub_.refused;
@@ -262,11 +273,11 @@ PassageCheck ScaleTracker::passage(std::int64_t n, const Passage& p, bool quiet)
   publish(n);
   // H: the slope over the speed, by the velocity curve's correction at the tracked T_max. The
   // speed changes over the rise by about free_accel_m_s2 x rise, which weighs slow passages less.
-  if (curve1_.calibrated() && p.slope_V_per_s != 0.0) {
+  if (curve1_.calibrated()) {
     const double v = rise_.speed_m_s(rise_s);
     const double h = std::fabs(p.slope_V_per_s) * curve1_.correction(p.t_peak_V / span_V_) / v;
     const double r =
-        sq(o_.rise_error) + sq(o_.velocity_error) + sq(o_.free_accel_m_s2 * rise_s / v);
+        sq(o_.rise_error) + sq(o_.velocity_error) + sq(o_.free_accel_m_s2 * rise_s / v) + offsets;
     gain_.predict(n, q_rel_);
     if (gain_.update(std::log(h), r)) {
       pub_.pdh_gain_source = ScaleSource::kPassages;

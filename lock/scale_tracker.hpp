@@ -104,6 +104,7 @@ struct TrackedScale {
   // there (1 at the design's unity gain frequency); 0 before any [1].
   double loop_gain_at_line = 0.0;
   std::int64_t sample = 0;    // controller sample of the last change
+  double clip_V = 0.0;        // the ADC's clip level of the raw transmission (0: unknown)
   std::uint8_t warnings = 0;  // scale_warning bits
   bool tracking = false;      // track_scale was on
 };

@@ -23,4 +23,5 @@ gl_add_test(NAME sim_tests
     ${PROJECT_SOURCE_DIR}/tests/unit/sim_seismic_test.cpp
     ${PROJECT_SOURCE_DIR}/tests/unit/sim_mechanics_test.cpp
     ${PROJECT_SOURCE_DIR}/tests/unit/sim_options_test.cpp
+    ${PROJECT_SOURCE_DIR}/tests/unit/sim_plant_test.cpp
   LIBS gl_sim)

@@ -143,7 +143,7 @@ Cavity::Cavity(const PreparedCavity& p, std::uint64_t seed)
   half_inv_p_e_ = sigma_p_e_ > 0.0 ? 0.5 / sigma_p_e_ : 0.0;
   // Shot noise: one-sided PSD 2 h nu P [W^2/Hz], i.e. h nu P fs per sample, times gain^2.
   const double h_nu = kPlanck_J_s * kSpeedOfLight_m_s / o_.wavelength_m;
-  shot_unit_ = o_.shot_noise ? h_nu * o_.sample_rate_hz : 0.0;
+  h_nu_ = h_nu;
   shot_t_ = o_.shot_noise ? o_.trans_gain_V_per_W * o_.trans_gain_V_per_W * h_nu * o_.sample_rate_hz
                           : 0.0;
   shot_p_ =
@@ -439,16 +439,19 @@ void Cavity::set_input_enabled(bool on) noexcept {
 void Cavity::set_light_level(const LightLevel& l) noexcept {
   light_ = l;
   // Every power scales with the laser's; the detectors' outputs with their gains.
+  // (Written as at construction, so that the options' own level gives the same bits.)
   const double power = std::fmax(l.laser_power_W, 0.0);
-  ein_on_ = std::sqrt(k_.carrier_power_W / o_.laser_power_W * power);
-  es_on_ = std::sqrt(k_.sideband_power_W / o_.laser_power_W * power);
+  const double ratio = power / o_.laser_power_W;
+  ein_on_ = std::sqrt(k_.carrier_power_W * ratio);
+  es_on_ = std::sqrt(k_.sideband_power_W * ratio);
   set_input_fields(input_on_);
   const double slope = k_.pdh_slope_per_W_gain * power * l.pdh_gain_V_per_W;
   pdh_scale_ = (k_.pdh_slope_V_per_rad >= 0.0 ? 1.0 : -1.0) * l.pdh_gain_V_per_W;
   pdh_gain_V_per_m_ = std::fabs(slope) * k_phase_;
   trans_max_V_ = k_.trans_max_per_W_gain * power * l.trans_gain_V_per_W;
-  shot_t_ = shot_unit_ * l.trans_gain_V_per_W * l.trans_gain_V_per_W;
-  shot_p_ = shot_unit_ * l.pdh_gain_V_per_W * l.pdh_gain_V_per_W;
+  const double g_t = l.trans_gain_V_per_W, g_p = l.pdh_gain_V_per_W;
+  shot_t_ = o_.shot_noise ? g_t * g_t * h_nu_ * o_.sample_rate_hz : 0.0;
+  shot_p_ = o_.shot_noise ? g_p * g_p * h_nu_ * o_.sample_rate_hz : 0.0;
   noisy_ = sigma_t_e2_ > 0.0 || sigma_p_e2_ > 0.0 || shot_t_ > 0.0 || shot_p_ > 0.0;
   // The sideband terms of the next sample were prepared with the old input fields.
   prepare_next();

@@ -185,7 +185,7 @@ class Cavity {
   double pdh_scale_;      // sign * pdh gain
   double pdh_gain_V_per_m_;
   double trans_max_V_;    // transmission signal on resonance, offset excluded [V]
-  double shot_unit_;      // h nu fs, the shot-noise variance per sample per W at unit gain
+  double h_nu_;           // the photon's energy [J]
   LightLevel light_{};    // the present light level and detectors
   bool input_on_ = true;  // set_input_enabled()
   double storage_time_s_;
