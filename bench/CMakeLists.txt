@@ -75,6 +75,17 @@ if(GUIDELOCK_BUILD_TESTS)
     ENVIRONMENT "CYCLONEDDS_URI=file://${PROJECT_SOURCE_DIR}/config/cyclonedds-loopback.xml")
 endif()
 
+# drift MINUTES [--plant SPEC ...] [--json] [--check]: the daemon cycled while the plant's light
+# level drifts (by default the laser x1 -> x0.7 -> x1.2): locks, attempts, faults, and the
+# tracked T_max and H against the plant's truth after every lock.
+add_executable(drift drift.cpp)
+target_link_libraries(drift PRIVATE gl_client nlohmann_json::nlohmann_json fmt::fmt)
+target_compile_definitions(drift PRIVATE
+  GL_GUIDELOCKD="$<TARGET_FILE:guidelockd>"
+  GL_LOOPBACK_XML="${PROJECT_SOURCE_DIR}/config/cyclonedds-loopback.xml")
+target_include_directories(drift PRIVATE ${PROJECT_SOURCE_DIR})
+add_dependencies(drift guidelockd)
+
 # snapshot-bench [--seconds S] [--json]: the snapshot goals (RT exec time off and on, a burst
 # of 100 requests, a fetch over DDS).
 add_executable(snapshot-bench snapshot_bench.cpp)

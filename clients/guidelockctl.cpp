@@ -26,6 +26,7 @@
 #include <optional>
 #include <string_view>
 #include <thread>
+#include <vector>
 
 #include "clients/client.hpp"
 #include "clients/messages_json.hpp"
@@ -49,22 +50,42 @@ std::chrono::milliseconds to_ms(double s) {
   return std::chrono::milliseconds(static_cast<long>(std::llround(s * 1000.0)));
 }
 
+// The tracked detector scale, short: T_max and H with their drift from the configured values,
+// the loop's gain at the line once measured, and the warning in full.
+std::string tracked_part(const gl_msg_TrackedScale& t) {
+  if (!t.tracking) return " | scale as configured (track_scale false)";
+  const auto pct = [](double a, double b) {
+    return b != 0.0 ? fmt::format("{:+.1f} %", 100.0 * (a / b - 1.0)) : std::string("-");
+  };
+  std::string out = fmt::format(
+      " | tracked: T_max {:.4g} V ({} from configured, {}) H {:.4g} V/m ({}, {})", t.trans_max_V,
+      pct(t.trans_max_V - t.trans_offset_V, t.trans_max_configured_V - t.trans_offset_V),
+      t.trans_max_source, t.pdh_gain_V_per_m,
+      pct(t.pdh_gain_V_per_m, t.pdh_gain_configured_V_per_m), t.pdh_gain_source);
+  if (t.loop_gain_at_line > 0.0) {
+    out += fmt::format(" loop gain {:.3f} at {:.0f} Hz", t.loop_gain_at_line, t.line_hz);
+  }
+  if (t.warning[0] != '\0') out += fmt::format(" | WARNING {}", t.warning);
+  return out;
+}
+
 std::string status_line(const gl_msg_Status& s) {
   const std::string stalled =
       s.rt_alive
           ? std::string()
           : fmt::format("RT LOOP STALLED for {:.1f} s, state as it stalled: ", s.rt_stalled_s);
-  return stalled + fmt::format(
-                       "{}: {}{} strategy {} D={:g} mode {} | attempts {} locks {} losses {} | "
-                       "loop p99 {:.1f} "
-                       "us max {:.1f} us, overruns {}, missed {} | backend {} ({}) | rev {} | "
-                       "guidelockd {}",
-                       s.cavity, s.state,
-                       s.safe_state ? " (safe state, fault " + std::string(s.fault) + ")" : "",
-                       s.strategy, s.ratio, s.mode, s.attempts, s.locks, s.lock_losses,
-                       s.loop.wake_latency_p99_us, s.loop.wake_latency_max_us, s.loop.overruns,
-                       s.loop.missed_blocks, s.backend, s.backend_health, s.param_revision,
-                       s.version[0] ? s.version : "of unknown version");
+  return stalled +
+         fmt::format(
+             "{}: {}{} strategy {} D={:g} mode {} | attempts {} locks {} losses {} | "
+             "loop p99 {:.1f} "
+             "us max {:.1f} us, overruns {}, missed {} | backend {} ({}) | rev {} | "
+             "guidelockd {}",
+             s.cavity, s.state,
+             s.safe_state ? " (safe state, fault " + std::string(s.fault) + ")" : "", s.strategy,
+             s.ratio, s.mode, s.attempts, s.locks, s.lock_losses, s.loop.wake_latency_p99_us,
+             s.loop.wake_latency_max_us, s.loop.overruns, s.loop.missed_blocks, s.backend,
+             s.backend_health, s.param_revision, s.version[0] ? s.version : "of unknown version") +
+         tracked_part(s.tracked);
 }
 
 // One value of an attempt record, scaled and formatted, or "-" where the attempt did not get
@@ -158,10 +179,11 @@ std::string utc_now() {
 // latency figures, clocks and the backend's running counts, which change with every Status
 // (the backend's health text counts only once it is not ok: then it says what is wrong).
 std::string status_change_key(const gl_msg_Status& s) {
-  return fmt::format("{}|{}|{}|{}|{}|{:g}|{}|{}|{}|{}|{}|{}|{}|{}|{}|{}|{}", s.state, s.safe_state,
-                     s.fault, s.strategy, s.mode, s.ratio, s.armed, s.locked, s.attempts, s.locks,
-                     s.lock_losses, s.faults, s.backend_ok, s.backend_link_up,
-                     s.backend_ok ? "" : s.backend_health, s.param_revision, s.rt_alive);
+  return fmt::format("{}|{}|{}|{}|{}|{:g}|{}|{}|{}|{}|{}|{}|{}|{}|{}|{}|{}|{}", s.state,
+                     s.safe_state, s.fault, s.strategy, s.mode, s.ratio, s.armed, s.locked,
+                     s.attempts, s.locks, s.lock_losses, s.faults, s.backend_ok, s.backend_link_up,
+                     s.backend_ok ? "" : s.backend_health, s.param_revision, s.rt_alive,
+                     s.tracked.warning);
 }
 
 int cmd_status(const std::string& cavity, double timeout_s, const SecurityOptions& security,
@@ -253,20 +275,72 @@ int cmd_status(const std::string& cavity, double timeout_s, const SecurityOption
   return Exit::kOk;
 }
 
+// The tracked values as rows of `params`, source "tracked": what the controller uses in place of
+// the configured value of the same name (docs/method.md, Section 13).
+struct TrackedRow {
+  const char* name;
+  double value;
+  std::string detail;
+};
+std::vector<TrackedRow> tracked_rows(const gl_msg_TrackedScale& t) {
+  const auto drift = [](double a, double b) {
+    return b != 0.0 ? fmt::format(", {:+.2f} % from it", 100.0 * (a / b - 1.0)) : std::string();
+  };
+  return {
+      {"trans_max_V", t.trans_max_V,
+       fmt::format(
+           "T_max as tracked (from {}, +- {:.2g} %); configured {:g} V{}", t.trans_max_source,
+           100.0 * t.trans_max_sigma, t.trans_max_configured_V,
+           drift(t.trans_max_V - t.trans_offset_V, t.trans_max_configured_V - t.trans_offset_V))},
+      {"trans_offset_V", t.trans_offset_V,
+       fmt::format("the transmission's dark level as tracked (from {}, +- {:.2g} V)",
+                   t.offset_source, t.trans_offset_sigma_V)},
+      {"pdh_offset_V", t.pdh_offset_V,
+       fmt::format("the PDH signal's offset as tracked (from {}, +- {:.2g} V)", t.offset_source,
+                   t.pdh_offset_sigma_V)},
+      {"pdh_gain_V_per_m", t.pdh_gain_V_per_m,
+       fmt::format("H as tracked (from {}, +- {:.2g} %); configured {:g} V/m{}", t.pdh_gain_source,
+                   100.0 * t.pdh_gain_sigma, t.pdh_gain_configured_V_per_m,
+                   drift(t.pdh_gain_V_per_m, t.pdh_gain_configured_V_per_m))},
+  };
+}
+
 int cmd_params(const std::string& cavity, double timeout_s, const SecurityOptions& security,
                bool as_json) {
   gl::dds::Participant p(0, security);
   gl::dds::Reader<gl_msg_Parameters> r(p, cavity, gl::dds::Profile::kParameters);
+  gl::dds::Reader<gl_msg_Status> status(p, cavity, gl::dds::Profile::kStatus);
   if (!wait_for_writer(r, timeout_s)) {
     std::fprintf(stderr, "guidelockctl params: no guidelockd for cavity '%s' within %.1f s%s\n",
                  cavity.c_str(), timeout_s, no_daemon_hint(security).c_str());
     return Exit::kNoDaemon;
   }
   const auto deadline = Clock::now() + to_ms(timeout_s);
+  // The tracked values come with Status (transient-local, published with the parameters).
+  std::optional<gl_msg_TrackedScale> tracked;
+  std::vector<TrackedRow> rows;
+  const auto take_status = [&] {
+    status.take_each([&](const gl_msg_Status& s, const dds_sample_info_t&) {
+      tracked = s.tracked;
+      rows = tracked_rows(s.tracked);  // the strings are the sample's: copied now
+    });
+  };
   while (Clock::now() < deadline) {
     bool got = false;
     r.take_each([&](const gl_msg_Parameters& m, const dds_sample_info_t&) {
       got = true;
+      const auto status_deadline = std::min(deadline, Clock::now() + to_ms(0.5));
+      while (!tracked && Clock::now() < status_deadline) {
+        take_status();
+        if (!tracked) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+      }
+      const auto find = [&](std::string_view name) -> const gl_msg_Parameter* {
+        for (std::uint32_t i = 0; i < m.items._length; ++i) {
+          if (name == m.items._buffer[i].name) return &m.items._buffer[i];
+        }
+        return nullptr;
+      };
+      const bool show_tracked = tracked && tracked->tracking;
       if (as_json) {
         json items = json::object();
         for (std::uint32_t i = 0; i < m.items._length; ++i) {
@@ -275,21 +349,47 @@ int cmd_params(const std::string& cavity, double timeout_s, const SecurityOption
                             {"min", it.min},       {"max", it.max},
                             {"source", it.source}, {"description", it.description}};
         }
-        std::cout
-            << json{{"cavity", m.cavity}, {"revision", m.revision}, {"parameters", items}}.dump(2)
-            << std::endl;
+        json j{{"cavity", m.cavity}, {"revision", m.revision}, {"parameters", items}};
+        if (show_tracked) {
+          json t = json::object();
+          for (const auto& row : rows) {
+            const gl_msg_Parameter* it = find(row.name);
+            t[row.name] = {{"value", row.value},
+                           {"unit", it != nullptr ? it->unit : ""},
+                           {"source", "tracked"},
+                           {"configured", it != nullptr ? json(it->value) : json(nullptr)},
+                           {"description", row.detail}};
+          }
+          j["tracked"] = t;
+        }
+        std::cout << j.dump(2) << std::endl;
       } else {
         // One line per parameter (grep-able): name, value, unit, valid range, where the value
         // comes from, what it is.
         std::printf(
             "%s parameters, revision %u (source: default, file, derived from the "
-            "backend, calibrated at start, or set)\n",
+            "backend, calibrated at start, set, or tracked as the cavity runs)\n",
             m.cavity, m.revision);
+        const auto line = [](const char* name, double value, const char* unit,
+                             const std::string& range, const char* source, const char* what) {
+          std::printf("  %-24s %-14g %-8s %-22s %-10s %s\n", name, value, unit, range.c_str(),
+                      source, what);
+        };
         for (std::uint32_t i = 0; i < m.items._length; ++i) {
           const auto& it = m.items._buffer[i];
-          const std::string range = fmt::format("[{:g}, {:g}]", it.min, it.max);
-          std::printf("  %-24s %-14g %-8s %-22s %-10s %s\n", it.name, it.value, it.unit,
-                      range.c_str(), it.source, it.description);
+          line(it.name, it.value, it.unit, fmt::format("[{:g}, {:g}]", it.min, it.max), it.source,
+               it.description);
+        }
+        if (show_tracked) {
+          // What the controller uses in place of the configured rows of the same names.
+          for (const auto& row : rows) {
+            const gl_msg_Parameter* it = find(row.name);
+            line(row.name, row.value, it != nullptr ? it->unit : "",
+                 it != nullptr ? fmt::format("[{:g}, {:g}]", it->min, it->max) : "", "tracked",
+                 row.detail.c_str());
+          }
+        } else if (tracked) {
+          std::printf("  (the detector scale is not tracked: [lock] track_scale = false)\n");
         }
       }
     });
@@ -635,6 +735,10 @@ int main(int argc, char** argv) {
   auto* disarm = app.add_subcommand("disarm", "stop trying; output zero");
   auto* abort = app.add_subcommand("abort", "end the attempt in progress and re-arm");
   auto* release = app.add_subcommand("release", "release a held lock; re-arm after the rest");
+  auto* forget = app.add_subcommand(
+      "forget",
+      "forget the tracked detector scale (T_max, H, the offsets, the loop's gain) and its kept "
+      "copy: the tracking starts again from the configured values");
   auto* reset = app.add_subcommand("reset", "leave the fault state");
   std::vector<std::string> assignments;
   auto* set = app.add_subcommand("set", "change parameters, all or none (KEY=VALUE, SI units)");
@@ -712,6 +816,7 @@ int main(int argc, char** argv) {
     if (disarm->parsed()) return simple(gl_msg_DISARM, "disarm");
     if (abort->parsed()) return simple(gl_msg_ABORT, "abort");
     if (release->parsed()) return simple(gl_msg_RELEASE, "release");
+    if (forget->parsed()) return simple(gl_msg_FORGET_TRACKED, "forget");
     if (reset->parsed()) return simple(gl_msg_RESET_FAULT, "reset");
     if (set->parsed()) {
       gl::client::CommandSpec s;

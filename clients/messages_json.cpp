@@ -64,6 +64,48 @@ json status_json(const gl_msg_Status& s) {
         {"counters", backend_counters}}},
       {"controller_time_s", s.controller_time_s},
       {"uptime_s", s.uptime_s},
+      {"tracked", tracked_json(s.tracked)},
+  };
+}
+
+json tracked_json(const gl_msg_TrackedScale& t) {
+  const auto drift = [](double tracked, double configured) {
+    return configured != 0.0 ? json_number(tracked / configured - 1.0) : json(nullptr);
+  };
+  return json{
+      {"tracking", t.tracking},
+      {"trans_max_V",
+       {{"value", t.trans_max_V},
+        {"sigma", t.trans_max_sigma},
+        {"source", t.trans_max_source},
+        {"configured", t.trans_max_configured_V},
+        {"drift",
+         drift(t.trans_max_V - t.trans_offset_V, t.trans_max_configured_V - t.trans_offset_V)}}},
+      {"trans_offset_V",
+       {{"value", t.trans_offset_V},
+        {"sigma_V", t.trans_offset_sigma_V},
+        {"source", t.offset_source}}},
+      {"pdh_offset_V",
+       {{"value", t.pdh_offset_V}, {"sigma_V", t.pdh_offset_sigma_V}, {"source", t.offset_source}}},
+      {"pdh_gain_V_per_m",
+       {{"value", t.pdh_gain_V_per_m},
+        {"sigma", t.pdh_gain_sigma},
+        {"source", t.pdh_gain_source},
+        {"configured", t.pdh_gain_configured_V_per_m},
+        {"drift", drift(t.pdh_gain_V_per_m, t.pdh_gain_configured_V_per_m)}}},
+      {"actuator_ratio",
+       {{"value", t.actuator_ratio}, {"sigma", t.actuator_sigma}, {"source", t.actuator_source}}},
+      {"line",
+       {{"hz", t.line_hz},
+        {"loop_gain", t.loop_gain_at_line > 0.0 ? json(t.loop_gain_at_line) : json(nullptr)},
+        {"phase_deg", t.line_phase_deg}}},
+      {"measurements",
+       {{"passages", t.passages},
+        {"lock_chunks", t.lock_chunks},
+        {"lines", t.lines},
+        {"darks", t.darks},
+        {"refused", t.refused}}},
+      {"warning", t.warning},
   };
 }
 

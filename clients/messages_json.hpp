@@ -10,6 +10,8 @@ namespace gl::client {
 
 nlohmann::json json_number(double v);
 nlohmann::json status_json(const gl_msg_Status& s);
+// Status.tracked: each value with its sigma, source and (T_max, H) configured value and drift.
+nlohmann::json tracked_json(const gl_msg_TrackedScale& t);
 nlohmann::json event_json(const gl_msg_LockEvent& e);
 
 }  // namespace gl::client

@@ -11,6 +11,7 @@ add_library(gl_daemon
   publisher.cpp
   snapshots.cpp
   supervisor.cpp
+  tracked_state.cpp
 )
 target_include_directories(gl_daemon PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(gl_daemon PUBLIC gl_setup gl_rt gl_snapshot gl_params gl_version gl_idl spdlog::spdlog
@@ -26,6 +27,7 @@ gl_add_test(NAME daemon_tests
           ${PROJECT_SOURCE_DIR}/tests/unit/daemon_supervisor_test.cpp
           ${PROJECT_SOURCE_DIR}/tests/unit/daemon_client_table_test.cpp
           ${PROJECT_SOURCE_DIR}/tests/unit/daemon_log_test.cpp
+          ${PROJECT_SOURCE_DIR}/tests/unit/daemon_tracked_state_test.cpp
   LIBS gl_daemon)
 
 # systemd/: the unit and the default configuration, installed with the binary. Every path follows

@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <chrono>
 #include <csignal>
+#include <filesystem>
 #include <mutex>
 #include <optional>
 #include <thread>
@@ -19,6 +20,7 @@
 #include "daemon/notify.hpp"
 #include "daemon/snapshots.hpp"
 #include "daemon/supervisor.hpp"
+#include "daemon/tracked_state.hpp"
 #include "idl/dds.hpp"
 #include "rt/factory.hpp"
 #include "rt/sim/sim_backend.hpp"
@@ -98,6 +100,11 @@ setup::Config load_daemon_config(const CliOptions& cli) {
     }
   }
   check_daemon_only(c, errors);
+  if (!cli.plant.empty() && c.daemon.backend != rt::SimBackend::kName) {
+    errors.push_back({"--plant", fmt::format("sets the simulated cavity apart from [sim]: only for "
+                                             "the sim backend, not {}",
+                                             c.daemon.backend)});
+  }
   // DDS Security files are checked here, before anything starts, and reported with every other
   // error of the file (a [dds] section with errors is not applied, so its files are not read).
   for (auto& e : check_dds_security(c.dds_security)) errors.push_back(std::move(e));
@@ -106,11 +113,20 @@ setup::Config load_daemon_config(const CliOptions& cli) {
   return c;
 }
 
-Runtime build_runtime(setup::Config config) {
+Runtime build_runtime(setup::Config config, const std::vector<sim::PlantChange>& plant) {
   Runtime r;
   r.config = std::move(config);
   rt::BackendOptions bo;
   bo.sim = r.config.sim;
+  if (!plant.empty()) {
+    try {
+      sim::Plant p = sim::make_plant(r.config.sim, plant);
+      bo.sim = p.options;
+      bo.sim_drift = p.drift;
+    } catch (const std::invalid_argument& e) {
+      throw ConfigException("--plant", e.what());
+    }
+  }
   bo.seed = static_cast<std::uint64_t>(r.config.daemon.seed);
   bo.dsk = r.config.dsk;
   r.backend = rt::make_backend(r.config.daemon.backend, bo);
@@ -239,7 +255,7 @@ int refuse_if_served(const setup::Config& c) {
     // Permissions signed before the daemon subscribed to Status (guidelock-pki grants it now).
     spdlog::warn(
         "[{}] cannot check for another guidelockd serving this cavity: the daemon's DDS "
-        "permissions do not grant subscribing to guidelock_v3_Status (re-sign them with "
+        "permissions do not grant subscribing to guidelock_v4_Status (re-sign them with "
         "guidelock-pki); starting without the check",
         c.daemon.cavity);
     return 0;
@@ -265,15 +281,125 @@ int refuse_if_served(const setup::Config& c) {
   return kExitCavityServed;
 }
 
+namespace {
+
+double unix_now_s() {
+  return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+}
+
+// The tracked detector scale across restarts (tracked_state.hpp) and its warnings in the log:
+// restored into the controller before the RT thread starts, written from the loop's status
+// every kEvery while it changes and once at stop; a warning that appears or clears is logged.
+class TrackedKeeper {
+ public:
+  static constexpr std::chrono::seconds kEvery{10};
+
+  TrackedKeeper(Runtime& r, bool forget)
+      : r_(r), cavity_(r.config.daemon.cavity), path_(tracked_state_path(r.config.daemon)) {
+    const lock::ControllerOptions& o = r.controller.options;
+    if (!o.track_scale) {
+      spdlog::info("[{}] detector scale: as configured ([lock] track_scale = false)", cavity_);
+      return;
+    }
+    if (path_.empty()) {
+      spdlog::info(
+          "[{}] detector scale: tracked, not kept across restarts (no state directory: "
+          "run under systemd, or set [daemon] state_dir)",
+          cavity_);
+      return;
+    }
+    if (forget) {
+      std::error_code ec;
+      std::filesystem::remove(path_, ec);
+      spdlog::info("[{}] detector scale: --forget-tracked: starting from the configuration{}",
+                   cavity_, ec ? fmt::format(" ({} not removed: {})", path_, ec.message()) : "");
+      return;
+    }
+    std::string why;
+    try {
+      if (const auto kept = read_tracked(path_, cavity_, o, unix_now_s(), why)) {
+        r.loop->controller().restore_scale(kept->scale);
+        const lock::TrackedScale& t = r.loop->controller().tracked();
+        spdlog::info(
+            "[{}] detector scale: restored from {} ({:.0f} s old): T_max {:.5g} V +- {:.2g} %, "
+            "H {:.5g} V/m +- {:.2g} %, offsets {:.3g} V and {:.3g} V",
+            cavity_, path_, kept->age_s, t.trans_max_V, 100 * t.trans_max_sigma, t.pdh_gain_V_per_m,
+            100 * t.pdh_gain_sigma, t.trans_offset_V, t.pdh_offset_V);
+      } else {
+        spdlog::info("[{}] detector scale: {}; kept in {}", cavity_, why, path_);
+      }
+    } catch (const std::runtime_error& e) {
+      spdlog::warn("[{}] detector scale: {}; starting from the configuration", cavity_, e.what());
+    }
+  }
+
+  void poll(std::chrono::steady_clock::time_point now) {
+    const rt::LoopStatus s = r_.loop->status();
+    const std::string w = tracked_warning(s.tracked, r_.controller.options);
+    if (w != warning_) {
+      if (!w.empty()) {
+        spdlog::warn("[{}] detector scale: {}", cavity_, w);
+      } else {
+        spdlog::info("[{}] detector scale: back within range (T_max {:.5g} V, H {:.5g} V/m)",
+                     cavity_, s.tracked.trans_max_V, s.tracked.pdh_gain_V_per_m);
+      }
+      warning_ = w;
+    }
+    if (path_.empty() || now < next_write_) return;
+    next_write_ = now + kEvery;
+    if (s.tracked.sample != written_sample_) write(s.tracked);
+  }
+
+  void write() { write(r_.loop->status().tracked); }
+
+ private:
+  void write(const lock::TrackedScale& t) {
+    if (path_.empty() || !t.tracking) return;
+    try {
+      write_tracked(path_, cavity_, t, r_.controller.options, unix_now_s());
+      written_sample_ = t.sample;
+      failing_ = false;
+    } catch (const std::runtime_error& e) {
+      if (!failing_) spdlog::error("[{}] detector scale not kept: {}", cavity_, e.what());
+      failing_ = true;  // said once until it works again
+    }
+  }
+
+  Runtime& r_;
+  std::string cavity_;
+  std::string path_;
+  std::string warning_;
+  std::chrono::steady_clock::time_point next_write_{};
+  std::int64_t written_sample_ = -1;
+  bool failing_ = false;
+};
+
+}  // namespace
+
 int run_daemon(const CliOptions& cli) {
   spdlog::info("{} starting (pid {})", version_line("guidelockd"), ::getpid());
   // Cyclone's own warnings (samples it could not read, ...) into this log, escaped and limited.
   DdsLogSink dds_log;
   // Configuration, the check for another daemon of this cavity, backend, then the loop.
   setup::Config config = load_daemon_config(cli);
+  std::vector<sim::PlantChange> plant;
+  for (const auto& text : cli.plant) {
+    try {
+      plant.push_back(sim::parse_plant_change(text));
+    } catch (const std::invalid_argument& e) {
+      throw ConfigException("--plant", e.what());
+    }
+  }
   if (const int rc = refuse_if_served(config); rc != 0) return rc;
-  Runtime r = build_runtime(std::move(config));
+  Runtime r = build_runtime(std::move(config), plant);
   const setup::Config& c = r.config;
+  if (!plant.empty()) {
+    spdlog::warn(
+        "[{}] the simulated cavity is set apart from [sim]: {} (the controller does not "
+        "know it)",
+        c.daemon.cavity, sim::describe(plant));
+  }
+  TrackedKeeper keeper(r, cli.forget_tracked);
   spdlog::info(
       "[{}] backend {}, {} samples per block at {:g} Hz, output latency {} samples, "
       "pdh_gain_V_per_m {:g}, trans_max_V {:g}",
@@ -345,6 +471,7 @@ int run_daemon(const CliOptions& cli) {
   hooks.on_poll = [&](Supervisor::Clock::time_point now) {
     bridge.poll(now);
     dds_log.flush(now);
+    keeper.poll(now);
   };
   hooks.on_ready = [&] { bridge.set_ready(); };
   Supervisor supervisor(*r.loop, notifier, so, hooks);
@@ -361,6 +488,7 @@ int run_daemon(const CliOptions& cli) {
   r.thread->join();
   supervisor.final_pass(Supervisor::Clock::now());
   supervisor.log_summary();  // also flushes pending missed-block reports
+  keeper.write();
   return 0;
 }
 

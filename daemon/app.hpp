@@ -9,11 +9,13 @@
 #include <optional>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 #include "rt/backend.hpp"
 #include "rt/loop.hpp"
 #include "rt/rt_thread.hpp"
 #include "setup/config.hpp"
+#include "sim/plant.hpp"
 
 namespace gl::daemon {
 
@@ -24,6 +26,9 @@ struct CliOptions {
   bool arm = false;                    // arm on start (overrides daemon.arm_on_start = false)
   std::optional<int> seed;             // overrides daemon.seed (simulated backend)
   double test_stall_after_s = -1.0;    // test hook, hidden
+  // The simulated cavity set apart from [sim] (sim/plant.hpp): a plant the daemon does not know.
+  std::vector<std::string> plant;
+  bool forget_tracked = false;  // start from the configured scale, remove the kept one
 };
 
 // The configuration from the file (or defaults) with the command line's overrides applied.
@@ -45,8 +50,10 @@ struct Runtime {
 };
 
 // Configuration, backend and loop (not yet running). Throws ConfigException listing every error
-// of the configuration, the backend's set-up and the loop's.
-Runtime build_runtime(setup::Config config);
+// of the configuration, the backend's set-up and the loop's. On the sim backend, `plant` sets the
+// simulated cavity apart from [sim] (and lets its light level drift), after the controller was
+// derived from [sim].
+Runtime build_runtime(setup::Config config, const std::vector<sim::PlantChange>& plant = {});
 
 // Starts the RT thread and logs each real-time step (loudly when one was refused).
 void start_rt_thread(Runtime& rt);

@@ -86,6 +86,8 @@ const char* kind_name(gl_msg_CommandKind k) {
       return "snapshot";
     case gl_msg_FETCH_SNAPSHOT:
       return "fetch_snapshot";
+    case gl_msg_FORGET_TRACKED:
+      return "forget";
   }
   return "unknown";
 }
@@ -354,6 +356,9 @@ void CommandServer::handle(const gl_msg_Command& c, const dds::WireFinding& wire
     case gl_msg_RELEASE:
       cmd.kind = rt::CommandKind::kRelease;
       break;
+    case gl_msg_FORGET_TRACKED:
+      cmd.kind = rt::CommandKind::kForgetTracked;
+      break;
     case gl_msg_SET_PARAMETERS: {
       if (c.settings._length > gl_msg_MAX_SETTINGS) {
         return reject(
@@ -430,7 +435,8 @@ void CommandServer::handle(const gl_msg_Command& c, const dds::WireFinding& wire
     default:
       return reject(
           fmt::format("unknown command kind {}; valid: ARM, DISARM, ABORT, "
-                      "SET_PARAMETERS, RESET_FAULT, RELEASE, SNAPSHOT, FETCH_SNAPSHOT",
+                      "SET_PARAMETERS, RESET_FAULT, RELEASE, SNAPSHOT, FETCH_SNAPSHOT, "
+                      "FORGET_TRACKED",
                       static_cast<int>(c.kind)));
   }
 

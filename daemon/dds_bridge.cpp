@@ -195,6 +195,21 @@ snapshot::Context DdsBridge::snapshot_context() {
   };
   add("lock", set.lock, lock::controller_params());
   add("servo", set.servo, lock::servo_params());
+  // The detector scale the controller was using (docs/method.md, Section 13), which the
+  // record's T_pk/T_max ratios and the thresholds were read with.
+  const lock::TrackedScale t = loop_.status().tracked;
+  if (t.tracking) {
+    const auto tracked = [&](const char* key, double value, const char* unit,
+                             lock::ScaleSource source) {
+      c.parameters.push_back(
+          {fmt::format("tracked.{}", key), value, unit, std::string(lock::to_string(source))});
+    };
+    tracked("trans_max_V", t.trans_max_V, "V", t.trans_max_source);
+    tracked("trans_offset_V", t.trans_offset_V, "V", t.offset_source);
+    tracked("pdh_offset_V", t.pdh_offset_V, "V", t.offset_source);
+    tracked("pdh_gain_V_per_m", t.pdh_gain_V_per_m, "V/m", t.pdh_gain_source);
+    tracked("actuator_ratio", t.actuator_ratio, "1", t.actuator_source);
+  }
   return c;
 }
 

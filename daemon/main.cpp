@@ -106,6 +106,14 @@ int main(int argc, char** argv) {
   app.add_option("--seed", seed, "seed of the simulated backend (overrides daemon.seed)")
       ->check(CLI::Range(0, 2147483647));
   app.add_flag("--arm", cli.arm, "arm on start (guided lock with the [daemon] strategy)");
+  app.add_option("--plant", cli.plant,
+                 "sim backend: run a plant set apart from [sim], which the controller is derived "
+                 "from and does not know: KEY=VALUE or KEY*=FACTOR, or KEY*=FACTOR@SECONDS for a "
+                 "light level that drifts there over that long (repeatable; repeated ramps of one "
+                 "key follow each other)");
+  app.add_flag("--forget-tracked", cli.forget_tracked,
+               "start from the configured detector scale, and remove the one kept by an earlier "
+               "run ([daemon] state_dir)");
   app.add_option("--check-config", check_path,
                  "check FILE, print every error with its key and valid range; exit 2 on errors");
   app.add_option("--latency-test", latency_s,

@@ -12,6 +12,7 @@
 
 #include "config/version.hpp"
 #include "daemon/log.hpp"
+#include "daemon/tracked_state.hpp"
 #include "rt/thread_setup.hpp"
 
 namespace gl::daemon {
@@ -52,7 +53,7 @@ Publisher::Publisher(dds::Participant& participant, PublisherOptions options, rt
   } catch (const dds::Error& e) {
     if (e.code() != DDS_RETCODE_NOT_ALLOWED_BY_SECURITY) throw;
     spdlog::warn(
-        "[{}] the daemon's DDS permissions do not grant subscribing to guidelock_v3_Status: a "
+        "[{}] the daemon's DDS permissions do not grant subscribing to guidelock_v4_Status: a "
         "second "
         "daemon on this cavity will not be reported (re-sign them with guidelock-pki)",
         options_.cavity);
@@ -152,7 +153,8 @@ void Publisher::poll(Clock::time_point now) {
                        s.armed != last_status_.armed || s.safe_state != last_status_.safe_state ||
                        s.config_revision != last_status_.config_revision ||
                        s.backend_status != last_status_.backend_status ||
-                       s.counters.attempts != last_status_.counters.attempts;
+                       s.counters.attempts != last_status_.counters.attempts ||
+                       s.tracked.warnings != last_status_.tracked.warnings;
   if (changed || now >= next_status_) {
     publish_status(s);
     next_status_ =
@@ -178,6 +180,42 @@ void Publisher::check_peers(Clock::time_point now) {
       options_.cavity, other, options_.cavity);
   next_peer_report_ = now + std::chrono::seconds(10);
 }
+
+namespace {
+
+// Status.tracked: the controller's tracked scale, the configured values it drifts from, and the
+// warning in words.
+void fill_tracked(gl_msg_TrackedScale& out, const lock::TrackedScale& t,
+                  const lock::ControllerOptions& configured) {
+  out.tracking = t.tracking;
+  out.trans_max_V = t.trans_max_V;
+  out.trans_max_sigma = t.trans_max_sigma;
+  dds::set_string(out.trans_max_source, lock::to_string(t.trans_max_source));
+  out.trans_max_configured_V = configured.trans_max_V;
+  out.trans_offset_V = t.trans_offset_V;
+  out.trans_offset_sigma_V = t.trans_offset_sigma_V;
+  out.pdh_offset_V = t.pdh_offset_V;
+  out.pdh_offset_sigma_V = t.pdh_offset_sigma_V;
+  dds::set_string(out.offset_source, lock::to_string(t.offset_source));
+  out.pdh_gain_V_per_m = t.pdh_gain_V_per_m;
+  out.pdh_gain_sigma = t.pdh_gain_sigma;
+  dds::set_string(out.pdh_gain_source, lock::to_string(t.pdh_gain_source));
+  out.pdh_gain_configured_V_per_m = configured.pdh_gain_V_per_m;
+  out.actuator_ratio = t.actuator_ratio;
+  out.actuator_sigma = t.actuator_sigma;
+  dds::set_string(out.actuator_source, lock::to_string(t.actuator_source));
+  out.line_hz = t.line_hz;
+  out.loop_gain_at_line = t.loop_gain_at_line;
+  out.line_phase_deg = t.line_phase_deg;
+  out.passages = t.passages;
+  out.lock_chunks = t.lock_chunks;
+  out.lines = t.lines;
+  out.darks = t.darks;
+  out.refused = t.refused;
+  dds::set_string(out.warning, tracked_warning(t, configured));
+}
+
+}  // namespace
 
 void Publisher::publish_status(const rt::LoopStatus& s) {
   gl_msg_Status st{};
@@ -259,6 +297,8 @@ void Publisher::publish_status(const rt::LoopStatus& s) {
   st.uptime_s = std::chrono::duration<double>(now - started_).count();
   st.rt_alive = rt_alive_;
   st.rt_stalled_s = rt_alive_ ? 0.0 : std::chrono::duration<double>(now - cycles_advanced_).count();
+  const lock::ControllerOptions in_force = server_.parameters().lock;
+  fill_tracked(st.tracked, s.tracked, in_force);
   errors_.count(status_.write(st));
   last_status_ = s;
   status_sent_ = true;

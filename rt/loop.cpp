@@ -370,6 +370,9 @@ CommandResult Loop::execute(const Command& c) noexcept {
     case CommandKind::kFault:
       enter_safe_state(lock::FaultCode::kCommanded);
       break;
+    case CommandKind::kForgetTracked:
+      controller_.forget_scale();
+      break;
   }
   CommandResult r;
   r.id = c.id;
@@ -436,6 +439,8 @@ std::string_view to_string(CommandKind k) noexcept {
       return "apply_config";
     case CommandKind::kFault:
       return "fault";
+    case CommandKind::kForgetTracked:
+      return "forget_tracked";
   }
   return "unknown";
 }

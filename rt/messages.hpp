@@ -22,6 +22,8 @@ enum class CommandKind : std::uint8_t {
   kResetFault,   // also leaves the loop's safe state
   kApplyConfig,  // config: a prepared parameter set, applied between blocks
   kFault,        // forces the safe state (operators, tests)
+  // The tracked detector scale back to the configured values (lock::Controller::forget_scale).
+  kForgetTracked,
 };
 
 std::string_view to_string(CommandKind k) noexcept;

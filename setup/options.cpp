@@ -123,6 +123,18 @@ const std::array kParams = {
           return true;
         },
         [](const O& o) { return o.snapshot_dir; }}},
+    P{"persist_tracked", "", "keep the tracked detector scale across restarts (state_dir)",
+      &O::persist_tracked, 0, 1},
+    P{"state_dir", "",
+      "directory of the kept tracked values (tracked-CAVITY.toml); empty: $STATE_DIRECTORY "
+      "under systemd, else none",
+      T{"a directory path, or empty",
+        [](O& o, std::string_view v) {
+          if (v.find('\0') != std::string_view::npos) return false;
+          o.state_dir = std::string(v);
+          return true;
+        },
+        [](const O& o) { return o.state_dir; }}},
 };
 
 }  // namespace

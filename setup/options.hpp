@@ -62,10 +62,15 @@ struct DaemonOptions {
   int snapshot_max_pending = 128;  // events waiting for their window; [1, 1000]
   int snapshot_compression = 0;    // deflate level of the files, 0 = none; [0, 9]
   int snapshot_fetches = 4;        // fetches over DDS in progress at once; [1, 64]
+
+  // The tracked detector scale kept across restarts (daemon/tracked_state.hpp): in
+  // state_dir/tracked-CAVITY.toml; empty: $STATE_DIRECTORY under systemd, else not kept.
+  bool persist_tracked = true;
+  std::string state_dir;
 };
 
 // The keys of [daemon]: numbers, booleans and texts (cavity, backend, strategy, mode,
-// snapshot_attempts, snapshot_dir).
+// snapshot_attempts, snapshot_dir, state_dir).
 std::span<const Param<DaemonOptions>> daemon_params();
 
 ConfigErrors validate(const DaemonOptions& o);

@@ -251,7 +251,7 @@ DecelTrial run_decel_trial(const StudySetup& setup, const DecelOptions& options,
   }
   DecelTrial out;
   out.seed = seed;
-  rt::SimBackend backend(setup.cavity, seed);
+  rt::SimBackend backend(sim::Plant{setup.cavity, setup.drift}, seed);
   const double fs = setup.controller.options.sample_rate_hz;
   TruthCrossings truth(setup.cavity.wavelength_m / 8.0, 1.0 / fs);
   backend.set_step_observer(
@@ -350,7 +350,7 @@ DecelSummary summarize(const std::vector<DecelTrial>& trials) {
 LockTrial run_lock_trial(const StudySetup& setup, const LockOptions& options, std::uint64_t seed) {
   LockTrial out;
   out.seed = seed;
-  rt::SimBackend backend(setup.cavity, seed);
+  rt::SimBackend backend(sim::Plant{setup.cavity, setup.drift}, seed);
   rt::Loop loop(TrialSnapshots::loop_options(setup, options.snapshots), setup.controller, backend);
   TrialSnapshots snapshots(setup, options.snapshots, loop, options.strategy, seed);
   arm(loop, options.strategy, options.ratio, lock::Mode::kLock);

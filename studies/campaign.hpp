@@ -39,6 +39,7 @@
 #include "setup/options.hpp"
 #include "setup/velocity_calibration.hpp"
 #include "sim/cavity_options.hpp"
+#include "sim/plant.hpp"
 #include "snapshot/taker.hpp"
 
 namespace gl::studies {
@@ -62,7 +63,8 @@ struct SetupOptions {
 
 // Everything a trial runs with. Built once per campaign, shared read-only by the workers.
 struct StudySetup {
-  sim::CavityOptions cavity;
+  sim::CavityOptions cavity;          // the plant every trial starts on
+  sim::PlantDrift drift;              // its light level over each trial (none: constant)
   rt::LoopOptions loop;               // free run, no telemetry ring
   lock::ControllerConfig controller;  // as guidelockd derives it, with the calibration below
   Calibration calibration = Calibration::kFit;

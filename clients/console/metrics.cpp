@@ -169,6 +169,47 @@ std::vector<MetricFamily> cavity_metrics(const Model& m, Clock::time_point now) 
               with("counter", counter), count.is_number() ? count.get<double>() : 0.0);
       }
     }
+    // The tracked detector scale (docs/method.md, Section 13).
+    const json& tr = s.contains("tracked") ? s["tracked"] : json::object();
+    if (flag(tr, "tracking") != 0.0) {
+      const json& tmax = tr.contains("trans_max_V") ? tr["trans_max_V"] : json::object();
+      const json& h = tr.contains("pdh_gain_V_per_m") ? tr["pdh_gain_V_per_m"] : json::object();
+      f.add("guidelock_tracked_trans_max_volts", "T_max (transmission on resonance) as tracked", G,
+            cav, num(tmax, "value"));
+      f.add("guidelock_tracked_trans_max_drift_ratio",
+            "tracked T_max over the configured one, minus 1 (dark level removed)", G, cav,
+            num(tmax, "drift"));
+      f.add("guidelock_tracked_pdh_gain_volts_per_meter", "H (the PDH slope) as tracked", G, cav,
+            num(h, "value"));
+      f.add("guidelock_tracked_pdh_gain_drift_ratio", "tracked H over the configured one, minus 1",
+            G, cav, num(h, "drift"));
+      for (const char* d : {"trans", "pdh"}) {
+        const std::string key = std::string(d) + "_offset_V";
+        const json& o = tr.contains(key) ? tr[key] : json::object();
+        f.add("guidelock_tracked_offset_volts", "a detector's offset as tracked", G,
+              with("detector", d), num(o, "value"));
+      }
+      const json& act = tr.contains("actuator_ratio") ? tr["actuator_ratio"] : json::object();
+      f.add("guidelock_tracked_actuator_ratio",
+            "the loop's actuator gain over the configured one, from the calibration line", G, cav,
+            num(act, "value"));
+      const json& line = tr.contains("line") ? tr["line"] : json::object();
+      f.add("guidelock_tracked_loop_gain_ratio",
+            "the open-loop gain measured at the calibration line (1: the design)", G, cav,
+            num(line, "loop_gain"));
+      const std::string w = text(tr, "warning");
+      for (const char* kind : {"drift", "clipping"}) {
+        f.add("guidelock_tracked_warning",
+              "1 while the tracked scale asks for a look (drift beyond scale_warn, clipping)", G,
+              with("kind", kind), w.find(std::string(kind) + ":") != std::string::npos ? 1 : 0);
+      }
+      const json& m = tr.contains("measurements") ? tr["measurements"] : json::object();
+      for (const char* kind : {"passages", "lock_chunks", "lines", "darks", "refused"}) {
+        f.add("guidelock_tracked_measurements_total",
+              "measurements of the detector scale taken (or refused), by kind", C,
+              with("kind", kind), num(m, kind));
+      }
+    }
     f.add("guidelock_uptime_seconds", "time since the daemon started", G, cav, num(s, "uptime_s"));
     f.add("guidelock_daemon_info", "the daemon run (value 1): version, host, backend, boot id", G,
           {{"cavity", name},

@@ -522,7 +522,7 @@ TEST(FastDds, UnanswerableCommandsAreRefusedInTheLogAndNeverExecuted) {
   // An unknown kind cannot even be read by Cyclone: its log says so, in the daemon's log.
   c = cmd.base(static_cast<gl::msg::CommandKind>(99));
   EXPECT_FALSE(cmd.send(c, 1500ms));
-  EXPECT_TRUE(d.logged("deserialization guidelock_v3_Command/gl::msg::Command failed"))
+  EXPECT_TRUE(d.logged("deserialization guidelock_v4_Command/gl::msg::Command failed"))
       << d.p->err();
 
   // An older, shorter Command (nothing after kind), written as raw bytes under the Command's
@@ -539,9 +539,9 @@ TEST(FastDds, UnanswerableCommandsAreRefusedInTheLogAndNeverExecuted) {
     const auto count = [&] {
       const std::string err = d.p->err();
       std::size_t n = 0;
-      for (auto at = err.find("deserialization guidelock_v3_Command/gl::msg::Command failed");
+      for (auto at = err.find("deserialization guidelock_v4_Command/gl::msg::Command failed");
            at != std::string::npos;
-           at = err.find("deserialization guidelock_v3_Command/gl::msg::Command failed", at + 1)) {
+           at = err.find("deserialization guidelock_v4_Command/gl::msg::Command failed", at + 1)) {
         ++n;
       }
       return n;

@@ -246,5 +246,92 @@ TEST(Acquisition, StopWhileLockedRampsTheCommandToZero) {
   EXPECT_FALSE(r.loop->controller().armed());
 }
 
+// A plant whose light level and detectors the controller does not know (the transmission
+// detector x0.75, the PDH detector x0.7, both with offsets), configured for the nominal one: two
+// seconds of passages before the arm (a daemon's first seconds) give the tracked scale (docs/
+// method.md, Section 13) to a per cent, the offsets to a millivolt; once a lock has been held,
+// T_max is the plant's truth to a part in 10^3, and the loop's gain at the calibration line is
+// the design's.
+TEST(Acquisition, TheTrackedScaleIsThePlantsWhateverItsLightLevel) {
+  LoopOptions lo;
+  lo.pacing = Pacing::kFreeRun;
+  lo.telemetry_decimation = 0;
+  SimBackend nominal(sim::CavityOptions{}, kSeed);
+  const lock::ControllerConfig config = testing::controller_as_daemon(nominal, lo);
+  const sim::Plant plant =
+      sim::make_plant(sim::CavityOptions{}, {sim::parse_plant_change("trans_gain_V_per_W*=0.75"),
+                                             sim::parse_plant_change("pdh_gain_V_per_W*=0.7"),
+                                             sim::parse_plant_change("trans_offset_V=0.05"),
+                                             sim::parse_plant_change("pdh_offset_V=0.01")});
+  SimBackend backend(plant, kSeed);
+  auto loop = std::make_unique<Loop>(lo, config, backend);
+  loop->run_blocks(static_cast<std::int64_t>(2.0 * 200e3 / lo.block_size));  // idle, 2 s
+  {
+    const lock::TrackedScale& t = loop->controller().tracked();
+    const sim::Cavity& truth = backend.cavity();
+    EXPECT_GT(t.darks, 0U);
+    EXPECT_NEAR(t.trans_offset_V, 0.05, 1e-3);
+    EXPECT_NEAR(t.pdh_offset_V, 0.01, 1e-3);
+    EXPECT_NEAR(t.trans_max_V / truth.analytic_trans_max_V(), 1.0, 2e-3);
+    EXPECT_NEAR(std::fabs(t.pdh_gain_V_per_m) / truth.analytic_pdh_gain_V_per_m(), 1.0, 1e-2);
+    EXPECT_EQ(t.trans_max_source, lock::ScaleSource::kPassages);
+  }
+  ASSERT_EQ(loop->controller().arm(lock::Strategy::kModel, kRatio, lock::Mode::kLock),
+            lock::CommandStatus::kOk);
+  const auto blocks = static_cast<std::int64_t>(kMaxSimSeconds * 200e3 / lo.block_size);
+  ASSERT_TRUE(loop->run_until(
+      [](Loop& l) { return l.controller().state() == lock::State::kLocked; }, blocks))
+      << "no lock within " << kMaxSimSeconds << " s (seed " << kSeed << ")";
+  loop->run_blocks(static_cast<std::int64_t>(2.0 * 200e3 / lo.block_size));  // 2 s locked
+  ASSERT_EQ(loop->controller().state(), lock::State::kLocked);
+  const lock::TrackedScale& t = loop->controller().tracked();
+  const sim::Cavity& truth = backend.cavity();
+  EXPECT_NEAR(t.trans_max_V / truth.analytic_trans_max_V(), 1.0, 1e-3);
+  EXPECT_EQ(t.trans_max_source, lock::ScaleSource::kLock);
+  EXPECT_GE(t.lines, 1U);
+  EXPECT_NEAR(t.loop_gain_at_line, 1.0, 0.05) << "the loop runs at its design's gain";
+  EXPECT_EQ(t.warnings, lock::scale_warning::kDrift) << "T_max and H are 25-30 % off";
+}
+
+// The light level drifting while the cavity runs (the laser x1 -> x0.6 in 60 s, ten times faster
+// than a lab's fastest): the tracked T_max follows the truth while locked, from the lock, and
+// after the release from the passages, as closely as their spacing allows (a few tenths of a
+// second after a release, when the light moves 0.2 % meanwhile).
+TEST(Acquisition, TheTrackedScaleFollowsALightLevelThatDrifts) {
+  LoopOptions lo;
+  lo.pacing = Pacing::kFreeRun;
+  lo.telemetry_decimation = 0;
+  SimBackend nominal(sim::CavityOptions{}, kSeed);
+  const lock::ControllerConfig config = testing::controller_as_daemon(nominal, lo);
+  const sim::Plant plant =
+      sim::make_plant(sim::CavityOptions{}, {sim::parse_plant_change("laser_power_W*=0.6@60")});
+  SimBackend backend(plant, kSeed);
+  auto loop = std::make_unique<Loop>(lo, config, backend);
+  ASSERT_EQ(loop->controller().arm(lock::Strategy::kModel, kRatio, lock::Mode::kLock),
+            lock::CommandStatus::kOk);
+  const std::int64_t per_s = static_cast<std::int64_t>(200e3 / lo.block_size);
+  ASSERT_TRUE(loop->run_until(
+      [](Loop& l) { return l.controller().state() == lock::State::kLocked; }, 10 * per_s));
+  double worst_locked = 0.0;
+  for (int i = 0; i < 50 && loop->controller().state() == lock::State::kLocked; ++i) {
+    loop->run_blocks(per_s / 10);  // 5 s locked, the light falling 0.7 % a second
+    const double e =
+        loop->controller().tracked().trans_max_V / backend.cavity().analytic_trans_max_V();
+    if (i > 2) worst_locked = std::max(worst_locked, std::fabs(e - 1.0));
+  }
+  ASSERT_EQ(loop->controller().state(), lock::State::kLocked);
+  EXPECT_LT(worst_locked, 1e-3);
+  ASSERT_EQ(loop->controller().release(), lock::CommandStatus::kOk);  // rests 30 s, unlocked
+  double worst_free = 0.0;
+  for (int i = 0; i < 50; ++i) {
+    loop->run_blocks(per_s / 10);
+    const double e =
+        loop->controller().tracked().trans_max_V / backend.cavity().analytic_trans_max_V();
+    if (i > 10) worst_free = std::max(worst_free, std::fabs(e - 1.0));  // a second of passages
+  }
+  EXPECT_EQ(loop->controller().tracked().trans_max_source, lock::ScaleSource::kPassages);
+  EXPECT_LT(worst_free, 5e-3);
+}
+
 }  // namespace
 }  // namespace gl::rt

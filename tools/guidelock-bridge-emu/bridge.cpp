@@ -17,6 +17,11 @@ Bridge::Bridge(const sim::CavityOptions& cavity, std::uint64_t seed, const Bridg
   out_.reserve(1 << 16);
 }
 
+Bridge::Bridge(const sim::Plant& plant, std::uint64_t seed, const BridgeOptions& options)
+    : Bridge(plant.options, seed, options) {
+  drift_ = plant.drift;
+}
+
 dsk::Hello Bridge::hello() const noexcept {
   dsk::Hello h;
   h.firmware_version = options_.firmware_version;
@@ -256,6 +261,10 @@ std::int16_t Bridge::dac_for(std::uint64_t n) {
 
 int Bridge::advance() {
   crc_reported_ = false;
+  if (!drift_.empty()) {
+    cavity_.set_light_level(drift_.at(static_cast<double>(simulated_) / sample_rate_hz()));
+  }
+  simulated_ += static_cast<std::uint64_t>(streaming_ ? block_size_ : options_.idle_tick_samples);
   if (!streaming_) {
     const int n = options_.idle_tick_samples;
     for (int i = 0; i < n; ++i) (void)cavity_.step(0);

@@ -26,6 +26,7 @@
 
 #include "rt/dsk/protocol.hpp"
 #include "sim/cavity.hpp"
+#include "sim/plant.hpp"
 
 namespace gl::tools::bridge {
 
@@ -54,6 +55,9 @@ struct BridgeCounters {
 class Bridge {
  public:
   Bridge(const sim::CavityOptions& cavity, std::uint64_t seed, const BridgeOptions& options = {});
+  // A plant whose light level drifts as it runs (sim::Plant, `--plant KEY*=FACTOR@SECONDS`): the
+  // drift is applied before every tick, at the simulated time of its first sample.
+  Bridge(const sim::Plant& plant, std::uint64_t seed, const BridgeOptions& options = {});
 
   // Bytes from the host.
   void receive(std::span<const std::uint8_t> bytes);
@@ -95,6 +99,8 @@ class Bridge {
 
   BridgeOptions options_;
   sim::Cavity cavity_;
+  sim::PlantDrift drift_;
+  std::uint64_t simulated_ = 0;  // samples the cavity has run, idle ticks included
   rt::dsk::Parser parser_;
   std::vector<std::uint8_t> out_;
   std::array<std::uint8_t, rt::dsk::kMaxFrameBytes> frame_{};

@@ -38,6 +38,7 @@
 #include <random>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 #include <fmt/format.h>
 #include <CLI/CLI.hpp>
@@ -152,13 +153,16 @@ void print_lock_config(const gl::sim::CavityOptions& sim, int seed) {
   simb.configure(c.loop.block_size);
   gl::setup::derive_from_backend(c, simb);
   std::cout << "# The simulated cavity's calibration (guidelock-bridge-emu --print-lock-config),\n"
-               "# for guidelockd on the dsk backend: what it derives itself on the sim backend.\n"
+               "# for guidelockd on the dsk backend: every value it derives or calibrates itself\n"
+               "# on the sim backend for this [sim], but the loop's rate and latency, which the\n"
+               "# dsk backend derives from the bridge.\n"
                "[lock]\n";
-  for (const char* key :
-       {"pdh_gain_V_per_m", "trans_max_V", "actuator_gain_m_s2_per_V", "cavity_pole_hz",
-        "actuator_pole_hz", "gamma", "velocity_scale", "crossing_lag_s", "crossing_lag_slope_s"}) {
-    const auto* p = gl::find_param(gl::lock::controller_params(), key);
-    std::cout << fmt::format("{} = {:.9g}\n", key, gl::get_param(c.lock, *p));
+  // The derivation's own record of what it filled in (Config::lock_sources), in table order.
+  for (const auto& p : gl::lock::controller_params()) {
+    if (p.key == "sample_rate_hz" || p.key == "output_latency_samples") continue;
+    const auto src = c.lock_sources.find(std::string(p.key));
+    if (src == c.lock_sources.end()) continue;
+    std::cout << fmt::format("{} = {:.17g}  # {}\n", p.key, gl::get_param(c.lock, p), src->second);
   }
 }
 
@@ -173,6 +177,7 @@ int main(int argc, char** argv) {
   bool print_config = false;
   bool no_hold = false;
   std::string corrupt, drop, stall, disconnect, wrong_version;
+  std::vector<std::string> plant_changes;
   app.add_option("--config", config_path,
                  "guidelockd configuration file, read and checked as guidelockd reads it; its "
                  "[sim] section sets the emulated cavity")
@@ -187,7 +192,12 @@ int main(int argc, char** argv) {
                  "run at this SCHED_FIFO priority (0 = normal), below guidelockd's RT thread")
       ->check(CLI::Range(0, 99));
   app.add_flag("--print-lock-config", print_config,
-               "print the cavity's [lock] calibration as TOML and exit");
+               "print the [lock] calibration guidelockd derives for the configured cavity ([sim], "
+               "without --plant) as TOML and exit");
+  app.add_option("--plant", plant_changes,
+                 "emulate a plant set apart from [sim], which the host does not know: KEY=VALUE "
+                 "or KEY*=FACTOR, or KEY*=FACTOR@SECONDS for a light level that drifts there over "
+                 "that long (repeatable; repeated ramps of one key follow each other)");
   app.add_flag("--no-hold", no_hold,
                "play a bridge without DAC_HOLD: every gap in the DAC blocks is output as zero");
   app.add_option("--corrupt", corrupt,
@@ -232,9 +242,17 @@ int main(int argc, char** argv) {
       throw std::invalid_argument("--disconnect needs the pty (it cannot unplug --device)");
     }
 
+    std::vector<gl::sim::PlantChange> changes;
+    for (const auto& t : plant_changes) changes.push_back(gl::sim::parse_plant_change(t));
+    const gl::sim::Plant plant = gl::sim::make_plant(sim, changes);
+    if (!changes.empty()) {
+      std::cerr << fmt::format(
+          "guidelock-bridge-emu: the emulated cavity is set apart from [sim]: {}\n",
+          gl::sim::describe(changes));
+    }
     BridgeOptions bridge_options;
     bridge_options.holds = !no_hold;
-    Bridge bridge(sim, static_cast<std::uint64_t>(seed), bridge_options);
+    Bridge bridge(plant, static_cast<std::uint64_t>(seed), bridge_options);
     Pty pty;
     int fd = -1;
     if (device.empty()) {

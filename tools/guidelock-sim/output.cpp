@@ -75,11 +75,15 @@ void add_campaign_options(CLI::App* sub, CampaignArgs& args) {
 studies::StudySetup campaign_setup(const setup::Config& config, const CampaignArgs& args) {
   studies::SetupOptions o;
   o.calibration = parse_calibration(args.calibration);
-  std::vector<PlantChange> changes;
-  for (const auto& t : args.plant) changes.push_back(parse_plant_change(t));
+  std::vector<sim::PlantChange> changes;
+  for (const auto& t : args.plant) changes.push_back(sim::parse_plant_change(t));
   // The whole guidelockd configuration: the study runs what the daemon would run with it.
   studies::StudySetup s = studies::make_setup(config, o);
-  if (!changes.empty()) s.cavity = changed_plant(s.cavity, changes, "--plant");
+  if (!changes.empty()) {
+    sim::Plant plant = sim::make_plant(s.cavity, changes);
+    s.cavity = plant.options;
+    s.drift = plant.drift;
+  }
   return s;
 }
 
@@ -87,51 +91,8 @@ studies::StudySetup campaign_setup(const std::string& config_path, const Campaig
   return campaign_setup(read_config_file(config_path), args);
 }
 
-PlantChange parse_plant_change(const std::string& text) {
-  const auto eq = text.find('=');
-  if (eq == std::string::npos || eq == 0) {
-    throw std::invalid_argument(
-        fmt::format("--plant '{}': expected KEY=VALUE or KEY*=FACTOR with a [sim] key", text));
-  }
-  PlantChange c;
-  c.relative = text[eq - 1] == '*';
-  c.key = text.substr(0, c.relative ? eq - 1 : eq);
-  const std::string number = text.substr(eq + 1);
-  if (find_param(sim::cavity_params(), c.key) == nullptr) {
-    throw std::invalid_argument(fmt::format(
-        "--plant '{}': '{}' is not a [sim] key (see guidelockd --print-config)", text, c.key));
-  }
-  char* end = nullptr;
-  errno = 0;
-  c.value = std::strtod(number.c_str(), &end);
-  if (number.empty() || end != number.c_str() + number.size() || errno != 0) {
-    throw std::invalid_argument(fmt::format("--plant '{}': '{}' is not a number", text, number));
-  }
-  return c;
-}
-
-sim::CavityOptions changed_plant(const sim::CavityOptions& nominal,
-                                 const std::vector<PlantChange>& changes, const std::string& name) {
-  sim::CavityOptions o = nominal;
-  for (const PlantChange& c : changes) {
-    const auto* p = find_param(sim::cavity_params(), c.key);
-    const double value = c.relative ? get_param(nominal, *p) * c.value : c.value;
-    if (auto e = set_param(o, *p, value)) {
-      throw std::invalid_argument(fmt::format("plant '{}': {}: {}", name, e->key, e->message));
-    }
-  }
-  const ConfigErrors errors = sim::validate(o);
-  if (!errors.empty()) {
-    throw std::invalid_argument(fmt::format("plant '{}': {}", name, join_errors(errors)));
-  }
-  return o;
-}
-
 void add_plant_option(CLI::App* sub, CampaignArgs& args) {
-  sub->add_option("--plant", args.plant,
-                  "run on a plant set apart from the controller's model: [sim] KEY=VALUE or "
-                  "KEY*=FACTOR (repeatable); the controller stays configured for the plant "
-                  "without them");
+  sub->add_option("--plant", args.plant, kPlantHelp);
 }
 
 nlohmann::json num(double v) {

@@ -30,24 +30,15 @@ struct CampaignArgs {
   std::vector<std::string> plant;
 };
 
-// One change of the plant: a [sim] key and the factor it is multiplied by (relative to the
-// nominal plant) or the value it is set to.
-struct PlantChange {
-  std::string key;
-  double value = 0.0;
-  bool relative = false;  // value multiplies the nominal
-};
-
-// "KEY=VALUE" or "KEY*=FACTOR" -> a change of the [sim] key; throws std::invalid_argument naming
-// what is wrong.
-PlantChange parse_plant_change(const std::string& text);
-
-// The nominal plant with the changes, validated; throws std::invalid_argument naming `name`.
-sim::CavityOptions changed_plant(const sim::CavityOptions& nominal,
-                                 const std::vector<PlantChange>& changes, const std::string& name);
-
-// --plant KEY=VALUE|KEY*=FACTOR (repeatable) into args.plant.
+// --plant KEY=VALUE|KEY*=FACTOR[@SECONDS] (repeatable) into args.plant (sim/plant.hpp).
 void add_plant_option(CLI::App* sub, CampaignArgs& args);
+
+// The help of every --plant option.
+inline constexpr const char* kPlantHelp =
+    "run on a plant set apart from the controller's model: [sim] KEY=VALUE or KEY*=FACTOR, "
+    "or KEY*=FACTOR@SECONDS for a light level that drifts there over that long from the start "
+    "of each trial (repeatable; repeated ramps of one key follow each other); the controller "
+    "stays configured for the plant without them";
 
 // CLI11 check of a --plot path: its file (or else its directory) is writable.
 const CLI::Validator& writable_file();

@@ -3,8 +3,8 @@
 // simulated cavity (its pendulum, coil driver, actuator gain, velocity curves); each cell then
 // runs the lock campaign (studies::run_lock_trial, the same seeds in every cell) on a cavity
 // whose [sim] settings differ from that nominal: the suspension's resonance and Q, the actuator's
-// strength, the seismic level. One table of first-attempt fraction and mean attempts per cell and
-// strategy.
+// strength, the seismic level, the light level and the detectors' gains. One table of
+// first-attempt fraction and mean attempts per cell and strategy.
 #include <cerrno>
 #include <cstdlib>
 #include <iostream>
@@ -25,21 +25,38 @@ namespace {
 
 struct Cell {
   std::string name;
-  std::vector<PlantChange> changes;
+  std::vector<sim::PlantChange> changes;
 };
 
-// The grid: pendulum frequency +-10 %, Q 5 and 30, actuator strength +-5 %, seismic level
-// x0.5 and x2 (both cavities: the reference follows the same model).
+Cell cell(std::string name, const std::vector<std::string>& changes) {
+  Cell c{std::move(name), {}};
+  for (const auto& t : changes) c.changes.push_back(sim::parse_plant_change(t));
+  return c;
+}
+
+// The grid: the mechanical plant (pendulum frequency +-10 %, Q 5 and 30, actuator strength +-5 %,
+// seismic level x0.5 and x2, both cavities: the reference follows the same model) and the light
+// level (the transmission detector x0.8 and x1.2, the laser x0.7 to x1.3, which moves T_max and H
+// together, the PDH detector x0.7 and x1.3), which the controller tracks (docs/method.md,
+// Section 13).
 std::vector<Cell> default_cells() {
-  return {{"nominal", {}},
-          {"pendulum x0.9", {{"pendulum_hz", 0.9, true}}},
-          {"pendulum x1.1", {{"pendulum_hz", 1.1, true}}},
-          {"Q = 5", {{"pendulum_q", 5.0, false}}},
-          {"Q = 30", {{"pendulum_q", 30.0, false}}},
-          {"a_act x0.95", {{"actuator_N_per_V", 0.95, true}}},
-          {"a_act x1.05", {{"actuator_N_per_V", 1.05, true}}},
-          {"seismic x0.5", {{"seismic_velocity_rms_m_s", 0.5, true}}},
-          {"seismic x2", {{"seismic_velocity_rms_m_s", 2.0, true}}}};
+  return {cell("nominal", {}),
+          cell("pendulum x0.9", {"pendulum_hz*=0.9"}),
+          cell("pendulum x1.1", {"pendulum_hz*=1.1"}),
+          cell("Q = 5", {"pendulum_q=5"}),
+          cell("Q = 30", {"pendulum_q=30"}),
+          cell("a_act x0.95", {"actuator_N_per_V*=0.95"}),
+          cell("a_act x1.05", {"actuator_N_per_V*=1.05"}),
+          cell("seismic x0.5", {"seismic_velocity_rms_m_s*=0.5"}),
+          cell("seismic x2", {"seismic_velocity_rms_m_s*=2"}),
+          cell("transmission x0.8", {"trans_gain_V_per_W*=0.8"}),
+          cell("transmission x1.2", {"trans_gain_V_per_W*=1.2"}),
+          cell("laser x0.7", {"laser_power_W*=0.7"}),
+          cell("laser x0.85", {"laser_power_W*=0.85"}),
+          cell("laser x1.15", {"laser_power_W*=1.15"}),
+          cell("laser x1.3", {"laser_power_W*=1.3"}),
+          cell("PDH x0.7", {"pdh_gain_V_per_W*=0.7"}),
+          cell("PDH x1.3", {"pdh_gain_V_per_W*=1.3"})};
 }
 
 struct RobustnessArgs {
@@ -58,7 +75,7 @@ Command add_robustness_command(CLI::App& app, const CommonOptions& common) {
   CLI::App* sub = app.add_subcommand(
       "robustness",
       "lock campaigns on plants set apart from the controller's model (pendulum, Q, actuator, "
-      "seismic level)");
+      "seismic level, light level)");
   sub->add_option("--strategy", args->strategy, "comma-separated strategies")
       ->capture_default_str();
   sub->add_option("--locks", args->locks, "locks per strategy and plant")
@@ -71,8 +88,7 @@ Command add_robustness_command(CLI::App& app, const CommonOptions& common) {
       ->check(CLI::Range(1.0, 1e5))
       ->capture_default_str();
   sub->add_option("--plant", args->plant,
-                  "one plant instead of the default grid: [sim] KEY=VALUE or KEY*=FACTOR "
-                  "(repeatable); the controller stays configured for the nominal plant");
+                  std::string("one plant instead of the default grid: ") + kPlantHelp);
   add_campaign_options(sub, args->common);
 
   auto run = [args, &common]() {
@@ -85,19 +101,18 @@ Command add_robustness_command(CLI::App& app, const CommonOptions& common) {
       cells = default_cells();
     } else {
       Cell custom{"", {}};
-      for (const auto& t : args->plant) {
-        custom.changes.push_back(parse_plant_change(t));
-        custom.name += (custom.name.empty() ? "" : ", ") + t;
-      }
-      cells = {{"nominal", {}}, custom};
+      for (const auto& t : args->plant) custom.changes.push_back(sim::parse_plant_change(t));
+      custom.name = sim::describe(custom.changes);
+      cells = {Cell{"nominal", {}}, custom};
     }
     // The controller as guidelockd derives it on the nominal plant (configuration file, if any).
     const studies::StudySetup nominal = campaign_setup(common.config_path, args->common);
     std::vector<studies::StudySetup> setups;
     for (const Cell& c : cells) {
       studies::StudySetup s = nominal;
-      s.cavity = changed_plant(nominal.cavity, c.changes,
-                               c.name);  // every plant checked before anything runs
+      sim::Plant plant = sim::make_plant(nominal.cavity, c.changes);  // all checked first
+      s.cavity = plant.options;
+      s.drift = plant.drift;
       setups.push_back(std::move(s));
     }
     nlohmann::json rows = nlohmann::json::array();
@@ -109,9 +124,10 @@ Command add_robustness_command(CLI::App& app, const CommonOptions& common) {
                 setups[i], studies::LockOptions{st, args->ratio, args->max_time_s, {}}, seed);
           });
       nlohmann::json changes = nlohmann::json::object();
-      for (const PlantChange& c : cells[i].changes) {
+      for (const sim::PlantChange& c : cells[i].changes) {
         const auto* p = find_param(sim::cavity_params(), c.key);
-        changes[c.key] = get_param(setups[i].cavity, *p);
+        changes[c.key] = c.ramp_s > 0.0 ? nlohmann::json(c.text)
+                                        : nlohmann::json(get_param(setups[i].cavity, *p));
       }
       nlohmann::json by_strategy = nlohmann::json::object();
       for (const auto& c : campaigns) {

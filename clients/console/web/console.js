@@ -203,6 +203,23 @@ function showStatus(tile, s) {
   fact(dl, "rev", "parameter revision", s.param_revision);
   fact(dl, "uptime", "uptime", `${fmt(s.uptime_s, 4)} s`);
   fact(dl, "version", "guidelockd", s.version);
+  // The detectors' scale as the controller tracks it (docs/method.md, Section 13).
+  const t = s.tracked || {};
+  if (t.tracking) {
+    const pct = (d) => (d === null || d === undefined) ? "-" : `${d >= 0 ? "+" : ""}${fmt(100 * d, 3)} %`;
+    const tm = t.trans_max_V || {}, h = t.pdh_gain_V_per_m || {}, line = t.line || {};
+    fact(dl, "tmax", "T_max tracked", `${fmt(tm.value, 4)} V (${pct(tm.drift)} from configured, ${tm.source})`,
+      Math.abs(tm.drift || 0) > 0.25 ? "bad" : "");
+    fact(dl, "hgain", "H tracked", `${fmt(h.value, 4)} V/m (${pct(h.drift)}, ${h.source})`,
+      Math.abs(h.drift || 0) > 0.25 ? "bad" : "");
+    fact(dl, "offsets", "offsets T / PDH",
+      `${fmt((t.trans_offset_V || {}).value, 3)} / ${fmt((t.pdh_offset_V || {}).value, 3)} V`);
+    fact(dl, "loopgain", "loop gain at line",
+      line.loop_gain === null || line.loop_gain === undefined ? "-" : `${fmt(line.loop_gain, 3)} at ${fmt(line.hz, 3)} Hz`);
+    fact(dl, "scalewarn", "scale warning", t.warning || "none", t.warning ? "bad" : "");
+  } else {
+    fact(dl, "tmax", "T_max tracked", "not tracked (track_scale false)");
+  }
   tile.fault = s.safe_state || s.state === "fault" ? s.fault : null;
   stats.cavities[tile.name].state = s.state;
 }
