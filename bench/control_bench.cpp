@@ -7,6 +7,7 @@
 // sample, i.e. <= 2 % of the 5 us budget of a 200 kHz DSP.
 #include <benchmark/benchmark.h>
 
+#include <cmath>
 #include <memory>
 #include <vector>
 
@@ -34,10 +35,24 @@ sim::KinematicCavityOptions cavity_options(double v, double a0) {
   return c;
 }
 
-// Runs the acquisition until `target`, then snapshots and records kBatch inputs.
-Scenario record(State target, lock::Strategy strategy, double v) {
+// Runs the acquisition until `target` and `after` samples more, then snapshots and records kBatch
+// inputs.
+Scenario record(State target, lock::Strategy strategy, double v, int after = 0) {
   const auto c = cavity_options(v, 30e-6);
   lock::ControllerOptions o;
+  // The tracking of the detectors' scale measures every passage as it would on the simulated
+  // cavity: rise curves of the kinematic cavity's steady-state line (its peak is T_max, its rise
+  // the half width lambda / 4F over the speed) and a flat velocity curve.
+  lock::RiseCurve rise;
+  rise.speed[0] = std::log(c.wavelength_m / (4.0 * c.finesse) / 1e-3);
+  rise.speed[1] = -1.0;
+  rise.u_lo = -12.0;
+  rise.u_hi = 4.0;
+  lock::set_rise_curve(o, rise);
+  lock::VelocityCurve flat;
+  flat.t_lo = -30.0;
+  flat.t_hi = 5.0;
+  lock::set_first_passage_curve(o, flat);
   o.pdh_gain_V_per_m = c.pdh_gain_V_per_m;
   o.trans_max_V = c.trans_max_V;
   // A short slope span: the steady-state optics of the kinematic cavity would otherwise bias
@@ -54,6 +69,10 @@ Scenario record(State target, lock::Strategy strategy, double v) {
     const auto obs = cav.observe();
     cav.advance(ctl.update(obs.pdh_V, obs.trans_V));
   }
+  for (int i = 0; i < after && ctl.state() == target; ++i) {
+    const auto obs = cav.observe();
+    cav.advance(ctl.update(obs.pdh_V, obs.trans_V));
+  }
   if (ctl.state() != target) return s;
   s.snapshot = std::make_unique<lock::Controller>(ctl);
   for (int i = 0; i < kBatch; ++i) {
@@ -65,8 +84,8 @@ Scenario record(State target, lock::Strategy strategy, double v) {
   return s;
 }
 
-void run(benchmark::State& st, State target, lock::Strategy strategy, double v) {
-  const Scenario s = record(target, strategy, v);
+void run(benchmark::State& st, State target, lock::Strategy strategy, double v, int after = 0) {
+  const Scenario s = record(target, strategy, v, after);
   if (!s.snapshot) {
     st.SkipWithError("the acquisition did not reach the state");
     return;
@@ -105,6 +124,11 @@ void BM_ControlStepCatching(benchmark::State& st) {
 void BM_ControlStepLocked(benchmark::State& st) {
   run(st, State::kLocked, lock::Strategy::kGuided2, 5e-6);
 }
+// 0.2 s into the lock: the calibration line runs and is demodulated, the lock's transmission is
+// regressed on the PDH signal (docs/method.md, Section 13).
+void BM_ControlStepLockedLine(benchmark::State& st) {
+  run(st, State::kLocked, lock::Strategy::kGuided2, 5e-6, 40000);
+}
 // The model strategy: pulse 1 (its batch holds the Newton plan on the suspension model, made at
 // the second passage's measurement) and the glide (the hold command from the model's state).
 void BM_ControlStepModelPulse1(benchmark::State& st) {
@@ -120,6 +144,7 @@ BENCHMARK(BM_ControlStepPulse1)->Repetitions(5)->ReportAggregatesOnly(true);
 BENCHMARK(BM_ControlStepPulse2)->Repetitions(5)->ReportAggregatesOnly(true);
 BENCHMARK(BM_ControlStepCatching)->Repetitions(5)->ReportAggregatesOnly(true);
 BENCHMARK(BM_ControlStepLocked)->Repetitions(5)->ReportAggregatesOnly(true);
+BENCHMARK(BM_ControlStepLockedLine)->Repetitions(5)->ReportAggregatesOnly(true);
 BENCHMARK(BM_ControlStepModelPulse1)->Repetitions(5)->ReportAggregatesOnly(true);
 BENCHMARK(BM_ControlStepModelGlide)->Repetitions(5)->ReportAggregatesOnly(true);
 

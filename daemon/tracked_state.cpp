@@ -135,17 +135,16 @@ std::optional<RestoredScale> read_tracked(const std::string& path, const std::st
   }
   r.age_s = std::max(0.0, now_unix_s - number("file", "written_unix_s"));
   // The walk the tracking assumes, over the time the values lay in the file: relative for the
-  // scales, of the span for the offsets.
+  // scales, times offset_error_V for the offsets (lock/scale_tracker.hpp).
   const double walk2 = o.scale_walk * o.scale_walk * r.age_s;
-  const double span = s.trans_max_V - s.trans_offset_V;
   const auto widen = [&](double sigma, double scale) {
     return std::sqrt(sigma * sigma + walk2 * scale * scale);
   };
   s.trans_max_sigma = widen(s.trans_max_sigma, 1.0);
   s.pdh_gain_sigma = widen(s.pdh_gain_sigma, 1.0);
   s.actuator_sigma = widen(s.actuator_sigma, 1.0);
-  s.trans_offset_sigma_V = widen(s.trans_offset_sigma_V, span);
-  s.pdh_offset_sigma_V = widen(s.pdh_offset_sigma_V, span);
+  s.trans_offset_sigma_V = widen(s.trans_offset_sigma_V, o.offset_error_V);
+  s.pdh_offset_sigma_V = widen(s.pdh_offset_sigma_V, o.offset_error_V);
   return r;
 }
 

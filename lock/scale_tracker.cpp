@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <numbers>
 
 namespace gl::lock {
@@ -225,10 +226,11 @@ void ScaleTracker::carrier_passage(std::int64_t n, int direction) noexcept {
   dark_blocks_ = 0;
   if (through) {
     // The block's mean is the offset to ~1e-5 of T_max (the line's far wing) and the noise's
-    // share of 64 samples; the measurement is weighed at 2e-4 of the span, far above both, so
-    // that the offset follows its walk and not each stretch.
+    // share of 64 samples; the measurement is weighed at 2e-4 of the span, far above both. An
+    // offset walks by scale_walk times its own prior error (offset_error_V) per square root of
+    // a second: the electronics' offsets drift far more slowly than the light level.
     const double r = sq(2e-4 * span_V_);
-    const double q = sq(o_.scale_walk * span_V_) / fs_;
+    const double q = sq(o_.scale_walk * o_.offset_error_V) / fs_;
     t_off_.predict(n, q);
     p_off_.predict(n, q);
     const bool a = t_off_.update(best_t_, r);
@@ -250,7 +252,7 @@ PassageCheck ScaleTracker::passage(std::int64_t n, const Passage& p, bool quiet)
   // the controller handles (up to max_speed_m_s) a fifth or more.
   if (p.t_peak_V > kCarrierShare * span_V_) carrier_passage(n, p.direction);
   if (!quiet || p.clipped || !rise_.calibrated() || !std::isfinite(p.rise_samples) ||
-      !(p.t_peak_V > 0.0)) {
+      !(p.t_peak_V > 0.0) || p.slope_V_per_s == 0.0) {
     return PassageCheck::kNotMeasured;
   }
   const double rise_s = p.rise_samples / fs_;
@@ -260,8 +262,17 @@ PassageCheck ScaleTracker::passage(std::int64_t n, const Passage& p, bool quiet)
   // (an error of it moves the crossing, and so the rise, by the offset over the slope).
   const double offsets = sq(std::sqrt(t_off_.p) / p.t_peak_V) +
                          sq(std::sqrt(p_off_.p) / (std::fabs(p.slope_V_per_s) * rise_s));
+  // The passage's own estimates: T_max from its peak, the speed from its rise, H from its slope
+  // by the velocity curve's correction at that T_max.
+  const double span = p.t_peak_V / rise_.peak_ratio(rise_s);
+  const double v = rise_.speed_m_s(rise_s);
+  pub_.passage_trans_max_V = t_off_.x + span;
+  pub_.passage_speed_m_s = v;
+  pub_.passage_pdh_gain_V_per_m =
+      curve1_.calibrated() ? std::fabs(p.slope_V_per_s) * curve1_.correction(p.t_peak_V / span) / v
+                           : std::numeric_limits<double>::quiet_NaN();
   span_.predict(n, q_rel_);
-  if (!span_.update(std::log(p.t_peak_V / rise_.peak_ratio(rise_s)), sq(o_.rise_error) + offsets)) {
+  if (!span_.update(std::log(span), sq(o_.rise_error) + offsets)) {
     // Its peak is not what a passage of its rise has at the tracked T_max: a sideband's
     // resonance, two passages in one, or a level that jumped (three in a row say which).
     ++pub_.refused;
@@ -274,7 +285,6 @@ PassageCheck ScaleTracker::passage(std::int64_t n, const Passage& p, bool quiet)
   // H: the slope over the speed, by the velocity curve's correction at the tracked T_max. The
   // speed changes over the rise by about free_accel_m_s2 x rise, which weighs slow passages less.
   if (curve1_.calibrated()) {
-    const double v = rise_.speed_m_s(rise_s);
     const double h = std::fabs(p.slope_V_per_s) * curve1_.correction(p.t_peak_V / span_V_) / v;
     const double r =
         sq(o_.rise_error) + sq(o_.velocity_error) + sq(o_.free_accel_m_s2 * rise_s / v) + offsets;

@@ -44,6 +44,7 @@
 #pragma once
 
 #include <cstdint>
+#include <limits>
 #include <string_view>
 
 #include "lock/options.hpp"
@@ -98,8 +99,13 @@ struct TrackedScale {
   std::uint64_t lines = 0;        // calibration-line measurements taken
   std::uint64_t darks = 0;        // dark stretches taken
   std::uint64_t refused = 0;      // measurements refused (beyond five sigma, or implausible)
-  double line_phase_deg = 0.0;    // the last line measurement's phase against the loop model
-  double line_hz = 0.0;           // the line's frequency (the servo's unity gain frequency) [Hz]
+  // The last passage's own estimates, taken or not (NaN before one): T_max [V], |H| [V/m] and the
+  // speed its rise gives [m/s] (for the studies of the estimators, docs/method.md, Section 13).
+  double passage_trans_max_V = std::numeric_limits<double>::quiet_NaN();
+  double passage_pdh_gain_V_per_m = std::numeric_limits<double>::quiet_NaN();
+  double passage_speed_m_s = std::numeric_limits<double>::quiet_NaN();
+  double line_phase_deg = 0.0;  // the last line measurement's phase against the loop model
+  double line_hz = 0.0;         // the line's frequency (the servo's unity gain frequency) [Hz]
   // |G| at the line from the last measurement: the servo's output over the output it sums to
   // there (1 at the design's unity gain frequency); 0 before any [1].
   double loop_gain_at_line = 0.0;

@@ -51,11 +51,12 @@ endif()
 
 # Its own executable: it interposes malloc and friends, which the sanitizers' own allocator
 # also does (the two cannot coexist), so sanitizer builds leave it out.
-if(NOT GUIDELOCK_SANITIZE AND NOT GUIDELOCK_TSAN)
+if(NOT GUIDELOCK_SANITIZE AND NOT GUIDELOCK_TSAN AND "setup" IN_LIST GUIDELOCK_COMPONENTS)
   # (gl_snapshot comes later in the folder order: linked by name, resolved at generation.)
+  # gl_setup: the tracking test configures its controller as guidelockd does.
   gl_add_test(NAME rt_allocation_tests
     SOURCES ${PROJECT_SOURCE_DIR}/tests/unit/rt_allocation_test.cpp
-    LIBS gl_rt gl_snapshot)
+    LIBS gl_rt gl_snapshot gl_setup)
 endif()
 
 # The controller configured as guidelockd configures it (gl_setup, a layer above: a test's link).

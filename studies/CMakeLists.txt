@@ -4,6 +4,7 @@
 add_library(gl_studies STATIC
   campaign.cpp
   mc_study.cpp
+  scale_study.cpp
 )
 target_include_directories(gl_studies PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(gl_studies PUBLIC gl_setup gl_snapshot gl_rt gl_sim gl_lock gl_params gl_version

@@ -569,6 +569,74 @@ TEST(Dds, ParamsSayWhereEachValueComesFromAndWhatItIs) {
   std::remove(cfg.c_str());
 }
 
+// The detectors' scale, tracked (docs/method.md, Section 13), through the daemon: on a cavity
+// whose transmission detector is 35 % weaker than configured (--plant), Status and params show
+// the tracked T_max (source tracked) with its drift and the warning; forget starts from the
+// configuration again; the values are kept in the state directory at stop and started from at
+// the next start, and --forget-tracked drops them.
+TEST(Dds, TheTrackedScaleIsShownKeptAndForgotten) {
+  const std::string dir = "/tmp/gl-tracked-" + std::to_string(getpid());
+  std::filesystem::remove_all(dir);
+  const std::string cfg = dir + ".toml";
+  std::ofstream(cfg) << "[daemon]\nstate_dir = \"" << dir << "\"\n";
+  const std::string cavity = cavity_name("tracked");
+  const std::string file = dir + "/tracked-" + cavity + ".toml";
+  const auto tracked_t_max = [&] { return status_of(cavity)["tracked"]["trans_max_V"]; };
+  {
+    Daemon d(cavity, 1, {"--config", cfg, "--plant", "trans_gain_V_per_W*=0.65"});
+    // A second of passages: the tracked T_max is the plant's, 35 % below the configured one.
+    json t;
+    for (int i = 0; i < 50; ++i) {
+      t = tracked_t_max();
+      if (t["source"] == "passages") break;
+      std::this_thread::sleep_for(100ms);
+    }
+    ASSERT_EQ(t["source"], "passages") << t.dump();
+    EXPECT_NEAR(t["drift"].get<double>(), -0.35, 0.005) << t.dump();
+    const json s = status_of(cavity);
+    EXPECT_NE(s["tracked"]["warning"].get<std::string>().find("drift: T_max"), std::string::npos)
+        << s["tracked"].dump();
+    const json p = params_of(cavity);
+    EXPECT_EQ(p["tracked"]["trans_max_V"]["source"], "tracked");
+    EXPECT_EQ(p["parameters"]["trans_max_V"]["source"], "derived") << "the configured row stays";
+    EXPECT_NEAR(p["tracked"]["trans_max_V"]["value"].get<double>() /
+                    p["parameters"]["trans_max_V"]["value"].get<double>(),
+                0.65, 0.005);
+    const auto text = ctl(cavity, {"params"});
+    EXPECT_NE(text.out.find("tracked    T_max as tracked"), std::string::npos) << text.out;
+    const auto line = ctl(cavity, {"status"});
+    EXPECT_NE(line.out.find("WARNING drift: T_max"), std::string::npos) << line.out;
+    // forget: back to the configuration (its counts start again), then measured again from the
+    // next passages.
+    const auto before = status_of(cavity)["tracked"]["measurements"]["passages"].get<int>();
+    const auto f = ctl(cavity, {"forget"});
+    ASSERT_EQ(f.code, 0) << f.err;
+    EXPECT_NE(f.out.find("forget"), std::string::npos) << f.out;
+    EXPECT_LT(status_of(cavity)["tracked"]["measurements"]["passages"].get<int>(), before);
+    for (int i = 0; i < 50 && tracked_t_max()["source"] != "passages"; ++i) {
+      std::this_thread::sleep_for(100ms);
+    }
+    EXPECT_EQ(tracked_t_max()["source"], "passages");
+  }
+  // Stopped (SIGTERM): the values were written at stop.
+  ASSERT_TRUE(std::filesystem::exists(file)) << file;
+  {
+    Daemon d(cavity, 1, {"--config", cfg, "--plant", "trans_gain_V_per_W*=0.65"});
+    const json t = tracked_t_max();
+    // Restored at once (or already measured again): not the configured value.
+    EXPECT_NE(t["source"], "configured") << t.dump();
+    EXPECT_NEAR(t["drift"].get<double>(), -0.35, 0.005) << t.dump();
+  }
+  {
+    Daemon d(cavity, 1, {"--config", cfg, "--forget-tracked"});  // and the nominal plant
+    const json t = tracked_t_max();
+    EXPECT_NE(t["source"], "restored") << t.dump();
+    EXPECT_NEAR(t["drift"].get<double>(), 0.0, 0.005) << t.dump();
+  }
+  std::filesystem::remove_all(dir);
+  std::remove(cfg.c_str());
+}
+
 // A capture the daemon stops feeding (its RT loop stalls) is short, and says so: exit 4, not 0.
 TEST(Dds, AShortTelemetryCaptureSaysSoAndExitsWithTimeout) {
   Daemon d(cavity_name("short"), 1, {"--test-stall-after", "3"});

@@ -73,14 +73,13 @@ TEST(TrackedState, WhatIsWrittenIsReadBackWithItsSigmasWidenedByTheWalk) {
   EXPECT_EQ(s.actuator_ratio, m.actuator_ratio);
   EXPECT_EQ(s.trans_max_source, lock::ScaleSource::kLock);
   EXPECT_EQ(s.actuator_source, lock::ScaleSource::kLine);
-  // sigma^2 + walk^2 age: relative for the scales, of the span for the offsets.
+  // sigma^2 + walk^2 age: relative for the scales, times offset_error_V for the offsets.
   const double walk2 = o.scale_walk * o.scale_walk * 400.0;
   EXPECT_DOUBLE_EQ(s.trans_max_sigma, std::sqrt(m.trans_max_sigma * m.trans_max_sigma + walk2));
   EXPECT_DOUBLE_EQ(s.pdh_gain_sigma, std::sqrt(m.pdh_gain_sigma * m.pdh_gain_sigma + walk2));
-  const double span = m.trans_max_V - m.trans_offset_V;
-  EXPECT_DOUBLE_EQ(
-      s.trans_offset_sigma_V,
-      std::sqrt(m.trans_offset_sigma_V * m.trans_offset_sigma_V + walk2 * span * span));
+  const double e = o.offset_error_V;
+  EXPECT_DOUBLE_EQ(s.trans_offset_sigma_V,
+                   std::sqrt(m.trans_offset_sigma_V * m.trans_offset_sigma_V + walk2 * e * e));
 }
 
 TEST(TrackedState, AnotherCavityOrConfigurationIsNotStartedFrom) {

@@ -6,6 +6,7 @@
 // While counting, the test's main thread only sleeps.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <cstdint>
@@ -20,6 +21,7 @@
 #include "rt/sim/sim_backend.hpp"
 #include "rt/thread_setup.hpp"
 #include "snapshot/taker.hpp"
+#include "tests/unit/support/daemon_config.hpp"
 #include "tests/unit/support/fast_bridge.hpp"
 
 #include <sys/syscall.h>
@@ -238,6 +240,79 @@ TEST(RealTimePath, TheRtThreadNeitherAllocatesNorWaitsWhileSnapshotsAreTaken) {
   EXPECT_EQ(after.voluntary_switches, before.voluntary_switches) << "the RT thread waited";
   EXPECT_GT(requests, 10U);
   EXPECT_GT(written, 10U) << "the snapshots were not taken: nothing was measured";
+}
+
+// The detectors' scale tracked on the RT thread (docs/method.md, Section 13), every path of it:
+// passages on a plant whose light level drifts (the backend's set_light_level every block), dark
+// stretches, the lock's regression and the calibration line, a release and a forget command,
+// while the main thread reads the tracked values from the status seqlock. Counted on the RT
+// thread alone: no allocation and no voluntary context switch (no lock taken, nothing waited for).
+TEST(RealTimePath, TheTrackedScaleAllocatesNothingAndTakesNoLock) {
+  LoopOptions lo;
+  lo.pacing = Pacing::kFreeRun;
+  lo.rt_priority = 0;
+  lo.lock_memory = false;
+  lo.hold_dma_latency = false;
+  lo.prefault_heap_kib = 0;
+  lo.telemetry_decimation = 0;
+  SimBackend nominal(sim::CavityOptions{}, kSeed);
+  const lock::ControllerConfig config = gl::testing::controller_as_daemon(nominal, lo);
+  SimBackend backend(
+      sim::make_plant(sim::CavityOptions{}, {sim::parse_plant_change("laser_power_W*=0.8@5")}),
+      kSeed);
+  Loop loop(lo, config, backend);
+  loop.controller().arm(lock::Strategy::kModel, 0.1, lock::Mode::kLock);
+  RtThread thread(loop);
+  thread.start();
+  while (loop.heartbeat() < static_cast<std::uint64_t>(kWarmupBlocks)) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  }
+  const pid_t rt = thread.tid();
+  const ThreadCounters before = read_thread_counters(rt);
+  g_allocations = 0;
+  g_only_tid = rt;
+  g_counting = true;
+  const std::uint64_t target = loop.heartbeat() + kCountedBlocks;
+  std::uint32_t id = 0;
+  bool released = false, forgot = false;
+  std::uint64_t lines = 0, chunks = 0, passages = 0;
+  double locked_at = -1.0;
+  while (loop.heartbeat() < target) {
+    const LoopStatus st = loop.status();
+    lines = std::max(lines, st.tracked.lines);
+    chunks = std::max(chunks, st.tracked.lock_chunks);
+    passages = std::max(passages, st.tracked.passages);
+    if (st.state == lock::State::kLocked && locked_at < 0.0) locked_at = st.time_s;
+    Command c;
+    if (!released && locked_at >= 0.0 && st.time_s > locked_at + 1.5) {
+      c.kind = CommandKind::kRelease;
+      c.id = ++id;
+      released = loop.rings().commands.push_to_rt(c);
+    } else if (released && !forgot && st.state == lock::State::kResting) {
+      c.kind = CommandKind::kForgetTracked;
+      c.id = ++id;
+      forgot = loop.rings().commands.push_to_rt(c);
+    }
+    CommandResult res;
+    while (loop.rings().results.pop_outside_rt(res)) {
+    }
+    lock::AttemptRecord rec;
+    while (loop.rings().records.pop_outside_rt(rec)) {
+    }
+    std::this_thread::sleep_for(std::chrono::microseconds(200));
+  }
+  g_counting = false;
+  g_only_tid = 0;
+  const ThreadCounters after = read_thread_counters(rt);
+  thread.request_stop();
+  thread.join();
+  EXPECT_EQ(g_allocations.load(), 0U) << "seed " << kSeed;
+  ASSERT_TRUE(before.valid && after.valid);
+  EXPECT_EQ(after.voluntary_switches, before.voluntary_switches) << "the RT thread waited";
+  EXPECT_TRUE(released && forgot) << "locked " << (locked_at >= 0.0);
+  EXPECT_GT(passages, 0U);
+  EXPECT_GT(chunks, 0U);
+  EXPECT_GT(lines, 0U) << "the calibration line did not measure: the path was not exercised";
 }
 
 // The dsk backend's RT calls over a real pty, fed at full speed by a fake bridge thread (which

@@ -169,10 +169,11 @@ TEST(ScaleTracker, OffsetsComeFromTheDarkestBlockBetweenPassagesOfOneDirection) 
   dark(10, 0.020, 0.003);
   t.passage(n, passage(kTcfg, kHcfg, -1), false);  // through to the next resonance
   EXPECT_EQ(t.state().darks, 1U);
-  // The prior (offset_error_V around 0, walked for n samples) against the block (2e-4 of the span).
+  // The prior (offset_error_V around 0, walked for n samples by scale_walk x offset_error_V per
+  // sqrt(s)) against the block (2e-4 of the span).
   const ControllerOptions o = options();
   const double p0 = o.offset_error_V * o.offset_error_V +
-                    std::pow(o.scale_walk * kTcfg, 2) * static_cast<double>(n) / kFs;
+                    std::pow(o.scale_walk * o.offset_error_V, 2) * static_cast<double>(n) / kFs;
   const double r = std::pow(2e-4 * kTcfg, 2);
   EXPECT_NEAR(t.state().trans_offset_V, combined(0.0, p0, 0.012, r), 1e-12);
   EXPECT_NEAR(t.state().pdh_offset_V, combined(0.0, p0, 0.002, r), 1e-12);

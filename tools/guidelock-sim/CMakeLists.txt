@@ -11,6 +11,7 @@ add_executable(guidelock-sim
   plot_snapshot.cpp
   residual.cpp
   robustness.cpp
+  scale.cpp
   velocity_cmd.cpp
 )
 target_link_libraries(guidelock-sim PRIVATE gl_studies gl_setup gl_snapshot gl_version CLI11::CLI11

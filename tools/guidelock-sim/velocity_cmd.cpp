@@ -7,6 +7,7 @@
 #include <iostream>
 #include <memory>
 #include <sstream>
+#include <utility>
 
 #include <fmt/format.h>
 #include <nlohmann/json.hpp>
@@ -179,6 +180,18 @@ Command add_calibrate_velocity_command(CLI::App& app, const CommonOptions& commo
       return keys + fmt::format("{0}_t_lo = {1:.9g}\n{0}_t_hi = {2:.9g}\n", name, f.curve.t_lo,
                                 f.curve.t_hi);
     };
+    // The rise curves the tracking of the detectors' scale measures passages with.
+    const auto rise = setup::calibrate_rise_curve(
+        cavity, derived, setup::kCurveMin_m_s, setup::kCurveMax_m_s, setup::kCurveSpeeds, a->seed);
+    const double rise_error = std::clamp(rise.max_abs_error(), 1e-4, 0.2);
+    std::string rise_keys;
+    for (const auto& [kind, c] :
+         {std::pair{"ratio", rise.curve.ratio}, std::pair{"speed", rise.curve.speed}}) {
+      for (int k = 0; k < lock::RiseCurve::kTerms; ++k)
+        rise_keys += fmt::format("rise_{}_c{} = {:.9g}\n", kind, k, c[k]);
+    }
+    rise_keys += fmt::format("rise_u_lo = {:.9g}\nrise_u_hi = {:.9g}\nrise_error = {:.3g}\n",
+                             rise.curve.u_lo, rise.curve.u_hi, rise_error);
     // What the actuator's gain measurement weighs one velocity estimate with (as guidelockd
     // derives it on the sim backend): the curves' largest residual.
     const double velocity_error =
@@ -190,12 +203,15 @@ Command add_calibrate_velocity_command(CLI::App& app, const CommonOptions& commo
         "{:.4g}\ncrossing_lag_slope_s = {:.4g}\n"
         "# The model strategy's velocity curves over {:g}-{:g} um/s: rms error {:.3f} % (first "
         "passages), {:.3f} % (second, a_act = {:g} m/s^2 on); largest {:.3f} %\n{}{}"
-        "velocity_error = {:.3g}\n",
+        "velocity_error = {:.3g}\n"
+        "# The rise curves (docs/method.md, Section 13): a passage's T_pk/T_max and speed from its "
+        "rise, largest residual {:.3f} %\n{}",
         a->v_min_um_s, a->v_max_um_s, a->speeds, a->seed, 100 * fit.rms_error,
         100 * fit.max_abs_error, fit.gamma, fit.scale, fit.crossing_lag_s, fit.crossing_lag_slope_s,
         setup::kCurveMin_m_s * 1e6, setup::kCurveMax_m_s * 1e6, 100 * curve1.rms_error,
         100 * curve2.rms_error, derived.a_act_m_s2, 100 * velocity_error,
-        curve_keys("curve1", curve1), curve_keys("curve2", curve2), velocity_error);
+        curve_keys("curve1", curve1), curve_keys("curve2", curve2), velocity_error,
+        100 * rise.max_abs_error(), rise_keys);
     if (a->json) {
       std::cout << nlohmann::json{{"gamma", fit.gamma},
                                   {"velocity_scale", fit.scale},
@@ -215,6 +231,13 @@ Command add_calibrate_velocity_command(CLI::App& app, const CommonOptions& commo
                                     {"rms_error", curve2.rms_error},
                                     {"max_abs_error", curve2.max_abs_error},
                                     {"degree", curve2.degree}}},
+                                  {"rise",
+                                   {{"ratio", rise.curve.ratio},
+                                    {"speed", rise.curve.speed},
+                                    {"u_range", {rise.curve.u_lo, rise.curve.u_hi}},
+                                    {"ratio_max_abs_error", rise.ratio_max_abs_error},
+                                    {"speed_max_abs_error", rise.speed_max_abs_error},
+                                    {"degree", rise.degree}}},
                                   {"rows", rows_json(fit.rows)}}
                        .dump(2)
                 << "\n";
