@@ -100,6 +100,13 @@ setup::Config load_daemon_config(const CliOptions& cli) {
     }
   }
   check_daemon_only(c, errors);
+  for (const auto& text : cli.plant) {
+    try {
+      (void)sim::parse_plant_change(text);
+    } catch (const std::invalid_argument& e) {
+      errors.push_back({"--plant", e.what()});
+    }
+  }
   if (!cli.plant.empty() && c.daemon.backend != rt::SimBackend::kName) {
     errors.push_back({"--plant", fmt::format("sets the simulated cavity apart from [sim]: only for "
                                              "the sim backend, not {}",

@@ -85,4 +85,41 @@ ScaleStudyResult scale_study(const StudySetup& setup, const ScaleStudyOptions& o
   return out;
 }
 
+LoopGainResult loop_gain_study(const StudySetup& setup, double locked_s, std::uint64_t seed) {
+  rt::SimBackend backend(sim::Plant{setup.cavity, setup.drift}, seed);
+  rt::Loop loop(setup.loop, setup.controller, backend);
+  LoopGainResult out;
+  const lock::ServoDesign& d = setup.controller.servo;
+  out.design_ugf_hz = d.ugf_hz;
+  const double fs = setup.controller.options.sample_rate_hz;
+  const auto per_s = static_cast<std::int64_t>(std::llround(fs / setup.loop.block_size));
+  if (loop.controller().arm(lock::Strategy::kModel, setup.controller.options.ratio,
+                            lock::Mode::kLock) != lock::CommandStatus::kOk) {
+    return out;
+  }
+  out.locked = loop.run_until(
+      [](rt::Loop& l) { return l.controller().state() == lock::State::kLocked; }, 300 * per_s);
+  if (!out.locked) return out;
+  loop.run_blocks(static_cast<std::int64_t>(std::ceil(locked_s * static_cast<double>(per_s))));
+  out.locked = loop.controller().state() == lock::State::kLocked;
+  const lock::TrackedScale& t = loop.controller().tracked();
+  out.line_hz = t.line_hz;
+  out.loop_gain_at_line = t.loop_gain_at_line;
+  out.lines = t.lines;
+  out.actuator_ratio = t.actuator_ratio;
+  out.pdh_gain_tracked_V_per_m = std::fabs(t.pdh_gain_V_per_m);
+  out.pdh_gain_truth_V_per_m = backend.cavity().analytic_pdh_gain_V_per_m();
+  // g |G_design(f)| = 1: |G_design| falls through 1 at the design's unity gain frequency, so the
+  // crossing lies between a tenth and ten times it (bisection in log f).
+  const double g = out.loop_gain_at_line / std::abs(lock::open_loop_gain(d, out.line_hz, true));
+  if (!(g > 0.0)) return out;
+  double lo = std::log(0.1 * d.ugf_hz), hi = std::log(10.0 * d.ugf_hz);
+  for (int i = 0; i < 80; ++i) {
+    const double mid = 0.5 * (lo + hi);
+    (g * std::abs(lock::open_loop_gain(d, std::exp(mid), true)) > 1.0 ? lo : hi) = mid;
+  }
+  out.ugf_hz = std::exp(0.5 * (lo + hi));
+  return out;
+}
+
 }  // namespace gl::studies

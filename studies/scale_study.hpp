@@ -54,4 +54,21 @@ struct ScaleStudyResult {
 ScaleStudyResult scale_study(const StudySetup& setup, const ScaleStudyOptions& options,
                              std::uint64_t seed);
 
+// The servo's loop gain as the plant has it: the model strategy locks the setup's plant, holds
+// the lock `locked_s` (the calibration line measures |G| at the design's unity gain frequency
+// every line_average_s), and the unity gain frequency follows from that measurement and the
+// design's open-loop shape, |G(f)| = g |G_design(f)|, where g is the measured |G| at the line
+// over the design's there (the plant's poles as the model has them).
+struct LoopGainResult {
+  bool locked = false;
+  double line_hz = 0.0;            // the line: the design's unity gain frequency [Hz]
+  double loop_gain_at_line = 0.0;  // |G| measured there [1]
+  double ugf_hz = 0.0;             // the loop's unity gain frequency it implies [Hz]
+  double design_ugf_hz = 0.0;      // the design's [Hz]
+  double pdh_gain_tracked_V_per_m = 0.0, pdh_gain_truth_V_per_m = 0.0;
+  double actuator_ratio = 1.0;  // as the line measured it
+  std::uint64_t lines = 0;      // line measurements in the lock
+};
+LoopGainResult loop_gain_study(const StudySetup& setup, double locked_s, std::uint64_t seed);
+
 }  // namespace gl::studies

@@ -194,6 +194,34 @@ TEST(GuidelockSimCli, RobustnessRefusesABadPlantNamingWhatIsWrong) {
   EXPECT_NE(range.err.find("valid range [0.5, 1e+07]"), std::string::npos) << range.err;
 }
 
+// The tracked detector scale as `scale` and `loop-gain` study it (docs/method.md, Section 13):
+// the passages' own estimates against the truth, a step followed within seconds, and the loop's
+// unity gain frequency kept at the design's on a plant with another H, where as configured it
+// moves with H.
+TEST(GuidelockSimCli, ScaleAndLoopGainStudyTheTrackedScaleAgainstTheTruth) {
+  const json s = run_json(
+      {"scale", "--duration", "20", "--step", "laser_power_W*=0.8@10", "--seed", "2", "--json"});
+  ASSERT_TRUE(s.contains("passage_errors_by_speed")) << s.dump();
+  EXPECT_GT(s["passages"].get<int>(), 50);
+  EXPECT_LT(s["tracked"]["trans_max_error"]["rms"].get<double>(), 1e-3);
+  ASSERT_TRUE(s["settle_s"]["trans_max_1pc"].is_number()) << s.dump();
+  EXPECT_LT(s["settle_s"]["trans_max_1pc"].get<double>(), 3.0);
+  const json g = run_json({"loop-gain", "--factors", "0.75", "--json"});
+  ASSERT_EQ(g["rows"].size(), 1u) << g.dump();
+  const json& row = g["rows"][0];
+  ASSERT_TRUE(row["tracked"]["locked"].get<bool>()) << row.dump();
+  ASSERT_TRUE(row["as_configured"]["locked"].get<bool>()) << row.dump();
+  EXPECT_NEAR(row["tracked"]["ugf_error"].get<double>(), 0.0, 0.05) << row.dump();
+  EXPECT_LT(row["as_configured"]["ugf_error"].get<double>(), -0.15) << row.dump();
+  EXPECT_NEAR(row["as_configured"]["loop_gain_at_line"].get<double>(), 0.75, 0.03) << row.dump();
+  const auto bad = run(kSim, {"scale", "--step", "pendulum_hz*=0.9@5"}, std::chrono::seconds(30));
+  EXPECT_NE(bad.code, 0) << bad.err;
+  EXPECT_NE(bad.err.find("--step 'pendulum_hz*=0.9@5': 'pendulum_hz' cannot drift while the "
+                         "cavity runs"),
+            std::string::npos)
+      << bad.err;
+}
+
 // The Monte Carlo's two error models side by side: the closed loop's sizes are measured on the
 // cavity (the free motion's acceleration, the estimator's scatter, its systematic errors with
 // and without the tau1 force); the paper's are Section 9's draws.

@@ -317,5 +317,21 @@ TEST(BridgeEmu, ReportsCorruptedHostFrames) {
   EXPECT_EQ(h.bridge.counters().heartbeat.crc_errors, 1U);
 }
 
+// A plant set apart from [sim] whose light level drifts (--plant KEY*=FACTOR@SECONDS): the
+// emulated cavity follows the ramp on its own clock, idle ticks included, as the host never knows.
+TEST(Bridge, APlantsLightLevelDriftsOnTheBridgesClock) {
+  const sim::CavityOptions nominal;
+  const sim::Plant plant =
+      sim::make_plant(nominal, {sim::parse_plant_change("laser_power_W*=0.5@0.1")});
+  Bridge b(plant, 1);
+  const double t0 = b.cavity().analytic_trans_max_V();
+  std::uint64_t simulated = 0;
+  while (simulated < 10000) simulated += static_cast<std::uint64_t>(b.advance());  // 50 ms idle
+  const double half = b.cavity().analytic_trans_max_V() / t0;
+  EXPECT_NEAR(half, 0.75, 0.01) << "halfway down the ramp to x0.5";
+  while (simulated < 30000) simulated += static_cast<std::uint64_t>(b.advance());
+  EXPECT_NEAR(b.cavity().analytic_trans_max_V() / t0, 0.5, 1e-9) << "at its end, and held";
+}
+
 }  // namespace
 }  // namespace gl::tools::bridge

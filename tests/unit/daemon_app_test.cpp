@@ -156,6 +156,35 @@ TEST(DaemonCli, OverridesBackendAndCavityAndRejectsInvalidNames) {
   }
 }
 
+// A plant set apart from [sim] exists only in the simulator: on the DSK the plant is the hardware.
+// A malformed change is reported with the other errors, naming the option.
+TEST(DaemonCli, RefusesAPlantOffTheSimBackendAndAMalformedChange) {
+  CliOptions cli;
+  cli.backend = "dsk";
+  cli.plant = {"trans_gain_V_per_W*=0.9"};
+  try {
+    load_daemon_config(cli);
+    FAIL() << "expected a configuration error";
+  } catch (const ConfigException& e) {
+    const ConfigError* err = find(e.errors(), "--plant");
+    ASSERT_NE(err, nullptr) << all(e.errors());
+    EXPECT_NE(err->message.find("only for the sim backend, not dsk"), std::string::npos)
+        << err->message;
+  }
+  cli.backend.reset();
+  EXPECT_NO_THROW(load_daemon_config(cli));
+  cli.plant = {"trans_gain_V_per_W*=0.9", "no_such_key=1"};
+  try {
+    load_daemon_config(cli);
+    FAIL() << "expected a configuration error";
+  } catch (const ConfigException& e) {
+    ASSERT_EQ(e.errors().size(), 1U) << all(e.errors());
+    EXPECT_EQ(e.errors()[0].key, "--plant");
+    EXPECT_NE(e.errors()[0].message.find("no_such_key"), std::string::npos)
+        << e.errors()[0].message;
+  }
+}
+
 // The studies read the same file in free run; guidelockd must not spin an RT core on it.
 TEST(DaemonCli, RefusesFreeRunPacingOnTheSimBackend) {
   CliOptions cli;

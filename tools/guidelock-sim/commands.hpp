@@ -26,6 +26,7 @@ Command add_lock_command(CLI::App& app, const CommonOptions& common);
 Command add_montecarlo_command(CLI::App& app, const CommonOptions& common);
 Command add_robustness_command(CLI::App& app, const CommonOptions& common);
 Command add_scale_command(CLI::App& app, const CommonOptions& common);
+Command add_loop_gain_command(CLI::App& app, const CommonOptions& common);
 Command add_plot_snapshot_command(CLI::App& app, const CommonOptions& common);
 
 }  // namespace gl::tools

@@ -28,6 +28,7 @@ int main(int argc, char** argv) {
   commands.push_back(gl::tools::add_montecarlo_command(app, common));
   commands.push_back(gl::tools::add_robustness_command(app, common));
   commands.push_back(gl::tools::add_scale_command(app, common));
+  commands.push_back(gl::tools::add_loop_gain_command(app, common));
   commands.push_back(gl::tools::add_plot_snapshot_command(app, common));
 
   try {

@@ -1,7 +1,9 @@
 // `guidelock-sim scale`: the detectors' scale as the controller tracks it (studies/scale_study.hpp,
 // docs/method.md Section 13): the single-passage errors of T_max and H by speed, the tracked
 // values against the truth, and with --step the time the tracking takes to follow a change.
+#include <algorithm>
 #include <cmath>
+#include <cstdlib>
 #include <iostream>
 #include <memory>
 #include <stdexcept>
@@ -73,7 +75,15 @@ Command add_scale_command(CLI::App& app, const CommonOptions& common) {
     studies::ScaleStudyOptions o;
     o.duration_s = args->duration_s;
     if (!args->step.empty()) {
-      const sim::PlantChange c = sim::parse_plant_change(args->step);
+      const sim::PlantChange c = [&] {
+        try {
+          return sim::parse_plant_change(args->step);
+        } catch (const std::invalid_argument& e) {  // said of --step, not --plant
+          const std::string what = e.what();
+          throw std::invalid_argument(what.rfind("--plant", 0) == 0 ? "--step" + what.substr(7)
+                                                                    : what);
+        }
+      }();
       if (!(c.ramp_s > 0.0)) {
         throw std::invalid_argument(
             fmt::format("--step '{}': give the time of the step as @T (seconds)", args->step));
@@ -175,6 +185,87 @@ Command add_scale_command(CLI::App& app, const CommonOptions& common) {
           "0.3 % after {}\n",
           f(st["trans_max_1pc"]), f(st["trans_max_0.1pc"]), f(st["pdh_gain_1pc"]),
           f(st["pdh_gain_0.3pc"]));
+    }
+    return 0;
+  };
+  return Command{sub, run};
+}
+
+Command add_loop_gain_command(CLI::App& app, const CommonOptions& common) {
+  struct Args {
+    CampaignArgs common;
+    std::string factors = "0.7,0.85,1,1.15,1.3";
+    double locked_s = 4.0;
+  };
+  auto args = std::make_shared<Args>();
+  CLI::App* sub = app.add_subcommand(
+      "loop-gain",
+      "the servo's unity gain frequency on plants whose PDH gain H differs from the configured "
+      "one, the detectors' scale tracked and as configured");
+  sub->add_option("--factors", args->factors,
+                  "comma-separated factors of [sim] pdh_gain_V_per_W (the plant's H)")
+      ->capture_default_str();
+  sub->add_option("--locked", args->locked_s, "time held locked before the reading [s]")
+      ->check(CLI::Range(1.5, 600.0))
+      ->capture_default_str();
+  add_campaign_options(sub, args->common);
+  auto run = [args, &common]() {
+    if (!args->common.plot_path.empty()) {
+      throw std::invalid_argument("loop-gain draws no figure; its numbers are in --json");
+    }
+    std::vector<double> factors;
+    for (std::size_t at = 0; at <= args->factors.size();) {
+      const std::size_t comma = std::min(args->factors.find(',', at), args->factors.size());
+      const std::string f = args->factors.substr(at, comma - at);
+      char* end = nullptr;
+      const double v = std::strtod(f.c_str(), &end);
+      if (f.empty() || *end != '\0' || !(v > 0.0)) {
+        throw std::invalid_argument(
+            fmt::format("--factors: '{}' is not a positive number (e.g. 0.7,1,1.3)", f));
+      }
+      factors.push_back(v);
+      at = comma + 1;
+    }
+    const studies::StudySetup nominal = campaign_setup(common.config_path, args->common);
+    nlohmann::json rows = nlohmann::json::array();
+    for (const double f : factors) {
+      nlohmann::json row = {{"pdh_gain_factor", f}};
+      for (const bool tracked : {true, false}) {
+        studies::StudySetup s = nominal;
+        const sim::Plant plant = sim::make_plant(
+            nominal.cavity, {sim::parse_plant_change(fmt::format("pdh_gain_V_per_W*={:g}", f))});
+        s.cavity = plant.options;
+        s.controller.options.track_scale = tracked;
+        const studies::LoopGainResult r =
+            studies::loop_gain_study(s, args->locked_s, args->common.seed);
+        row[tracked ? "tracked" : "as_configured"] = {
+            {"locked", r.locked},
+            {"loop_gain_at_line", num(r.loop_gain_at_line)},
+            {"line_hz", r.line_hz},
+            {"ugf_hz", num(r.ugf_hz)},
+            {"ugf_error", num(r.ugf_hz / r.design_ugf_hz - 1.0)},
+            {"design_ugf_hz", r.design_ugf_hz},
+            {"pdh_gain_error", num(r.pdh_gain_tracked_V_per_m / r.pdh_gain_truth_V_per_m - 1.0)},
+            {"actuator_ratio", r.actuator_ratio},
+            {"lines", r.lines}};
+        if (!args->common.json) {
+          std::cout << fmt::format(
+              "H x{:<5g} {:<14} {}: |G| {:.3f} at {:.0f} Hz, unity gain at {:.1f} Hz ({:+.1f} % "
+              "from the design's {:.1f} Hz)\n",
+              f, tracked ? "tracked" : "as configured", r.locked ? "locked" : "NOT LOCKED",
+              r.loop_gain_at_line, r.line_hz, r.ugf_hz, 100.0 * (r.ugf_hz / r.design_ugf_hz - 1.0),
+              r.design_ugf_hz);
+        }
+      }
+      rows.push_back(row);
+    }
+    if (args->common.json) {
+      nlohmann::json j;
+      j["study"] = "loop-gain";
+      j["seed"] = args->common.seed;
+      j["locked_s"] = args->locked_s;
+      j["rows"] = rows;
+      std::cout << j.dump(1) << '\n';
     }
     return 0;
   };
