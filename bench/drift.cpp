@@ -1,5 +1,5 @@
 // bench/drift MINUTES [--plant SPEC ...] [--hold S] [--rest S] [--json]: guidelockd on the
-// simulated backend in real time, cycled by an operator (arm once; then lock, hold 1 s, release,
+// simulated backend in real time, cycled by an operator (arm once; then lock, hold 2.5 s, release,
 // rest 10 s, re-armed by the daemon itself) for MINUTES while the plant's light level drifts, as a
 // lab's does over a day (docs/method.md, Section 13). The rest lets the swing a release leaves
 // decay (the pendulum's 3.2 s time constant) as the daemon's own 30 s does, three times faster. By
@@ -12,7 +12,9 @@
 //   - after every lock (0.5 s into it, the tracking has had its first lock chunks), the tracked
 //     T_max and H against the plant's truth, which the sim backend publishes in its counters
 //     (plant_trans_max_uV, plant_pdh_gain_mV_per_nm): the largest and rms errors and every lock's;
-//   - the loop gain at the calibration line, and the light level the run went through.
+//   - the loop gain at the calibration line at the end of each hold (null when the hold ends
+//     before the line's first measurement, 1.1 s into the lock), and the light level the run
+//     went through.
 // The goals of the light-level issue: >= 99 % of the locks at the first attempt, no fault, the
 // tracked T_max within 1 % of the truth after every lock. --check: exit 1 unless they are met.
 #include <signal.h>
@@ -50,7 +52,7 @@ struct LockSeen {
   std::uint32_t attempts = 0;  // attempts this lock took (since the previous lock)
   double trans_max_truth_V = 0.0, trans_max_tracked_V = 0.0;
   double pdh_gain_truth = 0.0, pdh_gain_tracked = 0.0;  // [V/m]
-  double loop_gain = 0.0;
+  double loop_gain = NAN;  // |G| at the line at the end of the hold; NaN (null): not measured
   std::string trans_max_source;
 };
 
@@ -73,7 +75,7 @@ int usage() {
 }  // namespace
 
 int main(int argc, char** argv) {
-  double minutes = -1, hold_s = 1.0, rest_s = 10.0;
+  double minutes = -1, hold_s = 2.5, rest_s = 10.0;
   bool as_json = false, check = false;
   std::vector<std::string> plant;
   for (int i = 1; i < argc; ++i) {
@@ -203,12 +205,16 @@ int main(int argc, char** argv) {
         l.trans_max_tracked_V = s.tracked.trans_max_V;
         l.pdh_gain_truth = truth_H;
         l.pdh_gain_tracked = std::fabs(s.tracked.pdh_gain_V_per_m);
-        l.loop_gain = s.tracked.loop_gain_at_line;
         l.trans_max_source = s.tracked.trans_max_source;
         locks.push_back(l);
         measured = true;
       }
       if (Clock::now() - locked_since >= std::chrono::duration<double>(hold_s)) {
+        // The line measures after 0.1 s of settling and line_average_s (1 s) of lock: a hold
+        // shorter than that ends before its first measurement.
+        if (measured && !locks.empty() && s.tracked.lines > 0) {
+          locks.back().loop_gain = s.tracked.loop_gain_at_line;
+        }
         gl::client::CommandSpec rel;
         rel.kind = gl_msg_RELEASE;
         if (op.send(rel, 10s).final) ++releases;
@@ -240,12 +246,19 @@ int main(int argc, char** argv) {
     sum += a;
   }
   double worst_t = 0.0, rms_t = 0.0, worst_h = 0.0;
+  double gain_min = NAN, gain_max = NAN;  // over the holds that measured the line
+  std::size_t gains = 0;
   json every = json::array();
   for (const auto& l : locks) {
     const double e = l.trans_max_tracked_V / l.trans_max_truth_V - 1.0;
     const double eh = l.pdh_gain_tracked / l.pdh_gain_truth - 1.0;
     worst_t = std::max(worst_t, std::fabs(e));
     worst_h = std::max(worst_h, std::fabs(eh));
+    if (std::isfinite(l.loop_gain)) {
+      ++gains;
+      gain_min = std::fmin(gain_min, l.loop_gain);
+      gain_max = std::fmax(gain_max, l.loop_gain);
+    }
     rms_t += e * e;
     every.push_back({{"t_s", l.t_s},
                      {"trans_max_truth_V", l.trans_max_truth_V},
@@ -281,6 +294,7 @@ int main(int argc, char** argv) {
       {"trans_max_error_after_lock", {{"max_abs", worst_t}, {"rms", rms_t}}},
       {"pdh_gain_error_after_lock", {{"max_abs", worst_h}}},
       {"locks_measured", locks.size()},
+      {"loop_gain_at_line", {{"holds_measured", gains}, {"min", gain_min}, {"max", gain_max}}},
       {"every_lock", every},
       {"overruns", status ? status->loop.overruns : 0},
       {"missed_blocks", status ? status->loop.missed_blocks : 0},
@@ -295,11 +309,12 @@ int main(int argc, char** argv) {
         "drift %.1f min (%s): %zu locks, first attempt %.1f %%, mean attempts %.3f, faults %llu\n"
         "  T_max truth %.3f-%.3f V; tracked after each lock within %.3f %% (rms %.4f %%) of it, "
         "H within %.3f %%\n"
-        "  RT loop: %llu overruns, %llu missed blocks\n"
+        "  loop gain at the line: %.4f-%.4f (%zu holds measured it)\n"
+        "  RT loop: %llu overruns, %llu missed blocks (the host's stalls: compare cyclictest)\n"
         "  goals (>= 99 %% first attempt, no fault, T_max within 1 %% after every lock): %s\n",
         minutes, joined.c_str(), n, 100.0 * first_fraction, mean_attempts,
         static_cast<unsigned long long>(faults), truth_min, truth_max, 100.0 * worst_t,
-        100.0 * rms_t, 100.0 * worst_h,
+        100.0 * rms_t, 100.0 * worst_h, gain_min, gain_max, gains,
         static_cast<unsigned long long>(status ? status->loop.overruns : 0),
         static_cast<unsigned long long>(status ? status->loop.missed_blocks : 0),
         ok ? "met" : "NOT MET");
