@@ -108,25 +108,49 @@ void apply_profile(dds_qos_t* q, Profile p, bool writer) {
   }
 }
 
+namespace {
+// The domains created from the embedded configuration, each shared by every participant of it
+// in the process and deleted with the last one. Kept for the process's life, a domain outlived
+// main(): its threads (DDS Security's among them) still ran while exit() cleaned up OpenSSL, and
+// a client crashed at exit. Owned by the first participant alone, it was deleted with it, and
+// with it every other participant of the domain in the process. Creation and deletion happen
+// under one mutex, so a participant never meets a domain being deleted.
+struct EmbeddedDomain {
+  dds_entity_t handle = 0;  // 0: made by someone else in this process, not ours to delete
+  int users = 0;
+};
+std::mutex domains_mutex;
+std::map<dds_domainid_t, EmbeddedDomain> domains;
+}  // namespace
+
+Participant::DomainRef::DomainRef(dds_domainid_t domain) : domain_(domain) {
+  const std::lock_guard<std::mutex> g(domains_mutex);
+  EmbeddedDomain& d = domains[domain];
+  if (d.users == 0) {
+    const dds_entity_t h = dds_create_domain(domain, embedded_loopback_config());
+    // PRECONDITION_NOT_MET: the domain exists in this process already, not made here.
+    if (h < 0 && h != DDS_RETCODE_PRECONDITION_NOT_MET) check(h, "dds_create_domain");
+    d.handle = h > 0 ? h : 0;
+  }
+  ++d.users;
+}
+
+Participant::DomainRef::~DomainRef() {
+  const std::lock_guard<std::mutex> g(domains_mutex);
+  EmbeddedDomain& d = domains[domain_];
+  if (--d.users == 0 && d.handle > 0) {
+    dds_delete(d.handle);
+    d.handle = 0;
+  }
+}
+
 Participant::Participant(dds_domainid_t domain, const SecurityOptions& security) : domain_(domain) {
   if (security.enabled) verify_security_files(security.files, domain);
   const char* uri = std::getenv("CYCLONEDDS_URI");
-  if (uri == nullptr || *uri == '\0') {
-    // Never let Cyclone pick an interface by itself: without an explicit configuration the
-    // domain is created from the embedded loopback-only one, once per process and domain, and
-    // kept for the process's life. (Owned by the participant that happened to be first, it was
-    // deleted with it, and with it every other participant of the domain in the process: the
-    // handles of a client's still running threads became invalid.)
-    static std::mutex m;
-    static std::map<dds_domainid_t, dds_entity_t> created;
-    const std::lock_guard<std::mutex> g(m);
-    if (created.find(domain) == created.end()) {
-      const dds_entity_t d = dds_create_domain(domain, embedded_loopback_config());
-      // PRECONDITION_NOT_MET: the domain already exists in this process (created the same way).
-      if (d < 0 && d != DDS_RETCODE_PRECONDITION_NOT_MET) check(d, "dds_create_domain");
-      created[domain] = d;
-    }
-  }
+  // Never let Cyclone pick an interface by itself: without an explicit configuration the domain
+  // is created from the embedded loopback-only one. (With CYCLONEDDS_URI, Cyclone creates the
+  // domain with the first participant and deletes it with the last.)
+  if (uri == nullptr || *uri == '\0') domain_ref_ = std::make_unique<DomainRef>(domain);
   Qos qos;
   if (security.enabled) apply_security(qos.get(), security.files);
   const dds_entity_t p = dds_create_participant(domain, qos.get(), nullptr);

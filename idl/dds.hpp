@@ -11,6 +11,7 @@
 #include <chrono>
 #include <cstddef>
 #include <cstdint>
+#include <memory>
 #include <span>
 #include <stdexcept>
 #include <string>
@@ -160,6 +161,20 @@ class Participant {
   }
 
  private:
+  // A use of the domain made from the embedded configuration (idl/dds.cpp).
+  class DomainRef {
+   public:
+    explicit DomainRef(dds_domainid_t domain);
+    DomainRef(const DomainRef&) = delete;
+    DomainRef& operator=(const DomainRef&) = delete;
+    ~DomainRef();
+
+   private:
+    dds_domainid_t domain_;
+  };
+
+  // Declared first, so released after the participant is deleted.
+  std::unique_ptr<DomainRef> domain_ref_;
   Entity participant_;
   dds_domainid_t domain_;
 };

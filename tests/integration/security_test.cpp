@@ -18,6 +18,7 @@
 #include <fstream>
 #include <memory>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "clients/client.hpp"
@@ -233,6 +234,32 @@ TEST_F(Security, OperatorCommandsObserverIsRefusedUnauthenticatedFindsNothing) {
   r = ctl({"disarm"}, 2.0);
   EXPECT_EQ(r.code, gl::client::kNoDaemon) << r.out << r.err;
   EXPECT_NE(r.err.find("needs --secure DIR"), std::string::npos) << r.err;
+  d.signal(SIGTERM);
+  EXPECT_EQ(d.wait_exit(10s), 0) << d.err();
+}
+
+// Without CYCLONEDDS_URI a client makes its domain from the embedded configuration. That domain
+// outlived main(), and its DDS Security threads still ran while exit() cleaned up OpenSSL: the
+// secure client crashed at exit (139) about one run in four, after doing its work. Each run
+// must now exit 0.
+TEST_F(Security, SecureClientExitsCleanlyRunAfterRun) {
+  Process d(kDaemon, {"--config", config("exits", {})});
+  ASSERT_EQ(ctl({"--secure", path("pki/operator"), "status", "--json"}, 20.0).code, 0) << d.err();
+  const char* uri = std::getenv("CYCLONEDDS_URI");
+  const std::string kept = uri != nullptr ? uri : "";
+  unsetenv("CYCLONEDDS_URI");  // the clients below use the embedded loopback configuration
+  int crashed = 0;
+  for (int i = 0; i < 24; ++i) {
+    const char* what = i % 3 == 0 ? "status" : i % 3 == 1 ? "params" : "disarm";
+    const auto r = ctl({"--secure", path("pki/operator"), what}, 20.0);
+    EXPECT_EQ(r.code, 0) << "run " << i << " (" << what << "): " << r.err;
+    if (r.code != 0) ++crashed;
+    if (std::string_view(what) == "status") {
+      EXPECT_NE(r.out.find("strategy"), std::string::npos) << r.out;
+    }
+  }
+  if (!kept.empty()) setenv("CYCLONEDDS_URI", kept.c_str(), 1);
+  EXPECT_EQ(crashed, 0);
   d.signal(SIGTERM);
   EXPECT_EQ(d.wait_exit(10s), 0) << d.err();
 }
