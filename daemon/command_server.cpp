@@ -25,6 +25,12 @@ std::string_view strip_prefix(std::string_view name, std::string_view prefix) {
   return name;
 }
 
+// A peer's text in a reason, quoted so that an empty or space-padded value shows as what it is:
+// "guided2 ", "".
+std::string quoted(std::string_view text, std::size_t max) {
+  return text.empty() ? std::string("\"\"") : "\"" + printable(text, max) + "\"";
+}
+
 // What an unknown key is told: the nearest names (a third of the key's length in edits at
 // most), and where the whole list is. All names would not fit an acknowledgement's reason.
 std::string unknown_parameter(std::string_view key) {
@@ -146,7 +152,7 @@ ConfigErrors apply_settings(const std::vector<std::pair<std::string, double>>& s
     const auto* sp = want_lock ? nullptr : find_row(lock::servo_params(), bare);
     const std::string_view key = lp != nullptr ? lp->key : sp != nullptr ? sp->key : bare;
     if (lp == nullptr && sp == nullptr) {
-      errors.push_back({name, unknown_parameter(name)});
+      errors.push_back({quoted(name, 64), unknown_parameter(name)});
       continue;
     }
     if (key != bare) {
@@ -327,10 +333,10 @@ void CommandServer::handle(const gl_msg_Command& c, const dds::WireFinding& wire
       const auto s = lock::parse_strategy(strategy);
       const auto m = lock::parse_mode(mode);
       if (!s) {
-        return reject("strategy " + printable(strategy, 40) +
+        return reject("strategy " + quoted(strategy, 40) +
                       " is not valid; valid: none, guided1, guided2, model");
       }
-      if (!m) return reject("mode " + printable(mode, 40) + " is not valid; valid: lock, decel");
+      if (!m) return reject("mode " + quoted(mode, 40) + " is not valid; valid: lock, decel");
       std::lock_guard<std::mutex> g(mutex_);
       const double ratio = std::isnan(c.ratio) ? in_force_.lock.ratio : c.ratio;
       if (!(ratio >= 0.0 && ratio <= 1.0)) {

@@ -447,10 +447,10 @@ TEST(FastDds, CommandsOutsideTheLimitsAreRejectedWithTheReasonAndNothingIsDone) 
   };
   auto c = cmd.base(gl::msg::ARM);
   c.strategy("guided2-and-more!");  // 17 characters: beyond any strategy name
-  rejected(c, "strategy guided2-and-more! is not valid");
+  rejected(c, "strategy \"guided2-and-more!\" is not valid");
   c = cmd.base(gl::msg::ARM);
   c.mode(std::string(5000, 'm'));
-  rejected(c, "mode mmmm");
+  rejected(c, "mode \"mmmm");
   c = cmd.base(gl::msg::ARM);
   c.ratio(2.0);
   rejected(c, "ratio: 2 is out of range");

@@ -157,7 +157,17 @@ TEST_F(CommandServerTest, AnArmWithoutRatioTakesTheOneInForceAndBadValuesAreRefu
   handle(bad);
   ASSERT_EQ(acks_.back().status, gl_msg_REJECTED);
   EXPECT_EQ(acks_.back().reason,
-            "strategy guided3 is not valid; valid: none, guided1, guided2, model");
+            "strategy \"guided3\" is not valid; valid: none, guided1, guided2, model");
+  // A value that reads like a valid one shows what it is: quoted.
+  Cmd padded(gl_msg_ARM, 5);
+  padded.strategy = "guided2 ";
+  handle(padded);
+  EXPECT_EQ(acks_.back().reason,
+            "strategy \"guided2 \" is not valid; valid: none, guided1, guided2, model");
+  Cmd bad_mode(gl_msg_ARM, 6);
+  bad_mode.mode = "lock\n";
+  handle(bad_mode);
+  EXPECT_EQ(acks_.back().reason, "mode \"lock\\x0a\" is not valid; valid: lock, decel");
   Cmd ratio(gl_msg_ARM, 3);
   ratio.c.ratio = 1.5;
   handle(ratio);
@@ -258,11 +268,19 @@ TEST_F(CommandServerTest, ASetIsCheckedAsAWholeAndOnlyAValidOneReachesTheLoop) {
   handle(bad);
   EXPECT_EQ(pushed_.size(), 1U);
   EXPECT_EQ(acks_.back().status, gl_msg_REJECTED);
-  EXPECT_NE(acks_.back().reason.find("ratoi: unknown parameter; did you mean ratio?"),
+  EXPECT_NE(acks_.back().reason.find("\"ratoi\": unknown parameter; did you mean ratio?"),
             std::string::npos)
       << acks_.back().reason;
   EXPECT_NE(acks_.back().reason.find("a_act_m_s2: "), std::string::npos) << acks_.back().reason;
   EXPECT_EQ(server_.parameters().lock.ratio, 0.2);
+  // An empty key is named as one, not as nothing.
+  Cmd empty(gl_msg_SET_PARAMETERS, 31);
+  empty.set("", 0.3);
+  handle(empty);
+  EXPECT_EQ(acks_.back().status, gl_msg_REJECTED);
+  EXPECT_NE(acks_.back().reason.find("nothing was changed: \"\": unknown parameter"),
+            std::string::npos)
+      << acks_.back().reason;
 
   // A key under the name it had before it took its unit: told the new name, nothing applied.
   Cmd former(gl_msg_SET_PARAMETERS, 4);
