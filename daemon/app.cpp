@@ -67,6 +67,14 @@ void log_grant(std::string_view what, const rt::Grant& g) {
 
 namespace {
 
+// A --plant parse error as its own message: the parser names the option ("--plant 'X': ..."),
+// which the daemon's error already has as its key.
+std::string plant_error(const std::invalid_argument& e) {
+  std::string_view m = e.what();
+  if (m.rfind("--plant ", 0) == 0) m.remove_prefix(8);
+  return std::string(m);
+}
+
 // What guidelockd refuses that the offline studies (which load the same file) accept.
 void check_daemon_only(const setup::Config& c, ConfigErrors& errors) {
   if (c.loop.pacing == rt::Pacing::kFreeRun && c.daemon.backend == rt::SimBackend::kName) {
@@ -104,7 +112,7 @@ setup::Config load_daemon_config(const CliOptions& cli) {
     try {
       (void)sim::parse_plant_change(text);
     } catch (const std::invalid_argument& e) {
-      errors.push_back({"--plant", e.what()});
+      errors.push_back({"--plant", plant_error(e)});
     }
   }
   if (!cli.plant.empty() && c.daemon.backend != rt::SimBackend::kName) {
@@ -131,7 +139,7 @@ Runtime build_runtime(setup::Config config, const std::vector<sim::PlantChange>&
       bo.sim = p.options;
       bo.sim_drift = p.drift;
     } catch (const std::invalid_argument& e) {
-      throw ConfigException("--plant", e.what());
+      throw ConfigException("--plant", plant_error(e));
     }
   }
   bo.seed = static_cast<std::uint64_t>(r.config.daemon.seed);
@@ -394,7 +402,7 @@ int run_daemon(const CliOptions& cli) {
     try {
       plant.push_back(sim::parse_plant_change(text));
     } catch (const std::invalid_argument& e) {
-      throw ConfigException("--plant", e.what());
+      throw ConfigException("--plant", plant_error(e));
     }
   }
   if (const int rc = refuse_if_served(config); rc != 0) return rc;

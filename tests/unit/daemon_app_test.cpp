@@ -182,6 +182,8 @@ TEST(DaemonCli, RefusesAPlantOffTheSimBackendAndAMalformedChange) {
     EXPECT_EQ(e.errors()[0].key, "--plant");
     EXPECT_NE(e.errors()[0].message.find("no_such_key"), std::string::npos)
         << e.errors()[0].message;
+    // Keyed --plant once: "--plant: 'no_such_key=1': ...", not "--plant: --plant '...".
+    EXPECT_EQ(e.errors()[0].message.rfind("'no_such_key=1': ", 0), 0U) << e.errors()[0].message;
   }
 }
 
