@@ -71,27 +71,27 @@ std::string at(const toml::node& node) {
 std::string_view type_name(const toml::node& node) {
   switch (node.type()) {
     case toml::node_type::table:
-      return "table";
+      return "a table";
     case toml::node_type::array:
-      return "array";
+      return "an array";
     case toml::node_type::string:
-      return "string";
+      return "a string";
     case toml::node_type::integer:
-      return "integer";
+      return "an integer";
     case toml::node_type::floating_point:
-      return "float";
+      return "a float";
     case toml::node_type::boolean:
-      return "boolean";
+      return "a boolean";
     case toml::node_type::date:
-      return "date";
+      return "a date";
     case toml::node_type::time:
-      return "time";
+      return "a time";
     case toml::node_type::date_time:
-      return "date-time";
+      return "a date-time";
     case toml::node_type::none:
       break;
   }
-  return "value";
+  return "a value";
 }
 
 std::string valid_keys(std::span<const std::string_view> keys) {

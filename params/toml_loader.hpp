@@ -50,7 +50,8 @@ std::string where(const toml::node& node);
 // " (line 12)" or empty, for appending to a message.
 std::string at(const toml::node& node);
 
-// The TOML type name of a node ("string", "array", ...), for wrong-type messages.
+// The TOML type of a node with its article ("a string", "an array", ...), for wrong-type
+// messages.
 std::string_view type_name(const toml::node& node);
 
 std::string valid_keys(std::span<const std::string_view> keys);
@@ -70,7 +71,7 @@ void load_section(const toml::table& root, std::string_view section, O& o,
   const toml::table* tbl = node->as_table();
   if (tbl == nullptr) {
     errors.push_back(
-        {std::string(section), fmt::format("must be a table ([{}]), not a {}{}", section,
+        {std::string(section), fmt::format("must be a table ([{}]), not {}{}", section,
                                            detail::type_name(*node), detail::at(*node))});
     return;
   }
@@ -117,7 +118,7 @@ void load_section(const toml::table& root, std::string_view section, O& o,
     if (const auto* text = std::get_if<gl::TextField<O>>(&p->member)) {
       const auto* str = v.as_string();
       if (str == nullptr) {
-        errors.push_back({key, fmt::format("wrong type{}: expected a string, got a {}; valid "
+        errors.push_back({key, fmt::format("wrong type{}: expected a string, got {}; valid "
                                            "values: {}",
                                            detail::at(v), detail::type_name(v), text->valid)});
         clean = false;
@@ -155,8 +156,8 @@ void load_section(const toml::table& root, std::string_view section, O& o,
     }
     if (!expected.empty()) {
       errors.push_back(
-          {key, fmt::format("wrong type{}: expected {}, got a {}; valid {}", detail::at(v),
-                            expected, detail::type_name(v),
+          {key, fmt::format("wrong type{}: expected {}, got {}; valid {}", detail::at(v), expected,
+                            detail::type_name(v),
                             is_bool ? std::string("values true or false") : "range " + range)});
       clean = false;
       continue;

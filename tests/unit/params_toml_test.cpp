@@ -97,7 +97,7 @@ TEST(ConfigLoader, TextRowsTakeStringsOfTheirValidValuesAndAreReportedLikeTheOth
   EXPECT_EQ(errors[1].key, "demo.name");
   EXPECT_EQ(
       errors[1].message,
-      "wrong type (at line 3): expected a string, got a integer; valid values: a non-empty name");
+      "wrong type (at line 3): expected a string, got an integer; valid values: a non-empty name");
   EXPECT_EQ(o.count, 3);  // nothing of the section applied
 
   // The generic accessors know the kinds apart.
