@@ -32,6 +32,7 @@
 #include "clients/messages_json.hpp"
 #include "config/version.hpp"
 #include "lock/types.hpp"
+#include "params/suggest.hpp"
 #include "snapshot/snapshot.hpp"
 
 namespace {
@@ -694,6 +695,33 @@ int cmd_snapshot_get(const std::string& cavity, double timeout_s, const Security
   return Exit::kOk;
 }
 
+// A duration in seconds in (0, max_s], said so when it is not (CLI11's PositiveNumber prints its
+// range up to DBL_MAX in 300 digits).
+CLI::Validator seconds_up_to(double max_s) {
+  return CLI::Validator(
+      [max_s](std::string& text) -> std::string {
+        char* end = nullptr;
+        const double v = std::strtod(text.c_str(), &end);
+        if (end == text.c_str() || *end != '\0' || !(v > 0.0) || v > max_s) {
+          return fmt::format("'{}' is not a number of seconds in (0, {:g}]", text, max_s);
+        }
+        return {};
+      },
+      fmt::format("SECONDS in (0, {:g}]", max_s));
+}
+
+// The first word of the command line that is neither an option nor the value of one of
+// `with_value` (given as "--opt VALUE"; "--opt=VALUE" is one word): where a command belongs.
+std::optional<std::string_view> first_word(int argc, char** argv,
+                                           std::initializer_list<std::string_view> with_value) {
+  for (int i = 1; i < argc; ++i) {
+    const std::string_view a = argv[i];
+    if (a.empty() || a[0] != '-') return a;
+    if (std::find(with_value.begin(), with_value.end(), a) != with_value.end()) ++i;
+  }
+  return std::nullopt;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -710,7 +738,7 @@ int main(int argc, char** argv) {
   double timeout_s = 5.0;
   app.add_option("--cavity", cavity, "cavity name (the daemon's --cavity)")->capture_default_str();
   app.add_option("--timeout", timeout_s, "seconds to wait for the daemon's answer")
-      ->check(CLI::PositiveNumber)
+      ->check(seconds_up_to(86400.0))
       ->capture_default_str();
   std::string secure_dir;
   app.add_option("--secure", secure_dir,
@@ -768,8 +796,8 @@ int main(int argc, char** argv) {
   std::string csv_path;
   double tele_s = 1.0;
   auto* telemetry = app.add_subcommand("telemetry", "capture telemetry");
-  telemetry->add_option("--duration", tele_s, "seconds of controller time to capture, (0, 86400]")
-      ->check(CLI::Range(0.0, 86400.0) & CLI::PositiveNumber)
+  telemetry->add_option("--duration", tele_s, "seconds of controller time to capture")
+      ->check(seconds_up_to(86400.0))
       ->capture_default_str();
   telemetry->add_option("--csv", csv_path, "write the samples to this CSV file (- for stdout)");
   telemetry->add_flag("--reliable", reliable, "reliable reader (sees every batch)");
@@ -788,6 +816,20 @@ int main(int argc, char** argv) {
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
+    // A mistyped command ("stauts"): CLI11 says only that a subcommand is required.
+    if (app.get_subcommands().empty()) {
+      std::vector<std::string_view> names;
+      for (const auto* s : app.get_subcommands({})) names.push_back(s->get_name());
+      const auto word = first_word(argc, argv, {"--cavity", "--timeout", "--secure"});
+      if (word && std::find(names.begin(), names.end(), *word) == names.end()) {
+        std::string all;
+        for (const auto n : names) all += (all.empty() ? "" : ", ") + std::string(n);
+        std::fprintf(stderr, "guidelockctl: '%s' is not a command%s (commands: %s)\n",
+                     std::string(*word).c_str(), gl::params::did_you_mean(*word, names).c_str(),
+                     all.c_str());
+        return Exit::kUsage;
+      }
+    }
     const int rc = app.exit(e);
     return rc == 0 ? Exit::kOk : Exit::kUsage;
   }

@@ -217,6 +217,22 @@ TEST(Dds, RejectsBadCommandsWithTheReasonAndChangesNothing) {
   EXPECT_DOUBLE_EQ(changed["parameters"]["a_act_m_s2"]["value"].get<double>(), 300e-6);
 }
 
+// Refused before anything is sent, saying what was wrong and what is valid.
+TEST(Dds, AMistypedCommandAndABadTimeoutAreToldWhatIsValid) {
+  auto r = run(kCtl, {"--cavity", "nowhere", "stauts", "--json"});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.err.find("'stauts' is not a command; did you mean status?"), std::string::npos)
+      << r.err;
+  EXPECT_NE(r.err.find("commands: arm, disarm"), std::string::npos) << r.err;
+  r = run(kCtl, {"--timeout", "0", "status"});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.err.find("'0' is not a number of seconds in (0, 86400]"), std::string::npos) << r.err;
+  EXPECT_LT(r.err.size(), 200U) << r.err;  // not a range printed to DBL_MAX
+  r = run(kCtl, {"telemetry", "--duration", "-1"});
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.err.find("'-1' is not a number of seconds"), std::string::npos) << r.err;
+}
+
 TEST(Dds, LateJoinersGetStatusAndParameters) {
   Daemon d(cavity_name("late"));
   ASSERT_EQ(ctl(d.cavity, {"set", "ratio=0.25"}).code, 0);
