@@ -36,6 +36,7 @@
 #include <fmt/format.h>
 #include <nlohmann/json.hpp>
 
+#include "bench/daemon_run.hpp"
 #include "clients/client.hpp"
 #include "config/version.hpp"
 #include "tests/integration/support/process.hpp"
@@ -103,12 +104,9 @@ int main(int argc, char** argv) {
     } else if (a == "--rest") {
       if (!std::isfinite(rest_s = value(0, 600))) return usage();
     } else {
-      char* end = nullptr;
-      minutes = std::strtod(a.c_str(), &end);
-      if (end == a.c_str() || *end != '\0' || !(minutes > 0) || minutes > 24 * 60) {
-        std::fprintf(stderr, "drift: '%s' is not a duration in minutes in (0, 1440]\n", a.c_str());
-        return 2;
-      }
+      const auto m = gl::bench::parse_minutes("drift", a);
+      if (!m) return 2;
+      minutes = *m;
     }
   }
   if (minutes <= 0) return usage();
@@ -116,9 +114,7 @@ int main(int argc, char** argv) {
     const std::string half = fmt::format("{:g}", minutes * 30.0);
     plant = {"laser_power_W*=0.7@" + half, "laser_power_W*=1.2@" + half};
   }
-  if (std::getenv("CYCLONEDDS_URI") == nullptr) {
-    setenv("CYCLONEDDS_URI", "file://" GL_LOOPBACK_XML, 1);
-  }
+  gl::bench::use_loopback(GL_LOOPBACK_XML);
   const std::string cavity = "drift-" + std::to_string(getpid());
   std::vector<std::string> args = {"--cavity", cavity, "--seed", "1"};
   for (const auto& p : plant) {
@@ -135,16 +131,7 @@ int main(int argc, char** argv) {
                  daemon.err().c_str());
     return 1;
   }
-  {
-    gl::client::CommandSpec rest;
-    rest.kind = gl_msg_SET_PARAMETERS;
-    rest.settings = {{"rest_s", rest_s}};
-    const auto out = op.send(rest, 20s);
-    if (!out.final || out.final->status != gl_msg_COMPLETED) {
-      std::fprintf(stderr, "drift: setting rest_s failed: %s\n", out.message.c_str());
-      return 1;
-    }
-  }
+  if (!gl::bench::set_rest(op, rest_s, "drift")) return 1;
   gl::dds::Participant& part = op.participant();
   gl::dds::Reader<gl_msg_Status> status_reader(part, cavity, gl::dds::Profile::kStatus);
   gl::dds::Reader<gl_msg_LockEvent> events(part, cavity, gl::dds::Profile::kLockEvent);

@@ -39,6 +39,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "bench/daemon_run.hpp"
 #include "clients/client.hpp"
 #include "config/version.hpp"
 #include "studies/statistics.hpp"
@@ -121,21 +122,16 @@ int main(int argc, char** argv) {
       std::printf("usage: soak MINUTES [--json] [--check]\n");
       return 0;
     } else {
-      char* end = nullptr;
-      minutes = std::strtod(a.c_str(), &end);
-      if (end == a.c_str() || *end != '\0' || !(minutes > 0) || minutes > 24 * 60) {
-        std::fprintf(stderr, "soak: '%s' is not a duration in minutes in (0, 1440]\n", a.c_str());
-        return 2;
-      }
+      const auto m = gl::bench::parse_minutes("soak", a);
+      if (!m) return 2;
+      minutes = *m;
     }
   }
   if (minutes <= 0) {
     std::fprintf(stderr, "usage: soak MINUTES [--json] [--check]\n");
     return 2;
   }
-  if (std::getenv("CYCLONEDDS_URI") == nullptr) {
-    setenv("CYCLONEDDS_URI", "file://" GL_LOOPBACK_XML, 1);
-  }
+  gl::bench::use_loopback(GL_LOOPBACK_XML);
   const std::string cavity = "soak-" + std::to_string(getpid());
   Process daemon(GL_GUIDELOCKD, {"--cavity", cavity, "--seed", "1"});
   const pid_t pid = daemon.pid();
@@ -150,16 +146,7 @@ int main(int argc, char** argv) {
     return 1;
   }
   // A rest of 2 s after each release (30 s by default) makes the cycle a few seconds long.
-  {
-    gl::client::CommandSpec rest;
-    rest.kind = gl_msg_SET_PARAMETERS;
-    rest.settings = {{"rest_s", 2.0}};
-    const auto out = op.send(rest, 20s);
-    if (!out.final || out.final->status != gl_msg_COMPLETED) {
-      std::fprintf(stderr, "soak: setting rest_s = 2 failed: %s\n", out.message.c_str());
-      return 1;
-    }
-  }
+  if (!gl::bench::set_rest(op, 2.0, "soak")) return 1;
   gl::dds::Participant& part = op.participant();
   gl::dds::Reader<gl_msg_Status> status_reader(part, cavity, gl::dds::Profile::kStatus);
   std::atomic<bool> stop{false};            // the load, the joins and the operator stop
