@@ -182,15 +182,12 @@ void ScaleTracker::publish(std::int64_t n) noexcept {
   pub_.sample = n;
   pub_.clip_V = clip_raw_V_;
   // The servo was designed for the configured H and K_act; the loop has H K_act.
-  servo_gain_ =
-      track_ ? std::fabs(o_.pdh_gain_V_per_m) / (std::exp(gain_.x) * pub_.actuator_ratio) : 1.0;
+  servo_gain_ = track_ ? h0 / (h * pub_.actuator_ratio) : 1.0;
   std::uint8_t w = 0;
   const auto off = [&](double tracked, double configured) {
     return std::fabs(tracked / configured - 1.0) > o_.scale_warn;
   };
-  if (track_ &&
-      (off(span_V_, o_.trans_max_V - o_.trans_offset_V) ||
-       off(std::exp(gain_.x), std::fabs(o_.pdh_gain_V_per_m)) || off(pub_.actuator_ratio, 1.0))) {
+  if (track_ && (off(span_V_, span0) || off(h, h0) || off(pub_.actuator_ratio, 1.0))) {
     w |= scale_warning::kDrift;
   }
   if (clip_raw_V_ > 0.0 && pub_.trans_max_V >= clip_raw_V_) w |= scale_warning::kClipping;
