@@ -70,6 +70,7 @@ std::optional<RestoredScale> read_tracked(const std::string& path, const std::st
                                           std::string& why) {
   std::error_code ec;
   if (!fs::exists(path, ec)) {
+    if (ec) throw std::runtime_error(fmt::format("{}: {}", path, ec.message()));
     why = "no tracked values kept yet";
     return std::nullopt;
   }

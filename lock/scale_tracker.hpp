@@ -156,7 +156,6 @@ class ScaleTracker {
   void set_clip_level(double raw_V) noexcept;
 
   // --- what the controller uses -------------------------------------------------------------
-  bool tracking() const noexcept { return track_; }
   double trans_offset_V() const noexcept { return pub_.trans_offset_V; }
   double pdh_offset_V() const noexcept { return pub_.pdh_offset_V; }
   double trans_span_V() const noexcept { return span_V_; }  // T_max - the offset [V]

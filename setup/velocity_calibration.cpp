@@ -372,7 +372,6 @@ RiseCurveFit calibrate_rise_curve(const sim::CavityOptions& cavity,
     if (!in_range || !rise_monotone(c)) continue;
     fit.curve = c;
     fit.degree = degree;
-    fit.rows = rows;
     for (const auto& r : rows) {
       fit.ratio_max_abs_error = std::max(fit.ratio_max_abs_error,
                                          std::fabs(c.peak_ratio(r.rise_s) / r.t_peak_ratio - 1.0));

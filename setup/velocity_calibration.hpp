@@ -128,7 +128,6 @@ struct RiseCurveFit {
   double max_abs_error() const noexcept {
     return ratio_max_abs_error > speed_max_abs_error ? ratio_max_abs_error : speed_max_abs_error;
   }
-  std::vector<VelocityRow> rows;
 };
 RiseCurveFit calibrate_rise_curve(const sim::CavityOptions& cavity,
                                   const lock::ControllerOptions& base, double v_min_m_s,

@@ -47,7 +47,6 @@ class SimBackend final : public Backend {
   const sim::Cavity* simulated_cavity() const noexcept override { return &cavity_; }
   sim::Cavity& cavity() noexcept { return cavity_; }
   const sim::CavityOptions& cavity_options() const noexcept { return options_; }
-  const sim::PlantDrift& drift() const noexcept { return drift_; }
 
   // Offline studies only (never in the daemon): called after every simulated sample with the
   // cavity's truth, the frame it produced and the DAC code it was driven with. Not real-time

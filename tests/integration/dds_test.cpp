@@ -641,6 +641,7 @@ TEST(Dds, TheTrackedScaleIsShownKeptAndForgotten) {
     const json t = tracked_t_max();
     // Restored at once (or already measured again): not the configured value.
     EXPECT_NE(t["source"], "configured") << t.dump();
+    EXPECT_NE(d.p->err().find("detector scale: restored from"), std::string::npos) << d.p->err();
     EXPECT_NEAR(t["drift"].get<double>(), -0.35, 0.005) << t.dump();
   }
   {

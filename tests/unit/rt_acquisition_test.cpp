@@ -265,7 +265,8 @@ TEST(Acquisition, TheTrackedScaleIsThePlantsWhateverItsLightLevel) {
                                              sim::parse_plant_change("pdh_offset_V=0.01")});
   SimBackend backend(plant, kSeed);
   auto loop = std::make_unique<Loop>(lo, config, backend);
-  loop->run_blocks(static_cast<std::int64_t>(2.0 * 200e3 / lo.block_size));  // idle, 2 s
+  loop->run_blocks(
+      static_cast<std::int64_t>(2.0 * backend.info().sample_rate_hz / lo.block_size));  // idle, 2 s
   {
     const lock::TrackedScale& t = loop->controller().tracked();
     const sim::Cavity& truth = backend.cavity();
@@ -278,11 +279,13 @@ TEST(Acquisition, TheTrackedScaleIsThePlantsWhateverItsLightLevel) {
   }
   ASSERT_EQ(loop->controller().arm(lock::Strategy::kModel, kRatio, lock::Mode::kLock),
             lock::CommandStatus::kOk);
-  const auto blocks = static_cast<std::int64_t>(kMaxSimSeconds * 200e3 / lo.block_size);
+  const auto blocks =
+      static_cast<std::int64_t>(kMaxSimSeconds * backend.info().sample_rate_hz / lo.block_size);
   ASSERT_TRUE(loop->run_until(
       [](Loop& l) { return l.controller().state() == lock::State::kLocked; }, blocks))
       << "no lock within " << kMaxSimSeconds << " s (seed " << kSeed << ")";
-  loop->run_blocks(static_cast<std::int64_t>(2.0 * 200e3 / lo.block_size));  // 2 s locked
+  loop->run_blocks(static_cast<std::int64_t>(2.0 * backend.info().sample_rate_hz /
+                                             lo.block_size));  // 2 s locked
   ASSERT_EQ(loop->controller().state(), lock::State::kLocked);
   const lock::TrackedScale& t = loop->controller().tracked();
   const sim::Cavity& truth = backend.cavity();
@@ -309,7 +312,8 @@ TEST(Acquisition, TheTrackedScaleFollowsALightLevelThatDrifts) {
   auto loop = std::make_unique<Loop>(lo, config, backend);
   ASSERT_EQ(loop->controller().arm(lock::Strategy::kModel, kRatio, lock::Mode::kLock),
             lock::CommandStatus::kOk);
-  const std::int64_t per_s = static_cast<std::int64_t>(200e3 / lo.block_size);
+  const std::int64_t per_s =
+      static_cast<std::int64_t>(backend.info().sample_rate_hz / lo.block_size);
   ASSERT_TRUE(loop->run_until(
       [](Loop& l) { return l.controller().state() == lock::State::kLocked; }, 10 * per_s));
   double worst_locked = 0.0;

@@ -62,8 +62,9 @@ TEST(PlantDrift, RampsChainPerKeyLinearlyRelativeToTheNominal) {
       nominal,
       {parse_plant_change("laser_power_W*=0.7@600"), parse_plant_change("laser_power_W*=1.2@300"),
        parse_plant_change("trans_offset_V=0.1@100"), parse_plant_change("pendulum_q=20")});
-  EXPECT_EQ(p.options.pendulum_q, 20.0);     // a change without @ is the plant
-  EXPECT_EQ(p.options.laser_power_W, 10.0);  // a ramp starts from the start's value
+  EXPECT_EQ(p.options.pendulum_q, 20.0);  // a change without @ is the plant
+  // A ramp starts from the start's value.
+  EXPECT_EQ(p.options.laser_power_W, nominal.laser_power_W);
   const double P = nominal.laser_power_W;
   EXPECT_DOUBLE_EQ(p.drift.at(0.0).laser_power_W, P);
   EXPECT_DOUBLE_EQ(p.drift.at(300.0).laser_power_W, P * (1.0 + 0.5 * (0.7 - 1.0)));
