@@ -338,9 +338,13 @@ void CommandServer::handle(const gl_msg_Command& c, const dds::WireFinding& wire
       }
       if (!m) return reject("mode " + quoted(mode, 40) + " is not valid; valid: lock, decel");
       std::lock_guard<std::mutex> g(mutex_);
-      const double ratio = std::isnan(c.ratio) ? in_force_.lock.ratio : c.ratio;
+      // Not given (a zero-initialised Command): the default; given, it must be a D.
+      const double ratio = c.ratio_given ? c.ratio : in_force_.lock.ratio;
       if (!(ratio >= 0.0 && ratio <= 1.0)) {
-        return reject(fmt::format("ratio: {:g} is out of range; valid range [0, 1]", ratio));
+        return reject(
+            fmt::format("ratio: {:g} is out of range; valid range [0, 1] (or "
+                        "ratio_given false for the daemon's default, {:g})",
+                        ratio, in_force_.lock.ratio));
       }
       if (*s == lock::Strategy::kNone && *m == lock::Mode::kDecel) {
         return reject("mode decel needs a guided strategy (guided1, guided2 or model), not none");

@@ -53,7 +53,7 @@ Publisher::Publisher(dds::Participant& participant, PublisherOptions options, rt
   } catch (const dds::Error& e) {
     if (e.code() != DDS_RETCODE_NOT_ALLOWED_BY_SECURITY) throw;
     spdlog::warn(
-        "[{}] the daemon's DDS permissions do not grant subscribing to guidelock_v4_Status: a "
+        "[{}] the daemon's DDS permissions do not grant subscribing to guidelock_v5_Status: a "
         "second "
         "daemon on this cavity will not be reported (re-sign them with guidelock-pki)",
         options_.cavity);

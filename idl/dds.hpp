@@ -101,8 +101,8 @@ struct TopicTraits;
     static const dds_topic_descriptor_t* descriptor() { return &T##_desc; } \
   };
 // The protocol version is part of every name (see the IDL): peers of another version never match.
-static_assert(gl_msg_PROTOCOL_VERSION == 4, "rename the topics below with the new version");
-#define GL_DDS_TOPIC_PREFIX "guidelock_v4_"
+static_assert(gl_msg_PROTOCOL_VERSION == 5, "rename the topics below with the new version");
+#define GL_DDS_TOPIC_PREFIX "guidelock_v5_"
 GL_DDS_TOPIC(gl_msg_Telemetry, GL_DDS_TOPIC_PREFIX "Telemetry")
 GL_DDS_TOPIC(gl_msg_LockEvent, GL_DDS_TOPIC_PREFIX "LockEvent")
 GL_DDS_TOPIC(gl_msg_Status, GL_DDS_TOPIC_PREFIX "Status")

@@ -211,7 +211,7 @@ else
 
   ctl --secure "$pki/observer" arm
   expect 7 "observer's Command writer is refused by DDS Security"
-  [[ "$err" == *"Not Allowed By Security"* && "$err" == *guidelock_v4_Command* ]] ||
+  [[ "$err" == *"Not Allowed By Security"* && "$err" == *guidelock_v5_Command* ]] ||
     fail "the refusal does not say what was refused: $err"
   ctl --secure "$pki/observer" telemetry --duration 1
   expect 0 "observer's telemetry subscription"

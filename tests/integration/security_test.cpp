@@ -223,7 +223,7 @@ TEST_F(Security, OperatorCommandsObserverIsRefusedUnauthenticatedFindsNothing) {
   r = ctl({"--secure", path("pki/observer"), "disarm"});
   EXPECT_EQ(r.code, gl::client::kNotPermitted) << r.err;
   EXPECT_NE(r.err.find("not permitted by DDS Security"), std::string::npos) << r.err;
-  EXPECT_NE(r.err.find("guidelock_v4_Command"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("guidelock_v5_Command"), std::string::npos) << r.err;
   r = ctl({"--secure", path("pki/observer"), "params", "--json"});
   EXPECT_EQ(r.code, 0) << r.err;
 

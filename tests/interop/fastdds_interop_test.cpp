@@ -280,8 +280,7 @@ class Commander {
     c.cavity(cavity_);
     c.client(client_);
     c.correlation(++correlation_);
-    c.kind(kind);
-    c.ratio(std::numeric_limits<double>::quiet_NaN());
+    c.kind(kind);  // ratio_given false and ratio 0.0 as constructed: the daemon's default D
     c.valid_until_ns(0);
     return c;
   }
@@ -376,6 +375,9 @@ TEST(FastDds, ReadsStatusTelemetryParametersAndLockEvents) {
   ASSERT_TRUE(e) << "no LockEvent within 60 s";
   EXPECT_EQ(e->cavity().to_string(), d.cavity);
   EXPECT_EQ(e->strategy().to_string(), "model");
+  // The Command as Fast DDS constructs it (ratio 0.0, ratio_given false) asked for the
+  // daemon's default D, not D = 0.
+  EXPECT_EQ(e->ratio(), 0.1);
   EXPECT_EQ(e->boot().to_string(), s->boot().to_string());
   EXPECT_GE(e->attempt(), 1U);
 }
@@ -452,6 +454,7 @@ TEST(FastDds, CommandsOutsideTheLimitsAreRejectedWithTheReasonAndNothingIsDone) 
   c.mode(std::string(5000, 'm'));
   rejected(c, "mode \"mmmm");
   c = cmd.base(gl::msg::ARM);
+  c.ratio_given(true);
   c.ratio(2.0);
   rejected(c, "ratio: 2 is out of range");
 
@@ -522,7 +525,7 @@ TEST(FastDds, UnanswerableCommandsAreRefusedInTheLogAndNeverExecuted) {
   // An unknown kind cannot even be read by Cyclone: its log says so, in the daemon's log.
   c = cmd.base(static_cast<gl::msg::CommandKind>(99));
   EXPECT_FALSE(cmd.send(c, 1500ms));
-  EXPECT_TRUE(d.logged("deserialization guidelock_v4_Command/gl::msg::Command failed"))
+  EXPECT_TRUE(d.logged("deserialization guidelock_v5_Command/gl::msg::Command failed"))
       << d.p->err();
 
   // An older, shorter Command (nothing after kind), written as raw bytes under the Command's
@@ -539,9 +542,9 @@ TEST(FastDds, UnanswerableCommandsAreRefusedInTheLogAndNeverExecuted) {
     const auto count = [&] {
       const std::string err = d.p->err();
       std::size_t n = 0;
-      for (auto at = err.find("deserialization guidelock_v4_Command/gl::msg::Command failed");
+      for (auto at = err.find("deserialization guidelock_v5_Command/gl::msg::Command failed");
            at != std::string::npos;
-           at = err.find("deserialization guidelock_v4_Command/gl::msg::Command failed", at + 1)) {
+           at = err.find("deserialization guidelock_v5_Command/gl::msg::Command failed", at + 1)) {
         ++n;
       }
       return n;

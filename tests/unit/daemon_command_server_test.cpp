@@ -3,6 +3,7 @@
 // reason, and what is remembered.
 #include "daemon/command_server.hpp"
 
+#include <fmt/format.h>
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -128,6 +129,7 @@ TEST_F(CommandServerTest, AnArmIsQueuedAcceptedAndCompletedWhenTheLoopHasDoneIt)
   Cmd arm(gl_msg_ARM);
   arm.strategy = "guided2";
   arm.mode = "decel";
+  arm.c.ratio_given = true;
   arm.c.ratio = 0.3;
   handle(arm);
   ASSERT_EQ(pushed_.size(), 1U);
@@ -151,6 +153,15 @@ TEST_F(CommandServerTest, AnArmWithoutRatioTakesTheOneInForceAndBadValuesAreRefu
   ASSERT_EQ(pushed_.size(), 1U);
   EXPECT_EQ(pushed_[0].strategy, lock::Strategy::kModel);  // the defaults: model, lock
   EXPECT_EQ(pushed_[0].ratio, running().controller.options.ratio);
+  // A Command as another vendor's generated type starts it, zero throughout: ratio 0.0 is not
+  // given, so it is not D = 0.
+  Cmd zeroed(gl_msg_ARM, 7);
+  zeroed.c.ratio = 0.0;
+  handle(zeroed);
+  ASSERT_EQ(pushed_.size(), 2U);
+  EXPECT_EQ(pushed_[1].ratio, running().controller.options.ratio);
+  EXPECT_NE(pushed_[1].ratio, 0.0);
+  pushed_.pop_back();
 
   Cmd bad(gl_msg_ARM, 2);
   bad.strategy = "guided3";
@@ -169,9 +180,13 @@ TEST_F(CommandServerTest, AnArmWithoutRatioTakesTheOneInForceAndBadValuesAreRefu
   handle(bad_mode);
   EXPECT_EQ(acks_.back().reason, "mode \"lock\\x0a\" is not valid; valid: lock, decel");
   Cmd ratio(gl_msg_ARM, 3);
+  ratio.c.ratio_given = true;
   ratio.c.ratio = 1.5;
   handle(ratio);
-  EXPECT_EQ(acks_.back().reason, "ratio: 1.5 is out of range; valid range [0, 1]");
+  EXPECT_EQ(acks_.back().reason,
+            "ratio: 1.5 is out of range; valid range [0, 1] (or ratio_given false for the "
+            "daemon's default, " +
+                fmt::format("{:g}", running().controller.options.ratio) + ")");
   Cmd decel(gl_msg_ARM, 4);
   decel.strategy = "none";
   decel.mode = "decel";
