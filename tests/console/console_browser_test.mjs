@@ -138,6 +138,24 @@ try {
   await until("a row in the attempts table", async () =>
     (await page.$$eval(`.tile[data-cavity="${cavity}"] .attempts tbody tr`, (r) => r.length)) > 0, 10000);
   await until("a point in the v_d scatter", async () => (await stat())?.points > 0, 10000);
+  // One definition of the ratio achieved with the CLI's: |v_d / v2| (v2: the speed D is defined
+  // on), under the same label.
+  const header = await page.$eval(`.tile[data-cavity="${cavity}"] .attempts thead`, (e) => e.textContent);
+  check(header.includes("|vd/v2|"), `the attempts table labels the ratio |vd/v2| as guidelockctl does (${header})`);
+  const history = (await ctl("events", "--json")).stdout.split("\n").filter((l) => l).map((l) => JSON.parse(l));
+  const rows = await page.$$eval(`.tile[data-cavity="${cavity}"] .attempts tbody tr`,
+    (r) => r.map((tr) => [...tr.children].map((td) => td.textContent)));
+  let compared = 0, agreeing = 0;
+  for (const e of history) {
+    if (e.attempt === 0 || e.vd_m_s === null || e.v2_m_s === null) continue;
+    const row = rows.find((r) => Number(r[0]) === e.attempt);
+    if (!row) continue;
+    compared += 1;
+    const want = Math.abs(e.vd_m_s / e.v2_m_s);  // the table shows two significant digits
+    if (Math.abs(Number(row[row.length - 1]) - want) <= 0.051 * Math.max(want, 0.1)) agreeing += 1;
+  }
+  check(compared > 0 && agreeing === compared,
+    `the table's |vd/v2| is the CLI's (${agreeing} of ${compared} attempts with a v_d agree)`);
   // The locking attempt's full-rate snapshot, fetched by the console and drawn beside the traces.
   const snap = await until("the page showing the newest snapshot", async () => (await stat())?.snapshot, 20000);
   const snapText = await page.$eval(`.tile[data-cavity="${cavity}"] .snapshot`, (e) => (e.hidden ? "" : e.textContent));

@@ -265,7 +265,10 @@ function addEvents(tile, events) {
     if (e.attempt === 0) continue;  // a declined passage: no attempt
     const tr = document.createElement("tr");
     tr.className = e.outcome;
-    const achieved = e.vd_m_s !== null && e.v1_m_s ? Math.abs(e.vd_m_s / e.v1_m_s) : null;
+    // The ratio achieved on the speed D is defined on: |v_d / v0| with v0 the velocity at the
+    // second passage, from which the pulses were planned (docs/method.md, Section 5), as
+    // `guidelockctl events` prints it.
+    const achieved = e.vd_m_s !== null && e.v2_m_s ? Math.abs(e.vd_m_s / e.v2_m_s) : null;
     const cells = [e.attempt, e.strategy, e.outcome, e.reason === "none" ? "" : e.reason, fmt(e.ratio, 2),
       fmt(um(e.v1_m_s)), fmt(um(e.v2_m_s)), fmt(um(e.a0_m_s2)), fmt(ms(e.tau1_s)), fmt(ms(e.tau2_s)),
       fmt(ms(e.tau3_s)), fmt(um(e.vd_m_s)), fmt(achieved, 2)];
@@ -284,8 +287,8 @@ function addEvents(tile, events) {
         tile.sinceLock = 0;
       }
     }
-    if (e.vd_m_s !== null && e.v1_m_s !== null) {
-      tile.points.push({ v0: Math.abs(e.v1_m_s) * 1e6, vd: e.vd_m_s * 1e6, ok: e.outcome === "locked" || e.outcome === "decel_measured" });
+    if (e.vd_m_s !== null && e.v2_m_s !== null) {
+      tile.points.push({ v0: Math.abs(e.v2_m_s) * 1e6, vd: e.vd_m_s * 1e6, ok: e.outcome === "locked" || e.outcome === "decel_measured" });
       if (tile.points.length > 2000) tile.points.shift();
     }
     stats.cavities[tile.name].rows += 1;
@@ -344,7 +347,7 @@ function drawScatter(tile) {
   ctx.fillText(fmt(hi), 2, b.y0 + 10);
   ctx.fillText(fmt(lo), 2, b.y0 + b.h);
   ctx.fillText(fmt(maxV0), b.x0 + b.w - 30, b.y0 + b.h + 12);
-  ctx.fillText("|v0| (first passage)", b.x0 + b.w / 2 - 45, b.y0 + b.h + 24);
+  ctx.fillText("|v2| [µm/s] (second passage)", b.x0 + b.w / 2 - 70, b.y0 + b.h + 24);
 }
 
 function appendTrace(tile, tr) {
