@@ -1,5 +1,7 @@
 #include "clients/client.hpp"
 
+#include "idl/presence.hpp"
+
 #include <unistd.h>
 
 #include <fmt/format.h>
@@ -108,10 +110,9 @@ CommandOutcome Client::send(const CommandSpec& spec, std::chrono::milliseconds t
   const auto t0 = std::chrono::steady_clock::now();
   const auto deadline = t0 + timeout;
   if (!wait_for_daemon(timeout)) {
-    out.exit = kNoDaemon;
-    out.message = fmt::format("no guidelockd for cavity '{}' answered within {:.1f} s ({}){}",
-                              cavity_, std::chrono::duration<double>(timeout).count(),
-                              dds::effective_config_source(), no_daemon_hint(secure_));
+    NotFound nf = not_found(cavity_, std::chrono::duration<double>(timeout).count(), secure_);
+    out.exit = nf.exit;
+    out.message = std::move(nf.message);
     return out;
   }
   // The topic's strings are unbounded (char*): they point into these for the write.
@@ -122,6 +123,7 @@ CommandOutcome Client::send(const CommandSpec& spec, std::chrono::milliseconds t
   c.kind = spec.kind;
   c.strategy = const_cast<char*>(spec.strategy.c_str());
   c.mode = const_cast<char*>(spec.mode.c_str());
+  c.ratio_given = !std::isnan(spec.ratio);  // NaN: the daemon's default
   c.ratio = spec.ratio;
   std::vector<gl_msg_Setting> settings(spec.settings.size());
   for (std::size_t i = 0; i < spec.settings.size(); ++i) {
@@ -239,6 +241,16 @@ std::string no_daemon_hint(bool secured) {
   return secured ? std::string()
                  : "; if it runs with DDS Security, this client needs --secure DIR "
                    "(docs/security.md)";
+}
+
+NotFound not_found(const std::string& cavity, double timeout_s, bool secured) {
+  if (const auto local = presence::find_local(cavity)) {
+    return {kTimeout, fmt::format("no answer from cavity '{}' over DDS within {:.1f} s: {}", cavity,
+                                  timeout_s, presence::describe(cavity, *local))};
+  }
+  return {kNoDaemon,
+          fmt::format("no guidelockd for cavity '{}' answered within {:.1f} s ({}){}", cavity,
+                      timeout_s, dds::effective_config_source(), no_daemon_hint(secured))};
 }
 
 std::string duplicate_setting_error(const std::vector<std::pair<std::string, double>>& settings) {

@@ -128,6 +128,16 @@ std::string command_fit_error(const CommandSpec& spec);
 // invisible to a client without it (protected discovery). Empty for a secured client.
 std::string no_daemon_hint(bool secured);
 
+// What a client that discovered no daemon of `cavity` within `timeout_s` says and exits with:
+// kNoDaemon with the DDS configuration in use and the --secure hint, unless a guidelockd of that
+// cavity runs on this host nonetheless (idl/presence.hpp): then kTimeout ("there but not
+// answering"), saying whether it is stopped.
+struct NotFound {
+  int exit = kNoDaemon;
+  std::string message;  // without the program's name
+};
+NotFound not_found(const std::string& cavity, double timeout_s, bool secured);
+
 // A set that names one parameter twice ("ratio=0.1 lock.ratio=0.2"): an error text, or empty.
 std::string duplicate_setting_error(const std::vector<std::pair<std::string, double>>& settings);
 

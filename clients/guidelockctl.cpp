@@ -21,16 +21,20 @@
 #include <cstdint>
 #include <cstdio>
 #include <cstring>
+#include <deque>
 #include <fstream>
 #include <iostream>
 #include <optional>
+#include <set>
 #include <string_view>
 #include <thread>
+#include <tuple>
 #include <vector>
 
 #include "clients/client.hpp"
 #include "clients/messages_json.hpp"
 #include "config/version.hpp"
+#include "idl/presence.hpp"
 #include "lock/types.hpp"
 #include "params/suggest.hpp"
 #include "snapshot/snapshot.hpp"
@@ -136,6 +140,25 @@ std::string no_daemon_hint(const SecurityOptions& security) {
   return gl::client::no_daemon_hint(security.enabled);
 }
 
+// When a daemon's liveliness is lost: "gone", unless it still runs on this host (stopped, or
+// alive but silent). An event name and its text.
+std::pair<const char*, std::string> liveliness_lost(const std::string& cavity) {
+  if (const auto local = gl::presence::find_local(cavity)) {
+    return {local->stopped ? "stopped" : "silent",
+            fmt::format("daemon not answering (liveliness lost): {}",
+                        gl::presence::describe(cavity, *local))};
+  }
+  return {"gone", "daemon gone (liveliness lost)"};
+}
+
+// No daemon discovered: says so (or that a local one is stopped) and returns the exit code.
+int report_not_found(const char* what, const std::string& cavity, double timeout_s,
+                     const SecurityOptions& security) {
+  const auto nf = gl::client::not_found(cavity, timeout_s, security.enabled);
+  std::fprintf(stderr, "guidelockctl %s: %s\n", what, nf.message.c_str());
+  return nf.exit;
+}
+
 int run_command(const std::string& cavity, double timeout_s, const SecurityOptions& security,
                 const gl::client::CommandSpec& spec, const char* what) {
   gl::client::Client client(cavity, {}, security);
@@ -207,9 +230,7 @@ int cmd_status(const std::string& cavity, double timeout_s, const SecurityOption
   // A watcher may be started before the daemon: it waits (for the whole --duration) and says so.
   if (!wait_for_writer(r, watch ? std::min(timeout_s, duration_s) : timeout_s)) {
     if (!watch) {
-      std::fprintf(stderr, "guidelockctl status: no guidelockd for cavity '%s' within %.1f s%s\n",
-                   cavity.c_str(), timeout_s, no_daemon_hint(security).c_str());
-      return Exit::kNoDaemon;
+      return report_not_found("status", cavity, timeout_s, security);
     }
     event("waiting", "no guidelockd yet; waiting for one" + no_daemon_hint(security));
     while (r.matched_writers() < 1 && Clock::now() < deadline && !g_interrupted) {
@@ -262,7 +283,12 @@ int cmd_status(const std::string& cavity, double timeout_s, const SecurityOption
       const bool now_alive = lc.alive_count > 0;
       if (now_alive != alive) {
         alive = now_alive;
-        event(alive ? "back" : "gone", alive ? "daemon back" : "daemon gone (liveliness lost)");
+        if (alive) {
+          event("back", "daemon back");
+        } else {
+          const auto [name, text] = liveliness_lost(cavity);
+          event(name, text);
+        }
         if (alive) last_key.clear();  // the first Status after a return is printed whole
       }
     }
@@ -312,9 +338,7 @@ int cmd_params(const std::string& cavity, double timeout_s, const SecurityOption
   gl::dds::Reader<gl_msg_Parameters> r(p, cavity, gl::dds::Profile::kParameters);
   gl::dds::Reader<gl_msg_Status> status(p, cavity, gl::dds::Profile::kStatus);
   if (!wait_for_writer(r, timeout_s)) {
-    std::fprintf(stderr, "guidelockctl params: no guidelockd for cavity '%s' within %.1f s%s\n",
-                 cavity.c_str(), timeout_s, no_daemon_hint(security).c_str());
-    return Exit::kNoDaemon;
+    return report_not_found("params", cavity, timeout_s, security);
   }
   const auto deadline = Clock::now() + to_ms(timeout_s);
   // The tracked values come with Status (transient-local, published with the parameters).
@@ -415,15 +439,30 @@ int cmd_events(const std::string& cavity, double timeout_s, const SecurityOption
   if (!wait_for_writer(r, timeout_s)) {
     waited = true;
     if (!follow) {
-      std::fprintf(stderr, "guidelockctl events: no guidelockd for cavity '%s' within %.1f s%s\n",
-                   cavity.c_str(), timeout_s, no_daemon_hint(security).c_str());
-      return Exit::kNoDaemon;
+      return report_not_found("events", cavity, timeout_s, security);
     }
     notice("no guidelockd yet; waiting for one" + no_daemon_hint(security));
   }
   std::uint64_t newest = 0;  // the latest attempt printed
+  // A daemon that comes back after its participant's lease ran out (stopped for longer than
+  // that, or cut off) is discovered anew, and its history arrives again: each record is printed
+  // once. A record is its run's (boot id) attempt, or for a declined passage (attempt 0) its
+  // time. The daemon keeps kLockEventHistory records, so remembering a few times as many
+  // suffices; older ones cannot come again.
+  using Key = std::tuple<std::string, std::uint32_t, std::int64_t>;
+  std::set<Key> printed;
+  std::deque<Key> order;
   const auto print_new = [&] {
     r.take_each([&](const gl_msg_LockEvent& e, const dds_sample_info_t&) {
+      // (In nanoseconds: a NaN would not order.)
+      Key key{std::string(e.boot), e.attempt,
+              std::isfinite(e.t_start_s) ? std::llround(e.t_start_s * 1e9) : -1};
+      if (!printed.insert(key).second) return;
+      order.push_back(std::move(key));
+      if (order.size() > 4 * static_cast<std::size_t>(gl::dds::kLockEventHistory)) {
+        printed.erase(order.front());
+        order.pop_front();
+      }
       std::cout << (as_json ? event_json(e).dump() : event_line(e)) << std::endl;
       newest = std::max<std::uint64_t>(newest, e.attempt);
     });
@@ -443,7 +482,7 @@ int cmd_events(const std::string& cavity, double timeout_s, const SecurityOption
         if (waited) notice("daemon up");
       } else if (seen && now_alive != alive) {
         alive = now_alive;
-        notice(alive ? "daemon back" : "daemon gone (liveliness lost)");
+        notice(alive ? "daemon back" : liveliness_lost(cavity).second);
       }
       std::this_thread::sleep_for(std::chrono::milliseconds(10));
     }
@@ -500,9 +539,7 @@ int cmd_telemetry(const std::string& cavity, double timeout_s, const SecurityOpt
   gl::dds::Reader<gl_msg_Telemetry> r(
       p, cavity, reliable ? gl::dds::Profile::kTelemetryReliable : gl::dds::Profile::kTelemetry);
   if (!wait_for_writer(r, timeout_s)) {
-    std::fprintf(stderr, "guidelockctl telemetry: no guidelockd for cavity '%s' within %.1f s%s\n",
-                 cavity.c_str(), timeout_s, no_daemon_hint(security).c_str());
-    return Exit::kNoDaemon;
+    return report_not_found("telemetry", cavity, timeout_s, security);
   }
   const bool to_stdout = csv_path == "-";
   std::ofstream file;
@@ -615,9 +652,7 @@ int cmd_snapshots(const std::string& cavity, double timeout_s, const SecurityOpt
   gl::dds::Participant p(0, security);
   gl::dds::Reader<gl_msg_SnapshotList> r(p, cavity, gl::dds::Profile::kSnapshotList);
   if (!wait_for_writer(r, timeout_s)) {
-    std::fprintf(stderr, "guidelockctl snapshots: no guidelockd for cavity '%s' within %.1f s%s\n",
-                 cavity.c_str(), timeout_s, no_daemon_hint(security).c_str());
-    return Exit::kNoDaemon;
+    return report_not_found("snapshots", cavity, timeout_s, security);
   }
   const auto deadline = Clock::now() + to_ms(timeout_s);
   while (Clock::now() < deadline && !g_interrupted) {

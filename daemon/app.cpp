@@ -22,6 +22,7 @@
 #include "daemon/supervisor.hpp"
 #include "daemon/tracked_state.hpp"
 #include "idl/dds.hpp"
+#include "idl/presence.hpp"
 #include "rt/factory.hpp"
 #include "rt/sim/sim_backend.hpp"
 #include "rt/thread_setup.hpp"
@@ -270,7 +271,7 @@ int refuse_if_served(const setup::Config& c) {
     // Permissions signed before the daemon subscribed to Status (guidelock-pki grants it now).
     spdlog::warn(
         "[{}] cannot check for another guidelockd serving this cavity: the daemon's DDS "
-        "permissions do not grant subscribing to guidelock_v4_Status (re-sign them with "
+        "permissions do not grant subscribing to guidelock_v5_Status (re-sign them with "
         "guidelock-pki); starting without the check",
         c.daemon.cavity);
     return 0;
@@ -406,6 +407,14 @@ int run_daemon(const CliOptions& cli) {
     }
   }
   if (const int rc = refuse_if_served(config); rc != 0) return rc;
+  // So that a client on this host tells a stopped daemon from none (idl/presence.hpp).
+  std::optional<presence::Listener> present;
+  try {
+    present.emplace(config.daemon.cavity);
+  } catch (const std::runtime_error& e) {
+    spdlog::warn("[{}] {}: clients on this host will not tell this daemon stopped from gone",
+                 config.daemon.cavity, e.what());
+  }
   Runtime r = build_runtime(std::move(config), plant);
   const setup::Config& c = r.config;
   if (!plant.empty()) {
@@ -487,6 +496,7 @@ int run_daemon(const CliOptions& cli) {
     bridge.poll(now);
     dds_log.flush(now);
     keeper.poll(now);
+    if (present) present->drain();
   };
   hooks.on_ready = [&] { bridge.set_ready(); };
   Supervisor supervisor(*r.loop, notifier, so, hooks);

@@ -217,7 +217,7 @@ void Supervisor::flush_missed(Clock::time_point now, bool force) {
       "grid re-anchored{}",
       options_.cavity, missed_pending_, missed_stalls_, missed_total_,
       idle_stalls_pending_ > 0
-          ? fmt::format("; {} of them beyond missed_block_limit while idle with zero output: "
+          ? fmt::format("; {} of them beyond missed_block_limit while the output was held at zero: "
                         "counted, no fault",
                         idle_stalls_pending_)
           : std::string());

@@ -7,7 +7,7 @@ file(READ ${PROJECT_SOURCE_DIR}/config/cyclonedds-loopback.xml GL_LOOPBACK_XML)
 configure_file(embedded_config.hpp.in ${CMAKE_CURRENT_BINARY_DIR}/gen/idl/embedded_config.hpp @ONLY)
 
 find_package(OpenSSL 3 REQUIRED)  # the DDS Security files are checked before Cyclone sees them
-add_library(gl_idl dds.cpp security.cpp wire.cpp)
+add_library(gl_idl dds.cpp presence.cpp security.cpp wire.cpp)
 # PRIVATE: the generated C sources are compiled here, once; consumers see the header through
 # the build directory ("idl/guidelock.h").
 target_link_libraries(gl_idl PRIVATE gl_idl_types OpenSSL::Crypto PUBLIC CycloneDDS::ddsc)

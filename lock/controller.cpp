@@ -792,6 +792,17 @@ void Controller::end_recovery() noexcept {
   dark_since_armed_ = false;
 }
 
+bool Controller::holding_zero() const noexcept {
+  const bool zero_state = state_ == State::kIdle || state_ == State::kArmed ||
+                          state_ == State::kResting || state_ == State::kLost;
+  return zero_state && n_segments_ == 0 && !servo_.engaged();
+}
+
+void Controller::samples_lost() noexcept {
+  detector_.reset();
+  passage_pending_ = false;
+}
+
 void Controller::rearm_after(State s, double hold_s) noexcept {
   enter(s);
   deadline_ = n_ + samples(hold_s, config_.options.sample_rate_hz);

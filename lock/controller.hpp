@@ -72,6 +72,9 @@ class Controller {
   void restore_scale(const TrackedScale& s) noexcept;
   // The ADC's full scale [V] (the loop's converter): a transmission at it is clipped.
   void set_adc_full_scale(double volts) noexcept;
+  // Samples were lost (the loop stalled): what the passage detector saw before the gap cannot
+  // be joined to what comes after it. Forgets a passage being measured; changes no state.
+  void samples_lost() noexcept;
 
   // --- observation -----------------------------------------------------------------------
   State state() const noexcept { return state_; }
@@ -80,6 +83,10 @@ class Controller {
   double ratio() const noexcept { return ratio_; }
   bool armed() const noexcept { return armed_; }
   FaultCode fault_code() const noexcept { return fault_code_; }
+  // The output is zero and stays so until a passage or a command: idle, armed (waiting), resting
+  // or lost, with no force planned and the servo off. Samples lost in such a state cost no force
+  // and no plan (samples_lost() forgets a half-seen passage); in any other they cost both.
+  bool holding_zero() const noexcept;
   const Counters& counters() const noexcept { return counters_; }
   const ControllerConfig& config() const noexcept { return config_; }
   std::int64_t sample_index() const noexcept { return n_; }

@@ -142,7 +142,7 @@ void Loop::finish_stop() noexcept {
   publish();
 }
 
-void Loop::account(const Schedule::Step& step, bool idle_before) noexcept {
+void Loop::account(const Schedule::Step& step, bool held_before) noexcept {
   if (step.late_blocks == 0) return;
   ++overruns_;
   if (step.missed == 0) {
@@ -153,13 +153,15 @@ void Loop::account(const Schedule::Step& step, bool idle_before) noexcept {
   ++reanchors_;
   log(LogCode::kMissedBlocks, step.missed, static_cast<std::int64_t>(missed_));
   if (step.missed <= options_.missed_block_limit) return;
-  // A loop that was driving the mirror (armed, pulsing, catching, locked, damping...) cannot
-  // trust what it measured or planned across the stall: safe state, latched fault. One that
-  // sat idle with zero output lost nothing: the stall is counted and logged, no fault. The
-  // stall lies between the block before it and the one just run (which applied the commands
-  // queued meanwhile): idle means idle with zero output in both.
-  const bool idle = idle_before && controller_.state() == lock::State::kIdle && !last_block_drove_;
-  if (idle && !safe_) {
+  // A loop that was driving the mirror (pulsing, catching, locked, damping...) cannot trust what
+  // it measured or planned across the stall: safe state, latched fault. One whose output was
+  // zero and held (idle, armed and waiting, resting, lost) lost no force and no plan: the stall
+  // is counted and logged, a passage half seen before it is forgotten, and no fault latches.
+  // The stall lies between the block before it and the one just run (which applied the
+  // commands queued meanwhile): held means held at zero in both.
+  const bool held = held_before && controller_.holding_zero() && !last_block_drove_;
+  if (held && !safe_) {
+    controller_.samples_lost();
     log(LogCode::kIdleStall, step.missed);
     return;
   }
@@ -213,12 +215,12 @@ void Loop::run(const std::atomic<bool>& stop) noexcept {
     } else {
       wake = now_ns();
     }
-    const bool idle_before = controller_.state() == lock::State::kIdle && !last_block_drove_;
+    const bool held_before = controller_.holding_zero() && !last_block_drove_;
     cycle();
     const std::int64_t end = now_ns();
     last_exec_ns_ = end - wake - (clocking == Clocking::kBackend ? last_read_ns_ : 0);
     exec_hist_.record(last_exec_ns_);
-    if (clocking == Clocking::kRealTime) account(schedule.after_block(end), idle_before);
+    if (clocking == Clocking::kRealTime) account(schedule.after_block(end), held_before);
     publish();
   }
   finish_stop();

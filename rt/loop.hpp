@@ -131,7 +131,7 @@ class Loop {
   void publish() noexcept;
   bool ensure_started() noexcept;
   void finish_stop() noexcept;
-  void account(const Schedule::Step& step, bool idle_before) noexcept;
+  void account(const Schedule::Step& step, bool held_before) noexcept;
 
   LoopOptions options_;
   Backend& backend_;

@@ -78,8 +78,8 @@ enum class LogCode : std::uint8_t {
   kBackendRecovered,  // a = consecutive blocks that had failed
   kRampDone,          // stop ramp finished, output zero
   kStopped,
-  // A stall beyond missed_block_limit while the loop was idle with zero output (nothing armed,
-  // nothing driven): counted in the overruns, no fault. a = blocks missed.
+  // A stall beyond missed_block_limit while the output was zero and held (idle, armed and
+  // waiting, resting, lost; nothing driven): counted in the overruns, no fault. a = blocks missed.
   kIdleStall,
 };
 

@@ -24,6 +24,7 @@
 #include <sstream>
 #include <string>
 #include <thread>
+#include <tuple>
 #include <vector>
 
 #include "clients/client.hpp"
@@ -346,6 +347,68 @@ TEST(Dds, EventsFollowWaitsForTheDaemonAndRecordsCarryItsBootId) {
   }
   follow.signal(SIGTERM);
   EXPECT_NE(follow.err().find("daemon gone"), std::string::npos) << follow.err();
+}
+
+// A daemon stopped (SIGSTOP) while it rests after a release, for longer than its participant's
+// lease (10 s), then continued: a client meanwhile is told it is there but stopped (exit 4, not
+// "no daemon"); the stall, with the output held at zero, latches no fault; and a follower that
+// is sent the history again when the daemon is rediscovered prints each record once.
+TEST(Dds, AStoppedDaemonIsToldApartFromNoneAndItsReturnPrintsNoRecordTwice) {
+  Daemon d(cavity_name("sigstop"));
+  ASSERT_EQ(ctl(d.cavity, {"set", "rest_s=120"}).code, 0);
+  ASSERT_EQ(ctl(d.cavity, {"arm", "--strategy", "model"}).code, 0);
+  Process follow(kCtl, {"--cavity", d.cavity, "events", "--follow", "--json"});
+  std::string state;
+  const auto deadline = std::chrono::steady_clock::now() + 90s;
+  while (state != "locked" && std::chrono::steady_clock::now() < deadline) {
+    std::this_thread::sleep_for(200ms);
+    state = status_of(d.cavity).value("state", "");
+  }
+  ASSERT_EQ(state, "locked");
+  ASSERT_EQ(ctl(d.cavity, {"release"}).code, 0);
+  ASSERT_EQ(status_of(d.cavity).value("state", ""), "resting");
+  // The follower has the record of the lock before the stop.
+  const auto have = std::chrono::steady_clock::now() + 10s;
+  while (json_lines(follow.out()).empty() && std::chrono::steady_clock::now() < have) {
+    std::this_thread::sleep_for(100ms);
+  }
+  const std::size_t before = json_lines(follow.out()).size();
+  ASSERT_GE(before, 1u);
+
+  d.p->signal(SIGSTOP);
+  const auto stopped = std::chrono::steady_clock::now();
+  const auto r = ctl(d.cavity, {"status"}, 2.0);
+  EXPECT_EQ(r.code, 4) << r.out << r.err;
+  EXPECT_NE(r.err.find("is stopped"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("kill -CONT"), std::string::npos) << r.err;
+  EXPECT_EQ(r.err.find("--secure"), std::string::npos) << r.err;
+  std::this_thread::sleep_until(stopped + 13s);
+  d.p->signal(SIGCONT);
+  const auto continued = std::chrono::steady_clock::now();
+  while (follow.err().find("daemon back") == std::string::npos &&
+         std::chrono::steady_clock::now() - continued < 20s) {
+    std::this_thread::sleep_for(100ms);
+  }
+  EXPECT_NE(follow.err().find("stopped"), std::string::npos) << follow.err();
+  EXPECT_NE(follow.err().find("daemon back"), std::string::npos) << follow.err();
+  std::this_thread::sleep_for(3s);  // the history a rediscovery sends, had it been printed
+
+  const json s = status_of(d.cavity);
+  EXPECT_FALSE(s.value("safe_state", true)) << s.dump();
+  EXPECT_EQ(s.value("fault", ""), "none") << s.dump();
+  EXPECT_EQ(s.value("state", ""), "resting") << s.dump();
+  EXPECT_GT(s["loop"]["missed_blocks"].get<long>(), 50000) << "the stop was not a stall";
+
+  follow.signal(SIGTERM);
+  follow.wait_exit(5s);
+  std::set<std::tuple<std::string, int, double>> seen;
+  for (const auto& e : json_lines(follow.out())) {
+    const double t = e["t_start_s"].is_number() ? e["t_start_s"].get<double>() : -1.0;
+    EXPECT_TRUE(seen.emplace(e.value("boot", ""), e["attempt"].get<int>(), t).second)
+        << "printed twice: " << e.dump() << "\n"
+        << follow.out();
+  }
+  EXPECT_GE(seen.size(), before);
 }
 
 // The process and its DDS threads stay alive when only the RT loop stalls (the test hook

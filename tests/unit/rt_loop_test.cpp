@@ -13,6 +13,7 @@
 #include <stdexcept>
 #include <string>
 #include <thread>
+#include <vector>
 
 #include "rt/rt_thread.hpp"
 #include "tests/unit/rt_test_backends.hpp"
@@ -306,29 +307,60 @@ TEST(RtThread, PacesBlocksOnTheAbsoluteGridWithoutPrivileges) {
   EXPECT_NE(tid, 0);
 }
 
-TEST(RtThread, AStallBeyondTheMissedBlockLimitWhileArmedEntersTheSafeState) {
-  ScriptedBackend backend;
+// Stalls the loop's 20th block by 5 ms (50 blocks, beyond a limit of 10) after `commands`.
+LoopStatus stall_after(ScriptedBackend& backend, std::vector<Command> commands, bool& saw_held) {
   backend.record_writes = false;
   backend.stall_block = 20;
   backend.stall_ns = 5'000'000;  // 5 ms: 50 blocks
   LoopOptions o = unprivileged();
   o.missed_block_limit = 10;
   auto loop = std::make_unique<Loop>(o, default_config(), backend);
+  for (const Command& c : commands) EXPECT_TRUE(loop->rings().commands.push_to_rt(c));
+  run_on_rt_thread(*loop, std::chrono::milliseconds(30));
+  saw_held = false;
+  bool saw_missed = false;
+  LogEvent e;
+  while (loop->rings().log.pop_outside_rt(e)) {
+    saw_held |= e.code == LogCode::kIdleStall && e.a >= 40;
+    saw_missed |= e.code == LogCode::kMissedBlocks;
+  }
+  EXPECT_TRUE(saw_missed);
+  return loop->status();
+}
+
+Command arm_command(lock::Strategy strategy) {
   Command arm;
   arm.id = 1;
   arm.kind = CommandKind::kArm;
-  arm.strategy = lock::Strategy::kGuided2;
+  arm.strategy = strategy;
   arm.ratio = 0.1;
-  ASSERT_TRUE(loop->rings().commands.push_to_rt(arm));
-  run_on_rt_thread(*loop, std::chrono::milliseconds(30));
-  const LoopStatus s = loop->status();
+  return arm;
+}
+
+TEST(RtThread, AStallBeyondTheMissedBlockLimitWhileDrivingEntersTheSafeState) {
+  // Plain acquisition (strategy none) engages the servo on a lit cavity: the servo drives the
+  // mirror from the first block, so the stall falls on a loop that was driving it.
+  ScriptedBackend backend;
+  backend.frame.trans = static_cast<std::int16_t>(5.0 * testing::kCodesPerVolt);
+  backend.frame.pdh = static_cast<std::int16_t>(0.5 * testing::kCodesPerVolt);
+  bool held = false;
+  const LoopStatus s = stall_after(backend, {arm_command(lock::Strategy::kNone)}, held);
   EXPECT_TRUE(s.safe_state);
   EXPECT_EQ(s.fault, lock::FaultCode::kOverrun);
   EXPECT_GE(s.missed_blocks, 40U);
-  bool saw_missed = false;
-  LogEvent e;
-  while (loop->rings().log.pop_outside_rt(e)) saw_missed |= e.code == LogCode::kMissedBlocks;
-  EXPECT_TRUE(saw_missed);
+  EXPECT_FALSE(held);
+}
+
+TEST(RtThread, AStallWhileArmedAndWaitingWithZeroOutputLatchesNoFault) {
+  // Armed on a dark cavity: the output is zero and held until a passage; the stall cost no
+  // force and no plan, so the daemon must not need a reset afterwards.
+  ScriptedBackend backend;
+  bool held = false;
+  const LoopStatus s = stall_after(backend, {arm_command(lock::Strategy::kGuided2)}, held);
+  EXPECT_FALSE(s.safe_state);
+  EXPECT_EQ(s.fault, lock::FaultCode::kNone);
+  EXPECT_GE(s.missed_blocks, 40U);
+  EXPECT_TRUE(held);  // (the stop that ends the run disarms: the state is idle by now)
 }
 
 TEST(RtThread, AStallWhileIdleWithZeroOutputIsCountedButLatchesNoFault) {
