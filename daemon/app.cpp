@@ -6,6 +6,8 @@
 #include <algorithm>
 #include <chrono>
 #include <csignal>
+#include <cstdio>
+#include <cstring>
 #include <filesystem>
 #include <mutex>
 #include <optional>
@@ -77,7 +79,43 @@ std::string plant_error(const std::invalid_argument& e) {
 }
 
 // What guidelockd refuses that the offline studies (which load the same file) accept.
+// Why the daemon could not keep files in `dir`, or empty: it is (or can be made) a directory
+// that takes a new file. Tried, not inferred from permissions: root passes every access()
+// check, yet /proc or a read-only mount takes nothing. Leaves nothing behind.
+std::string unwritable_directory(const std::filesystem::path& dir) {
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  fs::path existing = dir;
+  while (!existing.empty() && !fs::exists(existing, ec)) existing = existing.parent_path();
+  if (existing.empty()) existing = ".";
+  if (!fs::is_directory(existing, ec)) {
+    return fmt::format("{} is not a directory", existing.string());
+  }
+  // A directory made and removed where the first missing one would go, or a file in dir.
+  const fs::path probe = existing / fmt::format(".guidelockd-check-{}", ::getpid());
+  if (existing == dir) {
+    std::FILE* f = std::fopen(probe.c_str(), "wx");
+    if (f == nullptr) {
+      return fmt::format("{} does not take a new file: {}", dir.string(), std::strerror(errno));
+    }
+    std::fclose(f);
+  } else if (!fs::create_directory(probe, ec)) {
+    return fmt::format("{} cannot be created: {} does not take a new directory ({})", dir.string(),
+                       existing.string(), ec.message());
+  }
+  fs::remove(probe, ec);
+  return {};
+}
+
 void check_daemon_only(const setup::Config& c, ConfigErrors& errors) {
+  // A given snapshot directory (the default one follows the environment the daemon starts in,
+  // $STATE_DIRECTORY under systemd, which a check does not share).
+  if (c.daemon.snapshots && !c.daemon.snapshot_dir.empty()) {
+    if (std::string why = unwritable_directory(c.daemon.snapshot_dir); !why.empty()) {
+      errors.push_back({"daemon.snapshot_dir",
+                        why + " (the daemon writes its snapshots there; or snapshots = false)"});
+    }
+  }
   if (c.loop.pacing == rt::Pacing::kFreeRun && c.daemon.backend == rt::SimBackend::kName) {
     errors.push_back({"loop.pacing",
                       "freerun runs the loop as fast as the CPU allows (a SCHED_FIFO thread that "

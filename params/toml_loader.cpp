@@ -1,6 +1,8 @@
 // Parsing and message helpers of the configuration loader; see toml_loader.hpp.
 #include "params/toml_loader.hpp"
 
+#include <algorithm>
+
 #include <cerrno>
 #include <cstring>
 #include <filesystem>
@@ -95,8 +97,10 @@ std::string_view type_name(const toml::node& node) {
 }
 
 std::string valid_keys(std::span<const std::string_view> keys) {
+  std::vector<std::string_view> sorted(keys.begin(), keys.end());
+  std::sort(sorted.begin(), sorted.end());
   std::string out;
-  for (auto k : keys) {
+  for (auto k : sorted) {
     if (!out.empty()) out += ", ";
     out += k;
   }

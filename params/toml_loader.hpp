@@ -31,6 +31,7 @@
 #include <toml++/toml.h>
 
 #include "params/param_table.hpp"
+#include "params/suggest.hpp"
 
 namespace gl::params {
 
@@ -110,8 +111,10 @@ void load_section(const toml::table& root, std::string_view section, O& o,
       std::vector<std::string_view> keys;
       keys.reserve(table.size());
       for (const auto& row : table) keys.push_back(row.key);
-      errors.push_back({key, fmt::format("unknown key{}; valid keys of [{}]: {}", detail::at(v),
-                                         section, detail::valid_keys(keys))});
+      errors.push_back({key, fmt::format("unknown key{}{}; valid keys of [{}] (in alphabetical "
+                                         "order): {}",
+                                         detail::at(v), did_you_mean(name, keys), section,
+                                         detail::valid_keys(keys))});
       clean = false;
       continue;
     }

@@ -63,7 +63,10 @@ void load_dds_section(const toml::node& node, const std::string& file, dds::Secu
     const bool is_dir = k.str() == "secure_dir";
     std::string* slot = is_dir ? nullptr : dds::security_file(given, k.str());
     if (!is_dir && slot == nullptr) {
-      errors.push_back({key, "unknown key; valid keys of [dds]: " + valid});
+      std::vector<std::string_view> names = {"security", "secure_dir"};
+      for (const auto& r : dds::kSecurityFileRoles) names.push_back(r.key);
+      errors.push_back({key, "unknown key" + params::did_you_mean(k.str(), names) +
+                                 "; valid keys of [dds]: " + valid});
       continue;
     }
     const auto* str = v.as_string();
@@ -93,10 +96,12 @@ void load_dds_section(const toml::node& node, const std::string& file, dds::Secu
 void load_config(const toml::table& root, Config& c, ConfigErrors& errors) {
   for (auto&& [k, v] : root) {
     if (std::find(kSections.begin(), kSections.end(), k.str()) == kSections.end()) {
+      std::vector<std::string_view> names(kSections.begin(), kSections.end());
+      names.push_back("dds");
       errors.push_back({std::string(k.str()),
-                        fmt::format("unknown section{}; valid sections: [daemon], [loop], [lock], "
-                                    "[servo], [sim], [dsk], [dds]",
-                                    params::detail::at(v))});
+                        fmt::format("unknown section{}{}; valid sections: [daemon], [loop], "
+                                    "[lock], [servo], [sim], [dsk], [dds]",
+                                    params::detail::at(v), params::did_you_mean(k.str(), names))});
     }
   }
   c.warnings.clear();
@@ -164,6 +169,12 @@ void derive_from_backend(Config& c, const rt::Backend& backend) {
     // The suspension, for the model strategy's plan.
     fill("pendulum_hz", "derived", c.lock.pendulum_hz, c.sim.pendulum_hz);
     fill("pendulum_q", "derived", c.lock.pendulum_q, c.sim.pendulum_q);
+    // The calibrations below run the controller's own passage detector on the cavity: options
+    // it cannot run with would be reported as a failed sweep, blaming the backend. Refused
+    // first, by their own keys.
+    if (ConfigErrors invalid = lock::validate_all(c.lock, c.servo); !invalid.empty()) {
+      throw ConfigException(std::move(invalid));
+    }
     // The velocity estimator's gamma and scale, as `guidelock-sim calibrate-velocity` would
     // fit them for this cavity (constant-speed passages, 0.5-10 um/s), unless [lock] sets them.
     if (!c.lock_key_given("gamma") && !c.lock_key_given("velocity_scale")) {

@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 #include <spdlog/sinks/ostream_sink.h>
 #include <spdlog/spdlog.h>
+#include <unistd.h>
 
 #include <filesystem>
 #include <fstream>
@@ -45,6 +46,60 @@ TEST(CheckConfig, ExitsZeroForAValidFileAndTwoListingErrors) {
   EXPECT_EQ(check_config(write_temp("gl_bad.toml", "[loop]\nblock_size = -3\n")), 2);
   EXPECT_EQ(check_config(write_temp("gl_syntax.toml", "[loop\n")), 2);
   EXPECT_EQ(check_config("/nonexistent/guidelock.toml"), 2);
+}
+
+// What --check-config prints for `text` (and its exit code in `rc`).
+std::string checked(std::string_view name, std::string_view text, int& rc) {
+  ::testing::internal::CaptureStdout();
+  rc = check_config(write_temp(name, text));
+  return ::testing::internal::GetCapturedStdout();
+}
+
+// The fault is named by its own key, not by the calibration sweep it would break.
+TEST(CheckConfig, APassageWindowThatClosesAboveWhereItOpensIsBlamedOnItsKeys) {
+  int rc = 0;
+  const std::string out =
+      checked("gl_window.toml", "[lock]\npassage_threshold = 0.01\npassage_exit = 0.5\n", rc);
+  EXPECT_EQ(rc, 2) << out;
+  EXPECT_NE(out.find("lock.passage_exit: 0.5 is above passage_threshold 0.01"), std::string::npos)
+      << out;
+  EXPECT_EQ(out.find("daemon.backend"), std::string::npos) << out;
+  EXPECT_EQ(out.find("velocity sweep"), std::string::npos) << out;
+}
+
+// A snapshot directory the daemon could not create fails the check (it would fail the start),
+// and one that can be created passes and is not left behind.
+TEST(CheckConfig, ASnapshotDirectoryThatCannotBeMadeFailsTheCheck) {
+  int rc = 0;
+  std::string out = checked("gl_proc.toml", "[daemon]\nsnapshot_dir = \"/proc/nope\"\n", rc);
+  EXPECT_EQ(rc, 2) << out;
+  EXPECT_NE(out.find("daemon.snapshot_dir: /proc/nope cannot be created"), std::string::npos)
+      << out;
+  const auto fresh = std::filesystem::temp_directory_path() /
+                     ("gl-check-" + std::to_string(::getpid())) / "snapshots";
+  out = checked("gl_fresh.toml", "[daemon]\nsnapshot_dir = \"" + fresh.string() + "\"\n", rc);
+  EXPECT_EQ(rc, 0) << out;
+  EXPECT_FALSE(std::filesystem::exists(fresh.parent_path()));
+  out = checked("gl_off.toml", "[daemon]\nsnapshots = false\nsnapshot_dir = \"/proc/nope\"\n", rc);
+  EXPECT_EQ(rc, 0) << out;
+}
+
+// A mistyped key or section is told the nearest valid name, and the keys come sorted.
+TEST(CheckConfig, AMistypedKeyOrSectionGetsADidYouMean) {
+  int rc = 0;
+  std::string out = checked("gl_typo.toml", "[daemon]\nsnapshts = true\n", rc);
+  EXPECT_EQ(rc, 2) << out;
+  EXPECT_NE(out.find("daemon.snapshts: unknown key (at line 2); did you mean snapshots?"),
+            std::string::npos)
+      << out;
+  EXPECT_NE(out.find("(in alphabetical order): ack_history, ack_replay, arm_on_start,"),
+            std::string::npos)
+      << out;
+  out = checked("gl_section.toml", "[lcok]\nratio = 0.1\n", rc);
+  EXPECT_NE(out.find("lcok: unknown section (at line 1); did you mean lock?"), std::string::npos)
+      << out;
+  out = checked("gl_dds.toml", "[dds]\nsecurty = true\n", rc);
+  EXPECT_NE(out.find("dds.securty: unknown key; did you mean security?"), std::string::npos) << out;
 }
 
 // A key under its former name does not fail the check: the verdict counts it, and the key, its
