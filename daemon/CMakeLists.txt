@@ -87,7 +87,7 @@ file(GENERATE OUTPUT ${CMAKE_CURRENT_BINARY_DIR}/test-unit/guidelockd.service
 
 gl_add_test(NAME daemon_process_tests
   SOURCES ${PROJECT_SOURCE_DIR}/tests/integration/daemon_process_test.cpp
-  LIBS Threads::Threads)
+  LIBS Threads::Threads nlohmann_json::nlohmann_json)
 if(TARGET daemon_process_tests)
   target_compile_definitions(daemon_process_tests PRIVATE GUIDELOCKD_PATH="$<TARGET_FILE:guidelockd>"
                                                           GL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

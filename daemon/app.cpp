@@ -2,11 +2,13 @@
 #include "config/version.hpp"
 
 #include <signal.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <chrono>
 #include <csignal>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <filesystem>
 #include <mutex>
@@ -571,11 +573,33 @@ int run_latency_test(const CliOptions& cli, double seconds, bool json) {
   // so that the snapshot thread copies and writes throughout the measurement.
   std::mutex done_mutex;
   std::vector<double> delays;
+  // They go to a directory of the test's own, removed at the end: in the daemon's, with its
+  // snapshot_max_files, they would push out the real snapshots kept there.
   std::unique_ptr<SnapshotService> snapshots;
   Supervisor::Hooks hooks;
+  std::string scratch;
+  struct Remove {
+    const std::string& dir;
+    ~Remove() {
+      std::error_code ec;
+      if (!dir.empty()) std::filesystem::remove_all(dir, ec);
+    }
+  } remove_scratch{scratch};
   if (c.daemon.snapshots) {
+    const char* tmp = std::getenv("TMPDIR");
+    std::string pattern = fmt::format("{}/guidelockd-latency-test-XXXXXX",
+                                      tmp != nullptr && *tmp != '\0' ? tmp : "/tmp");
+    if (::mkdtemp(pattern.data()) == nullptr) {
+      throw std::runtime_error(
+          fmt::format("--latency-test: cannot make a directory {} for its "
+                      "snapshots: {}",
+                      pattern, std::strerror(errno)));
+    }
+    scratch = pattern;
+    snapshot::TakerOptions to = snapshot_options(c.daemon);
+    to.store.dir = scratch;
     snapshots = std::make_unique<SnapshotService>(
-        *r.loop, snapshot_options(c.daemon),
+        *r.loop, to,
         [&c] {
           snapshot::Context ctx;
           ctx.cavity = c.daemon.cavity;
@@ -644,7 +668,8 @@ int run_latency_test(const CliOptions& cli, double seconds, bool json) {
                      {"refused", sc.refused},
                      {"delay_p50_s", q(0.5)},
                      {"delay_max_s", delays.empty() ? 0.0 : delays.back()},
-                     {"directory", snapshots->directory()}};
+                     {"directory", snapshots->directory()},
+                     {"removed", true}};  // by the time the figures are printed
   }
 
   const auto pct = [](const rt::Percentiles& p) {

@@ -119,7 +119,8 @@ int main(int argc, char** argv) {
   app.add_option("--latency-test", latency_s,
                  "run the RT loop for SECONDS and print its timing statistics (with [daemon] "
                  "snapshots on, it takes the daemon's snapshots and requests one every 0.1 s "
-                 "besides, so that the snapshot thread works throughout)")
+                 "besides, so that the snapshot thread works throughout; they go to a temporary "
+                 "directory, removed at the end, not to snapshot_dir)")
       ->check(CLI::Range(0.1, 86400.0));
   app.add_flag("--json", json, "--latency-test: one JSON object on one line");
   // Test hook for the watchdog test: stall the RT loop after SECONDS. Hidden (empty group).

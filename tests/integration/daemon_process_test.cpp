@@ -13,6 +13,7 @@
 #include <unistd.h>
 
 #include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
 
 #include <chrono>
 #include <cstdlib>
@@ -270,6 +271,28 @@ TEST(Guidelockd, LogsWithJournalPrioritiesWhenStderrIsTheJournal) {
   const std::string plain = slurp(other.err);
   EXPECT_EQ(plain.find("<2>"), std::string::npos) << plain;
   EXPECT_NE(plain.find("[critical] configuration has 1 error(s)"), std::string::npos) << plain;
+}
+
+// The latency test exercises the snapshot thread, but its snapshots must not land among the
+// daemon's (its snapshot_max_files would push the real ones out) nor stay anywhere.
+TEST(Guidelockd, TheLatencyTestLeavesNoSnapshotInTheDaemonsDirectoryOrElsewhere) {
+  TempDir dir;
+  const fs::path cfg = dir.path / "latency.toml";
+  std::ofstream(cfg) << "[daemon]\nsnapshot_dir = \"" << dir.path.string() << "\"\n";
+  Daemon d({"--latency-test", "1.5", "--json", "--config", cfg.string()}, {}, dir.path);
+  ASSERT_EQ(d.wait(), 0) << slurp(d.err);
+  const std::string out = slurp(d.out);
+  const auto j = nlohmann::json::parse(out.substr(out.find('{')));
+  ASSERT_TRUE(j["snapshots"].is_object()) << out;
+  EXPECT_GE(j["snapshots"]["taken"].get<int>(), 1) << out;  // the thread did work
+  const std::string used = j["snapshots"]["directory"].get<std::string>();
+  EXPECT_NE(fs::path(used), dir.path);
+  EXPECT_FALSE(fs::exists(used)) << used;
+  int files = 0;
+  for (const auto& e : fs::directory_iterator(dir.path)) {
+    files += e.path().extension() == ".h5" || e.path().filename().string().front() == '.';
+  }
+  EXPECT_EQ(files, 0);
 }
 
 TEST(Guidelockd, CheckConfigPrintsEveryErrorWithKeyAndRangeAndExitsTwo) {
