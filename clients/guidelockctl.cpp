@@ -74,6 +74,16 @@ std::string tracked_part(const gl_msg_TrackedScale& t) {
   return out;
 }
 
+// The loop's wake-up latency, or that there is none to measure (a loop the device paces: the
+// daemon sends NaN).
+std::string loop_latency(const gl_msg_LoopStats& l) {
+  if (!std::isfinite(l.wake_latency_p99_us)) {
+    return "loop wake latency not measured (paced by the device)";
+  }
+  return fmt::format("loop p99 {:.1f} us max {:.1f} us", l.wake_latency_p99_us,
+                     l.wake_latency_max_us);
+}
+
 std::string status_line(const gl_msg_Status& s) {
   const std::string stalled =
       s.rt_alive
@@ -81,15 +91,13 @@ std::string status_line(const gl_msg_Status& s) {
           : fmt::format("RT LOOP STALLED for {:.1f} s, state as it stalled: ", s.rt_stalled_s);
   return stalled +
          fmt::format(
-             "{}: {}{} strategy {} D={:g} mode {} | attempts {} locks {} losses {} | "
-             "loop p99 {:.1f} "
-             "us max {:.1f} us, overruns {}, missed {} | backend {} ({}) | rev {} | "
-             "guidelockd {}",
+             "{}: {}{} strategy {} D={:g} mode {} | attempts {} locks {} losses {} | {}, "
+             "overruns {}, missed {} | backend {} ({}) | rev {} | guidelockd {}",
              s.cavity, s.state,
              s.safe_state ? " (safe state, fault " + std::string(s.fault) + ")" : "", s.strategy,
-             s.ratio, s.mode, s.attempts, s.locks, s.lock_losses, s.loop.wake_latency_p99_us,
-             s.loop.wake_latency_max_us, s.loop.overruns, s.loop.missed_blocks, s.backend,
-             s.backend_health, s.param_revision, s.version[0] ? s.version : "of unknown version") +
+             s.ratio, s.mode, s.attempts, s.locks, s.lock_losses, loop_latency(s.loop),
+             s.loop.overruns, s.loop.missed_blocks, s.backend, s.backend_health, s.param_revision,
+             s.version[0] ? s.version : "of unknown version") +
          tracked_part(s.tracked);
 }
 

@@ -10,6 +10,8 @@
 
 #include <fmt/format.h>
 
+#include <limits>
+
 #include "config/version.hpp"
 #include "daemon/log.hpp"
 #include "daemon/tracked_state.hpp"
@@ -250,13 +252,17 @@ void Publisher::publish_status(const rt::LoopStatus& s) {
   st.aborts = {n, n, reasons, false};
   const auto wake = loop_.wake_latency().percentiles();
   const auto exec = loop_.exec_time().percentiles();
-  st.loop.wake_latency_p50_us = wake.p50_us;
-  st.loop.wake_latency_p99_us = wake.p99_us;
-  st.loop.wake_latency_p999_us = wake.p999_us;
-  st.loop.wake_latency_max_us = wake.max_us;
-  st.loop.exec_time_p99_us = exec.p99_us;
-  st.loop.exec_time_p50_us = exec.p50_us;
-  st.loop.exec_time_max_us = exec.max_us;
+  // Nothing measured is NaN, not 0 us: a loop the device paces (the DSK bridge) has no wake-up
+  // of its own to time.
+  constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+  const auto measured = [&](const rt::Percentiles& p, double v) { return p.count > 0 ? v : kNaN; };
+  st.loop.wake_latency_p50_us = measured(wake, wake.p50_us);
+  st.loop.wake_latency_p99_us = measured(wake, wake.p99_us);
+  st.loop.wake_latency_p999_us = measured(wake, wake.p999_us);
+  st.loop.wake_latency_max_us = measured(wake, wake.max_us);
+  st.loop.exec_time_p99_us = measured(exec, exec.p99_us);
+  st.loop.exec_time_p50_us = measured(exec, exec.p50_us);
+  st.loop.exec_time_max_us = measured(exec, exec.max_us);
   st.loop.cycles = s.cycles;
   st.loop.overruns = s.overruns;
   st.loop.missed_blocks = s.missed_blocks;
@@ -281,8 +287,7 @@ void Publisher::publish_status(const rt::LoopStatus& s) {
   // The latest block's, not a history: one transient error (a CRC gap the bridge recovered
   // from) must not leave the backend reported bad after it works again.
   st.backend_ok = s.backend_status == rt::BackendStatus::kOk;
-  dds::set_string(st.backend_health,
-                  fmt::format("{} blocks read, {} errors", h.blocks_read, h.errors));
+  dds::set_string(st.backend_health, rt::health_line(h));
   st.backend_link_up = h.link_up;
   static_assert(rt::BackendHealth::kMaxCounters <= gl_msg_MAX_REASONS);
   gl_msg_ReasonCount backend_counters[rt::BackendHealth::kMaxCounters]{};

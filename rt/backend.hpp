@@ -13,6 +13,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <span>
+#include <string>
 #include <string_view>
 
 namespace gl::sim {
@@ -58,6 +59,9 @@ struct BackendHealth {
   std::uint64_t blocks_read = 0;
   std::uint64_t blocks_written = 0;
   std::uint64_t errors = 0;  // reads or writes that returned other than kOk
+  // Errors the device reported of its own (the DSK bridge's ERROR frames), which the reads and
+  // writes here did not see fail; -1: the backend has no such report (the simulator).
+  std::int64_t device_errors = -1;
   BackendStatus last_error = BackendStatus::kOk;
   // Why the device last failed, for the log: a fixed sentence (a string literal; nullptr when
   // the backend does not say) and the errno that came with it (0: none).
@@ -77,6 +81,10 @@ struct BackendHealth {
     if (counter_count < kMaxCounters) counters[counter_count++] = Counter{name, value};
   }
 };
+
+// The health in one line for Status (at most 63 characters): "N blocks read, E read/write
+// errors", and ", D device errors" where the device reports its own.
+std::string health_line(const BackendHealth& h);
 
 // What a device that applies blocks on its own clock (the DSK bridge) does with the output over
 // a gap after a block, when the next block is late or missing:

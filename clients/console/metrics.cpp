@@ -124,22 +124,24 @@ std::vector<MetricFamily> cavity_metrics(const Model& m, Clock::time_point now) 
     const json& loop = s.contains("loop") ? s["loop"] : json::object();
     // Percentiles over the daemon's recent blocks, as gauges (the daemon gives no sum and
     // count that a summary would need).
-    const std::tuple<const char*, const char*, double> times[] = {
-        {"guidelock_loop_wake_latency_p50_seconds", "median", num(loop, "wake_latency_p50_us")},
-        {"guidelock_loop_wake_latency_p99_seconds", "99th percentile",
-         num(loop, "wake_latency_p99_us")},
-        {"guidelock_loop_wake_latency_p999_seconds", "99.9th percentile",
-         num(loop, "wake_latency_p999_us")},
-        {"guidelock_loop_wake_latency_max_seconds", "maximum", num(loop, "wake_latency_max_us")},
-        {"guidelock_loop_exec_time_p50_seconds", "median", num(s, "exec_time_p50_us")},
-        {"guidelock_loop_exec_time_p99_seconds", "99th percentile", num(loop, "exec_time_p99_us")},
-        {"guidelock_loop_exec_time_max_seconds", "maximum", num(loop, "exec_time_max_us")}};
-    for (const auto& [metric, what, us] : times) {
+    // A figure the daemon did not measure (null: the wake latency of a loop the device paces)
+    // is left out, not exported as 0.
+    const std::tuple<const char*, const char*, const char*> times[] = {
+        {"guidelock_loop_wake_latency_p50_seconds", "median", "wake_latency_p50_us"},
+        {"guidelock_loop_wake_latency_p99_seconds", "99th percentile", "wake_latency_p99_us"},
+        {"guidelock_loop_wake_latency_p999_seconds", "99.9th percentile", "wake_latency_p999_us"},
+        {"guidelock_loop_wake_latency_max_seconds", "maximum", "wake_latency_max_us"},
+        {"guidelock_loop_exec_time_p50_seconds", "median", "exec_time_p50_us"},
+        {"guidelock_loop_exec_time_p99_seconds", "99th percentile", "exec_time_p99_us"},
+        {"guidelock_loop_exec_time_max_seconds", "maximum", "exec_time_max_us"}};
+    for (const auto& [metric, what, key] : times) {
+      const auto it = loop.find(key);
+      if (it == loop.end() || !it->is_number()) continue;
       const bool wake = std::string_view(metric).find("wake") != std::string_view::npos;
       f.add(metric,
             fmt::format("the RT loop's {} ({}) over the daemon's recent blocks",
                         wake ? "wake-up latency" : "work per block", what),
-            G, cav, us * 1e-6);
+            G, cav, it->get<double>() * 1e-6);
     }
     f.add("guidelock_loop_cycles_total", "blocks the RT loop ran (its heartbeat)", C, cav,
           num(loop, "cycles"));

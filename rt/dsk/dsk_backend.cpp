@@ -318,6 +318,7 @@ BackendHealth DskBackend::health() const noexcept {
   h.blocks_read = get(c_.blocks_read);
   h.blocks_written = get(c_.blocks_written);
   h.errors = get(c_.errors);
+  h.device_errors = static_cast<std::int64_t>(get(c_.bridge_errors));
   h.last_error = c_.last_error.load(std::memory_order_relaxed);
   h.link_up = link_.load(std::memory_order_acquire) == Link::kUp;
   h.last_cause = cause_.load(std::memory_order_acquire);

@@ -126,6 +126,24 @@ wait_for 15 '.backend.name == "dsk" and .backend.link_up' || fail "no status fro
 
 counter() { field ".backend.counters.$1"; }
 
+# The README's recipe: the [lock] section --print-lock-config wrote is what the daemon runs
+# with, the model strategy's velocity and rise curves and the suspension included.
+params=$("$ctl" --cavity "$cavity" --timeout 10 params --json)
+for key in curve1_c0 curve2_t_hi rise_speed_c0 rise_u_hi pendulum_hz pendulum_q velocity_error; do
+  [ "$(jq -r ".parameters.$key.source" <<<"$params")" = file ] ||
+    fail "$key does not come from the printed lock config: $(jq -c ".parameters.$key" <<<"$params")"
+done
+
+# The device paces this loop: there is no wake-up latency to measure, and Status says so rather
+# than "p99 0.0 us"; the health line counts the bridge's own errors beside the link's.
+[ "$(field '.loop.wake_latency_p99_us')" = null ] ||
+  fail "an unmeasured wake latency is not null: $(status | jq -c .loop)"
+line=$("$ctl" --cavity "$cavity" --timeout 10 status)
+[[ "$line" == *"loop wake latency not measured (paced by the device)"* && "$line" != *"p99 0.0 us"* ]] ||
+  fail "the status line reads an unmeasured latency as a figure: $line"
+[[ "$(field '.backend.health')" == *"read/write errors, "*" device errors"* ]] ||
+  fail "the health line does not count the device's errors: $(field '.backend.health')"
+
 if [ "$scenario" = lock ]; then
   # Every attempt record, as it is published (a history read at the end could miss the one
   # that locked: the daemon re-arms after a loss, and later attempts follow it).
