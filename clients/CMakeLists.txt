@@ -37,7 +37,9 @@ if(GUIDELOCK_BUILD_TESTS)
   add_dependencies(security_tests guidelockd guidelockctl)
   gtest_discover_tests(security_tests DISCOVERY_TIMEOUT 60
     PROPERTIES ENVIRONMENT "CYCLONEDDS_URI=file://${PROJECT_SOURCE_DIR}/config/cyclonedds-loopback.xml"
-               FIXTURES_REQUIRED security_pki)
+               FIXTURES_REQUIRED security_pki
+               # One cavity ("sectest", fixed by the shared PKIs): one daemon of it at a time.
+               RESOURCE_LOCK guidelock_sectest)
   add_test(NAME security_pki_make
     COMMAND bash -c "set -e; rm -rf '${GL_PKI_DIR}'; p='${GL_PKI}'; d='${GL_PKI_DIR}'; \
 $p --out $d/pki --cavities sectest; $p --out $d/other --cavities sectest; \

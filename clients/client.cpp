@@ -245,8 +245,9 @@ std::string no_daemon_hint(bool secured) {
 
 NotFound not_found(const std::string& cavity, double timeout_s, bool secured) {
   if (const auto local = presence::find_local(cavity)) {
-    return {kTimeout, fmt::format("no answer from cavity '{}' over DDS within {:.1f} s: {}", cavity,
-                                  timeout_s, presence::describe(cavity, *local))};
+    return {kTimeout, fmt::format("no answer from cavity '{}' over DDS within {:.1f} s: {}{}",
+                                  cavity, timeout_s, presence::describe(cavity, *local),
+                                  local->stopped ? std::string() : no_daemon_hint(secured))};
   }
   return {kNoDaemon,
           fmt::format("no guidelockd for cavity '{}' answered within {:.1f} s ({}){}", cavity,
@@ -277,18 +278,11 @@ FetchOutcome fetch_snapshot(Client& client, const std::string& id,
   FetchOutcome out;
   const auto t0 = Clock::now();
   const auto deadline = t0 + timeout;
-  dds::Reader<gl_msg_SnapshotData> data(client.participant(), client.cavity(),
+  // In this client's own partition, before it asks: the daemon makes a writer there for the
+  // fetch and waits for this reader to match it (volatile: nothing is written before).
+  dds::Reader<gl_msg_SnapshotData> data(client.participant(),
+                                        dds::fetch_partition(client.cavity(), client.id()),
                                         dds::Profile::kSnapshotData);
-  // Volatile: pieces written before this reader matched the daemon's writer would not reach it.
-  while (data.matched_writers() < 1) {
-    if (Clock::now() >= deadline) {
-      out.exit = kNoDaemon;
-      out.message = fmt::format("no guidelockd for cavity '{}' offers snapshots within {:.1f} s",
-                                client.cavity(), std::chrono::duration<double>(timeout).count());
-      return out;
-    }
-    std::this_thread::sleep_for(std::chrono::milliseconds(5));
-  }
   std::random_device rd;
   const std::uint64_t correlation = (std::uint64_t{rd()} << 32 | rd()) | 1;
   CommandSpec spec;

@@ -7,7 +7,10 @@
 #include <chrono>
 #include <cstdio>
 #include <cstring>
+#include <memory>
+#include <optional>
 #include <thread>
+#include <utility>
 #include <vector>
 
 #include <fmt/format.h>
@@ -62,7 +65,6 @@ DdsBridge::DdsBridge(rt::Loop& loop, const setup::Config& config,
       participant_(0, options_.security),
       acks_(participant_, options_.cavity, make_qos(ack_qos, options_)),
       snapshot_list_(participant_, options_.cavity, dds::Profile::kSnapshotList),
-      snapshot_data_(participant_, options_.cavity, dds::Profile::kSnapshotData),
       commands_reader_(participant_, options_.cavity, make_qos(command_qos, options_)),
       waitset_(participant_),
       server_(config, running, loop.backend_info(),
@@ -93,12 +95,17 @@ void DdsBridge::attach_snapshots(SnapshotService* service) {
                       const std::string& path) -> std::optional<std::string> {
     {
       std::lock_guard<std::mutex> g(fetch_mutex_);
-      if (static_cast<int>(fetches_.size()) >= options_.snapshot_fetches) {
+      if (static_cast<int>(fetches_.size() + active_fetches_) >= options_.snapshot_fetches) {
         return fmt::format(
             "fetch_snapshot: {} fetches are in progress already ([daemon] snapshot_fetches); try "
             "again",
-            fetches_.size());
+            fetches_.size() + active_fetches_);
       }
+      // One at a time per client: a client cannot hold every slot.
+      if (fetching_clients_.count(who.client) != 0) {
+        return "fetch_snapshot: a fetch of this client is in progress; one at a time per client";
+      }
+      fetching_clients_.insert(who.client);
       fetches_.push_back({who, id, path});
     }
     fetch_wake_.notify_all();
@@ -223,66 +230,144 @@ void DdsBridge::on_snapshot_done(const snapshot::Done& d) {
            : "snapshot: " + d.error);
 }
 
-// The fetch thread: one fetch at a time, the file in pieces of MAX_SNAPSHOT_CHUNK bytes. A
-// reader that stops taking them makes write() wait (kSnapshotDataBlockS at most): the fetch
-// fails then, and nothing else waits for it.
-void DdsBridge::fetch_thread() {
+// The fetch thread. Each fetch is written in the requesting client's own partition
+// (dds::fetch_partition) by a writer made for it, so that no other SnapshotData reader matches
+// it; the fetches in progress (at most [daemon] snapshot_fetches) take turns, a few pieces each,
+// and a write that would wait (the requester's reader is kSnapshotDataInFlight pieces behind)
+// returns at once and is tried again on the next turn. A requester whose reader does not match
+// within kFetchMatchS, or takes nothing for kSnapshotDataBlockS, loses its own fetch; nobody else
+// waits for it.
+namespace {
+constexpr double kFetchMatchS = 5.0;
+constexpr int kPiecesPerTurn = 8;
+}  // namespace
+
+struct DdsBridge::Transfer {
+  Fetch f;
   std::vector<unsigned char> bytes;
-  for (;;) {
-    Fetch f;
-    {
-      std::unique_lock<std::mutex> g(fetch_mutex_);
-      fetch_wake_.wait(g, [&] { return stop_.load() || !fetches_.empty(); });
-      if (stop_.load()) return;
-      f = fetches_.front();
-    }
-    bool ok = false;
-    std::string reason;
-    std::FILE* file = std::fopen(f.path.c_str(), "rb");
-    bytes.clear();
-    if (file != nullptr) {
-      unsigned char buf[1 << 16];
-      std::size_t n = 0;
-      while ((n = std::fread(buf, 1, sizeof buf, file)) > 0)
-        bytes.insert(bytes.end(), buf, buf + n);
-      const bool error = std::ferror(file) != 0;
-      std::fclose(file);
-      if (error) file = nullptr;
-    }
-    if (file == nullptr) {
-      reason = fmt::format("fetch_snapshot: {} could not be read: {}", f.id, std::strerror(errno));
-    } else {
-      gl_msg_SnapshotData d{};
-      dds::set_string(d.cavity, options_.cavity);
-      dds::set_string(d.client, f.who.client);
-      d.correlation = f.who.correlation;
-      dds::set_string(d.id, f.id);
-      d.total = bytes.size();
-      std::size_t pieces = 0;
-      dds_return_t rc = DDS_RETCODE_OK;
-      for (std::size_t off = 0; off < bytes.size() && rc == DDS_RETCODE_OK && !stop_.load();
-           off += gl_msg_MAX_SNAPSHOT_CHUNK) {
-        const auto n = static_cast<std::uint32_t>(
-            std::min<std::size_t>(gl_msg_MAX_SNAPSHOT_CHUNK, bytes.size() - off));
-        d.offset = off;
-        d.data = {n, n, bytes.data() + off, false};
-        rc = snapshot_data_.write(d);
-        ++pieces;
-      }
-      if (rc == DDS_RETCODE_OK && !stop_.load()) {
-        ok = true;
-        reason = fmt::format("{}: {} bytes sent in {} piece(s)", f.id, bytes.size(), pieces);
-      } else {
-        reason = fmt::format("fetch_snapshot: sending {} failed after {} piece(s): {}", f.id,
-                             pieces, stop_.load() ? "the daemon is stopping" : dds_strretcode(rc));
-      }
-    }
+  std::unique_ptr<dds::Writer<gl_msg_SnapshotData>> writer;
+  std::size_t offset = 0, pieces = 0;
+  bool matched = false;
+  std::chrono::steady_clock::time_point since;  // made, or its last piece written
+};
+
+void DdsBridge::fetch_thread() {
+  using Clock = std::chrono::steady_clock;
+  std::vector<std::unique_ptr<Transfer>> active;
+  dds::Qos qos;
+  dds::apply_profile(qos.get(), dds::Profile::kSnapshotData, true);
+  dds_qset_reliability(qos.get(), DDS_RELIABILITY_RELIABLE, 0);  // never wait in write()
+  const auto finish = [&](Transfer& t, bool ok, std::string reason) {
+    t.writer.reset();  // its publisher and topic handle with it
     {
       std::lock_guard<std::mutex> g(fetch_mutex_);
-      fetches_.pop_front();
+      fetching_clients_.erase(t.f.who.client);
+      --active_fetches_;
     }
-    server_.answer_later(0, f.who, ok, std::move(reason));
+    server_.answer_later(0, t.f.who, ok, std::move(reason));
+  };
+  while (!stop_.load()) {
+    // New fetches join the turns.
+    std::deque<Fetch> joining;
+    {
+      std::unique_lock<std::mutex> g(fetch_mutex_);
+      if (active.empty()) {
+        fetch_wake_.wait(g, [&] { return stop_.load() || !fetches_.empty(); });
+      }
+      if (stop_.load()) break;
+      active_fetches_ += fetches_.size();
+      joining.swap(fetches_);
+    }
+    for (Fetch& f : joining) {
+      auto t = std::make_unique<Transfer>();
+      t->f = std::move(f);
+      t->since = Clock::now();
+      std::string error;
+      std::FILE* file = std::fopen(t->f.path.c_str(), "rb");
+      if (file != nullptr) {
+        unsigned char buf[1 << 16];
+        std::size_t n = 0;
+        while ((n = std::fread(buf, 1, sizeof buf, file)) > 0)
+          t->bytes.insert(t->bytes.end(), buf, buf + n);
+        if (std::ferror(file) != 0) error = std::strerror(errno);
+        std::fclose(file);
+      } else {
+        error = std::strerror(errno);
+      }
+      if (error.empty()) {
+        try {
+          t->writer = std::make_unique<dds::Writer<gl_msg_SnapshotData>>(
+              participant_, dds::fetch_partition(options_.cavity, t->f.who.client), qos);
+        } catch (const std::exception& e) {
+          error = e.what();
+        }
+      }
+      if (!error.empty()) {
+        finish(*t, false, fmt::format("fetch_snapshot: {} could not be read: {}", t->f.id, error));
+        continue;
+      }
+      active.push_back(std::move(t));
+    }
+    // One turn each.
+    bool progress = false;
+    const auto now = Clock::now();
+    for (auto it = active.begin(); it != active.end();) {
+      Transfer& t = **it;
+      std::optional<std::pair<bool, std::string>> done;
+      if (!t.matched) {
+        t.matched = t.writer->matched_readers() >= 1;
+        if (t.matched) t.since = now;
+        if (!t.matched && now - t.since > std::chrono::duration<double>(kFetchMatchS)) {
+          done.emplace(false,
+                       fmt::format("fetch_snapshot: {}: no reader of this client in "
+                                   "partition {} within {:g} s (it subscribes before it "
+                                   "asks)",
+                                   t.f.id, dds::fetch_partition(options_.cavity, t.f.who.client),
+                                   kFetchMatchS));
+        }
+      }
+      if (t.matched && !done) {
+        gl_msg_SnapshotData d{};
+        dds::set_string(d.cavity, options_.cavity);
+        dds::set_string(d.client, t.f.who.client);
+        d.correlation = t.f.who.correlation;
+        dds::set_string(d.id, t.f.id);
+        d.total = t.bytes.size();
+        dds_return_t rc = DDS_RETCODE_OK;
+        for (int k = 0; k < kPiecesPerTurn && t.offset < t.bytes.size(); ++k) {
+          const auto n = static_cast<std::uint32_t>(
+              std::min<std::size_t>(gl_msg_MAX_SNAPSHOT_CHUNK, t.bytes.size() - t.offset));
+          d.offset = t.offset;
+          d.data = {n, n, t.bytes.data() + t.offset, false};
+          rc = t.writer->write(d);
+          if (rc != DDS_RETCODE_OK) break;
+          t.offset += n;
+          ++t.pieces;
+          t.since = now;
+          progress = true;
+        }
+        if (rc != DDS_RETCODE_OK && rc != DDS_RETCODE_TIMEOUT) {
+          done.emplace(false, fmt::format("fetch_snapshot: sending {} failed after {} piece(s): {}",
+                                          t.f.id, t.pieces, dds_strretcode(rc)));
+        } else if (t.offset >= t.bytes.size()) {
+          done.emplace(true, fmt::format("{}: {} bytes sent in {} piece(s)", t.f.id, t.bytes.size(),
+                                         t.pieces));
+        } else if (now - t.since > std::chrono::duration<double>(dds::kSnapshotDataBlockS)) {
+          done.emplace(false, fmt::format("fetch_snapshot: sending {} failed after {} piece(s): "
+                                          "the requester took none for {:g} s",
+                                          t.f.id, t.pieces, dds::kSnapshotDataBlockS));
+        }
+      }
+      if (done) {
+        finish(t, done->first, std::move(done->second));
+        it = active.erase(it);
+      } else {
+        ++it;
+      }
+    }
+    if (!progress && !active.empty()) std::this_thread::sleep_for(std::chrono::milliseconds(2));
   }
+  for (auto& t : active) finish(*t, false, "fetch_snapshot: the daemon is stopping");
 }
 
 void DdsBridge::publish_snapshot_list() {

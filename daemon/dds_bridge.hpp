@@ -18,6 +18,7 @@
 #include <cstdint>
 #include <deque>
 #include <mutex>
+#include <set>
 #include <string>
 #include <thread>
 
@@ -89,6 +90,7 @@ class DdsBridge {
     std::string path;
   };
 
+  struct Transfer;  // a fetch being sent (dds_bridge.cpp)
   void command_thread();
   void fetch_thread();
   void send_ack(const Ack& a);
@@ -101,7 +103,6 @@ class DdsBridge {
   WriteErrors errors_;
   dds::Writer<gl_msg_CommandAck> acks_;
   dds::Writer<gl_msg_SnapshotList> snapshot_list_;
-  dds::Writer<gl_msg_SnapshotData> snapshot_data_;
   dds::Reader<gl_msg_Command> commands_reader_;
   dds::WaitSet waitset_;
   CommandServer server_;
@@ -112,6 +113,8 @@ class DdsBridge {
   std::mutex fetch_mutex_;
   std::condition_variable fetch_wake_;
   std::deque<Fetch> fetches_;
+  std::size_t active_fetches_ = 0;          // taken from fetches_, being sent
+  std::set<std::string> fetching_clients_;  // of the waiting and active fetches
   std::thread fetch_thread_;
   std::atomic<bool> snapshot_list_dirty_{true};
   std::chrono::steady_clock::time_point next_snapshot_list_{};

@@ -3,6 +3,7 @@
 #include <map>
 #include <mutex>
 
+#include <cstdio>
 #include <cstdlib>
 
 #include "idl/embedded_config.hpp"
@@ -106,6 +107,17 @@ void apply_profile(dds_qos_t* q, Profile p, bool writer) {
       }
       break;
   }
+}
+
+std::string fetch_partition(const std::string& cavity, std::string_view client) {
+  std::uint64_t h = 0xcbf29ce484222325ULL;
+  for (const unsigned char c : client) {
+    h ^= c;
+    h *= 0x100000001b3ULL;
+  }
+  char hex[17];
+  std::snprintf(hex, sizeof hex, "%016llx", static_cast<unsigned long long>(h));
+  return cavity + ".fetch." + hex;
 }
 
 namespace {

@@ -138,6 +138,11 @@ inline constexpr double kLivelinessLeaseS = 1.0;  // automatic liveliness
 
 void apply_profile(dds_qos_t* q, Profile p, bool writer);
 
+// The partition a fetch's SnapshotData travels in: the requesting client's own, so that no other
+// reader of the topic (a stalled one) holds up its pieces or sees them. "CAVITY.fetch.HASH", the
+// hash (FNV-1a, 64 bits, in hex) of the client id: no wildcard characters, bounded length.
+std::string fetch_partition(const std::string& cavity, std::string_view client);
+
 class Participant {
  public:
   // Domain from the effective configuration (see effective_config_source()). With
@@ -201,12 +206,17 @@ class Writer {
 
  private:
   void create(Participant& p, const std::string& partition, const Qos& q) {
-    const dds_entity_t w =
-        dds_create_writer(p.publisher(partition), p.topic<T>(), q.get(), nullptr);
+    topic_ = Entity(p.topic<T>());
+    pub_ = Entity(p.publisher(partition));
+    const dds_entity_t w = dds_create_writer(pub_.get(), topic_.get(), q.get(), nullptr);
     check(w, std::string("dds_create_writer(") + TopicTraits<T>::name + ")");
     w_ = Entity(w);
   }
 
+  // Its own topic handle and publisher, deleted with it (after it: declared first), so that a
+  // writer made and dropped per use (a snapshot fetch's) leaves nothing behind.
+  Entity topic_;
+  Entity pub_;
   Entity w_;
 };
 

@@ -961,14 +961,14 @@ namespace {
 struct SnapshotRig {
   std::filesystem::path dir;
   std::filesystem::path config;
-  explicit SnapshotRig(const std::string& tag, const std::string& extra = {}) {
+  explicit SnapshotRig(const std::string& tag, const std::string& extra = {}, double pre_s = 0.05) {
     dir = std::filesystem::temp_directory_path() / ("gl-dds-snapshots-" + cavity_name(tag));
     std::filesystem::remove_all(dir);
     std::filesystem::create_directories(dir);
     config = dir / "guidelock.toml";
     std::ofstream f(config);
     f << "[daemon]\nsnapshot_dir = \"" << (dir / "files").string()
-      << "\"\nsnapshot_pre_s = 0.05\nsnapshot_post_s = 0.02\n"
+      << "\"\nsnapshot_pre_s = " << pre_s << "\nsnapshot_post_s = 0.02\n"
       << extra;
   }
   ~SnapshotRig() {
@@ -1019,6 +1019,45 @@ TEST(Dds, ARequestedSnapshotIsWrittenListedAndFetchedWhole) {
   const std::string original = read_file(rig.dir / "files" / (id + ".h5"));
   ASSERT_GT(original.size(), 14000u) << "0.07 s of 16-byte samples and more";
   EXPECT_EQ(read_file(out), original) << "the fetched file differs from the daemon's";
+}
+
+// A SnapshotData reader that stops taking (here: room for one sample, so it stops acknowledging)
+// must cost only its own client: the others' fetches go on, whole and in time. Its readers sit
+// where they would meet a fetch if the daemon wrote in the cavity's partition, and in another
+// client's fetch partition.
+TEST(Dds, AStalledSnapshotReaderCostsTheOtherClientsNothing) {
+  SnapshotRig rig("stalled", {}, 1.5);  // 1.5 s of samples: ~80 pieces, more than in flight
+  Daemon d(cavity_name("stalled"), 1, rig.args());
+  ASSERT_EQ(status_of(d.cavity)["cavity"], d.cavity);
+  std::this_thread::sleep_for(2s);  // the pre-trigger window filled
+  const auto r = ctl(d.cavity, {"snapshot"});
+  ASSERT_EQ(r.code, 0) << r.out << r.err;
+  const auto at = r.out.find(d.cavity + "-");
+  ASSERT_NE(at, std::string::npos) << r.out;
+  const std::string id = r.out.substr(at, r.out.find(' ', at) - at);
+  const std::string original = read_file(rig.dir / "files" / (id + ".h5"));
+  ASSERT_GT(original.size(), 70u * gl_msg_MAX_SNAPSHOT_CHUNK) << "too small to fill the writer";
+
+  gl::dds::Participant stalled_p;
+  gl::dds::Qos q;
+  gl::dds::apply_profile(q.get(), gl::dds::Profile::kSnapshotData, false);
+  dds_qset_resource_limits(q.get(), 1, DDS_LENGTH_UNLIMITED, DDS_LENGTH_UNLIMITED);
+  gl::dds::Reader<gl_msg_SnapshotData> in_cavity(stalled_p, d.cavity, q);
+  gl::dds::Reader<gl_msg_SnapshotData> in_other(
+      stalled_p, gl::dds::fetch_partition(d.cavity, "someone-else"), q);
+  std::this_thread::sleep_for(500ms);  // discovered
+
+  for (int i = 0; i < 3; ++i) {
+    const auto out = rig.dir / ("fetched-" + std::to_string(i) + ".h5");
+    const auto t0 = std::chrono::steady_clock::now();
+    const auto g = ctl(d.cavity, {"snapshot", "get", id, "--out", out.string()}, 20.0);
+    const double took =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    ASSERT_EQ(g.code, 0) << "fetch " << i << ": " << g.out << g.err;
+    EXPECT_EQ(read_file(out), original) << "fetch " << i;
+    // Well below the 5 s a stalled reader would hold each piece for (a loaded machine allowed).
+    EXPECT_LT(took, 4.5) << "fetch " << i;
+  }
 }
 
 TEST(Dds, FetchingASnapshotThatIsNotThereIsRejectedWithTheReason) {

@@ -77,7 +77,11 @@ class Security : public ::testing::Test {
                             const std::vector<std::pair<std::string, std::string>>& files) {
     const std::string p = path(name + ".toml");
     std::ofstream f(p);
-    f << "[daemon]\ncavity = \"" << cavity_ << "\"\n[loop]\nmissed_block_limit = 1000000000\n"
+    // The snapshots in a directory of the test's (removed with it), not in /tmp's default.
+    f << "[daemon]\ncavity = \"" << cavity_ << "\"\nsnapshot_dir = \""
+      << path("snapshots-" + name + "-" + std::to_string(getpid()))
+      << "\"\nsnapshot_pre_s = 0.05\nsnapshot_post_s = 0.02\n"
+      << "[loop]\nmissed_block_limit = 1000000000\n"
       << "[dds]\nsecurity = true\nsecure_dir = \"pki/daemon\"\n";
     for (const auto& [k, v] : files) f << k << " = \"" << v << "\"\n";
     return p;
@@ -227,15 +231,37 @@ TEST_F(Security, OperatorCommandsObserverIsRefusedUnauthenticatedFindsNothing) {
   r = ctl({"--secure", path("pki/observer"), "params", "--json"});
   EXPECT_EQ(r.code, 0) << r.err;
 
-  // Without --secure the secured daemon is invisible; the message says what may be missing.
+  // Without --secure the secured daemon is invisible over DDS; on its host the client still
+  // finds it there (exit 4, "there but not answering") and says what may be missing.
   r = ctl({"status"}, 2.0);
-  EXPECT_EQ(r.code, gl::client::kNoDaemon) << r.out << r.err;
+  EXPECT_EQ(r.code, gl::client::kTimeout) << r.out << r.err;
+  EXPECT_NE(r.err.find("runs on this host"), std::string::npos) << r.err;
   EXPECT_NE(r.err.find("needs --secure DIR"), std::string::npos) << r.err;
   r = ctl({"disarm"}, 2.0);
-  EXPECT_EQ(r.code, gl::client::kNoDaemon) << r.out << r.err;
+  EXPECT_EQ(r.code, gl::client::kTimeout) << r.out << r.err;
   EXPECT_NE(r.err.find("needs --secure DIR"), std::string::npos) << r.err;
   d.signal(SIGTERM);
   EXPECT_EQ(d.wait_exit(10s), 0) << d.err();
+}
+
+// A fetch travels in the requesting client's own partition (CAVITY.fetch.HASH): the permissions
+// guidelock-pki writes grant it, so a secure operator fetches a snapshot whole.
+TEST_F(Security, ASecureClientFetchesASnapshotInItsOwnPartition) {
+  Process d(kDaemon, {"--config", config("fetch", {})});
+  ASSERT_EQ(ctl({"--secure", path("pki/operator"), "status", "--json"}, 20.0).code, 0) << d.err();
+  const auto r = ctl({"--secure", path("pki/operator"), "snapshot"}, 20.0);
+  ASSERT_EQ(r.code, 0) << r.out << r.err;
+  const auto at = r.out.find(cavity_ + "-");
+  ASSERT_NE(at, std::string::npos) << r.out;
+  const std::string id = r.out.substr(at, r.out.find(' ', at) - at);
+  const std::string out = path("fetched-" + std::to_string(getpid()) + ".h5");
+  const auto g = ctl({"--secure", path("pki/operator"), "snapshot", "get", id, "--out", out}, 20.0);
+  EXPECT_EQ(g.code, 0) << g.out << g.err << d.err();
+  EXPECT_GT(fs::file_size(out), 10000u);
+  fs::remove(out);
+  d.signal(SIGTERM);
+  EXPECT_EQ(d.wait_exit(10s), 0) << d.err();
+  fs::remove_all(path("snapshots-fetch-" + std::to_string(getpid())));
 }
 
 // Without CYCLONEDDS_URI a client makes its domain from the embedded configuration. That domain
