@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <complex>
+#include <limits>
 #include <numbers>
 #include <stdexcept>
 
@@ -322,10 +323,8 @@ void Controller::on_measured(const Passage& p) noexcept {
   if (!passage_pending_) return;
   passage_pending_ = false;
   const ControllerOptions& o = config_.options;
-  const double v = estimate_velocity(p);
-  // A clipped peak gives no ratio to T_max: the speed is unknown.
-  const bool valid =
-      std::isfinite(v) && p.t_peak_V > 0.0 && !p.clipped && (v > 0.0 ? 1 : -1) == p.direction;
+  const double v = measured_velocity(estimate_velocity(p), p);
+  const bool valid = !std::isnan(v);
   switch (state_) {
     case State::kFirstPassage: {
       record_.v1_m_s = v;
@@ -790,6 +789,16 @@ void Controller::end_recovery() noexcept {
   passage_pending_ = false;
   enter(armed_ ? State::kArmed : State::kIdle);
   dark_since_armed_ = false;
+}
+
+double measured_velocity(double estimate, const Passage& p) noexcept {
+  // A clipped peak gives no ratio to T_max; a flat PDH (a zero slope: the signal within one ADC
+  // step through the "crossing", as under the servo) gives no speed, only an estimate of 0 that
+  // would read as a measurement of exactly zero; a speed against the crossing's direction is
+  // not this passage's.
+  const bool valid = std::isfinite(estimate) && estimate != 0.0 && p.t_peak_V > 0.0 && !p.clipped &&
+                     (estimate > 0.0 ? 1 : -1) == p.direction;
+  return valid ? estimate : std::numeric_limits<double>::quiet_NaN();
 }
 
 bool Controller::holding_zero() const noexcept {

@@ -46,6 +46,11 @@ PassageDetectorOptions detector_options(const ControllerOptions& o);
 // Errors of both option sets without throwing (keys prefixed "lock." and "servo.").
 ConfigErrors validate_all(const ControllerOptions& options, const ServoOptions& servo);
 
+// A passage's velocity estimate as the controller takes it: the estimate, or NaN where the
+// passage does not measure a speed (a clipped peak, a zero slope, a sign against the crossing's
+// direction). NaN is what the attempt records then ('-' in the clients), never a number.
+double measured_velocity(double estimate, const Passage& p) noexcept;
+
 class Controller {
  public:
   explicit Controller(const ControllerConfig& config);

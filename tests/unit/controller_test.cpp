@@ -11,6 +11,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <limits>
 #include <memory>
 #include <utility>
 
@@ -52,6 +53,25 @@ AttemptRecord one_attempt(const sim::KinematicCavityOptions& c, const Controller
   EXPECT_TRUE(loop->next_record(r, 2.0)) << "no attempt record within 2 s";
   if (keep) *keep = loop.get();
   return r;
+}
+
+// What a passage does not measure is recorded as unknown (NaN, '-' in the clients), never as a
+// number: a zero slope (a flat PDH under the servo) used to record a terminal velocity of
+// exactly 0, printed "vd +0.000 um/s (|vd/v2| 0.000)".
+TEST(Controller, APassageThatMeasuresNoSpeedGivesNaNNotANumber) {
+  Passage p;
+  p.direction = -1;
+  p.t_peak_V = 5.0;
+  EXPECT_TRUE(std::isnan(measured_velocity(0.0, p)));  // zero slope
+  EXPECT_TRUE(std::isnan(measured_velocity(-0.0, p)));
+  EXPECT_TRUE(std::isnan(measured_velocity(+2e-6, p)));  // against the crossing
+  EXPECT_EQ(measured_velocity(-2e-6, p), -2e-6);
+  p.clipped = true;
+  EXPECT_TRUE(std::isnan(measured_velocity(-2e-6, p)));
+  p.clipped = false;
+  p.t_peak_V = 0.0;
+  EXPECT_TRUE(std::isnan(measured_velocity(-2e-6, p)));
+  EXPECT_TRUE(std::isnan(measured_velocity(std::numeric_limits<double>::infinity(), p)));
 }
 
 TEST(Controller, StartsIdleWithZeroOutput) {
