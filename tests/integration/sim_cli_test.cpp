@@ -118,6 +118,48 @@ TEST(GuidelockSimCli, AConfigurationsProblemsComeOnePerLine) {
   fs::remove(cfg);
 }
 
+// The studies offer what they do: lock and decel list the model strategy and default to the
+// daemon's; the table studies offer no --plot; residual prints a summary without --json; the JSON
+// of a campaign has one shape however many strategies ran; a mistyped --plant key is told the
+// nearest one.
+TEST(GuidelockSimCli, TheStudiesOfferWhatTheyDoAndKeepOneShape) {
+  for (const char* study : {"lock", "decel"}) {
+    const auto help = run(kSim, {study, "--help"}, std::chrono::seconds(10));
+    ASSERT_EQ(help.code, 0) << help.err;
+    EXPECT_NE(help.out.find("--strategy TEXT=model"), std::string::npos) << study << help.out;
+    EXPECT_NE(help.out.find("guided2, model"), std::string::npos) << study << help.out;
+  }
+  for (const char* study : {"robustness", "scale", "loop-gain"}) {
+    const auto help = run(kSim, {study, "--help"}, std::chrono::seconds(10));
+    EXPECT_EQ(help.out.find("--plot"), std::string::npos) << study << help.out;
+  }
+  const auto plot =
+      run(kSim, {"robustness", "--plot", temp_path("r.png")}, std::chrono::seconds(10));
+  EXPECT_EQ(plot.code, 2) << plot.err;
+
+  const auto residual = run(kSim, {"residual", "--duration", "10"}, std::chrono::seconds(30));
+  ASSERT_EQ(residual.code, 0) << residual.err;
+  EXPECT_NE(residual.out.find("residual: 10 s of free motion"), std::string::npos) << residual.out;
+  EXPECT_NE(residual.out.find("passages: mean speed"), std::string::npos) << residual.out;
+
+  const auto one =
+      run(kSim, {"lock", "--strategy", "guided2", "--locks", "1", "--json", "--no-progress"},
+          std::chrono::seconds(60));
+  ASSERT_EQ(one.code, 0) << one.err;
+  const auto j = nlohmann::json::parse(one.out);
+  ASSERT_TRUE(j.contains("campaigns")) << one.out.substr(0, 400);
+  EXPECT_EQ(j["campaigns"].size(), 1u);
+  EXPECT_EQ(j["campaigns"][0]["strategy"], "guided2");
+  EXPECT_TRUE(j["campaigns"][0].contains("summary"));
+  EXPECT_FALSE(j.contains("summary"));
+
+  const auto bad = run(kSim, {"lock", "--strategy", "guided3"}, std::chrono::seconds(10));
+  EXPECT_NE(bad.err.find("valid: none, guided1, guided2, model"), std::string::npos) << bad.err;
+  const auto plant = run(kSim, {"lock", "--plant", "pendulum_z=3"}, std::chrono::seconds(10));
+  EXPECT_NE(plant.err.find("did you mean pendulum_hz or pendulum_q?"), std::string::npos)
+      << plant.err;
+}
+
 TEST(GuidelockSimCli, VersionNamesTheProgramTheReleaseAndTheRevision) {
   const auto r = run(kSim, {"--version"}, std::chrono::seconds(10));
   ASSERT_EQ(r.code, 0) << r.err;

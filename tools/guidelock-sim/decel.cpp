@@ -11,6 +11,7 @@
 #include <fmt/format.h>
 #include <nlohmann/json.hpp>
 
+#include "setup/options.hpp"
 #include "studies/campaign.hpp"
 #include "tools/guidelock-sim/commands.hpp"
 #include "tools/guidelock-sim/common.hpp"
@@ -23,7 +24,8 @@ struct DecelArgs {
   CampaignArgs common;
   double ratio = 0.1;
   int trials = 100;
-  std::string strategy = "guided2";
+  // The daemon's default ([daemon] strategy), so that a bare run studies what guidelockd runs.
+  std::string strategy{lock::to_string(setup::DaemonOptions{}.strategy)};
   double max_time_s = 60.0;
   studies::StudySnapshots snapshots;
 };
@@ -149,8 +151,10 @@ Command add_decel_command(CLI::App& app, const CommonOptions& common) {
   sub->add_option("--trials", args->trials, "trials per strategy")
       ->check(CLI::Range(1, 1000000))
       ->capture_default_str();
-  sub->add_option("--strategy", args->strategy,
-                  "guided2, guided1, or a comma-separated list (overlaid in the figure)")
+  sub->add_option(
+         "--strategy", args->strategy,
+         "guided1, guided2, model, or a comma-separated list (overlaid in the figure); the "
+         "default is guidelockd's")
       ->capture_default_str();
   sub->add_option("--max-time", args->max_time_s,
                   "simulated time limit of one trial [s] (then counted as a timeout)")

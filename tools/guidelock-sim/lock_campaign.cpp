@@ -11,6 +11,7 @@
 #include <fmt/format.h>
 #include <nlohmann/json.hpp>
 
+#include "setup/options.hpp"
 #include "studies/campaign.hpp"
 #include "tools/guidelock-sim/commands.hpp"
 #include "tools/guidelock-sim/common.hpp"
@@ -23,7 +24,8 @@ struct LockArgs {
   CampaignArgs common;
   double ratio = 0.1;
   int locks = 100;
-  std::string strategy = "guided2";
+  // The daemon's default ([daemon] strategy), so that a bare run studies what guidelockd runs.
+  std::string strategy{lock::to_string(setup::DaemonOptions{}.strategy)};
   double max_time_s = 300.0;
   studies::StudySnapshots snapshots;
 };
@@ -132,8 +134,10 @@ Command add_lock_command(CLI::App& app, const CommonOptions& common) {
   auto args = std::make_shared<LockArgs>();
   CLI::App* sub = app.add_subcommand(
       "lock", "acquisition campaign: attempts at every passage until the lock succeeds");
-  sub->add_option("--strategy", args->strategy,
-                  "none, guided1, guided2, or a comma-separated list (overlaid in the figure)")
+  sub->add_option(
+         "--strategy", args->strategy,
+         "none, guided1, guided2, model, or a comma-separated list (overlaid in the figure); "
+         "the default is guidelockd's")
       ->capture_default_str();
   sub->add_option("--locks", args->locks, "locks per strategy")
       ->check(CLI::Range(1, 1000000))

@@ -53,12 +53,14 @@ void add_snapshot_options(CLI::App* sub, studies::StudySnapshots& out) {
       ->needs(dir);
 }
 
-void add_campaign_options(CLI::App* sub, CampaignArgs& args) {
+void add_campaign_options(CLI::App* sub, CampaignArgs& args, bool draws) {
   sub->add_option("--seed", args.seed, "campaign seed (trial i runs with trial_seed(seed, i))")
       ->capture_default_str();
   sub->add_flag("--json", args.json, "print the full result as JSON (else a short summary)");
-  sub->add_option("--plot", args.plot_path, "also write a PNG figure (gnuplot)")
-      ->check(writable_file());
+  if (draws) {
+    sub->add_option("--plot", args.plot_path, "also write a PNG figure (gnuplot)")
+        ->check(writable_file());
+  }
   sub->add_option("--threads", args.threads,
                   "worker threads, 0 = all cores (results do not "
                   "depend on it)")
@@ -163,7 +165,7 @@ std::vector<lock::Strategy> parse_strategies(const std::string& list) {
     const auto s = lock::parse_strategy(item);
     if (!s) {
       throw std::invalid_argument("--strategy: \"" + item +
-                                  "\" is not a strategy; valid: none, guided1, guided2");
+                                  "\" is not a strategy; valid: none, guided1, guided2, model");
     }
     out.push_back(*s);
   }

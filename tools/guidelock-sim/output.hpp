@@ -47,7 +47,9 @@ const CLI::Validator& writable_file();
 void add_snapshot_options(CLI::App* sub, studies::StudySnapshots& out);
 
 // --seed, --json, --plot, --threads, --calibration, --no-progress on `sub`.
-void add_campaign_options(CLI::App* sub, CampaignArgs& args);
+// --plot only where the study draws a figure (`draws`): robustness, scale and loop-gain
+// give tables.
+void add_campaign_options(CLI::App* sub, CampaignArgs& args, bool draws = true);
 
 // The setup for `args` from a guidelockd configuration (all sections), see
 // studies::make_setup; with args.plant, the plant changed after the controller was configured
@@ -113,19 +115,15 @@ std::vector<StrategyCampaign<Trial>> run_campaigns(const std::vector<lock::Strat
   return campaigns;
 }
 
-// The output of a campaign subcommand: with --json one object, `header` plus the campaign's
-// own JSON (or, for several strategies, plus "campaigns": [...]); otherwise one text line
-// per campaign. With --plot, the gnuplot script from `plot` is rendered too.
+// The output of a campaign subcommand: with --json one object, `header` plus "campaigns": [...],
+// one per strategy (one shape however many were asked for); otherwise one text line per
+// campaign. With --plot, the gnuplot script from `plot` is rendered too.
 template <class Campaign, class ToJson, class ToText, class Plot>
 void report_campaigns(const std::vector<Campaign>& campaigns, nlohmann::json header,
                       const CampaignArgs& args, ToJson to_json, ToText to_text, Plot plot) {
   if (args.json) {
-    if (campaigns.size() == 1) {
-      header.update(to_json(campaigns.front()));
-    } else {
-      header["campaigns"] = nlohmann::json::array();
-      for (const auto& c : campaigns) header["campaigns"].push_back(to_json(c));
-    }
+    header["campaigns"] = nlohmann::json::array();
+    for (const auto& c : campaigns) header["campaigns"].push_back(to_json(c));
     std::cout << header.dump(2) << "\n";
   } else {
     for (const auto& c : campaigns) to_text(c);

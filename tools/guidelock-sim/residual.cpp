@@ -5,6 +5,7 @@
 #include <memory>
 #include <sstream>
 
+#include <fmt/format.h>
 #include <nlohmann/json.hpp>
 
 #include "sim/residual_study.hpp"
@@ -61,8 +62,7 @@ Command add_residual_command(CLI::App& app, const CommonOptions& common) {
       ->check(CLI::Range(10.0, 1e6))
       ->capture_default_str();
   sub->add_option("--seed", args->seed, "random seed")->capture_default_str();
-  sub->add_flag("--json", args->json, "print the result as JSON (the only output format)")
-      ->required();
+  sub->add_flag("--json", args->json, "print the full result as JSON (else a short summary)");
   sub->add_option("--plot", args->plot_path, "also write a PNG plot of R1 and R2 (gnuplot)")
       ->check(writable_file());
 
@@ -98,7 +98,29 @@ Command add_residual_command(CLI::App& app, const CommonOptions& common) {
                      {"first_after_random_moment", speeds(r.passages.first_after_random_moment)}};
     j["reference_cavity_level"] = o.reference_cavity_level;
     j["own_velocity_rms_m_s"] = o.seismic_velocity_rms_m_s;
-    std::cout << j.dump(2) << "\n";
+    if (args->json) {
+      std::cout << j.dump(2) << "\n";
+    } else {
+      // The summary: the features the method's extrapolation horizon is read from, and the
+      // passages' speeds ('-' where a feature is not reached within the record).
+      const auto ms = [](double s) {
+        return std::isfinite(s) ? fmt::format("{:.1f} ms", 1e3 * s) : std::string("-");
+      };
+      const auto um = [](double v) {
+        return std::isfinite(v) ? fmt::format("{:.2f} um/s", 1e6 * v) : std::string("-");
+      };
+      std::cout << fmt::format(
+          "residual: {:g} s of free motion (seed {}), x rms {:.3g} m, v rms {}, a rms {:.3g} "
+          "m/s^2\n"
+          "  R2 = 0.1 at {}, R2 = R1 at {}, R1 = 1 at {}, R2 = 1 at {}\n"
+          "  {} passages: mean speed {}, p95 {}, {:.0f} % below 2 um/s; first after a random "
+          "moment: mean {}\n",
+          args->duration_s, args->seed, r.x_rms_m, um(r.v_rms_m_s), r.a_rms_m_s2,
+          ms(r.dt_r2_eq_0p1_s), ms(r.dt_r2_eq_r1_s), ms(r.dt_r1_eq_1_s), ms(r.dt_r2_eq_1_s),
+          r.passages.count, um(r.passages.all.mean_m_s), um(r.passages.all.p95_m_s),
+          100.0 * r.passages.all.fraction_below_2um_s,
+          um(r.passages.first_after_random_moment.mean_m_s));
+    }
     if (!args->plot_path.empty()) {
       run_gnuplot(plot_script(r, args->plot_path, args->duration_s, args->seed));
     }

@@ -89,12 +89,9 @@ Command add_robustness_command(CLI::App& app, const CommonOptions& common) {
       ->capture_default_str();
   sub->add_option("--plant", args->plant,
                   std::string("one plant instead of the default grid: ") + kPlantHelp);
-  add_campaign_options(sub, args->common);
+  add_campaign_options(sub, args->common, false);
 
   auto run = [args, &common]() {
-    if (!args->common.plot_path.empty()) {
-      throw std::invalid_argument("robustness draws no figure; its table is in --json");
-    }
     const auto strategies = parse_strategies(args->strategy);
     std::vector<Cell> cells;
     if (args->plant.empty()) {

@@ -65,12 +65,9 @@ Command add_scale_command(CLI::App& app, const CommonOptions& common) {
                   "laser_power_W*=0.8@30), held at its start value until T s, then changed "
                   "within 1 ms");
   add_plant_option(sub, args->common);
-  add_campaign_options(sub, args->common);
+  add_campaign_options(sub, args->common, false);
 
   auto run = [args, &common]() {
-    if (!args->common.plot_path.empty()) {
-      throw std::invalid_argument("scale draws no figure; its numbers are in --json");
-    }
     studies::StudySetup s = campaign_setup(common.config_path, args->common);
     studies::ScaleStudyOptions o;
     o.duration_s = args->duration_s;
@@ -208,11 +205,8 @@ Command add_loop_gain_command(CLI::App& app, const CommonOptions& common) {
   sub->add_option("--locked", args->locked_s, "time held locked before the reading [s]")
       ->check(CLI::Range(1.5, 600.0))
       ->capture_default_str();
-  add_campaign_options(sub, args->common);
+  add_campaign_options(sub, args->common, false);
   auto run = [args, &common]() {
-    if (!args->common.plot_path.empty()) {
-      throw std::invalid_argument("loop-gain draws no figure; its numbers are in --json");
-    }
     std::vector<double> factors;
     for (std::size_t at = 0; at <= args->factors.size();) {
       const std::size_t comma = std::min(args->factors.find(',', at), args->factors.size());
