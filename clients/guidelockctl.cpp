@@ -378,6 +378,13 @@ int cmd_params(const std::string& cavity, double timeout_s, const SecurityOption
         json items = json::object();
         for (std::uint32_t i = 0; i < m.items._length; ++i) {
           const auto& it = m.items._buffer[i];
+          if (std::string_view(it.unit) == "bool") {  // true or false, not a number
+            items[it.name] = {{"value", it.value != 0.0},
+                              {"unit", it.unit},
+                              {"source", it.source},
+                              {"description", it.description}};
+            continue;
+          }
           items[it.name] = {{"value", it.value},   {"unit", it.unit},
                             {"min", it.min},       {"max", it.max},
                             {"source", it.source}, {"description", it.description}};
@@ -410,6 +417,12 @@ int cmd_params(const std::string& cavity, double timeout_s, const SecurityOption
         };
         for (std::uint32_t i = 0; i < m.items._length; ++i) {
           const auto& it = m.items._buffer[i];
+          if (std::string_view(it.unit) == "bool") {  // as `set` takes it: true or false
+            std::printf("  %-24s %-14s %-8s %-22s %-10s %s\n", it.name,
+                        it.value != 0.0 ? "true" : "false", "", "true or false", it.source,
+                        it.description);
+            continue;
+          }
           line(it.name, it.value, it.unit, fmt::format("[{:g}, {:g}]", it.min, it.max), it.source,
                it.description);
         }

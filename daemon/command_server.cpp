@@ -158,8 +158,10 @@ ConfigErrors apply_settings(const std::vector<std::pair<std::string, double>>& s
     if (key != bare) {
       // A script from before the keys took their units: told the name to use, and nothing of
       // the set is applied (a file with the former name still loads, with a warning).
-      errors.push_back({name, fmt::format("renamed {}.{}: keys with a unit end with it now",
-                                          lp != nullptr ? "lock" : "servo", key)});
+      // Named as it was given: with its section if it came with one (as `set` shows it, bare).
+      const bool sectioned = want_lock || want_servo;
+      errors.push_back({name, fmt::format("renamed {}{}: keys with a unit end with it now",
+                                          sectioned ? (want_lock ? "lock." : "servo.") : "", key)});
       continue;
     }
     const void* row = lp != nullptr ? static_cast<const void*>(lp) : static_cast<const void*>(sp);

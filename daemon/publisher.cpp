@@ -319,7 +319,7 @@ void Publisher::publish_parameters() {
         gl_msg_Parameter it{};
         dds::set_string(it.name, p.key);
         it.value = get_param(options, p);
-        dds::set_string(it.unit, p.unit);
+        dds::set_string(it.unit, is_bool(p) ? "bool" : p.unit);  // (value 0 or 1)
         it.min = p.min;
         it.max = p.max;
         const auto src = set.sources.find(p.key);

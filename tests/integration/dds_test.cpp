@@ -643,8 +643,16 @@ TEST(Dds, ParamsSayWhereEachValueComesFromAndWhatItIs) {
       EXPECT_NE(line.find(" set "), std::string::npos) << line;
       EXPECT_NE(line.find("terminal speed ratio"), std::string::npos) << line;
     }
+    // A boolean reads as `set` takes it, not as 0/1 in [0, 1].
+    if (line.rfind("  track_scale ", 0) == 0) {
+      EXPECT_NE(line.find(" true "), std::string::npos) << line;
+      EXPECT_NE(line.find("true or false"), std::string::npos) << line;
+      EXPECT_EQ(line.find("[0, 1]"), std::string::npos) << line;
+    }
   }
   EXPECT_TRUE(found) << text.out;
+  EXPECT_EQ(p["track_scale"]["value"], true);
+  EXPECT_EQ(p["track_scale"]["unit"], "bool");
   std::remove(cfg.c_str());
 }
 

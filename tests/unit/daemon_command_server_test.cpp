@@ -306,6 +306,13 @@ TEST_F(CommandServerTest, ASetIsCheckedAsAWholeAndOnlyAValidOneReachesTheLoop) {
   EXPECT_NE(acks_.back().reason.find("lock.a_act: renamed lock.a_act_m_s2"), std::string::npos)
       << acks_.back().reason;
   EXPECT_EQ(server_.parameters().lock.ratio, 0.2);
+  // Given bare, as `set` and `params` show the keys, it is told the new name bare.
+  Cmd bare(gl_msg_SET_PARAMETERS, 5);
+  bare.set("a_act", 3e-4);
+  handle(bare);
+  EXPECT_NE(acks_.back().reason.find("a_act: renamed a_act_m_s2: keys"), std::string::npos)
+      << acks_.back().reason;
+  EXPECT_EQ(acks_.back().reason.find("lock."), std::string::npos) << acks_.back().reason;
 
   // The values in force: completed at once, nothing disturbed.
   Cmd same(gl_msg_SET_PARAMETERS, 3);
