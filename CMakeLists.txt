@@ -179,6 +179,12 @@ foreach(name guidelockctl guidelockd guidelock-sim guidelock-bridge-emu guideloc
   install(FILES ${PROJECT_SOURCE_DIR}/clients/completion/guidelock.bash
           DESTINATION ${CMAKE_INSTALL_DATADIR}/bash-completion/completions RENAME ${name})
 endforeach()
+if(GUIDELOCK_BUILD_TESTS AND TARGET guidelockctl AND TARGET guidelockd)
+  # make demo's script: it locks and leaves nothing behind.
+  add_test(NAME demo COMMAND bash ${PROJECT_SOURCE_DIR}/tests/integration/demo_test.sh
+                             ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR})
+  set_tests_properties(demo PROPERTIES TIMEOUT 180)
+endif()
 if(GUIDELOCK_BUILD_TESTS AND TARGET guidelockctl AND TARGET guidelock-sim)
   add_test(NAME bash_completion
            COMMAND bash ${PROJECT_SOURCE_DIR}/tests/integration/completion_test.sh

@@ -15,8 +15,15 @@ all: build
 deps:
 	@bash scripts/install-deps
 
+# Configured once per build directory and CMAKE_FLAGS (kept in .guidelock-configure); after that
+# `cmake --build` re-runs CMake by itself when a CMakeLists.txt changed, so a second `make demo`
+# or `make test` on an unchanged tree goes straight to the (no-op) build.
 configure: deps
-	@cmake -S . -B $(BUILD) --log-level=WARNING -DCMAKE_BUILD_TYPE=RelWithDebInfo $(CMAKE_FLAGS) >/dev/null
+	@if [ ! -f $(BUILD)/CMakeCache.txt ] || \
+	    [ "$$(cat $(BUILD)/.guidelock-configure 2>/dev/null)" != "RelWithDebInfo $(CMAKE_FLAGS)" ]; then \
+	  cmake -S . -B $(BUILD) --log-level=WARNING -DCMAKE_BUILD_TYPE=RelWithDebInfo $(CMAKE_FLAGS) >/dev/null && \
+	  echo "RelWithDebInfo $(CMAKE_FLAGS)" > $(BUILD)/.guidelock-configure; \
+	fi
 
 build: configure
 	@cmake --build $(BUILD) -j $(JOBS) -- --no-print-directory

@@ -205,11 +205,11 @@ std::vector<MetricFamily> cavity_metrics(const Model& m, Clock::time_point now) 
               "1 while the tracked scale asks for a look (drift beyond scale_warn, clipping)", G,
               with("kind", kind), w.find(std::string(kind) + ":") != std::string::npos ? 1 : 0);
       }
-      const json& m = tr.contains("measurements") ? tr["measurements"] : json::object();
+      const json& taken = tr.contains("measurements") ? tr["measurements"] : json::object();
       for (const char* kind : {"passages", "lock_chunks", "lines", "darks", "refused"}) {
         f.add("guidelock_tracked_measurements_total",
               "measurements of the detector scale taken (or refused), by kind", C,
-              with("kind", kind), num(m, kind));
+              with("kind", kind), num(taken, kind));
       }
     }
     f.add("guidelock_uptime_seconds", "time since the daemon started", G, cav, num(s, "uptime_s"));
