@@ -165,17 +165,27 @@ if(HELP2MAN AND TARGET guidelockd AND TARGET guidelockctl AND TARGET guidelock-s
     COMMAND bash ${GL_MAN_SCRIPT} ${GL_MAN} $<TARGET_FILE:guidelock-console> 1
             "the live console in the browser and Prometheus metrics for guidelockd"
     DEPENDS guidelock-console ${GL_MAN_SCRIPT})
+  set(GL_PKI_SCRIPT ${PROJECT_SOURCE_DIR}/tools/guidelock-pki/guidelock-pki)
+  add_custom_command(OUTPUT ${GL_MAN}/guidelock-pki.1
+    COMMAND bash ${GL_MAN_SCRIPT} ${GL_MAN} ${GL_PKI_SCRIPT} 1
+            "makes the DDS Security PKI (identities, governance, permissions) for guidelock"
+    DEPENDS ${GL_PKI_SCRIPT} ${GL_MAN_SCRIPT} VERBATIM)
   add_custom_target(man ALL DEPENDS ${GL_MAN}/guidelockd.8 ${GL_MAN}/guidelockctl.1
                                     ${GL_MAN}/guidelock-sim.1 ${GL_MAN}/guidelock-bridge-emu.1
-                                    ${GL_MAN}/guidelock-console.1)
+                                    ${GL_MAN}/guidelock-console.1 ${GL_MAN}/guidelock-pki.1)
   install(FILES ${GL_MAN}/guidelockd.8 DESTINATION ${CMAKE_INSTALL_MANDIR}/man8)
   install(FILES ${GL_MAN}/guidelockctl.1 ${GL_MAN}/guidelock-sim.1 ${GL_MAN}/guidelock-bridge-emu.1
-                ${GL_MAN}/guidelock-console.1
+                ${GL_MAN}/guidelock-console.1 ${GL_MAN}/guidelock-pki.1
           DESTINATION ${CMAKE_INSTALL_MANDIR}/man1)
 else()
   message(STATUS "help2man not found: no man pages (scripts/install-deps installs it)")
 endif()
-foreach(name guidelockctl guidelockd guidelock-sim guidelock-bridge-emu guidelock-console)
+# The documentation the man pages point at: the README and docs/ (with the figures).
+install(FILES ${PROJECT_SOURCE_DIR}/README.md DESTINATION ${CMAKE_INSTALL_DOCDIR})
+install(DIRECTORY ${PROJECT_SOURCE_DIR}/docs/ DESTINATION ${CMAKE_INSTALL_DOCDIR}/docs
+        FILES_MATCHING PATTERN "*.md" PATTERN "*.png" PATTERN "data" EXCLUDE)
+foreach(name guidelockctl guidelockd guidelock-sim guidelock-bridge-emu guidelock-console
+             guidelock-pki)
   install(FILES ${PROJECT_SOURCE_DIR}/clients/completion/guidelock.bash
           DESTINATION ${CMAKE_INSTALL_DATADIR}/bash-completion/completions RENAME ${name})
 endforeach()

@@ -35,6 +35,8 @@
 #include "clients/messages_json.hpp"
 #include "config/version.hpp"
 #include "idl/presence.hpp"
+#include "lock/options.hpp"
+#include "lock/servo.hpp"
 #include "lock/types.hpp"
 #include "params/suggest.hpp"
 #include "snapshot/snapshot.hpp"
@@ -826,7 +828,11 @@ int main(int argc, char** argv) {
   auto* reset = app.add_subcommand("reset", "leave the fault state");
   std::vector<std::string> assignments;
   auto* set = app.add_subcommand("set", "change parameters, all or none (KEY=VALUE, SI units)");
-  set->add_option("assignments", assignments, "KEY=VALUE ...")->required();
+  bool list_keys = false;
+  auto* keys = set->add_flag("--keys", list_keys,
+                             "print the parameters this client knows, one per line, and send "
+                             "nothing (for completion; `params` shows the daemon's)");
+  set->add_option("assignments", assignments, "KEY=VALUE ...")->excludes(keys);
   bool as_json = false, watch = false, follow = false, reliable = false;
   double duration_s = 1.0;
   auto* params = app.add_subcommand("params", "print the current parameter set");
@@ -916,6 +922,17 @@ int main(int argc, char** argv) {
     if (release->parsed()) return simple(gl_msg_RELEASE, "release");
     if (forget->parsed()) return simple(gl_msg_FORGET_TRACKED, "forget");
     if (reset->parsed()) return simple(gl_msg_RESET_FAULT, "reset");
+    if (set->parsed() && list_keys) {
+      for (const auto& p : gl::lock::controller_params())
+        std::printf("%.*s\n", static_cast<int>(p.key.size()), p.key.data());
+      for (const auto& p : gl::lock::servo_params())
+        std::printf("%.*s\n", static_cast<int>(p.key.size()), p.key.data());
+      return Exit::kOk;
+    }
+    if (set->parsed() && assignments.empty()) {
+      std::fprintf(stderr, "guidelockctl set: KEY=VALUE required (`set --keys` lists the keys)\n");
+      return Exit::kUsage;
+    }
     if (set->parsed()) {
       gl::client::CommandSpec s;
       s.kind = gl_msg_SET_PARAMETERS;

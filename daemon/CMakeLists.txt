@@ -58,6 +58,13 @@ install(CODE "
   endif()
   set(GUIDELOCK_UNIT_EXEC \"\${prefix}/${CMAKE_INSTALL_SBINDIR}/guidelockd\")
   set(GUIDELOCK_UNIT_CONFIG \"\${config_dir}/guidelock.toml\")
+  # ConfigurationDirectory= makes /etc/guidelock: only where the configuration is.
+  if(config_dir STREQUAL \"/etc/guidelock\")
+    set(GUIDELOCK_UNIT_CONFIG_DIRECTORY \"ConfigurationDirectory=guidelock\")
+  else()
+    set(GUIDELOCK_UNIT_CONFIG_DIRECTORY
+        \"# (no ConfigurationDirectory=: the configuration is in \${config_dir}, not /etc)\")
+  endif()
   configure_file(\"${PROJECT_SOURCE_DIR}/systemd/guidelockd.service.in\"
                  \"${CMAKE_CURRENT_BINARY_DIR}/install-unit/guidelockd.service\" @ONLY)
   file(INSTALL \"${CMAKE_CURRENT_BINARY_DIR}/install-unit/guidelockd.service\"
@@ -80,6 +87,7 @@ install(CODE "
 # The same unit pointing at the build tree, for `systemd-analyze verify` (it checks ExecStart).
 set(GUIDELOCK_UNIT_EXEC "$<TARGET_FILE:guidelockd>")
 set(GUIDELOCK_UNIT_CONFIG "${PROJECT_SOURCE_DIR}/systemd/guidelock.toml")
+set(GUIDELOCK_UNIT_CONFIG_DIRECTORY "ConfigurationDirectory=guidelock")
 configure_file(${PROJECT_SOURCE_DIR}/systemd/guidelockd.service.in
                ${CMAKE_CURRENT_BINARY_DIR}/guidelockd.service.gen.in @ONLY)
 file(GENERATE OUTPUT ${CMAKE_CURRENT_BINARY_DIR}/test-unit/guidelockd.service

@@ -1,7 +1,9 @@
-# bash completion for guidelockctl, guidelockd, guidelock-sim, guidelock-bridge-emu and
-# guidelock-console (installed under each name in share/bash-completion/completions). It asks
-# the program itself: the subcommands and options from its --help, the choices of an option
-# from the {a,b,c} its help shows, so that it never falls behind the program.
+# bash completion for guidelockctl, guidelockd, guidelock-sim, guidelock-bridge-emu,
+# guidelock-console and guidelock-pki (installed under each name in
+# share/bash-completion/completions). It asks the program itself: the subcommands and options
+# from its --help, the choices of an option from the {a,b,c} its help shows, and the parameters
+# of `guidelockctl set` from `guidelockctl set --keys`, so that it never falls behind the
+# program.
 _guidelock_cli11() {
   local cur=${COMP_WORDS[COMP_CWORD]} prev=${COMP_WORDS[COMP_CWORD-1]} prog=${COMP_WORDS[0]}
   local subs sub="" i help
@@ -26,6 +28,12 @@ _guidelock_cli11() {
       return
     fi
   fi
+  # guidelockctl set KEY=VALUE...: the parameters' names, with the '=' (no space after).
+  if [ "$sub" = set ] && [[ "$cur" != -* && "$cur" != *=* ]]; then
+    mapfile -t COMPREPLY < <(compgen -W "$("$prog" set --keys 2>/dev/null | sed 's/$/=/')" -- "$cur")
+    compopt -o nospace 2>/dev/null || true
+    return
+  fi
   if [[ "$cur" == -* ]]; then
     mapfile -t COMPREPLY < <(compgen -W "$(printf '%s\n' "$help" | grep -o -- '--[a-z][a-z0-9-]*' | sort -u)" -- "$cur")
   elif [ -z "$sub" ] && [ -n "$subs" ]; then
@@ -34,4 +42,5 @@ _guidelock_cli11() {
     mapfile -t COMPREPLY < <(compgen -f -- "$cur")
   fi
 }
-complete -F _guidelock_cli11 guidelockctl guidelockd guidelock-sim guidelock-bridge-emu guidelock-console
+complete -F _guidelock_cli11 guidelockctl guidelockd guidelock-sim guidelock-bridge-emu guidelock-console \
+  guidelock-pki

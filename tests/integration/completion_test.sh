@@ -27,4 +27,14 @@ for s in $("$ctl" --help | sed -n '/^Subcommands:/,$p' | awk 'NR > 1 && /^  [a-z
 done
 [ "$(complete_words "$sim" velocity-s)" = "velocity-sweep" ] || fail "guidelock-sim velocity-s"
 grep -qx -- --strategy <<<"$(complete_words "$sim" lock --str)" || fail "guidelock-sim lock --str"
+# `set` takes parameters, not files: their names with the '=' (from `guidelockctl set --keys`).
+set_words=$(complete_words "$ctl" set rat)
+grep -qx "ratio=" <<<"$set_words" || fail "guidelockctl set rat: $set_words"
+grep -qx "a_act_m_s2=" <<<"$(complete_words "$ctl" --cavity x set ratio=0.1 a_act)" ||
+  fail "guidelockctl set ratio=0.1 a_act: $(complete_words "$ctl" --cavity x set ratio=0.1 a_act)"
+# guidelock-pki (a script, its own --help) gets its options too.
+pki="$src/tools/guidelock-pki/guidelock-pki"
+grep -qx -- --cavities <<<"$(complete_words "$pki" --cav)" || fail "guidelock-pki --cav"
+grep -q "guidelock-pki" <<<"$(complete -p guidelock-pki 2>/dev/null)" ||
+  fail "no completion registered for guidelock-pki"
 echo "completion_test: ok"
