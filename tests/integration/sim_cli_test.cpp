@@ -160,6 +160,54 @@ TEST(GuidelockSimCli, TheStudiesOfferWhatTheyDoAndKeepOneShape) {
       << plant.err;
 }
 
+// plot-snapshot on a study's snapshot: the event named once (title and summary), names such as
+// catch_failed as text (no enhanced-text subscripts), the transmission drawn from the dark
+// level, a time window that the figure spans.
+TEST(GuidelockSimCli, PlotSnapshotSaysTheEventOnceAndDrawsTheWindowAskedFor) {
+  const std::string dir = temp_path("plot-snapshots");
+  fs::remove_all(dir);
+  const auto lock = run(
+      kSim, {"lock", "--strategy", "model", "--locks", "1", "--snapshots", dir, "--no-progress"},
+      std::chrono::seconds(60));
+  ASSERT_EQ(lock.code, 0) << lock.err;
+  std::string file;
+  for (const auto& e : fs::directory_iterator(dir)) file = e.path().string();
+  ASSERT_FALSE(file.empty());
+  const auto count = [](const std::string& text, const std::string& what) {
+    std::size_t n = 0;
+    for (auto at = text.find(what); at != std::string::npos; at = text.find(what, at + 1)) ++n;
+    return n;
+  };
+  const auto text = run(kSim, {"plot-snapshot", file}, std::chrono::seconds(30));
+  ASSERT_EQ(text.code, 0) << text.err;
+  EXPECT_EQ(count(text.out, "attempt 1 locked"), 1u) << text.out;
+
+  const std::string png = dir + "/p.png", script = dir + "/p.gp";
+  const auto plot =
+      run(kSim,
+          {"plot-snapshot", file, "--plot", png, "--script", script, "--from", "-30", "--to", "10"},
+          std::chrono::seconds(60));
+  ASSERT_EQ(plot.code, 0) << plot.err;
+  EXPECT_TRUE(fs::exists(png));
+  std::ifstream in(script);
+  const std::string gp((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  EXPECT_NE(gp.find("noenhanced"), std::string::npos);
+  EXPECT_EQ(gp.find(" enhanced"), std::string::npos);
+  EXPECT_NE(gp.find("set xrange [-30:10]"), std::string::npos) << gp.substr(0, 600);
+  EXPECT_NE(gp.find("set yrange [*<0:*]"), std::string::npos);
+  const std::string title = gp.substr(
+      gp.find("set multiplot"), gp.find('\n', gp.find("set multiplot")) - gp.find("set multiplot"));
+  EXPECT_EQ(count(title, "attempt 1"), 1u) << title;
+
+  const auto empty =
+      run(kSim, {"plot-snapshot", file, "--plot", png, "--from", "5000"}, std::chrono::seconds(30));
+  EXPECT_NE(empty.code, 0);
+  EXPECT_NE(empty.err.find("no sample in [5000, end] ms"), std::string::npos) << empty.err;
+  const auto alone = run(kSim, {"plot-snapshot", file, "--from", "0"}, std::chrono::seconds(30));
+  EXPECT_NE(alone.err.find("go with --plot"), std::string::npos) << alone.err;
+  fs::remove_all(dir);
+}
+
 TEST(GuidelockSimCli, VersionNamesTheProgramTheReleaseAndTheRevision) {
   const auto r = run(kSim, {"--version"}, std::chrono::seconds(10));
   ASSERT_EQ(r.code, 0) << r.err;

@@ -5,9 +5,12 @@
 // holds (--json: as JSON).
 #include <algorithm>
 #include <cmath>
+#include <fstream>
 #include <iostream>
 #include <memory>
+#include <optional>
 #include <sstream>
+#include <stdexcept>
 
 #include <fmt/format.h>
 #include <nlohmann/json.hpp>
@@ -23,32 +26,68 @@ namespace {
 struct PlotArgs {
   std::string file;
   std::string plot_path;
+  std::string script_path;
   bool json = false;
   int columns = 1600;
+  std::optional<double> from_ms, to_ms;  // the window drawn, in ms from the event
 };
 
 std::string num(double v, double scale, const char* spec) {
   return std::isfinite(v) ? fmt::format(fmt::runtime(spec), v * scale) : std::string("-");
 }
 
-std::string record_line(const snapshot::Snapshot& s) {
-  if (!s.record) return s.note;
-  const lock::AttemptRecord& r = *s.record;
-  std::string out = fmt::format("attempt {} {} {}", r.attempt, lock::to_string(r.strategy),
-                                lock::to_string(r.outcome));
-  if (r.outcome == lock::Outcome::kAborted) out += fmt::format(" ({})", lock::to_string(r.reason));
-  out += fmt::format(" | v1 {} v2 {} um/s | tau1 {} tau2 {} tau3 {} ms | vd {} um/s",
-                     num(r.v1_m_s, 1e6, "{:+.2f}"), num(r.v2_m_s, 1e6, "{:+.2f}"),
-                     num(r.tau1_s, 1e3, "{:.1f}"), num(r.tau2_s, 1e3, "{:.2f}"),
-                     num(r.tau3_s, 1e3, "{:.2f}"), num(r.vd_m_s, 1e6, "{:+.3f}"));
-  return out;
+// The attempt's strategy and measured numbers (what the event's note does not say).
+std::string record_numbers(const lock::AttemptRecord& r) {
+  return fmt::format("{} | v1 {} v2 {} um/s | tau1 {} tau2 {} tau3 {} ms | vd {} um/s",
+                     lock::to_string(r.strategy), num(r.v1_m_s, 1e6, "{:+.2f}"),
+                     num(r.v2_m_s, 1e6, "{:+.2f}"), num(r.tau1_s, 1e3, "{:.1f}"),
+                     num(r.tau2_s, 1e3, "{:.2f}"), num(r.tau3_s, 1e3, "{:.2f}"),
+                     num(r.vd_m_s, 1e6, "{:+.3f}"));
 }
 
-// The marks of one kind, as times [ms from the event], those closer than `min_gap_ms` merged.
-std::vector<double> mark_times(const snapshot::Snapshot& s, std::uint8_t bit, double min_gap_ms) {
+// The title's second line: the event once (the note: "attempt 28 aborted (catch_failed)", "fault
+// overrun", ...), then the record's numbers where there is a record.
+std::string record_line(const snapshot::Snapshot& s) {
+  return s.record ? s.note + " | " + record_numbers(*s.record) : s.note;
+}
+
+// The samples drawn: [i0, i1) of the snapshot, the window --from/--to asks for (all by default).
+struct Window {
+  std::size_t i0 = 0, i1 = 0;
+};
+Window window(const snapshot::Snapshot& s, const PlotArgs& a) {
+  const double ms_per_sample = 1e3 / s.sample_rate_hz;
+  const double t_first = static_cast<double>(s.first_sample - s.trigger_sample) * ms_per_sample;
+  const auto index = [&](double t_ms) {
+    const double i = std::ceil((t_ms - t_first) / ms_per_sample);
+    return static_cast<std::size_t>(std::clamp(i, 0.0, static_cast<double>(s.size())));
+  };
+  Window w{a.from_ms ? index(*a.from_ms) : 0, a.to_ms ? index(*a.to_ms) : s.size()};
+  if (w.i1 <= w.i0) {
+    throw std::invalid_argument(fmt::format(
+        "--from/--to: no sample in [{}, {}] ms; the snapshot spans {:.3f} to {:.3f} ms from the "
+        "event",
+        a.from_ms ? fmt::format("{:g}", *a.from_ms) : "start",
+        a.to_ms ? fmt::format("{:g}", *a.to_ms) : "end", t_first,
+        t_first + static_cast<double>(s.size()) * ms_per_sample));
+  }
+  return w;
+}
+
+// The PDH crossings worth a line: a locked cavity's PDH crosses zero with every noise
+// excursion, which the detector reports but nothing acts on.
+bool drawn(const snapshot::Snapshot& s, std::size_t i, std::uint8_t bit) {
+  if (bit != lock::mark::kCrossing) return true;
+  return i >= s.state.size() || s.state[i] != static_cast<std::uint8_t>(lock::State::kLocked);
+}
+
+// The marks of one kind in the window, as times [ms from the event], those closer than
+// `min_gap_ms` merged.
+std::vector<double> mark_times(const snapshot::Snapshot& s, const Window& w, std::uint8_t bit,
+                               double min_gap_ms) {
   std::vector<double> out;
-  for (std::size_t i = 0; i < s.size(); ++i) {
-    if ((s.marks[i] & bit) == 0) continue;
+  for (std::size_t i = w.i0; i < w.i1; ++i) {
+    if ((s.marks[i] & bit) == 0 || !drawn(s, i, bit)) continue;
     const double t = (static_cast<double>(s.first_sample + static_cast<std::int64_t>(i)) -
                       static_cast<double>(s.trigger_sample)) /
                      s.sample_rate_hz * 1e3;
@@ -58,19 +97,26 @@ std::vector<double> mark_times(const snapshot::Snapshot& s, std::uint8_t bit, do
 }
 
 std::string plot_script(const snapshot::Snapshot& s, const PlotArgs& a) {
-  const std::size_t n = s.size();
+  const Window w = window(s, a);
+  const std::size_t n = w.i1 - w.i0;
   const std::size_t cols = std::max<std::size_t>(1, std::min<std::size_t>(n, a.columns));
   const double ms_per_sample = 1e3 / s.sample_rate_hz;
-  const double t_first = static_cast<double>(s.first_sample - s.trigger_sample) * ms_per_sample;
+  const double t_first =
+      static_cast<double>(s.first_sample + static_cast<std::int64_t>(w.i0) - s.trigger_sample) *
+      ms_per_sample;
   const double span_ms = static_cast<double>(n) * ms_per_sample;
   const double gap = span_ms / static_cast<double>(cols);
   std::ostringstream o;
-  o << "set terminal pngcairo size 1200,900 enhanced font ',10'\n"
+  // noenhanced: names such as catch_failed are text, not a subscript.
+  o << "set terminal pngcairo size 1200,900 noenhanced font ',10'\n"
     << "set output '" << a.plot_path << "'\n"
     << "set multiplot layout 3,1 title \"" << s.id << "  (" << snapshot::to_string(s.trigger)
-    << ": " << s.note << ")\\n"
+    << ")\\n"
     << record_line(s) << "\" font ',11'\n"
-    << "set grid\nset lmargin 12\nset xrange [" << t_first << ":" << t_first + span_ms << "]\n";
+    << "set grid\nset lmargin 12\nset xrange [" << t_first << ":" << t_first + span_ms
+    << "]\n"
+    // Room above and below the traces: a locked transmission is not drawn on the frame.
+    << "set offsets 0, 0, graph 0.08, graph 0.08\n";
   // The controller's marks, on every panel.
   const struct {
     std::uint8_t bit;
@@ -81,7 +127,7 @@ std::string plot_script(const snapshot::Snapshot& s, const PlotArgs& a) {
                {lock::mark::kRecord, "lc rgb 'black' dt 3"}};
   int arrow = 1;
   for (const auto& k : kinds) {
-    for (double t : mark_times(s, k.bit, gap)) {
+    for (double t : mark_times(s, w, k.bit, gap)) {
       o << "set arrow " << arrow++ << " from " << t << ", graph 0 to " << t << ", graph 1 nohead "
         << k.style << "\n";
       if (arrow > 400) break;
@@ -92,10 +138,10 @@ std::string plot_script(const snapshot::Snapshot& s, const PlotArgs& a) {
     std::ostringstream d;
     for (std::size_t c = 0; c < cols; ++c) {
       const std::size_t i0 = c * n / cols, i1 = std::max(i0 + 1, (c + 1) * n / cols);
-      float lo = v[i0], hi = v[i0];
+      float lo = v[w.i0 + i0], hi = v[w.i0 + i0];
       for (std::size_t i = i0; i < i1 && i < n; ++i) {
-        lo = std::min(lo, v[i]);
-        hi = std::max(hi, v[i]);
+        lo = std::min(lo, v[w.i0 + i]);
+        hi = std::max(hi, v[w.i0 + i]);
       }
       d << t_first + static_cast<double>(i0) * ms_per_sample << ' ' << lo << ' ' << hi << '\n';
     }
@@ -111,9 +157,12 @@ std::string plot_script(const snapshot::Snapshot& s, const PlotArgs& a) {
                 {&s.out_V, "actuator command [V]", "#d62728"}};
   for (std::size_t p = 0; p < 3; ++p) {
     o << "set ylabel '" << panels[p].label << "'\n";
+    // The transmission from the dark level up: a held lock is a flat line near T_max, not the
+    // converter's last bits magnified into what looks like a noisy lock.
+    o << (p == 1 ? "set yrange [*<0:*]\n" : "set yrange [*:*]\n");
     if (p == 2) {
-      o << "set xlabel 'time from the event [ms] (red: force edges, blue: PDH crossings, "
-           "green: servo on, black: attempt ended)'\n";
+      o << "set xlabel 'time from the event [ms] (red: force edges, blue: PDH crossings, not "
+           "drawn while locked; green: servo on; black: attempt ended)'\n";
     }
     o << "plot '-' using 1:2:3 with filledcurves lc rgb '" << panels[p].colour
       << "' notitle, '' using 1:2 with lines lc rgb '" << panels[p].colour
@@ -166,19 +215,40 @@ Command add_plot_snapshot_command(CLI::App& app, const CommonOptions&) {
       ->check(CLI::Range(100, 20000))
       ->capture_default_str();
   sub->add_flag("--json", args->json, "print what the file holds as JSON");
+  sub->add_option_function<double>(
+      "--from", [args](double v) { args->from_ms = v; },
+      "with --plot: draw from this time [ms from the event; negative: before it]");
+  sub->add_option_function<double>(
+      "--to", [args](double v) { args->to_ms = v; }, "with --plot: draw up to this time [ms]");
+  sub->add_option("--script", args->script_path,
+                  "with --plot: also write the gnuplot script here (to adjust the figure)")
+      ->check(writable_file());
   auto run = [args]() {
     const snapshot::Snapshot s = snapshot::read_hdf5(args->file);
     if (s.size() == 0) throw std::runtime_error(args->file + ": the snapshot holds no samples");
-    if (!args->plot_path.empty()) run_gnuplot(plot_script(s, *args));
+    if ((args->from_ms || args->to_ms || !args->script_path.empty()) && args->plot_path.empty()) {
+      throw std::invalid_argument("--from, --to and --script go with --plot");
+    }
+    if (!args->plot_path.empty()) {
+      const std::string script = plot_script(s, *args);
+      if (!args->script_path.empty()) {
+        std::ofstream f(args->script_path);
+        f << script;
+        if (!f) throw std::runtime_error("--script: cannot write " + args->script_path);
+      }
+      run_gnuplot(script);
+    }
     if (args->json) {
       std::cout << summary_json(s).dump(2) << '\n';
     } else {
       std::cout << fmt::format(
           "{}: {} ({}), {} samples at {:g} Hz, {:.4f} s to {:.4f} s, event "
-          "at {:.4f} s; {}{}\n",
+          "at {:.4f} s{}{}\n",
           s.id, snapshot::to_string(s.trigger), s.note, s.size(), s.sample_rate_hz, s.t0_s(),
           s.t0_s() + static_cast<double>(s.size()) / s.sample_rate_hz, s.trigger_time_s(),
-          record_line(s), args->plot_path.empty() ? "" : "; plotted to " + args->plot_path);
+          // The record's numbers (the note above says what the event was).
+          s.record ? "; " + record_numbers(*s.record) : std::string(),
+          args->plot_path.empty() ? "" : "; plotted to " + args->plot_path);
     }
     return 0;
   };
