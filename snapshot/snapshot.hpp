@@ -82,6 +82,15 @@ struct Snapshot {
 
 // Writes `s` to `path` (replacing it), deflate-compressed at `compression` 1-9 (0: none).
 // Throws std::runtime_error naming the path and what failed (errno's text when there is one).
+// The lock::mark bits of sample i worth drawing: all of them but the PDH crossings of a locked
+// cavity, which its noise makes at every zero of the error signal and nothing acts on (a plot
+// of a lock would show dozens). What plot-snapshot and the console draw.
+inline std::uint8_t drawn_marks(const Snapshot& s, std::size_t i) noexcept {
+  const bool locked =
+      i < s.state.size() && s.state[i] == static_cast<std::uint8_t>(lock::State::kLocked);
+  return static_cast<std::uint8_t>(s.marks[i] & (locked ? ~lock::mark::kCrossing : 0xff));
+}
+
 void write_hdf5(const std::string& path, const Snapshot& s, int compression = 0);
 
 // Reads a file written by write_hdf5 (or by anything that follows docs/snapshots.md).

@@ -266,12 +266,12 @@ json snapshot_view(const snapshot::Snapshot& s, int columns) {
       ch[2 * k + 1].push_back(hi);
     }
     std::uint8_t seen = 0;
-    for (std::size_t i = i0; i < i1 && i < n; ++i) seen |= s.marks[i];
+    for (std::size_t i = i0; i < i1 && i < n; ++i) seen |= snapshot::drawn_marks(s, i);
     for (const auto& [name, bit] : kinds) {
       if (seen & bit) {
         // The first such sample of the column, to the sample.
         for (std::size_t i = i0; i < i1 && i < n; ++i) {
-          if (s.marks[i] & bit) {
+          if (snapshot::drawn_marks(s, i) & bit) {
             marks[name].push_back(t_ms(i));
             break;
           }

@@ -156,6 +156,20 @@ try {
   }
   check(compared > 0 && agreeing === compared,
     `the table's |vd/v2| is the CLI's (${agreeing} of ${compared} attempts with a v_d agree)`);
+
+  // Legible at a glance: every fact's label stands apart from its value; durations in their
+  // unit; the transmission's scale from the dark level; the histogram labelled along its axes.
+  const crowded = await page.$$eval(`.tile[data-cavity="${cavity}"] .facts div`, (rows) => rows
+    .map((r) => ({ text: r.textContent, dt: r.firstChild.getBoundingClientRect(), dd: r.lastChild.getBoundingClientRect() }))
+    .filter((r) => r.dd.top < r.dt.bottom - 1 && r.dd.left < r.dt.right + 4)
+    .map((r) => r.text));
+  check(crowded.length === 0, `no fact's label runs into its value (${crowded.join("; ")})`);
+  const p99 = await page.$eval(`.tile[data-cavity="${cavity}"] .facts [data-key="p99"] dd`, (e) => e.textContent);
+  check(/^[0-9.]+ (µs|ms|s) \/ [0-9.]+ (µs|ms|s)$/.test(p99) && !/e\+/.test(p99), `the wake latency reads in its unit (${p99})`);
+  const tr = (await stat())?.transRange;
+  check(tr && tr[0] <= 0 && tr[1] > 1, `the transmission's scale starts at the dark level (${JSON.stringify(tr)})`);
+  const ht = (await stat())?.histogramTicks;
+  check(ht && ht.x >= 1 && ht.y >= 2, `the histogram is labelled along its axes (${JSON.stringify(ht)})`);
   // The locking attempt's full-rate snapshot, fetched by the console and drawn beside the traces.
   const snap = await until("the page showing the newest snapshot", async () => (await stat())?.snapshot, 20000);
   const snapText = await page.$eval(`.tile[data-cavity="${cavity}"] .snapshot`, (e) => (e.hidden ? "" : e.textContent));
@@ -267,6 +281,20 @@ try {
   const goneAfter = ((await stat())?.livenessSince - killed) / 1000;
   check(gone && goneAfter < 2.0, `a killed daemon is shown gone after ${goneAfter.toFixed(2)} s (< 2 s)`);
   figures.killed_daemon_shown_gone_s = goneAfter;
+
+  // The daemon started again: its attempts (numbered from 1 again) come after a line that says
+  // so, and the histogram and scatter describe the new run alone.
+  const again = start(daemonBin, ["--cavity", cavity, "--seed", "8"]);
+  await until("the restarted daemon's Status", async () => (await status()) !== null, 30000);
+  check((await ctl("arm")).code === 0, "the restarted daemon is armed");
+  const sep = await until("a line between the runs in the attempts table", async () =>
+    page.$eval(`.tile[data-cavity="${cavity}"] .attempts tbody`, (b) => {
+      const rows = [...b.children];
+      const at = rows.findIndex((r) => r.classList.contains("run"));
+      return at > 0 ? rows[at].textContent : null;  // newer rows above it
+    }).catch(() => null), 60000);
+  check(sep && /restarted/.test(sep), `the runs are kept apart in the table (${sep})`);
+  again.kill("SIGTERM");
   check(pageErrors.length === 0, `no script error on the pages (${pageErrors.join("; ")})`);
 } catch (e) {
   failures += 1;

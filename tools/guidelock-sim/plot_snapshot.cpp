@@ -74,20 +74,13 @@ Window window(const snapshot::Snapshot& s, const PlotArgs& a) {
   return w;
 }
 
-// The PDH crossings worth a line: a locked cavity's PDH crosses zero with every noise
-// excursion, which the detector reports but nothing acts on.
-bool drawn(const snapshot::Snapshot& s, std::size_t i, std::uint8_t bit) {
-  if (bit != lock::mark::kCrossing) return true;
-  return i >= s.state.size() || s.state[i] != static_cast<std::uint8_t>(lock::State::kLocked);
-}
-
 // The marks of one kind in the window, as times [ms from the event], those closer than
 // `min_gap_ms` merged.
 std::vector<double> mark_times(const snapshot::Snapshot& s, const Window& w, std::uint8_t bit,
                                double min_gap_ms) {
   std::vector<double> out;
   for (std::size_t i = w.i0; i < w.i1; ++i) {
-    if ((s.marks[i] & bit) == 0 || !drawn(s, i, bit)) continue;
+    if ((snapshot::drawn_marks(s, i) & bit) == 0) continue;
     const double t = (static_cast<double>(s.first_sample + static_cast<std::int64_t>(i)) -
                       static_cast<double>(s.trigger_sample)) /
                      s.sample_rate_hz * 1e3;

@@ -8,9 +8,9 @@ const STATES = ["idle", "armed", "first_passage", "returning", "pulse1", "pulse2
 const STATE_COLOURS = ["#9e9e9e", "#1e88e5", "#fb8c00", "#f4511e", "#e53935", "#8e24aa",
   "#6d4c41", "#fdd835", "#2e7d32", "#b71c1c", "#81c784", "#d50000", "#5e35b1"];
 const CHANNELS = [
-  { key: "pdh", label: "PDH [V]", colour: "#1565c0" },
-  { key: "trans", label: "trans. [V]", colour: "#2e7d32" },
-  { key: "out", label: "output [V]", colour: "#c62828" },
+  { key: "pdh", label: "PDH [V]", colour: "#1565c0", minSpan: 0.02 },
+  { key: "trans", label: "trans. [V]", colour: "#2e7d32", minSpan: 1, fromZero: true },
+  { key: "out", label: "output [V]", colour: "#c62828", minSpan: 0.2 },
 ];
 
 const params = new URLSearchParams(location.search);
@@ -34,6 +34,25 @@ function fmt(v, digits = 3) {
   if (typeof v !== "number") return String(v);
   return Math.abs(v) >= 1e5 || (Math.abs(v) < 1e-3 && v !== 0) ? v.toExponential(2) : v.toPrecision(digits);
 }
+// A duration given in microseconds, in the unit that reads best: "35 µs", "12.3 ms", "10.2 s"
+// (a stall of ten seconds is not "1.02e+7 µs").
+function duration(us) {
+  if (us === null || us === undefined || Number.isNaN(us)) return "-";
+  if (Math.abs(us) < 1e3) return `${fmt(us, 3)} µs`;
+  if (Math.abs(us) < 1e6) return `${fmt(us / 1e3, 3)} ms`;
+  return `${fmt(us / 1e6, 3)} s`;
+}
+// The y range of a trace: never narrower than the channel's smallest span, so that a flat
+// signal (an output held at zero) gets a scale with ticks, and the transmission always from the
+// dark level (0) up, so that a held lock reads as a flat line and not as its last ADC bits.
+function yRange(ch) {
+  return (u, lo, hi) => {
+    if (lo === null || hi === null || !Number.isFinite(lo) || !Number.isFinite(hi)) return [-1, 1];
+    if (ch.fromZero) { lo = Math.min(lo, 0); hi = Math.max(hi, lo + ch.minSpan); return [lo, hi + 0.05 * (hi - lo)]; }
+    const mid = (lo + hi) / 2, half = Math.max((hi - lo) / 2 * 1.1, ch.minSpan / 2);
+    return [mid - half, mid + half];
+  };
+}
 const um = (v) => (v === null || v === undefined ? null : v * 1e6);
 const ms = (v) => (v === null || v === undefined ? null : v * 1e3);
 
@@ -47,8 +66,9 @@ function makeChart(parent, ch, tile, withBand) {
     height: 150,
     legend: { show: false },
     cursor: { sync: { key: "gl-" + tile.name }, drag: { x: true, y: false } },
-    scales: { x: { time: false } },
-    axes: [{ label: "controller time [s]", size: 36 }, { label: ch.label, size: 70 }],
+    scales: { x: { time: false }, y: { range: yRange(ch) } },
+    // The y label has a gutter of its own beside the ticks (it was clipped: "output [V").
+    axes: [{ label: "controller time [s]", size: 36 }, { label: ch.label, size: 62, labelSize: 22, labelGap: 2, space: 18 }],
     series: [
       { label: "t [s]", value: (u, v) => (v === null ? "-" : v.toFixed(6)) },
       { label: "max", stroke: ch.colour, width: 1, points: { show: false } },
@@ -195,8 +215,9 @@ function showStatus(tile, s) {
   fact(dl, "decel", "decel trials", s.decel_trials);
   fact(dl, "faults", "faults", s.faults);
   fact(dl, "aborts", "aborts", aborts || "none");
-  fact(dl, "p99", "wake latency p99/max", `${fmt(s.loop.wake_latency_p99_us)} / ${fmt(s.loop.wake_latency_max_us)} µs`);
-  fact(dl, "exec", "work per block p99", `${fmt(s.loop.exec_time_p99_us)} µs`);
+  fact(dl, "p99", "wake latency p99/max", s.loop.wake_latency_p99_us === null ? "not measured (paced by the device)" :
+    `${duration(s.loop.wake_latency_p99_us)} / ${duration(s.loop.wake_latency_max_us)}`);
+  fact(dl, "exec", "work per block p99", duration(s.loop.exec_time_p99_us));
   fact(dl, "overruns", "overruns / missed", `${s.loop.overruns} / ${s.loop.missed_blocks}`);
   fact(dl, "tdrop", "telemetry dropped", s.loop.telemetry_dropped);
   fact(dl, "backend", "backend", `${s.backend.name}: ${s.backend.health}`, s.backend.ok ? "" : "bad");
@@ -277,9 +298,25 @@ function addEvents(tile, events) {
       td.textContent = c;
       tr.appendChild(td);
     }
+    if (e.boot !== tile.boot) {
+      // A new daemon run: its attempt numbers start again, so the table gets a line between the
+      // runs, and the histogram and scatter start afresh (they describe one run).
+      if (tile.boot !== null) {
+        const sep = document.createElement("tr");
+        sep.className = "run";
+        const td = document.createElement("td");
+        td.colSpan = 13;
+        td.textContent = `guidelockd restarted: run ${(e.boot || "").slice(0, 8)} (attempts below are the earlier run's)`;
+        sep.appendChild(td);
+        body.insertBefore(sep, body.firstChild);
+        tile.histogram = new Map();
+        tile.points = [];
+      }
+      tile.boot = e.boot;
+      tile.sinceLock = 0;
+    }
     body.insertBefore(tr, body.firstChild);
     while (body.children.length > 200) body.removeChild(body.lastChild);
-    if (e.boot !== tile.boot) { tile.boot = e.boot; tile.sinceLock = 0; }  // a new daemon run
     if (e.mode === "lock") {
       tile.sinceLock += 1;
       if (e.outcome === "locked") {
@@ -301,10 +338,31 @@ function addEvents(tile, events) {
 function axesBox(ctx, w, h) {
   ctx.clearRect(0, 0, w, h);
   ctx.strokeStyle = "#889";
-  ctx.strokeRect(40.5, 8.5, w - 50, h - 36);
+  ctx.strokeRect(44.5, 8.5, w - 56, h - 38);
   ctx.fillStyle = "#334";
   ctx.font = "11px system-ui";
-  return { x0: 40, y0: 8, w: w - 50, h: h - 36 };
+  return { x0: 44, y0: 8, w: w - 56, h: h - 38 };
+}
+
+// Round tick values over [lo, hi], about `n` of them (1, 2 or 5 times a power of ten apart).
+function ticks(lo, hi, n) {
+  const span = hi - lo;
+  if (!(span > 0)) return [lo];
+  const raw = span / n, p = Math.pow(10, Math.floor(Math.log10(raw)));
+  const step = [1, 2, 5, 10].map((m) => m * p).find((st) => st >= raw);
+  const out = [];
+  for (let v = Math.ceil(lo / step) * step; v <= hi + 1e-9 * span; v += step) out.push(Math.abs(v) < 1e-12 * span ? 0 : v);
+  return out;
+}
+
+// A tick mark and its label on the bottom (x) or left (y) axis of a box.
+function tickX(ctx, b, x, text) {
+  ctx.fillRect(x, b.y0 + b.h, 1, 4);
+  ctx.fillText(text, x - ctx.measureText(text).width / 2, b.y0 + b.h + 13);
+}
+function tickY(ctx, b, y, text) {
+  ctx.fillRect(b.x0 - 4, y, 4, 1);
+  ctx.fillText(text, b.x0 - 6 - ctx.measureText(text).width, y + 4);
 }
 
 function drawHistogram(tile) {
@@ -321,10 +379,11 @@ function drawHistogram(tile) {
     ctx.fillRect(b.x0 + (k - 1) * bw + 1, b.y0 + b.h - bh, Math.max(1, bw - 2), bh);
   }
   ctx.fillStyle = "#334";
-  ctx.fillText("1", b.x0 + bw / 2 - 3, b.y0 + b.h + 12);
-  ctx.fillText(String(maxK), b.x0 + b.w - bw / 2 - 3, b.y0 + b.h + 12);
-  ctx.fillText(String(maxN), 4, b.y0 + 10);
-  ctx.fillText("attempts until a lock", b.x0 + b.w / 2 - 50, b.y0 + b.h + 24);
+  // Ticks along both axes: the attempts (whole numbers, at the bars' centres) and the counts.
+  for (const k of ticks(1, maxK, 6).filter((v) => Number.isInteger(v) && v >= 1)) tickX(ctx, b, b.x0 + (k - 0.5) * bw, String(k));
+  for (const n of ticks(0, maxN, 4).filter((v) => Number.isInteger(v))) tickY(ctx, b, b.y0 + b.h - (n / maxN) * (b.h - 4), String(n));
+  stats.cavities[tile.name].histogramTicks = { x: ticks(1, maxK, 6).length, y: ticks(0, maxN, 4).length };
+  ctx.fillText("attempts until a lock (locks per count)", b.x0 + b.w / 2 - 95, b.y0 + b.h + 26);
 }
 
 function drawScatter(tile) {
@@ -344,10 +403,9 @@ function drawScatter(tile) {
     ctx.fillRect(b.x0 + (p.v0 / maxV0) * b.w - 2, y(p.vd) - 2, 4, 4);
   }
   ctx.fillStyle = "#334";
-  ctx.fillText(fmt(hi), 2, b.y0 + 10);
-  ctx.fillText(fmt(lo), 2, b.y0 + b.h);
-  ctx.fillText(fmt(maxV0), b.x0 + b.w - 30, b.y0 + b.h + 12);
-  ctx.fillText("|v2| [µm/s] (second passage)", b.x0 + b.w / 2 - 70, b.y0 + b.h + 24);
+  for (const v of ticks(lo, hi, 4)) tickY(ctx, b, y(v), fmt(v, 2));
+  for (const v of ticks(0, maxV0, 5)) tickX(ctx, b, b.x0 + (v / maxV0) * b.w, fmt(v, 2));
+  ctx.fillText("|v2| [µm/s] (second passage); up: v_d [µm/s]", b.x0 + b.w / 2 - 110, b.y0 + b.h + 26);
 }
 
 function appendTrace(tile, tr) {
@@ -399,6 +457,7 @@ function render() {
       const hi = t[t.length - 1];
       for (const ch of tile.charts) ch.setScale("x", { min: hi - spanS, max: hi });
       stats.cavities[tile.name].lastT = hi;
+      stats.cavities[tile.name].transRange = [tile.charts[1].scales.y.min, tile.charts[1].scales.y.max];
     }
     stats.frames += 1;
     stats.cavities[tile.name].frames += 1;
@@ -465,11 +524,11 @@ function showSnapshot(tile, snap) {
   if (!tile.snapCharts) {
     tile.snapCharts = CHANNELS.map((ch) => new uPlot({
       width: plotWidth(),
-      height: 110,
+      height: 130,
       legend: { show: false },
       cursor: { sync: { key: "gl-snap-" + tile.name } },
-      scales: { x: { time: false } },
-      axes: [{ label: "time from the event [ms]", size: 36 }, { label: ch.label, size: 70 }],
+      scales: { x: { time: false }, y: { range: yRange(ch) } },
+      axes: [{ label: "time from the event [ms]", size: 36 }, { label: ch.label, size: 62, labelSize: 22, labelGap: 2, space: 18 }],
       series: [
         { label: "t [ms]" },
         { label: "max", stroke: ch.colour, width: 1, points: { show: false } },
