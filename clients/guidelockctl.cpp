@@ -789,7 +789,8 @@ int main(int argc, char** argv) {
   CLI::App app{
       "guidelockctl: command and observe guidelockd over DDS.\n"
       "Exit codes: 0 ok, 2 usage or unusable --secure files (nothing sent), 3 rejected, "
-      "4 timeout, 5 no daemon, 6 DDS error, 7 not permitted by DDS Security, 8 (status) the "
+      "4 timeout (the daemon is there but did not answer; a stopped one on this host is named), "
+      "5 no daemon, 6 DDS error, 7 not permitted by DDS Security, 8 (status) the "
       "daemon's RT loop is stalled, 9 the output could not be written (telemetry --csv)."};
   app.set_version_flag("--version", gl::version_line("guidelockctl"));
   std::string cavity = "arm1";
