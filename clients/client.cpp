@@ -11,6 +11,7 @@
 #include <cmath>
 #include <cstring>
 #include <random>
+#include <set>
 #include <stdexcept>
 #include <thread>
 
@@ -291,6 +292,7 @@ FetchOutcome fetch_snapshot(Client& client, const std::string& id,
   std::uint64_t total = 0;
   bool sized = false;
   std::uint64_t covered = 0;
+  std::set<std::uint64_t> offsets;
   const auto take = [&] {
     data.take_each(
         [&](const gl_msg_SnapshotData& d, const dds_sample_info_t&) {
@@ -301,6 +303,8 @@ FetchOutcome fetch_snapshot(Client& client, const std::string& id,
             out.bytes.assign(static_cast<std::size_t>(total), 0);
           }
           if (d.total != total || d.offset + d.data._length > total) return;
+          // A piece that comes twice (a resend) counts once.
+          if (!offsets.insert(d.offset).second) return;
           std::memcpy(out.bytes.data() + d.offset, d.data._buffer, d.data._length);
           covered += d.data._length;
           ++out.pieces;

@@ -123,11 +123,13 @@ void DdsBridge::start() {
 }
 
 void DdsBridge::stop() {
+  // The fetch thread first: its last answers go out through the command thread's final poll.
+  fetch_stop_.store(true);
+  fetch_wake_.notify_all();
+  if (fetch_thread_.joinable()) fetch_thread_.join();
   stop_.store(true);
   waitset_.wake();
-  fetch_wake_.notify_all();
   if (thread_.joinable()) thread_.join();
-  if (fetch_thread_.joinable()) fetch_thread_.join();
 }
 
 void DdsBridge::send_ack(const Ack& a) {
@@ -232,14 +234,17 @@ void DdsBridge::on_snapshot_done(const snapshot::Done& d) {
 
 // The fetch thread. Each fetch is written in the requesting client's own partition
 // (dds::fetch_partition) by a writer made for it, so that no other SnapshotData reader matches
-// it; the fetches in progress (at most [daemon] snapshot_fetches) take turns, a few pieces each,
-// and a write that would wait (the requester's reader is kSnapshotDataInFlight pieces behind)
-// returns at once and is tried again on the next turn. A requester whose reader does not match
-// within kFetchMatchS, or takes nothing for kSnapshotDataBlockS, loses its own fetch; nobody else
-// waits for it.
+// it; the fetches in progress (at most [daemon] snapshot_fetches) take turns, a few pieces each.
+// A write that would wait (the requester's reader is behind: Cyclone holds at most its WhcHigh
+// bytes unacknowledged) returns at once, and that fetch waits kRetryMs before its next try. After
+// the last piece the writer stays until the requester has acknowledged everything (deleted
+// earlier, Cyclone would drop what was still unacknowledged after its linger time). A requester
+// whose reader does not match within kFetchMatchS, or that takes nothing for kSnapshotDataBlockS,
+// loses its own fetch; nobody else waits for it. Whatever a turn throws fails that fetch alone.
 namespace {
 constexpr double kFetchMatchS = 5.0;
 constexpr int kPiecesPerTurn = 8;
+constexpr auto kRetry = std::chrono::milliseconds(5);
 }  // namespace
 
 struct DdsBridge::Transfer {
@@ -248,126 +253,157 @@ struct DdsBridge::Transfer {
   std::unique_ptr<dds::Writer<gl_msg_SnapshotData>> writer;
   std::size_t offset = 0, pieces = 0;
   bool matched = false;
-  std::chrono::steady_clock::time_point since;  // made, or its last piece written
+  std::chrono::steady_clock::time_point since;     // made, or its last progress
+  std::chrono::steady_clock::time_point next_try;  // not before (a full writer backs off)
 };
 
 void DdsBridge::fetch_thread() {
   using Clock = std::chrono::steady_clock;
+  const auto over = [](Clock::duration d, double s) {
+    return d > std::chrono::duration<double>(s);
+  };
   std::vector<std::unique_ptr<Transfer>> active;
   dds::Qos qos;
   dds::apply_profile(qos.get(), dds::Profile::kSnapshotData, true);
   dds_qset_reliability(qos.get(), DDS_RELIABILITY_RELIABLE, 0);  // never wait in write()
-  const auto finish = [&](Transfer& t, bool ok, std::string reason) {
+  const auto finish = [&](Transfer& t, bool ok, std::string reason) noexcept {
     t.writer.reset();  // its publisher and topic handle with it
     {
       std::lock_guard<std::mutex> g(fetch_mutex_);
       fetching_clients_.erase(t.f.who.client);
       --active_fetches_;
     }
-    server_.answer_later(0, t.f.who, ok, std::move(reason));
+    try {
+      server_.answer_later(0, t.f.who, ok, std::move(reason));
+    } catch (const std::exception& e) {
+      spdlog::error("dds: fetch_snapshot: answering {}: {}", t.f.id, e.what());
+    }
   };
-  while (!stop_.load()) {
-    // New fetches join the turns.
-    std::deque<Fetch> joining;
-    {
+  // One turn of transfer t: the answer when it is done (ok, reason), else nothing.
+  const auto turn = [&](Transfer& t,
+                        Clock::time_point now) -> std::optional<std::pair<bool, std::string>> {
+    if (!t.writer) {  // new: the file and the writer
+      std::FILE* file = std::fopen(t.f.path.c_str(), "rb");
+      if (file == nullptr) {
+        return std::pair{false, fmt::format("fetch_snapshot: {} could not be read: {}", t.f.id,
+                                            std::strerror(errno))};
+      }
+      unsigned char buf[1 << 16];
+      std::size_t n = 0;
+      while ((n = std::fread(buf, 1, sizeof buf, file)) > 0)
+        t.bytes.insert(t.bytes.end(), buf, buf + n);
+      const bool error = std::ferror(file) != 0;
+      std::fclose(file);
+      if (error)
+        return std::pair{false, fmt::format("fetch_snapshot: {} could not be read", t.f.id)};
+      t.writer = std::make_unique<dds::Writer<gl_msg_SnapshotData>>(
+          participant_, dds::fetch_partition(options_.cavity, t.f.who.client), qos);
+      t.since = now;
+      return std::nullopt;
+    }
+    if (!t.matched) {
+      t.matched = t.writer->matched_readers() >= 1;
+      if (t.matched) t.since = now;
+      if (!t.matched && over(now - t.since, kFetchMatchS)) {
+        return std::pair{false,
+                         fmt::format("fetch_snapshot: {}: no reader of this client in "
+                                     "partition {} within {:g} s (it subscribes before "
+                                     "it asks)",
+                                     t.f.id, dds::fetch_partition(options_.cavity, t.f.who.client),
+                                     kFetchMatchS)};
+      }
+      return std::nullopt;
+    }
+    if (t.offset >= t.bytes.size()) {  // all written: done once all is acknowledged
+      if (dds_wait_for_acks(t.writer->get(), 0) == DDS_RETCODE_OK) {
+        return std::pair{true, fmt::format("{}: {} bytes sent in {} piece(s)", t.f.id,
+                                           t.bytes.size(), t.pieces)};
+      }
+      t.next_try = now + kRetry;
+    } else {
+      gl_msg_SnapshotData d{};
+      dds::set_string(d.cavity, options_.cavity);
+      dds::set_string(d.client, t.f.who.client);
+      d.correlation = t.f.who.correlation;
+      dds::set_string(d.id, t.f.id);
+      d.total = t.bytes.size();
+      for (int k = 0; k < kPiecesPerTurn && t.offset < t.bytes.size(); ++k) {
+        const auto n = static_cast<std::uint32_t>(
+            std::min<std::size_t>(gl_msg_MAX_SNAPSHOT_CHUNK, t.bytes.size() - t.offset));
+        d.offset = t.offset;
+        d.data = {n, n, t.bytes.data() + t.offset, false};
+        const dds_return_t rc = t.writer->write(d);
+        if (rc == DDS_RETCODE_TIMEOUT) {
+          t.next_try = now + kRetry;
+          break;
+        }
+        if (rc != DDS_RETCODE_OK) {
+          return std::pair{false, fmt::format("fetch_snapshot: sending {} failed after {} "
+                                              "piece(s): {}",
+                                              t.f.id, t.pieces, dds_strretcode(rc))};
+        }
+        t.offset += n;
+        ++t.pieces;
+        t.since = now;
+      }
+    }
+    if (over(now - t.since, dds::kSnapshotDataBlockS)) {
+      return std::pair{false, fmt::format("fetch_snapshot: sending {} failed after {} piece(s): "
+                                          "the requester took none for {:g} s",
+                                          t.f.id, t.pieces, dds::kSnapshotDataBlockS)};
+    }
+    return std::nullopt;
+  };
+  while (!fetch_stop_.load()) {
+    {  // New fetches join the turns.
       std::unique_lock<std::mutex> g(fetch_mutex_);
       if (active.empty()) {
-        fetch_wake_.wait(g, [&] { return stop_.load() || !fetches_.empty(); });
+        fetch_wake_.wait(g, [&] { return fetch_stop_.load() || !fetches_.empty(); });
       }
-      if (stop_.load()) break;
+      if (fetch_stop_.load()) break;
       active_fetches_ += fetches_.size();
-      joining.swap(fetches_);
+      for (Fetch& f : fetches_) {
+        active.push_back(std::make_unique<Transfer>());
+        active.back()->f = std::move(f);
+      }
+      fetches_.clear();
     }
-    for (Fetch& f : joining) {
-      auto t = std::make_unique<Transfer>();
-      t->f = std::move(f);
-      t->since = Clock::now();
-      std::string error;
-      std::FILE* file = std::fopen(t->f.path.c_str(), "rb");
-      if (file != nullptr) {
-        unsigned char buf[1 << 16];
-        std::size_t n = 0;
-        while ((n = std::fread(buf, 1, sizeof buf, file)) > 0)
-          t->bytes.insert(t->bytes.end(), buf, buf + n);
-        if (std::ferror(file) != 0) error = std::strerror(errno);
-        std::fclose(file);
-      } else {
-        error = std::strerror(errno);
-      }
-      if (error.empty()) {
-        try {
-          t->writer = std::make_unique<dds::Writer<gl_msg_SnapshotData>>(
-              participant_, dds::fetch_partition(options_.cavity, t->f.who.client), qos);
-        } catch (const std::exception& e) {
-          error = e.what();
-        }
-      }
-      if (!error.empty()) {
-        finish(*t, false, fmt::format("fetch_snapshot: {} could not be read: {}", t->f.id, error));
-        continue;
-      }
-      active.push_back(std::move(t));
-    }
-    // One turn each.
-    bool progress = false;
     const auto now = Clock::now();
+    auto next = now + std::chrono::milliseconds(50);
     for (auto it = active.begin(); it != active.end();) {
       Transfer& t = **it;
       std::optional<std::pair<bool, std::string>> done;
-      if (!t.matched) {
-        t.matched = t.writer->matched_readers() >= 1;
-        if (t.matched) t.since = now;
-        if (!t.matched && now - t.since > std::chrono::duration<double>(kFetchMatchS)) {
-          done.emplace(false,
-                       fmt::format("fetch_snapshot: {}: no reader of this client in "
-                                   "partition {} within {:g} s (it subscribes before it "
-                                   "asks)",
-                                   t.f.id, dds::fetch_partition(options_.cavity, t.f.who.client),
-                                   kFetchMatchS));
-        }
-      }
-      if (t.matched && !done) {
-        gl_msg_SnapshotData d{};
-        dds::set_string(d.cavity, options_.cavity);
-        dds::set_string(d.client, t.f.who.client);
-        d.correlation = t.f.who.correlation;
-        dds::set_string(d.id, t.f.id);
-        d.total = t.bytes.size();
-        dds_return_t rc = DDS_RETCODE_OK;
-        for (int k = 0; k < kPiecesPerTurn && t.offset < t.bytes.size(); ++k) {
-          const auto n = static_cast<std::uint32_t>(
-              std::min<std::size_t>(gl_msg_MAX_SNAPSHOT_CHUNK, t.bytes.size() - t.offset));
-          d.offset = t.offset;
-          d.data = {n, n, t.bytes.data() + t.offset, false};
-          rc = t.writer->write(d);
-          if (rc != DDS_RETCODE_OK) break;
-          t.offset += n;
-          ++t.pieces;
-          t.since = now;
-          progress = true;
-        }
-        if (rc != DDS_RETCODE_OK && rc != DDS_RETCODE_TIMEOUT) {
-          done.emplace(false, fmt::format("fetch_snapshot: sending {} failed after {} piece(s): {}",
-                                          t.f.id, t.pieces, dds_strretcode(rc)));
-        } else if (t.offset >= t.bytes.size()) {
-          done.emplace(true, fmt::format("{}: {} bytes sent in {} piece(s)", t.f.id, t.bytes.size(),
-                                         t.pieces));
-        } else if (now - t.since > std::chrono::duration<double>(dds::kSnapshotDataBlockS)) {
-          done.emplace(false, fmt::format("fetch_snapshot: sending {} failed after {} piece(s): "
-                                          "the requester took none for {:g} s",
-                                          t.f.id, t.pieces, dds::kSnapshotDataBlockS));
+      if (t.next_try <= now) {
+        try {
+          done = turn(t, now);
+        } catch (const std::exception& e) {
+          done.emplace(false, fmt::format("fetch_snapshot: {}: {}", t.f.id, e.what()));
         }
       }
       if (done) {
         finish(t, done->first, std::move(done->second));
         it = active.erase(it);
-      } else {
-        ++it;
+        continue;
       }
+      next = std::min(next, std::max(t.next_try, now + std::chrono::milliseconds(1)));
+      ++it;
     }
-    if (!progress && !active.empty()) std::this_thread::sleep_for(std::chrono::milliseconds(2));
+    if (!active.empty()) std::this_thread::sleep_until(next);
   }
+  // Stopping: every fetch in progress or waiting is answered (the command thread, stopped after
+  // this one, sends the answers).
   for (auto& t : active) finish(*t, false, "fetch_snapshot: the daemon is stopping");
+  std::deque<Fetch> waiting;
+  {
+    std::lock_guard<std::mutex> g(fetch_mutex_);
+    waiting.swap(fetches_);
+    active_fetches_ += waiting.size();
+  }
+  for (Fetch& f : waiting) {
+    Transfer t;
+    t.f = std::move(f);
+    finish(t, false, "fetch_snapshot: the daemon is stopping");
+  }
 }
 
 void DdsBridge::publish_snapshot_list() {

@@ -120,6 +120,7 @@ class DdsBridge {
   std::chrono::steady_clock::time_point next_snapshot_list_{};
 
   std::atomic<bool> stop_{false};
+  std::atomic<bool> fetch_stop_{false};  // set first: the fetch thread stops before the command one
   std::thread thread_;
 };
 

@@ -128,11 +128,12 @@ enum class Profile {
 
 inline constexpr int kLockEventHistory = 100;
 inline constexpr int kAckHistory = 1024;
-// Pieces of a fetch the writer holds unacknowledged before write() waits (up to
-// kSnapshotDataBlockS, then the fetch fails): 3.75 MiB in flight.
+// Pieces of a fetch the writer may hold unacknowledged (its resource limit). Cyclone 0.10 bounds
+// a reliable writer by bytes first (WhcHigh, about 500 kB: some 8 pieces), and that is the bound
+// that makes write() wait or, with no blocking time, return TIMEOUT.
 inline constexpr int kSnapshotDataInFlight = 64;
-inline constexpr double kSnapshotDataBlockS =
-    5.0;  // the reader side (the daemon's: [daemon] ack_history)
+// How long a fetch may make no progress (its requester takes nothing) before it fails.
+inline constexpr double kSnapshotDataBlockS = 5.0;
 inline constexpr double kStatusDeadlineS = 1.0;   // published at >= 2 Hz
 inline constexpr double kLivelinessLeaseS = 1.0;  // automatic liveliness
 
