@@ -808,7 +808,7 @@ bool Controller::holding_zero() const noexcept {
 }
 
 void Controller::samples_lost() noexcept {
-  detector_.reset();
+  detector_.gap();
   passage_pending_ = false;
 }
 

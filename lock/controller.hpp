@@ -77,8 +77,9 @@ class Controller {
   void restore_scale(const TrackedScale& s) noexcept;
   // The ADC's full scale [V] (the loop's converter): a transmission at it is clipped.
   void set_adc_full_scale(double volts) noexcept;
-  // Samples were lost (the loop stalled): what the passage detector saw before the gap cannot
-  // be joined to what comes after it. Forgets a passage being measured; changes no state.
+  // Samples were lost (the loop stalled), before the next update(): what the passage detector
+  // saw before the gap is not joined to what comes after it. Forgets a passage being measured;
+  // changes no state.
   void samples_lost() noexcept;
 
   // --- observation -----------------------------------------------------------------------

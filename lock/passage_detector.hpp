@@ -79,6 +79,13 @@ class PassageDetector {
     window_peak_ = 0.0;
   }
 
+  // Samples were lost before the next one (the loop stalled): forgets the passage in progress,
+  // and nothing seen before is joined to what follows (no crossing, no slope across the gap).
+  void gap() noexcept {
+    reset();
+    n_last_ = kNever;
+  }
+
   // Feeds sample n (consecutive indices). Returns the event completed by this sample.
   Event update(std::int64_t n, double pdh_V, double trans_V) noexcept;
 

@@ -161,6 +161,8 @@ void Loop::account(const Schedule::Step& step, bool held_before) noexcept {
   // commands queued meanwhile): held means held at zero in both.
   const bool held = held_before && controller_.holding_zero() && !last_block_drove_;
   if (held && !safe_) {
+    // A stall between two wake-ups was told to the detector before the block (run()); one within
+    // the block just run is told now, before the next.
     controller_.samples_lost();
     log(LogCode::kIdleStall, step.missed);
     return;
@@ -216,6 +218,12 @@ void Loop::run(const std::atomic<bool>& stop) noexcept {
       wake = now_ns();
     }
     const bool held_before = controller_.holding_zero() && !last_block_drove_;
+    // Woken after a stall beyond missed_block_limit: the samples of the missed blocks are lost,
+    // and the passage detector must not join the ones before to the block about to run.
+    if (clocking == Clocking::kRealTime &&
+        wake - schedule.deadline_ns() > period_ns * (options_.missed_block_limit + 1)) {
+      controller_.samples_lost();
+    }
     cycle();
     const std::int64_t end = now_ns();
     last_exec_ns_ = end - wake - (clocking == Clocking::kBackend ? last_read_ns_ : 0);

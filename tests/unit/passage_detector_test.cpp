@@ -93,6 +93,21 @@ TEST(PassageDetector, FindsTheCrossingToAFractionOfASample) {
   }
 }
 
+// Samples lost (the loop stalled): a sign change across the gap is no crossing, and a passage
+// half seen before it is forgotten. Without gap() the same samples make a crossing.
+TEST(PassageDetector, ASignChangeAcrossAGapIsNoCrossing) {
+  for (const bool told : {false, true}) {
+    PassageDetector det(detector_for(kH));
+    // In the window (lit), the PDH negative...
+    for (std::int64_t n = 0; n < 10; ++n) det.update(n, -0.5, 0.5 * kTmax);
+    if (told) det.gap();
+    // ...and positive on the next sample fed (the controller's index is consecutive).
+    const auto e = det.update(10, +0.5, 0.5 * kTmax);
+    EXPECT_EQ(e == PassageDetector::Event::kCrossing, !told) << (told ? "after gap()" : "no gap");
+    if (told) EXPECT_FALSE(det.measurement_pending());
+  }
+}
+
 TEST(PassageDetector, ReportsTheDirectionForEitherSignOfTheOpticalGain) {
   for (double h : {kH, -kH}) {
     for (double v : {3e-6, -3e-6}) {
