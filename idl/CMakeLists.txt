@@ -10,8 +10,10 @@ find_package(OpenSSL 3 REQUIRED)  # the DDS Security files are checked before Cy
 add_library(gl_idl dds.cpp presence.cpp security.cpp wire.cpp)
 # PRIVATE: the generated C sources are compiled here, once; consumers see the header through
 # the build directory ("idl/guidelock.h").
-target_link_libraries(gl_idl PRIVATE gl_idl_types OpenSSL::Crypto PUBLIC CycloneDDS::ddsc)
+target_link_libraries(gl_idl PRIVATE gl_idl_types OpenSSL::Crypto fmt::fmt PUBLIC CycloneDDS::ddsc)
 target_include_directories(gl_idl PUBLIC ${PROJECT_SOURCE_DIR} ${CMAKE_CURRENT_BINARY_DIR}/gen
                                          ${PROJECT_BINARY_DIR})
 
-gl_add_test(NAME idl_tests SOURCES ${PROJECT_SOURCE_DIR}/tests/unit/wire_test.cpp LIBS gl_idl)
+gl_add_test(NAME idl_tests
+  SOURCES ${PROJECT_SOURCE_DIR}/tests/unit/wire_test.cpp ${PROJECT_SOURCE_DIR}/tests/unit/presence_test.cpp
+  LIBS gl_idl)

@@ -33,7 +33,8 @@ Listener::Listener(const std::string& cavity) {
   if (fd_ < 0) throw std::runtime_error(fmt::format("socket: {}", std::strerror(errno)));
   sockaddr_un a{};
   const socklen_t len = address(cavity, a);
-  if (::bind(fd_, reinterpret_cast<const sockaddr*>(&a), len) != 0 || ::listen(fd_, 16) != 0) {
+  // A large queue: a stopped daemon accepts nothing, and each client that looks takes a place.
+  if (::bind(fd_, reinterpret_cast<const sockaddr*>(&a), len) != 0 || ::listen(fd_, 512) != 0) {
     const int e = errno;
     ::close(fd_);
     fd_ = -1;
@@ -83,6 +84,11 @@ std::optional<Local> find_local(const std::string& cavity) {
       l.pid = cred.pid;
       l.state = process_state(cred.pid);
       l.stopped = l.state == 'T' || l.state == 't';
+    } else {
+      // The queue is full (EAGAIN): hundreds of connections unaccepted, which a running daemon
+      // drains every few milliseconds. Its pid is not to be had this way.
+      l.queue_full = true;
+      l.stopped = true;
     }
     out = l;
   }
@@ -93,6 +99,13 @@ std::optional<Local> find_local(const std::string& cavity) {
 std::string describe(const std::string& cavity, const Local& l) {
   const std::string who = l.pid > 0 ? fmt::format("guidelockd pid {} of cavity '{}'", l.pid, cavity)
                                     : fmt::format("a guidelockd of cavity '{}'", cavity);
+  if (l.queue_full) {
+    return fmt::format(
+        "{} listens on this host but has accepted nothing for a while (its queue is full): it "
+        "is stopped (SIGSTOP, a debugger, a suspended job) or hung; `ps -C guidelockd -o "
+        "pid,stat` shows which",
+        who);
+  }
   if (l.stopped) {
     return fmt::format(
         "{} runs on this host but is stopped (process state {}: SIGSTOP, a debugger or a "

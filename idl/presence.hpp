@@ -3,7 +3,8 @@
 // process, so nothing is left behind by a kill). A client that discovered no daemon over DDS asks
 // it whether one is there nonetheless, and whether it is stopped (SIGSTOP, a debugger): "there
 // but not answering" is then told apart from "not there". Nothing is read or written on the
-// socket; the kernel gives the listener's pid (SO_PEERCRED) at connect.
+// socket; the kernel gives the listener's pid (SO_PEERCRED) at connect. A hint, not an
+// authentication: any process of the namespace could hold the name first (the daemon then warns).
 #pragma once
 
 #include <sys/types.h>
@@ -31,8 +32,9 @@ class Listener {
 
 struct Local {
   pid_t pid = 0;
-  bool stopped = false;  // its /proc state is T (stopped) or t (traced)
-  char state = '?';      // the /proc state letter, '?' where it could not be read
+  bool stopped = false;     // its /proc state is T (stopped) or t (traced), or its queue is full
+  bool queue_full = false;  // connections wait unaccepted: it has not run for a while
+  char state = '?';         // the /proc state letter, '?' where it could not be read
 };
 
 // The daemon of `cavity` on this host (this network namespace), if one listens.
