@@ -5,6 +5,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <cerrno>
 #include <chrono>
 #include <csignal>
 #include <cstdio>
@@ -115,7 +116,9 @@ void check_daemon_only(const setup::Config& c, ConfigErrors& errors) {
   if (c.daemon.snapshots && !c.daemon.snapshot_dir.empty()) {
     if (std::string why = unwritable_directory(c.daemon.snapshot_dir); !why.empty()) {
       errors.push_back({"daemon.snapshot_dir",
-                        why + " (the daemon writes its snapshots there; or snapshots = false)"});
+                        fmt::format("{} (tried as uid {}; the daemon writes its snapshots there; "
+                                    "or snapshots = false)",
+                                    why, ::geteuid())});
     }
   }
   if (c.loop.pacing == rt::Pacing::kFreeRun && c.daemon.backend == rt::SimBackend::kName) {
@@ -448,9 +451,27 @@ int run_daemon(const CliOptions& cli) {
   }
   if (const int rc = refuse_if_served(config); rc != 0) return rc;
   // So that a client on this host tells a stopped daemon from none (idl/presence.hpp).
+  // Held already by a guidelockd of this host: that daemon is this cavity's, stopped (its DDS
+  // participant not seen: a SIGSTOPped process sends nothing) or not; refused as a served cavity
+  // (unless peer_check_s = 0 asks for no check), or the two would drive one actuator once it
+  // runs again. Held by another program: a warning.
   std::optional<presence::Listener> present;
   try {
     present.emplace(config.daemon.cavity);
+  } catch (const presence::Taken& e) {
+    const auto holder = presence::find_local(config.daemon.cavity);
+    const bool daemon =
+        holder && (holder->queue_full || presence::process_name(holder->pid) == "guidelockd");
+    if (daemon && config.daemon.peer_check_s > 0.0) {
+      spdlog::critical(
+          "[{}] cavity '{}' is already served on this host: {}; stop that one "
+          "first, or give this one another --cavity",
+          config.daemon.cavity, config.daemon.cavity,
+          presence::describe(config.daemon.cavity, *holder));
+      return kExitCavityServed;
+    }
+    spdlog::warn("[{}] {}: clients on this host will not tell this daemon stopped from gone",
+                 config.daemon.cavity, e.what());
   } catch (const std::runtime_error& e) {
     spdlog::warn("[{}] {}: clients on this host will not tell this daemon stopped from gone",
                  config.daemon.cavity, e.what());
@@ -575,8 +596,7 @@ int run_latency_test(const CliOptions& cli, double seconds, bool json) {
   std::vector<double> delays;
   // They go to a directory of the test's own, removed at the end: in the daemon's, with its
   // snapshot_max_files, they would push out the real snapshots kept there.
-  std::unique_ptr<SnapshotService> snapshots;
-  Supervisor::Hooks hooks;
+  // (The directory and its guard first: the service, and its writer thread, go before them.)
   std::string scratch;
   struct Remove {
     const std::string& dir;
@@ -585,6 +605,8 @@ int run_latency_test(const CliOptions& cli, double seconds, bool json) {
       if (!dir.empty()) std::filesystem::remove_all(dir, ec);
     }
   } remove_scratch{scratch};
+  std::unique_ptr<SnapshotService> snapshots;
+  Supervisor::Hooks hooks;
   if (c.daemon.snapshots) {
     const char* tmp = std::getenv("TMPDIR");
     std::string pattern = fmt::format("{}/guidelockd-latency-test-XXXXXX",

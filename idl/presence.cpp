@@ -38,10 +38,14 @@ Listener::Listener(const std::string& cavity) {
     const int e = errno;
     ::close(fd_);
     fd_ = -1;
+    if (e == EADDRINUSE) {
+      throw Taken(
+          fmt::format("the local presence socket @guidelockd/{} is held by another "
+                      "process of this host",
+                      cavity));
+    }
     throw std::runtime_error(
-        fmt::format("the local presence socket @guidelockd/{} is taken{}", cavity,
-                    e == EADDRINUSE ? " (another guidelockd of this cavity runs on this host)"
-                                    : std::string(": ") + std::strerror(e)));
+        fmt::format("the local presence socket @guidelockd/{}: {}", cavity, std::strerror(e)));
   }
 }
 
@@ -65,6 +69,13 @@ char process_state(pid_t pid) {
   const auto close = stat.rfind(')');
   if (close == std::string::npos || close + 2 >= stat.size()) return '?';
   return stat[close + 2];
+}
+
+std::string process_name(pid_t pid) {
+  std::ifstream in(fmt::format("/proc/{}/comm", pid));
+  std::string name;
+  std::getline(in, name);
+  return name;
 }
 
 std::optional<Local> find_local(const std::string& cavity) {

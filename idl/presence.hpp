@@ -10,16 +10,22 @@
 #include <sys/types.h>
 
 #include <optional>
+#include <stdexcept>
 #include <string>
 
 namespace gl::presence {
+
+// The name is held by another process of this network namespace.
+struct Taken : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
 
 // Held by the daemon for its lifetime. Connections are accepted and closed by drain() (the
 // daemon's supervisor calls it on every poll), so that clients cannot fill the backlog.
 class Listener {
  public:
-  // Throws std::runtime_error naming the socket when it cannot be bound (another process of this
-  // network namespace holds it: a daemon of the same cavity).
+  // Throws Taken when another process of this network namespace holds the name (a daemon of the
+  // same cavity, running or stopped), std::runtime_error naming the socket on any other failure.
   explicit Listener(const std::string& cavity);
   ~Listener();
   Listener(const Listener&) = delete;
@@ -42,6 +48,8 @@ std::optional<Local> find_local(const std::string& cavity);
 
 // The /proc state letter of a process ('?' when it does not exist or cannot be read).
 char process_state(pid_t pid);
+// Its command name (/proc/PID/comm), empty when it cannot be read.
+std::string process_name(pid_t pid);
 
 // What a client says of a local daemon it could not reach over DDS (one sentence).
 std::string describe(const std::string& cavity, const Local& local);

@@ -382,6 +382,12 @@ TEST(Dds, AStoppedDaemonIsToldApartFromNoneAndItsReturnPrintsNoRecordTwice) {
   EXPECT_NE(r.err.find("is stopped"), std::string::npos) << r.err;
   EXPECT_NE(r.err.find("kill -CONT"), std::string::npos) << r.err;
   EXPECT_EQ(r.err.find("--secure"), std::string::npos) << r.err;
+  // A second daemon of the cavity, which DDS cannot show it served, is refused all the same: the
+  // two would drive one actuator once the first runs again.
+  const auto second = run(kDaemon, {"--cavity", d.cavity, "--seed", "2"}, 30s);
+  EXPECT_EQ(second.code, 3) << second.err;
+  EXPECT_NE(second.err.find("already served on this host"), std::string::npos) << second.err;
+  EXPECT_NE(second.err.find("is stopped"), std::string::npos) << second.err;
   std::this_thread::sleep_until(stopped + 13s);
   d.p->signal(SIGCONT);
   const auto continued = std::chrono::steady_clock::now();
