@@ -173,7 +173,9 @@ void derive_from_backend(Config& c, const rt::Backend& backend) {
     // it cannot run with would be reported as a failed sweep, blaming the backend. Refused
     // first, by their own keys.
     if (ConfigErrors invalid = lock::validate_all(c.lock, c.servo); !invalid.empty()) {
-      throw ConfigException(std::move(invalid));
+      // With every other section's errors (the lock's among them), as a clean start lists them.
+      ConfigErrors all = validate_config(c, info);
+      throw ConfigException(all.empty() ? std::move(invalid) : std::move(all));
     }
     // The velocity estimator's gamma and scale, as `guidelock-sim calibrate-velocity` would
     // fit them for this cavity (constant-speed passages, 0.5-10 um/s), unless [lock] sets them.

@@ -58,18 +58,23 @@ struct Window {
 Window window(const snapshot::Snapshot& s, const PlotArgs& a) {
   const double ms_per_sample = 1e3 / s.sample_rate_hz;
   const double t_first = static_cast<double>(s.first_sample - s.trigger_sample) * ms_per_sample;
-  const auto index = [&](double t_ms) {
-    const double i = std::ceil((t_ms - t_first) / ms_per_sample);
+  for (const auto& [name, v] : {std::pair{"--from", a.from_ms}, std::pair{"--to", a.to_ms}}) {
+    if (v && !std::isfinite(*v)) throw std::invalid_argument(std::string(name) + ": not a number");
+  }
+  // The first sample at or after `from`, and one past the last at or before `to`.
+  const auto clamped = [&](double i) {
     return static_cast<std::size_t>(std::clamp(i, 0.0, static_cast<double>(s.size())));
   };
-  Window w{a.from_ms ? index(*a.from_ms) : 0, a.to_ms ? index(*a.to_ms) : s.size()};
+  Window w{
+      a.from_ms ? clamped(std::ceil((*a.from_ms - t_first) / ms_per_sample - 1e-9)) : 0,
+      a.to_ms ? clamped(std::floor((*a.to_ms - t_first) / ms_per_sample + 1e-9) + 1.0) : s.size()};
   if (w.i1 <= w.i0) {
     throw std::invalid_argument(fmt::format(
         "--from/--to: no sample in [{}, {}] ms; the snapshot spans {:.3f} to {:.3f} ms from the "
         "event",
         a.from_ms ? fmt::format("{:g}", *a.from_ms) : "start",
         a.to_ms ? fmt::format("{:g}", *a.to_ms) : "end", t_first,
-        t_first + static_cast<double>(s.size()) * ms_per_sample));
+        t_first + static_cast<double>(s.size() - 1) * ms_per_sample));
   }
   return w;
 }
@@ -106,7 +111,8 @@ std::string plot_script(const snapshot::Snapshot& s, const PlotArgs& a) {
     << "set multiplot layout 3,1 title \"" << s.id << "  (" << snapshot::to_string(s.trigger)
     << ")\\n"
     << record_line(s) << "\" font ',11'\n"
-    << "set grid\nset lmargin 12\nset xrange [" << t_first << ":" << t_first + span_ms
+    << "set grid\nset lmargin 12\nset xrange [" << a.from_ms.value_or(t_first) << ":"
+    << a.to_ms.value_or(t_first + span_ms)
     << "]\n"
     // Room above and below the traces: a locked transmission is not drawn on the frame.
     << "set offsets 0, 0, graph 0.08, graph 0.08\n";

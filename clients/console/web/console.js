@@ -38,8 +38,9 @@ function fmt(v, digits = 3) {
 // (a stall of ten seconds is not "1.02e+7 µs").
 function duration(us) {
   if (us === null || us === undefined || Number.isNaN(us)) return "-";
-  if (Math.abs(us) < 1e3) return `${fmt(us, 3)} µs`;
-  if (Math.abs(us) < 1e6) return `${fmt(us / 1e3, 3)} ms`;
+  // (The unit from the value as shown: 999.7 µs reads "1.00 ms", not "1.00e+3 µs".)
+  if (Math.abs(us) < 999.5) return `${fmt(us, 3)} µs`;
+  if (Math.abs(us) < 999.5e3) return `${fmt(us / 1e3, 3)} ms`;
   return `${fmt(us / 1e6, 3)} s`;
 }
 // The y range of a trace: never narrower than the channel's smallest span, so that a flat
@@ -350,8 +351,10 @@ function ticks(lo, hi, n) {
   if (!(span > 0)) return [lo];
   const raw = span / n, p = Math.pow(10, Math.floor(Math.log10(raw)));
   const step = [1, 2, 5, 10].map((m) => m * p).find((st) => st >= raw);
-  const out = [];
-  for (let v = Math.ceil(lo / step) * step; v <= hi + 1e-9 * span; v += step) out.push(Math.abs(v) < 1e-12 * span ? 0 : v);
+  // Each tick from its index (a running sum drifts: 0.2 added ten times is 1.9999999999999998),
+  // rounded to the step's digits.
+  const out = [], first = Math.ceil(lo / step - 1e-9), digits = Math.max(0, -Math.floor(Math.log10(step)));
+  for (let i = first; i * step <= hi + 1e-9 * span; i++) out.push(Number((i * step).toFixed(digits)));
   return out;
 }
 
