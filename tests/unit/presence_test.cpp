@@ -27,10 +27,10 @@ TEST(Presence, FindsTheListenerWithItsPidAndTellsNoneApart) {
   try {
     Listener again(cavity("one"));
     FAIL() << "a second listener was allowed";
-  } catch (const std::runtime_error& e) {
-    EXPECT_NE(std::string(e.what()).find("another guidelockd of this cavity"), std::string::npos)
-        << e.what();
+  } catch (const Taken& e) {  // (the daemon then asks who holds it: find_local)
+    EXPECT_NE(std::string(e.what()).find("held by another process"), std::string::npos) << e.what();
   }
+  EXPECT_EQ(process_name(::getpid()), "idl_tests");
 }
 
 TEST(Presence, AListenerThatAcceptsNothingIsStillFoundWhenItsQueueIsFull) {
