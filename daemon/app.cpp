@@ -458,21 +458,18 @@ int run_daemon(const CliOptions& cli) {
   std::optional<presence::Listener> present;
   try {
     present.emplace(config.daemon.cavity);
-  } catch (const presence::Taken& e) {
-    const auto holder = presence::find_local(config.daemon.cavity);
-    const bool daemon =
-        holder && (holder->queue_full || presence::process_name(holder->pid) == "guidelockd");
-    if (daemon && config.daemon.peer_check_s > 0.0) {
-      spdlog::critical(
-          "[{}] cavity '{}' is already served on this host: {}; stop that one "
-          "first, or give this one another --cavity",
-          config.daemon.cavity, config.daemon.cavity,
-          presence::describe(config.daemon.cavity, *holder));
-      return kExitCavityServed;
-    }
-    spdlog::warn("[{}] {}: clients on this host will not tell this daemon stopped from gone",
-                 config.daemon.cavity, e.what());
   } catch (const std::runtime_error& e) {
+    if (dynamic_cast<const presence::Taken*>(&e) != nullptr && config.daemon.peer_check_s > 0.0) {
+      const auto holder = presence::find_local(config.daemon.cavity);
+      if (holder && (holder->queue_full || presence::process_name(holder->pid) == "guidelockd")) {
+        spdlog::critical(
+            "[{}] cavity '{}' is already served on this host: {}; stop that one "
+            "first, or give this one another --cavity",
+            config.daemon.cavity, config.daemon.cavity,
+            presence::describe(config.daemon.cavity, *holder));
+        return kExitCavityServed;
+      }
+    }
     spdlog::warn("[{}] {}: clients on this host will not tell this daemon stopped from gone",
                  config.daemon.cavity, e.what());
   }
