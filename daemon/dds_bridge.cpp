@@ -95,6 +95,8 @@ void DdsBridge::attach_snapshots(SnapshotService* service) {
                       const std::string& path) -> std::optional<std::string> {
     {
       std::lock_guard<std::mutex> g(fetch_mutex_);
+      // (Between the fetch thread's stop and the command thread's, nothing would send it.)
+      if (fetch_stop_.load()) return std::string("fetch_snapshot: the daemon is stopping");
       if (static_cast<int>(fetches_.size() + active_fetches_) >= options_.snapshot_fetches) {
         return fmt::format(
             "fetch_snapshot: {} fetches are in progress already ([daemon] snapshot_fetches); try "
