@@ -1,6 +1,7 @@
 # lock/: the guided-lock algorithm. Pure: no threads, clocks, I/O or logging.
 add_library(gl_lock
   actuated_model.cpp
+  attempt_plan.cpp
   controller.cpp
   options.cpp
   passage_detector.cpp
@@ -19,6 +20,8 @@ gl_add_test(NAME lock_tests
     ${PROJECT_SOURCE_DIR}/tests/unit/actuated_model_test.cpp
     ${PROJECT_SOURCE_DIR}/tests/unit/passage_detector_test.cpp
     ${PROJECT_SOURCE_DIR}/tests/unit/controller_test.cpp
+    ${PROJECT_SOURCE_DIR}/tests/unit/controller_transitions_test.cpp
+    ${PROJECT_SOURCE_DIR}/tests/unit/attempt_plan_test.cpp
     ${PROJECT_SOURCE_DIR}/tests/unit/options_test.cpp
     ${PROJECT_SOURCE_DIR}/tests/unit/scale_tracker_test.cpp
   LIBS gl_lock gl_sim)

@@ -12,8 +12,6 @@
 namespace gl::lock {
 namespace {
 
-constexpr double kForever = 1e300;  // end of an open-ended force segment [sample]
-
 ServoPlant servo_plant(const ControllerOptions& o) {
   ServoPlant p;
   p.sample_rate_hz = o.sample_rate_hz;
@@ -23,10 +21,6 @@ ServoPlant servo_plant(const ControllerOptions& o) {
   p.cavity_pole_hz = o.cavity_pole_hz;
   p.actuator_pole_hz = o.actuator_pole_hz;
   return p;
-}
-
-std::int64_t samples(double seconds, double rate_hz) {
-  return static_cast<std::int64_t>(std::ceil(seconds * rate_hz));
 }
 
 }  // namespace
@@ -98,6 +92,59 @@ Controller::Controller(const ControllerConfig& config)
   ratio_ = config_.options.ratio;
 }
 
+// --- the state machine --------------------------------------------------------------------
+//
+// Every transition but the commands' starts in one of these cells. The states an event leads
+// to from each (docs/method.md, Sections 4-12):
+//   armed          crossing: first_passage (not for strategy none)
+//                  sample:   catching (strategy none, the transmission through its threshold)
+//   first_passage  measured: returning, or declined -> armed/idle
+//                  sample:   past the measurement's deadline: declined
+//   returning      crossing: pulse1, or aborted (the same direction: not the way back)
+//                  sample:   past the return timeout: aborted (no_return)
+//   pulse1         crossing: aborted (unexpected); measured: planned, or aborted
+//                  sample:   pulse2 when the plan's tau2 ends; unmeasured by the deadline: aborted
+//   pulse2         crossing: catching (lock), coasting (decel), or aborted (the wrong way)
+//                  sample:   coasting when tau3 ends; catching at the gate (paper's methods)
+//   coasting       crossing: as pulse2; measured (decel): the result, resting
+//                  sample:   catching at the gate (lock), or aborted past the terminal timeout
+//   catching       measured: vd recorded; sample: locked, or a failed catch
+//   locked         measured: vd recorded; sample: a lock lost -> damping, lost or armed
+//   damping        crossing, measured: a braking pulse, or armed; sample: armed past its timeout
+//   lost, resting  sample: armed (or idle) once the hold is over
+//   idle, fault    nothing but commands
+// An aborted attempt that had started its sequence recovers (damping, lost or armed:
+// recover_or_rearm); one that had not is declined (armed or idle).
+using C = Controller;
+// clang-format off
+const Controller::Handler Controller::kTable[kStateCount][kEventCount] = {
+    //                   crossing                 measured                sample
+    /* idle           */ {nullptr,                 nullptr,                nullptr},
+    /* armed          */ {&C::start_on_crossing,   nullptr,                &C::armed_sample},
+    /* first_passage  */ {nullptr,                 &C::first_measured,     &C::measuring_sample},
+    /* returning      */ {&C::flip_on_crossing,    nullptr,                &C::returning_sample},
+    /* pulse1         */ {&C::unexpected_crossing, &C::second_measured,    &C::pulse1_sample},
+    /* pulse2         */ {&C::terminal_crossing,   nullptr,                &C::pulse2_sample},
+    /* coasting       */ {&C::terminal_crossing,   &C::terminal_measured,  &C::coasting_sample},
+    /* catching       */ {&C::catching_crossing,   &C::terminal_measured,  &C::catching_sample},
+    /* locked         */ {nullptr,                 &C::terminal_measured,  &C::locked_sample},
+    /* lost           */ {nullptr,                 nullptr,                &C::holding_sample},
+    /* resting        */ {nullptr,                 nullptr,                &C::holding_sample},
+    /* fault          */ {nullptr,                 nullptr,                nullptr},
+    /* damping        */ {&C::damping_crossing,    &C::damping_measured,   &C::damping_sample},
+};
+// clang-format on
+
+bool Controller::handles(State state, Event event) noexcept {
+  const auto s = static_cast<std::size_t>(state), e = static_cast<std::size_t>(event);
+  return s < kStateCount && e < kEventCount && kTable[s][e] != nullptr;
+}
+
+void Controller::dispatch(Event e, const EventInput& in) noexcept {
+  const Handler h = kTable[static_cast<std::size_t>(state_)][static_cast<std::size_t>(e)];
+  if (h != nullptr) (this->*h)(in);
+}
+
 // --- per sample ---------------------------------------------------------------------------
 
 double Controller::update(double pdh_V, double trans_V) noexcept {
@@ -118,18 +165,18 @@ double Controller::update(double pdh_V, double trans_V) noexcept {
     case PassageDetector::Event::kCrossing:
       marks_ |= mark::kCrossing;
       drive_before_cross_ = last_drive_;  // what acted on the passage's rise
-      on_crossing(detector_.passage());
+      crossing(detector_.passage());
       break;
     case PassageDetector::Event::kMeasured:
       marks_ |= mark::kMeasured;
-      on_measured(detector_.passage());
+      measured(detector_.passage());
       break;
     case PassageDetector::Event::kNone:
       break;
   }
   scale_.dark_sample(n_, pdh_raw_V, trans_raw_V,
                      !detector_.in_window() && trans_V < detector_.options().exit_V);
-  step_timers(pdh_V, trans_V);
+  sample(pdh_V, trans_V);
 
   double out = 0.0;
   if (servo_.engaged()) {
@@ -145,11 +192,13 @@ double Controller::update(double pdh_V, double trans_V) noexcept {
       scale_.locked_sample(n_, pdh_V, trans_V, clip_raw_V_ > 0.0 && trans_raw_V >= clip_raw_V_,
                            servo_V, out);
     }
-  } else if (n_segments_ > 0) {
+  } else if (!force_.empty()) {
     const double limit = config_.options.output_limit_V;
-    if (force_edge_in_command()) marks_ |= mark::kForceEdge;
-    out = std::fmax(-limit,
-                    std::fmin(limit, scheduled_accel() / config_.options.actuator_gain_m_s2_per_V));
+    // act_ is the modelled state at now_act(), where this command starts to act.
+    const double t0 = now_act();
+    if (force_.edge_in(t0)) marks_ |= mark::kForceEdge;
+    const double a = force_.accel(t0, model_.suspension_acceleration(act_));
+    out = std::fmax(-limit, std::fmin(limit, a / config_.options.actuator_gain_m_s2_per_V));
   }
   // A command that is not a number must not reach the DAC (it would convert to a full-scale
   // code): the safe state, with the output at zero from this sample on.
@@ -164,6 +213,42 @@ double Controller::update(double pdh_V, double trans_V) noexcept {
   track(out);
   ++n_;
   return out;
+}
+
+void Controller::crossing(const Passage& p) noexcept {
+  if (state_ == State::kArmed || state_ == State::kDamping || in_attempt(state_))
+    ++counters_.passages;
+  // The modelled actuated state (at actuator time n_ + L) and the command it was reached under.
+  act_cross_ = act_;
+  t_cross_state_ = now_act();
+  u_cross_ = last_u_;
+  EventInput in;
+  in.passage = &p;
+  dispatch(Event::kCrossing, in);
+}
+
+void Controller::measured(const Passage& p) noexcept {
+  // Every passage whose rise no force disturbed measures the detectors' scale, this one's own
+  // estimate included (docs/method.md, Section 13).
+  const PassageCheck check = scale_.passage(n_, p, quiet_since(p.t_cross - p.rise_samples));
+  if (check == PassageCheck::kMeasured) refresh_levels();
+  if (!passage_pending_) return;
+  passage_pending_ = false;
+  EventInput in;
+  in.passage = &p;
+  in.check = check;
+  in.v_m_s =
+      measured_velocity(estimate_velocity(config_.options, strategy_, state_ == State::kPulse1, p,
+                                          scale_.pdh_gain_V_per_m(), scale_.trans_span_V()),
+                        p);
+  dispatch(Event::kMeasured, in);
+}
+
+void Controller::sample(double pdh_V, double trans_V) noexcept {
+  EventInput in;
+  in.pdh_V = pdh_V;
+  in.trans_V = trans_V;
+  dispatch(Event::kSample, in);
 }
 
 bool Controller::quiet_since(double t) const noexcept {
@@ -186,447 +271,252 @@ ActuatedState Controller::actuated_at(double t) const noexcept {
   return model_.propagate(act_cross_, u_cross_, (t - t_cross_state_) * dt_);
 }
 
-// The command of sample n acts on the mirror over [n + L, n + L + 1); a segment boundary
-// inside that interval contributes its fraction, so the impulse of every pulse is exact.
-double Controller::scheduled_accel() const noexcept {
-  const double t0 = static_cast<double>(n_ + config_.options.output_latency_samples);
-  const double t1 = t0 + 1.0;
-  double a = 0.0;
-  for (int i = 0; i < n_segments_; ++i) {
-    const Segment& s = segments_[i];
-    const double overlap = std::fmin(t1, s.end) - std::fmax(t0, s.start);
-    if (overlap <= 0.0) continue;
-    // act_ is the modelled state at t0, where this command starts to act.
-    a += overlap * (s.hold ? s.accel_m_s2 - model_.suspension_acceleration(act_) : s.accel_m_s2);
+// --- crossings ----------------------------------------------------------------------------
+
+void Controller::start_on_crossing(const EventInput& in) noexcept {
+  if (strategy_ == Strategy::kNone) return;  // engages on the threshold instead
+  const Passage& p = *in.passage;
+  start_attempt();
+  t1_ = p.t_cross;  // moved back by the crossing lag once the speed is known
+  sign1_ = p.direction;
+  record_.t_start_s = t1_ * dt_;
+  // tau1: constant force back towards the resonance, from the next actuator sample.
+  force_start1_ = now_act();
+  force_.clear();
+  force_.set(ForceSlot::kReturn, {force_start1_, kForever, -sign1_ * config_.options.a_act_m_s2});
+  passage_pending_ = true;
+  enter(State::kFirstPassage);
+  wait(measurement_samples(config_.options));
+}
+
+void Controller::flip_on_crossing(const EventInput& in) noexcept {
+  const Passage& p = *in.passage;
+  if (p.direction == static_cast<int>(sign1_)) {
+    return abort_attempt(AbortReason::kUnexpectedPassage);  // not the way back
   }
-  return a;
+  t2_ = p.t_cross;  // moved back by the crossing lag once the speed is known
+  // Pulse 1: force towards the resonance just left (opposite to the tau1 force). Its end is set
+  // when the velocity measurement completes. The return's boost ended at the turning point.
+  flip_ = now_act();
+  force_.end_at(ForceSlot::kReturn, flip_);
+  force_.drop(ForceSlot::kReturnBoost);
+  force_.set(ForceSlot::kPulse1, {flip_, kForever, -p.direction * config_.options.a_act_m_s2});
+  passage_pending_ = true;
+  enter(State::kPulse1);
+  wait(measurement_samples(config_.options));
 }
 
-bool Controller::force_edge_in_command() const noexcept {
-  const double t0 = static_cast<double>(n_ + config_.options.output_latency_samples);
-  const double t1 = t0 + 1.0;
-  const auto inside = [&](double t) { return t >= t0 && t < t1; };
-  for (int i = 0; i < n_segments_; ++i) {
-    const Segment& s = segments_[i];
-    if (s.end <= s.start) continue;  // an unused slot
-    if (inside(s.start) || (s.end < kForever && inside(s.end))) return true;
-  }
-  return false;
+void Controller::unexpected_crossing(const EventInput&) noexcept {
+  abort_attempt(AbortReason::kUnexpectedPassage);
 }
 
-// The true crossing came earlier than the PDH zero shows it: the intracavity field lags the
-// length (by the cavity's storage time for slow passages, less for fast ones).
-double Controller::crossing_lag_samples(double v_m_s) const noexcept {
-  const ControllerOptions& o = config_.options;
-  const double decades = std::log10(std::fmax(std::fabs(v_m_s), 1e-9) / 1e-6);
-  const double lag = std::clamp(o.crossing_lag_s + o.crossing_lag_slope_s * decades, 0.0, 5e-3);
-  return lag * o.sample_rate_hz;
-}
-
-// The paper's methods use the gamma law; the model strategy its per-cavity curves, the second
-// for the second passage, which happens with the tau1 force on (the gamma law where a curve is
-// not calibrated).
-double Controller::estimate_velocity(const Passage& p) const noexcept {
-  const ControllerOptions& o = config_.options;
-  if (strategy_ == Strategy::kModel) {
-    const VelocityCurve curve =
-        state_ == State::kPulse1 ? second_passage_curve(o) : first_passage_curve(o);
-    if (curve.calibrated())
-      return curve.estimate(p.slope_V_per_s, p.t_peak_V, scale_.pdh_gain_V_per_m(),
-                            scale_.trans_span_V());
-  }
-  const VelocityCalibration cal{scale_.pdh_gain_V_per_m(), scale_.trans_span_V(), o.gamma,
-                                o.velocity_scale};
-  return cal.estimate(p.slope_V_per_s, p.t_peak_V);
-}
-
-void Controller::on_crossing(const Passage& p) noexcept {
-  const ControllerOptions& o = config_.options;
-  if (state_ == State::kArmed || state_ == State::kDamping || in_attempt(state_))
-    ++counters_.passages;
-  // The modelled actuated state (at actuator time n_ + L) and the command it was reached under.
-  act_cross_ = act_;
-  t_cross_state_ = static_cast<double>(n_ + o.output_latency_samples);
-  u_cross_ = last_u_;
-  const double now_act = static_cast<double>(n_ + o.output_latency_samples);
-  switch (state_) {
-    case State::kArmed:
-      if (strategy_ == Strategy::kNone) return;  // engages on the threshold instead
-      start_attempt();
-      t1_ = p.t_cross;  // moved back by the crossing lag once the speed is known
-      sign1_ = p.direction;
-      record_.t_start_s = t1_ * dt_;
-      // tau1: constant force back towards the resonance, from the next actuator sample.
-      force_start1_ = now_act;
-      segments_[0] = {now_act, kForever, -sign1_ * o.a_act_m_s2};
-      n_segments_ = 1;
-      passage_pending_ = true;
-      enter(State::kFirstPassage);
-      deadline_ = n_ + o.slope_span_samples + samples(o.peak_window_s, o.sample_rate_hz) + 2;
-      break;
-    case State::kReturning: {
-      if (p.direction == static_cast<int>(sign1_)) {
-        abort_attempt(AbortReason::kUnexpectedPassage);  // not the way back
-        return;
-      }
-      t2_ = p.t_cross;  // moved back by the crossing lag once the speed is known
-      // Pulse 1: force towards the resonance just left (opposite to the tau1 force). Its end
-      // is set when the velocity measurement completes.
-      flip_ = now_act;
-      segments_[0].end = flip_;
-      segments_[1] = {flip_, kForever, -p.direction * o.a_act_m_s2};
-      n_segments_ = 2;
-      passage_pending_ = true;
-      enter(State::kPulse1);
-      deadline_ = n_ + o.slope_span_samples + samples(o.peak_window_s, o.sample_rate_hz) + 2;
-      break;
-    }
-    case State::kPulse1:
-      abort_attempt(AbortReason::kUnexpectedPassage);
-      break;
-    case State::kPulse2:
-    case State::kCoasting:
-      // The final passage comes back against the departure from the second one; a crossing
-      // the other way is a neighbouring resonance (the cavity was pushed a whole FSR away).
-      if (p.direction == dir2_) {
-        abort_attempt(AbortReason::kUnexpectedPassage);
-        return;
-      }
-      // In the deceleration test the force stops here and the velocity of this passage is the
-      // result; in lock mode the servo takes over (if not already on).
-      passage_pending_ = true;
-      if (mode_ == Mode::kDecel) {
-        clear_force();
-        enter(State::kCoasting);
-        deadline_ = n_ + o.slope_span_samples + samples(o.peak_window_s, o.sample_rate_hz) + 2;
-      } else {
-        engage_servo();
-      }
-      break;
-    case State::kCatching:
-      passage_pending_ = true;  // its velocity is recorded as the terminal velocity
-      break;
-    case State::kDamping:
-      passage_pending_ = true;
-      damp_cross_ = p.t_cross + static_cast<double>(o.output_latency_samples);
-      break;
-    default:
-      break;
-  }
-}
-
-void Controller::on_measured(const Passage& p) noexcept {
-  // Every passage whose rise no force disturbed measures the detectors' scale, this one's own
-  // estimate included (docs/method.md, Section 13).
-  const PassageCheck check = scale_.passage(n_, p, quiet_since(p.t_cross - p.rise_samples));
-  if (check == PassageCheck::kMeasured) refresh_levels();
-  if (!passage_pending_) return;
-  passage_pending_ = false;
-  const ControllerOptions& o = config_.options;
-  const double v = measured_velocity(estimate_velocity(p), p);
-  const bool valid = !std::isnan(v);
-  switch (state_) {
-    case State::kFirstPassage: {
-      record_.v1_m_s = v;
-      record_.t_peak_ratio1 = p.t_peak_V / scale_.trans_span_V();
-      // A peak the tracked scale cannot explain (a sideband's resonance, two passages in one) is
-      // not a passage to plan on.
-      if (!valid || check == PassageCheck::kInconsistent)
-        return abort_attempt(AbortReason::kMeasurementInvalid);
-      if (std::fabs(v) > o.max_speed_m_s) return abort_attempt(AbortReason::kSpeedTooHigh);
-      // A sequence that cannot end within max_sequence_s is declined here, before the tau1
-      // push is continued: a push on a passage too fast to finish only pumps the swing.
-      if (predicted_sequence_s(std::fabs(v)) > o.max_sequence_s)
-        return abort_attempt(AbortReason::kSequenceTooLong);
-      commit_attempt();
-      v1_ = v;
-      t1_ -= crossing_lag_samples(v);
-      act1_ = actuated_at(t1_);
-      record_.t_start_s = t1_ * dt_;
-      enter(State::kReturning);
-      if (strategy_ == Strategy::kModel) boost_return();
-      const double expected_s = 2.0 * std::fabs(v) / o.a_act_m_s2;
-      deadline_ = static_cast<std::int64_t>(t1_) +
-                  samples(o.return_timeout_factor * expected_s, o.sample_rate_hz);
-      break;
-    }
-    case State::kPulse1:
-      record_.v2_m_s = v;
-      record_.t_peak_ratio2 = p.t_peak_V / scale_.trans_span_V();
-      if (!valid) return abort_attempt(AbortReason::kMeasurementInvalid);
-      if (std::fabs(v) > o.max_speed_m_s) return abort_attempt(AbortReason::kSpeedTooHigh);
-      v2_ = v;
-      t2_ -= crossing_lag_samples(v);
-      record_.t_second_s = t2_ * dt_;
-      record_.tau1_s = (t2_ - t1_) * dt_;
-      plan_pulses(p);
-      break;
-    case State::kDamping:
-      if (valid) damp(v);
-      break;
-    case State::kCoasting:
-    case State::kCatching:
-    case State::kLocked:
-      if (std::isnan(record_.vd_m_s) && valid) record_.vd_m_s = v;
-      if (state_ == State::kCoasting && mode_ == Mode::kDecel) {
-        if (!valid) return abort_attempt(AbortReason::kMeasurementInvalid);
-        ++counters_.decel_trials;
-        finish(Outcome::kDecelMeasured, AbortReason::kNone);
-        rearm_after(State::kResting, o.rest_s);
-      }
-      break;
-    default:
-      break;
-  }
-}
-
-void Controller::plan_pulses(const Passage& p) noexcept {
-  const ControllerOptions& o = config_.options;
-  glide_s_ = 0.0;
-  pulse_accel_ = o.a_act_m_s2;
-  const double fs = o.sample_rate_hz;
-  const double tau1 = (t2_ - t1_) * dt_;
-  double tau2 = 0.0, tau3 = 0.0;
-  if (strategy_ == Strategy::kModel) {
-    plan_with_suspension(p, tau2, tau3);
-    if (!in_attempt(state_)) return;  // aborted there
+void Controller::terminal_crossing(const EventInput& in) noexcept {
+  // The final passage comes back against the departure from the second one; a crossing the
+  // other way is a neighbouring resonance (the cavity was pushed a whole FSR away).
+  if (in.passage->direction == dir2_) return abort_attempt(AbortReason::kUnexpectedPassage);
+  // In the deceleration test the force stops here and the velocity of this passage is the
+  // result; in lock mode the servo takes over (if not already on).
+  passage_pending_ = true;
+  if (mode_ == Mode::kDecel) {
+    force_.clear();
+    enter(State::kCoasting);
+    wait(measurement_samples(config_.options));
   } else {
-    double a0 = 0.0;
-    if (strategy_ == Strategy::kGuided2) {
-      const double delay1 = (force_start1_ - t1_) * dt_;
-      a0 = own_acceleration_from_return(std::fabs(v1_), tau1, o.a_act_m_s2, delay1);
-    }
-    record_.a0_m_s2 = a0;
-    if (!std::isfinite(a0)) return abort_attempt(AbortReason::kPlanNotFinite);
-    if (std::fabs(a0) >= o.a_act_m_s2) return abort_attempt(AbortReason::kAccelOutOfRange);
+    engage_servo();
+  }
+}
 
-    // State at the moment the flipped force reaches the mirror, in the frame of the departure
-    // from the second passage: until then the tau1 force (+a_act) and a0 both act along it.
-    const double speed = std::fabs(v2_);
-    const double d2 = (flip_ - t2_) * dt_;
-    const double a_before = o.a_act_m_s2 + a0;
-    const double y_s = speed * d2 + 0.5 * a_before * d2 * d2;
-    const double v_s = speed + a_before * d2;
-    const PulsePlan plan = plan_pulses_from(y_s, v_s, ratio_ * speed, a0, o.a_act_m_s2);
-    record_.tau2_s = plan.tau2_s;
-    record_.tau3_s = plan.tau3_s;
-    if (!plan.feasible) return abort_attempt(AbortReason::kPlanNotFinite);
-    tau2 = plan.tau2_s;
-    tau3 = plan.tau3_s;
-  }
-  if (tau1 + tau2 + tau3 > o.max_sequence_s) {
-    return abort_attempt(AbortReason::kSequenceTooLong);
-  }
-  const double end1 = flip_ + tau2 * fs;
-  const double end2 = end1 + tau3 * fs;
-  if (end1 < static_cast<double>(n_ + o.output_latency_samples)) {
-    return abort_attempt(AbortReason::kPlanTooLate);
-  }
-  dir2_ = p.direction;  // departure direction after the second passage
-  segments_[1].end = end1;
-  segments_[2] = {end1, end2, dir2_ * pulse_accel_};
-  n_segments_ = 3;
+void Controller::catching_crossing(const EventInput&) noexcept {
+  passage_pending_ = true;  // its velocity is recorded as the terminal velocity
+}
+
+void Controller::damping_crossing(const EventInput& in) noexcept {
+  passage_pending_ = true;
+  damp_cross_ = in.passage->t_cross + static_cast<double>(config_.options.output_latency_samples);
+}
+
+// --- measurements -------------------------------------------------------------------------
+
+void Controller::first_measured(const EventInput& in) noexcept {
+  const ControllerOptions& o = config_.options;
+  const Passage& p = *in.passage;
+  const double v = in.v_m_s;
+  record_.v1_m_s = v;
+  record_.t_peak_ratio1 = p.t_peak_V / scale_.trans_span_V();
+  const AbortReason verdict = judge_first_passage(o, strategy_, ratio_, v, in.check);
+  if (verdict != AbortReason::kNone) return abort_attempt(verdict);
+  commit_attempt();
+  v1_ = v;
+  t1_ -= crossing_lag_samples(o, v);
+  act1_ = actuated_at(t1_);
+  record_.t_start_s = t1_ * dt_;
+  enter(State::kReturning);
   if (strategy_ == Strategy::kModel) {
-    // The glide (terminal_margin), held for twice its planned length: a cavity that comes in
-    // slower than planned is still held; after that the force is off.
-    segments_[3] =
-        glide_s_ > 0.0 ? Segment{end2, end2 + 2.0 * glide_s_ * fs, glide_accel_, true} : Segment{};
-    // Stronger pulses: pulse 1 gains the difference from the plan's first command on.
-    segments_[4] = pulse_accel_ > o.a_act_m_s2
-                       ? Segment{boost_start_, end1,
-                                 segments_[1].accel_m_s2 * (pulse_accel_ / o.a_act_m_s2 - 1.0)}
-                       : Segment{};
-    n_segments_ = 5;
+    if (const auto boost = return_boost(o, v1_, sign1_, force_start1_, now_act()))
+      force_.set(ForceSlot::kReturnBoost, *boost);
   }
+  const double expected_s = 2.0 * std::fabs(v) / o.a_act_m_s2;
+  deadline_ = static_cast<std::int64_t>(t1_) +
+              samples_in(o.return_timeout_factor * expected_s, o.sample_rate_hz);
+}
+
+void Controller::second_measured(const EventInput& in) noexcept {
+  const ControllerOptions& o = config_.options;
+  const Passage& p = *in.passage;
+  const double v = in.v_m_s;
+  record_.v2_m_s = v;
+  record_.t_peak_ratio2 = p.t_peak_V / scale_.trans_span_V();
+  const AbortReason verdict = judge_second_passage(o, v);
+  if (verdict != AbortReason::kNone) return abort_attempt(verdict);
+  v2_ = v;
+  t2_ -= crossing_lag_samples(o, v);
+  record_.t_second_s = t2_ * dt_;
+  record_.tau1_s = (t2_ - t1_) * dt_;
+
+  AttemptKinematics k;
+  k.v1_m_s = v1_;
+  k.v2_m_s = v2_;
+  k.t1 = t1_;
+  k.t2 = t2_;
+  k.force_start1 = force_start1_;
+  k.flip = flip_;
+  k.now = now_act();
+  k.dir2 = p.direction;
+  k.u_return_m_s2 = force_[ForceSlot::kReturn].accel_m_s2;
+  k.u_pulse1_m_s2 = force_[ForceSlot::kPulse1].accel_m_s2;
+  k.act1 = act1_;
+  if (strategy_ == Strategy::kModel) k.act2 = actuated_at(t2_);
+  const SequencePlan plan = plan_sequence(o, model_, strategy_, ratio_, k);
+  if (strategy_ == Strategy::kModel) record_.gain_ratio = plan.gain_ratio;
+  record_.a0_m_s2 = plan.a0_m_s2;
+  record_.tau2_s = plan.tau2_s;
+  record_.tau3_s = plan.tau3_s;
+  if (!plan.ok()) return abort_attempt(plan.abort);
+  dir2_ = p.direction;  // departure direction after the second passage
+  force_.end_at(ForceSlot::kPulse1, plan.end1);
+  force_.set(ForceSlot::kPulse2, plan.pulse2);
+  if (plan.glide) force_.set(ForceSlot::kGlide, *plan.glide);
+  if (plan.pulse1_boost) force_.set(ForceSlot::kPulse1Boost, *plan.pulse1_boost);
   deadline_ = 0;  // pulse ends are driven by the plan
 }
 
-// The model strategy's plan (actuated_model.hpp). The free motion is what remains of the length
-// once the modelled actuated part is taken out: at the two passages its velocities are
-// V_i = v_i - v_act(t_i), and between them it moved by -(x_act(t2) - x_act(t1)) (the length is
-// at the same resonance at both). With constant acceleration over tau1, the least-squares fit of
-// the two velocities under that exact displacement gives a_f = (V2 - V1) / tau1 and, at the
-// second passage, v_f = -(x_act(t2) - x_act(t1)) / tau1 + (V2 - V1) / 2: the mean velocity the
-// return time measures, plus half the change. The pulses are then solved for the suspended
-// mirror driven through the coil driver, from the free-mass plan as the starting point.
-void Controller::plan_with_suspension(const Passage& p, double& tau2_s, double& tau3_s) noexcept {
+void Controller::terminal_measured(const EventInput& in) noexcept {
+  const double v = in.v_m_s;
+  const bool valid = !std::isnan(v);
+  if (std::isnan(record_.vd_m_s) && valid) record_.vd_m_s = v;
+  if (state_ == State::kCoasting && mode_ == Mode::kDecel) {
+    if (!valid) return abort_attempt(AbortReason::kMeasurementInvalid);
+    ++counters_.decel_trials;
+    finish(Outcome::kDecelMeasured, AbortReason::kNone);
+    rearm_after(State::kResting, config_.options.rest_s);
+  }
+}
+
+void Controller::damping_measured(const EventInput& in) noexcept {
+  const double v = in.v_m_s;
+  if (std::isnan(v)) return;
+  if (std::fabs(v) <= config_.options.recover_speed_m_s) return end_recovery();
+  if (const auto pulse = brake(config_.options, v, damp_cross_, now_act())) {
+    force_.clear();
+    force_.set(ForceSlot::kBrake, *pulse);
+  }
+}
+
+// --- samples ------------------------------------------------------------------------------
+
+void Controller::armed_sample(const EventInput& in) noexcept {
   const ControllerOptions& o = config_.options;
-  const double tau1 = (t2_ - t1_) * dt_;
-  const ActuatedState act2_nominal = actuated_at(t2_);
-  const double g = actuator_gain_ratio(act2_nominal);
-  record_.gain_ratio = g;
-  const ActuatedState act1 = scaled(act1_, g);
-  const ActuatedState act2 = scaled(act2_nominal, g);
-  const double v_free1 = v1_ - act1.v_m_s;
-  const double v_free2_measured = v2_ - act2.v_m_s;
-  const double a_free = (v_free2_measured - v_free1) / tau1;
-  const double v_free2 = -(act2.x_m - act1.x_m) / tau1 + 0.5 * (v_free2_measured - v_free1);
-  const double dir = static_cast<double>(p.direction);
-  const double a0 = a_free * dir;  // along the departure from the second passage
-  record_.a0_m_s2 = a0;
-  if (!std::isfinite(a0) || !std::isfinite(v_free2))
-    return abort_attempt(AbortReason::kPlanNotFinite);
-  if (std::fabs(a0) >= o.a_act_m_s2) return abort_attempt(AbortReason::kAccelOutOfRange);
-  const double speed = std::fabs(v_free2 + act2.v_m_s);
-
-  const double d2 = (flip_ - t2_) * dt_;
-  const double a_before = g * o.a_act_m_s2 + a0;
-  const double y_s = speed * d2 + 0.5 * a_before * d2 * d2;
-  const double v_s = speed + a_before * d2;
-  // The plan works in the accelerations the actuator really gives: every command times g.
-  ModelPlanInput in;
-  in.start = act2;
-  in.v_free_m_s = v_free2;
-  in.a_free_m_s2 = a_free;
-  in.u_before_m_s2 = g * segments_[0].accel_m_s2;
-  in.flip_delay_s = d2;
-  // The terminal margin (planner.hpp, terminal_margin): tau3 ends short of the resonance and
-  // the cavity glides in, so that an overestimate of the speed up to the margin still arrives
-  // below D; the sequence after this passage gets what max_sequence_s leaves after tau1.
-  // The pulses after this passage have the model strategy's own magnitude (pulse_accel_m_s2, by
-  // default the actuator's range): every error that grows with the length of the sequence (the
-  // own acceleration's, the extrapolation's) shrinks with it, while the margin's window, relative
-  // to the speed, does not depend on it.
-  const double budget = o.max_sequence_s - tau1 - d2;
-  const double a_pulse = model_pulse_accel();
-  const TerminalMargin margin = terminal_margin(speed, ratio_, g * a_pulse, budget);
-  // Pulse 1 has acted at a_act since the flip; from this sample's command on it has a_pulse.
-  const double now_act = static_cast<double>(n_ + o.output_latency_samples);
-  in.u_pulse1_early_m_s2 = g * segments_[1].accel_m_s2;
-  in.early_s = (now_act - flip_) * dt_;
-  in.u_pulse1_m_s2 = g * segments_[1].accel_m_s2 * (a_pulse / o.a_act_m_s2);
-  // The free-mass plan to that gate, as Newton's starting point.
-  const PulsePlan guess =
-      plan_pulses_from(y_s - margin.glide_m, v_s, margin.approach_m_s, a0, g * a_pulse);
-  in.v_final_m_s = -dir * margin.aim * speed;
-  in.glide_s = margin.glide_s;
-  in.tau2_guess_s = guess.tau2_s;
-  in.tau3_guess_s = guess.tau3_s;
-  const ModelPlan plan = plan_with_model(model_, in);
-  record_.tau2_s = plan.tau2_s;
-  record_.tau3_s = plan.tau3_s;
-  if (!guess.feasible || !plan.feasible) return abort_attempt(AbortReason::kPlanNotFinite);
-  tau2_s = plan.tau2_s;
-  tau3_s = plan.tau3_s;
-  glide_s_ = margin.glide_s;
-  glide_accel_ = -a_free / g;  // a command: the actuator gives g times it
-  pulse_accel_ = a_pulse;
-  boost_start_ = now_act;
+  const double t_max = scale_.trans_span_V();  // above the dark level, as trans_V is
+  // Plain acquisition engages as the transmission rises through the threshold; re-armed by a
+  // recovery at a passage's measurement, it waits for the transmission to fall first, or it
+  // would engage on the tail of that passage.
+  if (in.trans_V <= o.engage_threshold * t_max) dark_since_armed_ = true;
+  if (strategy_ == Strategy::kNone && dark_since_armed_ &&
+      in.trans_V > o.engage_threshold * t_max) {
+    start_attempt();
+    commit_attempt();
+    record_.t_start_s = static_cast<double>(n_) * dt_;
+    engage_servo();
+  }
 }
 
-// The servo's direction gate: the terminal passage comes back from the side the cavity left
-// into at the second passage, where the PDH signal (H times the length from the resonance, near
-// it) has the sign dir2_ sign(H). A transmission rising with the other sign is another passage:
-// a resonance approached from the far side (the sequence went astray, or a neighbouring free
-// spectral range); the servo is not switched on there, and the crossing, if it comes, ends the
-// attempt as an unexpected passage (on_crossing).
-bool Controller::on_return_side(double pdh_V) const noexcept {
-  return pdh_V * config_.options.pdh_gain_V_per_m * static_cast<double>(dir2_) > 0.0;
+void Controller::measuring_sample(const EventInput&) noexcept {
+  if (overdue()) abort_attempt(AbortReason::kMeasurementInvalid);
 }
 
-void Controller::step_timers(double pdh_V, double trans_V) noexcept {
+void Controller::returning_sample(const EventInput&) noexcept {
+  if (overdue()) abort_attempt(AbortReason::kNoReturn);
+}
+
+void Controller::pulse1_sample(const EventInput&) noexcept {
+  if (force_.used(ForceSlot::kPulse2)) {
+    if (static_cast<double>(n_) >= force_[ForceSlot::kPulse2].start) enter(State::kPulse2);
+  } else if (overdue()) {
+    abort_attempt(AbortReason::kMeasurementInvalid);
+  }
+}
+
+void Controller::pulse2_sample(const EventInput& in) noexcept {
+  const ControllerOptions& o = config_.options;
+  if (static_cast<double>(n_) >= force_[ForceSlot::kPulse2].end) {
+    enter(State::kCoasting);
+    wait(samples_in(o.terminal_timeout_s, o.sample_rate_hz));
+  }
+  // The method's cavity arrives as tau3 ends: the servo takes over as the transmission rises.
+  // The model strategy's stops short and glides in: the transmission rises already in the
+  // line's wings (its gate can be a few line widths out), so the servo waits for the glide, or
+  // for a crossing (terminal_crossing) if the cavity does pass during pulse 2.
+  if (mode_ == Mode::kLock && strategy_ != Strategy::kModel &&
+      in.trans_V > o.engage_threshold * scale_.trans_span_V() && on_return_side(in.pdh_V))
+    engage_servo();
+}
+
+void Controller::coasting_sample(const EventInput& in) noexcept {
+  const ControllerOptions& o = config_.options;
+  if (mode_ == Mode::kLock && in.trans_V > o.engage_threshold * scale_.trans_span_V() &&
+      on_return_side(in.pdh_V)) {
+    engage_servo();
+  } else if (overdue()) {
+    abort_attempt(passage_pending_ ? AbortReason::kMeasurementInvalid
+                                   : AbortReason::kNoTerminalPassage);
+  }
+}
+
+void Controller::catching_sample(const EventInput& in) noexcept {
   const ControllerOptions& o = config_.options;
   const double fs = o.sample_rate_hz;
-  const double t_max = scale_.trans_span_V();  // above the dark level, as trans_V is
-  const double now = static_cast<double>(n_);
-  switch (state_) {
-    case State::kArmed:
-      // Plain acquisition engages as the transmission rises through the threshold; re-armed by
-      // a recovery at a passage's measurement, it waits for the transmission to fall first, or
-      // it would engage on the tail of that passage.
-      if (trans_V <= o.engage_threshold * t_max) dark_since_armed_ = true;
-      if (strategy_ == Strategy::kNone && dark_since_armed_ &&
-          trans_V > o.engage_threshold * t_max) {
-        start_attempt();
-        commit_attempt();
-        record_.t_start_s = now * dt_;
-        engage_servo();
-      }
-      break;
-    case State::kFirstPassage:
-    case State::kReturning:
-      if (n_ > deadline_) {
-        abort_attempt(state_ == State::kReturning ? AbortReason::kNoReturn
-                                                  : AbortReason::kMeasurementInvalid);
-      }
-      break;
-    case State::kPulse1:
-      if (n_segments_ >= 3) {
-        if (now >= segments_[2].start) enter(State::kPulse2);
-      } else if (n_ > deadline_) {
-        abort_attempt(AbortReason::kMeasurementInvalid);
-      }
-      break;
-    case State::kPulse2:
-      if (now >= segments_[2].end) {
-        enter(State::kCoasting);
-        deadline_ = n_ + samples(o.terminal_timeout_s, fs);
-      }
-      // The method's cavity arrives as tau3 ends: the servo takes over as the transmission
-      // rises. The model strategy's stops short and glides in: the transmission rises already
-      // in the line's wings (its gate can be a few line widths out), so the servo waits for the
-      // glide, or for a crossing (on_crossing) if the cavity does pass during pulse 2.
-      if (mode_ == Mode::kLock && strategy_ != Strategy::kModel &&
-          trans_V > o.engage_threshold * t_max && on_return_side(pdh_V))
-        engage_servo();
-      break;
-    case State::kCoasting:
-      if (mode_ == Mode::kLock && trans_V > o.engage_threshold * t_max && on_return_side(pdh_V)) {
-        engage_servo();
-      } else if (n_ > deadline_) {
-        abort_attempt(passage_pending_ ? AbortReason::kMeasurementInvalid
-                                       : AbortReason::kNoTerminalPassage);
-      }
-      break;
-    case State::kCatching:
-      if (trans_V >= o.success_threshold * t_max) {
-        if (good_since_ < 0) good_since_ = n_;
-        if (static_cast<double>(n_ - good_since_ + 1) >= o.success_time_s * fs) {
-          finish(Outcome::kLocked, AbortReason::kNone);
-          ++counters_.locks;
-          enter(State::kLocked);
-          low_since_ = -1;
-          break;
-        }
-      } else {
-        good_since_ = -1;
-      }
-      if (trans_V < o.lock_loss_threshold * t_max) {
-        if (low_since_ < 0) low_since_ = n_;
-      } else {
-        low_since_ = -1;
-      }
-      if (n_ > deadline_ || (low_since_ >= 0 &&
-                             static_cast<double>(n_ - low_since_ + 1) >= o.lock_loss_time_s * fs)) {
-        abort_attempt(AbortReason::kCatchFailed);
-      }
-      break;
-    case State::kLocked:
-      if (trans_V < o.lock_loss_threshold * t_max) {
-        if (low_since_ < 0) low_since_ = n_;
-        if (static_cast<double>(n_ - low_since_ + 1) >= o.lock_loss_time_s * fs) {
-          ++counters_.lock_losses;
-          servo_.disengage();
-          clear_force();
-          recover_or_rearm();
-        }
-      } else {
-        low_since_ = -1;
-      }
-      break;
-    case State::kDamping:
-      if (n_ > deadline_) end_recovery();
-      break;
-    case State::kLost:
-    case State::kResting:
-      if (n_ >= deadline_) {
-        detector_.reset();
-        enter(armed_ ? State::kArmed : State::kIdle);
-      }
-      break;
-    case State::kIdle:
-    case State::kFault:
-      break;
+  const double t_max = scale_.trans_span_V();
+  if (good_.hold(in.trans_V >= o.success_threshold * t_max, n_, o.success_time_s * fs)) {
+    finish(Outcome::kLocked, AbortReason::kNone);
+    ++counters_.locks;
+    enter(State::kLocked);
+    low_.reset();
+    return;
+  }
+  const bool low =
+      low_.hold(in.trans_V < o.lock_loss_threshold * t_max, n_, o.lock_loss_time_s * fs);
+  if (overdue() || low) abort_attempt(AbortReason::kCatchFailed);
+}
+
+void Controller::locked_sample(const EventInput& in) noexcept {
+  const ControllerOptions& o = config_.options;
+  if (low_.hold(in.trans_V < o.lock_loss_threshold * scale_.trans_span_V(), n_,
+                o.lock_loss_time_s * o.sample_rate_hz)) {
+    ++counters_.lock_losses;
+    servo_.disengage();
+    force_.clear();
+    recover_or_rearm();
+  }
+}
+
+void Controller::damping_sample(const EventInput&) noexcept {
+  if (overdue()) end_recovery();
+}
+
+void Controller::holding_sample(const EventInput&) noexcept {
+  if (n_ >= deadline_) {
+    detector_.reset();
+    rearm();
   }
 }
 
@@ -636,7 +526,6 @@ void Controller::enter(State s) noexcept {
   if (s == State::kArmed) dark_since_armed_ = true;
   if (state_ == State::kLocked && s != State::kLocked) scale_.not_locked();
   state_ = s;
-  state_since_ = n_;
 }
 
 void Controller::start_attempt() noexcept {
@@ -651,73 +540,6 @@ void Controller::start_attempt() noexcept {
 void Controller::commit_attempt() noexcept {
   ++counters_.attempts;
   record_.attempt = static_cast<std::uint32_t>(counters_.attempts);
-}
-
-// The model strategy's return (docs/method.md, Section 11): once the first passage is measured,
-// the tau1 force is raised to pulse_accel_m_s2 until the predicted turning point; the cavity comes
-// back under a_act. A return under two force levels tells the actuator's gain apart from the
-// free acceleration (actuator_gain_ratio), which a return under one constant force cannot.
-void Controller::boost_return() noexcept {
-  const ControllerOptions& o = config_.options;
-  const double a_pulse = model_pulse_accel();
-  if (!(a_pulse > o.a_act_m_s2)) return;
-  const double now_act = static_cast<double>(n_ + o.output_latency_samples);
-  const double v_left = std::fabs(v1_) - o.a_act_m_s2 * (now_act - force_start1_) * dt_;
-  if (!(v_left > 0.0)) return;
-  const double end = now_act + v_left / a_pulse * o.sample_rate_hz;
-  segments_[1] = {now_act, end, -sign1_ * (a_pulse - o.a_act_m_s2)};
-  n_segments_ = 2;
-}
-
-// The actuator's gain relative to the configured one, from the return (docs/method.md, Section 11).
-// The length is at the same resonance at both passages and the free motion has a constant
-// acceleration over tau1, so its displacement is tau1 (V1 + V2) / 2 with V_i = v_i - g v_act(t_i),
-// and it cancels g times the modelled actuated displacement:
-//     g (dx_act - tau1 (v_act1 + v_act2) / 2) = -tau1 (v1 + v2) / 2.
-// Under one constant force the bracket vanishes (the trapezoid is exact for constant
-// acceleration); the boosted return makes it about 0.55 |v1| tau1 / 2. The measurement's
-// variance (from velocity_error) and the prior's (actuator_gain_error around 1) are combined as
-// two Gaussian estimates; the result is clamped to 1 +- 3 actuator_gain_error.
-double Controller::actuator_gain_ratio(const ActuatedState& act2) const noexcept {
-  const ControllerOptions& o = config_.options;
-  const double sp = o.actuator_gain_error;
-  if (!(sp > 0.0)) return 1.0;
-  const double tau1 = (t2_ - t1_) * dt_;
-  const double den = (act2.x_m - act1_.x_m) - 0.5 * tau1 * (act1_.v_m_s + act2.v_m_s);
-  const double num = -0.5 * tau1 * (v1_ + v2_);
-  if (!(std::fabs(den) > 0.0) || !std::isfinite(num)) return 1.0;
-  const double measured = num / den;
-  const double sm = 0.5 * tau1 * o.velocity_error * std::hypot(v1_, v2_) / std::fabs(den);
-  const double w = sp * sp / (sp * sp + sm * sm);
-  const double g = 1.0 + w * (measured - 1.0);
-  return std::clamp(g, 1.0 - 3.0 * sp, 1.0 + 3.0 * sp);
-}
-
-double Controller::model_pulse_accel() const noexcept {
-  const ControllerOptions& o = config_.options;
-  return o.pulse_accel_m_s2 > 0.0 ? o.pulse_accel_m_s2
-                                  : o.output_limit_V * std::fabs(o.actuator_gain_m_s2_per_V);
-}
-
-// tau1 + tau2 + tau3 of the free-mass plan with a0 = 0 for a passage at `speed`: about
-// 4 speed / a_act, the length of the sequence the passage would start. The model strategy's
-// return is boosted to pulse_accel_m_s2 until the turning point (boost_return): tau1 is then
-// speed / a_pulse + speed / sqrt(a_pulse a_act), and the cavity comes back at speed
-// sqrt(a_act / a_pulse), which its stronger pulses stop in about 2.3 times that over a_pulse.
-double Controller::predicted_sequence_s(double speed_m_s) const noexcept {
-  const ControllerOptions& o = config_.options;
-  const double a_act = o.a_act_m_s2;
-  if (strategy_ == Strategy::kModel) {
-    const double a_pulse = model_pulse_accel();
-    if (a_pulse > a_act) {
-      const double back = speed_m_s * std::sqrt(a_act / a_pulse);
-      const PulsePlan plan = lock::plan_pulses(back, 0.0, a_pulse, ratio_);
-      return speed_m_s / a_pulse + back / a_act + plan.tau2_s + plan.tau3_s;
-    }
-  }
-  const double a_pulse = strategy_ == Strategy::kModel ? model_pulse_accel() : a_act;
-  const PulsePlan plan = lock::plan_pulses(speed_m_s, 0.0, a_pulse, ratio_);
-  return 2.0 * speed_m_s / a_act + plan.tau2_s + plan.tau3_s;
 }
 
 void Controller::finish(Outcome outcome, AbortReason reason) noexcept {
@@ -738,7 +560,7 @@ void Controller::abort_attempt(AbortReason reason) noexcept {
     finish(Outcome::kAborted, reason);
   }
   servo_.disengage();
-  clear_force();
+  force_.clear();
   passage_pending_ = false;
   detector_.reset();
   if (reason == AbortReason::kCommand || reason == AbortReason::kFault) {
@@ -747,47 +569,36 @@ void Controller::abort_attempt(AbortReason reason) noexcept {
     // A sequence was started: its force has moved the mirror (Section 12).
     recover_or_rearm();
   } else {
-    enter(armed_ ? State::kArmed : State::kIdle);
+    rearm();
   }
 }
 
 // Recovery (docs/method.md, Section 12): after force was applied and the attempt failed, the
 // mirror swings on its suspension faster than the free motion would move it, and every passage
-// it makes is declined or fails. Each passage faster than recover_speed_m_s is braked: a pulse of
-// a_act against the measured velocity, lasting |v| / a_act from the crossing (as far as the
-// measurement's delay leaves), which stops the length within v^2 / (2 a_act) of the resonance;
-// the pendulum's stored energy is taken out passage by passage. The first passage no faster
-// than recover_speed_m_s ends the recovery (armed again: the next passage starts an attempt), as
-// does recover_timeout_s. With recover_timeout_s = 0 there is no recovery: re-armed after
+// it makes is declined or fails. Each passage faster than recover_speed_m_s is braked (brake()
+// in attempt_plan.hpp), which stops the length within v^2 / (2 a_act) of the resonance; the
+// pendulum's stored energy is taken out passage by passage. The first passage no faster than
+// recover_speed_m_s ends the recovery (armed again: the next passage starts an attempt), as does
+// recover_timeout_s. With recover_timeout_s = 0 there is no recovery: re-armed after
 // lost_hold_s (a failed catch or a lost lock) or at once.
 void Controller::recover_or_rearm() noexcept {
   const ControllerOptions& o = config_.options;
-  clear_force();
+  force_.clear();
   if (o.recover_timeout_s > 0.0) {
     enter(State::kDamping);
-    deadline_ = n_ + samples(o.recover_timeout_s, o.sample_rate_hz);
+    wait(samples_in(o.recover_timeout_s, o.sample_rate_hz));
     passage_pending_ = false;
   } else if (record_.reason == AbortReason::kCatchFailed || state_ == State::kLocked) {
     rearm_after(State::kLost, o.lost_hold_s);
   } else {
-    enter(armed_ ? State::kArmed : State::kIdle);
+    rearm();
   }
 }
 
-void Controller::damp(double v_m_s) noexcept {
-  const ControllerOptions& o = config_.options;
-  if (std::fabs(v_m_s) <= o.recover_speed_m_s) return end_recovery();
-  const double now_act = static_cast<double>(n_ + o.output_latency_samples);
-  const double end = damp_cross_ + std::fabs(v_m_s) / o.a_act_m_s2 * o.sample_rate_hz;
-  if (end <= now_act) return;
-  segments_[0] = {now_act, end, -std::copysign(o.a_act_m_s2, v_m_s)};
-  n_segments_ = 1;
-}
-
 void Controller::end_recovery() noexcept {
-  clear_force();
+  force_.clear();
   passage_pending_ = false;
-  enter(armed_ ? State::kArmed : State::kIdle);
+  rearm();
   dark_since_armed_ = false;
 }
 
@@ -804,7 +615,7 @@ double measured_velocity(double estimate, const Passage& p) noexcept {
 bool Controller::holding_zero() const noexcept {
   const bool zero_state = state_ == State::kIdle || state_ == State::kArmed ||
                           state_ == State::kResting || state_ == State::kLost;
-  return zero_state && n_segments_ == 0 && !servo_.engaged();
+  return zero_state && force_.empty() && !servo_.engaged();
 }
 
 void Controller::samples_lost() noexcept {
@@ -814,20 +625,28 @@ void Controller::samples_lost() noexcept {
 
 void Controller::rearm_after(State s, double hold_s) noexcept {
   enter(s);
-  deadline_ = n_ + samples(hold_s, config_.options.sample_rate_hz);
+  wait(samples_in(hold_s, config_.options.sample_rate_hz));
 }
 
-void Controller::clear_force() noexcept { n_segments_ = 0; }
-
 void Controller::engage_servo() noexcept {
-  clear_force();
+  force_.clear();
   servo_.engage();
   marks_ |= mark::kServoOn;
   record_.t_engage_s = time_s();
-  good_since_ = -1;
-  low_since_ = -1;
+  good_.reset();
+  low_.reset();
   enter(State::kCatching);
-  deadline_ = n_ + samples(config_.options.catch_timeout_s, config_.options.sample_rate_hz);
+  wait(samples_in(config_.options.catch_timeout_s, config_.options.sample_rate_hz));
+}
+
+// The servo's direction gate: the terminal passage comes back from the side the cavity left
+// into at the second passage, where the PDH signal (H times the length from the resonance, near
+// it) has the sign dir2_ sign(H). A transmission rising with the other sign is another passage:
+// a resonance approached from the far side (the sequence went astray, or a neighbouring free
+// spectral range); the servo is not switched on there, and the crossing, if it comes, ends the
+// attempt as an unexpected passage (terminal_crossing).
+bool Controller::on_return_side(double pdh_V) const noexcept {
+  return pdh_V * config_.options.pdh_gain_V_per_m * static_cast<double>(dir2_) > 0.0;
 }
 
 void Controller::forget_scale() noexcept {
@@ -851,14 +670,13 @@ void Controller::set_adc_full_scale(double volts) noexcept {
 
 CommandStatus Controller::arm(Strategy strategy, double ratio, Mode mode) noexcept {
   if (state_ == State::kFault) return CommandStatus::kRejectedInFault;
-  if (!(ratio >= 0.0 && ratio <= 1.0)) return CommandStatus::kInvalidArgument;
-  if (strategy == Strategy::kNone && mode == Mode::kDecel) return CommandStatus::kInvalidArgument;
+  if (arm_error(strategy, ratio, mode) != nullptr) return CommandStatus::kInvalidArgument;
   if (in_attempt(state_) || state_ == State::kLocked) return CommandStatus::kNotApplicable;
   strategy_ = strategy;
   ratio_ = ratio;
   mode_ = mode;
   armed_ = true;
-  clear_force();  // a recovery's braking pulse
+  force_.clear();  // a recovery's braking pulse
   detector_.reset();
   enter(State::kArmed);
   return CommandStatus::kOk;
@@ -869,7 +687,7 @@ CommandStatus Controller::disarm() noexcept {
   if (in_attempt(state_)) abort_attempt(AbortReason::kCommand);
   armed_ = false;
   servo_.disengage();
-  clear_force();
+  force_.clear();
   enter(State::kIdle);
   return CommandStatus::kOk;
 }
@@ -882,7 +700,7 @@ CommandStatus Controller::abort() noexcept {
   }
   if (!in_attempt(state_)) return CommandStatus::kNotApplicable;
   abort_attempt(AbortReason::kCommand);
-  enter(armed_ ? State::kArmed : State::kIdle);
+  rearm();
   return CommandStatus::kOk;
 }
 
@@ -890,7 +708,7 @@ CommandStatus Controller::release() noexcept {
   if (state_ == State::kFault) return CommandStatus::kRejectedInFault;
   if (state_ != State::kLocked) return CommandStatus::kNotApplicable;
   servo_.disengage();
-  clear_force();
+  force_.clear();
   rearm_after(State::kResting, config_.options.rest_s);
   return CommandStatus::kOk;
 }
@@ -906,7 +724,7 @@ CommandStatus Controller::reset_fault() noexcept {
 void Controller::fault(FaultCode code) noexcept {
   if (in_attempt(state_)) abort_attempt(AbortReason::kFault);
   servo_.disengage();
-  clear_force();
+  force_.clear();
   armed_ = false;
   fault_code_ = code;
   ++counters_.faults;
@@ -920,7 +738,7 @@ CommandStatus Controller::apply(const ControllerConfig& config) noexcept {
   // A plan made with the old parameters is not continued with the new ones.
   if (in_attempt(state_)) {
     abort_attempt(AbortReason::kCommand);
-    enter(armed_ ? State::kArmed : State::kIdle);
+    rearm();
   }
   config_ = config;
   dt_ = 1.0 / config_.options.sample_rate_hz;

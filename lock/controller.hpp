@@ -11,6 +11,7 @@
 #include <cstdint>
 
 #include "lock/actuated_model.hpp"
+#include "lock/attempt_plan.hpp"
 #include "lock/options.hpp"
 #include "lock/passage_detector.hpp"
 #include "lock/record_sink.hpp"
@@ -109,56 +110,87 @@ class Controller {
   // Finished attempt records, oldest first; false when none is waiting.
   bool pop_record(AttemptRecord& out) noexcept { return records_.pop(out); }
 
+  // --- the state machine ------------------------------------------------------------------
+  // What happens to the controller, besides commands: the passage detector saw a PDH zero
+  // crossing (kCrossing), it finished measuring that passage (kMeasured), and every sample's
+  // levels and timers (kSample). update() raises them in that order; tests raise them directly
+  // with made-up passages, without waveforms (tests/unit/controller_transitions_test.cpp).
+  enum class Event : std::uint8_t { kCrossing, kMeasured, kSample, kCount };
+  static constexpr std::size_t kEventCount = static_cast<std::size_t>(Event::kCount);
+  void crossing(const Passage& p) noexcept;
+  void measured(const Passage& p) noexcept;
+  void sample(double pdh_V, double trans_V) noexcept;  // levels above the dark level
+  // Whether `state` does anything on `event` (its cell in the table is not empty).
+  static bool handles(State state, Event event) noexcept;
+  // The force planned so far, by slot (attempt_plan.hpp).
+  const ForceSchedule& force() const noexcept { return force_; }
+
  private:
-  // A constant acceleration over an interval of actuator time (samples, fractional). A hold
-  // segment (the model strategy's glide) adds to it what cancels the modelled pendulum's
-  // acceleration of the actuated part, so that with accel_m_s2 = -a_free the length moves at
-  // constant velocity.
-  struct Segment {
-    double start = 0.0;
-    double end = 0.0;
-    double accel_m_s2 = 0.0;
-    bool hold = false;
+  // What an event's handler is given: the passage (crossing, measured), its velocity as the
+  // controller takes it (measured: NaN when it measures none) and what the tracker made of it;
+  // the sample's levels (sample).
+  struct EventInput {
+    const Passage* passage = nullptr;
+    double v_m_s = 0.0;
+    PassageCheck check = PassageCheck::kNotMeasured;
+    double pdh_V = 0.0;
+    double trans_V = 0.0;
   };
+  using Handler = void (Controller::*)(const EventInput&) noexcept;
+  // The transitions: kTable[state][event], nullptr where the event changes nothing.
+  static const Handler kTable[kStateCount][kEventCount];
+  void dispatch(Event e, const EventInput& in) noexcept;
+
+  // Crossings.
+  void start_on_crossing(const EventInput& in) noexcept;    // armed: tau1 force on
+  void flip_on_crossing(const EventInput& in) noexcept;     // returning: pulse 1
+  void unexpected_crossing(const EventInput& in) noexcept;  // pulse 1: aborted
+  void terminal_crossing(const EventInput& in) noexcept;    // pulse 2, coasting: arrival
+  void catching_crossing(const EventInput& in) noexcept;    // its speed is recorded
+  void damping_crossing(const EventInput& in) noexcept;     // a passage to brake
+  // Measurements.
+  void first_measured(const EventInput& in) noexcept;     // first passage: start or decline
+  void second_measured(const EventInput& in) noexcept;    // pulse 1: the plan
+  void terminal_measured(const EventInput& in) noexcept;  // coasting, catching, locked: vd
+  void damping_measured(const EventInput& in) noexcept;   // braked, or the recovery ends
+  // Samples.
+  void armed_sample(const EventInput& in) noexcept;      // plain acquisition's threshold
+  void measuring_sample(const EventInput& in) noexcept;  // first passage: its deadline
+  void returning_sample(const EventInput& in) noexcept;  // the return timeout
+  void pulse1_sample(const EventInput& in) noexcept;     // to pulse 2 as planned
+  void pulse2_sample(const EventInput& in) noexcept;     // to coasting; the servo's gate
+  void coasting_sample(const EventInput& in) noexcept;   // the servo's gate, the timeout
+  void catching_sample(const EventInput& in) noexcept;   // success or a failed catch
+  void locked_sample(const EventInput& in) noexcept;     // lock loss
+  void damping_sample(const EventInput& in) noexcept;    // the recovery's timeout
+  void holding_sample(const EventInput& in) noexcept;    // lost, resting: re-armed after
 
   void enter(State s) noexcept;
+  // The state waits at most `samples` from now (deadline_).
+  void wait(std::int64_t samples) noexcept { deadline_ = n_ + samples; }
+  bool overdue() const noexcept { return n_ > deadline_; }
+  double now_act() const noexcept {
+    return static_cast<double>(n_ + config_.options.output_latency_samples);
+  }
   void start_attempt() noexcept;   // a passage is acted on: its record begins (attempt 0)
   void commit_attempt() noexcept;  // its sequence starts: counted and numbered
-  double predicted_sequence_s(double speed_m_s) const noexcept;
-  double model_pulse_accel() const noexcept;  // pulse_accel_m_s2, or the actuator's range
   void finish(Outcome outcome, AbortReason reason) noexcept;
   void abort_attempt(AbortReason reason) noexcept;
+  void rearm() noexcept { enter(armed_ ? State::kArmed : State::kIdle); }
   void rearm_after(State s, double hold_s) noexcept;
   void recover_or_rearm() noexcept;  // after a failure that applied force (Section 12)
-  void damp(double v_m_s) noexcept;  // a passage measured while recovering
   void end_recovery() noexcept;
-  void clear_force() noexcept;
-  double scheduled_accel() const noexcept;
-  bool force_edge_in_command() const noexcept;  // a segment boundary in this sample's interval
-  double estimate_velocity(const Passage& p) const noexcept;
-  double crossing_lag_samples(double v_m_s) const noexcept;
+  void engage_servo() noexcept;
+  void refresh_levels() noexcept;  // the detector's window after the tracked T_max moved
 
   // The model takes this sample's command: one sample on, in actuator time.
   void track(double out_V) noexcept;
   // The modelled actuated state at time t [sample, fractional] shortly before the last crossing.
   ActuatedState actuated_at(double t) const noexcept;
-  void plan_with_suspension(const Passage& p, double& tau2_s, double& tau3_s) noexcept;
-  void boost_return() noexcept;
-  double actuator_gain_ratio(const ActuatedState& act2) const noexcept;
-  static ActuatedState scaled(const ActuatedState& s, double g) noexcept {
-    return {g * s.f_m_s2, g * s.x_m, g * s.v_m_s};
-  }
-
-  void on_crossing(const Passage& p) noexcept;
-  void on_measured(const Passage& p) noexcept;
-  void plan_pulses(const Passage& p) noexcept;
-  void engage_servo() noexcept;
-  void refresh_levels() noexcept;  // the detector's window after the tracked T_max moved
   // No force reached the mirror between `t` [sample] and the last crossing: the commands given
   // before that crossing was seen were zero from `t` back over the latency and the coil
   // driver's settling (the commands after it act after the crossing).
   bool quiet_since(double t) const noexcept;
-  void step_timers(double pdh_V, double trans_V) noexcept;
   bool on_return_side(double pdh_V) const noexcept;  // the servo's direction gate
 
   ControllerConfig config_;
@@ -177,16 +209,13 @@ class Controller {
   bool armed_ = false;
   FaultCode fault_code_ = FaultCode::kNone;
 
-  std::int64_t n_ = 0;            // index of the sample being processed
-  std::int64_t state_since_ = 0;  // sample at which the state was entered
-  std::int64_t deadline_ = 0;     // timeout of the current waiting state [sample]
-  std::int64_t good_since_ = -1;  // first sample of the current run of T above threshold
-  std::int64_t low_since_ = -1;   // first sample of the current run of T below threshold
+  std::int64_t n_ = 0;         // index of the sample being processed
+  std::int64_t deadline_ = 0;  // timeout of the current waiting state [sample]
+  Persistence good_;           // T above the success threshold (catching)
+  Persistence low_;            // T below the lock-loss threshold (catching, locked)
 
-  // The force plan, in actuator time (samples at which the force acts).
-  // tau1, pulse 1, pulse 2; the model strategy's glide and the boost of a stronger pulse 1.
-  Segment segments_[5];
-  int n_segments_ = 0;
+  // The force plan, in actuator time (samples at which the force acts), by slot.
+  ForceSchedule force_;
 
   // Kinematics of the attempt.
   double v1_ = 0.0;                // first passage velocity (signed) [m/s]
@@ -197,11 +226,6 @@ class Controller {
   double t2_ = 0.0;                // second crossing [sample]
   double flip_ = 0.0;              // actuator time at which pulse 1 began [sample]
   int dir2_ = 0;                   // departure direction after the second passage (+1/-1)
-  double a0_ = 0.0;                // own acceleration for the plan [m/s^2]
-  double glide_s_ = 0.0;           // the model strategy's planned glide after tau3 [s]
-  double glide_accel_ = 0.0;       // its command besides the pendulum's cancellation [m/s^2]
-  double pulse_accel_ = 0.0;       // magnitude of pulses 1 and 2 [m/s^2] (a_act but for model)
-  double boost_start_ = 0.0;       // actuator time from which pulse 1 has pulse_accel_ [sample]
   bool passage_pending_ = false;   // a crossing whose measurement is not complete yet
   double damp_cross_ = 0.0;        // recovery: the last crossing, in actuator time [sample]
   bool dark_since_armed_ = false;  // the transmission was below engage_threshold since armed

@@ -13,7 +13,7 @@ std::string_view name_of(E e, const std::array<std::string_view, N>& names) noex
 
 constexpr std::array<std::string_view, 4> kStrategies = {"none", "guided1", "guided2", "model"};
 constexpr std::array<std::string_view, 2> kModes = {"lock", "decel"};
-constexpr std::array<std::string_view, 13> kStates = {
+constexpr std::array<std::string_view, kStateCount> kStates = {
     "idle",     "armed",  "first_passage", "returning", "pulse1", "pulse2", "coasting",
     "catching", "locked", "lost",          "resting",   "fault",  "damping"};
 constexpr std::array<std::string_view, 4> kOutcomes = {"locked", "decel_measured", "aborted",

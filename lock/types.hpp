@@ -44,6 +44,9 @@ enum class State : std::uint8_t {
   // recover_timeout_s.
   kDamping,
 };
+// The number of states: Telemetry carries a state as its index (idl/guidelock.idl), and every
+// reader of that index is checked against this count (tests/unit/state_vocabulary_test.cpp).
+inline constexpr std::size_t kStateCount = static_cast<std::size_t>(State::kDamping) + 1;
 
 enum class Outcome : std::uint8_t {
   kLocked,         // success criterion met
