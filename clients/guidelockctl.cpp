@@ -34,6 +34,7 @@
 #include "clients/client.hpp"
 #include "clients/messages_json.hpp"
 #include "config/version.hpp"
+#include "idl/commands.hpp"
 #include "idl/presence.hpp"
 #include "lock/options.hpp"
 #include "lock/servo.hpp"
@@ -819,14 +820,12 @@ int main(int argc, char** argv) {
   arm->add_option("--mode", mode, "lock | decel")
       ->check(CLI::IsMember({"lock", "decel"}))
       ->capture_default_str();
-  auto* disarm = app.add_subcommand("disarm", "stop trying; output zero");
-  auto* abort = app.add_subcommand("abort", "end the attempt in progress and re-arm");
-  auto* release = app.add_subcommand("release", "release a held lock; re-arm after the rest");
-  auto* forget = app.add_subcommand(
-      "forget",
-      "forget the tracked detector scale (T_max, H, the offsets, the loop's gain) and its kept "
-      "copy: the tracking starts again from the configured values");
-  auto* reset = app.add_subcommand("reset", "leave the fault state");
+  // The commands without arguments, from the command table (idl/commands.hpp).
+  std::vector<std::pair<CLI::App*, const gl::dds::CommandKindInfo*>> simple_commands;
+  for (const auto& k : gl::dds::kCommandKinds) {
+    if (!k.simple) continue;
+    simple_commands.emplace_back(app.add_subcommand(std::string(k.name), std::string(k.help)), &k);
+  }
   std::vector<std::string> assignments;
   auto* set = app.add_subcommand("set", "change parameters, all or none (KEY=VALUE, SI units)");
   bool list_keys = false;
@@ -918,11 +917,9 @@ int main(int argc, char** argv) {
       s.kind = k;
       return run_command(cavity, timeout_s, security, s, what);
     };
-    if (disarm->parsed()) return simple(gl_msg_DISARM, "disarm");
-    if (abort->parsed()) return simple(gl_msg_ABORT, "abort");
-    if (release->parsed()) return simple(gl_msg_RELEASE, "release");
-    if (forget->parsed()) return simple(gl_msg_FORGET_TRACKED, "forget");
-    if (reset->parsed()) return simple(gl_msg_RESET_FAULT, "reset");
+    for (const auto& [sub, k] : simple_commands) {
+      if (sub->parsed()) return simple(k->kind, std::string(k->name).c_str());
+    }
     if (set->parsed() && list_keys) {
       for (const auto& p : gl::lock::controller_params())
         std::printf("%.*s\n", static_cast<int>(p.key.size()), p.key.data());

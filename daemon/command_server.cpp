@@ -10,10 +10,12 @@
 
 #include <fmt/format.h>
 
+#include "idl/commands.hpp"
 #include "idl/dds.hpp"
 #include "idl/wire.hpp"
 #include "params/suggest.hpp"
 #include "rt/loop.hpp"
+#include "setup/pipeline.hpp"
 
 namespace gl::daemon {
 namespace {
@@ -41,66 +43,29 @@ std::string unknown_parameter(std::string_view key) {
                      params::did_you_mean(key, names), names.size());
 }
 
-// Where each value of the running configuration comes from (Parameter.source).
-std::map<std::string, std::string, std::less<>> parameter_sources(const setup::Config& config,
-                                                                  const lock::ControllerConfig& c) {
-  std::map<std::string, std::string, std::less<>> out;
-  for (const auto& p : lock::controller_params()) {
-    std::string source = "default";
-    if (config.lock_key_given(p.key)) {
-      source = "file";
-    } else if (const auto d = config.lock_sources.find(p.key); d != config.lock_sources.end()) {
-      source = d->second;  // what setup::derive_from_backend() filled in
-    }
-    out.emplace(std::string(p.key), source);
+// Bit for bit: a set to the value in force changes nothing, and -0 is not 0.
+bool same_bits(double a, double b) { return std::memcmp(&a, &b, sizeof a) == 0; }
+
+// The keys of `table` on which two option sets differ, passed to `f`.
+template <class O, class Table, class F>
+void for_each_change(const O& a, const O& b, const Table& table, F&& f) {
+  for (const auto& row : table) {
+    if (!same_bits(get_param(a, row), get_param(b, row))) f(row.key);
   }
-  // The servo's keys are never derived: a value other than the built-in one is the file's.
-  static const lock::ServoOptions servo_defaults{};
-  for (const auto& p : lock::servo_params()) {
-    const double v = get_param(c.servo.options, p), d = get_param(servo_defaults, p);
-    out.emplace(std::string(p.key), std::memcmp(&v, &d, sizeof v) != 0 ? "file" : "default");
-  }
-  return out;
 }
 
-// Whether two option sets agree on every row of `table` (bit for bit: a set to the value in
-// force changes nothing).
 template <class O, class Table>
 bool same_values(const O& a, const O& b, const Table& table) {
-  for (const auto& p : table) {
-    const double x = get_param(a, p), y = get_param(b, p);
-    if (std::memcmp(&x, &y, sizeof x) != 0) return false;
-  }
-  return true;
+  bool same = true;
+  for_each_change(a, b, table, [&](std::string_view) { same = false; });
+  return same;
 }
 
-const char* kind_name(gl_msg_CommandKind k) {
-  switch (k) {
-    case gl_msg_ARM:
-      return "arm";
-    case gl_msg_DISARM:
-      return "disarm";
-    case gl_msg_ABORT:
-      return "abort";
-    case gl_msg_SET_PARAMETERS:
-      return "set";
-    case gl_msg_RESET_FAULT:
-      return "reset";
-    case gl_msg_RELEASE:
-      return "release";
-    case gl_msg_SNAPSHOT:
-      return "snapshot";
-    case gl_msg_FETCH_SNAPSHOT:
-      return "fetch_snapshot";
-    case gl_msg_FORGET_TRACKED:
-      return "forget";
-  }
-  return "unknown";
-}
+std::string_view kind_name(gl_msg_CommandKind k) { return dds::command_name(k); }
 
 // Why the RT loop refused a command, in words for the operator.
 std::string refusal(gl_msg_CommandKind kind, const rt::CommandResult& r, lock::FaultCode fault) {
-  const std::string state(lock::to_string(r.state));
+  const std::string_view state = lock::to_string(r.state);
   switch (r.status) {
     case lock::CommandStatus::kOk:
       return "";
@@ -109,33 +74,55 @@ std::string refusal(gl_msg_CommandKind kind, const rt::CommandResult& r, lock::F
                          lock::to_string(fault));
     case lock::CommandStatus::kInvalidArgument:
       return fmt::format("{}: refused by the control loop as invalid", kind_name(kind));
-    case lock::CommandStatus::kNotApplicable:
-      switch (kind) {
-        case gl_msg_ARM:
-          return fmt::format(
-              "arm: not applicable in state {} (valid when idle, armed, lost or "
-              "resting; disarm or release first)",
-              state);
-        case gl_msg_ABORT:
-          return fmt::format("abort: no attempt in progress (state {})", state);
-        case gl_msg_RELEASE:
-          return fmt::format("release: not locked (state {}); valid only when locked", state);
-        case gl_msg_RESET_FAULT:
-          return fmt::format("reset: not in fault (state {})", state);
-        case gl_msg_SET_PARAMETERS:
-          return fmt::format(
-              "set: nothing was changed: these values change the servo, which would restart "
-              "from zero and drop the lock (state {}); release first, or change only "
-              "parameters the servo does not use",
-              state);
-        default:
-          return fmt::format("{}: not applicable in state {}", kind_name(kind), state);
-      }
+    case lock::CommandStatus::kNotApplicable: {
+      const CommandServer::Row* row = CommandServer::row(kind);
+      const std::string_view text =
+          row != nullptr && !row->not_applicable.empty()
+              ? row->not_applicable
+              : std::string_view("{name}: not applicable in state {state}");
+      return fmt::format(fmt::runtime(text), fmt::arg("name", kind_name(kind)),
+                         fmt::arg("state", state));
+    }
   }
   return "refused";
 }
 
 }  // namespace
+
+// --- the command kinds ----------------------------------------------------------------------
+// One row per kind of the Command topic (names and help: idl/commands.hpp): what the RT loop is
+// asked to do, the handler that parses and checks the command first, and the refusal when the
+// controller finds it not applicable ({name}, {state}). Adding a command: its IDL enumerator,
+// its row in idl/commands.hpp, a row here with its handler, and the loop's case (rt/loop.cpp)
+// if the loop executes it. tests/unit/daemon_command_server_test.cpp holds the tables equal.
+const std::array<CommandServer::Row, 9>& CommandServer::rows() {
+  using S = CommandServer;
+  using K = rt::CommandKind;
+  static const std::array<Row, 9> table = {{
+      {gl_msg_ARM, K::kArm, &S::parse_arm,
+       "arm: not applicable in state {state} (valid when idle, armed, lost or resting; disarm "
+       "or release first)"},
+      {gl_msg_DISARM, K::kDisarm, &S::to_loop, ""},
+      {gl_msg_ABORT, K::kAbort, &S::to_loop, "abort: no attempt in progress (state {state})"},
+      {gl_msg_SET_PARAMETERS, K::kApplyConfig, &S::parse_set,
+       "set: nothing was changed: these values change the servo, which would restart from zero "
+       "and drop the lock (state {state}); release first, or change only parameters the servo "
+       "does not use"},
+      {gl_msg_RESET_FAULT, K::kResetFault, &S::to_loop, "reset: not in fault (state {state})"},
+      {gl_msg_RELEASE, K::kRelease, &S::to_loop,
+       "release: not locked (state {state}); valid only when locked"},
+      {gl_msg_SNAPSHOT, K::kDisarm, &S::snapshot_or_fetch, ""},
+      {gl_msg_FETCH_SNAPSHOT, K::kDisarm, &S::snapshot_or_fetch, ""},
+      {gl_msg_FORGET_TRACKED, K::kForgetTracked, &S::to_loop, ""},
+  }};
+  return table;
+}
+
+const CommandServer::Row* CommandServer::row(gl_msg_CommandKind kind) {
+  for (const Row& r : rows())
+    if (r.kind == kind) return &r;
+  return nullptr;
+}
 
 ConfigErrors apply_settings(const std::vector<std::pair<std::string, double>>& settings,
                             lock::ControllerOptions& lock_options,
@@ -198,7 +185,7 @@ CommandServer::CommandServer(const setup::Config& config, const lock::Controller
   in_force_.lock = running.options;
   in_force_.servo = running.servo.options;
   in_force_.revision = running.revision;
-  in_force_.sources = parameter_sources(config, running);
+  in_force_.sources = setup::parameter_sources(config);
 }
 
 ParameterSet CommandServer::parameters(bool mark_published) {
@@ -296,12 +283,7 @@ void CommandServer::handle(const gl_msg_Command& c, const dds::WireFinding& wire
   if (duplicate(client, c.correlation)) return;
 
   const rt::LoopStatus status = io_.status();
-  const auto reject = [&](const std::string& why) {
-    log_rejected_.log(spdlog::level::warn,
-                      fmt::format("dds: {} from {} rejected: {}", kind_name(c.kind),
-                                  printable(client), printable_line(why)));
-    ack(client, c.correlation, gl_msg_REJECTED, why, status.state, status.config_revision);
-  };
+  const auto reject = [&](const std::string& why) { this->reject(c, client, status, why); };
   if (wire_check.check == dds::WireCheck::kNul) {
     return reject(wire_check.member + " has a NUL byte inside it; nothing was done");
   }
@@ -322,141 +304,135 @@ void CommandServer::handle(const gl_msg_Command& c, const dds::WireFinding& wire
   };
   if (const auto why = expired()) return reject(*why);
 
-  rt::Command cmd;
-  cmd.id = next_id_++;
-  Pending p;
-  p.who = {client, c.correlation, c.kind};
-
-  switch (c.kind) {
-    case gl_msg_ARM: {
-      cmd.kind = rt::CommandKind::kArm;
-      const std::string_view strategy = c.strategy != nullptr && *c.strategy ? c.strategy : "model";
-      const std::string_view mode = c.mode != nullptr && *c.mode ? c.mode : "lock";
-      const auto s = lock::parse_strategy(strategy);
-      const auto m = lock::parse_mode(mode);
-      if (!s) {
-        return reject("strategy " + quoted(strategy, 40) +
-                      " is not valid; valid: none, guided1, guided2, model");
-      }
-      if (!m) return reject("mode " + quoted(mode, 40) + " is not valid; valid: lock, decel");
-      std::lock_guard<std::mutex> g(mutex_);
-      // Not given (a zero-initialised Command): the default; given, it must be a D.
-      const double ratio = c.ratio_given ? c.ratio : in_force_.lock.ratio;
-      if (!(ratio >= 0.0 && ratio <= 1.0)) {
-        return reject(
-            fmt::format("ratio: {:g} is out of range; valid range [0, 1] (or "
-                        "ratio_given false for the daemon's default, {:g})",
-                        ratio, in_force_.lock.ratio));
-      }
-      if (*s == lock::Strategy::kNone && *m == lock::Mode::kDecel) {
-        return reject("mode decel needs a guided strategy (guided1, guided2 or model), not none");
-      }
-      cmd.strategy = *s;
-      cmd.mode = *m;
-      cmd.ratio = ratio;
-      break;
-    }
-    case gl_msg_DISARM:
-      cmd.kind = rt::CommandKind::kDisarm;
-      break;
-    case gl_msg_ABORT:
-      cmd.kind = rt::CommandKind::kAbort;
-      break;
-    case gl_msg_RESET_FAULT:
-      cmd.kind = rt::CommandKind::kResetFault;
-      break;
-    case gl_msg_RELEASE:
-      cmd.kind = rt::CommandKind::kRelease;
-      break;
-    case gl_msg_FORGET_TRACKED:
-      cmd.kind = rt::CommandKind::kForgetTracked;
-      break;
-    case gl_msg_SET_PARAMETERS: {
-      if (c.settings._length > gl_msg_MAX_SETTINGS) {
-        return reject(
-            fmt::format("set: {} settings in one command; at most {}; nothing was changed",
-                        c.settings._length, gl_msg_MAX_SETTINGS));
-      }
-      std::vector<std::pair<std::string, double>> settings;
-      for (std::uint32_t i = 0; i < c.settings._length; ++i) {
-        const std::string_view name =
-            c.settings._buffer[i].name != nullptr ? c.settings._buffer[i].name : "";
-        if (name.size() > dds::kMaxSettingName) {
-          return reject(fmt::format(
-              "set: {} is not a parameter: names are at most {} characters; nothing was changed",
-              printable(name, 48), dds::kMaxSettingName));
-        }
-        settings.emplace_back(name, c.settings._buffer[i].value);
-      }
-      if (settings.empty()) return reject("set: no parameters given");
-      // A set is built on the parameters in force: an earlier set still on its way to the loop
-      // (applied between two blocks) is waited for, so that two sets in flight cannot build on
-      // the same revision and the second silently undo the first.
-      if (!settle_pending_sets(std::chrono::milliseconds(200))) {
-        return reject(
-            "set: the previous parameter set was not applied within 200 ms (is the real-time "
-            "loop running?); nothing was changed, try again");
-      }
-      lock::ControllerOptions l;
-      lock::ServoOptions s;
-      std::uint32_t revision;
-      {
-        std::lock_guard<std::mutex> g(mutex_);
-        l = in_force_.lock;
-        s = in_force_.servo;
-        revision = in_force_.revision;
-      }
-      const lock::ControllerOptions l_in_force = l;
-      const lock::ServoOptions s_in_force = s;
-      ConfigErrors errors = apply_settings(settings, l, s);
-      // Every value given is the one in force: nothing to apply, so nothing is disturbed (an
-      // applied set aborts an attempt in progress, whose plan was made with the old values).
-      if (errors.empty() && same_values(l, l_in_force, lock::controller_params()) &&
-          same_values(s, s_in_force, lock::servo_params())) {
-        log_noop_.log(spdlog::level::info,
-                      fmt::format("dds: set from {} changed nothing (revision {})",
-                                  printable(client), revision));
-        return ack(client, c.correlation, gl_msg_COMPLETED,
-                   "nothing to change: every value given is the one in force", status.state,
-                   revision);
-      }
-      if (errors.empty()) {
-        for (auto& e : rt::check_consistency(loop_options_, backend_, l)) {
-          errors.push_back(e);
-        }
-      }
-      if (errors.empty()) {
-        try {
-          cmd.config = lock::prepare(l, s, revision + 1);
-        } catch (const ConfigException& e) {  // the servo design (margins)
-          for (const auto& x : e.errors()) errors.push_back(x);
-        }
-      }
-      if (!errors.empty()) return reject("nothing was changed: " + join_errors(errors));
-      if (const auto why = expired()) return reject(*why);  // settling can take 200 ms
-      cmd.kind = rt::CommandKind::kApplyConfig;
-      p.has_config = true;
-      p.lock_options = l;
-      p.servo_options = s;
-      break;
-    }
-    case gl_msg_SNAPSHOT:
-    case gl_msg_FETCH_SNAPSHOT:
-      // Not for the RT loop: the snapshot and fetch threads answer these.
-      return handle_snapshot(c, client, status);
-    default:
-      return reject(
-          fmt::format("unknown command kind {}; valid: ARM, DISARM, ABORT, "
-                      "SET_PARAMETERS, RESET_FAULT, RELEASE, SNAPSHOT, FETCH_SNAPSHOT, "
-                      "FORGET_TRACKED",
-                      static_cast<int>(c.kind)));
+  const Row* row = CommandServer::row(c.kind);
+  if (row == nullptr) {
+    return reject(fmt::format("unknown command kind {}; valid: {}", static_cast<int>(c.kind),
+                              dds::command_enumerators()));
+  }
+  Incoming in{c, client, status, {}, {}};
+  in.cmd.id = next_id_++;
+  in.cmd.kind = row->rt_kind;
+  in.pending.who = {client, c.correlation, c.kind};
+  if (const auto why = (this->*row->handler)(in)) return reject(*why);
+  if (in.answered) return;
+  if (in.pending.has_config) {
+    if (const auto why = expired()) return reject(*why);  // settling can take 200 ms
   }
 
-  if (!io_.push(cmd)) {
+  if (!io_.push(in.cmd)) {
     return reject("the control loop's command queue is full; try again");
   }
-  pending_[cmd.id] = std::move(p);
+  const std::uint32_t id = in.cmd.id;
+  pending_[id] = std::move(in.pending);
   ack(client, c.correlation, gl_msg_ACCEPTED, "", status.state, status.config_revision);
+}
+
+void CommandServer::reject(const gl_msg_Command& c, const std::string& client,
+                           const rt::LoopStatus& status, const std::string& why) {
+  log_rejected_.log(spdlog::level::warn,
+                    fmt::format("dds: {} from {} rejected: {}", kind_name(c.kind),
+                                printable(client), printable_line(why)));
+  ack(client, c.correlation, gl_msg_REJECTED, why, status.state, status.config_revision);
+}
+
+std::optional<std::string> CommandServer::to_loop(Incoming&) { return std::nullopt; }
+
+std::optional<std::string> CommandServer::parse_arm(Incoming& in) {
+  const gl_msg_Command& c = in.c;
+  const std::string_view strategy = c.strategy != nullptr && *c.strategy ? c.strategy : "model";
+  const std::string_view mode = c.mode != nullptr && *c.mode ? c.mode : "lock";
+  const auto s = lock::parse_strategy(strategy);
+  const auto m = lock::parse_mode(mode);
+  if (!s) {
+    return "strategy " + quoted(strategy, 40) +
+           " is not valid; valid: none, guided1, guided2, model";
+  }
+  if (!m) return "mode " + quoted(mode, 40) + " is not valid; valid: lock, decel";
+  std::lock_guard<std::mutex> g(mutex_);
+  // Not given (a zero-initialised Command): the default; given, it must be a D.
+  const double ratio = c.ratio_given ? c.ratio : in_force_.lock.ratio;
+  if (const char* e = lock::arm_error(*s, ratio, *m)) {
+    if (!(ratio >= 0.0 && ratio <= 1.0)) {
+      return fmt::format(
+          "ratio: {:g} is out of range; valid range [0, 1] (or "
+          "ratio_given false for the daemon's default, {:g})",
+          ratio, in_force_.lock.ratio);
+    }
+    return std::string(e);
+  }
+  in.cmd.strategy = *s;
+  in.cmd.mode = *m;
+  in.cmd.ratio = ratio;
+  return std::nullopt;
+}
+
+std::optional<std::string> CommandServer::parse_set(Incoming& in) {
+  const gl_msg_Command& c = in.c;
+  if (c.settings._length > gl_msg_MAX_SETTINGS) {
+    return fmt::format("set: {} settings in one command; at most {}; nothing was changed",
+                       c.settings._length, gl_msg_MAX_SETTINGS);
+  }
+  std::vector<std::pair<std::string, double>> settings;
+  for (std::uint32_t i = 0; i < c.settings._length; ++i) {
+    const std::string_view name =
+        c.settings._buffer[i].name != nullptr ? c.settings._buffer[i].name : "";
+    if (name.size() > dds::kMaxSettingName) {
+      return fmt::format(
+          "set: {} is not a parameter: names are at most {} characters; nothing was changed",
+          printable(name, 48), dds::kMaxSettingName);
+    }
+    settings.emplace_back(name, c.settings._buffer[i].value);
+  }
+  if (settings.empty()) return "set: no parameters given";
+  // A set is built on the parameters in force: an earlier set still on its way to the loop
+  // (applied between two blocks) is waited for, so that two sets in flight cannot build on the
+  // same revision and the second silently undo the first.
+  if (!settle_pending_sets(std::chrono::milliseconds(200))) {
+    return "set: the previous parameter set was not applied within 200 ms (is the real-time "
+           "loop running?); nothing was changed, try again";
+  }
+  lock::ControllerOptions l{};
+  lock::ServoOptions s{};
+  std::uint32_t revision = 0;
+  {
+    std::lock_guard<std::mutex> g(mutex_);
+    l = in_force_.lock;
+    s = in_force_.servo;
+    revision = in_force_.revision;
+  }
+  ConfigErrors errors = apply_settings(settings, l, s);
+  // Every value given is the one in force: nothing to apply, so nothing is disturbed (an
+  // applied set aborts an attempt in progress, whose plan was made with the old values). The
+  // set in force changes only on this thread.
+  bool unchanged = false;
+  if (errors.empty()) {
+    std::lock_guard<std::mutex> g(mutex_);
+    unchanged = same_values(l, in_force_.lock, lock::controller_params()) &&
+                same_values(s, in_force_.servo, lock::servo_params());
+  }
+  if (unchanged) {
+    log_noop_.log(spdlog::level::info, fmt::format("dds: set from {} changed nothing (revision {})",
+                                                   printable(in.client), revision));
+    ack(in.client, c.correlation, gl_msg_COMPLETED,
+        "nothing to change: every value given is the one in force", in.status.state, revision);
+    in.answered = true;
+    return std::nullopt;
+  }
+  if (errors.empty()) {
+    for (auto& e : rt::check_consistency(loop_options_, backend_, l)) errors.push_back(e);
+  }
+  if (errors.empty()) {
+    try {
+      in.cmd.config = lock::prepare(l, s, revision + 1);
+    } catch (const ConfigException& e) {  // the servo design (margins)
+      for (const auto& x : e.errors()) errors.push_back(x);
+    }
+  }
+  if (!errors.empty()) return "nothing was changed: " + join_errors(errors);
+  in.pending.has_config = true;
+  in.pending.lock_options = l;
+  in.pending.servo_options = s;
+  return std::nullopt;
 }
 
 bool CommandServer::settle_pending_sets(std::chrono::microseconds timeout) {
@@ -486,14 +462,11 @@ void CommandServer::handle_result(const rt::CommandResult& r) {
     if (p.has_config) {
       std::lock_guard<std::mutex> g(mutex_);
       // The values this set changed are the set's from now on.
-      for (const auto& row : lock::controller_params()) {
-        const double a = get_param(in_force_.lock, row), b = get_param(p.lock_options, row);
-        if (std::memcmp(&a, &b, sizeof a) != 0) in_force_.sources[std::string(row.key)] = "set";
-      }
-      for (const auto& row : lock::servo_params()) {
-        const double a = get_param(in_force_.servo, row), b = get_param(p.servo_options, row);
-        if (std::memcmp(&a, &b, sizeof a) != 0) in_force_.sources[std::string(row.key)] = "set";
-      }
+      const auto mark_set = [&](std::string_view key) {
+        in_force_.sources[std::string(key)] = "set";
+      };
+      for_each_change(in_force_.lock, p.lock_options, lock::controller_params(), mark_set);
+      for_each_change(in_force_.servo, p.servo_options, lock::servo_params(), mark_set);
       in_force_.lock = p.lock_options;
       in_force_.servo = p.servo_options;
       in_force_.revision = r.config_revision;
@@ -512,41 +485,38 @@ void CommandServer::handle_result(const rt::CommandResult& r) {
   }
 }
 
-void CommandServer::handle_snapshot(const gl_msg_Command& c, const std::string& client,
-                                    const rt::LoopStatus& status) {
-  const auto reject = [&](const std::string& why) {
-    log_rejected_.log(spdlog::level::warn,
-                      fmt::format("dds: {} from {} rejected: {}", kind_name(c.kind),
-                                  printable(client), printable_line(why)));
-    ack(client, c.correlation, gl_msg_REJECTED, why, status.state, status.config_revision);
-  };
+std::optional<std::string> CommandServer::snapshot_or_fetch(Incoming& in) {
+  const gl_msg_Command& c = in.c;
   if (!snapshots_) {
-    return reject(fmt::format("{}: snapshots are off on this daemon ([daemon] snapshots = false)",
-                              kind_name(c.kind)));
+    return fmt::format("{}: snapshots are off on this daemon ([daemon] snapshots = false)",
+                       kind_name(c.kind));
   }
-  const Requester who{client, c.correlation, c.kind};
+  // Not for the RT loop: the snapshot and fetch threads answer these (answer_later).
+  in.answered = true;
+  const Requester who{in.client, c.correlation, c.kind};
   if (c.kind == gl_msg_SNAPSHOT) {
-    const std::uint64_t tag = next_id_++;
-    if (auto why = snapshots_->request(tag)) return reject("snapshot: " + *why);
+    const std::uint64_t tag = in.cmd.id;
+    if (auto why = snapshots_->request(tag)) return "snapshot: " + *why;
     snapshot_requests_[tag] = who;
-    return ack(client, c.correlation, gl_msg_ACCEPTED, "", status.state, status.config_revision);
+  } else {
+    const std::string_view id = c.snapshot != nullptr ? c.snapshot : "";
+    if (!snapshot::Store::valid_id(id)) {
+      return fmt::format(
+          "fetch_snapshot: {} is not a snapshot id (1 to 96 characters of "
+          "A-Z a-z 0-9 . _ -; guidelockctl snapshots lists them)",
+          printable(id, 100));
+    }
+    const std::string path = snapshots_->find(std::string(id));
+    if (path.empty()) {
+      return fmt::format(
+          "fetch_snapshot: no snapshot {} (removed, or never taken; "
+          "guidelockctl snapshots lists them)",
+          id);
+    }
+    if (auto why = snapshots_->fetch(who, std::string(id), path)) return *why;
   }
-  const std::string_view id = c.snapshot != nullptr ? c.snapshot : "";
-  if (!snapshot::Store::valid_id(id)) {
-    return reject(
-        fmt::format("fetch_snapshot: {} is not a snapshot id (1 to 96 characters of "
-                    "A-Z a-z 0-9 . _ -; guidelockctl snapshots lists them)",
-                    printable(id, 100)));
-  }
-  const std::string path = snapshots_->find(std::string(id));
-  if (path.empty()) {
-    return reject(
-        fmt::format("fetch_snapshot: no snapshot {} (removed, or never taken; "
-                    "guidelockctl snapshots lists them)",
-                    id));
-  }
-  if (auto why = snapshots_->fetch(who, std::string(id), path)) return reject(*why);
-  ack(client, c.correlation, gl_msg_ACCEPTED, "", status.state, status.config_revision);
+  ack(in.client, c.correlation, gl_msg_ACCEPTED, "", in.status.state, in.status.config_revision);
+  return std::nullopt;
 }
 
 void CommandServer::answer_later(std::uint64_t tag, const Requester& who, bool ok,

@@ -19,6 +19,7 @@
 // and answer_later() may be called from any thread.
 #pragma once
 
+#include <array>
 #include <atomic>
 #include <chrono>
 #include <cstdint>
@@ -129,6 +130,20 @@ class CommandServer {
   ParameterSet parameters(bool mark_published = false);
   bool parameters_changed();  // since the last parameters(true); any thread
 
+  struct Incoming;
+  // How the server takes one kind of command (command_server.cpp, rows()): the RT loop's
+  // command, the handler that parses and checks it (returns the refusal, or nothing), and the
+  // refusal when the controller finds it not applicable ({name} and {state} filled in).
+  using Handler = std::optional<std::string> (CommandServer::*)(Incoming&);
+  struct Row {
+    gl_msg_CommandKind kind;
+    rt::CommandKind rt_kind;
+    Handler handler;
+    std::string_view not_applicable;
+  };
+  static const std::array<Row, 9>& rows();
+  static const Row* row(gl_msg_CommandKind kind);  // nullptr: not a kind the IDL has
+
   std::uint64_t commands_received() const noexcept { return commands_; }
   // Commands that could not be answered (no usable client id or cavity): logged only.
   std::uint64_t commands_unanswerable() const noexcept { return unanswerable_; }
@@ -147,11 +162,29 @@ class CommandServer {
     std::string reason;
   };
 
+ public:
+  // A command being handled: the handler fills the loop's command and what to remember, or
+  // answers it itself (answered: not for the loop).
+  struct Incoming {
+    const gl_msg_Command& c;
+    const std::string& client;
+    const rt::LoopStatus& status;
+    rt::Command cmd;
+    Pending pending;
+    bool answered = false;
+  };
+
+ private:
+  std::optional<std::string> to_loop(Incoming& in);  // nothing to parse
+  std::optional<std::string> parse_arm(Incoming& in);
+  std::optional<std::string> parse_set(Incoming& in);
+  std::optional<std::string> snapshot_or_fetch(Incoming& in);
+
   void ack(const std::string& client, std::uint64_t correlation, gl_msg_AckStatus status,
            const std::string& reason, lock::State state, std::uint32_t revision);
+  void reject(const gl_msg_Command& c, const std::string& client, const rt::LoopStatus& status,
+              const std::string& why);
   bool duplicate(const std::string& client, std::uint64_t correlation);
-  void handle_snapshot(const gl_msg_Command& c, const std::string& client,
-                       const rt::LoopStatus& status);
   void handle_result(const rt::CommandResult& r);
   // Answers the loop's results until no parameter set is pending; false after `timeout`.
   bool settle_pending_sets(std::chrono::microseconds timeout);

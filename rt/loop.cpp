@@ -434,25 +434,8 @@ void Loop::publish() noexcept {
 }
 
 std::string_view to_string(CommandKind k) noexcept {
-  switch (k) {
-    case CommandKind::kArm:
-      return "arm";
-    case CommandKind::kDisarm:
-      return "disarm";
-    case CommandKind::kAbort:
-      return "abort";
-    case CommandKind::kRelease:
-      return "release";
-    case CommandKind::kResetFault:
-      return "reset_fault";
-    case CommandKind::kApplyConfig:
-      return "apply_config";
-    case CommandKind::kFault:
-      return "fault";
-    case CommandKind::kForgetTracked:
-      return "forget_tracked";
-  }
-  return "unknown";
+  const auto i = static_cast<std::size_t>(k);
+  return i < kCommandKindNames.size() ? kCommandKindNames[i] : std::string_view("unknown");
 }
 
 }  // namespace gl::rt

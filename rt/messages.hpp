@@ -2,6 +2,7 @@
 // trivially copyable (checked below), so a hand-off is a copy into a preallocated slot.
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <string_view>
 #include <type_traits>
@@ -25,6 +26,10 @@ enum class CommandKind : std::uint8_t {
   // The tracked detector scale back to the configured values (lock::Controller::forget_scale).
   kForgetTracked,
 };
+inline constexpr std::array<std::string_view, 8> kCommandKindNames = {
+    "arm", "disarm", "abort", "release", "reset_fault", "apply_config", "fault", "forget_tracked"};
+static_assert(kCommandKindNames.size() == static_cast<std::size_t>(CommandKind::kForgetTracked) + 1,
+              "a name for every command kind");
 
 std::string_view to_string(CommandKind k) noexcept;
 

@@ -22,6 +22,7 @@
 #include "clients/console/server.hpp"
 #include "clients/console/views.hpp"
 #include "config/version.hpp"
+#include "idl/commands.hpp"
 #include "snapshot/snapshot.hpp"
 
 namespace {
@@ -158,19 +159,11 @@ class DdsCommands : public gl::console::CommandSink {
 
   json execute(const gl::console::CommandRequest& r) {
     gl::client::CommandSpec spec;
-    if (r.kind == "arm") {
-      spec.kind = gl_msg_ARM;
+    spec.kind = gl::dds::find_command(r.kind)->kind;  // parse_command_request checked the name
+    if (spec.kind == gl_msg_ARM) {
       spec.strategy = r.strategy;
       spec.mode = r.mode;
       spec.ratio = r.ratio;
-    } else if (r.kind == "disarm") {
-      spec.kind = gl_msg_DISARM;
-    } else if (r.kind == "abort") {
-      spec.kind = gl_msg_ABORT;
-    } else if (r.kind == "release") {
-      spec.kind = gl_msg_RELEASE;
-    } else {
-      spec.kind = gl_msg_RESET_FAULT;
     }
     json answer = {{"client", client_id_}};
     try {

@@ -1,5 +1,7 @@
 #include "clients/console/server.hpp"
 
+#include "idl/commands.hpp"
+
 #include <fmt/format.h>
 
 #include <boost/asio/steady_timer.hpp>
@@ -40,11 +42,11 @@ std::string parse_command_request(std::string_view body, CommandRequest& out) {
   if (auto e = string_member("kind", r.kind, true); !e.empty()) return e;
   if (auto e = string_member("strategy", r.strategy, false); !e.empty()) return e;
   if (auto e = string_member("mode", r.mode, false); !e.empty()) return e;
-  static const std::set<std::string, std::less<>> kinds = {"arm", "disarm", "abort", "release",
-                                                           "reset"};
-  if (!kinds.contains(r.kind)) {
-    return fmt::format(
-        "\"kind\" \"{}\" is not a command; valid: arm, disarm, abort, release, reset", r.kind);
+  const auto console_kind = [](const gl::dds::CommandKindInfo& c) { return c.console; };
+  const gl::dds::CommandKindInfo* kind = gl::dds::find_command(r.kind);
+  if (kind == nullptr || !console_kind(*kind)) {
+    return fmt::format("\"kind\" \"{}\" is not a command; valid: {}", r.kind,
+                       gl::dds::command_list(console_kind));
   }
   if (r.kind == "arm") {
     if (r.strategy.empty()) r.strategy = "model";

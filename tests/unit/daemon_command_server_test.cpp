@@ -12,9 +12,11 @@
 #include <string>
 #include <vector>
 
+#include "idl/commands.hpp"
 #include "rt/backend.hpp"
 #include "rt/factory.hpp"
 #include "setup/config.hpp"
+#include "setup/pipeline.hpp"
 
 namespace gl::daemon {
 namespace {
@@ -29,13 +31,10 @@ struct Running {
 const Running& running() {
   static const Running r = [] {
     Running out;
-    rt::BackendOptions bo;
-    bo.sim = out.config.sim;
-    auto backend = rt::make_backend(out.config.daemon.backend, bo);
-    backend->configure(out.config.loop.block_size);
-    setup::derive_from_backend(out.config, *backend);
-    out.controller = setup::prepare_controller(out.config);
-    out.backend = backend->info();
+    setup::Built b = setup::build(out.config);
+    out.config = b.config;
+    out.controller = b.controller;
+    out.backend = b.info;
     return out;
   }();
   return r;
@@ -124,6 +123,36 @@ class CommandServerTest : public ::testing::Test {
   std::vector<Ack> acks_;
   CommandServer server_;
 };
+
+// The command table (CommandServer::rows) and the kinds' names (idl/commands.hpp) have one row
+// for every enumerator of CommandKind, and the loop's kinds each have a name.
+TEST(CommandTable, EveryKindOfTheIdlHasOneRowInBothTables) {
+  constexpr int kKinds = gl_msg_FORGET_TRACKED + 1;  // the IDL's last enumerator
+  ASSERT_EQ(CommandServer::rows().size(), static_cast<std::size_t>(kKinds));
+  ASSERT_EQ(dds::kCommandKinds.size(), static_cast<std::size_t>(kKinds));
+  for (int k = 0; k < kKinds; ++k) {
+    const auto kind = static_cast<gl_msg_CommandKind>(k);
+    const CommandServer::Row* row = CommandServer::row(kind);
+    ASSERT_NE(row, nullptr) << k;
+    EXPECT_EQ(row->kind, kind);
+    EXPECT_NE(row->handler, nullptr);
+    const dds::CommandKindInfo* info = dds::find_command(kind);
+    ASSERT_NE(info, nullptr) << k;
+    EXPECT_EQ(dds::find_command(info->name), info);
+    EXPECT_FALSE(info->help.empty());
+    // A refusal names the kind as the clients do and the state it was refused in.
+    if (!row->not_applicable.empty()) {
+      EXPECT_EQ(row->not_applicable.substr(0, info->name.size()), info->name) << info->name;
+      EXPECT_NE(row->not_applicable.find("{state}"), std::string_view::npos) << info->name;
+    }
+  }
+  EXPECT_EQ(CommandServer::row(static_cast<gl_msg_CommandKind>(kKinds)), nullptr);
+  EXPECT_EQ(dds::command_enumerators(),
+            "ARM, DISARM, ABORT, SET_PARAMETERS, RESET_FAULT, RELEASE, SNAPSHOT, FETCH_SNAPSHOT, "
+            "FORGET_TRACKED");
+  for (std::size_t k = 0; k < rt::kCommandKindNames.size(); ++k)
+    EXPECT_NE(rt::to_string(static_cast<rt::CommandKind>(k)), "unknown");
+}
 
 TEST_F(CommandServerTest, AnArmIsQueuedAcceptedAndCompletedWhenTheLoopHasDoneIt) {
   Cmd arm(gl_msg_ARM);
