@@ -75,11 +75,7 @@ namespace {
 
 // A --plant parse error as its own message: the parser names the option ("--plant 'X': ..."),
 // which the daemon's error already has as its key.
-std::string plant_error(const std::invalid_argument& e) {
-  std::string_view m = e.what();
-  if (m.rfind("--plant ", 0) == 0) m.remove_prefix(8);
-  return std::string(m);
-}
+using setup::plant_error;
 
 // What guidelockd refuses that the offline studies (which load the same file) accept.
 // Why the daemon could not keep files in `dir`, or empty: it is (or can be made) a directory
@@ -173,37 +169,22 @@ setup::Config load_daemon_config(const CliOptions& cli) {
 }
 
 Runtime build_runtime(setup::Config config, const std::vector<sim::PlantChange>& plant) {
-  Runtime r;
-  r.config = std::move(config);
-  rt::BackendOptions bo;
-  bo.sim = r.config.sim;
-  if (!plant.empty()) {
-    try {
-      sim::Plant p = sim::make_plant(r.config.sim, plant);
-      bo.sim = p.options;
-      bo.sim_drift = p.drift;
-    } catch (const std::invalid_argument& e) {
-      throw ConfigException("--plant", plant_error(e));
+  setup::BuildOptions o;
+  o.plant = plant;
+  o.snapshot_history = true;
+  // A device backend's link reports go to the log; set before the pipeline opens the device.
+  o.prepare_backend = [cavity = config.daemon.cavity](rt::Backend& b) {
+    if (auto* dsk = dynamic_cast<rt::DskBackend*>(&b)) {
+      dsk->set_link_observer(
+          [cavity](const std::string& what) { spdlog::warn("[{}] dsk: {}", cavity, what); });
     }
-  }
-  bo.seed = static_cast<std::uint64_t>(r.config.daemon.seed);
-  bo.dsk = r.config.dsk;
-  r.backend = rt::make_backend(r.config.daemon.backend, bo);
-  if (auto* dsk = dynamic_cast<rt::DskBackend*>(r.backend.get())) {
-    dsk->set_link_observer([cavity = r.config.daemon.cavity](const std::string& what) {
-      spdlog::warn("[{}] dsk: {}", cavity, what);
-    });
-  }
-  r.backend->configure(r.config.loop.block_size);
-  setup::derive_from_backend(r.config, *r.backend);
-  // The full-rate history the snapshots' window needs (none when they are off).
-  r.config.loop.history_samples = r.config.daemon.snapshots
-                                      ? snapshot::history_samples(snapshot_options(r.config.daemon),
-                                                                  r.backend->info().sample_rate_hz)
-                                      : 0;
-  ConfigErrors errors = setup::validate_config(r.config, r.backend->info());
-  if (!errors.empty()) throw ConfigException(std::move(errors));
-  r.controller = setup::prepare_controller(r.config);
+  };
+  setup::Built b = setup::build(std::move(config), o);
+  Runtime r;
+  r.config = std::move(b.config);
+  r.controller = b.controller;
+  r.sources = std::move(b.sources);
+  r.backend = std::move(b.backend);
   r.loop = std::make_unique<rt::Loop>(r.config.loop, r.controller, *r.backend);
   return r;
 }
@@ -234,37 +215,11 @@ int check_config(const std::string& path) {
   // The backend and servo checks need every section loaded, so they wait for a clean file.
   ConfigErrors security = check_dds_security(c.dds_security);
   if (errors.empty()) {
-    try {
-      rt::BackendOptions bo;
-      bo.sim = c.sim;
-      bo.seed = static_cast<std::uint64_t>(c.daemon.seed);
-      bo.dsk = c.dsk;
-      auto backend = rt::make_backend(c.daemon.backend, bo);
-      if (c.daemon.backend == rt::DskBackend::kName) {
-        // Checking must not talk to the bridge (a running daemon may be using it): the
-        // device's sample rate and own DAC latency are checked when guidelockd starts. The
-        // latency is that of the documented bridge (block + dac_lead_samples + its one DAC
-        // sample): derived from it unless [lock] gives it, and a given one checked against
-        // it, as guidelockd will (a file must not pass here and be refused at start).
-        rt::BackendInfo info;
-        info.name = rt::DskBackend::kName;
-        info.sample_rate_hz = c.lock.sample_rate_hz;
-        constexpr int kBridgeDacLatencySamples = 1;  // docs/dsk-bridge-protocol.md
-        info.converter_latency_samples = c.dsk.dac_lead_samples + kBridgeDacLatencySamples;
-        if (!c.lock_key_given("output_latency_samples")) {
-          c.lock.output_latency_samples = rt::required_output_latency(c.loop, info);
-        }
-        errors = setup::validate_config(c, info);
-      } else {
-        backend->configure(c.loop.block_size);
-        setup::derive_from_backend(c, *backend);
-        errors = setup::validate_config(c, backend->info());
-      }
-    } catch (const ConfigException& e) {
-      for (const auto& x : e.errors()) errors.push_back(x);
-    } catch (const std::exception& e) {
-      errors.push_back({"daemon.backend", e.what()});
-    }
+    // Checking must not talk to a device (a running daemon may be using it): the dsk backend's
+    // rate and latency are the documented bridge's, checked again when guidelockd starts.
+    setup::BuildOptions o;
+    o.open_device = false;
+    errors = setup::check(c, o);
   }
   for (auto& e : security) errors.push_back(std::move(e));
   // A key under its former name is read, not refused: said beside the verdict either way.

@@ -53,6 +53,11 @@ ControllerConfig prepare(const ControllerOptions& options, const ServoOptions& s
                          std::uint32_t revision) {
   ConfigErrors errors = validate_all(options, servo);
   if (!errors.empty()) throw ConfigException(std::move(errors));
+  return design(options, servo, revision);
+}
+
+ControllerConfig design(const ControllerOptions& options, const ServoOptions& servo,
+                        std::uint32_t revision) {
   ControllerConfig c;
   c.options = options;
   c.servo = design_servo(servo, servo_plant(options));

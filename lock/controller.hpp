@@ -39,6 +39,10 @@ struct ControllerConfig {
 // latency. Throws std::invalid_argument listing every error (key: message) when invalid.
 ControllerConfig prepare(const ControllerOptions& options, const ServoOptions& servo,
                          std::uint32_t revision = 0);
+// The same for option sets validate_all() has passed: the servo design only (which throws
+// ConfigException when its margins cannot be met).
+ControllerConfig design(const ControllerOptions& options, const ServoOptions& servo,
+                        std::uint32_t revision = 0);
 
 // The passage detector's settings that the controller derives from its options (shared with
 // the offline velocity studies, so they measure passages exactly as the controller does).

@@ -5,6 +5,7 @@
 add_library(gl_setup STATIC
   config.cpp
   options.cpp
+  pipeline.cpp
   velocity_calibration.cpp
 )
 target_include_directories(gl_setup PUBLIC ${PROJECT_SOURCE_DIR})

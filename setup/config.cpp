@@ -140,6 +140,17 @@ ConfigErrors load_config_file(const std::string& path, Config& c) {
   return errors;
 }
 
+std::span<const SimToLock> copied_from_sim() noexcept {
+  using S = sim::CavityOptions;
+  using L = lock::ControllerOptions;
+  static constexpr SimToLock kCopied[] = {
+      {"coil_driver_pole_hz", "actuator_pole_hz", &S::coil_driver_pole_hz, &L::actuator_pole_hz},
+      {"pendulum_hz", "pendulum_hz", &S::pendulum_hz, &L::pendulum_hz},
+      {"pendulum_q", "pendulum_q", &S::pendulum_q, &L::pendulum_q},
+  };
+  return kCopied;
+}
+
 void derive_from_backend(Config& c, const rt::Backend& backend) {
   // Each value filled in is recorded with how it was found (Config::lock_sources).
   const auto fill = [&c](std::string_view key, const char* how, auto& field, auto value) {
@@ -165,10 +176,10 @@ void derive_from_backend(Config& c, const rt::Backend& backend) {
     // The servo's plant model: the cavity pole from the amplitude storage time, the coil driver.
     fill("cavity_pole_hz", "derived", c.lock.cavity_pole_hz,
          1.0 / (2.0 * std::numbers::pi * cavity->storage_time_s()));
-    fill("actuator_pole_hz", "derived", c.lock.actuator_pole_hz, c.sim.coil_driver_pole_hz);
-    // The suspension, for the model strategy's plan.
-    fill("pendulum_hz", "derived", c.lock.pendulum_hz, c.sim.pendulum_hz);
-    fill("pendulum_q", "derived", c.lock.pendulum_q, c.sim.pendulum_q);
+    // The coil driver and the suspension (for the model strategy's plan): [sim]'s own values,
+    // one quantity with one range in both tables (copied_from_sim).
+    for (const SimToLock& k : copied_from_sim())
+      fill(k.lock_key, "derived", c.lock.*k.lock, c.sim.*k.sim);
     // The calibrations below run the controller's own passage detector on the cavity: options
     // it cannot run with would be reported as a failed sweep, blaming the backend. Refused
     // first, by their own keys.
@@ -245,7 +256,8 @@ void derive_from_backend(Config& c, const rt::Backend& backend) {
   }
 }
 
-ConfigErrors validate_config(const Config& c, const rt::BackendInfo& info) {
+ConfigErrors validate_config(const Config& c, const rt::BackendInfo& info,
+                             lock::ControllerConfig* prepared) {
   ConfigErrors errors;
   for (auto&& [section, found] :
        {std::pair{"daemon.", validate(c.daemon)}, std::pair{"loop.", rt::validate(c.loop)},
@@ -268,16 +280,14 @@ ConfigErrors validate_config(const Config& c, const rt::BackendInfo& info) {
   for (auto& e : rt::check_consistency(c.loop, info, c.lock)) errors.push_back(std::move(e));
   if (errors.empty()) {
     try {
-      (void)lock::prepare(c.lock, c.servo);  // the servo design can still fail (margins)
+      // The servo design can still fail (margins); designed once, here.
+      lock::ControllerConfig designed = lock::design(c.lock, c.servo);
+      if (prepared != nullptr) *prepared = designed;
     } catch (const ConfigException& e) {
       for (const auto& x : e.errors()) errors.push_back(x);
     }
   }
   return errors;
-}
-
-lock::ControllerConfig prepare_controller(const Config& c) {
-  return lock::prepare(c.lock, c.servo);
 }
 
 }  // namespace gl::setup

@@ -10,7 +10,9 @@
 // Setup code: allocates and throws; never on the RT thread.
 #pragma once
 
+#include <span>
 #include <string>
+#include <string_view>
 
 #include <toml++/toml.h>
 
@@ -36,10 +38,19 @@ ConfigErrors load_config_file(const std::string& path, Config& config);
 void derive_from_backend(Config& config, const rt::Backend& backend);
 
 // Every error of the finished configuration: each module's validate(), the servo design, and the
-// consistency of the controller with the loop and the backend.
-ConfigErrors validate_config(const Config& config, const rt::BackendInfo& info);
+// consistency of the controller with the loop and the backend. With none, the controller's
+// configuration (its servo designed) goes to `prepared` if given. setup::build() runs it.
+ConfigErrors validate_config(const Config& config, const rt::BackendInfo& info,
+                             lock::ControllerConfig* prepared = nullptr);
 
-// The controller configuration to run with; throws std::invalid_argument listing every error.
-lock::ControllerConfig prepare_controller(const Config& config);
+// The [sim] keys whose values derive_from_backend() copies into [lock] on the sim backend, as
+// (sim key, lock key): one physical quantity, so one range (tests/unit/setup_config_test.cpp).
+struct SimToLock {
+  std::string_view sim_key;
+  std::string_view lock_key;
+  double sim::CavityOptions::*sim;
+  double lock::ControllerOptions::*lock;
+};
+std::span<const SimToLock> copied_from_sim() noexcept;
 
 }  // namespace gl::setup

@@ -15,6 +15,7 @@
 #include "rt/loop.hpp"
 #include "rt/sim/sim_backend.hpp"
 #include "setup/config.hpp"
+#include "setup/pipeline.hpp"
 #include "sim/rng.hpp"
 #include "studies/statistics.hpp"
 
@@ -207,17 +208,24 @@ StudySetup make_setup(const setup::Config& base, const SetupOptions& options) {
     c.lock_keys_given.push_back("gamma");
     c.lock_keys_given.push_back("velocity_scale");
   }
-  rt::SimBackend probe(cavity, options.fit_seed);
-  probe.configure(c.loop.block_size);
-  setup::derive_from_backend(c, probe);  // kFit: the daemon's own calibrate_velocity() fit
-  const ConfigErrors errors = setup::validate_config(c, probe.info());
-  if (!errors.empty()) throw std::invalid_argument(join_errors(errors));
+  // The daemon's pipeline on its sim backend (kFit: the daemon's own calibrate_velocity() fit):
+  // a study runs the simulated cavity whatever backend the file names.
+  c.daemon.backend = std::string(rt::SimBackend::kName);
+  setup::BuildOptions bo;
+  bo.backend_seed = options.fit_seed;
+  setup::Built built;
+  try {
+    built = setup::build(c, bo);
+  } catch (const ConfigException& e) {
+    throw std::invalid_argument(join_errors(e.errors()));
+  }
+  c = built.config;
 
   StudySetup s;
   s.cavity = cavity;
   s.calibration = options.calibration;
   s.loop = c.loop;
-  s.controller = setup::prepare_controller(c);
+  s.controller = built.controller;
   // The estimator's errors with the constants the controller runs with.
   s.fit.gamma = c.lock.gamma;
   s.fit.scale = c.lock.velocity_scale;

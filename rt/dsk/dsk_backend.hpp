@@ -78,6 +78,16 @@ class DskBackend final : public Backend {
   // channels, block size the bridge cannot do). Then starts the link thread.
   void configure(int block_size) override;
   BackendInfo info() const noexcept override;
+  // The converters' latency past the loop's block: the lead the host asks for and the bridge's
+  // own DAC pipeline (HELLO) [samples]. One rule, used by info() and by documented_info().
+  static int converter_latency(const DskOptions& o, int bridge_dac_latency_samples) noexcept {
+    return o.dac_lead_samples + bridge_dac_latency_samples;
+  }
+  // The documented bridge's DAC pipeline (docs/dsk-bridge-protocol.md) [samples].
+  static constexpr int kDocumentedDacLatencySamples = 1;
+  // What info() would say of the documented bridge at `sample_rate_hz`, without opening the
+  // device (guidelockd --check-config: a running daemon may be using it).
+  static BackendInfo documented_info(const DskOptions& o, double sample_rate_hz) noexcept;
   BackendStatus start() noexcept override;
   BackendStatus read_block(std::span<AdcFrame> frames) noexcept override;
   // gap kHold is sent as DAC_HOLD when the bridge announced it applies those (HELLO kHelloHolds).

@@ -303,7 +303,16 @@ BackendInfo DskBackend::info() const noexcept {
   i.sample_rate_hz = hello_.sample_rate_hz;
   i.adc_volts_per_code = hello_.adc_volts_per_code;
   i.dac_codes_per_volt = hello_.dac_volts_per_code > 0.0F ? 1.0 / hello_.dac_volts_per_code : 0.0;
-  i.converter_latency_samples = options_.dac_lead_samples + hello_.dac_latency_samples;
+  i.converter_latency_samples = converter_latency(options_, hello_.dac_latency_samples);
+  i.paces_loop = true;
+  return i;
+}
+
+BackendInfo DskBackend::documented_info(const DskOptions& o, double sample_rate_hz) noexcept {
+  BackendInfo i;
+  i.name = kName;
+  i.sample_rate_hz = sample_rate_hz;
+  i.converter_latency_samples = converter_latency(o, kDocumentedDacLatencySamples);
   i.paces_loop = true;
   return i;
 }

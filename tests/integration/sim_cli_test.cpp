@@ -281,7 +281,7 @@ TEST(GuidelockSimCli, RobustnessRefusesABadPlantNamingWhatIsWrong) {
       run(kSim, {"robustness", "--plant", "pendulum_q=0.1"}, std::chrono::seconds(30));
   EXPECT_NE(range.code, 0);
   EXPECT_NE(range.err.find("pendulum_q"), std::string::npos) << range.err;
-  EXPECT_NE(range.err.find("valid range [0.5, 1e+07]"), std::string::npos) << range.err;
+  EXPECT_NE(range.err.find("valid range [0.51, 1e+07]"), std::string::npos) << range.err;
 }
 
 // The tracked detector scale as `scale` and `loop-gain` study it (docs/method.md, Section 13):

@@ -4,6 +4,7 @@
 // string keys); the settings the backend determines are derived unless given, and an explicit
 // inconsistent latency is rejected with the value it must have; --check-config's exit status.
 #include "setup/config.hpp"
+#include "setup/pipeline.hpp"
 
 #include <gtest/gtest.h>
 
@@ -40,7 +41,7 @@ const ConfigError* find(const ConfigErrors& errors, std::string_view key) {
 std::string all(const ConfigErrors& errors) { return join_errors(errors); }
 
 // Loads, builds the backend, derives and validates: what --check-config does.
-ConfigErrors check(Config& c) {
+ConfigErrors check_in_place(Config& c) {
   rt::BackendOptions bo;
   bo.sim = c.sim;
   auto backend = rt::make_backend(c.daemon.backend, bo);
@@ -57,7 +58,7 @@ ConfigErrors load(std::string_view text, Config& c) {
 
 TEST(Config, BuiltInDefaultsAreValidForTheSimBackend) {
   Config c;
-  const ConfigErrors errors = check(c);
+  const ConfigErrors errors = check_in_place(c);
   EXPECT_TRUE(errors.empty()) << all(errors);
   EXPECT_EQ(c.lock.output_latency_samples, 21);
 }
@@ -67,7 +68,7 @@ TEST(Config, TheShippedConfigurationIsValid) {
   ConfigErrors errors = load_config_file(GL_SOURCE_DIR "/systemd/guidelock.toml", c);
   ASSERT_TRUE(errors.empty()) << all(errors);
   EXPECT_TRUE(c.warnings.empty()) << "the shipped file uses a former key name: " << all(c.warnings);
-  errors = check(c);
+  errors = check_in_place(c);
   EXPECT_TRUE(errors.empty()) << all(errors);
   EXPECT_EQ(c.daemon.backend, "sim");
 }
@@ -190,7 +191,7 @@ block_size = 40
 TEST(Config, DerivesTheOutputLatencyFromTheBlockSizeUnlessGiven) {
   Config c;
   ASSERT_TRUE(load("[loop]\nblock_size = 10\n", c).empty());
-  const ConfigErrors errors = check(c);
+  const ConfigErrors errors = check_in_place(c);
   EXPECT_TRUE(errors.empty()) << all(errors);
   EXPECT_EQ(c.lock.output_latency_samples, 11);
 }
@@ -198,7 +199,7 @@ TEST(Config, DerivesTheOutputLatencyFromTheBlockSizeUnlessGiven) {
 TEST(Config, RejectsAnExplicitLatencyThatDoesNotMatchTheLoopNamingTheRequiredValue) {
   Config c;
   ASSERT_TRUE(load("[loop]\nblock_size = 40\n[lock]\noutput_latency_samples = 21\n", c).empty());
-  const ConfigErrors errors = check(c);
+  const ConfigErrors errors = check_in_place(c);
   const ConfigError* e = find(errors, "lock.output_latency_samples");
   ASSERT_NE(e, nullptr) << all(errors);
   EXPECT_NE(e->message.find("must be 41"), std::string::npos) << e->message;
@@ -207,7 +208,7 @@ TEST(Config, RejectsAnExplicitLatencyThatDoesNotMatchTheLoopNamingTheRequiredVal
 TEST(Config, TakesTheSimulatedCavitysCalibrationUnlessGiven) {
   Config c;
   ASSERT_TRUE(load("[lock]\ntrans_max_V = 5.0\n", c).empty());
-  ASSERT_TRUE(check(c).empty());
+  ASSERT_TRUE(check_in_place(c).empty());
   EXPECT_DOUBLE_EQ(c.lock.trans_max_V, 5.0);
   EXPECT_GT(c.lock.pdh_gain_V_per_m, 1e10);  // the cavity's analytic H, not the 1e10 default
   // How each value filled in was found, for Parameters' sources; the file's and the defaults'
@@ -231,7 +232,7 @@ TEST(Config, TakesTheSimulatedCavitysCalibrationUnlessGiven) {
 TEST(Config, ACurveTheFileGivesAKeyOfIsNotFitted) {
   Config c;
   ASSERT_TRUE(load("[lock]\ncurve1_c0 = 0.5\ncurve1_t_lo = -4\ncurve1_t_hi = 0.4\n", c).empty());
-  ASSERT_TRUE(check(c).empty());
+  ASSERT_TRUE(check_in_place(c).empty());
   EXPECT_EQ(c.lock.curve1_c1, 0.0);
   EXPECT_EQ(c.lock_sources.count("curve1_c1"), 0u);
   EXPECT_EQ(c.lock_sources.at("curve2_c1"), "calibrated");
@@ -251,7 +252,7 @@ TEST(Config, AFileWithFormerKeyNamesLoadsWithAWarningPerKeyAndKeepsItsValues) {
   EXPECT_NE(find(c.warnings, "lock.trans_max"), nullptr) << all(c.warnings);
   EXPECT_NE(find(c.warnings, "lock.a_act"), nullptr) << all(c.warnings);
   EXPECT_TRUE(c.lock_key_given("trans_max_V"));
-  ASSERT_TRUE(check(c).empty());
+  ASSERT_TRUE(check_in_place(c).empty());
   EXPECT_DOUBLE_EQ(c.lock.trans_max_V, 5.0);  // not the simulated cavity's
   EXPECT_DOUBLE_EQ(c.lock.a_act_m_s2, 3e-4);
   EXPECT_DOUBLE_EQ(c.daemon.peer_check_s, 0.0);
@@ -270,7 +271,8 @@ TEST(Config, AskingForAKeyThatIsNoRowThrows) {
 TEST(Config, AServoDesignThatFailsIsReportedUnderTheKeyThatDecidesIt) {
   Config c;
   ASSERT_TRUE(load("[servo]\nugf_hz = 2000\nrolloff_hz = 0\n", c).empty());
-  const ConfigErrors errors = check(c);  // 2 kHz needs more phase lead than two stages give
+  const ConfigErrors errors =
+      check_in_place(c);  // 2 kHz needs more phase lead than two stages give
   ASSERT_EQ(errors.size(), 1U) << all(errors);
   EXPECT_EQ(errors[0].key, "servo.phase_margin_deg") << all(errors);
   EXPECT_EQ(errors[0].message.rfind("40 deg at ugf_hz = 2000 Hz needs ", 0), 0U) << all(errors);
@@ -299,6 +301,75 @@ TEST(Config, EverySetupStepThrowsItsErrorsKeyedAsTheFileKeysThem) {
     ASSERT_EQ(e.errors().size(), 1U);
     EXPECT_EQ(e.errors()[0].key, "loop.block_size") << e.what();
   }
+}
+
+// A [sim] value the sim backend copies into [lock] is one physical quantity: every value [sim]
+// accepts, [lock] accepts too, so that a plant the simulator runs never fails as the
+// controller's key ([sim] pendulum_q = 0.5 once failed as "lock.pendulum_q").
+TEST(Config, TheValuesCopiedFromSimHaveOneRangeInBothTables) {
+  ASSERT_FALSE(copied_from_sim().empty());
+  for (const SimToLock& k : copied_from_sim()) {
+    const auto* from = find_row(sim::cavity_params(), k.sim_key);
+    const auto* to = find_row(lock::controller_params(), k.lock_key);
+    ASSERT_NE(from, nullptr) << k.sim_key;
+    ASSERT_NE(to, nullptr) << k.lock_key;
+    EXPECT_GE(from->min, to->min) << k.sim_key << " -> " << k.lock_key;
+    EXPECT_LE(from->max, to->max) << k.sim_key << " -> " << k.lock_key;
+    EXPECT_EQ(from->unit, to->unit) << k.sim_key;
+  }
+  // Each end of [sim]'s range passes as a whole configuration, blamed on nothing.
+  for (const SimToLock& k : copied_from_sim()) {
+    const auto* from = find_row(sim::cavity_params(), k.sim_key);
+    for (const double v : {from->min, from->max}) {
+      Config c;
+      c.sim.*k.sim = v;
+      const ConfigErrors errors = setup::check(c);
+      EXPECT_EQ(find(errors, "lock." + std::string(k.lock_key)), nullptr)
+          << k.sim_key << " = " << v << ": " << all(errors);
+    }
+  }
+}
+
+TEST(Pipeline, BuildsOnceWithTheSourceOfEveryKey) {
+  Config c;
+  c.lock.a_act_m_s2 = 300e-6;
+  c.lock_keys_given.push_back("a_act_m_s2");
+  const Built b = build(c);
+  ASSERT_NE(b.backend, nullptr);
+  EXPECT_EQ(b.controller.options.a_act_m_s2, 300e-6);
+  EXPECT_EQ(b.sources.at("a_act_m_s2"), "file");
+  EXPECT_EQ(b.sources.at("pdh_gain_V_per_m"), "derived");
+  EXPECT_EQ(b.sources.at("curve1_c0"), "calibrated");
+  EXPECT_EQ(b.sources.at("ratio"), "default");
+  EXPECT_EQ(b.sources.size(), lock::controller_params().size() + lock::servo_params().size());
+  EXPECT_EQ(b.info.sample_rate_hz, b.controller.options.sample_rate_hz);
+  // What the pipeline refuses, it refuses whole: every error, nothing built.
+  Config bad;
+  bad.loop.block_size = -3;
+  bad.servo.output_limit_V = 1e6;
+  try {
+    (void)build(bad);
+    FAIL() << "built";
+  } catch (const ConfigException& e) {
+    EXPECT_GE(e.errors().size(), 1u) << all(e.errors());
+  }
+}
+
+TEST(Pipeline, ACheckOfTheDskBackendDoesNotOpenTheDevice) {
+  Config c;
+  c.daemon.backend = "dsk";
+  c.dsk.device = "/nonexistent/tty-for-a-check";
+  for (const char* key : {"pdh_gain_V_per_m", "trans_max_V", "actuator_gain_m_s2_per_V"})
+    c.lock_keys_given.push_back(key);
+  BuildOptions o;
+  o.open_device = false;
+  const ConfigErrors errors = check(c, o);
+  EXPECT_EQ(find(errors, "daemon.backend"), nullptr) << all(errors);
+  EXPECT_EQ(find(errors, "dsk.device"), nullptr) << all(errors);
+  // The latency is the documented bridge's: the block, the lead and its one DAC sample.
+  c.lock_keys_given.push_back("output_latency_samples");
+  c.lock.output_latency_samples = 7;
+  EXPECT_NE(find(check(c, o), "lock.output_latency_samples"), nullptr);
 }
 
 }  // namespace

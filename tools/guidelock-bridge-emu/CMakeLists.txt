@@ -26,3 +26,14 @@ if(TARGET guidelockd AND TARGET guidelockctl AND GUIDELOCK_BUILD_TESTS)
       TIMEOUT 120 RUN_SERIAL TRUE)
   endforeach()
 endif()
+
+# --print-lock-config as a user runs it, against the pipeline guidelockd runs.
+gl_add_test(NAME bridge_emu_cli_tests
+  SOURCES ${PROJECT_SOURCE_DIR}/tests/integration/bridge_emu_cli_test.cpp
+  LIBS gl_setup)
+if(TARGET bridge_emu_cli_tests)
+  target_include_directories(bridge_emu_cli_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests/integration)
+  target_compile_definitions(bridge_emu_cli_tests
+                             PRIVATE GL_BRIDGE_EMU="$<TARGET_FILE:guidelock-bridge-emu>")
+  add_dependencies(bridge_emu_cli_tests guidelock-bridge-emu)
+endif()

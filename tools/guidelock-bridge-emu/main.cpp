@@ -48,6 +48,7 @@
 #include "rt/clock.hpp"
 #include "rt/sim/sim_backend.hpp"
 #include "setup/config.hpp"
+#include "setup/pipeline.hpp"
 #include "tools/guidelock-bridge-emu/bridge.hpp"
 
 namespace {
@@ -149,20 +150,20 @@ void print_lock_config(const gl::sim::CavityOptions& sim, int seed) {
   gl::setup::Config c;
   c.sim = sim;
   c.daemon.seed = seed;
-  gl::rt::SimBackend simb(c.sim, static_cast<std::uint64_t>(seed));
-  simb.configure(c.loop.block_size);
-  gl::setup::derive_from_backend(c, simb);
+  // guidelockd's own pipeline on the sim backend, and the table its `params` reads the sources
+  // from (setup::parameter_sources): every value derived or calibrated there is printed.
+  const gl::setup::Built b = gl::setup::build(c);
   std::cout << "# The simulated cavity's calibration (guidelock-bridge-emu --print-lock-config),\n"
                "# for guidelockd on the dsk backend: every value it derives or calibrates itself\n"
                "# on the sim backend for this [sim], but the loop's rate and latency, which the\n"
                "# dsk backend derives from the bridge.\n"
                "[lock]\n";
-  // The derivation's own record of what it filled in (Config::lock_sources), in table order.
   for (const auto& p : gl::lock::controller_params()) {
     if (p.key == "sample_rate_hz" || p.key == "output_latency_samples") continue;
-    const auto src = c.lock_sources.find(std::string(p.key));
-    if (src == c.lock_sources.end()) continue;
-    std::cout << fmt::format("{} = {:.17g}  # {}\n", p.key, gl::get_param(c.lock, p), src->second);
+    const std::string& source = b.sources.find(p.key)->second;
+    if (source != "derived" && source != "calibrated") continue;
+    std::cout << fmt::format("{} = {:.17g}  # {}\n", p.key, gl::get_param(b.config.lock, p),
+                             source);
   }
 }
 
