@@ -77,12 +77,13 @@ set(GL_ALLOWED_LINKS
   "gl_lock:gl_params"
   "gl_sim:gl_params"
   "gl_rt:gl_params,gl_lock,gl_sim"
-  "gl_snapshot:gl_params,gl_lock,gl_rt"
+  "gl_snapshot_file:gl_params,gl_lock"
+  "gl_snapshot:gl_params,gl_lock,gl_rt,gl_snapshot_file"
   "gl_setup:gl_params,gl_lock,gl_sim,gl_rt,gl_snapshot,gl_idl"
   "gl_studies:gl_params,gl_lock,gl_sim,gl_rt,gl_snapshot,gl_setup,gl_version"
   "gl_daemon:gl_params,gl_lock,gl_sim,gl_rt,gl_snapshot,gl_setup,gl_idl,gl_version"
   "gl_client:gl_idl,gl_version"
-  "gl_console_core:gl_client,gl_snapshot,gl_lock"
+  "gl_console_core:gl_client,gl_snapshot_file,gl_lock"
   "gl_bridge_emu:gl_rt,gl_sim")
 function(gl_project_links target out)  # the gl_* libraries `target` reaches, transitively
   set(seen "")
@@ -128,6 +129,19 @@ foreach(program guidelock-sim guidelock-bridge-emu guidelockctl guidelock-consol
       message(FATAL_ERROR "${program} links gl_daemon (through: ${reached}); the tools and "
                           "clients use setup/ and studies/, never daemon/")
     endif()
+  endif()
+endforeach()
+# A client reads snapshot files (gl_snapshot_file) without the RT loop, the backends or the
+# simulator.
+foreach(program guidelockctl guidelock-console)
+  if(TARGET ${program})
+    gl_project_links(${program} reached)
+    foreach(forbidden gl_rt gl_sim gl_snapshot gl_setup)
+      if(forbidden IN_LIST reached)
+        message(FATAL_ERROR "${program} links ${forbidden} (through: ${reached}); a client links "
+                            "gl_client, gl_lock and gl_snapshot_file")
+      endif()
+    endforeach()
   endif()
 endforeach()
 if(GUIDELOCK_BUILD_TESTS)

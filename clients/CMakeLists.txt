@@ -4,7 +4,7 @@ target_include_directories(gl_client PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(gl_client PUBLIC gl_idl gl_version fmt::fmt nlohmann_json::nlohmann_json)
 
 add_executable(guidelockctl guidelockctl.cpp)
-target_link_libraries(guidelockctl PRIVATE gl_client gl_lock gl_snapshot CLI11::CLI11 nlohmann_json::nlohmann_json)
+target_link_libraries(guidelockctl PRIVATE gl_client gl_lock gl_snapshot_file CLI11::CLI11 nlohmann_json::nlohmann_json)
 install(TARGETS guidelockctl RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 
 # The client's local checks (no participant).
@@ -93,7 +93,7 @@ add_custom_command(
 
 add_library(gl_console_core console/trace_store.cpp console/model.cpp console/views.cpp
   console/metrics.cpp console/server.cpp ${CMAKE_CURRENT_BINARY_DIR}/console_assets.cpp)
-target_link_libraries(gl_console_core PUBLIC gl_client gl_snapshot gl_lock prometheus-cpp::core Threads::Threads)
+target_link_libraries(gl_console_core PUBLIC gl_client gl_snapshot_file gl_lock prometheus-cpp::core Threads::Threads)
 
 add_executable(guidelock-console console/main.cpp)
 target_link_libraries(guidelock-console PRIVATE gl_console_core CLI11::CLI11)

@@ -38,7 +38,7 @@
 #include "idl/presence.hpp"
 #include "lock/options.hpp"
 #include "lock/servo.hpp"
-#include "lock/types.hpp"
+#include "interface/states.hpp"
 #include "params/suggest.hpp"
 #include "snapshot/snapshot.hpp"
 
@@ -606,7 +606,7 @@ int cmd_telemetry(const std::string& cavity, double timeout_s, const SecurityOpt
               *csv << fmt::format(
                   "{:.6f},{:.5g},{:.5g},{:.5g},{},{:.5g},{:.5g},{:.5g},{:.5g},{:.5g},{:.5g}\n", ti,
                   t.pdh_V._buffer[i], t.trans_V._buffer[i], t.out_V._buffer[i],
-                  gl::lock::to_string(static_cast<gl::lock::State>(t.state._buffer[i])),
+                  gl::state_name(t.state._buffer[i]),
                   at(t.pdh_min_V), at(t.pdh_max_V), at(t.trans_min_V), at(t.trans_max_V),
                   at(t.out_min_V), at(t.out_max_V));
             }

@@ -22,6 +22,7 @@ gl_add_test(NAME lock_tests
     ${PROJECT_SOURCE_DIR}/tests/unit/controller_test.cpp
     ${PROJECT_SOURCE_DIR}/tests/unit/controller_transitions_test.cpp
     ${PROJECT_SOURCE_DIR}/tests/unit/attempt_plan_test.cpp
+    ${PROJECT_SOURCE_DIR}/tests/unit/state_vocabulary_test.cpp
     ${PROJECT_SOURCE_DIR}/tests/unit/options_test.cpp
     ${PROJECT_SOURCE_DIR}/tests/unit/scale_tracker_test.cpp
   LIBS gl_lock gl_sim)

@@ -13,9 +13,6 @@ std::string_view name_of(E e, const std::array<std::string_view, N>& names) noex
 
 constexpr std::array<std::string_view, 4> kStrategies = {"none", "guided1", "guided2", "model"};
 constexpr std::array<std::string_view, 2> kModes = {"lock", "decel"};
-constexpr std::array<std::string_view, kStateCount> kStates = {
-    "idle",     "armed",  "first_passage", "returning", "pulse1", "pulse2", "coasting",
-    "catching", "locked", "lost",          "resting",   "fault",  "damping"};
 constexpr std::array<std::string_view, 4> kOutcomes = {"locked", "decel_measured", "aborted",
                                                        "declined"};
 constexpr std::array<std::string_view, kAbortReasonCount> kReasons = {"none",
@@ -40,7 +37,7 @@ constexpr std::array<std::string_view, 4> kCommandStatuses = {"ok", "rejected_in
 
 std::string_view to_string(Strategy s) noexcept { return name_of(s, kStrategies); }
 std::string_view to_string(Mode m) noexcept { return name_of(m, kModes); }
-std::string_view to_string(State s) noexcept { return name_of(s, kStates); }
+std::string_view to_string(State s) noexcept { return state_name(s); }
 std::string_view to_string(Outcome o) noexcept { return name_of(o, kOutcomes); }
 std::string_view to_string(AbortReason r) noexcept { return name_of(r, kReasons); }
 std::string_view to_string(FaultCode f) noexcept { return name_of(f, kFaults); }

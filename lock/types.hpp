@@ -8,6 +8,8 @@
 #include <optional>
 #include <string_view>
 
+#include "interface/states.hpp"
+
 namespace gl::lock {
 
 // Section 10 of the method: how an attempt brings the cavity back to the resonance.
@@ -26,27 +28,9 @@ enum class Mode : std::uint8_t {
   kDecel,  // deceleration test: no servo; the velocity at the next passage is recorded
 };
 
-enum class State : std::uint8_t {
-  kIdle,          // output zero, not armed
-  kArmed,         // waiting for a passage
-  kFirstPassage,  // crossed the resonance; tau1 force on, velocity measurement completing
-  kReturning,     // tau1: constant force towards the resonance, waiting for the return
-  kPulse1,        // tau2: force towards the resonance the cavity just left
-  kPulse2,        // tau3: force of the opposite sign, arriving at the resonance at -D |v0|
-  kCoasting,      // after tau3 with no force, waiting for the cavity to come back
-  kCatching,      // servo on, waiting for the success criterion
-  kLocked,        // servo holding the cavity on resonance
-  kLost,          // lock or catch lost without recovery (recover_timeout_s 0): zero, re-armed
-  kResting,       // force released after a lock or a deceleration trial; re-arms when done
-  kFault,         // output zero until reset
-  // After a failed attempt that applied force, a lost lock or a failed catch: braking pulses at
-  // every passage faster than recover_speed_m_s, until one is not (then armed), or
-  // recover_timeout_s.
-  kDamping,
-};
-// The number of states: Telemetry carries a state as its index (idl/guidelock.idl), and every
-// reader of that index is checked against this count (tests/unit/state_vocabulary_test.cpp).
-inline constexpr std::size_t kStateCount = static_cast<std::size_t>(State::kDamping) + 1;
+// The states, with their names and count: the interface's vocabulary (interface/states.hpp).
+using State = ::gl::State;
+using ::gl::kStateCount;
 
 enum class Outcome : std::uint8_t {
   kLocked,         // success criterion met

@@ -82,8 +82,8 @@ Handle vlen_string_type() {
 // numbers with their mapping (h5py).
 Handle state_enum_type() {
   Handle t(H5Tenum_create(H5T_NATIVE_UINT8), H5Tclose);
-  for (std::uint8_t v = 0; v <= static_cast<std::uint8_t>(lock::State::kDamping); ++v) {
-    const std::string name(lock::to_string(static_cast<lock::State>(v)));
+  for (std::uint8_t v = 0; v < kStateCount; ++v) {
+    const std::string name(state_name(v));
     H5Tenum_insert(t.get(), name.c_str(), &v);
   }
   return t;

@@ -1,5 +1,5 @@
 #include "clients/console/metrics.hpp"
-#include "lock/types.hpp"
+#include "interface/states.hpp"
 
 #include <fmt/format.h>
 
@@ -92,9 +92,9 @@ std::vector<MetricFamily> cavity_metrics(const Model& m, Clock::time_point now) 
     f.add("guidelock_rt_alive", "1 while the daemon's RT loop runs (its heartbeat advances)", G,
           cav, flag(s, "rt_alive"));
     const std::string state = text(s, "state");
-    // Every state the control core has (lock::State, in its order), one of them 1.
-    for (int k = 0; k <= static_cast<int>(lock::State::kDamping); ++k) {
-      const std::string st(lock::to_string(static_cast<lock::State>(k)));
+    // Every state of the interface's vocabulary, one of them 1.
+    for (const std::string_view state_n : kStateNames) {
+      const std::string st(state_n);
       f.add("guidelock_state", "the controller's state (1 for the current one)", G,
             with("state", st), state == st ? 1 : 0);
     }

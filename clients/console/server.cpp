@@ -1,6 +1,7 @@
 #include "clients/console/server.hpp"
 
 #include "idl/commands.hpp"
+#include "interface/states.hpp"
 
 #include <fmt/format.h>
 
@@ -496,7 +497,10 @@ std::string Server::Impl::state_json() {
                           {"batches_lost", c.batches_lost}});
     }
   }
+  json states = json::array();
+  for (const std::string_view name : kStateNames) states.push_back(name);
   return to_text(json{{"allow_commands", options.allow_commands},
+                      {"states", std::move(states)},
                       {"pages", pages.size()},
                       {"max_pages", options.max_pages},
                       {"cavities", std::move(cavities)}});

@@ -166,6 +166,15 @@ try {
   check(crowded.length === 0, `no fact's label runs into its value (${crowded.join("; ")})`);
   const p99 = await page.$eval(`.tile[data-cavity="${cavity}"] .facts [data-key="p99"] dd`, (e) => e.textContent);
   check(/^[0-9.]+ (µs|ms|s) \/ [0-9.]+ (µs|ms|s)$/.test(p99) && !/e\+/.test(p99), `the wake latency reads in its unit (${p99})`);
+  // The state legend is the console's vocabulary (/api/state, from interface/states.hpp), in
+  // its order, each state with a colour of its own: the page keeps no list of its own.
+  const vocabulary = await page.evaluate(async () => (await (await fetch("/api/state")).json()).states);
+  const legend = await page.$$eval(`.tile[data-cavity="${cavity}"] .legend-states span`, (spans) =>
+    spans.map((s) => [s.textContent, getComputedStyle(s).backgroundColor]));
+  check(Array.isArray(vocabulary) && vocabulary.length >= 13 && vocabulary.includes("damping") &&
+        JSON.stringify(legend.map((l) => l[0])) === JSON.stringify(vocabulary) &&
+        new Set(legend.map((l) => l[1])).size === legend.length,
+        `the state legend is the console's vocabulary with a colour each (${legend.map((l) => l[0]).join(", ")})`);
   const tr = (await stat())?.transRange;
   check(tr && tr[0] <= 0 && tr[1] > 1, `the transmission's scale starts at the dark level (${JSON.stringify(tr)})`);
   const ht = (await stat())?.histogramTicks;

@@ -1,6 +1,7 @@
 // guidelock-console's parts that need no socket or DDS: the trace store's envelopes, the model
 // fed by hand-made samples, the page messages, the command requests and the metrics.
 #include <gmock/gmock.h>
+#include <fmt/format.h>
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -16,10 +17,13 @@
 #include "clients/console/server.hpp"
 #include "clients/console/trace_store.hpp"
 #include "clients/console/views.hpp"
+#include "interface/states.hpp"
 
 namespace {
 
 using namespace gl::console;
+using gl::kStateCount;
+using gl::kStateNames;
 using json = nlohmann::json;
 
 TraceSample sample(double t, float pdh, std::uint8_t state = 0) {
@@ -496,6 +500,16 @@ TEST(Metrics, NamesFollowPrometheusConventionsAndValuesComeFromTheStatus) {
   EXPECT_THAT(text, testing::HasSubstr("guidelock_attempts_total{cavity=\"c2\"} 2\n"));
   EXPECT_THAT(text, testing::HasSubstr("guidelock_state{cavity=\"c1\",state=\"locked\"} 1\n"));
   EXPECT_THAT(text, testing::HasSubstr("guidelock_state{cavity=\"c1\",state=\"idle\"} 0\n"));
+  // One row per state of the interface's vocabulary, and only those.
+  for (const std::string_view st : kStateNames) {
+    EXPECT_THAT(text, testing::HasSubstr(fmt::format(
+                          "guidelock_state{{cavity=\"c1\",state=\"{}\"}} {}\n", st,
+                          st == "locked" ? 1 : 0)));
+  }
+  std::size_t rows = 0;
+  for (std::size_t at = 0; (at = text.find("guidelock_state{cavity=\"c1\"", at)) != std::string::npos; ++at)
+    ++rows;
+  EXPECT_EQ(rows, kStateCount);
   EXPECT_THAT(text, testing::HasSubstr(
                         "guidelock_loop_wake_latency_p99_seconds{cavity=\"c1\"} 1.25e-05\n"));
   EXPECT_THAT(text, testing::HasSubstr("# TYPE guidelock_loop_overruns_total counter\n"));

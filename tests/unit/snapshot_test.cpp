@@ -196,6 +196,12 @@ TEST(SnapshotFile, IsReadableWithTheHdf5LibraryAlone) {
   const std::uint8_t catching = static_cast<std::uint8_t>(lock::State::kCatching);
   ASSERT_GE(H5Tenum_nameof(type, &catching, name, sizeof name), 0);
   EXPECT_STREQ(name, "catching");
+  // Every state of the interface's vocabulary, by its index, and no other.
+  EXPECT_EQ(H5Tget_nmembers(type), static_cast<int>(kStateCount));
+  for (std::uint8_t v = 0; v < kStateCount; ++v) {
+    ASSERT_GE(H5Tenum_nameof(type, &v, name, sizeof name), 0) << int(v);
+    EXPECT_EQ(std::string_view(name), kStateNames[v]);
+  }
   H5Tclose(type);
   H5Dclose(st);
 

@@ -103,8 +103,8 @@ Command add_residual_command(CLI::App& app, const CommonOptions& common) {
     } else {
       // The summary: the features the method's extrapolation horizon is read from, and the
       // passages' speeds ('-' where a feature is not reached within the record).
-      const auto ms = [](double s) {
-        return std::isfinite(s) ? fmt::format("{:.1f} ms", 1e3 * s) : std::string("-");
+      const auto ms = [](double t_s) {
+        return std::isfinite(t_s) ? fmt::format("{:.1f} ms", 1e3 * t_s) : std::string("-");
       };
       const auto um = [](double v) {
         return std::isfinite(v) ? fmt::format("{:.2f} um/s", 1e6 * v) : std::string("-");

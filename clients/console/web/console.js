@@ -3,10 +3,15 @@
 // from anywhere but the console.
 "use strict";
 
-const STATES = ["idle", "armed", "first_passage", "returning", "pulse1", "pulse2", "coasting",
-  "catching", "locked", "lost", "resting", "fault", "damping"];
-const STATE_COLOURS = ["#9e9e9e", "#1e88e5", "#fb8c00", "#f4511e", "#e53935", "#8e24aa",
-  "#6d4c41", "#fdd835", "#2e7d32", "#b71c1c", "#81c784", "#d50000", "#5e35b1"];
+// The controller's states by index (Telemetry's state octet), as the console sends them in
+// /api/state from the interface's vocabulary (interface/states.hpp); the page keeps no list.
+let STATES = [];
+const STATE_COLOURS = {
+  idle: "#9e9e9e", armed: "#1e88e5", first_passage: "#fb8c00", returning: "#f4511e",
+  pulse1: "#e53935", pulse2: "#8e24aa", coasting: "#6d4c41", catching: "#fdd835",
+  locked: "#2e7d32", lost: "#b71c1c", resting: "#81c784", fault: "#d50000", damping: "#5e35b1",
+};
+const stateColour = (name) => STATE_COLOURS[name] || "#607d8b";  // a state newer than the page
 const CHANNELS = [
   { key: "pdh", label: "PDH [V]", colour: "#1565c0", minSpan: 0.02 },
   { key: "trans", label: "trans. [V]", colour: "#2e7d32", minSpan: 1, fromZero: true },
@@ -103,7 +108,7 @@ function drawStateBand(u, tile) {
     const x0 = Math.max(u.bbox.left, u.valToPos(d.t[i], "x", true));
     const x1 = i + 1 < d.t.length ? u.valToPos(d.t[i + 1], "x", true) : right;
     if (x1 < u.bbox.left || x0 > right) continue;
-    ctx.fillStyle = STATE_COLOURS[d.state[i]] || "#000";
+    ctx.fillStyle = stateColour(STATES[d.state[i]]);
     ctx.fillRect(x0, top, Math.max(1, Math.min(x1, right) - x0), h);
   }
   ctx.restore();
@@ -127,9 +132,9 @@ function tileFor(name) {
   node.querySelector(".name").textContent = name;
   const legend = document.createElement("div");
   legend.className = "legend-states";
-  STATES.forEach((s, i) => {
+  STATES.forEach((s) => {
     const span = document.createElement("span");
-    span.style.background = STATE_COLOURS[i];
+    span.style.background = stateColour(s);
     span.textContent = s;
     legend.appendChild(span);
   });
@@ -203,7 +208,7 @@ function showStatus(tile, s) {
   const n = tile.node;
   const st = n.querySelector(".badge.state");
   st.textContent = s.state;
-  st.style.background = STATE_COLOURS[STATES.indexOf(s.state)] || "#ccd";
+  st.style.background = STATES.includes(s.state) ? stateColour(s.state) : "#ccd";
   st.style.color = "#fff";
   n.dataset.state = s.state;
   n.querySelector(".summary").textContent =
@@ -619,6 +624,7 @@ function connect() {
 async function start() {
   try {
     const st = await (await fetch("/api/state")).json();
+    STATES = st.states;
     allowCommands = st.allow_commands && token !== "";
     if (st.allow_commands && token === "") {
       document.getElementById("mode").textContent = "commands need the URL with ?token= that the console printed";
