@@ -51,6 +51,8 @@ function(gl_add_test)
   endif()
   add_executable(${T_NAME} ${T_SOURCES})
   target_link_libraries(${T_NAME} PRIVATE ${T_LIBS} GTest::gtest GTest::gtest_main GTest::gmock)
+  # The tests' shared helpers: "tests/unit/support/...".
+  target_include_directories(${T_NAME} PRIVATE ${PROJECT_SOURCE_DIR})
   gtest_discover_tests(${T_NAME} DISCOVERY_TIMEOUT 60
                        PROPERTIES ENVIRONMENT "CYCLONEDDS_URI=file://${PROJECT_SOURCE_DIR}/config/cyclonedds-loopback.xml")
 endfunction()

@@ -9,7 +9,7 @@ install(TARGETS guidelockctl RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 
 # The client's local checks (no participant).
 gl_add_test(NAME client_tests
-  SOURCES ${PROJECT_SOURCE_DIR}/tests/unit/client_test.cpp
+  SOURCES ${PROJECT_SOURCE_DIR}/tests/unit/clients_client_test.cpp
   LIBS gl_client)
 
 # guidelockd and guidelockctl over real Cyclone DDS on loopback.
@@ -100,7 +100,7 @@ target_link_libraries(guidelock-console PRIVATE gl_console_core CLI11::CLI11)
 install(TARGETS guidelock-console RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 
 gl_add_test(NAME console_tests
-  SOURCES ${PROJECT_SOURCE_DIR}/tests/unit/console_test.cpp
+  SOURCES ${PROJECT_SOURCE_DIR}/tests/unit/clients_console_test.cpp
   LIBS gl_console_core)
 
 # The console in a real browser (Debian's chromium driven by puppeteer-core), and its /metrics

@@ -36,9 +36,9 @@
 #include "config/version.hpp"
 #include "idl/commands.hpp"
 #include "idl/presence.hpp"
+#include "interface/states.hpp"
 #include "lock/options.hpp"
 #include "lock/servo.hpp"
-#include "interface/states.hpp"
 #include "params/suggest.hpp"
 #include "snapshot/snapshot.hpp"
 
@@ -606,9 +606,8 @@ int cmd_telemetry(const std::string& cavity, double timeout_s, const SecurityOpt
               *csv << fmt::format(
                   "{:.6f},{:.5g},{:.5g},{:.5g},{},{:.5g},{:.5g},{:.5g},{:.5g},{:.5g},{:.5g}\n", ti,
                   t.pdh_V._buffer[i], t.trans_V._buffer[i], t.out_V._buffer[i],
-                  gl::state_name(t.state._buffer[i]),
-                  at(t.pdh_min_V), at(t.pdh_max_V), at(t.trans_min_V), at(t.trans_max_V),
-                  at(t.out_min_V), at(t.out_max_V));
+                  gl::state_name(t.state._buffer[i]), at(t.pdh_min_V), at(t.pdh_max_V),
+                  at(t.trans_min_V), at(t.trans_max_V), at(t.out_min_V), at(t.out_max_V));
             }
             ++samples;
             covered_s = ti + t.dt_s - t_first;

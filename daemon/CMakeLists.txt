@@ -27,6 +27,7 @@ gl_add_test(NAME daemon_tests
           ${PROJECT_SOURCE_DIR}/tests/unit/daemon_supervisor_test.cpp
           ${PROJECT_SOURCE_DIR}/tests/unit/daemon_client_table_test.cpp
           ${PROJECT_SOURCE_DIR}/tests/unit/daemon_log_test.cpp
+          ${PROJECT_SOURCE_DIR}/tests/unit/daemon_snapshots_test.cpp
           ${PROJECT_SOURCE_DIR}/tests/unit/daemon_tracked_state_test.cpp
   LIBS gl_daemon)
 

@@ -15,5 +15,5 @@ target_include_directories(gl_idl PUBLIC ${PROJECT_SOURCE_DIR} ${CMAKE_CURRENT_B
                                          ${PROJECT_BINARY_DIR})
 
 gl_add_test(NAME idl_tests
-  SOURCES ${PROJECT_SOURCE_DIR}/tests/unit/wire_test.cpp ${PROJECT_SOURCE_DIR}/tests/unit/presence_test.cpp
+  SOURCES ${PROJECT_SOURCE_DIR}/tests/unit/idl_wire_test.cpp ${PROJECT_SOURCE_DIR}/tests/unit/idl_presence_test.cpp
   LIBS gl_idl)

@@ -5,7 +5,7 @@
 // serialized form has each string's true length: embedded_nul() walks a serialized Command
 // (XCDR1 or XCDR2, either byte order, as Cyclone's dds_takecdr hands it over, with its 4-byte
 // encapsulation header) and names the first string member whose length disagrees with its C
-// string. The walk follows the IDL's Command member by member; tests/unit/wire_test.cpp checks
+// string. The walk follows the IDL's Command member by member; tests/unit/idl_wire_test.cpp checks
 // it against Cyclone's own serializer, so a change of the type that is not mirrored here fails.
 #pragma once
 

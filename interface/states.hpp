@@ -2,7 +2,7 @@
 // `state` octet and a snapshot's state column (an HDF5 enumeration) give its index here. The one
 // list of them: lock/ runs the state machine on this enumeration, and every reader of an index
 // (guidelockctl, the console's metrics and page, the snapshot file) takes the names from it
-// (tests/unit/state_vocabulary_test.cpp). Header only, below lock/ and clients/.
+// (tests/unit/interface_states_test.cpp). Header only, below lock/ and clients/.
 #pragma once
 
 #include <array>

@@ -3,7 +3,7 @@
 // boost, the pulses after the second passage for each strategy, the recovery's braking pulse.
 // Each returns a plan or the reason to abort; the controller (controller.hpp) only decides when
 // to call them and puts what they return into its force schedule. No state, no clock, no I/O:
-// tested with closed forms in tests/unit/attempt_plan_test.cpp, without waveforms.
+// tested with closed forms in tests/unit/lock_attempt_plan_test.cpp, without waveforms.
 //
 // Time is actuator time in samples (fractional): the sample at which a command acts on the
 // mirror, output_latency_samples after it is given.

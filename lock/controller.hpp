@@ -118,7 +118,7 @@ class Controller {
   // What happens to the controller, besides commands: the passage detector saw a PDH zero
   // crossing (kCrossing), it finished measuring that passage (kMeasured), and every sample's
   // levels and timers (kSample). update() raises them in that order; tests raise them directly
-  // with made-up passages, without waveforms (tests/unit/controller_transitions_test.cpp).
+  // with made-up passages, without waveforms (tests/unit/lock_controller_transitions_test.cpp).
   enum class Event : std::uint8_t { kCrossing, kMeasured, kSample, kCount };
   static constexpr std::size_t kEventCount = static_cast<std::size_t>(Event::kCount);
   void crossing(const Passage& p) noexcept;

@@ -25,6 +25,7 @@ target_link_libraries(gl_rt PRIVATE Boost::headers)
 gl_add_test(NAME rt_tests
   SOURCES ${PROJECT_SOURCE_DIR}/tests/unit/rt_spsc_ring_test.cpp
           ${PROJECT_SOURCE_DIR}/tests/unit/rt_seqlock_test.cpp
+          ${PROJECT_SOURCE_DIR}/tests/unit/rt_sample_history_test.cpp
           ${PROJECT_SOURCE_DIR}/tests/unit/rt_histogram_test.cpp
           ${PROJECT_SOURCE_DIR}/tests/unit/rt_schedule_test.cpp
           ${PROJECT_SOURCE_DIR}/tests/unit/rt_loop_test.cpp

@@ -45,9 +45,9 @@ struct CavityOptions {
   // --- actuator and suspension ---
   double mirror_mass_kg = 1.0;          // actuated mirror mass [kg], [1e-3, 1e3]
   double actuator_N_per_V = 1.8e-4;     // static coil-magnet force per DAC volt [N/V], [0, 1]
-  double coil_driver_pole_hz = 2000.0;  // coil driver roll-off (one pole) [Hz], [1, 1e7]
+  double coil_driver_pole_hz = 2000.0;  // coil driver roll-off (one pole) [Hz], [1, 1e5]
   double pendulum_hz = 1.0;             // suspension resonance [Hz], [0.01, 100]
-  double pendulum_q = 10.0;             // suspension quality factor [1], [0.5, 1e7]
+  double pendulum_q = 10.0;             // suspension quality factor [1], [0.51, 1e7]
 
   // --- free motion ---
   bool seismic_enabled = true;  // seismic free motion on

@@ -21,7 +21,7 @@ target_link_libraries(gl_snapshot PUBLIC gl_snapshot_file gl_rt gl_lock fmt::fmt
 # gl_setup: the acquisition test configures its controller as guidelockd does.
 if("setup" IN_LIST GUIDELOCK_COMPONENTS)
   gl_add_test(NAME snapshot_tests
-    SOURCES ${PROJECT_SOURCE_DIR}/tests/unit/snapshot_test.cpp
+    SOURCES ${PROJECT_SOURCE_DIR}/tests/unit/snapshot_files_test.cpp
     LIBS gl_snapshot gl_rt gl_setup)
 endif()
 if(TARGET snapshot_tests)

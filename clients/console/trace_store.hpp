@@ -19,7 +19,7 @@ struct TraceSample {
   float pdh_V;
   float trans_V;
   float out_V;
-  std::uint8_t state;  // lock::State
+  std::uint8_t state;  // the state's index (interface/states.hpp)
   float pdh_min = kNone, pdh_max = kNone;
   float trans_min = kNone, trans_max = kNone;
   float out_min = kNone, out_max = kNone;

@@ -14,6 +14,7 @@
 
 #include "setup/pipeline.hpp"
 #include "support/process.hpp"
+#include "tests/unit/support/temp_dir.hpp"
 
 namespace {
 
@@ -57,12 +58,10 @@ TEST(BridgeEmuCli, PrintLockConfigPrintsEveryDerivedValueThePipelineHas) {
 }
 
 TEST(BridgeEmuCli, PrintLockConfigFollowsTheFilesSim) {
-  const fs::path file =
-      fs::temp_directory_path() / ("gl-emu-cli-" + std::to_string(::getpid()) + ".toml");
+  const gl::testing::TempDir dir("emu-cli");
+  const std::string file = dir / "sim.toml";
   std::ofstream(file) << "[sim]\npendulum_q = 30.0\npendulum_hz = 0.8\n";
-  const auto r =
-      run(kEmu, {"--config", file.string(), "--print-lock-config"}, std::chrono::seconds(120));
-  fs::remove(file);
+  const auto r = run(kEmu, {"--config", file, "--print-lock-config"}, std::chrono::seconds(120));
   ASSERT_EQ(r.code, 0) << r.err;
   const auto keys = printed(r.out);
   EXPECT_EQ(keys.at("pendulum_q"), 30.0);

@@ -23,6 +23,8 @@
 #include <string>
 #include <vector>
 
+#include "tests/unit/support/temp_dir.hpp"
+
 extern char** environ;
 
 namespace {
@@ -40,15 +42,7 @@ std::string slurp(const fs::path& p) {
   return s.str();
 }
 
-// A temporary directory, removed at the end.
-struct TempDir {
-  fs::path path;
-  TempDir() {
-    std::string t = (fs::temp_directory_path() / "gl_daemon_XXXXXX").string();
-    path = mkdtemp(t.data());
-  }
-  ~TempDir() { fs::remove_all(path); }
-};
+using gl::testing::TempDir;
 
 struct Message {
   double t_s;  // since spawn

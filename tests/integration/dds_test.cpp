@@ -29,6 +29,7 @@
 
 #include "clients/client.hpp"
 #include "support/process.hpp"
+#include "tests/unit/support/temp_dir.hpp"
 
 namespace {
 
@@ -973,21 +974,17 @@ namespace {
 // A configuration whose snapshots go to a directory of the test's own, with a short window so
 // that a request is answered quickly; removed at the end.
 struct SnapshotRig {
+  gl::testing::TempDir tmp;
   std::filesystem::path dir;
   std::filesystem::path config;
-  explicit SnapshotRig(const std::string& tag, const std::string& extra = {}, double pre_s = 0.05) {
-    dir = std::filesystem::temp_directory_path() / ("gl-dds-snapshots-" + cavity_name(tag));
-    std::filesystem::remove_all(dir);
-    std::filesystem::create_directories(dir);
+  explicit SnapshotRig(const std::string& tag, const std::string& extra = {}, double pre_s = 0.05)
+      : tmp("dds-snapshots-" + tag) {
+    dir = tmp.path;
     config = dir / "guidelock.toml";
     std::ofstream f(config);
     f << "[daemon]\nsnapshot_dir = \"" << (dir / "files").string()
       << "\"\nsnapshot_pre_s = " << pre_s << "\nsnapshot_post_s = 0.02\n"
       << extra;
-  }
-  ~SnapshotRig() {
-    std::error_code ec;
-    std::filesystem::remove_all(dir, ec);
   }
   std::vector<std::string> args() const { return {"--config", config.string()}; }
 };

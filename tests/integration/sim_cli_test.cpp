@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "support/process.hpp"
+#include "tests/unit/support/temp_dir.hpp"
 
 namespace {
 
@@ -23,9 +24,10 @@ namespace fs = std::filesystem;
 const std::string kSim = GL_GUIDELOCK_SIM;
 const std::string kDaemon = GL_GUIDELOCKD;
 
+// The files these tests write, in one directory removed at the end of the run.
 std::string temp_path(const std::string& name) {
-  return (fs::temp_directory_path() / ("gl-sim-cli-" + std::to_string(getpid()) + "-" + name))
-      .string();
+  static const gl::testing::TempDir dir("sim-cli");
+  return dir / name;
 }
 
 json run_json(const std::vector<std::string>& args) {

@@ -20,6 +20,7 @@
 #include "lock/options.hpp"
 #include "lock/servo.hpp"
 #include "setup/config.hpp"
+#include "tests/unit/support/temp_dir.hpp"
 
 namespace gl::daemon {
 namespace {
@@ -35,10 +36,16 @@ const ConfigError* find(const ConfigErrors& errors, std::string_view key) {
 
 std::string all(const ConfigErrors& errors) { return join_errors(errors); }
 
+// The files these tests write, in one directory removed at the end of the run.
+const gl::testing::TempDir& scratch() {
+  static const gl::testing::TempDir dir("daemon-app");
+  return dir;
+}
+
 std::string write_temp(std::string_view name, std::string_view text) {
-  const auto path = std::filesystem::temp_directory_path() / name;
+  const std::string path = scratch() / name;
   std::ofstream(path) << text;
-  return path.string();
+  return path;
 }
 
 TEST(CheckConfig, ExitsZeroForAValidFileAndTwoListingErrors) {
@@ -75,8 +82,7 @@ TEST(CheckConfig, ASnapshotDirectoryThatCannotBeMadeFailsTheCheck) {
   EXPECT_EQ(rc, 2) << out;
   EXPECT_NE(out.find("daemon.snapshot_dir: /proc/nope cannot be created"), std::string::npos)
       << out;
-  const auto fresh = std::filesystem::temp_directory_path() /
-                     ("gl-check-" + std::to_string(::getpid())) / "snapshots";
+  const auto fresh = scratch().path / "check" / "snapshots";
   out = checked("gl_fresh.toml", "[daemon]\nsnapshot_dir = \"" + fresh.string() + "\"\n", rc);
   EXPECT_EQ(rc, 0) << out;
   EXPECT_FALSE(std::filesystem::exists(fresh.parent_path()));

@@ -18,7 +18,8 @@
 #include <string>
 #include <vector>
 
-#include "tests/unit/rt_test_backends.hpp"
+#include "tests/unit/support/rt_test_backends.hpp"
+#include "tests/unit/support/temp_dir.hpp"
 
 namespace gl::daemon {
 namespace {
@@ -29,9 +30,7 @@ using namespace std::chrono_literals;
 class FakeSystemd {
  public:
   explicit FakeSystemd(const std::string& watchdog_usec) {
-    path_ = (std::filesystem::temp_directory_path() /
-             ("gl_notify_" + std::to_string(::getpid()) + ".sock"))
-                .string();
+    path_ = dir_ / "notify.sock";
     ::unlink(path_.c_str());
     fd_ = ::socket(AF_UNIX, SOCK_DGRAM | SOCK_NONBLOCK, 0);
     sockaddr_un a{};
@@ -60,6 +59,7 @@ class FakeSystemd {
   }
 
  private:
+  gl::testing::TempDir dir_{"notify"};
   std::string path_;
   int fd_ = -1;
 };

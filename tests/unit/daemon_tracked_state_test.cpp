@@ -14,6 +14,7 @@
 #include <string>
 
 #include "daemon/tracked_state.hpp"
+#include "tests/unit/support/temp_dir.hpp"
 
 namespace gl::daemon {
 namespace {
@@ -21,19 +22,7 @@ namespace {
 using ::testing::HasSubstr;
 namespace fs = std::filesystem;
 
-struct TempDir {
-  fs::path path;
-  TempDir() {
-    path = fs::temp_directory_path() /
-           ("gl-tracked-" + std::to_string(::getpid()) + "-" + std::to_string(counter++));
-    fs::create_directories(path);
-  }
-  ~TempDir() {
-    std::error_code ec;
-    fs::remove_all(path, ec);
-  }
-  static inline int counter = 0;
-};
+using gl::testing::TempDir;
 
 lock::TrackedScale measured() {
   lock::TrackedScale s;

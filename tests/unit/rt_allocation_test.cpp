@@ -1,9 +1,12 @@
-// No allocation on the real-time path: every allocation entry point of the process (malloc and
-// its relatives, which Eigen and operator new both end in) is interposed with a counting
-// version, and the loop runs 10^5 blocks on the simulated backend with the controller armed
-// (guided2), after a warm-up that stands for READY. Counted twice: the synchronous free run the
-// studies use, and the RT thread itself (free-run pacing, so the test does not take 10 s).
-// While counting, the test's main thread only sleeps.
+// No allocation and no lock on the real-time path: every allocation entry point of the process
+// (malloc and its relatives, which Eigen and operator new both end in) and every way to take a
+// pthread lock (mutexes, which std::mutex ends in, and read-write locks) is interposed with a
+// counting version, and the loop runs 10^5 blocks on the simulated backend with the controller
+// armed (guided2), after a warm-up that stands for READY. Counted twice: the synchronous free
+// run the studies use, and the RT thread itself (free-run pacing, so the test does not take
+// 10 s). While counting, the test's main thread only sleeps. The RT thread's voluntary context
+// switches are counted too where other threads run beside it: a wait of any kind (a futex, a
+// blocking call) shows there.
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -12,6 +15,7 @@
 #include <cstdint>
 #include <cstdlib>
 #include <memory>
+#include <mutex>
 #include <new>
 #include <thread>
 
@@ -23,7 +27,9 @@
 #include "snapshot/taker.hpp"
 #include "tests/unit/support/daemon_config.hpp"
 #include "tests/unit/support/fast_bridge.hpp"
+#include "tests/unit/support/temp_dir.hpp"
 
+#include <pthread.h>
 #include <sys/syscall.h>
 #include <unistd.h>
 
@@ -33,23 +39,30 @@ namespace {
 
 std::atomic<bool> g_counting{false};
 std::atomic<std::uint64_t> g_allocations{0};
+std::atomic<std::uint64_t> g_locks{0};
 thread_local bool t_counting = false;  // count this thread only (other threads may allocate)
 // With g_counting: count only the thread of this id, when set (the RT thread, while another
 // thread that allocates runs beside it).
 std::atomic<pid_t> g_only_tid{0};
 thread_local pid_t t_tid = 0;
 
-void count() noexcept {
+void count(std::atomic<std::uint64_t>& counter = g_allocations) noexcept {
   if (g_counting.load(std::memory_order_relaxed)) {
     const pid_t only = g_only_tid.load(std::memory_order_relaxed);
     if (only != 0) {
       if (t_tid == 0) t_tid = static_cast<pid_t>(::syscall(SYS_gettid));
       if (t_tid != only) return;
     }
-    g_allocations.fetch_add(1, std::memory_order_relaxed);
+    counter.fetch_add(1, std::memory_order_relaxed);
   } else if (t_counting) {
-    g_allocations.fetch_add(1, std::memory_order_relaxed);
+    counter.fetch_add(1, std::memory_order_relaxed);
   }
+}
+
+// Both counters back to zero.
+void reset_counters() noexcept {
+  g_allocations = 0;
+  g_locks = 0;
 }
 
 }  // namespace
@@ -84,6 +97,33 @@ int posix_memalign(void** out, std::size_t a, std::size_t n) {
   count();
   *out = __libc_memalign(a, n);
   return *out == nullptr ? ENOMEM : 0;
+}
+
+// The locks, forwarded to glibc's own aliases of the same functions (exported only as compat
+// symbols, so bound by version).
+int gl_real_mutex_lock(pthread_mutex_t*);
+int gl_real_mutex_trylock(pthread_mutex_t*);
+int gl_real_rwlock_rdlock(pthread_rwlock_t*);
+int gl_real_rwlock_wrlock(pthread_rwlock_t*);
+__asm__(".symver gl_real_mutex_lock, __pthread_mutex_lock@GLIBC_2.2.5");
+__asm__(".symver gl_real_mutex_trylock, __pthread_mutex_trylock@GLIBC_2.2.5");
+__asm__(".symver gl_real_rwlock_rdlock, __pthread_rwlock_rdlock@GLIBC_2.2.5");
+__asm__(".symver gl_real_rwlock_wrlock, __pthread_rwlock_wrlock@GLIBC_2.2.5");
+int pthread_mutex_lock(pthread_mutex_t* m) {
+  count(g_locks);
+  return gl_real_mutex_lock(m);
+}
+int pthread_mutex_trylock(pthread_mutex_t* m) {
+  count(g_locks);
+  return gl_real_mutex_trylock(m);
+}
+int pthread_rwlock_rdlock(pthread_rwlock_t* l) {
+  count(g_locks);
+  return gl_real_rwlock_rdlock(l);
+}
+int pthread_rwlock_wrlock(pthread_rwlock_t* l) {
+  count(g_locks);
+  return gl_real_rwlock_wrlock(l);
 }
 }
 
@@ -120,11 +160,12 @@ Rig make_rig(Pacing pacing, std::int64_t history_samples = 0) {
 TEST(RealTimePath, SynchronousFreeRunAllocatesNothingOverAHundredThousandBlocks) {
   Rig r = make_rig(Pacing::kFreeRun);
   r.loop->run_blocks(kWarmupBlocks);
-  g_allocations = 0;
+  reset_counters();
   g_counting = true;
   r.loop->run_blocks(kCountedBlocks);
   g_counting = false;
   EXPECT_EQ(g_allocations.load(), 0U) << "seed " << kSeed;
+  EXPECT_EQ(g_locks.load(), 0U) << "a lock was taken on the real-time path";
   EXPECT_GT(r.loop->status().counters.attempts, 0U) << "the controller path was not exercised";
 }
 
@@ -155,7 +196,7 @@ TEST(RealTimePath, CommandsFaultsAndTheStopRampAllocateNothing) {
                               simple(CommandKind::kArm),  // refused in fault
                               simple(CommandKind::kResetFault),
                               simple(CommandKind::kArm)};
-  g_allocations = 0;
+  reset_counters();
   g_counting = true;
   std::uint32_t id = 0;
   for (Command c : sequence) {
@@ -170,6 +211,7 @@ TEST(RealTimePath, CommandsFaultsAndTheStopRampAllocateNothing) {
   r.loop->ramp_down_and_stop();
   g_counting = false;
   EXPECT_EQ(g_allocations.load(), 0U) << "seed " << kSeed;
+  EXPECT_EQ(g_locks.load(), 0U) << "a lock was taken on the real-time path";
   EXPECT_EQ(r.loop->controller().config().options.ratio, 0.3) << "the set was applied";
   EXPECT_GE(r.loop->status().counters.faults, 1U) << "the fault path ran";
 }
@@ -181,7 +223,7 @@ TEST(RealTimePath, TheRtThreadAllocatesNothingAfterReady) {
   while (r.loop->heartbeat() < static_cast<std::uint64_t>(kWarmupBlocks)) {
     std::this_thread::sleep_for(std::chrono::milliseconds(1));
   }
-  g_allocations = 0;
+  reset_counters();
   g_counting = true;
   const std::uint64_t target = r.loop->heartbeat() + kCountedBlocks;
   while (r.loop->heartbeat() < target) std::this_thread::sleep_for(std::chrono::milliseconds(1));
@@ -189,6 +231,7 @@ TEST(RealTimePath, TheRtThreadAllocatesNothingAfterReady) {
   thread.request_stop();
   thread.join();
   EXPECT_EQ(g_allocations.load(), 0U) << "seed " << kSeed;
+  EXPECT_EQ(g_locks.load(), 0U) << "a lock was taken on the real-time path";
 }
 
 // Snapshots on: the RT thread keeps the full-rate history while another thread takes snapshots
@@ -201,8 +244,8 @@ TEST(RealTimePath, TheRtThreadNeitherAllocatesNorWaitsWhileSnapshotsAreTaken) {
   to.pre_s = 0.01;
   to.post_s = 0.005;
   to.max_pending = 1000;
-  const auto dir = std::filesystem::temp_directory_path() /
-                   ("gl-rt-alloc-snapshots-" + std::to_string(::getpid()));
+  const gl::testing::TempDir tmp("rt-alloc-snapshots");
+  const std::filesystem::path& dir = tmp.path;
   to.store = {dir.string(), 50, 1LL << 30};
   Rig r = make_rig(Pacing::kFreeRun, snapshot::history_samples(to, 200000.0));
   snapshot::Taker taker(r.loop->history(), r.loop->backend_info().sample_rate_hz, to);
@@ -213,7 +256,7 @@ TEST(RealTimePath, TheRtThreadNeitherAllocatesNorWaitsWhileSnapshotsAreTaken) {
   }
   const pid_t rt = thread.tid();
   const ThreadCounters before = read_thread_counters(rt);
-  g_allocations = 0;
+  reset_counters();
   g_only_tid = rt;
   g_counting = true;
   const std::uint64_t target = r.loop->heartbeat() + kCountedBlocks;
@@ -234,8 +277,8 @@ TEST(RealTimePath, TheRtThreadNeitherAllocatesNorWaitsWhileSnapshotsAreTaken) {
   const ThreadCounters after = read_thread_counters(rt);
   thread.request_stop();
   thread.join();
-  std::filesystem::remove_all(dir);
   EXPECT_EQ(g_allocations.load(), 0U) << "seed " << kSeed;
+  EXPECT_EQ(g_locks.load(), 0U) << "a lock was taken on the real-time path";
   ASSERT_TRUE(before.valid && after.valid);
   EXPECT_EQ(after.voluntary_switches, before.voluntary_switches) << "the RT thread waited";
   EXPECT_GT(requests, 10U);
@@ -269,7 +312,7 @@ TEST(RealTimePath, TheTrackedScaleAllocatesNothingAndTakesNoLock) {
   }
   const pid_t rt = thread.tid();
   const ThreadCounters before = read_thread_counters(rt);
-  g_allocations = 0;
+  reset_counters();
   g_only_tid = rt;
   g_counting = true;
   const std::uint64_t target = loop.heartbeat() + kCountedBlocks;
@@ -307,6 +350,7 @@ TEST(RealTimePath, TheTrackedScaleAllocatesNothingAndTakesNoLock) {
   thread.request_stop();
   thread.join();
   EXPECT_EQ(g_allocations.load(), 0U) << "seed " << kSeed;
+  EXPECT_EQ(g_locks.load(), 0U) << "a lock was taken on the real-time path";
   ASSERT_TRUE(before.valid && after.valid);
   EXPECT_EQ(after.voluntary_switches, before.voluntary_switches) << "the RT thread waited";
   EXPECT_TRUE(released && forgot) << "locked " << (locked_at >= 0.0);
@@ -335,7 +379,7 @@ TEST(RealTimePath, TheDskBackendAllocatesNothingPerBlock) {
   }
   const std::uint64_t errors_before = backend.health().errors;
   std::uint64_t ok = 0;
-  g_allocations = 0;
+  reset_counters();
   t_counting = true;
   for (int i = 0; i < 20000; ++i) {
     if (backend.read_block(adc) == BackendStatus::kOk) ++ok;
@@ -344,17 +388,21 @@ TEST(RealTimePath, TheDskBackendAllocatesNothingPerBlock) {
   t_counting = false;
   backend.stop();
   EXPECT_EQ(g_allocations.load(), 0U);
+  EXPECT_EQ(g_locks.load(), 0U) << "a lock was taken on the real-time path";
   EXPECT_EQ(ok, 20000U) << "blocks failed: the path measured was not the normal one";
   EXPECT_EQ(backend.health().errors, errors_before);
 }
 
-TEST(RealTimePath, TheCounterSeesAnAllocation) {
-  g_allocations = 0;
+TEST(RealTimePath, TheCountersSeeAnAllocationAndALock) {
+  reset_counters();
+  std::mutex m;
   g_counting = true;
   auto* p = new int(3);
+  { const std::lock_guard<std::mutex> g(m); }
   g_counting = false;
   delete p;
   EXPECT_GE(g_allocations.load(), 1U);
+  EXPECT_GE(g_locks.load(), 1U) << "std::mutex does not reach the interposed pthread_mutex_lock";
 }
 
 }  // namespace

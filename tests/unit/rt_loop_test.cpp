@@ -16,7 +16,7 @@
 #include <vector>
 
 #include "rt/rt_thread.hpp"
-#include "tests/unit/rt_test_backends.hpp"
+#include "tests/unit/support/rt_test_backends.hpp"
 
 namespace gl::rt {
 namespace {

@@ -12,7 +12,7 @@ target_link_libraries(guidelock-bridge-emu PRIVATE gl_bridge_emu gl_setup gl_par
 install(TARGETS guidelock-bridge-emu RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 
 gl_add_test(NAME bridge_emu_tests
-  SOURCES ${PROJECT_SOURCE_DIR}/tests/unit/bridge_emu_test.cpp
+  SOURCES ${PROJECT_SOURCE_DIR}/tests/unit/tools_bridge_emu_test.cpp
   LIBS gl_bridge_emu)
 
 # guidelockd on the dsk backend against the emulator over a pty: the lock, and each fault.

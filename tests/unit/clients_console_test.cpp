@@ -1,7 +1,7 @@
 // guidelock-console's parts that need no socket or DDS: the trace store's envelopes, the model
 // fed by hand-made samples, the page messages, the command requests and the metrics.
-#include <gmock/gmock.h>
 #include <fmt/format.h>
+#include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -502,12 +502,13 @@ TEST(Metrics, NamesFollowPrometheusConventionsAndValuesComeFromTheStatus) {
   EXPECT_THAT(text, testing::HasSubstr("guidelock_state{cavity=\"c1\",state=\"idle\"} 0\n"));
   // One row per state of the interface's vocabulary, and only those.
   for (const std::string_view st : kStateNames) {
-    EXPECT_THAT(text, testing::HasSubstr(fmt::format(
-                          "guidelock_state{{cavity=\"c1\",state=\"{}\"}} {}\n", st,
-                          st == "locked" ? 1 : 0)));
+    EXPECT_THAT(text,
+                testing::HasSubstr(fmt::format("guidelock_state{{cavity=\"c1\",state=\"{}\"}} {}\n",
+                                               st, st == "locked" ? 1 : 0)));
   }
   std::size_t rows = 0;
-  for (std::size_t at = 0; (at = text.find("guidelock_state{cavity=\"c1\"", at)) != std::string::npos; ++at)
+  for (std::size_t at = 0;
+       (at = text.find("guidelock_state{cavity=\"c1\"", at)) != std::string::npos; ++at)
     ++rows;
   EXPECT_EQ(rows, kStateCount);
   EXPECT_THAT(text, testing::HasSubstr(

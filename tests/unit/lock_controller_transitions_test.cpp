@@ -1,7 +1,7 @@
 // The controller's state machine driven directly: made-up passages raised as events
 // (Controller::crossing, measured) and flat samples through update() to let time pass, so that
 // each transition of the table at the top of lock/controller.cpp is checked on its own, without
-// a cavity or a waveform (controller_test.cpp runs them closed-loop on the kinematic cavity).
+// a cavity or a waveform (lock_controller_test.cpp runs them closed-loop on the kinematic cavity).
 #include <gtest/gtest.h>
 
 #include <cmath>

@@ -22,68 +22,17 @@
 #include "snapshot/store.hpp"
 #include "snapshot/taker.hpp"
 #include "tests/unit/support/daemon_config.hpp"
+#include "tests/unit/support/sample_history.hpp"
+#include "tests/unit/support/temp_dir.hpp"
 
 namespace gl::snapshot {
 namespace {
 
 namespace fs = std::filesystem;
 
-// A fresh directory under the build's temporary directory, removed at the end.
-class TempDir {
- public:
-  TempDir() {
-    path_ =
-        fs::temp_directory_path() / fmt::format("gl-snapshot-test-{}-{}", ::getpid(), counter_++);
-    fs::remove_all(path_);
-  }
-  ~TempDir() {
-    std::error_code ec;
-    fs::remove_all(path_, ec);
-  }
-  std::string str() const { return path_.string(); }
-  std::string operator/(const std::string& name) const { return (path_ / name).string(); }
+using gl::testing::TempDir;
 
- private:
-  fs::path path_;
-  static inline int counter_ = 0;
-};
-
-rt::FullRateSample sample_for(std::int64_t i) {
-  rt::FullRateSample s;
-  s.pdh_V = static_cast<float>(i);
-  s.trans_V = static_cast<float>(-i);
-  s.out_V = static_cast<float>(i % 7);
-  s.state = static_cast<std::uint8_t>(i % 13);
-  s.marks = static_cast<std::uint8_t>(i % 32);
-  return s;
-}
-
-void fill(rt::SampleHistory& h, std::int64_t from, std::int64_t to, std::int64_t block = 20) {
-  for (std::int64_t i = from; i < to; ++i) {
-    h.put(i, sample_for(i));
-    if ((i + 1) % block == 0 || i + 1 == to) h.publish(i + 1);
-  }
-}
-
-TEST(SampleHistory, CopiesAWindowThatIsStillHeld) {
-  rt::SampleHistory h(1000, 20);
-  fill(h, 0, 2500);
-  std::vector<rt::FullRateSample> out(300);
-  ASSERT_TRUE(h.copy(2100, 300, out.data()));
-  for (std::int64_t i = 0; i < 300; ++i) EXPECT_EQ(out[i].pdh_V, static_cast<float>(2100 + i));
-  EXPECT_EQ(h.oldest(), 2500 + 20 - 1000);
-}
-
-TEST(SampleHistory, RefusesWindowsNotYetWrittenOrOverwritten) {
-  rt::SampleHistory h(1000, 20);
-  fill(h, 0, 2500);
-  std::vector<rt::FullRateSample> out(1000);
-  EXPECT_FALSE(h.copy(2400, 200, out.data()));  // ends beyond what was written
-  EXPECT_FALSE(h.copy(1500, 100, out.data()));  // overwritten
-  EXPECT_FALSE(h.copy(1519, 100, out.data()));  // may be mid-overwrite (the unpublished block)
-  EXPECT_TRUE(h.copy(1520, 100, out.data()));
-  EXPECT_FALSE(h.copy(1600, 990, out.data()));  // longer than the history can promise
-}
+using gl::testing::fill;
 
 Snapshot example() {
   Snapshot s;

@@ -2,7 +2,8 @@
 // core's enumeration is that list, its names are the list's, and an index beyond it reads as
 // "unknown" (a newer daemon's state in an older client). The readers of an index are checked
 // against the same list where they are tested: the snapshot file's enumeration
-// (snapshot_test), the console's metrics (console_test) and page (console_browser_test).
+// (snapshot_files_test), the console's metrics (clients_console_test) and page
+// (console_browser_test).
 #include <gtest/gtest.h>
 
 #include <set>
