@@ -183,7 +183,6 @@ Runtime build_runtime(setup::Config config, const std::vector<sim::PlantChange>&
   Runtime r;
   r.config = std::move(b.config);
   r.controller = b.controller;
-  r.sources = std::move(b.sources);
   r.backend = std::move(b.backend);
   r.loop = std::make_unique<rt::Loop>(r.config.loop, r.controller, *r.backend);
   return r;

@@ -45,7 +45,6 @@ struct Runtime {
   // What the loop was built with: the non-RT side's copy, so that nothing reads the controller's
   // own once the RT thread runs it.
   lock::ControllerConfig controller;
-  setup::Sources sources;  // where each [lock] and [servo] value came from
   std::unique_ptr<rt::Backend> backend;
   std::unique_ptr<rt::Loop> loop;
   std::unique_ptr<rt::RtThread> thread;

@@ -111,8 +111,8 @@ const std::array<CommandServer::Row, 9>& CommandServer::rows() {
       {gl_msg_RESET_FAULT, K::kResetFault, &S::to_loop, "reset: not in fault (state {state})"},
       {gl_msg_RELEASE, K::kRelease, &S::to_loop,
        "release: not locked (state {state}); valid only when locked"},
-      {gl_msg_SNAPSHOT, K::kDisarm, &S::snapshot_or_fetch, ""},
-      {gl_msg_FETCH_SNAPSHOT, K::kDisarm, &S::snapshot_or_fetch, ""},
+      {gl_msg_SNAPSHOT, std::nullopt, &S::snapshot_or_fetch, ""},
+      {gl_msg_FETCH_SNAPSHOT, std::nullopt, &S::snapshot_or_fetch, ""},
       {gl_msg_FORGET_TRACKED, K::kForgetTracked, &S::to_loop, ""},
   }};
   return table;
@@ -311,10 +311,14 @@ void CommandServer::handle(const gl_msg_Command& c, const dds::WireFinding& wire
   }
   Incoming in{c, client, status, {}, {}};
   in.cmd.id = next_id_++;
-  in.cmd.kind = row->rt_kind;
+  if (row->rt_kind) in.cmd.kind = *row->rt_kind;
   in.pending.who = {client, c.correlation, c.kind};
   if (const auto why = (this->*row->handler)(in)) return reject(*why);
   if (in.answered) return;
+  if (!row->rt_kind) {  // a handler that neither answered nor has the loop do it: a bug here
+    return reject(
+        fmt::format("{}: not handled (a guidelockd bug; see its log)", kind_name(c.kind)));
+  }
   if (in.pending.has_config) {
     if (const auto why = expired()) return reject(*why);  // settling can take 200 ms
   }

@@ -137,7 +137,7 @@ class CommandServer {
   using Handler = std::optional<std::string> (CommandServer::*)(Incoming&);
   struct Row {
     gl_msg_CommandKind kind;
-    rt::CommandKind rt_kind;
+    std::optional<rt::CommandKind> rt_kind;  // none: not for the RT loop (the handler answers)
     Handler handler;
     std::string_view not_applicable;
   };

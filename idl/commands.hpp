@@ -1,5 +1,5 @@
 // The command kinds of the Command topic (guidelock.idl, CommandKind) as operators name them:
-// one row per kind, which the daemon's command table (daemon/command_table.hpp) extends with how
+// one row per kind, which the daemon's command table (CommandServer::rows()) extends with how
 // it executes each, and from which the clients take their names, the "valid:" lists and the
 // help of the commands without arguments. Adding a command: its IDL enumerator, a row here, a
 // row and a handler in the daemon's table (and the loop's, if the RT loop executes it).

@@ -1,6 +1,7 @@
 #include "lock/attempt_plan.hpp"
 
 #include <algorithm>
+#include <bit>
 #include <cmath>
 
 #include "lock/planner.hpp"
@@ -10,9 +11,9 @@ namespace gl::lock {
 double ForceSchedule::accel(double t0, double suspension_m_s2) const noexcept {
   const double t1 = t0 + 1.0;
   double a = 0.0;
-  for (int i = 0; i < kSlots; ++i) {
-    if ((used_ & (1u << i)) == 0) continue;
-    const Segment& s = slots_[i];
+  // The slots in use, lowest first (the slot order).
+  for (unsigned used = used_; used != 0; used &= used - 1) {
+    const Segment& s = slots_[std::countr_zero(used)];
     const double overlap = std::fmin(t1, s.end) - std::fmax(t0, s.start);
     if (overlap <= 0.0) continue;
     a += overlap * (s.hold ? s.accel_m_s2 - suspension_m_s2 : s.accel_m_s2);
@@ -23,9 +24,8 @@ double ForceSchedule::accel(double t0, double suspension_m_s2) const noexcept {
 bool ForceSchedule::edge_in(double t0) const noexcept {
   const double t1 = t0 + 1.0;
   const auto inside = [&](double t) { return t >= t0 && t < t1; };
-  for (int i = 0; i < kSlots; ++i) {
-    if ((used_ & (1u << i)) == 0) continue;
-    const Segment& s = slots_[i];
+  for (unsigned used = used_; used != 0; used &= used - 1) {
+    const Segment& s = slots_[std::countr_zero(used)];
     if (s.end <= s.start) continue;  // an empty segment has no edges
     if (inside(s.start) || (s.end < kForever && inside(s.end))) return true;
   }

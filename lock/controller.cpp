@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <complex>
+#include <iterator>
 #include <limits>
 #include <numbers>
 #include <stdexcept>
@@ -85,6 +86,10 @@ double settle_samples(const ControllerOptions& o) {
 
 Controller::Controller(const ControllerConfig& config)
     : config_(config), dt_(1.0 / config.options.sample_rate_hz) {
+  for (std::size_t i = 0; i < kStateCount; ++i) {
+    if (kTable[i].state != static_cast<State>(i))
+      throw std::logic_error("lock::Controller: the transition table's rows are out of order");
+  }
   ConfigErrors errors = validate(config.options);
   if (!errors.empty()) throw ConfigException(prefixed(std::move(errors), "lock."));
   model_ = actuated_model(config_.options);
@@ -121,32 +126,34 @@ Controller::Controller(const ControllerConfig& config)
 // An aborted attempt that had started its sequence recovers (damping, lost or armed:
 // recover_or_rearm); one that had not is declined (armed or idle).
 using C = Controller;
+using S = State;
 // clang-format off
-const Controller::Handler Controller::kTable[kStateCount][kEventCount] = {
-    //                   crossing                 measured                sample
-    /* idle           */ {nullptr,                 nullptr,                nullptr},
-    /* armed          */ {&C::start_on_crossing,   nullptr,                &C::armed_sample},
-    /* first_passage  */ {nullptr,                 &C::first_measured,     &C::measuring_sample},
-    /* returning      */ {&C::flip_on_crossing,    nullptr,                &C::returning_sample},
-    /* pulse1         */ {&C::unexpected_crossing, &C::second_measured,    &C::pulse1_sample},
-    /* pulse2         */ {&C::terminal_crossing,   nullptr,                &C::pulse2_sample},
-    /* coasting       */ {&C::terminal_crossing,   &C::terminal_measured,  &C::coasting_sample},
-    /* catching       */ {&C::catching_crossing,   &C::terminal_measured,  &C::catching_sample},
-    /* locked         */ {nullptr,                 &C::terminal_measured,  &C::locked_sample},
-    /* lost           */ {nullptr,                 nullptr,                &C::holding_sample},
-    /* resting        */ {nullptr,                 nullptr,                &C::holding_sample},
-    /* fault          */ {nullptr,                 nullptr,                nullptr},
-    /* damping        */ {&C::damping_crossing,    &C::damping_measured,   &C::damping_sample},
+const Controller::Row Controller::kTable[] = {
+    //                        crossing                 measured                sample
+    {S::kIdle,         {nullptr,                 nullptr,                nullptr}},
+    {S::kArmed,        {&C::start_on_crossing,   nullptr,                &C::armed_sample}},
+    {S::kFirstPassage, {nullptr,                 &C::first_measured,     &C::measuring_sample}},
+    {S::kReturning,    {&C::flip_on_crossing,    nullptr,                &C::returning_sample}},
+    {S::kPulse1,       {&C::unexpected_crossing, &C::second_measured,    &C::pulse1_sample}},
+    {S::kPulse2,       {&C::terminal_crossing,   nullptr,                &C::pulse2_sample}},
+    {S::kCoasting,     {&C::terminal_crossing,   &C::terminal_measured,  &C::coasting_sample}},
+    {S::kCatching,     {&C::catching_crossing,   &C::terminal_measured,  &C::catching_sample}},
+    {S::kLocked,       {nullptr,                 &C::terminal_measured,  &C::locked_sample}},
+    {S::kLost,         {nullptr,                 nullptr,                &C::holding_sample}},
+    {S::kResting,      {nullptr,                 nullptr,                &C::holding_sample}},
+    {S::kFault,        {nullptr,                 nullptr,                nullptr}},
+    {S::kDamping,      {&C::damping_crossing,    &C::damping_measured,   &C::damping_sample}},
 };
 // clang-format on
 
 bool Controller::handles(State state, Event event) noexcept {
   const auto s = static_cast<std::size_t>(state), e = static_cast<std::size_t>(event);
-  return s < kStateCount && e < kEventCount && kTable[s][e] != nullptr;
+  return s < kStateCount && e < kEventCount && kTable[s].on[e] != nullptr;
 }
 
 void Controller::dispatch(Event e, const EventInput& in) noexcept {
-  const Handler h = kTable[static_cast<std::size_t>(state_)][static_cast<std::size_t>(e)];
+  static_assert(std::size(kTable) == kStateCount, "one row of the table per state");
+  const Handler h = kTable[static_cast<std::size_t>(state_)].on[static_cast<std::size_t>(e)];
   if (h != nullptr) (this->*h)(in);
 }
 

@@ -141,8 +141,14 @@ class Controller {
     double trans_V = 0.0;
   };
   using Handler = void (Controller::*)(const EventInput&) noexcept;
-  // The transitions: kTable[state][event], nullptr where the event changes nothing.
-  static const Handler kTable[kStateCount][kEventCount];
+  // The transitions: one row per state, in the states' order, each naming its state (checked
+  // when a controller is made), with a handler per event, nullptr where the event changes
+  // nothing.
+  struct Row {
+    State state;
+    Handler on[kEventCount];
+  };
+  static const Row kTable[];
   void dispatch(Event e, const EventInput& in) noexcept;
 
   // Crossings.

@@ -256,14 +256,19 @@ void derive_from_backend(Config& c, const rt::Backend& backend) {
   }
 }
 
-ConfigErrors validate_config(const Config& c, const rt::BackendInfo& info,
-                             lock::ControllerConfig* prepared) {
+ConfigErrors validate_sections(const Config& c) {
   ConfigErrors errors;
   for (auto&& [section, found] :
        {std::pair{"daemon.", validate(c.daemon)}, std::pair{"loop.", rt::validate(c.loop)},
         std::pair{"sim.", sim::validate(c.sim)}, std::pair{"dsk.", rt::validate(c.dsk)}}) {
     for (auto& e : prefixed(found, section)) errors.push_back(std::move(e));
   }
+  return errors;
+}
+
+ConfigErrors validate_config(const Config& c, const rt::BackendInfo& info,
+                             lock::ControllerConfig* prepared, bool design) {
+  ConfigErrors errors = validate_sections(c);
   if (c.daemon.backend != rt::SimBackend::kName) {
     // Only the simulated cavity knows its own calibration; on hardware it is measured.
     for (const char* key : {"pdh_gain_V_per_m", "trans_max_V", "actuator_gain_m_s2_per_V"}) {
@@ -278,7 +283,7 @@ ConfigErrors validate_config(const Config& c, const rt::BackendInfo& info,
   // validate_all() prefixes "lock." and "servo." itself.
   for (auto& e : lock::validate_all(c.lock, c.servo)) errors.push_back(std::move(e));
   for (auto& e : rt::check_consistency(c.loop, info, c.lock)) errors.push_back(std::move(e));
-  if (errors.empty()) {
+  if (errors.empty() && design) {
     try {
       // The servo design can still fail (margins); designed once, here.
       lock::ControllerConfig designed = lock::design(c.lock, c.servo);

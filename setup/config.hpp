@@ -37,11 +37,15 @@ ConfigErrors load_config_file(const std::string& path, Config& config);
 // from its static actuator). `backend` must be configured.
 void derive_from_backend(Config& config, const rt::Backend& backend);
 
+// The errors of the sections a backend is made from, [daemon], [loop], [sim] and [dsk], each by
+// its own rows ([lock] and [servo] need the backend's derivation first).
+ConfigErrors validate_sections(const Config& config);
+
 // Every error of the finished configuration: each module's validate(), the servo design, and the
 // consistency of the controller with the loop and the backend. With none, the controller's
 // configuration (its servo designed) goes to `prepared` if given. setup::build() runs it.
 ConfigErrors validate_config(const Config& config, const rt::BackendInfo& info,
-                             lock::ControllerConfig* prepared = nullptr);
+                             lock::ControllerConfig* prepared = nullptr, bool design = true);
 
 // The [sim] keys whose values derive_from_backend() copies into [lock] on the sim backend, as
 // (sim key, lock key): one physical quantity, so one range (tests/unit/setup_config_test.cpp).

@@ -21,6 +21,9 @@ namespace {
 // Steps 1-3; the controller's configuration goes to `controller` when there is no error.
 ConfigErrors run(Config& c, const BuildOptions& o, std::unique_ptr<rt::Backend>& backend,
                  rt::BackendInfo& info, lock::ControllerConfig& controller) {
+  // What the backend is made from first, every section's errors together: a backend refuses
+  // the first it meets.
+  if (ConfigErrors early = validate_sections(c); !early.empty()) return early;
   rt::BackendOptions bo;
   bo.sim = c.sim;
   if (!o.plant.empty()) {
@@ -52,8 +55,6 @@ ConfigErrors run(Config& c, const BuildOptions& o, std::unique_ptr<rt::Backend>&
     }
   } catch (const ConfigException& e) {
     return e.errors();
-  } catch (const std::exception& e) {
-    return {{"daemon.backend", e.what()}};
   }
   if (o.snapshot_history && c.daemon.snapshots) {
     snapshot::TakerOptions t;
@@ -63,7 +64,7 @@ ConfigErrors run(Config& c, const BuildOptions& o, std::unique_ptr<rt::Backend>&
   } else if (o.snapshot_history) {
     c.loop.history_samples = 0;
   }
-  return validate_config(c, info, &controller);
+  return validate_config(c, info, &controller, o.design);
 }
 
 }  // namespace
@@ -81,7 +82,13 @@ ConfigErrors check(Config config, const BuildOptions& options) {
   std::unique_ptr<rt::Backend> backend;
   rt::BackendInfo info;
   lock::ControllerConfig controller;
-  return run(config, options, backend, info, controller);
+  try {
+    return run(config, options, backend, info, controller);
+  } catch (const std::exception& e) {
+    // A backend that cannot be made, a calibration that fails: one error, where a start would
+    // throw it.
+    return {{"daemon.backend", e.what()}};
+  }
 }
 
 Sources parameter_sources(const Config& config) {

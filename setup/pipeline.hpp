@@ -5,8 +5,8 @@
 //      backend runs the plant set apart from [sim] by `plant`, which the controller never sees);
 //   2. what the backend determines and the file did not give (derive_from_backend: the rate and
 //      latency; on the sim backend the calibration of the simulated cavity);
-//   3. every check of the finished configuration, once (validate_config);
-//   4. the controller's configuration, its servo designed once (lock::prepare).
+//   3. every check of the finished configuration, once, and the controller's configuration with
+//      its servo designed once (validate_config, through lock::design).
 // What each [lock] and [servo] value in force came from (Parameter.source) is recorded beside
 // it, so that `guidelockctl params` and `--print-lock-config` read one table.
 #pragma once
@@ -37,6 +37,9 @@ struct BuildOptions {
   // False: a device backend is not opened (--check-config must not talk to a bridge a running
   // daemon may be using); its rate and latency are the documented device's.
   bool open_device = true;
+  // False: everything but the servo's design is checked (--print-lock-config reports the
+  // calibration of a [sim] whatever servo the defaults would design for it); nothing is built.
+  bool design = true;
   // Called with the backend as soon as it is made, before it is configured (guidelockd sets
   // the dsk backend's link observer there).
   std::function<void(rt::Backend&)> prepare_backend;
@@ -53,10 +56,12 @@ struct Built {
   Sources sources;
 };
 
-// Steps 1-4. Throws ConfigException listing every error (nothing is half built).
+// Steps 1-3. Throws ConfigException listing every error of the configuration (nothing is half
+// built); what else a step throws (a calibration's failure) passes through.
 Built build(Config config, const BuildOptions& options = {});
 
-// The same steps, for --check-config: every error, none thrown.
+// The same steps, for --check-config: every error, none thrown (an exception of a step is one
+// error keyed daemon.backend).
 ConfigErrors check(Config config, const BuildOptions& options = {});
 
 // A --plant change's error, without the option's name (the caller keys it).

@@ -213,12 +213,7 @@ StudySetup make_setup(const setup::Config& base, const SetupOptions& options) {
   c.daemon.backend = std::string(rt::SimBackend::kName);
   setup::BuildOptions bo;
   bo.backend_seed = options.fit_seed;
-  setup::Built built;
-  try {
-    built = setup::build(c, bo);
-  } catch (const ConfigException& e) {
-    throw std::invalid_argument(join_errors(e.errors()));
-  }
+  setup::Built built = setup::build(c, bo);  // ConfigException: an invalid_argument listing all
   c = built.config;
 
   StudySetup s;

@@ -23,6 +23,7 @@
 
 #include "clients/client.hpp"
 #include "support/process.hpp"
+#include "tests/unit/support/temp_dir.hpp"
 
 namespace {
 
@@ -43,13 +44,10 @@ class Security : public ::testing::Test {
   // makes those it uses.
   static void SetUpTestSuite() {
     shared_ = fs::exists(fs::path(GL_SECURITY_PKI_DIR) / "expired" / "observer");
-    dir_ = shared_ ? fs::path(GL_SECURITY_PKI_DIR)
-                   : fs::temp_directory_path() / ("gl-sec-" + std::to_string(getpid()));
-    fs::create_directories(dir_);
+    if (!shared_) own_ = std::make_unique<gl::testing::TempDir>("sec");
+    dir_ = shared_ ? fs::path(GL_SECURITY_PKI_DIR) : own_->path;
   }
-  static void TearDownTestSuite() {
-    if (!shared_) fs::remove_all(dir_);
-  }
+  static void TearDownTestSuite() { own_.reset(); }
   void SetUp() override { ASSERT_NO_FATAL_FAILURE(make_pki("pki")); }
 
   static void make_pki(const std::string& name) {
@@ -109,6 +107,7 @@ class Security : public ::testing::Test {
 
   static inline fs::path dir_;
   static inline bool shared_ = false;
+  static inline std::unique_ptr<gl::testing::TempDir> own_;  // when not shared
   // The cavity of the PKIs. Fixed, so that ctest can make them once; another run's daemon of the
   // same name on this host does not meet these tests', as it has another identity CA.
   static inline const std::string cavity_ = "sectest";

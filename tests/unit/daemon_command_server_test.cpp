@@ -150,8 +150,9 @@ TEST(CommandTable, EveryKindOfTheIdlHasOneRowInBothTables) {
   EXPECT_EQ(dds::command_enumerators(),
             "ARM, DISARM, ABORT, SET_PARAMETERS, RESET_FAULT, RELEASE, SNAPSHOT, FETCH_SNAPSHOT, "
             "FORGET_TRACKED");
-  for (std::size_t k = 0; k < rt::kCommandKindNames.size(); ++k)
-    EXPECT_NE(rt::to_string(static_cast<rt::CommandKind>(k)), "unknown");
+  // What the loop executes has a loop kind; what the snapshot threads answer has none.
+  EXPECT_FALSE(CommandServer::row(gl_msg_SNAPSHOT)->rt_kind);
+  EXPECT_EQ(CommandServer::row(gl_msg_RELEASE)->rt_kind, rt::CommandKind::kRelease);
 }
 
 TEST_F(CommandServerTest, AnArmIsQueuedAcceptedAndCompletedWhenTheLoopHasDoneIt) {

@@ -99,6 +99,8 @@ int posix_memalign(void** out, std::size_t a, std::size_t n) {
   return *out == nullptr ? ENOMEM : 0;
 }
 
+#if defined(__x86_64__) && defined(__GLIBC__)
+#define GL_COUNT_LOCKS 1
 // The locks, forwarded to glibc's own aliases of the same functions (exported only as compat
 // symbols, so bound by version).
 int gl_real_mutex_lock(pthread_mutex_t*);
@@ -125,6 +127,7 @@ int pthread_rwlock_wrlock(pthread_rwlock_t* l) {
   count(g_locks);
   return gl_real_rwlock_wrlock(l);
 }
+#endif
 }
 
 namespace gl::rt {
@@ -394,6 +397,9 @@ TEST(RealTimePath, TheDskBackendAllocatesNothingPerBlock) {
 }
 
 TEST(RealTimePath, TheCountersSeeAnAllocationAndALock) {
+#ifndef GL_COUNT_LOCKS
+  GTEST_SKIP() << "locks are counted on x86-64 glibc only (its compat symbols)";
+#endif
   reset_counters();
   std::mutex m;
   g_counting = true;

@@ -343,15 +343,34 @@ TEST(Pipeline, BuildsOnceWithTheSourceOfEveryKey) {
   EXPECT_EQ(b.sources.at("ratio"), "default");
   EXPECT_EQ(b.sources.size(), lock::controller_params().size() + lock::servo_params().size());
   EXPECT_EQ(b.info.sample_rate_hz, b.controller.options.sample_rate_hz);
-  // What the pipeline refuses, it refuses whole: every error, nothing built.
+  // What the pipeline refuses, it refuses whole: every error of every section, nothing built.
   Config bad;
+  bad.sim.finesse = -1.0;
   bad.loop.block_size = -3;
-  bad.servo.output_limit_V = 1e6;
+  bad.daemon.max_clients = 0;
   try {
     (void)build(bad);
     FAIL() << "built";
   } catch (const ConfigException& e) {
-    EXPECT_GE(e.errors().size(), 1u) << all(e.errors());
+    for (const char* key : {"sim.finesse", "loop.block_size", "daemon.max_clients"})
+      EXPECT_NE(find(e.errors(), key), nullptr) << key << " not among: " << all(e.errors());
+  }
+  // The controller's sections after the derivation, with the rest.
+  Config lock_bad;
+  lock_bad.servo.output_limit_V = 1e6;
+  lock_bad.daemon.max_clients = 0;
+  try {
+    (void)build(lock_bad);
+    FAIL() << "built";
+  } catch (const ConfigException& e) {
+    EXPECT_NE(find(e.errors(), "daemon.max_clients"), nullptr) << all(e.errors());
+  }
+  lock_bad.daemon.max_clients = Config{}.daemon.max_clients;
+  try {
+    (void)build(lock_bad);
+    FAIL() << "built";
+  } catch (const ConfigException& e) {
+    EXPECT_NE(find(e.errors(), "servo.output_limit_V"), nullptr) << all(e.errors());
   }
 }
 

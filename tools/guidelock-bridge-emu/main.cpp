@@ -152,7 +152,9 @@ void print_lock_config(const gl::sim::CavityOptions& sim, int seed) {
   c.daemon.seed = seed;
   // guidelockd's own pipeline on the sim backend, and the table its `params` reads the sources
   // from (setup::parameter_sources): every value derived or calibrated there is printed.
-  const gl::setup::Built b = gl::setup::build(c);
+  gl::setup::BuildOptions o;
+  o.design = false;  // the calibration, whatever servo the host will run
+  const gl::setup::Built b = gl::setup::build(c, o);
   std::cout << "# The simulated cavity's calibration (guidelock-bridge-emu --print-lock-config),\n"
                "# for guidelockd on the dsk backend: every value it derives or calibrates itself\n"
                "# on the sim backend for this [sim], but the loop's rate and latency, which the\n"
