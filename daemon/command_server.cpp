@@ -100,8 +100,8 @@ const std::array<CommandServer::Row, 9>& CommandServer::rows() {
   using K = rt::CommandKind;
   static const std::array<Row, 9> table = {{
       {gl_msg_ARM, K::kArm, &S::parse_arm,
-       "arm: not applicable in state {state} (valid when idle, armed, lost or resting; disarm "
-       "or release first)"},
+       "arm: not applicable in state {state} (valid when idle, armed, lost, resting or damping, "
+       "the last three arming when their hold ends; disarm or release first)"},
       {gl_msg_DISARM, K::kDisarm, &S::to_loop, ""},
       {gl_msg_ABORT, K::kAbort, &S::to_loop, "abort: no attempt in progress (state {state})"},
       {gl_msg_SET_PARAMETERS, K::kApplyConfig, &S::parse_set,

@@ -688,7 +688,12 @@ CommandStatus Controller::arm(Strategy strategy, double ratio, Mode mode) noexce
   ratio_ = ratio;
   mode_ = mode;
   armed_ = true;
-  force_.clear();  // a recovery's braking pulse
+  // A rest after a release, the hold after a lost lock and a recovery are kept: the swing they
+  // let decay is what the next attempt would meet. Armed when they end (holding_sample,
+  // end_recovery), with these arguments.
+  if (state_ == State::kResting || state_ == State::kLost || state_ == State::kDamping)
+    return CommandStatus::kOk;
+  force_.clear();
   detector_.reset();
   enter(State::kArmed);
   return CommandStatus::kOk;
@@ -738,6 +743,12 @@ void Controller::fault(FaultCode code) noexcept {
   servo_.disengage();
   force_.clear();
   armed_ = false;
+  // A fault is counted when it latches; the loop's safe state reports every failed block
+  // again (the first code stays the one reported).
+  if (state_ == State::kFault) {
+    last_output_V_ = 0.0;
+    return;
+  }
   fault_code_ = code;
   ++counters_.faults;
   last_output_V_ = 0.0;

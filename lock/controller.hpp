@@ -65,12 +65,16 @@ class Controller {
   double update(double pdh_V, double trans_V) noexcept;
 
   // --- commands (between samples) --------------------------------------------------------
+  // Idle or armed: armed now. Resting, lost or damping: armed when the rest, the hold or the
+  // recovery ends (it is kept). In an attempt or locked: kNotApplicable.
   CommandStatus arm(Strategy strategy, double ratio, Mode mode) noexcept;
   CommandStatus disarm() noexcept;       // any state but fault -> idle, output zero
   CommandStatus abort() noexcept;        // ends an attempt in progress and re-arms
   CommandStatus release() noexcept;      // locked -> resting (force released), re-armed after rest
   CommandStatus reset_fault() noexcept;  // fault -> idle
-  void fault(FaultCode code) noexcept;   // external fault: output zero, state fault
+  // External fault: output zero, state fault. Counted once per latch: again while in fault it
+  // changes nothing (counters().faults counts faults, not failed blocks).
+  void fault(FaultCode code) noexcept;
   // New parameters, atomically. kNotApplicable (nothing applied) while locked if the servo
   // would change: it restarts from zero then, which would drop the lock. A set that leaves the
   // servo as it runs keeps it running, locked or not. A tracked value whose configured value

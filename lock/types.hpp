@@ -143,7 +143,7 @@ struct Counters {
   std::uint64_t locks = 0;
   std::uint64_t decel_trials = 0;
   std::uint64_t lock_losses = 0;
-  std::uint64_t faults = 0;
+  std::uint64_t faults = 0;           // latched (a fault that goes on is one)
   std::uint64_t records_dropped = 0;  // attempt records lost because the sink was full
   std::array<std::uint64_t, kAbortReasonCount> aborts{};
 };

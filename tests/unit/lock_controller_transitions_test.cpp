@@ -190,8 +190,47 @@ TEST(ControllerTransitions, ALockIsLostAfterTheLossTimeAndAReleaseRestsFirst) {
   ASSERT_TRUE(m.run_until_not(State::kCatching, 100000, m.o.trans_max_V));
   ASSERT_EQ(m.c.release(), CommandStatus::kOk);
   EXPECT_EQ(m.c.state(), State::kResting);
-  ASSERT_TRUE(m.run_until_not(State::kResting, 10000));
+  // An arm during the rest keeps it: armed with the new arguments when it ends.
+  ASSERT_EQ(m.c.arm(Strategy::kGuided2, 0.2, Mode::kLock), CommandStatus::kOk);
+  EXPECT_EQ(m.c.state(), State::kResting);
+  const auto rest = static_cast<std::int64_t>(std::ceil(o.rest_s * o.sample_rate_hz));
+  m.run(rest - 2);
+  EXPECT_EQ(m.c.state(), State::kResting);
+  ASSERT_TRUE(m.run_until_not(State::kResting, 10));
   EXPECT_EQ(m.c.state(), State::kArmed);
+  EXPECT_EQ(m.c.strategy(), Strategy::kGuided2);
+  EXPECT_EQ(m.c.ratio(), 0.2);
+}
+
+TEST(ControllerTransitions, AnArmDuringARecoveryKeepsItsBrake) {
+  Machine m;
+  m.c.arm(Strategy::kGuided2, 0.1, Mode::kLock);
+  m.c.crossing(m.passage(5e-6));
+  m.c.measured(m.passage(5e-6));
+  ASSERT_TRUE(m.run_until_not(State::kReturning, 200000));
+  ASSERT_EQ(m.c.state(), State::kDamping);
+  m.c.crossing(m.passage(-12e-6));
+  m.run(5);
+  m.c.measured(m.passage(-12e-6));
+  ASSERT_TRUE(m.c.force().used(ForceSlot::kBrake));
+  ASSERT_EQ(m.c.arm(Strategy::kModel, 0.1, Mode::kLock), CommandStatus::kOk);
+  EXPECT_EQ(m.c.state(), State::kDamping);
+  EXPECT_TRUE(m.c.force().used(ForceSlot::kBrake)) << "the braking pulse was dropped";
+  m.c.crossing(m.passage(3e-6));
+  m.c.measured(m.passage(3e-6));
+  EXPECT_EQ(m.c.state(), State::kArmed);
+  EXPECT_EQ(m.c.strategy(), Strategy::kModel);
+}
+
+TEST(ControllerTransitions, AFaultIsCountedWhenItLatches) {
+  Machine m;
+  m.c.fault(FaultCode::kBackend);
+  m.c.fault(FaultCode::kOverrun);
+  EXPECT_EQ(m.c.counters().faults, 1u);
+  EXPECT_EQ(m.c.fault_code(), FaultCode::kBackend);
+  ASSERT_EQ(m.c.reset_fault(), CommandStatus::kOk);
+  m.c.fault(FaultCode::kOverrun);
+  EXPECT_EQ(m.c.counters().faults, 2u);
 }
 
 }  // namespace

@@ -191,6 +191,29 @@ TEST(Loop, StatusReportsTheLatestBackendResultNotItsHistory) {
   EXPECT_TRUE(loop->status().safe_state) << "the fault stays until reset";
 }
 
+// A fault is counted when it latches: a backend failing block after block in the safe state is
+// one fault (Status.faults, guidelock_faults_total), its errors counted apart; a reset and a new
+// failure are a second.
+TEST(Loop, AFaultThatGoesOnIsCountedOnce) {
+  ScriptedBackend backend;
+  backend.fail_block = 1;
+  backend.fail_blocks = 10;
+  auto loop = std::make_unique<Loop>(unprivileged(), default_config(), backend);
+  loop->run_blocks(20);
+  EXPECT_TRUE(loop->status().safe_state);
+  EXPECT_EQ(loop->status().backend_errors, 10U);
+  EXPECT_EQ(loop->status().counters.faults, 1U);
+  EXPECT_EQ(loop->status().fault, lock::FaultCode::kBackend);
+  Command reset;
+  reset.id = 7;
+  reset.kind = CommandKind::kResetFault;
+  ASSERT_TRUE(loop->rings().commands.push_to_rt(reset));
+  backend.fail_block = 30;
+  backend.fail_blocks = 3;
+  loop->run_blocks(20);
+  EXPECT_EQ(loop->status().counters.faults, 2U);
+}
+
 // A DAC of 1 V full scale cannot give the default 10 V authority: refused, naming the limit,
 // rather than every guided-lock pulse clipped silently.
 TEST(Loop, RejectsAnOutputLimitBeyondTheDacFullScale) {

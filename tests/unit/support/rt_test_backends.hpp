@@ -25,7 +25,8 @@ class ScriptedBackend final : public Backend {
   double codes_per_volt = kCodesPerVolt;
   std::int64_t stall_block = -1;  // read_block() of this block sleeps stall_ns
   std::int64_t stall_ns = 0;
-  std::int64_t fail_block = -1;   // read_block() of this block reports kDeviceError
+  std::int64_t fail_block = -1;   // read_block() of this block reports kDeviceError ...
+  std::int64_t fail_blocks = 1;   // ... and of this many from it
   bool paces_loop = false;        // as a device whose read_block() waits for the next block
   std::int64_t read_wait_ns = 0;  // every read_block() sleeps this long
   std::vector<std::vector<std::int16_t>> written;
@@ -55,7 +56,9 @@ class ScriptedBackend final : public Backend {
                            : sequence[static_cast<std::size_t>(samples_read_ % sequence.size())];
       ++samples_read_;
     }
-    return blocks_read_ - 1 == fail_block ? BackendStatus::kDeviceError : BackendStatus::kOk;
+    const std::int64_t b = blocks_read_ - 1;
+    const bool failed = fail_block >= 0 && b >= fail_block && b < fail_block + fail_blocks;
+    return failed ? BackendStatus::kDeviceError : BackendStatus::kOk;
   }
   BackendStatus write_block(std::span<const std::int16_t> dac, GapPolicy gap) noexcept override {
     if (record_writes) {
