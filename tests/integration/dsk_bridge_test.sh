@@ -218,6 +218,9 @@ else
   sleep 2.5
   wait_for 10 '.backend.link_up' || fail "link not up again: $(status | jq -c .backend)"
   [ "$scenario" = disconnect ] && { [ "$(counter reconnects)" -ge 1 ] || fail "no reconnection counted"; }
+  # One fault, however many blocks failed in it (Status.faults counts faults latched).
+  faults=$(($(status | jq .faults) - $(jq .faults <<<"$before")))
+  [ "$faults" -eq 1 ] || fail "Status.faults grew by $faults for one injected fault"
   "$ctl" --cavity "$cavity" reset >/dev/null || fail "reset refused after the fault ended"
   wait_for 3 '.state != "fault"' || fail "still in fault after reset"
   # Blocks flow again at the device's rate (10 000 per second at 20 samples per block).
