@@ -289,13 +289,14 @@ void Controller::start_on_crossing(const EventInput& in) noexcept {
   if (strategy_ == Strategy::kNone) return;  // engages on the threshold instead
   const Passage& p = *in.passage;
   start_attempt();
-  t1_ = p.t_cross;  // moved back by the crossing lag once the speed is known
+  kin_.t1 = p.t_cross;  // moved back by the crossing lag once the speed is known
   sign1_ = p.direction;
-  record_.t_start_s = t1_ * dt_;
+  record_.t_start_s = kin_.t1 * dt_;
   // tau1: constant force back towards the resonance, from the next actuator sample.
-  force_start1_ = now_act();
+  kin_.force_start1 = now_act();
   force_.clear();
-  force_.set(ForceSlot::kReturn, {force_start1_, kForever, -sign1_ * config_.options.a_act_m_s2});
+  force_.set(ForceSlot::kReturn,
+             {kin_.force_start1, kForever, -sign1_ * config_.options.a_act_m_s2});
   passage_pending_ = true;
   enter(State::kFirstPassage);
   wait(measurement_samples(config_.options));
@@ -306,13 +307,13 @@ void Controller::flip_on_crossing(const EventInput& in) noexcept {
   if (p.direction == static_cast<int>(sign1_)) {
     return abort_attempt(AbortReason::kUnexpectedPassage);  // not the way back
   }
-  t2_ = p.t_cross;  // moved back by the crossing lag once the speed is known
+  kin_.t2 = p.t_cross;  // moved back by the crossing lag once the speed is known
   // Pulse 1: force towards the resonance just left (opposite to the tau1 force). Its end is set
   // when the velocity measurement completes. The return's boost ended at the turning point.
-  flip_ = now_act();
-  force_.end_at(ForceSlot::kReturn, flip_);
+  kin_.flip = now_act();
+  force_.end_at(ForceSlot::kReturn, kin_.flip);
   force_.drop(ForceSlot::kReturnBoost);
-  force_.set(ForceSlot::kPulse1, {flip_, kForever, -p.direction * config_.options.a_act_m_s2});
+  force_.set(ForceSlot::kPulse1, {kin_.flip, kForever, -p.direction * config_.options.a_act_m_s2});
   passage_pending_ = true;
   enter(State::kPulse1);
   wait(measurement_samples(config_.options));
@@ -325,7 +326,7 @@ void Controller::unexpected_crossing(const EventInput&) noexcept {
 void Controller::terminal_crossing(const EventInput& in) noexcept {
   // The final passage comes back against the departure from the second one; a crossing the
   // other way is a neighbouring resonance (the cavity was pushed a whole FSR away).
-  if (in.passage->direction == dir2_) return abort_attempt(AbortReason::kUnexpectedPassage);
+  if (in.passage->direction == kin_.dir2) return abort_attempt(AbortReason::kUnexpectedPassage);
   // In the deceleration test the force stops here and the velocity of this passage is the
   // result; in lock mode the servo takes over (if not already on).
   passage_pending_ = true;
@@ -358,17 +359,17 @@ void Controller::first_measured(const EventInput& in) noexcept {
   const AbortReason verdict = judge_first_passage(o, strategy_, ratio_, v, in.check);
   if (verdict != AbortReason::kNone) return abort_attempt(verdict);
   commit_attempt();
-  v1_ = v;
-  t1_ -= crossing_lag_samples(o, v);
-  act1_ = actuated_at(t1_);
-  record_.t_start_s = t1_ * dt_;
+  kin_.v1_m_s = v;
+  kin_.t1 -= crossing_lag_samples(o, v);
+  kin_.act1 = actuated_at(kin_.t1);
+  record_.t_start_s = kin_.t1 * dt_;
   enter(State::kReturning);
   if (strategy_ == Strategy::kModel) {
-    if (const auto boost = return_boost(o, v1_, sign1_, force_start1_, now_act()))
+    if (const auto boost = return_boost(o, kin_.v1_m_s, sign1_, kin_.force_start1, now_act()))
       force_.set(ForceSlot::kReturnBoost, *boost);
   }
   const double expected_s = 2.0 * std::fabs(v) / o.a_act_m_s2;
-  deadline_ = static_cast<std::int64_t>(t1_) +
+  deadline_ = static_cast<std::int64_t>(kin_.t1) +
               samples_in(o.return_timeout_factor * expected_s, o.sample_rate_hz);
 }
 
@@ -380,31 +381,22 @@ void Controller::second_measured(const EventInput& in) noexcept {
   record_.t_peak_ratio2 = p.t_peak_V / scale_.trans_span_V();
   const AbortReason verdict = judge_second_passage(o, v);
   if (verdict != AbortReason::kNone) return abort_attempt(verdict);
-  v2_ = v;
-  t2_ -= crossing_lag_samples(o, v);
-  record_.t_second_s = t2_ * dt_;
-  record_.tau1_s = (t2_ - t1_) * dt_;
+  kin_.v2_m_s = v;
+  kin_.t2 -= crossing_lag_samples(o, v);
+  record_.t_second_s = kin_.t2 * dt_;
+  record_.tau1_s = (kin_.t2 - kin_.t1) * dt_;
 
-  AttemptKinematics k;
-  k.v1_m_s = v1_;
-  k.v2_m_s = v2_;
-  k.t1 = t1_;
-  k.t2 = t2_;
-  k.force_start1 = force_start1_;
-  k.flip = flip_;
-  k.now = now_act();
-  k.dir2 = p.direction;
-  k.u_return_m_s2 = force_[ForceSlot::kReturn].accel_m_s2;
-  k.u_pulse1_m_s2 = force_[ForceSlot::kPulse1].accel_m_s2;
-  k.act1 = act1_;
-  if (strategy_ == Strategy::kModel) k.act2 = actuated_at(t2_);
-  const SequencePlan plan = plan_sequence(o, model_, strategy_, ratio_, k);
+  kin_.now = now_act();
+  kin_.dir2 = p.direction;  // departure direction after the second passage
+  kin_.u_return_m_s2 = force_[ForceSlot::kReturn].accel_m_s2;
+  kin_.u_pulse1_m_s2 = force_[ForceSlot::kPulse1].accel_m_s2;
+  kin_.act2 = strategy_ == Strategy::kModel ? actuated_at(kin_.t2) : ActuatedState{};
+  const SequencePlan plan = plan_sequence(o, model_, strategy_, ratio_, kin_);
   if (strategy_ == Strategy::kModel) record_.gain_ratio = plan.gain_ratio;
   record_.a0_m_s2 = plan.a0_m_s2;
   record_.tau2_s = plan.tau2_s;
   record_.tau3_s = plan.tau3_s;
   if (!plan.ok()) return abort_attempt(plan.abort);
-  dir2_ = p.direction;  // departure direction after the second passage
   force_.end_at(ForceSlot::kPulse1, plan.end1);
   force_.set(ForceSlot::kPulse2, plan.pulse2);
   if (plan.glide) force_.set(ForceSlot::kGlide, *plan.glide);
@@ -653,12 +645,12 @@ void Controller::engage_servo() noexcept {
 
 // The servo's direction gate: the terminal passage comes back from the side the cavity left
 // into at the second passage, where the PDH signal (H times the length from the resonance, near
-// it) has the sign dir2_ sign(H). A transmission rising with the other sign is another passage:
-// a resonance approached from the far side (the sequence went astray, or a neighbouring free
-// spectral range); the servo is not switched on there, and the crossing, if it comes, ends the
+// it) has the sign dir2 sign(H) (kin_.dir2). A transmission rising with the other sign is another
+// passage: a resonance approached from the far side (the sequence went astray, or a neighbouring
+// free spectral range); the servo is not switched on there, and the crossing, if it comes, ends the
 // attempt as an unexpected passage (terminal_crossing).
 bool Controller::on_return_side(double pdh_V) const noexcept {
-  return pdh_V * config_.options.pdh_gain_V_per_m * static_cast<double>(dir2_) > 0.0;
+  return pdh_V * config_.options.pdh_gain_V_per_m * static_cast<double>(kin_.dir2) > 0.0;
 }
 
 void Controller::forget_scale() noexcept {

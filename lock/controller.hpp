@@ -231,15 +231,11 @@ class Controller {
   // The force plan, in actuator time (samples at which the force acts), by slot.
   ForceSchedule force_;
 
-  // Kinematics of the attempt.
-  double v1_ = 0.0;                // first passage velocity (signed) [m/s]
-  double t1_ = 0.0;                // first crossing [sample, fractional]
-  double force_start1_ = 0.0;      // actuator time at which the tau1 force began [sample]
+  // What the attempt has measured, filled in as it goes (attempt_plan.hpp): the crossings (moved
+  // back by their lag once measured), the velocities, the force's start and flip, the departure
+  // direction after the second passage and the modelled actuated state at the first.
+  AttemptKinematics kin_;
   double sign1_ = 0.0;             // direction of the first departure (+1/-1)
-  double v2_ = 0.0;                // second passage velocity (signed) [m/s]
-  double t2_ = 0.0;                // second crossing [sample]
-  double flip_ = 0.0;              // actuator time at which pulse 1 began [sample]
-  int dir2_ = 0;                   // departure direction after the second passage (+1/-1)
   bool passage_pending_ = false;   // a crossing whose measurement is not complete yet
   double damp_cross_ = 0.0;        // recovery: the last crossing, in actuator time [sample]
   bool dark_since_armed_ = false;  // the transmission was below engage_threshold since armed
@@ -257,7 +253,6 @@ class Controller {
   ActuatedState act_cross_{};   // act_ when the last crossing was seen ...
   double t_cross_state_ = 0.0;  // ... at this actuator time [sample]
   double u_cross_ = 0.0;        // ... under this commanded acceleration
-  ActuatedState act1_{};        // at the first passage of the attempt (t1_)
 
   double last_output_V_ = 0.0;
   std::uint8_t marks_ = 0;
