@@ -43,14 +43,11 @@ std::string unknown_parameter(std::string_view key) {
                      params::did_you_mean(key, names), names.size());
 }
 
-// Bit for bit: a set to the value in force changes nothing, and -0 is not 0.
-bool same_bits(double a, double b) { return std::memcmp(&a, &b, sizeof a) == 0; }
-
-// The keys of `table` on which two option sets differ, passed to `f`.
+// The keys of `table` on which two option sets differ (same_param), passed to `f`.
 template <class O, class Table, class F>
 void for_each_change(const O& a, const O& b, const Table& table, F&& f) {
   for (const auto& row : table) {
-    if (!same_bits(get_param(a, row), get_param(b, row))) f(row.key);
+    if (!same_param(a, b, row)) f(row.key);
   }
 }
 
@@ -356,7 +353,7 @@ std::optional<std::string> CommandServer::parse_arm(Incoming& in) {
   // Not given (a zero-initialised Command): the default; given, it must be a D.
   const double ratio = c.ratio_given ? c.ratio : in_force_.lock.ratio;
   if (const char* e = lock::arm_error(*s, ratio, *m)) {
-    if (!(ratio >= 0.0 && ratio <= 1.0)) {
+    if (!lock::valid_ratio(ratio)) {  // said with the default the daemon would take
       return fmt::format(
           "ratio: {:g} is out of range; valid range [0, 1] (or "
           "ratio_given false for the daemon's default, {:g})",

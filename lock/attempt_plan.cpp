@@ -303,7 +303,7 @@ SequencePlan plan_sequence(const ControllerOptions& o, const ActuatedModel& mode
 }
 
 const char* arm_error(Strategy strategy, double ratio, Mode mode) noexcept {
-  if (!(ratio >= 0.0 && ratio <= 1.0)) return "ratio is out of range; valid range [0, 1]";
+  if (!valid_ratio(ratio)) return "ratio is out of range; valid range [0, 1]";
   if (strategy == Strategy::kNone && mode == Mode::kDecel)
     return "mode decel needs a guided strategy (guided1, guided2 or model), not none";
   return nullptr;

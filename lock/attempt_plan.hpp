@@ -191,6 +191,9 @@ struct SequencePlan {
 SequencePlan plan_sequence(const ControllerOptions& o, const ActuatedModel& model,
                            Strategy strategy, double ratio, const AttemptKinematics& k) noexcept;
 
+// A requested terminal speed ratio D is in [0, 1].
+constexpr bool valid_ratio(double ratio) noexcept { return ratio >= 0.0 && ratio <= 1.0; }
+
 // The arm command's arguments: nullptr when valid, else what is wrong (a literal).
 const char* arm_error(Strategy strategy, double ratio, Mode mode) noexcept;
 

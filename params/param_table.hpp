@@ -12,6 +12,7 @@
 
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 #include <optional>
 #include <span>
 #include <stdexcept>
@@ -122,6 +123,14 @@ double get_param(const Options& o, const Param<Options>& p) {
         }
       },
       p.member);
+}
+
+// Whether two option sets hold the same value in a number or boolean row, bit for bit: a value
+// set to the one in force changes nothing, and -0 is not 0.
+template <class Options>
+bool same_param(const Options& a, const Options& b, const Param<Options>& p) {
+  const double x = get_param(a, p), y = get_param(b, p);
+  return std::memcmp(&x, &y, sizeof x) == 0;
 }
 
 // The value of a text row (empty for a number or boolean row).

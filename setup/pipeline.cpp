@@ -1,12 +1,10 @@
 #include "setup/pipeline.hpp"
 
-#include <cstring>
 #include <stdexcept>
 
 #include "rt/dsk/dsk_backend.hpp"
 #include "rt/factory.hpp"
 #include "rt/loop.hpp"
-#include "rt/sim/sim_backend.hpp"
 #include "snapshot/taker.hpp"
 
 namespace gl::setup {
@@ -105,8 +103,7 @@ Sources parameter_sources(const Config& config) {
   // The servo's keys are never derived: a value other than the built-in one is the file's.
   static const lock::ServoOptions defaults{};
   for (const auto& p : lock::servo_params()) {
-    const double v = get_param(config.servo, p), d = get_param(defaults, p);
-    out.emplace(std::string(p.key), std::memcmp(&v, &d, sizeof v) != 0 ? "file" : "default");
+    out.emplace(std::string(p.key), same_param(config.servo, defaults, p) ? "default" : "file");
   }
   return out;
 }

@@ -40,6 +40,21 @@ struct Machine {
     for (std::int64_t i = 0; i < limit && c.state() == s; ++i) c.update(pdh_V, trans_V);
     return c.state() != s;
   }
+  // A whole passage: its crossing, `gap` samples, its measurement.
+  void pass(double v, std::int64_t gap = 5) {
+    c.crossing(passage(v));
+    run(gap);
+    c.measured(passage(v));
+  }
+  // An attempt started (guided2 at 5 um/s) whose cavity never returns: aborted past the return
+  // timeout, after the tau1 force moved the mirror. True when it ended in the recovery.
+  bool fail_into_damping() {
+    c.arm(Strategy::kGuided2, 0.1, Mode::kLock);
+    c.crossing(passage(5e-6));
+    c.measured(passage(5e-6));
+    if (c.state() != State::kReturning) return false;
+    return run_until_not(State::kReturning, 200000) && c.state() == State::kDamping;
+  }
   ControllerOptions o;
   Controller c;
 };
@@ -138,17 +153,10 @@ TEST(ControllerTransitions, ATooFastPassageIsDeclinedAtItsMeasurement) {
 
 TEST(ControllerTransitions, NoReturnEndsTheAttemptAndStartsTheRecovery) {
   Machine m;
-  m.c.arm(Strategy::kGuided2, 0.1, Mode::kLock);
-  m.c.crossing(m.passage(5e-6));
-  m.c.measured(m.passage(5e-6));
-  ASSERT_EQ(m.c.state(), State::kReturning);
-  ASSERT_TRUE(m.run_until_not(State::kReturning, 200000));
-  EXPECT_EQ(m.c.state(), State::kDamping);  // the tau1 force moved the mirror
+  ASSERT_TRUE(m.fail_into_damping()) << to_string(m.c.state());  // the tau1 force moved it
   EXPECT_EQ(m.c.counters().aborts[static_cast<std::size_t>(AbortReason::kNoReturn)], 1u);
   // A fast passage is braked; a slow one ends the recovery.
-  m.c.crossing(m.passage(-12e-6));
-  m.run(5);
-  m.c.measured(m.passage(-12e-6));
+  m.pass(-12e-6);
   ASSERT_TRUE(m.c.force().used(ForceSlot::kBrake));
   EXPECT_DOUBLE_EQ(m.c.force()[ForceSlot::kBrake].accel_m_s2, m.o.a_act_m_s2);
   m.c.crossing(m.passage(3e-6));
@@ -204,14 +212,8 @@ TEST(ControllerTransitions, ALockIsLostAfterTheLossTimeAndAReleaseRestsFirst) {
 
 TEST(ControllerTransitions, AnArmDuringARecoveryKeepsItsBrake) {
   Machine m;
-  m.c.arm(Strategy::kGuided2, 0.1, Mode::kLock);
-  m.c.crossing(m.passage(5e-6));
-  m.c.measured(m.passage(5e-6));
-  ASSERT_TRUE(m.run_until_not(State::kReturning, 200000));
-  ASSERT_EQ(m.c.state(), State::kDamping);
-  m.c.crossing(m.passage(-12e-6));
-  m.run(5);
-  m.c.measured(m.passage(-12e-6));
+  ASSERT_TRUE(m.fail_into_damping()) << to_string(m.c.state());
+  m.pass(-12e-6);
   ASSERT_TRUE(m.c.force().used(ForceSlot::kBrake));
   ASSERT_EQ(m.c.arm(Strategy::kModel, 0.1, Mode::kLock), CommandStatus::kOk);
   EXPECT_EQ(m.c.state(), State::kDamping);

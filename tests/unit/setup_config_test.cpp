@@ -330,7 +330,7 @@ TEST(Config, TheValuesCopiedFromSimHaveOneRangeInBothTables) {
   }
 }
 
-TEST(Pipeline, BuildsOnceWithTheSourceOfEveryKey) {
+TEST(Pipeline, BuildsWithTheSourceOfEveryKeyAndRefusesWhole) {
   Config c;
   c.lock.a_act_m_s2 = 300e-6;
   c.lock_keys_given.push_back("a_act_m_s2");
